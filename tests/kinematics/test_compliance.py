@@ -99,7 +99,9 @@ def test_rigid_and_zero_compliance_are_bit_for_bit_the_rigid_chain(rng):
     rigid = kuka_kr500()
     assert rigid.load is None and rigid.n_parameters == 39 and rigid.compliance_parameter_names == ()
     zero = rigid.with_load(heavy_load())
-    assert zero.n_parameters == 45 and all(zero[n] == 0.0 for n in zero.compliance_parameter_names)
+    # six compliances and the payload's centre of mass (three), which starts at the load's
+    assert zero.n_parameters == 48 and all(zero[n] == 0.0 for n in zero.compliance_parameter_names)
+    np.testing.assert_array_equal(zero.payload_com(), heavy_load().payload_com_mm)
     q = sample_configurations(rigid, 25, rng)
     np.testing.assert_array_equal(forward_kinematics(zero, q), forward_kinematics(rigid, q))
     np.testing.assert_array_equal(tcp_position(zero, q), tcp_position(rigid, q))
@@ -136,7 +138,8 @@ def test_identification_jacobian_equals_central_differences_with_c_and_targets(r
     num = np.zeros_like(J)
     R0 = pose(m.parameters)[:, :3, :3]
     for i, name in enumerate(m.parameter_names):
-        h = 1e-9 if m.is_compliance(name) else 1e-4
+        # payload columns are small (mm per mm of centre of mass, ~1e-3): a larger step keeps rounding below the check
+        h = 1e-9 if m.is_compliance(name) else 1e-2 if m.is_payload(name) else 1e-4
         pp, pm = m.parameters.copy(), m.parameters.copy()
         pp[i] += h
         pm[i] -= h

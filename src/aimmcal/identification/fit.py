@@ -253,8 +253,10 @@ def identify_joint(
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
     kw = {} if rank_tol is None else {"rank_tol": rank_tol}
     # identifiability is a property of the design (nominal arm: designed parallel axes are exactly
-    # parallel there), evaluated with the starting base and tool
-    placed = (*start.base_parameter_names, *start.tool_parameter_names, *start.target_parameter_names)
+    # parallel there), evaluated with the starting base and tool — and the starting compliances, which
+    # the payload's columns are proportional to (joint values only: the axes stay as designed)
+    placed = (*start.base_parameter_names, *start.tool_parameter_names, *start.target_parameter_names,
+              *start.compliance_parameter_names)
     report = analyze_identifiability(nominal.with_parameters({n: start[n] for n in placed}),
                                      data.q, candidates=candidates if free is None else free, target=codes, **kw)
     names = report.free if free is None else tuple(n for n in nominal.parameter_names if n in set(free))

@@ -222,8 +222,8 @@ def analyze_identifiability(
     rank = int((s > rank_tol * smax).sum())
     # a zero column is judged against the largest column of its own unit (compliance columns are
     # mm per rad/(N·m), ~1e7 times the geometric ones)
-    comp = np.array([model.is_compliance(n) for n in cand], dtype=bool)
-    ref = np.where(comp, norms[comp].max(initial=0.0), norms[~comp].max(initial=0.0))
+    unit = np.array([1 if model.is_compliance(n) else 2 if model.is_payload(n) else 0 for n in cand])
+    ref = np.array([norms[unit == u].max(initial=0.0) for u in range(3)])[unit]
     zero = norms <= rank_tol * np.maximum(ref, 1e-300)
 
     order = default_keep_order(model) if keep_order is None else list(keep_order)
@@ -274,7 +274,9 @@ def analyze_identifiability(
     for name in model.parameter_names:
         if name not in pos:
             why = ("joint compliance: not asked for (identify_joint(..., compliance=...), --compliance)"
-                   if model.is_compliance(name) else "not a candidate (fixed by the user)")
+                   if model.is_compliance(name) else
+                   "payload centre of mass: not asked for (identify_joint(..., free=[...]))"
+                   if model.is_payload(name) else "not a candidate (fixed by the user)")
             explained.append(FixedParameter(name, why))
     free = tuple(n for n in model.parameter_names if n in set(kept))
     sf = np.linalg.svd(Js[:, [pos[n] for n in free]], compute_uv=False) if free else np.array([1.0])

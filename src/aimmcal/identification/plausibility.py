@@ -17,7 +17,8 @@ Checks (defaults in :class:`PlausibilityLimits`, documented in ``docs/identifica
    by at most ``angle_deg`` (5°);
 3. **tool points** against the nominal: the TCP ``tool.x/y/z`` and every target's
    ``tool[ID].x/y/z`` at most ``tool_mm`` (500 mm) per axis (a target the nominal does not
-   have is compared with the nominal TCP);
+   have is compared with the nominal TCP); the payload's centre of mass ``payload.x/y/z`` at most
+   ``payload_mm`` (200 mm) per axis from the documented one;
 4. **joint compliances** ``jointJ.c`` (rad/(N·m)): not a length or an angle, so bounded by what
    they do: the change of the joint's gravity deflection ``|Δc_j · τ_j(q)|`` over the measured
    configurations (``τ`` from the fitted model's load, :mod:`aimmcal.kinematics.compliance`) at
@@ -75,6 +76,7 @@ class PlausibilityLimits:
     length_mm: float = 20.0
     angle_deg: float = 5.0
     tool_mm: float = 500.0
+    payload_mm: float = 200.0
     negative_compliance_deg: float = 0.01
     reach_margin: float = 0.10
     residual_ratio: float = 10.0
@@ -292,6 +294,12 @@ def check_plausibility(
                 problems.append(PlausibilityProblem(
                     "parameter", name, float(c * deg), float(limit),
                     f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"))  # fmt: skip
+    for name in model.payload_parameter_names:
+        change = model[name] - nominal[name] if name in nominal.parameter_names else 0.0
+        if abs(change) > limits.payload_mm:
+            problems.append(PlausibilityProblem(
+                "parameter", name, float(change), limits.payload_mm,
+                f"{name} (payload centre of mass) changed by {change:+.6g} mm (bound ±{limits.payload_mm:g} mm)"))  # fmt: skip
     for name in (*(f"tool.{k}" for k in "xyz"), *model.target_parameter_names):
         if name not in model.parameter_names:
             continue

@@ -146,9 +146,14 @@ def joint_element_ranges(model: KinematicModel) -> list[tuple[int, int]]:
     return ranges
 
 
-def _moment_arms(model: KinematicModel, qf: Array) -> tuple[Array, Array, Array, Array]:
+def _moment_arms(model: KinematicModel, qf: Array, parameters: Array | None = None,
+                 *, flange: bool = False) -> tuple:  # fmt: skip
     """Joint axes ``z`` ``(N, n, 3)``, distal first moments about each axis point ``u = S − m o`` (kg·mm),
-    distal masses ``m`` ``(n,)`` and ``ĝ g / 1000`` ``(3,)``, from the reference geometry at ``qf``."""
+    distal masses ``m`` ``(n,)`` and ``ĝ g / 1000`` ``(3,)``, from the reference geometry at ``qf``
+    (and, with ``flange``, the flange rotation ``(N, 3, 3)`` of the reference geometry last).
+
+    The payload's centre of mass is the model's ``payload.x/y/z`` (of ``parameters``, default the
+    model's) where it has them, else the load's ``payload_com_mm``."""
     from aimmcal.kinematics.fk import _right_multiply
 
     N, n = qf.shape
@@ -175,7 +180,8 @@ def _moment_arms(model: KinematicModel, qf: Array) -> tuple[Array, Array, Array,
     if load.is_unit_load:
         payload_m, payload_r = UNIT_LOAD_KG, M[:, :, :3] @ ref[-3:] + M[:, :, 3]
     else:
-        payload_m, payload_r = load.payload_kg, M[:, :, :3] @ load.payload_com_mm + M[:, :, 3]
+        com = model.payload_com(parameters)
+        payload_m, payload_r = load.payload_kg, M[:, :, :3] @ (load.payload_com_mm if com is None else com) + M[:, :, 3]
     # first moments of the bodies distal to each joint: S_j = Σ m r, m_j = Σ m (links k >= j, payload)
     S = np.broadcast_to(payload_m * payload_r[:, None, :], (N, n, 3)).copy()
     mass = np.full(n, payload_m)
@@ -183,14 +189,16 @@ def _moment_arms(model: KinematicModel, qf: Array) -> tuple[Array, Array, Array,
         lm = load.link_masses_kg
         S += np.cumsum((lm[None, :, None] * link_r)[:, ::-1], axis=1)[:, ::-1]
         mass = mass + np.cumsum(lm[::-1])[::-1]
-    return axes, S - mass[None, :, None] * origins, mass, GRAVITY * load.gravity_world / 1000.0
+    out = (axes, S - mass[None, :, None] * origins, mass, GRAVITY * load.gravity_world / 1000.0)
+    return out + (M[:, :, :3].copy(),) if flange else out
 
 
-def gravity_torques(model: KinematicModel, q: ArrayLike) -> Array:
+def gravity_torques(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None) -> Array:
     """Gravity moment about each joint axis ``(..., n_joints)`` (N·m) at commanded joints ``q``.
 
-    Computed from the model's load (masses and frozen reference geometry, see module docs);
-    zero for prismatic joints. A model without a load gives zeros.
+    Computed from the model's load (masses and frozen reference geometry, see module docs) and
+    its payload centre of mass (``parameters``, default the model's); zero for prismatic joints.
+    A model without a load gives zeros.
 
     Examples
     --------
@@ -200,10 +208,29 @@ def gravity_torques(model: KinematicModel, q: ArrayLike) -> Array:
     qf = arr.reshape(-1, model.n_joints)
     if model.load is None:
         return np.zeros(arr.shape)
-    z, u, _, g = _moment_arms(model, qf)
+    z, u, _, g = _moment_arms(model, qf, None if parameters is None else np.asarray(parameters, dtype=float))
     tau = np.einsum("nji,nji->nj", z, np.cross(u, g))
     tau[:, ~_revolute(model)] = 0.0
     return tau.reshape(arr.shape)
+
+
+def payload_torque_gradient(model: KinematicModel, q: ArrayLike) -> Array:
+    """``∂τ_j/∂(payload.x, .y, .z)`` ``(..., n_joints, 3)`` (N·m per mm) at commanded ``q``.
+
+    ``τ_j = z_j · (u_j × G) = u_j · (G × z_j)`` and the payload adds ``m R_f c`` to every ``u_j``
+    (``c`` its centre of mass in the flange frame, ``R_f`` the reference flange rotation), so the
+    gradient is ``m R_fᵀ (G × z_j)`` — independent of ``c``: the moments are linear in it. Zeros
+    for a model without payload parameters and for prismatic joints.
+    """
+    arr = model.check_joints(q)
+    qf = arr.reshape(-1, model.n_joints)
+    out = np.zeros((qf.shape[0], model.n_joints, 3))
+    if model.load is None or model.payload_com() is None:
+        return out.reshape(arr.shape + (3,))
+    z, _, _, g, Rf = _moment_arms(model, qf, flange=True)
+    out = model.load.payload_kg * np.einsum("nik,nji->njk", Rf, np.cross(g, z))
+    out[:, ~_revolute(model)] = 0.0
+    return out.reshape(arr.shape + (3,))
 
 
 def _revolute(model: KinematicModel) -> Array:

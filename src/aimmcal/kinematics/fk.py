@@ -77,7 +77,7 @@ def _effective(model: KinematicModel, qf: Array, params: Array) -> tuple[Array, 
         return qf, None
     from aimmcal.kinematics.compliance import gravity_torques
 
-    tau = gravity_torques(model, qf)
+    tau = gravity_torques(model, qf, parameters=params)
     return qf + model.compliance_vector(params) * tau, tau
 
 
@@ -232,6 +232,7 @@ def identification_jacobian(
         raise DataError(f"kind must be 'position' or 'pose', got {kind!r}", source="identification_jacobian")
     qf, shape = _prepare(model, q)
     params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
+    qf_commanded = qf
     qf, tau = _effective(model, qf, params)
     points = _target_points(model, target, shape)
     axes, origins, M = _frames_before_elements(model, qf, params, points)
@@ -259,7 +260,25 @@ def identification_jacobian(
             J[:, :3, c] = dp[:, k] * tau[:, e.joint, None]
             if kind == "pose":
                 J[:, 3:, c] = (axes[:, k] if e.is_rotation else 0.0) * tau[:, e.joint, None]
+        if model.payload_com(params) is not None:
+            _payload_columns(model, J, qf_commanded, params, dp, axes, kind)
     return J.reshape(shape + (n_rows, model.n_parameters))
+
+
+def _payload_columns(model: KinematicModel, J: Array, q: Array, params: Array, dp: Array, axes: Array, kind: str) -> None:
+    """Fill the ``payload.x/y/z`` columns of ``J`` in place: ``Σ_j (∂p/∂q_j)(q_eff) c_j ∂τ_j/∂c_k``."""
+    from aimmcal.kinematics.compliance import payload_torque_gradient
+    from aimmcal.kinematics.model import PAYLOAD_PARAMETERS
+
+    N = q.shape[0]
+    Jq = np.zeros((N, J.shape[1], model.n_joints))  # rows of J per joint variable at q_eff
+    for k, e in enumerate(model.elements):
+        if e.joint is not None:
+            Jq[:, :3, e.joint] += dp[:, k]
+            if kind == "pose" and e.is_rotation:
+                Jq[:, 3:, e.joint] += axes[:, k]
+    D = model.compliance_vector(params)[None, :, None] * payload_torque_gradient(model, q)  # (N, n, 3) rad/mm
+    J[:, :, model.index(list(PAYLOAD_PARAMETERS))] = Jq @ D
 
 
 def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:

@@ -81,6 +81,10 @@ ANGULAR_PARAMETERS = frozenset({"theta", "alpha", "beta", "rx", "ry", "rz"})
 #: Name of the compliance parameter of a joint: ``joint2.c`` (rad/(N·m)).
 COMPLIANCE_KEY = "c"
 
+#: Parameters of the payload's centre of mass in the flange frame (mm), present when the load has a
+#: payload mass: ``payload.x``, ``payload.y``, ``payload.z``.
+PAYLOAD_PARAMETERS = ("payload.x", "payload.y", "payload.z")
+
 _TARGET_FORBIDDEN = set(".[], \t\n\"'#:")
 
 
@@ -235,7 +239,9 @@ class KinematicModel:
             Further measured points in the flange frame (mm); parameters ``tool[ID].x/y/z``.
         load : LoadModel, optional
             Gravity load for joint compliance; adds ``jointJ.c`` (rad/(N·m)) for every revolute
-            joint. Its reference geometry defaults to this model's geometry.
+            joint and, when it has a payload mass, ``payload.x/y/z`` (its centre of mass in the
+            flange frame, mm, starting at the load's ``payload_com_mm``). Its reference geometry
+            defaults to this model's geometry.
         compliance : mapping joint (1-based) -> c (rad/(N·m)), optional
             Compliance values (needs ``load``); missing joints are 0.
         """
@@ -300,6 +306,9 @@ class KinematicModel:
                     raise DataError(f"no compliance parameter {key} (revolute joints 1..{len(joints)} have one)",
                                     source=name)
                 values[names.index(key)] = float(v)
+            if load.payload_kg > 0:
+                names.extend(PAYLOAD_PARAMETERS)
+                values.extend(float(v) for v in load.payload_com_mm)
         limits = np.array([spec.limits for spec in joints], dtype=float)
         if not np.isfinite(limits).all() or (limits[:, 0] >= limits[:, 1]).any():
             j = int(np.argmax(~np.isfinite(limits).all(axis=1) | (limits[:, 0] >= limits[:, 1])))
@@ -359,6 +368,33 @@ class KinematicModel:
         """True for a joint compliance parameter ``jointJ.c`` (rad/(N·m))."""
         return name.startswith("joint") and name.endswith(f".{COMPLIANCE_KEY}")
 
+    @staticmethod
+    def is_payload(name: str) -> bool:
+        """True for a payload centre-of-mass parameter ``payload.x/y/z`` (mm, flange frame)."""
+        return name in PAYLOAD_PARAMETERS
+
+    @classmethod
+    def is_non_geometric(cls, name: str) -> bool:
+        """True for a compliance or payload parameter (what a rigid-chain model does not have)."""
+        return cls.is_compliance(name) or cls.is_payload(name)
+
+    @property
+    def payload_parameter_names(self) -> tuple[str, ...]:
+        """``payload.x/y/z`` (empty without a load with a payload mass)."""
+        return tuple(n for n in self.parameter_names if self.is_payload(n))
+
+    @property
+    def non_geometric_parameter_names(self) -> tuple[str, ...]:
+        """Compliances then payload parameters."""
+        return self.compliance_parameter_names + self.payload_parameter_names
+
+    def payload_com(self, parameters: ArrayLike | None = None) -> Array | None:
+        """Payload centre of mass in the flange frame ``(3,)`` (mm) from the parameters; None without one."""
+        if "payload.x" not in self._index:
+            return None
+        p = self.parameters if parameters is None else np.asarray(parameters, dtype=float)
+        return p[[self._index[n] for n in PAYLOAD_PARAMETERS]]
+
     @property
     def compliance_parameter_names(self) -> tuple[str, ...]:
         """``jointJ.c`` names (empty without a load model)."""
@@ -366,8 +402,8 @@ class KinematicModel:
 
     @property
     def geometric_parameter_names(self) -> tuple[str, ...]:
-        """All parameters except the compliances (the default identification candidates)."""
-        return tuple(n for n in self.parameter_names if not self.is_compliance(n))
+        """All parameters except the compliances and the payload (the default identification candidates)."""
+        return tuple(n for n in self.parameter_names if not self.is_non_geometric(n))
 
     @property
     def target_parameter_names(self) -> tuple[str, ...]:
@@ -501,6 +537,9 @@ class KinematicModel:
         if load is not None:
             c = self.compliance_vector()
             comp = {j + 1: float(c[j]) for j in range(self.n_joints) if c[j] != 0.0}
+            com = self.payload_com()
+            if com is not None and load is self.load:  # keep the identified centre of mass
+                load = dataclasses.replace(load, payload_com_mm=com)
         return KinematicModel.from_joints(
             self.name, joints, base=[self[n] for n in self.base_parameter_names],
             tool=[self[n] for n in self.tool_parameter_names], tools=tools, load=load, compliance=comp)

@@ -273,7 +273,8 @@ def robot_to_dict(model: KinematicModel, *, description: str | None = None) -> d
         entry = {}
         if load.payload_kg or load.payload_com_mm.any():
             entry["payload_kg"] = load.payload_kg
-            entry["payload_com_mm"] = [float(v) for v in load.payload_com_mm]
+            com = model.payload_com()  # the identified centre of mass where the model has one
+            entry["payload_com_mm"] = [float(v) for v in (load.payload_com_mm if com is None else com)]
         if load.link_masses_kg is not None:
             entry["links"] = [{"mass_kg": float(m), "com_mm": [float(v) for v in c]}
                               for m, c in zip(load.link_masses_kg, load.link_com_mm, strict=True)]

@@ -101,6 +101,11 @@ class ProcedureOptions:
         joint after the first is tried when the workshop documents a load, and kept when it is
         identifiable and significant (``|c| ≥ compliance_significance · σ_c``); ``()``: none.
     compliance_significance : float
+    payload : bool
+        With compliances identified, also identify the payload's centre of mass across the flange
+        axis (``payload.x``, ``payload.y``, starting from the documented one): the gravity moments of
+        a payload off the flange axis turn with the wrist, which one compliance per joint on the
+        documented centre of mass cannot follow (docs/workshop.md). ``payload.z`` stays documented.
     plan : {"all", "designed"}
         ``all``: every configuration the planner finds (stations × turns × branches); ``designed``:
         the same candidates ordered by the I criterion over task configurations of the workstation
@@ -125,6 +130,7 @@ class ProcedureOptions:
     seed: int = 0
     compliance: tuple[int, ...] | None = None
     compliance_significance: float = 3.0
+    payload: bool = True
     orientation: bool = False
     plan: str = "all"
     budget: int | None = None
@@ -538,18 +544,19 @@ def _weighted_data(ms: list[StationMeasurement], controller: KinematicModel, opt
 
 
 def _compliance_joints(opt: ProcedureOptions, nominal: KinematicModel, trial: Callable[[tuple[int, ...]], CalibrationResult]
-                       ) -> tuple[int, ...]:  # fmt: skip
-    """The joints whose compliance is identified (see :attr:`ProcedureOptions.compliance`)."""
+                       ) -> tuple[tuple[int, ...], CalibrationResult | None]:  # fmt: skip
+    """The joints whose compliance is identified (see :attr:`ProcedureOptions.compliance`) and the
+    trial fit that chose them (None when none was needed)."""
     if opt.compliance is not None:
-        return tuple(opt.compliance)
+        return tuple(opt.compliance), None
     if nominal.load is None:
-        return ()
+        return (), None
     candidates = tuple(j + 1 for j in range(1, nominal.n_joints) if nominal.joint_types[j] == "revolute")
     r = trial(candidates)
     def significant(name: str) -> bool:
         return name in r.free and abs(r.estimate[r.free.index(name)]) >= opt.compliance_significance * r.std_of(name)
 
-    return tuple(j for j in candidates if significant(f"joint{j}.c"))
+    return tuple(j for j in candidates if significant(f"joint{j}.c")), r
 
 
 def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2: float, *, samples: int = 4000) -> Array:
@@ -636,14 +643,25 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         rows3 = np.repeat(keep, 3)
         comps = {k: c[np.ix_(rows3, rows3)] for k, c in comps.items()}
 
-    def fit(d: Measurements, joints: tuple[int, ...] = ()) -> CalibrationResult:
+    def fit(d: Measurements, joints: tuple[int, ...] = (), start: KinematicModel = controller,
+            extra: tuple[str, ...] = ()) -> CalibrationResult:  # fmt: skip
+        cands = [*nominal.geometric_parameter_names, *extra] if extra else None
         try:
-            return identify_joint(nominal, d, initial=controller, compliance=joints or None)
+            return identify_joint(nominal, d, initial=start, compliance=joints or None, candidates=cands)
         except IdentificationError as exc:
             raise IdentificationError(f"{exc} (the stations at {ws1} gave too few configurations)") from None
 
-    joints = _compliance_joints(opt, nominal, lambda j: fit(data, j))
-    result, variance = weighted_fit(lambda d: fit(d, joints), data, comps, significance=opt.significance,
+    joints, trial = _compliance_joints(opt, nominal, lambda j: fit(data, j))
+    # the payload's centre of mass: its columns are c_j ∂τ_j/∂c, zero at c = 0, so it is fitted from the
+    # trial's compliances on
+    # — across the flange axis only (payload.x, payload.y): along it, the moment it adds is nearly
+    # proportional to the one the compliances already scale (payload.z went hundreds of mm astray)
+    payload = tuple(n for n in nominal.payload_parameter_names if n != "payload.z") if opt.payload and joints else ()
+    start = controller
+    if payload and trial is not None:  # the trial's values, less the compliances it found insignificant
+        start = trial.model.with_parameters({n: 0.0 for n in trial.model.compliance_parameter_names
+                                             if int(n[len("joint"):].split(".")[0]) not in joints})  # fmt: skip
+    result, variance = weighted_fit(lambda d: fit(d, joints, start, payload), data, comps, significance=opt.significance,
                                     vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
     geometric = None
     if joints:

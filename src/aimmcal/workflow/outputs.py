@@ -86,7 +86,7 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "weighting": run.options.weighting,
         "errors": scores.errors,
         "iso9283": scores.iso9283,
-        "non_geometric": [n for n in r.free if n.endswith(".c")],
+        "non_geometric": [n for n in r.free if r.model.is_non_geometric(n)],
         "parameters": parameter_rows(r, scores.truth_at_first),
         "guidance": {"platform_error_mm": scores.platform_error_mm, "rough_base_error_mm": scores.base_error_mm,
                      "ir_camera_position_error_mm_max": scores.ir_camera_position_error_mm_max},
