@@ -106,6 +106,9 @@ class ProcedureOptions:
         axis (``payload.x``, ``payload.y``, starting from the documented one): the gravity moments of
         a payload off the flange axis turn with the wrist, which one compliance per joint on the
         documented centre of mass cannot follow (docs/workshop.md). ``payload.z`` stays documented.
+    payload_std_mm : float
+        The fitted centre of mass is kept only when both coordinates are determined to this standard
+        uncertainty (mm) or better; otherwise the fit is repeated with the documented one.
     plan : {"all", "designed"}
         ``all``: every configuration the planner finds (stations × turns × branches); ``designed``:
         the same candidates ordered by the I criterion over task configurations of the workstation
@@ -131,6 +134,7 @@ class ProcedureOptions:
     compliance: tuple[int, ...] | None = None
     compliance_significance: float = 3.0
     payload: bool = True
+    payload_std_mm: float = 20.0
     orientation: bool = False
     plan: str = "all"
     budget: int | None = None
@@ -663,6 +667,12 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
                                              if int(n[len("joint"):].split(".")[0]) not in joints})  # fmt: skip
     result, variance = weighted_fit(lambda d: fit(d, joints, start, payload), data, comps, significance=opt.significance,
                                     vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
+    if payload and not all(n in result.free and result.std_of(n) <= opt.payload_std_mm for n in payload):
+        # a centre of mass the data do not determine (small compliances: its columns are c-sized) only adds
+        # variance: keep the documented one
+        payload = ()
+        result, variance = weighted_fit(lambda d: fit(d, joints), data, comps, significance=opt.significance,
+                                        vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
     geometric = None
     if joints:
         geometric = fit(rescaled(data, comps, variance.components) if comps else data)
