@@ -185,6 +185,11 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
     o.print(f"variance factor {doc['variance_factor']:.2f} (χ² p = {doc['chi2_p_value']:.3g}, {vt['verdict']}); "
             f"initially {vt['initial_variance_factor']:.2f}" + ("; components re-scaled: "
             + ", ".join(f"{k} ×{v:.2f}" for k, v in doc["variance_components"].items()) if doc["variance_components"] else ""))
+    bud = doc.get("predicted_error_budget_rms_mm") or {}
+    if bud:
+        parts = ", ".join(f"{k} {bud[k]:.3f}" for k in bud if k not in ("parameters", "total"))
+        o.print(f"predicted task-pose error (RMS, mm): {bud['total']:.3f} = {parts} in quadrature "
+                f"(through the parameters {bud['parameters']:.3f})")
     o.print(f"report: {out / 'report.html'}" + (f"  (run {run_id} recorded in {store.path})" if run_id is not None else ""))
 
 

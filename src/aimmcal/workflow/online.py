@@ -47,7 +47,7 @@ from aimmcal.errors import IdentificationError, NotMeasurableError
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import CalibrationResult, identify_joint
 from aimmcal.identification.pipeline import split_measurements
-from aimmcal.kinematics.fk import forward_kinematics, joint_jacobian
+from aimmcal.kinematics.fk import forward_kinematics, identification_jacobian, joint_jacobian
 from aimmcal.kinematics.ik import IKResult, inverse_kinematics
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.sampling import sample_configurations, singular_margin
@@ -60,7 +60,7 @@ from aimmcal.vision.guidance import GuidancePlan, NominalArm, guide_to_station
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform
 from aimmcal.workflow.devices import Devices
 from aimmcal.workflow.twin import rotated, station_designs
-from aimmcal.workflow.variance import VarianceTest, rescaled, weighted_fit
+from aimmcal.workflow.variance import VarianceTest, predicted_error_budget, rescaled, weighted_fit
 from aimmcal.workflow.workshop import Workshop
 
 Progress = Callable[[str, float], None]
@@ -185,6 +185,7 @@ class OnlineRun:
     controller: KinematicModel
     predicted_after_mm: Array  # E‖δp‖ at the task poses: parameter uncertainty and the arm's repeatability
     predicted_parameters_mm: Array  # the parameter uncertainty alone
+    predicted_budget_mm: dict  # RMS task-pose error by covariance component (workflow.variance.predicted_error_budget)
     desired: Array  # task poses as the controller plans them, (N, 4, 4)
     compensation: IKResult
     second_measurements: tuple[StationMeasurement, ...] = ()
@@ -692,6 +693,12 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         raise IdentificationError("compensation: inverse kinematics of the calibrated model failed at every task pose")
     arm_var = (opt.arm_repeatability_urad * 1e-6) ** 2 * variance.components.get("arm", 1.0)
     predicted = predicted_error_mm(result, task_q, arm_var if opt.weighting == "full" else 0.0)
+    budget = {}
+    if comps:
+        _, Jq = joint_jacobian(result.model, task_q)
+        visit = arm_var * np.einsum("nij,nkj->nik", Jq[:, :3], Jq[:, :3]) if opt.weighting == "full" else None
+        Jt = identification_jacobian(result.model, task_q)[..., result.model.index(list(result.free))]
+        budget = predicted_error_budget(result, comps, variance.components, Jt, visit)
     predicted_params = result.predicted_error_mm(task_q)
     val_before = val_after = None
     if validation is not None:
@@ -716,7 +723,7 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     return OnlineRun(
         workshop=ws, options=opt, network=net, ir_cameras=tuple(cams), rough_base=rough, measurements=tuple(ms), data=data,
         result=result, variance=variance, task_q=task_q, controller=controller, predicted_after_mm=predicted,
-        predicted_parameters_mm=predicted_params, desired=desired, geometric_only=geometric, compensation=comp,
+        predicted_parameters_mm=predicted_params, predicted_budget_mm=budget, desired=desired, geometric_only=geometric, compensation=comp,
         second_measurements=second, second_result=second_result,
         second_controller=arm, second_task_q=q2, validation=validation, validation_before_mm=val_before,
         validation_after_mm=val_after, stages=tuple(stages), summary={"plan": opt.plan, **plan_log},

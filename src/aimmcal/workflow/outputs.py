@@ -44,6 +44,7 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "reduction": 1.0 - scores.after.mean / scores.before.mean,
         "predicted_after_mean_mm": float(run.predicted_after_mm.mean()),
         "predicted_parameters_only_mean_mm": float(run.predicted_parameters_mm.mean()),
+        "predicted_error_budget_rms_mm": dict(run.predicted_budget_mm),
         "measurements": {
             "planned": len(ms),
             "measured": len(run.data),
@@ -226,6 +227,13 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
                    for k in e]  # fmt: skip
     tables = {"Measurement covariance: test of the variance factor": (["", "value"], variance_rows),
               f"Error budget of the simulated workshop (profile {e['profile']})": (["source / figure", "value"], budget_rows)}
+    pb = doc.get("predicted_error_budget_rms_mm") or {}
+    if pb:
+        tables["Predicted task-pose error by source (RMS over the task poses, adds in quadrature)"] = (
+            ["source", "RMS / mm"],
+            [[k if k not in ("parameters", "total", "visit") else
+              {"parameters": "all of the above, through the parameters", "visit": "the arm's scatter at the task visit",
+               "total": "total"}[k], f"{v:.4f}"] for k, v in pb.items()])  # fmt: skip
     if doc.get("iso9283"):
         iso = doc["iso9283"]
         tables["ISO 9283 pose accuracy and repeatability (30 cycles at P1…P5, worst pose)"] = (

@@ -91,3 +91,36 @@ def weighted_fit(fit: Callable[[Measurements], CalibrationResult], data: Measure
                                 significance=significance, passed=t.success, reweighted=reweighted,
                                 components=dict(theta), initial_variance_factor=first.variance_factor,
                                 initial_p_value=first.p_value)  # fmt: skip
+
+
+def predicted_error_budget(result: CalibrationResult, components: Mapping[str, Array], theta: Mapping[str, float],
+                           task_jacobian: Array, visit_joint_covariance: Array | None = None) -> dict[str, float]:  # fmt: skip
+    """What each measurement-covariance component costs at the task poses, through the parameters (mm RMS).
+
+    With ``C = Σ θ_k C_k`` and the GLS estimator ``x̂ = A p``, ``A = (Jᵀ C⁻¹ J)⁻¹ Jᵀ C⁻¹``, component
+    ``k`` contributes ``Σ_k = θ_k A C_k Aᵀ`` to the parameter covariance (the ``Σ_k`` add up to
+    ``(Jᵀ C⁻¹ J)⁻¹``). Each entry is ``sqrt(mean_i tr(J_i Σ_k J_iᵀ))`` over the task Jacobians
+    ``J_i`` ``(n, 3, p)``; they add in quadrature to ``parameters``. ``visit_joint_covariance``
+    (``(n, 3, 3)``, the arm's own scatter at each task visit) adds ``visit`` and the ``total``.
+    """
+    from scipy.linalg import cho_factor, cho_solve
+
+    J = result.jacobian
+    C = sum(theta.get(k, 1.0) * Q for k, Q in components.items())
+    CiJ = cho_solve(cho_factor(C), J)
+    A = np.linalg.solve(J.T @ CiJ, CiJ.T)  # (p, 3N)
+    Jt = np.asarray(task_jacobian, dtype=float)
+    out: dict[str, float] = {}
+    total = 0.0
+    for k, Q in components.items():
+        S = theta.get(k, 1.0) * (A @ Q @ A.T)
+        v = float(np.einsum("nri,ij,nrj->n", Jt, S, Jt).mean())
+        out[k] = float(np.sqrt(max(v, 0.0)))
+        total += v
+    out["parameters"] = float(np.sqrt(total))
+    if visit_joint_covariance is not None:
+        v = float(np.trace(visit_joint_covariance, axis1=-2, axis2=-1).mean())
+        out["visit"] = float(np.sqrt(v))
+        total += v
+    out["total"] = float(np.sqrt(total))
+    return out
