@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.kinematics._chain import CHUNK, Step, evaluate, frames, make_plan
 from aimmcal.kinematics.model import Element, KinematicModel
 from aimmcal.transforms import Array
 
@@ -133,18 +134,52 @@ def chain_transform(
     a, b = _frame_position(model, start), _frame_position(model, end)
     if a > b:
         raise DataError(f"frame {start!r} comes after {end!r} in the chain", source="chain_transform")
+    if q is None and any(e.joint is not None for e in model.elements[a:b]):
+        raise DataError(f"joint values are needed between frames {start!r} and {end!r}", source="q")
     qf, shape = _prepare(model, q)
     params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
     if q is not None:
         qf, _ = _effective(model, qf, params)
     points = _target_points(model, target, shape)
-    M = np.zeros((qf.shape[0], 3, 4))
-    M[:, 0, 0] = M[:, 1, 1] = M[:, 2, 2] = 1.0
-    for e in model.elements[a:b]:
-        if e.joint is not None and q is None:
-            raise DataError(f"joint values are needed between frames {start!r} and {end!r}", source="q")
-        _right_multiply(M, e, _element_values(model, e, qf, params, points))
-    return _to_homogeneous(M, shape)
+    plan = make_plan(model.elements[a:b], params, _varying(model, points))
+    N = qf.shape[0]
+    T = np.empty((N, 4, 4))
+    T[:, 3, :3] = 0.0
+    T[:, 3, 3] = 1.0
+    for sl in _chunks(N):
+        X = evaluate(plan, _step_values(model, a, plan, qf, params, points, sl), sl.stop - sl.start)
+        T[sl, :3, :] = X.transpose(2, 1, 0)
+    return T.reshape(shape + (4, 4))
+
+
+def _varying(model: KinematicModel, points: dict[int, Array] | None) -> set[int]:
+    """Parameters of non-joint elements kept out of the merged constants: a model with targets keeps
+    its TCP point separate too, so that ``target=""`` and no target give identical results."""
+    if points is None and not model.targets:
+        return set()
+    return set(points or ()) | {int(i) for i in model.target_point_table()[0]}
+
+
+def _chunks(n: int) -> list[slice]:
+    return [slice(i, min(i + CHUNK, n)) for i in range(0, max(n, 1), CHUNK)]
+
+
+def _step_values(model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Array, params: Array,
+                 points: dict[int, Array] | None, sl: slice) -> dict[int, Array]:
+    """Values ``(n,)`` of each varying element of ``plan`` (chain position relative to ``a``) for rows ``sl``."""
+    values = {}
+    for step in plan:
+        if step.kind == "C":
+            continue
+        k = step.elements[0]
+        e = model.elements[a + k]
+        if points is not None and e.parameter in points:
+            values[k] = params[points[e.parameter][sl]]
+        elif e.joint is None:
+            values[k] = np.full(sl.stop - sl.start, params[e.parameter])
+        else:
+            values[k] = params[e.parameter] + qf[sl, e.joint]
+    return values
 
 
 def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", *,
@@ -177,7 +212,18 @@ def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", 
 def tcp_position(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None,
                  target: ArrayLike | None = None) -> Array:
     """TCP (or ``target``'s point) position in the world ``(..., 3)`` (mm)."""
-    return chain_transform(model, "world", "tcp", q, parameters=parameters, target=target)[..., :3, 3]
+    qf, shape = _prepare(model, q)
+    params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
+    qf, _ = _effective(model, qf, params)
+    points = _target_points(model, target, shape)
+    plan = make_plan(model.elements, params, _varying(model, points))
+    N = qf.shape[0]
+    p = np.empty((N, 3))
+    for sl in _chunks(N):
+        X = evaluate(plan, _step_values(model, 0, plan, qf, params, points, sl), sl.stop - sl.start,
+                     position_only=True)
+        p[sl] = X[3].T
+    return p.reshape(shape + (3,))
 
 
 def _frames_before_elements(model: KinematicModel, qf: Array, params: Array,
@@ -234,31 +280,46 @@ def identification_jacobian(
     params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
     qf, tau = _effective(model, qf, params)
     points = _target_points(model, target, shape)
-    axes, origins, M = _frames_before_elements(model, qf, params, points)
-    p = M[:, :, 3]
+    plan = make_plan(model.elements, params, _varying(model, points))
+    K = len(model.elements)
     rot = np.array([e.is_rotation for e in model.elements])
-    dp = np.where(rot[None, :, None], np.cross(axes, p[:, None, :] - origins), axes)  # (N, K, 3)
+    rk, tk = np.flatnonzero(rot), np.flatnonzero(~rot)
     cols = np.array([e.parameter for e in model.elements])
     n_rows = 3 if kind == "position" else 6
-    J = np.zeros((qf.shape[0], n_rows, model.n_parameters))
-    J[:, :3, cols] = np.swapaxes(dp, 1, 2)
-    if kind == "pose":
-        J[:, 3:, cols] = np.swapaxes(np.where(rot[None, :, None], axes, 0.0), 1, 2)
-    if points is not None:
-        rows = np.arange(qf.shape[0])
-        for k, e in enumerate(model.elements):
-            if e.parameter in points:
-                J[:, :3, e.parameter] = 0.0
-                J[rows, :3, points[e.parameter]] = dp[:, k]
+    N = qf.shape[0]
+    J = np.zeros((N, n_rows, model.n_parameters))
+    pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
+    complied = []
     if tau is not None:
         for k, e in enumerate(model.elements):
             name = f"joint{e.joint + 1}.c" if e.joint is not None else None
-            if name is None or name not in model._index:
-                continue
-            c = model._index[name]
-            J[:, :3, c] = dp[:, k] * tau[:, e.joint, None]
+            if name is not None and name in model._index:
+                complied.append((k, e, model._index[name]))
+    for sl in _chunks(N):
+        n = sl.stop - sl.start
+        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, points, sl), n, K)
+        # dp (K, 3, n): ω × (p − o) for rotations, ω for translations
+        d = X[3][None, :, :] - origins[rk]
+        w = axes[rk]
+        dp = np.empty((K, 3, n))
+        dp[rk, 0] = w[:, 1] * d[:, 2] - w[:, 2] * d[:, 1]
+        dp[rk, 1] = w[:, 2] * d[:, 0] - w[:, 0] * d[:, 2]
+        dp[rk, 2] = w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]
+        dp[tk] = axes[tk]
+        Jc = J[sl]
+        Jc[:, :3, cols] = dp.transpose(2, 1, 0)
+        if kind == "pose":
+            Jc[:, 3:, cols[rk]] = w.transpose(2, 1, 0)
+        if pointed:
+            rows = np.arange(n)
+            for k, i in pointed:
+                Jc[:, :3, i] = 0.0
+                Jc[rows, :3, points[i][sl]] = dp[k].T
+        for k, e, c in complied:
+            t = tau[sl, e.joint, None]
+            Jc[:, :3, c] = dp[k].T * t
             if kind == "pose":
-                J[:, 3:, c] = (axes[:, k] if e.is_rotation else 0.0) * tau[:, e.joint, None]
+                Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
     return J.reshape(shape + (n_rows, model.n_parameters))
 
 

@@ -1,0 +1,164 @@
+"""The chain evaluated on merged constant elements, entry by entry, in cache-sized chunks.
+
+Internal to :mod:`aimmcal.kinematics.fk`. A stretch of the chain is turned into a *plan*: every
+run of consecutive elements whose value is the same for all configurations (no joint variable,
+no per-configuration target point) is pre-multiplied into one constant 4×4 matrix, so a 6-axis
+Hayati arm becomes ``C₀ · Rz(q₁+θ₁) · C₁ · … · Rz(q₆+θ₆) · C₆`` — 6 varying elements and 7
+constants instead of 39 elements.
+
+The running transform ``M`` (top 3 rows, ``(3, 4)`` per configuration) is kept as an array
+``X`` of shape ``(4, 3, n)``: ``X[c, r, :]`` is entry ``M[r, c]`` of every configuration of the
+chunk, each in its own contiguous row (structure of arrays). Right-multiplying by a constant
+``C`` is then one small matrix product ``X ← Cᵀ X`` (a ``(4, 4) @ (4, 3n)`` BLAS call); a
+varying rotation mixes two column rows with ``cos``/``sin``, a varying translation adds a
+multiple of one column row to the last. Chunks of :data:`CHUNK` configurations keep ``X`` and the
+Jacobian's per-element frames in cache.
+
+The results equal the element-by-element product to rounding (the order of the floating-point
+operations differs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aimmcal.kinematics.model import Element
+from aimmcal.transforms import Array
+
+#: Configurations per chunk: ``X`` is 96 kB, a Jacobian chunk's per-element frames about 7 MB.
+CHUNK = 4096
+
+# For a rotation about axis k, the two columns it mixes (see fk._ROT_COLUMNS).
+_ROT_COLUMNS = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+
+
+def elementary(kind: str, value: float) -> Array:
+    """The 4×4 matrix of one elementary transform ``Rx … Tz`` (rad, mm)."""
+    T = np.eye(4)
+    axis = "xyz".index(kind[1])
+    if kind[0] == "T":
+        T[axis, 3] = value
+        return T
+    i, j = _ROT_COLUMNS[axis]
+    c, s = np.cos(value), np.sin(value)
+    T[i, i] = T[j, j] = c
+    T[j, i] = s
+    T[i, j] = -s
+    return T
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a plan.
+
+    ``kind`` is ``"C"`` (constant ``matrix``, 4×4, covering chain elements ``elements``; ``prefix[m]``
+    is the product of the block's elements before its m-th, 4×4), ``"R"`` or ``"T"`` (a varying
+    rotation / translation about / along ``axis``, chain element ``elements[0]``).
+    """
+
+    kind: str
+    axis: int
+    elements: tuple[int, ...]
+    matrix: Array | None = None
+    prefix: Array | None = None  # (m, 4, 4)
+    columns: Array | None = None  # (4, 2m): each element's axis column (w = 0), then its origin column (w = 1)
+
+
+def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -> tuple[Step, ...]:
+    """Merge runs of constant elements of ``elements`` (chain positions 0…K−1).
+
+    ``varying``: parameter indices whose element value depends on the configuration besides
+    joint elements (per-configuration target points).
+    """
+    steps: list[Step] = []
+    block: list[int] = []
+
+    def close() -> None:
+        if not block:
+            return
+        pre = np.empty((len(block), 4, 4))
+        T = np.eye(4)
+        for m, k in enumerate(block):
+            pre[m] = T
+            T = T @ elementary(elements[k].kind, float(params[elements[k].parameter]))
+        m = len(block)
+        ax = [elements[k].axis for k in block]
+        U = np.concatenate([pre[np.arange(m), :, ax].T, pre[:, :, 3].T], axis=1)
+        steps.append(Step("C", -1, tuple(block), T, pre, U))
+        block.clear()
+
+    for k, e in enumerate(elements):
+        if e.joint is None and e.parameter not in varying:
+            block.append(k)
+            continue
+        close()
+        steps.append(Step("R" if e.is_rotation else "T", e.axis, (k,)))
+    close()
+    return tuple(steps)
+
+
+def _start(n: int) -> Array:
+    X = np.zeros((4, 3, n))
+    X[0, 0] = X[1, 1] = X[2, 2] = 1.0
+    return X
+
+
+def _apply(X: Array, step: Step, value: Array | None) -> Array:
+    """``M ← M · step`` on the entry rows ``X`` ``(4, 3, n)``; returns the (possibly new) array."""
+    if step.kind == "C":
+        n = X.shape[2]
+        return (step.matrix.T @ X.reshape(4, 3 * n)).reshape(4, 3, n)
+    if step.kind == "R":
+        i, j = _ROT_COLUMNS[step.axis]
+        c, s = np.cos(value), np.sin(value)
+        Xi, Xj = X[i], X[j]
+        t = Xi * s
+        Xi *= c
+        Xi += Xj * s
+        Xj *= c
+        Xj -= t
+        return X
+    X[3] += X[step.axis] * value
+    return X
+
+
+def evaluate(plan: tuple[Step, ...], values: dict[int, Array], n: int, *, position_only: bool = False) -> Array:
+    """Entry rows ``X`` ``(4, 3, n)`` of the product of ``plan`` (only ``X[3]`` is valid with ``position_only``).
+
+    ``values``: per varying chain element, its ``(n,)`` values.
+    """
+    X = _start(n)
+    last = len(plan) - 1
+    for s, step in enumerate(plan):
+        if position_only and s == last and step.kind == "C":
+            X[3] = np.tensordot(step.matrix[:, 3], X, axes=(0, 0))
+        else:
+            X = _apply(X, step, values.get(step.elements[0]))
+    return X
+
+
+def frames(plan: tuple[Step, ...], values: dict[int, Array], n: int, n_elements: int) -> tuple[Array, Array, Array]:
+    """World frame before each element: axis rows ``(K, 3, n)``, origin rows ``(K, 3, n)`` and the final ``X``.
+
+    For a rotation (translation) element the axis is the world direction it rotates about (moves
+    along); the origin is the world position of the frame before it.
+    """
+    axes = np.empty((n_elements, 3, n))
+    origins = np.empty((n_elements, 3, n))
+    X = _start(n)
+    for step in plan:
+        if step.kind == "C":
+            ks = list(step.elements)
+            m = len(ks)
+            W = (step.columns.T @ X.reshape(4, 3 * n)).reshape(2 * m, 3, n)
+            axes[ks] = W[:m]
+            origins[ks] = W[m:]
+        else:
+            k = step.elements[0]
+            axes[k] = X[step.axis]
+            origins[k] = X[3]
+        X = _apply(X, step, values.get(step.elements[0]))
+    return axes, origins, X
+
