@@ -106,6 +106,9 @@ def test_merged_chain_equals_element_product(seed, six_dof_tool, targets, load, 
             Jr = reference_jacobian(model, q, kind, target)
             scale = np.maximum(np.abs(Jr).max(axis=(0, 1)), 1.0)
             np.testing.assert_allclose(J / scale, Jr / scale, rtol=0, atol=1e-12)
+            sel = rng.permutation(model.n_parameters)[: int(rng.integers(1, model.n_parameters + 1))]
+            np.testing.assert_array_equal(identification_jacobian(model, q, kind=kind, target=target, columns=sel),
+                                          J[..., sel])
     finally:
         fk.CHUNK = saved
 

@@ -26,6 +26,8 @@ from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import Array
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
+#: Configurations per block in :meth:`CalibrationResult.predicted_error_mm` (a block of 4000 draws is 8 MB).
+PREDICTION_CHUNK = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,8 +112,8 @@ class CalibrationResult:
 
     def predicted_tcp_covariance(self, q: ArrayLike, *, target: ArrayLike | None = None) -> Array:
         """Covariance ``(N, 3, 3)`` (mm²) of the calibrated TCP (or ``target``'s point) at ``q``: ``J Σ Jᵀ``."""
-        J = identification_jacobian(self.model, q, target=target)[..., self.model.index(list(self.free))]
-        return np.einsum("...ri,ij,...sj->...rs", J, self.covariance, J)
+        J = identification_jacobian(self.model, q, target=target, columns=self.model.index(list(self.free)))
+        return (J @ self.covariance) @ np.swapaxes(J, -1, -2)
 
     def predicted_error_mm(self, q: ArrayLike, *, samples: int = 4000, seed: int = 0,
                            target: ArrayLike | None = None) -> Array:
@@ -120,11 +122,17 @@ class CalibrationResult:
         ``δp ~ N(0, J Σ Jᵀ)``: the error the parameter uncertainty alone leaves at a
         pose. The expectation of the norm is evaluated with a fixed set of ``samples``
         standard normal draws (local generator ``seed``), so the value is reproducible.
+        Configurations are taken :data:`PREDICTION_CHUNK` at a time (the draws make a
+        ``(chunk, samples)`` array).
         """
         C = self.predicted_tcp_covariance(q, target=target)
         w = np.clip(np.linalg.eigvalsh(C), 0.0, None)
         z2 = np.random.default_rng(seed).standard_normal((samples, 3)) ** 2
-        return np.sqrt(np.einsum("...k,sk->...s", w, z2)).mean(axis=-1)
+        flat = w.reshape(-1, 3)
+        out = np.empty(flat.shape[0])
+        for i in range(0, flat.shape[0], PREDICTION_CHUNK):
+            out[i : i + PREDICTION_CHUNK] = np.sqrt(flat[i : i + PREDICTION_CHUNK] @ z2.T).mean(axis=-1)
+        return out.reshape(w.shape[:-1])
 
 
 def _check_enough(n_rows: int, n_free: int, source: str) -> None:
@@ -295,9 +303,16 @@ def identify_joint(
         r = data.p_world[rows_in] - tcp_position(start, data.q[rows_in], parameters=params(x), target=tg(rows_in))
         return white(r.ravel())
 
+    last: dict[str, Array] = {}  # the last Jacobian (unweighted, all rows in), reused at the solution
+
     def jac(x: Array) -> Array:
-        J = identification_jacobian(start, data.q[rows_in], parameters=params(x), target=tg(rows_in))[:, :, idx]
-        return -white(J.reshape(-1, len(idx)))
+        J = identification_jacobian(start, data.q[rows_in], parameters=params(x), target=tg(rows_in),
+                                    columns=idx).reshape(-1, len(idx))
+        if rows_in.all():
+            last["x"], last["J"] = x.copy(), J  # white() returns a new array
+        W = white(J)
+        W *= -1.0
+        return W
 
     def solve(x_start: Array, loss_: str, f_scale_: float = 1.0):
         with single_blas_thread():
@@ -327,7 +342,11 @@ def identify_joint(
         sol = solve(x0, "linear")
     model = start.with_parameters(params(sol.x))
     res = data.p_world - tcp_position(model, data.q, target=codes)
-    J = identification_jacobian(model, data.q, target=codes)[:, :, idx].reshape(-1, len(idx))
+    if "x" in last and np.array_equal(last["x"], sol.x):
+        J = last["J"]  # scipy evaluates the Jacobian at every accepted step, the solution included
+    else:
+        J = identification_jacobian(model, data.q, target=codes, columns=idx).reshape(-1, len(idx))
+    last.clear()
     keep = np.repeat(rows_in, 3)
     cov, s = covariance_from_jacobian(white(J[keep]), white(res.ravel()[keep]), len(idx))
     sig = float(np.sqrt((res.ravel()[keep] ** 2).sum() / max(int(keep.sum()) - len(idx), 1)))

@@ -63,7 +63,8 @@ class Step:
     elements: tuple[int, ...]
     matrix: Array | None = None
     prefix: Array | None = None  # (m, 4, 4)
-    columns: Array | None = None  # (4, 2m): each element's axis column (w = 0), then its origin column (w = 1)
+    columns: Array | None = None  # (4, m + r): each element's axis column (w = 0), then the rotations' origin columns
+    rotations: tuple[int, ...] = ()  # chain positions of the block's rotation elements
 
 
 def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -> tuple[Step, ...]:
@@ -72,31 +73,58 @@ def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -
     ``varying``: parameter indices whose element value depends on the configuration besides
     joint elements (per-configuration target points).
     """
+    K = len(elements)
+    const = [k for k, e in enumerate(elements) if e.joint is None and e.parameter not in varying]
+    E = _elementary_stack([elements[k] for k in const], params[[elements[k].parameter for k in const]])
+    matrix = dict(zip(const, E, strict=True))
     steps: list[Step] = []
     block: list[int] = []
 
     def close() -> None:
         if not block:
             return
-        pre = np.empty((len(block), 4, 4))
-        T = np.eye(4)
-        for m, k in enumerate(block):
-            pre[m] = T
-            T = T @ elementary(elements[k].kind, float(params[elements[k].parameter]))
         m = len(block)
+        pre = np.empty((m, 4, 4))
+        pre[0] = np.eye(4)
+        for i in range(1, m):
+            pre[i] = pre[i - 1] @ matrix[block[i - 1]]
+        T = pre[m - 1] @ matrix[block[m - 1]]
         ax = [elements[k].axis for k in block]
-        U = np.concatenate([pre[np.arange(m), :, ax].T, pre[:, :, 3].T], axis=1)
-        steps.append(Step("C", -1, tuple(block), T, pre, U))
+        rot = [i for i, k in enumerate(block) if elements[k].is_rotation]
+        # each element's axis column (w = 0), then the origin column (w = 1) of the rotations
+        U = np.concatenate([pre[np.arange(m), :, ax].T, pre[rot, :, 3].T], axis=1)
+        steps.append(Step("C", -1, tuple(block), T, pre, U, tuple(block[i] for i in rot)))
         block.clear()
 
-    for k, e in enumerate(elements):
-        if e.joint is None and e.parameter not in varying:
+    for k in range(K):
+        e = elements[k]
+        if k in matrix:
             block.append(k)
             continue
         close()
         steps.append(Step("R" if e.is_rotation else "T", e.axis, (k,)))
     close()
     return tuple(steps)
+
+
+def _elementary_stack(elements: list[Element], values: Array) -> Array:
+    """The 4×4 matrices ``(m, 4, 4)`` of ``elements`` at ``values`` (rad, mm), built at once."""
+    m = len(elements)
+    E = np.zeros((m, 4, 4))
+    E[:, [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
+    axis = np.array([e.axis for e in elements], dtype=int)
+    rot = np.array([e.is_rotation for e in elements], dtype=bool)
+    t = np.flatnonzero(~rot)
+    E[t, axis[t], 3] = values[t]
+    r = np.flatnonzero(rot)
+    ij = np.array([_ROT_COLUMNS[0], _ROT_COLUMNS[1], _ROT_COLUMNS[2]], dtype=int)[axis[r]]
+    i, j = ij[:, 0], ij[:, 1]
+    c, s = np.cos(values[r]), np.sin(values[r])
+    E[r, i, i] = c
+    E[r, j, j] = c
+    E[r, j, i] = s
+    E[r, i, j] = -s
+    return E
 
 
 def _start(n: int) -> Array:
@@ -143,22 +171,21 @@ def frames(plan: tuple[Step, ...], values: dict[int, Array], n: int, n_elements:
     """World frame before each element: axis rows ``(K, 3, n)``, origin rows ``(K, 3, n)`` and the final ``X``.
 
     For a rotation (translation) element the axis is the world direction it rotates about (moves
-    along); the origin is the world position of the frame before it.
+    along); the origin is the world position of the frame before it, filled for rotations only.
     """
     axes = np.empty((n_elements, 3, n))
     origins = np.empty((n_elements, 3, n))
     X = _start(n)
     for step in plan:
         if step.kind == "C":
-            ks = list(step.elements)
-            m = len(ks)
-            W = (step.columns.T @ X.reshape(4, 3 * n)).reshape(2 * m, 3, n)
-            axes[ks] = W[:m]
-            origins[ks] = W[m:]
+            k0, m = step.elements[0], len(step.elements)
+            W = (step.columns.T @ X.reshape(4, 3 * n)).reshape(-1, 3, n)
+            axes[k0 : k0 + m] = W[:m]
+            if step.rotations:
+                origins[list(step.rotations)] = W[m:]
         else:
             k = step.elements[0]
             axes[k] = X[step.axis]
             origins[k] = X[3]
         X = _apply(X, step, values.get(step.elements[0]))
     return axes, origins, X
-

@@ -248,6 +248,7 @@ def identification_jacobian(
     kind: str = "position",
     parameters: ArrayLike | None = None,
     target: ArrayLike | None = None,
+    columns: ArrayLike | None = None,
 ) -> Array:
     """Analytic Jacobian of the TCP position (or pose) with respect to every parameter.
 
@@ -269,10 +270,13 @@ def identification_jacobian(
         Evaluate at these values instead of ``model.parameters``.
     target : (...) array_like of str or int, optional
         Per configuration, the target whose point is measured (see module docs).
+    columns : (c,) array_like of int, optional
+        Only these parameter columns, in this order (``J[..., columns]`` without building the
+        whole ``J`` first: the working set stays one chunk of configurations).
 
     Returns
     -------
-    (..., 3, p) or (..., 6, p) array
+    (..., 3, p) or (..., 6, p) array, or (..., 3, c) / (..., 6, c) with ``columns``
     """
     if kind not in ("position", "pose"):
         raise DataError(f"kind must be 'position' or 'pose', got {kind!r}", source="identification_jacobian")
@@ -287,7 +291,10 @@ def identification_jacobian(
     cols = np.array([e.parameter for e in model.elements])
     n_rows = 3 if kind == "position" else 6
     N = qf.shape[0]
-    J = np.zeros((N, n_rows, model.n_parameters))
+    sel = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
+    J = np.zeros((N, n_rows, model.n_parameters if sel is None else sel.size))
+    whole = np.zeros((min(N, CHUNK), n_rows, model.n_parameters)) if sel is not None else None
+    contiguous = bool(np.array_equal(cols, np.arange(K)))
     pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
     complied = []
     if tau is not None:
@@ -306,8 +313,15 @@ def identification_jacobian(
         dp[rk, 1] = w[:, 2] * d[:, 0] - w[:, 0] * d[:, 2]
         dp[rk, 2] = w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]
         dp[tk] = axes[tk]
-        Jc = J[sl]
-        Jc[:, :3, cols] = dp.transpose(2, 1, 0)
+        if sel is None:
+            Jc = J[sl]
+        else:
+            Jc = whole[:n]
+            Jc[:] = 0.0
+        if contiguous:
+            Jc[:, :3, :K] = dp.transpose(2, 1, 0)
+        else:
+            Jc[:, :3, cols] = dp.transpose(2, 1, 0)
         if kind == "pose":
             Jc[:, 3:, cols[rk]] = w.transpose(2, 1, 0)
         if pointed:
@@ -320,7 +334,9 @@ def identification_jacobian(
             Jc[:, :3, c] = dp[k].T * t
             if kind == "pose":
                 Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
-    return J.reshape(shape + (n_rows, model.n_parameters))
+        if sel is not None:
+            J[sl] = Jc[:, :, sel]
+    return J.reshape(shape + J.shape[1:])
 
 
 def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
