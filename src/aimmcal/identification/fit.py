@@ -21,13 +21,15 @@ from aimmcal._threads import one_blas_thread, single_blas_thread
 from aimmcal.errors import IdentificationError
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.identifiability import IdentifiabilityReport, analyze_identifiability
-from aimmcal.kinematics.fk import identification_jacobian, tcp_position
+from aimmcal.kinematics.fk import identification_jacobian, jacobian_and_position, tcp_position
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import Array
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Configurations per block in :meth:`CalibrationResult.predicted_error_mm` (a block of 4000 draws is 8 MB).
 PREDICTION_CHUNK = 256
+#: Poses per block when the least-squares problem is reduced to its R factor (12 288 rows).
+REDUCE_BLOCK = 4096
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,13 +145,16 @@ def _check_enough(n_rows: int, n_free: int, source: str) -> None:
         )
 
 
-def covariance_from_jacobian(J: Array, residuals: Array, n_free: int) -> tuple[Array, float]:
+def covariance_from_jacobian(J: Array, residuals: Array, n_free: int, *,
+                             n_rows: int | None = None) -> tuple[Array, float]:
     """``s² (JᵀJ)⁻¹`` via the SVD of the column-scaled ``J``, ``s² = ‖r‖² / (m − p)``; returns ``(cov, s)``.
 
     With whitened ``J`` and residuals, ``s²`` is the variance factor (≈ 1 when the stated
     uncertainties are right); with plain ones it is the per-axis noise variance (mm²).
+    ``n_rows``: the number of equations ``m`` when ``J`` and ``residuals`` are a reduced form
+    with the same ``JᵀJ`` and ``‖r‖²`` (the R factor of ``[J | r]``); default ``J.shape[0]``.
     """
-    m = J.shape[0]
+    m = J.shape[0] if n_rows is None else n_rows
     dof = max(m - n_free, 1)
     s2 = float((residuals**2).sum() / dof)
     norms = np.linalg.norm(J, axis=0)
@@ -314,9 +319,45 @@ def identify_joint(
         W *= -1.0
         return W
 
-    def solve(x_start: Array, loss_: str, f_scale_: float = 1.0):
+    k = len(idx)
+    reduced_cache: dict[str, Array] = {}  # R at the last residual call; R at the last Jacobian call
+
+    def reduced(x: Array) -> Array:
+        """R factor ``(k + 1, k + 1)`` of ``[∂fun/∂x | fun]`` over the rows in, built block by block."""
+        p_ = params(x)
+        rows = np.flatnonzero(rows_in)
+        R = np.zeros((0, k + 1))
+        for i in range(0, rows.size, REDUCE_BLOCK):
+            r = rows[i : i + REDUCE_BLOCK]
+            Jr, pos, _ = jacobian_and_position(start, data.q[r], parameters=p_, target=tg(r), columns=idx)
+            w3 = np.repeat(w[r], 3)
+            A = np.empty((3 * r.size, k + 1))
+            A[:, :k] = Jr.reshape(-1, k)
+            A[:, :k] *= -w3[:, None]
+            A[:, k] = (data.p_world[r] - pos).ravel() * w3
+            R = np.linalg.qr(np.concatenate([R, A]), mode="r")
+        if R.shape[0] < k + 1:
+            R = np.concatenate([R, np.zeros((k + 1 - R.shape[0], k + 1))])
+        return R
+
+    def fun_reduced(x: Array) -> Array:
+        R = reduced(x)
+        reduced_cache["fx"], reduced_cache["fR"] = x.copy(), R
+        return R[:, k].copy()
+
+    def jac_reduced(x: Array) -> Array:
+        R = reduced_cache["fR"] if "fx" in reduced_cache and np.array_equal(reduced_cache["fx"], x) else reduced(x)
+        reduced_cache["jx"], reduced_cache["jR"] = x.copy(), R
+        return R[:, :k].copy()
+
+    def solve(x_start: Array, loss_: str, f_scale_: float = 1.0, *, need_fun: bool = False):
+        # plain least squares with per-row weights: scipy gets the (k + 1)-row problem [R_J | Qᵀf] of the
+        # QR factorisation [J | f] = Q R, which has the same cost, gradient and JᵀJ at every x (so the
+        # same trust-region steps) without an m × k matrix per iteration
+        small = loss_ == "linear" and data.covariance_mm2 is None and not need_fun
         with single_blas_thread():
-            return least_squares(fun, x_start, jac=jac, x_scale="jac", method="trf", loss=loss_, f_scale=f_scale_,
+            return least_squares(fun_reduced if small else fun, x_start, jac=jac_reduced if small else jac,
+                                 x_scale="jac", method="trf", loss=loss_, f_scale=f_scale_,
                                  max_nfev=max_nfev, ftol=ftol, xtol=xtol, gtol=gtol)
 
     x0 = base[idx]
@@ -325,7 +366,7 @@ def identify_joint(
     if loss != "linear":
         # plain pass, robust pass scaled by the residual spread, then a plain pass on the inliers
         # (rows whose robust weight is >= 0.5), so the covariance is that of ordinary least squares.
-        pre = solve(x0, "linear")
+        pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
         mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
         f_scale = f_scale_sigma * max(mad, 1e-12)
         rob = solve(pre.x, loss, f_scale)
@@ -341,14 +382,21 @@ def identify_joint(
     else:
         sol = solve(x0, "linear")
     model = start.with_parameters(params(sol.x))
-    res = data.p_world - tcp_position(model, data.q, target=codes)
     if "x" in last and np.array_equal(last["x"], sol.x):
         J = last["J"]  # scipy evaluates the Jacobian at every accepted step, the solution included
+        res = data.p_world - tcp_position(model, data.q, target=codes)
     else:
-        J = identification_jacobian(model, data.q, target=codes, columns=idx).reshape(-1, len(idx))
+        J, pos, _ = jacobian_and_position(model, data.q, target=codes, columns=idx)
+        J = J.reshape(-1, len(idx))
+        res = data.p_world - pos
     last.clear()
     keep = np.repeat(rows_in, 3)
-    cov, s = covariance_from_jacobian(white(J[keep]), white(res.ravel()[keep]), len(idx))
+    if "jx" in reduced_cache and np.array_equal(reduced_cache["jx"], sol.x):
+        R = reduced_cache["jR"]  # whitened [J | r] at the solution: same JᵀJ and ‖r‖² as the m rows
+        cov, s = covariance_from_jacobian(R[:, :k], R[:, k], k, n_rows=int(keep.sum()))
+    else:
+        cov, s = covariance_from_jacobian(white(J[keep]), white(res.ravel()[keep]), k)
+    reduced_cache.clear()
     sig = float(np.sqrt((res.ravel()[keep] ** 2).sum() / max(int(keep.sum()) - len(idx), 1)))
     return CalibrationResult(
         method="joint",

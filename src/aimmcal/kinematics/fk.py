@@ -278,6 +278,15 @@ def identification_jacobian(
     -------
     (..., 3, p) or (..., 6, p) array, or (..., 3, c) / (..., 6, c) with ``columns``
     """
+    J, _, shape = jacobian_and_position(model, q, kind=kind, parameters=parameters, target=target, columns=columns)
+    return J.reshape(shape + J.shape[1:])
+
+
+def jacobian_and_position(model: KinematicModel, q: ArrayLike, *, kind: str = "position",
+                          parameters: ArrayLike | None = None, target: ArrayLike | None = None,
+                          columns: ArrayLike | None = None) -> tuple[Array, Array, tuple[int, ...]]:
+    """:func:`identification_jacobian` ``(N, rows, c)`` and :func:`tcp_position` ``(N, 3)`` from one pass
+    over the chain, flat over the configurations, and the leading shape of ``q``."""
     if kind not in ("position", "pose"):
         raise DataError(f"kind must be 'position' or 'pose', got {kind!r}", source="identification_jacobian")
     qf, shape = _prepare(model, q)
@@ -295,6 +304,7 @@ def identification_jacobian(
     J = np.zeros((N, n_rows, model.n_parameters if sel is None else sel.size))
     whole = np.zeros((min(N, CHUNK), n_rows, model.n_parameters)) if sel is not None else None
     contiguous = bool(np.array_equal(cols, np.arange(K)))
+    position = np.empty((N, 3))
     pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
     complied = []
     if tau is not None:
@@ -305,6 +315,7 @@ def identification_jacobian(
     for sl in _chunks(N):
         n = sl.stop - sl.start
         axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, points, sl), n, K)
+        position[sl] = X[3].T
         # dp (K, 3, n): ω × (p − o) for rotations, ω for translations
         d = X[3][None, :, :] - origins[rk]
         w = axes[rk]
@@ -336,7 +347,7 @@ def identification_jacobian(
                 Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
         if sel is not None:
             J[sl] = Jc[:, :, sel]
-    return J.reshape(shape + J.shape[1:])
+    return J, position, shape
 
 
 def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
