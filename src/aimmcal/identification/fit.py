@@ -133,7 +133,7 @@ class CalibrationResult:
         flat = w.reshape(-1, 3)
         out = np.empty(flat.shape[0])
         for i in range(0, flat.shape[0], PREDICTION_CHUNK):
-            out[i : i + PREDICTION_CHUNK] = np.sqrt(flat[i : i + PREDICTION_CHUNK] @ z2.T).mean(axis=-1)
+            out[i : i + PREDICTION_CHUNK] = np.sqrt(np.einsum("nk,sk->ns", flat[i : i + PREDICTION_CHUNK], z2)).mean(axis=-1)
         return out.reshape(w.shape[:-1])
 
 

@@ -50,6 +50,8 @@ from aimmcal.transforms import Array
 
 #: Default relative threshold on scaled singular values / new directions.
 RANK_TOL = 1e-7
+#: Configurations per block of the Jacobian's QR factorisation.
+R_BLOCK = 4096
 
 
 @dataclass(frozen=True)
@@ -206,17 +208,20 @@ def analyze_identifiability(
     cand = list(model.geometric_parameter_names) if candidates is None else list(candidates)
     idx = model.index(cand)
     codes = None if target is None else model.target_codes(target)
-    J = identification_jacobian(model, q, kind=kind, target=codes)
-    J = J.reshape(-1, model.n_parameters)
-    if kind == "pose":
-        # orientation rows (rad) weighted like 1 m of lever arm so both row kinds count.
-        J = J.reshape(-1, 6, model.n_parameters)
-        J = np.concatenate([J[:, :3], 1000.0 * J[:, 3:]], axis=1).reshape(-1, model.n_parameters)
-    Js, norms = scaled_columns(J[:, idx])
-    if Js.shape[0] > Js.shape[1]:
-        # J = Q R: R (p × p) has the same singular values and column dependencies as J and makes
-        # everything below independent of the number of measurements
-        Js = np.linalg.qr(Js, mode="r")
+    # J = Q R: R (p × p) has the same singular values, column norms and column dependencies as J and
+    # makes everything below independent of the number of measurements. It is built block by block
+    # (R of [R_previous; J_block]), so J is never held whole; scaling R's columns scales J's.
+    qf = np.asarray(q, dtype=float).reshape(-1, model.n_joints)
+    cf = None if codes is None else np.broadcast_to(codes, np.asarray(q).shape[:-1]).reshape(-1)
+    R = np.zeros((0, len(idx)))
+    for i in range(0, qf.shape[0], R_BLOCK):
+        J = identification_jacobian(model, qf[i : i + R_BLOCK], kind=kind, columns=idx,
+                                    target=None if cf is None else cf[i : i + R_BLOCK])
+        if kind == "pose":
+            # orientation rows (rad) weighted like 1 m of lever arm so both row kinds count.
+            J[:, 3:] *= 1000.0
+        R = np.linalg.qr(np.concatenate([R, J.reshape(-1, len(idx))]), mode="r")
+    Js, norms = scaled_columns(R)
     s = np.linalg.svd(Js, compute_uv=False)
     smax = s[0] if s.size and s[0] > 0 else 1.0
     rank = int((s > rank_tol * smax).sum())
