@@ -39,7 +39,7 @@ import numpy as np
 from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.text import MAX_CSV_BYTES, csv_lines, read_text
+from aimmcal.io.text import MAX_CSV_BYTES, IrregularText, csv_lines, iter_line_blocks, read_text
 from aimmcal.io.values import MAX_ABS_DEG, MAX_ABS_MM, SIGMA_RANGE_MM
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import rotation_defects
@@ -103,6 +103,9 @@ def read_measurements(path: str | os.PathLike[str], model: KinematicModel, *,
     """
     p = Path(path)
     name = str(p)
+    fast = _read_plain(p, model, name, tuple(extra_columns))
+    if fast is not None:
+        return fast
     lines = csv_lines(read_text(p, max_bytes=MAX_CSV_BYTES, what="CSV"), name)
     header_line = None
     for i, line in enumerate(lines):
@@ -120,7 +123,63 @@ def read_measurements(path: str | os.PathLike[str], model: KinematicModel, *,
 def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
            extra_columns: tuple[str, ...] = ()) -> MeasurementFile:  # fmt: skip
     reader = csv.reader(io.StringIO("\n".join(lines[header_line:])))
-    raw_header = [h.strip() for h in next(reader)]
+    layout = _columns([h.strip() for h in next(reader)], header_line, model, name, extra_columns)
+    header, col, numeric, limit, unit_scale = (layout.header, layout.col, layout.numeric, layout.limit,
+                                               layout.unit_scale)
+    values, splits, rows, targets = [], [], [], []
+    extras: dict[str, list[str]] = {c: [] for c in extra_columns}
+    for k, row in enumerate(reader):
+        line_no = header_line + 2 + k
+        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        if len(row) != len(header):
+            raise DataError(f"{len(row)} cells, header has {len(header)}", source=f"{name}:{line_no}")
+        vals = []
+        for c in numeric:
+            cell = row[col[c]].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise DataError(f"column {c!r}: not a number: {cell!r}", source=f"{name}:{line_no}") from None
+            if not math.isfinite(v):
+                raise DataError(f"column {c!r}: not finite: {cell!r}", source=f"{name}:{line_no}")
+            v *= unit_scale.get(c, 1.0)
+            if abs(v) > limit[c]:
+                raise DataError(f"column {c!r}: {cell} is beyond the limit of {limit[c]:g} (units: deg, mm)",
+                                source=f"{name}:{line_no}")  # fmt: skip
+            vals.append(v)
+        if "split" in col:
+            s = row[col["split"]].strip().lower()
+            if s not in SPLITS:
+                raise DataError(f"split must be one of {SPLITS}, got {s!r}", source=f"{name}:{line_no}")
+            splits.append(s)
+        if "target" in col:
+            targets.append(row[col["target"]].strip())
+        for c in extra_columns:
+            extras[c].append(row[col[c]].strip())
+        values.append(vals)
+        rows.append(line_no)
+    if not values:
+        raise DataError("no data rows", source=name)
+    return _finish(np.array(values), np.array(splits) if splits else None, np.array(rows), targets,
+                   {c: np.array(v, dtype=str) for c, v in extras.items()}, layout, model, name)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The validated header of a measurement file: columns, which are numbers, their limits and units."""
+
+    header: list[str]
+    col: dict[str, int]
+    numeric: list[str]
+    limit: dict[str, float]
+    unit_scale: dict[str, float]
+    rot_present: bool
+
+
+def _columns(raw_header: list[str], header_line: int, model: KinematicModel, name: str,
+             extra_columns: tuple[str, ...]) -> _Layout:
+    """Check the header cells (stripped) of line ``header_line`` (0-based) and lay out the columns."""
     if len(set(raw_header)) != len(raw_header):
         dup = next(h for h in raw_header if raw_header.count(h) > 1)
         raise DataError(f"duplicate column {dup!r}", source=f"{name}:{header_line + 1}")
@@ -159,42 +218,14 @@ def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
     limit.update({c: 1.0 + 1e-6 for c in ROTATION_COLUMNS})
     if "sigma_mm" in limit:
         limit["sigma_mm"] = SIGMA_RANGE_MM[1]
-    values, splits, rows, targets = [], [], [], []
-    extras: dict[str, list[str]] = {c: [] for c in extra_columns}
-    for k, row in enumerate(reader):
-        line_no = header_line + 2 + k
-        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
-            continue
-        if len(row) != len(header):
-            raise DataError(f"{len(row)} cells, header has {len(header)}", source=f"{name}:{line_no}")
-        vals = []
-        for c in numeric:
-            cell = row[col[c]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataError(f"column {c!r}: not a number: {cell!r}", source=f"{name}:{line_no}") from None
-            if not math.isfinite(v):
-                raise DataError(f"column {c!r}: not finite: {cell!r}", source=f"{name}:{line_no}")
-            v *= unit_scale.get(c, 1.0)
-            if abs(v) > limit[c]:
-                raise DataError(f"column {c!r}: {cell} is beyond the limit of {limit[c]:g} (units: deg, mm)",
-                                source=f"{name}:{line_no}")  # fmt: skip
-            vals.append(v)
-        if "split" in col:
-            s = row[col["split"]].strip().lower()
-            if s not in SPLITS:
-                raise DataError(f"split must be one of {SPLITS}, got {s!r}", source=f"{name}:{line_no}")
-            splits.append(s)
-        if "target" in col:
-            targets.append(row[col["target"]].strip())
-        for c in extra_columns:
-            extras[c].append(row[col[c]].strip())
-        values.append(vals)
-        rows.append(line_no)
-    if not values:
-        raise DataError("no data rows", source=name)
-    arr = np.array(values)
+    return _Layout(header, col, numeric, limit, unit_scale, bool(rot_present))
+
+
+def _finish(arr: np.ndarray, split: np.ndarray | None, rows: np.ndarray, targets, extras: dict[str, np.ndarray],
+            layout: _Layout, model: KinematicModel, name: str) -> MeasurementFile:
+    """Checks across rows and the result, from the numeric cells ``arr`` ``(N, len(numeric))`` and line numbers."""
+    n = model.n_joints
+    col, rot_present = layout.col, layout.rot_present
     q = arr[:, :n] * _joint_scale(model)
     sigma = arr[:, n + 3] if "sigma_mm" in col else None
     R = None
@@ -213,13 +244,74 @@ def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
         raise DataError(f"column 'sigma_mm' must be >= {SIGMA_RANGE_MM[0]:g} mm",
                         source=f"{name}:{rows[int(np.argmax(sigma < SIGMA_RANGE_MM[0]))]}")  # fmt: skip
     target = None
-    if targets:
+    if len(targets):
         target = np.array(targets, dtype=str)
         model.target_codes(target, source=name, rows=np.array(rows))  # unknown id -> DataError naming file:line
     m = Measurements(q=q, p_world=arr[:, n : n + 3], R_world=R, sigma_mm=sigma, rows=np.array(rows), source=name,
                      target=target)
-    return MeasurementFile(m, np.array(splits) if splits else None, name,
-                           {c: np.array(v, dtype=str) for c, v in extras.items()})
+    return MeasurementFile(m, split, name, extras)
+
+
+def _skipped(line: str) -> bool:
+    """A blank row, a row of empty cells or a comment row (``#`` first), as the row loop of :func:`_parse` skips."""
+    return not line.replace(",", "").strip() or line.lstrip().startswith("#")
+
+
+def _read_plain(p: Path, model: KinematicModel, name: str, extra_columns: tuple[str, ...]) -> MeasurementFile | None:
+    """The streaming reader: blocks of lines parsed by numpy, no Python object per row kept.
+
+    Returns None when the file is not plain (quotes, unusual line ends, too large, not UTF-8 —
+    see :func:`~aimmcal.io.text.iter_line_blocks`) or when anything in it is wrong: the whole-file
+    reader then reads it again and gives the exact message (or handles the quoting). So both
+    readers accept the same files with the same values.
+    """
+    layout = None
+    values: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
+    strings: dict[str, list[np.ndarray]] = {}
+    try:
+        for first, lines in iter_line_blocks(p, max_bytes=MAX_CSV_BYTES):
+            start = 0
+            if layout is None:
+                i = next((i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")), None)
+                if i is None:
+                    continue
+                layout = _columns([h.strip() for h in lines[i].split(",")], first - 1 + i, model, name, extra_columns)
+                text_cols = [c for c in ("split", "target", *extra_columns) if c in layout.col]
+                strings = {c: [] for c in text_cols}
+                start = i + 1
+            keep = [j for j in range(start, len(lines)) if not _skipped(lines[j])]
+            if not keep:
+                continue
+            kept = [lines[j] for j in keep]
+            n_cells = len(layout.header)
+            if any(line.count(",") != n_cells - 1 for line in kept):
+                return None
+            use = [layout.col[c] for c in layout.numeric]
+            arr = np.loadtxt(kept, delimiter=",", usecols=use, dtype=float, comments=None, ndmin=2, quotechar=None)
+            arr *= np.array([layout.unit_scale.get(c, 1.0) for c in layout.numeric])
+            lim = np.array([layout.limit[c] for c in layout.numeric])
+            if not (np.isfinite(arr).all() and (np.abs(arr) <= lim).all()):
+                return None
+            if strings:
+                cells = [line.split(",") for line in kept]
+                for c in strings:
+                    k = layout.col[c]
+                    v = [r[k].strip() for r in cells]
+                    if c == "split":
+                        v = [x.lower() for x in v]
+                        if not set(v) <= set(SPLITS):
+                            return None
+                    strings[c].append(np.array(v, dtype=str))
+            values.append(arr)
+            rows.append(first + np.array(keep))
+        if layout is None or not values:
+            return None
+        cat = {c: np.array(np.concatenate(v).tolist(), dtype=str) for c, v in strings.items()}
+        return _finish(np.concatenate(values), cat.get("split"), np.concatenate(rows), cat.get("target", []),
+                       {c: cat[c] for c in extra_columns}, layout, model, name)
+    except (IrregularText, DataError, ValueError):
+        return None
 
 
 def write_measurements(

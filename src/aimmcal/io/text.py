@@ -100,3 +100,79 @@ def csv_lines(text: str, source: str) -> list[str]:
         raise DataError(f"line of {len(lines[long])} characters, longer than the limit of {MAX_CSV_LINE_CHARS}",
                         source=f"{source}:{long + 1}")  # fmt: skip
     return lines
+
+
+class IrregularText(Exception):
+    """Raised by :func:`iter_line_blocks` when the file needs the whole-file reader (not an error by itself)."""
+
+
+# bytes that str.splitlines() treats as line ends besides \n and \r\n (\r alone is checked separately),
+# and the quote character (a quoted CSV cell may span lines)
+_IRREGULAR = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e", b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9", b'"', b"\0")
+
+
+def iter_line_blocks(path: str | os.PathLike[str], *, max_bytes: int, max_lines: int = MAX_CSV_LINES,
+                     max_line_chars: int = MAX_CSV_LINE_CHARS, block_bytes: int = _CHUNK):
+    """Lines of a plain CSV file in blocks, reading ``block_bytes`` at a time: yields ``(first_line, lines)``.
+
+    ``first_line`` is the 1-based number of the block's first line; the lines are those of
+    ``read_text(...).splitlines()`` (a leading BOM removed). Only plain files stream: one without
+    quotes, NUL bytes or line ends other than ``\\n`` / ``\\r\\n``, valid UTF-8, within ``max_bytes``,
+    ``max_lines`` and ``max_line_chars``. For anything else it raises :class:`IrregularText` (possibly after
+    some blocks), and the caller reads the file whole with :func:`read_text` and :func:`csv_lines`,
+    which give the exact error message, or handle the quoting. Memory: one block.
+
+    Raises
+    ------
+    IrregularText
+        See above. A missing file, a folder and the like raise it too (``read_text`` names them).
+    """
+    try:
+        f = open(path, "rb")  # noqa: SIM115 (closed in the finally below; a generator)
+    except OSError:
+        raise IrregularText from None
+    try:
+        size = 0
+        line = 1
+        carry = b""
+        first = True
+        while True:
+            chunk = f.read(block_bytes)
+            size += len(chunk)
+            if size > max_bytes:
+                raise IrregularText
+            data = carry + chunk
+            if not chunk:
+                if not data:
+                    return
+                body, carry = data, b""
+            else:
+                cut = data.rfind(b"\n")
+                if cut < 0:
+                    if len(data) > 4 * max_line_chars + 4:
+                        raise IrregularText  # a line longer than the limit: read_text/csv_lines name it
+                    carry = data
+                    continue
+                body, carry = data[: cut + 1], data[cut + 1 :]
+            if any(b in body for b in _IRREGULAR) or body.count(b"\r") != body.count(b"\r\n"):
+                raise IrregularText
+            try:
+                text = body.decode("utf-8")
+            except UnicodeDecodeError:
+                raise IrregularText from None
+            if first:
+                text = text[1:] if text.startswith(_BOM) else text
+                first = False
+            lines = text.replace("\r\n", "\n").split("\n")
+            if lines and lines[-1] == "":
+                lines.pop()
+            if lines and max(map(len, lines)) > max_line_chars:
+                raise IrregularText
+            if line - 1 + len(lines) > max_lines:
+                raise IrregularText
+            yield line, lines
+            line += len(lines)
+            if not chunk:
+                return
+    finally:
+        f.close()
