@@ -26,7 +26,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common  # noqa: E402, I001  (bench/_common.py: shared helpers)
 from bench_core import Problem, _ms, _table, _us, measure_interleaved  # noqa: E402
 
-from aimmcal.identification.data import Measurements  # noqa: E402
 from aimmcal.identification.fit import identify_joint  # noqa: E402
 from aimmcal.io.urdf import model_to_urdf  # noqa: E402
 from aimmcal.kinematics import KinematicModel, forward_kinematics, kuka_kr500, sample_configurations, tcp_position  # noqa: E402
@@ -248,7 +247,8 @@ def bench_identification(repeats: int) -> tuple[str, dict[str, float]]:
                 " ~0.05° / 0.5 mm, base and tool moved) and both models can represent it exactly; pybotics' MDH"
                 " is built from the nominal Hayati table (α, a shifted one link, the last link's α, a folded into the"
                 f" tool; its nominal reproduces ours to {summary['pybotics_conversion_mm']:.1e} mm on the held-out"
-                f" poses, where the nominal is {summary['nominal_err_mm']:.2f} mm off the truth on average). Its fit frees every MDH parameter, the tool point and the world frame and minimises the"
+                f" poses, where the nominal is {summary['nominal_err_mm']:.2f} mm off the truth on average). Its fit"
+                " frees every MDH parameter, the tool point and the world frame and minimises the"
                 " per-pose distance errors with scipy's defaults (trf, 2-point differences), as in its README;"
                 f" timed {len(times)}×.")
     text = _table(["N = 1000 poses, noise 0.1 mm", "median ms", "best ms", "nfev", "mean error on 500 held-out"
