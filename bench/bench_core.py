@@ -267,10 +267,11 @@ def _counted(fn: Callable[[np.ndarray], np.ndarray]) -> tuple[Callable[[np.ndarr
 def finite_difference_identify(scheme: str) -> Iterator[list[int]]:
     """Within the block, ``identify_joint`` hands ``least_squares`` ``jac=scheme`` instead of its analytic Jacobian.
 
-    Everything else in ``identify_joint`` (identifiability analysis, covariance, thread handling) is unchanged,
+    It also gets the plain m-row residual (``REDUCE_BLOCK = 0``), not the reduced (k + 1)-row problem of the
+    analytic path. Everything else in ``identify_joint`` (identifiability analysis, covariance, thread handling) is unchanged,
     so the end-to-end times compare like with like. Yields a counter of residual calls.
     """
-    saved = fit_module.least_squares
+    saved, saved_block = fit_module.least_squares, fit_module.REDUCE_BLOCK
     calls = [0]
 
     def patched(fun, x0, *, jac=None, **kwargs):
@@ -281,10 +282,11 @@ def finite_difference_identify(scheme: str) -> Iterator[list[int]]:
         return saved(counted, x0, jac=scheme, **kwargs)
 
     fit_module.least_squares = patched
+    fit_module.REDUCE_BLOCK = 0  # the plain m-row residual (the reduced problem would compute J in every call)
     try:
         yield calls
     finally:
-        fit_module.least_squares = saved
+        fit_module.least_squares, fit_module.REDUCE_BLOCK = saved, saved_block
 
 
 def make_data(nominal: KinematicModel, n: int, seed: int) -> Measurements:

@@ -28,7 +28,8 @@ from aimmcal.transforms import Array
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 #: Configurations per block in :meth:`CalibrationResult.predicted_error_mm` (a block of 4000 draws is 8 MB).
 PREDICTION_CHUNK = 256
-#: Poses per block when the least-squares problem is reduced to its R factor (12 288 rows).
+#: Poses per block when the least-squares problem is reduced to its R factor (12 288 rows); 0 hands
+#: scipy the whole m-row problem instead (what ``bench/bench_core.py`` does to time finite differences).
 REDUCE_BLOCK = 4096
 
 
@@ -354,7 +355,7 @@ def identify_joint(
         # plain least squares with per-row weights: scipy gets the (k + 1)-row problem [R_J | Qᵀf] of the
         # QR factorisation [J | f] = Q R, which has the same cost, gradient and JᵀJ at every x (so the
         # same trust-region steps) without an m × k matrix per iteration
-        small = loss_ == "linear" and data.covariance_mm2 is None and not need_fun
+        small = loss_ == "linear" and data.covariance_mm2 is None and not need_fun and REDUCE_BLOCK > 0
         with single_blas_thread():
             return least_squares(fun_reduced if small else fun, x_start, jac=jac_reduced if small else jac,
                                  x_scale="jac", method="trf", loss=loss_, f_scale=f_scale_,
