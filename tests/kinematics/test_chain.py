@@ -19,6 +19,7 @@ from aimmcal.kinematics import (
     chain_transform,
     forward_kinematics,
     identification_jacobian,
+    joint_jacobian,
     kuka_kr500,
     tcp_position,
 )
@@ -80,6 +81,21 @@ def reference_jacobian(model, q, kind, target):
     return J
 
 
+def reference_joint_jacobian(model, q):
+    """The rigid joint Jacobian at ``q`` from the frame before every element (no load)."""
+    qf, _ = fk._prepare(model, q)
+    axes, origins, M = fk._frames_before_elements(model, qf, model.parameters)
+    p = M[:, :, 3]
+    J = np.zeros((qf.shape[0], 6, model.n_joints))
+    for k, e in enumerate(model.elements):
+        if e.joint is not None and e.is_rotation:
+            J[:, :3, e.joint] += np.cross(axes[:, k], p - origins[:, k])
+            J[:, 3:, e.joint] += axes[:, k]
+        elif e.joint is not None:
+            J[:, :3, e.joint] += axes[:, k]
+    return M, J
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.booleans(), st.booleans(), st.booleans(), st.sampled_from([1, 3, 4096]))
 def test_merged_chain_equals_element_product(seed, six_dof_tool, targets, load, chunk):
@@ -109,6 +125,11 @@ def test_merged_chain_equals_element_product(seed, six_dof_tool, targets, load, 
             sel = rng.permutation(model.n_parameters)[: int(rng.integers(1, model.n_parameters + 1))]
             np.testing.assert_array_equal(identification_jacobian(model, q, kind=kind, target=target, columns=sel),
                                           J[..., sel])
+        if not load:
+            T, Jq = joint_jacobian(model, q)
+            M, Jqr = reference_joint_jacobian(model, q)
+            np.testing.assert_allclose(T[:, :3], M, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(Jq, Jqr, rtol=0, atol=1e-9)
     finally:
         fk.CHUNK = saved
 

@@ -366,20 +366,31 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
     params = model.parameters
     q0 = qf
     qf, _ = _effective(model, qf, params)
-    axes, origins, M = _frames_before_elements(model, qf, params)
-    p = M[:, :, 3]
-    J = np.zeros((qf.shape[0], 6, model.n_joints))
-    for k, e in enumerate(model.elements):
-        if e.joint is None:
-            continue
-        if e.is_rotation:
-            J[:, :3, e.joint] += np.cross(axes[:, k], p - origins[:, k])
-            J[:, 3:, e.joint] += axes[:, k]
-        else:
-            J[:, :3, e.joint] += axes[:, k]
+    plan = make_plan(model.elements, params, _varying(model, None))
+    K, N = len(model.elements), qf.shape[0]
+    T = np.empty((N, 4, 4))
+    T[:, 3, :3] = 0.0
+    T[:, 3, 3] = 1.0
+    J = np.zeros((N, 6, model.n_joints))
+    joints = [(k, e) for k, e in enumerate(model.elements) if e.joint is not None]
+    for sl in _chunks(N):
+        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, None, sl), sl.stop - sl.start, K)
+        T[sl, :3, :] = X.transpose(2, 1, 0)
+        p = X[3]
+        Jc = J[sl]
+        for k, e in joints:
+            w = axes[k]
+            if e.is_rotation:
+                d = p - origins[k]
+                Jc[:, 0, e.joint] += w[1] * d[2] - w[2] * d[1]
+                Jc[:, 1, e.joint] += w[2] * d[0] - w[0] * d[2]
+                Jc[:, 2, e.joint] += w[0] * d[1] - w[1] * d[0]
+                Jc[:, 3:, e.joint] += w.T
+            else:
+                Jc[:, :3, e.joint] += w.T
     if model.load is not None:
         from aimmcal.kinematics.compliance import gravity_torque_jacobian
 
         c = model.compliance_vector()
         J = J @ (np.eye(model.n_joints) + c[:, None] * gravity_torque_jacobian(model, q0))
-    return _to_homogeneous(M, shape), J.reshape(shape + (6, model.n_joints))
+    return T.reshape(shape + (4, 4)), J.reshape(shape + (6, model.n_joints))
