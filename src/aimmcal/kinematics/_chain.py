@@ -67,12 +67,33 @@ class Step:
     rotations: tuple[int, ...] = ()  # chain positions of the block's rotation elements
 
 
-def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -> tuple[Step, ...]:
-    """Merge runs of constant elements of ``elements`` (chain positions 0…K−1).
+#: Plans of the last few (chain, parameter values) pairs: a plan is a pure function of them, and building
+#: one costs about as much as evaluating a small batch. Entries hold their chain tuple, so its id stays unique.
+_PLANS: dict[tuple, tuple[tuple[Element, ...], tuple[Step, ...]]] = {}
+_PLANS_MAX = 64
+
+
+def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int], start: int = 0,
+              stop: int | None = None) -> tuple[Step, ...]:
+    """Merge runs of constant elements of ``elements[start:stop]`` (chain positions 0…K−1 of the slice).
 
     ``varying``: parameter indices whose element value depends on the configuration besides
-    joint elements (per-configuration target points).
+    joint elements (per-configuration target points). Memoised on the chain's identity, the parameter
+    values and ``varying`` (the result is immutable).
     """
+    stop = len(elements) if stop is None else stop
+    key = (id(elements), start, stop, np.asarray(params, dtype=float).tobytes(), frozenset(varying))
+    hit = _PLANS.get(key)
+    if hit is not None and hit[0] is elements:
+        return hit[1]
+    plan = _build_plan(elements[start:stop], params, varying)
+    if len(_PLANS) >= _PLANS_MAX:
+        _PLANS.clear()
+    _PLANS[key] = (elements, plan)
+    return plan
+
+
+def _build_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -> tuple[Step, ...]:
     K = len(elements)
     const = [k for k, e in enumerate(elements) if e.joint is None and e.parameter not in varying]
     E = _elementary_stack([elements[k] for k in const], params[[elements[k].parameter for k in const]])
@@ -93,6 +114,8 @@ def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -
         rot = [i for i, k in enumerate(block) if elements[k].is_rotation]
         # each element's axis column (w = 0), then the origin column (w = 1) of the rotations
         U = np.concatenate([pre[np.arange(m), :, ax].T, pre[rot, :, 3].T], axis=1)
+        for a in (pre, T, U):
+            a.setflags(write=False)
         steps.append(Step("C", -1, tuple(block), T, pre, U, tuple(block[i] for i in rot)))
         block.clear()
 

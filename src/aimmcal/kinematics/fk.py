@@ -141,7 +141,7 @@ def chain_transform(
     if q is not None:
         qf, _ = _effective(model, qf, params)
     points = _target_points(model, target, shape)
-    plan = make_plan(model.elements[a:b], params, _varying(model, points))
+    plan = make_plan(model.elements, params, _varying(model, points), a, b)
     N = qf.shape[0]
     T = np.empty((N, 4, 4))
     T[:, 3, :3] = 0.0
