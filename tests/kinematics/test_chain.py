@@ -157,3 +157,14 @@ def test_constant_stretch_needs_no_joints():
 def test_joint_stretch_without_joints_is_refused(frame):
     with pytest.raises(DataError, match="joint values are needed between frames 'base' and"):
         chain_transform(kuka_kr500(), "base", frame)
+
+
+def test_no_configurations():
+    model = kuka_kr500().with_targets({"A": (1.0, 2.0, 3.0)})
+    q = np.zeros((0, 6))
+    assert forward_kinematics(model, q).shape == (0, 4, 4)
+    assert tcp_position(model, q, target=np.zeros(0, int)).shape == (0, 3)
+    assert identification_jacobian(model, q, kind="pose").shape == (0, 6, model.n_parameters)
+    assert identification_jacobian(model, q, columns=[0, 5]).shape == (0, 3, 2)
+    T, J = joint_jacobian(model, q)
+    assert T.shape == (0, 4, 4) and J.shape == (0, 6, 6)

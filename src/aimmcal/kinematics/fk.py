@@ -161,7 +161,7 @@ def _varying(model: KinematicModel, points: dict[int, Array] | None) -> set[int]
 
 
 def _chunks(n: int) -> list[slice]:
-    return [slice(i, min(i + CHUNK, n)) for i in range(0, max(n, 1), CHUNK)]
+    return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
 
 
 def _step_values(model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Array, params: Array,
