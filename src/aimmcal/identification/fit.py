@@ -5,6 +5,10 @@ Residuals are the per-axis differences ``p_measured − p_model`` (mm) of the TC
 Jacobian of :func:`aimmcal.kinematics.identification_jacobian` restricted to the free
 parameters; columns are scaled by their norms (``x_scale="jac"``). The standard
 uncertainty of the estimate is ``σ̂² (JᵀJ)⁻¹`` with ``σ̂² = SSR / (m − p)``.
+
+A plain fit hands scipy not the ``3N × k`` problem but the R factor of ``[J | r]`` (``(k + 1) × (k + 1)``,
+built in blocks of :data:`REDUCE_BLOCK` poses): same cost, gradient and ``JᵀJ`` at every ``x``, hence the
+same steps, with memory and per-iteration work independent of ``N`` (docs/identification.md).
 """
 
 from __future__ import annotations
