@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.kinematics._chain import CHUNK, Step, evaluate, frames, make_plan
 from aimmcal.kinematics.model import Element, KinematicModel
 from aimmcal.transforms import Array
 
@@ -133,18 +134,52 @@ def chain_transform(
     a, b = _frame_position(model, start), _frame_position(model, end)
     if a > b:
         raise DataError(f"frame {start!r} comes after {end!r} in the chain", source="chain_transform")
+    if q is None and any(e.joint is not None for e in model.elements[a:b]):
+        raise DataError(f"joint values are needed between frames {start!r} and {end!r}", source="q")
     qf, shape = _prepare(model, q)
     params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
     if q is not None:
         qf, _ = _effective(model, qf, params)
     points = _target_points(model, target, shape)
-    M = np.zeros((qf.shape[0], 3, 4))
-    M[:, 0, 0] = M[:, 1, 1] = M[:, 2, 2] = 1.0
-    for e in model.elements[a:b]:
-        if e.joint is not None and q is None:
-            raise DataError(f"joint values are needed between frames {start!r} and {end!r}", source="q")
-        _right_multiply(M, e, _element_values(model, e, qf, params, points))
-    return _to_homogeneous(M, shape)
+    plan = make_plan(model.elements, params, _varying(model, points), a, b)
+    N = qf.shape[0]
+    T = np.empty((N, 4, 4))
+    T[:, 3, :3] = 0.0
+    T[:, 3, 3] = 1.0
+    for sl in _chunks(N):
+        X = evaluate(plan, _step_values(model, a, plan, qf, params, points, sl), sl.stop - sl.start)
+        T[sl, :3, :] = X.transpose(2, 1, 0)
+    return T.reshape(shape + (4, 4))
+
+
+def _varying(model: KinematicModel, points: dict[int, Array] | None) -> set[int]:
+    """Parameters of non-joint elements kept out of the merged constants: a model with targets keeps
+    its TCP point separate too, so that ``target=""`` and no target give identical results."""
+    if points is None and not model.targets:
+        return set()
+    return set(points or ()) | {int(i) for i in model.target_point_table()[0]}
+
+
+def _chunks(n: int) -> list[slice]:
+    return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
+
+
+def _step_values(model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Array, params: Array,
+                 points: dict[int, Array] | None, sl: slice) -> dict[int, Array]:
+    """Values ``(n,)`` of each varying element of ``plan`` (chain position relative to ``a``) for rows ``sl``."""
+    values = {}
+    for step in plan:
+        if step.kind == "C":
+            continue
+        k = step.elements[0]
+        e = model.elements[a + k]
+        if points is not None and e.parameter in points:
+            values[k] = params[points[e.parameter][sl]]
+        elif e.joint is None:
+            values[k] = np.full(sl.stop - sl.start, params[e.parameter])
+        else:
+            values[k] = params[e.parameter] + qf[sl, e.joint]
+    return values
 
 
 def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", *,
@@ -177,7 +212,18 @@ def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", 
 def tcp_position(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None,
                  target: ArrayLike | None = None) -> Array:
     """TCP (or ``target``'s point) position in the world ``(..., 3)`` (mm)."""
-    return chain_transform(model, "world", "tcp", q, parameters=parameters, target=target)[..., :3, 3]
+    qf, shape = _prepare(model, q)
+    params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
+    qf, _ = _effective(model, qf, params)
+    points = _target_points(model, target, shape)
+    plan = make_plan(model.elements, params, _varying(model, points))
+    N = qf.shape[0]
+    p = np.empty((N, 3))
+    for sl in _chunks(N):
+        X = evaluate(plan, _step_values(model, 0, plan, qf, params, points, sl), sl.stop - sl.start,
+                     position_only=True)
+        p[sl] = X[3].T
+    return p.reshape(shape + (3,))
 
 
 def _frames_before_elements(model: KinematicModel, qf: Array, params: Array,
@@ -202,6 +248,7 @@ def identification_jacobian(
     kind: str = "position",
     parameters: ArrayLike | None = None,
     target: ArrayLike | None = None,
+    columns: ArrayLike | None = None,
 ) -> Array:
     """Analytic Jacobian of the TCP position (or pose) with respect to every parameter.
 
@@ -223,11 +270,23 @@ def identification_jacobian(
         Evaluate at these values instead of ``model.parameters``.
     target : (...) array_like of str or int, optional
         Per configuration, the target whose point is measured (see module docs).
+    columns : (c,) array_like of int, optional
+        Only these parameter columns, in this order (``J[..., columns]`` without building the
+        whole ``J`` first: the working set stays one chunk of configurations).
 
     Returns
     -------
-    (..., 3, p) or (..., 6, p) array
+    (..., 3, p) or (..., 6, p) array, or (..., 3, c) / (..., 6, c) with ``columns``
     """
+    J, _, shape = jacobian_and_position(model, q, kind=kind, parameters=parameters, target=target, columns=columns)
+    return J.reshape(shape + J.shape[1:])
+
+
+def jacobian_and_position(model: KinematicModel, q: ArrayLike, *, kind: str = "position",
+                          parameters: ArrayLike | None = None, target: ArrayLike | None = None,
+                          columns: ArrayLike | None = None) -> tuple[Array, Array, tuple[int, ...]]:
+    """:func:`identification_jacobian` ``(N, rows, c)`` and :func:`tcp_position` ``(N, 3)`` from one pass
+    over the chain, flat over the configurations, and the leading shape of ``q``."""
     if kind not in ("position", "pose"):
         raise DataError(f"kind must be 'position' or 'pose', got {kind!r}", source="identification_jacobian")
     qf, shape = _prepare(model, q)
@@ -235,50 +294,84 @@ def identification_jacobian(
     qf_commanded = qf
     qf, tau = _effective(model, qf, params)
     points = _target_points(model, target, shape)
-    axes, origins, M = _frames_before_elements(model, qf, params, points)
-    p = M[:, :, 3]
+    plan = make_plan(model.elements, params, _varying(model, points))
+    K = len(model.elements)
     rot = np.array([e.is_rotation for e in model.elements])
-    dp = np.where(rot[None, :, None], np.cross(axes, p[:, None, :] - origins), axes)  # (N, K, 3)
+    rk, tk = np.flatnonzero(rot), np.flatnonzero(~rot)
     cols = np.array([e.parameter for e in model.elements])
     n_rows = 3 if kind == "position" else 6
-    J = np.zeros((qf.shape[0], n_rows, model.n_parameters))
-    J[:, :3, cols] = np.swapaxes(dp, 1, 2)
-    if kind == "pose":
-        J[:, 3:, cols] = np.swapaxes(np.where(rot[None, :, None], axes, 0.0), 1, 2)
-    if points is not None:
-        rows = np.arange(qf.shape[0])
-        for k, e in enumerate(model.elements):
-            if e.parameter in points:
-                J[:, :3, e.parameter] = 0.0
-                J[rows, :3, points[e.parameter]] = dp[:, k]
+    N = qf.shape[0]
+    sel = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
+    J = np.zeros((N, n_rows, model.n_parameters if sel is None else sel.size))
+    whole = np.zeros((min(N, CHUNK), n_rows, model.n_parameters)) if sel is not None else None
+    contiguous = bool(np.array_equal(cols, np.arange(K)))
+    position = np.empty((N, 3))
+    pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
+    complied = []
     if tau is not None:
         for k, e in enumerate(model.elements):
             name = f"joint{e.joint + 1}.c" if e.joint is not None else None
-            if name is None or name not in model._index:
-                continue
-            c = model._index[name]
-            J[:, :3, c] = dp[:, k] * tau[:, e.joint, None]
+            if name is not None and name in model._index:
+                complied.append((k, e, model._index[name]))
+    payload = None
+    if tau is not None and model.payload_com(params) is not None:
+        from aimmcal.kinematics.compliance import payload_torque_gradient
+
+        payload = model.compliance_vector(params)[None, :, None] * payload_torque_gradient(model, qf_commanded)
+    for sl in _chunks(N):
+        n = sl.stop - sl.start
+        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, points, sl), n, K)
+        position[sl] = X[3].T
+        # dp (K, 3, n): ω × (p − o) for rotations, ω for translations
+        d = X[3][None, :, :] - origins[rk]
+        w = axes[rk]
+        dp = np.empty((K, 3, n))
+        dp[rk, 0] = w[:, 1] * d[:, 2] - w[:, 2] * d[:, 1]
+        dp[rk, 1] = w[:, 2] * d[:, 0] - w[:, 0] * d[:, 2]
+        dp[rk, 2] = w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]
+        dp[tk] = axes[tk]
+        if sel is None:
+            Jc = J[sl]
+        else:
+            Jc = whole[:n]
+            Jc[:] = 0.0
+        if contiguous:
+            Jc[:, :3, :K] = dp.transpose(2, 1, 0)
+        else:
+            Jc[:, :3, cols] = dp.transpose(2, 1, 0)
+        if kind == "pose":
+            Jc[:, 3:, cols[rk]] = w.transpose(2, 1, 0)
+        if pointed:
+            rows = np.arange(n)
+            for k, i in pointed:
+                Jc[:, :3, i] = 0.0
+                Jc[rows, :3, points[i][sl]] = dp[k].T
+        for k, e, c in complied:
+            t = tau[sl, e.joint, None]
+            Jc[:, :3, c] = dp[k].T * t
             if kind == "pose":
-                J[:, 3:, c] = (axes[:, k] if e.is_rotation else 0.0) * tau[:, e.joint, None]
-        if model.payload_com(params) is not None:
-            _payload_columns(model, J, qf_commanded, params, dp, axes, kind)
-    return J.reshape(shape + (n_rows, model.n_parameters))
+                Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
+        if payload is not None:
+            _payload_columns(model, Jc, payload[sl], dp, axes, kind)
+        if sel is not None:
+            J[sl] = Jc[:, :, sel]
+    return J, position, shape
 
 
-def _payload_columns(model: KinematicModel, J: Array, q: Array, params: Array, dp: Array, axes: Array, kind: str) -> None:
-    """Fill the ``payload.x/y/z`` columns of ``J`` in place: ``Σ_j (∂p/∂q_j)(q_eff) c_j ∂τ_j/∂c_k``."""
-    from aimmcal.kinematics.compliance import payload_torque_gradient
+def _payload_columns(model: KinematicModel, Jc: Array, D: Array, dp: Array, axes: Array, kind: str) -> None:
+    """Fill the ``payload.x/y/z`` columns of one chunk ``Jc`` ``(n, rows, p)`` in place:
+    ``Σ_j (∂p/∂q_j)(q_eff) c_j ∂τ_j/∂c_k`` with ``D = c ⊙ ∂τ/∂c`` ``(n, n_joints, 3)`` and the chunk's
+    ``dp``, ``axes`` ``(K, 3, n)``."""
     from aimmcal.kinematics.model import PAYLOAD_PARAMETERS
 
-    N = q.shape[0]
-    Jq = np.zeros((N, J.shape[1], model.n_joints))  # rows of J per joint variable at q_eff
+    n = Jc.shape[0]
+    Jq = np.zeros((n, Jc.shape[1], model.n_joints))  # rows of J per joint variable at q_eff
     for k, e in enumerate(model.elements):
         if e.joint is not None:
-            Jq[:, :3, e.joint] += dp[:, k]
+            Jq[:, :3, e.joint] += dp[k].T
             if kind == "pose" and e.is_rotation:
-                Jq[:, 3:, e.joint] += axes[:, k]
-    D = model.compliance_vector(params)[None, :, None] * payload_torque_gradient(model, q)  # (N, n, 3) rad/mm
-    J[:, :, model.index(list(PAYLOAD_PARAMETERS))] = Jq @ D
+                Jq[:, 3:, e.joint] += axes[k].T
+    Jc[:, :, model.index(list(PAYLOAD_PARAMETERS))] = Jq @ D
 
 
 def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
@@ -297,20 +390,31 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
     params = model.parameters
     q0 = qf
     qf, _ = _effective(model, qf, params)
-    axes, origins, M = _frames_before_elements(model, qf, params)
-    p = M[:, :, 3]
-    J = np.zeros((qf.shape[0], 6, model.n_joints))
-    for k, e in enumerate(model.elements):
-        if e.joint is None:
-            continue
-        if e.is_rotation:
-            J[:, :3, e.joint] += np.cross(axes[:, k], p - origins[:, k])
-            J[:, 3:, e.joint] += axes[:, k]
-        else:
-            J[:, :3, e.joint] += axes[:, k]
+    plan = make_plan(model.elements, params, _varying(model, None))
+    K, N = len(model.elements), qf.shape[0]
+    T = np.empty((N, 4, 4))
+    T[:, 3, :3] = 0.0
+    T[:, 3, 3] = 1.0
+    J = np.zeros((N, 6, model.n_joints))
+    joints = [(k, e) for k, e in enumerate(model.elements) if e.joint is not None]
+    for sl in _chunks(N):
+        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, None, sl), sl.stop - sl.start, K)
+        T[sl, :3, :] = X.transpose(2, 1, 0)
+        p = X[3]
+        Jc = J[sl]
+        for k, e in joints:
+            w = axes[k]
+            if e.is_rotation:
+                d = p - origins[k]
+                Jc[:, 0, e.joint] += w[1] * d[2] - w[2] * d[1]
+                Jc[:, 1, e.joint] += w[2] * d[0] - w[0] * d[2]
+                Jc[:, 2, e.joint] += w[0] * d[1] - w[1] * d[0]
+                Jc[:, 3:, e.joint] += w.T
+            else:
+                Jc[:, :3, e.joint] += w.T
     if model.load is not None:
         from aimmcal.kinematics.compliance import gravity_torque_jacobian
 
         c = model.compliance_vector()
         J = J @ (np.eye(model.n_joints) + c[:, None] * gravity_torque_jacobian(model, q0))
-    return _to_homogeneous(M, shape), J.reshape(shape + (6, model.n_joints))
+    return T.reshape(shape + (4, 4)), J.reshape(shape + (6, model.n_joints))

@@ -1,0 +1,231 @@
+"""The chain evaluated on merged constant elements, entry by entry, in cache-sized chunks.
+
+Internal to :mod:`aimmcal.kinematics.fk`. A stretch of the chain is turned into a *plan*: every
+run of consecutive elements whose value is the same for all configurations (no joint variable,
+no per-configuration target point) is pre-multiplied into one constant 4×4 matrix, so a 6-axis
+Hayati arm becomes ``C₀ · Rz(q₁+θ₁) · C₁ · … · Rz(q₆+θ₆) · C₆`` — 6 varying elements and 7
+constants instead of 39 elements.
+
+The running transform ``M`` (top 3 rows, ``(3, 4)`` per configuration) is kept as an array
+``X`` of shape ``(4, 3, n)``: ``X[c, r, :]`` is entry ``M[r, c]`` of every configuration of the
+chunk, each in its own contiguous row (structure of arrays). Right-multiplying by a constant
+``C`` is then one small matrix product ``X ← Cᵀ X`` (a ``(4, 4) @ (4, 3n)`` BLAS call); a
+varying rotation mixes two column rows with ``cos``/``sin``, a varying translation adds a
+multiple of one column row to the last. Chunks of :data:`CHUNK` configurations keep ``X`` and the
+Jacobian's per-element frames in cache.
+
+The results equal the element-by-element product to rounding (the order of the floating-point
+operations differs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aimmcal.kinematics.model import Element
+from aimmcal.transforms import Array
+
+#: Configurations per chunk: ``X`` is 96 kB, a Jacobian chunk's per-element frames about 7 MB.
+CHUNK = 4096
+
+# For a rotation about axis k, the two columns it mixes (see fk._ROT_COLUMNS).
+_ROT_COLUMNS = {0: (1, 2), 1: (2, 0), 2: (0, 1)}
+
+
+def elementary(kind: str, value: float) -> Array:
+    """The 4×4 matrix of one elementary transform ``Rx … Tz`` (rad, mm)."""
+    T = np.eye(4)
+    axis = "xyz".index(kind[1])
+    if kind[0] == "T":
+        T[axis, 3] = value
+        return T
+    i, j = _ROT_COLUMNS[axis]
+    c, s = np.cos(value), np.sin(value)
+    T[i, i] = T[j, j] = c
+    T[j, i] = s
+    T[i, j] = -s
+    return T
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a plan.
+
+    ``kind`` is ``"C"`` (constant ``matrix``, 4×4, covering chain elements ``elements``; ``prefix[m]``
+    is the product of the block's elements before its m-th, 4×4), ``"R"`` or ``"T"`` (a varying
+    rotation / translation about / along ``axis``, chain element ``elements[0]``).
+    """
+
+    kind: str
+    axis: int
+    elements: tuple[int, ...]
+    matrix: Array | None = None
+    prefix: Array | None = None  # (m, 4, 4)
+    columns: Array | None = None  # (4, m + r): each element's axis column (w = 0), then the rotations' origin columns
+    rotations: tuple[int, ...] = ()  # chain positions of the block's rotation elements
+
+
+#: Plans of the last few (chain, parameter values) pairs: a plan is a pure function of them, and building
+#: one costs about as much as evaluating a small batch. Entries hold their chain tuple, so its id stays unique.
+_PLANS: dict[tuple, tuple[tuple[Element, ...], tuple[Step, ...]]] = {}
+_PLANS_MAX = 64
+
+
+def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int], start: int = 0,
+              stop: int | None = None) -> tuple[Step, ...]:
+    """Merge runs of constant elements of ``elements[start:stop]`` (chain positions 0…K−1 of the slice).
+
+    ``varying``: parameter indices whose element value depends on the configuration besides
+    joint elements (per-configuration target points). Memoised on the chain's identity, the parameter
+    values and ``varying`` (the result is immutable).
+    """
+    stop = len(elements) if stop is None else stop
+    key = (id(elements), start, stop, np.asarray(params, dtype=float).tobytes(), frozenset(varying))
+    hit = _PLANS.get(key)
+    if hit is not None and hit[0] is elements:
+        return hit[1]
+    plan = _build_plan(elements[start:stop], params, varying)
+    if len(_PLANS) >= _PLANS_MAX:
+        _PLANS.clear()
+    _PLANS[key] = (elements, plan)
+    return plan
+
+
+def _build_plan(elements: tuple[Element, ...], params: Array, varying: set[int]) -> tuple[Step, ...]:
+    K = len(elements)
+    const = [k for k, e in enumerate(elements) if e.joint is None and e.parameter not in varying]
+    E = _elementary_stack([elements[k] for k in const], params[[elements[k].parameter for k in const]])
+    matrix = dict(zip(const, E, strict=True))
+    steps: list[Step] = []
+    block: list[int] = []
+
+    def close() -> None:
+        if not block:
+            return
+        m = len(block)
+        pre = np.empty((m, 4, 4))
+        pre[0] = np.eye(4)
+        for i in range(1, m):
+            pre[i] = pre[i - 1] @ matrix[block[i - 1]]
+        T = pre[m - 1] @ matrix[block[m - 1]]
+        ax = [elements[k].axis for k in block]
+        rot = [i for i, k in enumerate(block) if elements[k].is_rotation]
+        # each element's axis column (w = 0), then the origin column (w = 1) of the rotations
+        U = np.concatenate([pre[np.arange(m), :, ax].T, pre[rot, :, 3].T], axis=1)
+        for a in (pre, T, U):
+            a.setflags(write=False)
+        steps.append(Step("C", -1, tuple(block), T, pre, U, tuple(block[i] for i in rot)))
+        block.clear()
+
+    for k in range(K):
+        e = elements[k]
+        if k in matrix:
+            block.append(k)
+            continue
+        close()
+        steps.append(Step("R" if e.is_rotation else "T", e.axis, (k,)))
+    close()
+    return tuple(steps)
+
+
+def _elementary_stack(elements: list[Element], values: Array) -> Array:
+    """The 4×4 matrices ``(m, 4, 4)`` of ``elements`` at ``values`` (rad, mm), built at once."""
+    m = len(elements)
+    E = np.zeros((m, 4, 4))
+    E[:, [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
+    axis = np.array([e.axis for e in elements], dtype=int)
+    rot = np.array([e.is_rotation for e in elements], dtype=bool)
+    t = np.flatnonzero(~rot)
+    E[t, axis[t], 3] = values[t]
+    r = np.flatnonzero(rot)
+    ij = np.array([_ROT_COLUMNS[0], _ROT_COLUMNS[1], _ROT_COLUMNS[2]], dtype=int)[axis[r]]
+    i, j = ij[:, 0], ij[:, 1]
+    c, s = np.cos(values[r]), np.sin(values[r])
+    E[r, i, i] = c
+    E[r, j, j] = c
+    E[r, j, i] = s
+    E[r, i, j] = -s
+    return E
+
+
+def cos_sin(value: Array) -> tuple[Array, Array]:
+    """``(cos v, sin v)`` from ``t = tan(v/2)``: ``((1 − t²)/(1 + t²), 2t/(1 + t²))``.
+
+    numpy's ``tan`` is vectorised (SIMD) where ``sin`` and ``cos`` are not on many machines: this is
+    about 4× faster than ``np.cos`` and ``np.sin``, within 2 ulp of them (at v = ±π, ``t`` is ~1.6e16
+    and the formulas still give −1 and ±1e-16).
+    """
+    t = np.tan(0.5 * value)
+    t2 = t * t
+    d = 1.0 / (1.0 + t2)
+    s = t * d
+    s *= 2.0
+    t2 -= 1.0
+    t2 *= -d
+    return t2, s
+
+
+def _start(n: int) -> Array:
+    X = np.zeros((4, 3, n))
+    X[0, 0] = X[1, 1] = X[2, 2] = 1.0
+    return X
+
+
+def _apply(X: Array, step: Step, value: Array | None) -> Array:
+    """``M ← M · step`` on the entry rows ``X`` ``(4, 3, n)``; returns the (possibly new) array."""
+    if step.kind == "C":
+        n = X.shape[2]
+        return (step.matrix.T @ X.reshape(4, 3 * n)).reshape(4, 3, n)
+    if step.kind == "R":
+        i, j = _ROT_COLUMNS[step.axis]
+        c, s = cos_sin(value)
+        Xi, Xj = X[i], X[j]
+        t = Xi * s
+        Xi *= c
+        Xi += Xj * s
+        Xj *= c
+        Xj -= t
+        return X
+    X[3] += X[step.axis] * value
+    return X
+
+
+def evaluate(plan: tuple[Step, ...], values: dict[int, Array], n: int, *, position_only: bool = False) -> Array:
+    """Entry rows ``X`` ``(4, 3, n)`` of the product of ``plan`` (only ``X[3]`` is valid with ``position_only``).
+
+    ``values``: per varying chain element, its ``(n,)`` values.
+    """
+    X = _start(n)
+    last = len(plan) - 1
+    for s, step in enumerate(plan):
+        if position_only and s == last and step.kind == "C":
+            X[3] = np.tensordot(step.matrix[:, 3], X, axes=(0, 0))
+        else:
+            X = _apply(X, step, values.get(step.elements[0]))
+    return X
+
+
+def frames(plan: tuple[Step, ...], values: dict[int, Array], n: int, n_elements: int) -> tuple[Array, Array, Array]:
+    """World frame before each element: axis rows ``(K, 3, n)``, origin rows ``(K, 3, n)`` and the final ``X``.
+
+    For a rotation (translation) element the axis is the world direction it rotates about (moves
+    along); the origin is the world position of the frame before it, filled for rotations only.
+    """
+    axes = np.empty((n_elements, 3, n))
+    origins = np.empty((n_elements, 3, n))
+    X = _start(n)
+    for step in plan:
+        if step.kind == "C":
+            k0, m = step.elements[0], len(step.elements)
+            W = (step.columns.T @ X.reshape(4, 3 * n)).reshape(-1, 3, n)
+            axes[k0 : k0 + m] = W[:m]
+            if step.rotations:
+                origins[list(step.rotations)] = W[m:]
+        else:
+            k = step.elements[0]
+            axes[k] = X[step.axis]
+            origins[k] = X[3]
+        X = _apply(X, step, values.get(step.elements[0]))
+    return axes, origins, X
