@@ -103,7 +103,12 @@ def temperature_rise(errors: ArmErrors, minutes: ArrayLike) -> Array:
 
 def grown(model: KinematicModel, errors: ArmErrors, minutes: float) -> KinematicModel:
     """The geometry at time ``minutes``: link lengths and tool point scaled by ``1 + α ΔT``."""
-    dT = float(temperature_rise(errors, minutes))
+    return expanded(model, errors, float(temperature_rise(errors, minutes)))
+
+
+def expanded(model: KinematicModel, errors: ArmErrors, dT: float) -> KinematicModel:
+    """The geometry at a structure temperature ``dT`` (K) above the start: link lengths and tool
+    point scaled by ``1 + α dT`` (:func:`grown` at ``dT = ΔT(t)``; the shift monitor adds the hall's)."""
     if dT == 0.0:
         return model
     s = 1.0 + errors.expansion_per_K * dT

@@ -1,0 +1,355 @@
+"""Monitoring a calibration over a shift: checks at base stations, a drift test, the recursive update.
+
+After the on-line calibration the cell keeps working; every so often (``checks_per_hour``) the arm
+visits a few of the base stations it was calibrated at (a *check*: ``per_check`` configurations
+measured during calibration, each at a different station, the next ones of a round-robin over the
+calibration's measured configurations). This module is the procedure side of it: it sees the
+devices (:mod:`aimmcal.workflow.devices`) or a recorded check file, never the truth.
+
+The test of one check
+---------------------
+The check's ``n`` measured TCP positions ``p`` (world, mm) against the current model ``f(x, q)``:
+
+``r = p − f(x, q)``,   ``S = C_meas + C_arm + J (P + Q) Jᵀ``,   ``T = rᵀ S⁻¹ r  ~  χ²(3n)``
+
+with ``C_meas`` the station measurement's covariance (station pose and geometry, sensor, target:
+:func:`aimmcal.workflow.online.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
+repeatability at that visit (``σ_q`` the calibration's estimate: prior × √θ_arm of its
+variance-component estimation), ``P = Λ⁻¹`` the current parameter covariance and ``Q`` the process
+noise since the last check. ``T`` is mapped to a standard normal score
+``z = Φ⁻¹(F_χ²(T; 3n))`` (exact under no drift, for any ``n``), and two rules run on it
+(:class:`DriftTest`):
+
+* **per-check χ²**: alarm when ``T`` exceeds its ``1 − alpha`` quantile (``z > Φ⁻¹(1 − alpha)``);
+* **CUSUM** on ``z``: ``g_k = max(0, g_{k−1} + z_k − k)``, alarm when ``g_k > h``; ``g`` restarts at 0
+  after every alarm.
+
+The stated false-alarm rate of both together (alarms per check without drift, long run) is
+``1 / ARL₀``, the in-control average run length of the combined scheme, computed by the Markov
+chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`). Defaults ``alpha = 0.002``,
+``k = 0.5``, ``h = 5``: 0.40 % of checks (one false alarm in ~250 checks, ~8 shifts of 8 h at 4
+checks per hour); a mean shift of ``z`` by 1 is found after ~10 checks, by 3 after ~2.
+
+The update
+----------
+Every check updates the model (:func:`aimmcal.identification.recursive.recursive_update`): a check
+is information, and discarding it between alarms would waste it. Link lengths (``*.a``, ``*.d``
+and the tool point) are given process noise ``Q = (α ℓ)² σ_T² Δt`` per check (a random walk of the
+structure temperature, ``σ_T`` K/√h, ``α`` the steel expansion coefficient, ``ℓ`` the length),
+so the model follows a slow thermal drift. On an alarm the lengths get in addition
+``(α ℓ ΔT_alarm)²`` — the model may move by a temperature step of ``ΔT_alarm`` at once — so a
+detected change is absorbed by that check and the next few. Alongside runs the same update without
+any process noise (:attr:`MonitorResult.static`): on the same data it equals the batch refit of
+the calibration and every check (the check ``recursive_vs_batch_max_mm`` of ``aimmcal monitor``).
+
+The checks' measurements share their stations' pose errors with the calibration's: the update
+treats them as independent (the recursive form cannot hold that correlation), and the test's ``S``
+counts the whole station variance although the calibrated model absorbed part of it — the test is
+conservative there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.stats import chi2, norm
+
+from aimmcal.errors import AimmcalError
+from aimmcal.identification.data import Measurements
+from aimmcal.identification.recursive import RecursiveState, recursive_update
+from aimmcal.kinematics.fk import identification_jacobian, joint_jacobian, tcp_position
+from aimmcal.kinematics.model import KinematicModel
+from aimmcal.transforms import Array
+from aimmcal.workflow.devices import Devices
+from aimmcal.workflow.online import OnlineRun, StationMeasurement, _read_station, covariance_components
+
+#: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
+STEEL_EXPANSION_PER_K = 11.5e-6
+
+
+@dataclass(frozen=True)
+class DriftTest:
+    """The drift test of the checks (see module docs): per-check χ² at ``alpha`` and a CUSUM ``(k, h)``."""
+
+    alpha: float = 0.002
+    k: float = 0.5
+    h: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.alpha < 1.0:
+            raise AimmcalError(f"drift test: alpha must be in (0, 1), got {self.alpha}")
+        if not (self.k >= 0.0 and self.h > 0.0):
+            raise AimmcalError(f"drift test: need k >= 0 and h > 0, got k = {self.k}, h = {self.h}")
+
+    @property
+    def z_limit(self) -> float:
+        """The per-check χ² limit as a normal score, ``Φ⁻¹(1 − alpha)``."""
+        return float(norm.isf(self.alpha))
+
+    def average_run_length(self, shift: float = 0.0, *, states: int = 400) -> float:
+        """Average number of checks to an alarm when ``z ~ N(shift, 1)`` (Brook–Evans Markov chain,
+        ``states`` cells on ``[0, h]``); ``shift = 0``: the in-control ARL₀."""
+        m = states
+        w = 2.0 * self.h / (2 * m - 1)
+        centres = np.arange(m) * w
+        c = self.z_limit
+
+        def F(x: Array) -> Array:  # P(z ≤ x and no per-check alarm)
+            return norm.cdf(np.minimum(x, c) - shift)
+
+        # from cell i to cell j ≥ 1: g + z − k in [c_j − w/2, c_j + w/2); to 0: g + z − k < w/2
+        d = centres[None, :] - centres[:, None] + self.k
+        P = np.clip(F(d + w / 2) - F(d - w / 2), 0.0, None)
+        P[:, 0] = F(-centres + self.k + w / 2)
+        arl = np.linalg.solve(np.eye(m) - P, np.ones(m))
+        return float(arl[0])
+
+    def false_alarm_rate(self) -> float:
+        """Stated false-alarm rate: alarms per check without drift, ``1 / ARL₀``."""
+        return 1.0 / self.average_run_length(0.0)
+
+    def run(self, z: ArrayLike) -> tuple[Array, Array]:
+        """CUSUM values ``g`` and alarms (bool) for the scores ``z`` of successive checks."""
+        z = np.asarray(z, dtype=float)
+        g = np.zeros(z.size)
+        alarm = np.zeros(z.size, dtype=bool)
+        prev = 0.0
+        for i, zi in enumerate(z):  # sequential by nature: one step per check
+            gi = max(0.0, prev + zi - self.k)
+            alarm[i] = gi > self.h or zi > self.z_limit
+            g[i] = gi
+            prev = 0.0 if alarm[i] else gi
+        return g, alarm
+
+    def to_dict(self) -> dict:
+        return {"chi2_alpha": self.alpha, "cusum_k": self.k, "cusum_h": self.h,
+                "false_alarm_rate": self.false_alarm_rate()}  # fmt: skip
+
+
+def normal_score(T: ArrayLike, dof: ArrayLike) -> Array:
+    """``z = Φ⁻¹(F_χ²(T; dof))``: a χ² statistic as a standard normal score (exact in distribution)."""
+    return norm.isf(chi2.sf(np.asarray(T, float), np.asarray(dof, float)))
+
+
+@dataclass(frozen=True)
+class MonitorOptions:
+    """Choices of the monitoring (see module docs).
+
+    Attributes
+    ----------
+    per_check : int
+        Configurations measured per check (each at a different station where possible).
+    test : DriftTest
+    temperature_walk_K_per_sqrt_h : float
+        σ of the random walk of the structure temperature the process noise models (K/√h).
+    alarm_step_K : float
+        Temperature step the lengths may take at once when an alarm is raised (K).
+    expansion_per_K : float
+        Expansion coefficient of the structure used for the process noise (1/K).
+    """
+
+    per_check: int = 3
+    test: DriftTest = field(default_factory=DriftTest)
+    temperature_walk_K_per_sqrt_h: float = 0.2
+    alarm_step_K: float = 3.0
+    expansion_per_K: float = STEEL_EXPANSION_PER_K
+
+    def __post_init__(self) -> None:
+        if self.per_check < 1:
+            raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
+        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0:
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h and alarm_step_K must be >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class CheckPlan:
+    """The configurations checks visit, in order: ``station``, ``rotation`` (target turn) and ``q``."""
+
+    station: tuple[str, ...]
+    rotation: tuple[int, ...]
+    q: Array  # (M, n_joints) rad
+
+    def check(self, index: int, per_check: int) -> list[int]:
+        """Row indices of the ``index``-th check (round robin)."""
+        M = len(self.station)
+        return [(index * per_check + j) % M for j in range(min(per_check, M))]
+
+
+def check_plan(run: OnlineRun) -> CheckPlan:
+    """The calibration's measured configurations (first visits), interleaved by station so that
+    successive ones are at different stations."""
+    first = [m for m in run.measurements if m.p_world is not None and m.repeat_of is None]
+    if not first:
+        raise AimmcalError("monitor: the calibration measured no configuration to check")
+    by: dict[str, list[StationMeasurement]] = {}
+    for m in first:
+        by.setdefault(m.station, []).append(m)
+    order = [by[s][i] for i in range(max(map(len, by.values()))) for s in by if i < len(by[s])]
+    return CheckPlan(tuple(m.station for m in order), tuple(int(m.rotation) for m in order),
+                     np.array([m.q for m in order]))  # fmt: skip
+
+
+def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
+    """One check: the arm goes straight to each planned configuration (it was measurable at
+    calibration) and the station reads; devices only."""
+    out = []
+    for i in rows:
+        devices.move_to(plan.q[i])
+        out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0,
+                                 "check"))  # fmt: skip
+    return out
+
+
+def check_measurements(ms: Sequence[StationMeasurement], model: KinematicModel, joint_sigma_rad: float,
+                       theta: dict | None = None, *, source: str = "check") -> Measurements | None:  # fmt: skip
+    """The measured ones of a check as :class:`Measurements` with the covariance
+    ``Σ θ_k C_k`` (station, sensor, target, arm at ``joint_sigma_rad``); None when none measured."""
+    ok = [m for m in ms if m.p_world is not None]
+    if not ok:
+        return None
+    comps = covariance_components(ok, model, joint_sigma_rad)
+    th = theta or {}
+    C = sum(th.get(k, 1.0) * c for k, c in comps.items() if k != "arm") + comps["arm"]
+    return Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]),
+                        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), source=source,
+                        covariance_mm2=C)  # fmt: skip
+
+
+def with_arm(data: Measurements, model: KinematicModel, joint_sigma_rad: float) -> Measurements:
+    """Recorded check rows: their stated measurement covariance plus the arm's repeatability."""
+    from dataclasses import replace
+
+    n = len(data)
+    C = np.zeros((3 * n, 3 * n))
+    if data.covariance_mm2 is not None:
+        C += data.covariance_mm2
+    else:
+        C += np.diag(np.repeat(np.asarray(data.sigma_mm, float) ** 2, 3))
+    _, Jq = joint_jacobian(model, data.q)
+    arm = joint_sigma_rad**2 * np.einsum("nij,nkj->nik", Jq[:, :3], Jq[:, :3])
+    idx = np.arange(n)
+    C.reshape(n, 3, n, 3)[idx, :, idx, :] += arm
+    return replace(data, covariance_mm2=C, sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)))
+
+
+def length_process_noise(state: RecursiveState, hours: float, step_K: float, opt: MonitorOptions) -> Array:
+    """Process noise ``(p_free,)`` of one check: ``(α ℓ)² (σ_T² Δt + ΔT_step²)`` on the link lengths
+    and the tool point, 0 on every other parameter."""
+    q = np.zeros(len(state.free))
+    for i, name in enumerate(state.free):
+        if name.endswith((".a", ".d")) and not name.startswith("base.") or name in ("tool.x", "tool.y", "tool.z"):
+            growth = opt.expansion_per_K * abs(state.model[name])
+            q[i] = growth**2 * (opt.temperature_walk_K_per_sqrt_h**2 * max(hours, 0.0) + step_K**2)
+    return q
+
+
+def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> tuple[float, int, Array]:
+    """``T = rᵀ S⁻¹ r``, its degrees of freedom ``3n`` and the residuals ``r (n, 3)`` (mm)."""
+    r = data.p_world - tcp_position(state.model, data.q)
+    J = identification_jacobian(state.model, data.q)[..., state.model.index(list(state.free))].reshape(-1, len(state.free))
+    P = state.covariance + np.diag(process_noise)
+    S = data.covariance_mm2 + J @ P @ J.T
+    L = np.linalg.cholesky(0.5 * (S + S.T))
+    w = np.linalg.solve(L, r.ravel())
+    return float(w @ w), r.size, r
+
+
+@dataclass(frozen=True, eq=False)
+class MonitorResult:
+    """What monitoring a sequence of checks gave (no truth in it).
+
+    ``time_h`` (K,) hours since the calibration; ``statistic`` χ² ``T``, ``dof``, ``z`` (normal
+    score), ``cusum`` ``g``, ``alarm`` (bool) per check; ``residual_rms_mm`` RMS of the check
+    residuals; ``measured`` configurations per check; ``models`` the model in use *before* each check
+    (``models[k]``; the last entry is the model after the last check, K + 1 entries);
+    ``state`` the final state (with process noise), ``static`` the final state without process
+    noise (equals the batch refit); ``data`` the check measurements (None: nothing measured).
+    """
+
+    time_h: Array
+    statistic: Array
+    dof: Array
+    z: Array
+    cusum: Array
+    alarm: Array
+    residual_rms_mm: Array
+    measured: Array
+    models: tuple[KinematicModel, ...]
+    state: RecursiveState
+    static: RecursiveState
+    data: tuple[Measurements | None, ...]
+    test: DriftTest
+
+    @property
+    def alarms_h(self) -> list[float]:
+        return [float(t) for t in self.time_h[self.alarm]]
+
+
+class Monitor:
+    """The monitoring of one shift, check by check (the loop of :func:`monitor_checks`).
+
+    Holds the running state; each :meth:`step` returns nothing and appends to the record, so a live
+    cell (or the simulated shift) can interleave its checks with production.
+    """
+
+    def __init__(self, state: RecursiveState, options: MonitorOptions | None = None) -> None:
+        self.options = options or MonitorOptions()
+        self.state = state
+        self.static = state
+        self._g = 0.0
+        self._last_h = 0.0
+        self.rows: list[tuple] = []
+        self.models: list[KinematicModel] = [state.model]
+        self.data: list[Measurements | None] = []
+
+    def step(self, time_h: float, data: Measurements | None) -> bool:
+        """Test and update by one check at ``time_h`` (hours since the calibration); returns the alarm."""
+        opt, test = self.options, self.options.test
+        dt = time_h - self._last_h
+        self._last_h = time_h
+        self.data.append(data)
+        if data is None:  # nothing measurable: no statistic, no update
+            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0))
+            self.models.append(self.state.model)
+            return False
+        Q = length_process_noise(self.state, dt, 0.0, opt)
+        T, dof, r = innovation(self.state, data, Q)
+        z = float(normal_score(T, dof))
+        g = max(0.0, self._g + z - test.k)
+        alarm = bool(g > test.h or z > test.z_limit)
+        self._g = 0.0 if alarm else g
+        if alarm:
+            Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
+        self.state = recursive_update(self.state, data, process_noise=Q)
+        self.static = recursive_update(self.static, data)
+        self.rows.append((time_h, T, dof, z, g, alarm, float(np.sqrt(np.mean(r**2))), len(data)))
+        self.models.append(self.state.model)
+        return alarm
+
+    def result(self) -> MonitorResult:
+        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 8
+        a = [np.array(c, dtype=float) for c in cols]
+        return MonitorResult(time_h=a[0], statistic=a[1], dof=a[2].astype(int), z=a[3], cusum=a[4],
+                             alarm=a[5].astype(bool), residual_rms_mm=a[6], measured=a[7].astype(int),
+                             models=tuple(self.models), state=self.state, static=self.static, data=tuple(self.data),
+                             test=self.options.test)  # fmt: skip
+
+
+def monitor_checks(state: RecursiveState, checks: Sequence[tuple[float, Measurements | None]],
+                   options: MonitorOptions | None = None,
+                   progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+    """Monitor a sequence of checks ``(time_h, data)`` (data with the full covariance, arm included)."""
+    mon = Monitor(state, options)
+    for i, (t, d) in enumerate(checks):
+        mon.step(t, d)
+        if progress:
+            progress(f"checks: {i + 1}/{len(checks)}", (i + 1) / len(checks))
+    return mon.result()
+
+
+def calibration_arm_sigma(run: OnlineRun) -> float:
+    """The arm's repeatability the calibration found (rad): prior × √θ_arm."""
+    return run.options.arm_repeatability_urad * 1e-6 * float(np.sqrt(run.variance.components.get("arm", 1.0)))

@@ -1,0 +1,292 @@
+"""A simulated shift after the on-line calibration: the twin's clock goes on, the hall's temperature moves.
+
+:func:`simulate_shift` calibrates at the workshop's first workstation (the full on-line procedure,
+:func:`aimmcal.workflow.online.run_procedure`; the platform then stays there), lets the twin's
+clock run on through ``hours`` of production and, ``checks_per_hour`` times an hour, lets the
+monitor (:mod:`aimmcal.workflow.monitor`, devices only) measure a check, test it and update the
+model. Afterwards :func:`score_shift` — like :mod:`aimmcal.workflow.scoring`, the only reader of
+the truth — compares the true TCP at the workstation's task configurations with the model in use
+at each check, with and without the updates.
+
+Temperature of the arm's structure (uniform over the arm, K above the start of the calibration):
+
+``ΔT(t) = warm-up(t) + fluctuation(t) + drift(t)``
+
+* **warm-up** — the twin's own (:func:`aimmcal.simulation.arm.temperature_rise`,
+  ``2 K · (1 − e^{−t/45 min})``): it goes on rising after the calibration (which lasts about two
+  hours of twin time at three visits per configuration). That *is* a drift, in every shift,
+  ``--drift none`` included: ~0.1 K left after the calibration, a few µm at the TCP.
+* **fluctuation** — the hall held steady: three slow sinusoids (periods 1–4 h, random phases from
+  the seed), RMS :data:`FLUCTUATION_RMS_K` together; from the end of the calibration on.
+* **drift** (``thermal`` only) — the hall's temperature changes by ``drift_K`` at ``onset_h``
+  (hours after the calibration; drawn uniformly in ``[H/8, 3H/4]`` from the seed unless given)
+  and the structure follows with the warm-up's time constant:
+  ``drift_K · (1 − e^{−(t − t_on)/τ})``. Default :data:`DRIFT_K`.
+
+Only the arm grows with the hall (every link length and the tool point by ``1 + α ΔT``,
+:func:`aimmcal.simulation.arm.expanded`); the base stations, their poses and the platform are
+left as calibrated (a limitation: a real hall's floor and fixtures move too).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.linalg import block_diag
+
+from aimmcal.errors import AimmcalError
+from aimmcal.identification.data import Measurements
+from aimmcal.identification.fit import identify_joint
+from aimmcal.identification.recursive import RecursiveState
+from aimmcal.kinematics.fk import forward_kinematics, tcp_position
+from aimmcal.simulation.arm import AsBuiltArm, expanded, temperature_rise
+from aimmcal.transforms import Array
+from aimmcal.workflow import online
+from aimmcal.workflow.monitor import (
+    Monitor,
+    MonitorOptions,
+    MonitorResult,
+    calibration_arm_sigma,
+    check_measurements,
+    check_plan,
+    measure_check,
+)
+from aimmcal.workflow.twin import DigitalTwin
+from aimmcal.workflow.variance import rescaled
+from aimmcal.workflow.workshop import Simulation, Workshop
+
+DRIFTS = ("none", "thermal")
+#: Hall temperature change of ``--drift thermal`` (K): an engineering figure for a hall without
+#: climate control over a shift (doors, sun, heating), not a cited one.
+DRIFT_K = 3.0
+#: RMS of the steady hall's fluctuation of the structure temperature (K): an engineering figure.
+FLUCTUATION_RMS_K = 0.1
+
+
+@dataclass(frozen=True)
+class HallProfile:
+    """The structure temperature the hall adds after the calibration (K), as a function of the clock."""
+
+    start_min: float  # the twin's clock at the end of the calibration
+    tau_min: float  # the structure's time constant
+    onset_h: float | None  # hours after the calibration; None: no drift
+    drift_K: float
+    amplitudes_K: tuple[float, ...]
+    periods_min: tuple[float, ...]
+    phases: tuple[float, ...]
+
+    def __call__(self, minutes: float) -> float:
+        t = float(minutes) - self.start_min
+        if t <= 0.0:
+            return 0.0
+        out = sum(a * (np.sin(2 * np.pi * t / p + f) - np.sin(f))
+                  for a, p, f in zip(self.amplitudes_K, self.periods_min, self.phases, strict=True))  # fmt: skip
+        if self.onset_h is not None and t > 60.0 * self.onset_h:
+            out += self.drift_K * (1.0 - np.exp(-(t - 60.0 * self.onset_h) / self.tau_min))
+        return float(out)
+
+    def without_drift(self) -> HallProfile:
+        return replace(self, onset_h=None)
+
+
+def hall_profile(kind: str, hours: float, start_min: float, tau_min: float, rng: np.random.Generator, *,
+                 onset_h: float | None = None, drift_K: float = DRIFT_K) -> HallProfile:  # fmt: skip
+    """The hall's profile for a shift of ``hours`` (see module docs); ``rng`` draws phases and onset."""
+    if kind not in DRIFTS:
+        raise AimmcalError(f"--drift: unknown kind {kind!r} (expected none or thermal)")
+    periods = tuple(float(p) for p in rng.uniform(60.0, 240.0, 3))
+    phases = tuple(float(p) for p in rng.uniform(0.0, 2 * np.pi, 3))
+    amps = (FLUCTUATION_RMS_K * np.sqrt(2.0 / 3.0),) * 3  # RMS of the sum: FLUCTUATION_RMS_K
+    drawn = float(rng.uniform(hours / 8.0, 0.75 * hours))
+    if kind == "none":
+        return HallProfile(start_min, tau_min, None, 0.0, amps, periods, phases)
+    if onset_h is not None and not 0.0 <= onset_h < hours:
+        raise AimmcalError(f"--onset-h: must be in [0, {hours}) hours of the shift, got {onset_h}")
+    return HallProfile(start_min, tau_min, drawn if onset_h is None else float(onset_h), float(drift_K), amps, periods,
+                       phases)  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class ShiftArm(AsBuiltArm):
+    """The twin's arm with the hall's temperature on top of its own warm-up."""
+
+    hall: HallProfile | None = None
+
+    def temperature(self, minutes: float) -> float:
+        dT = float(temperature_rise(self.errors, minutes))
+        if self.hall is not None and self.errors.thermal:
+            dT += self.hall(minutes)
+        return dT
+
+    def T_world_tcp(self, q, minutes: float, rng: np.random.Generator | None) -> Array:
+        return forward_kinematics(expanded(self.geometry, self.errors, self.temperature(minutes)), self.true_joints(q, rng))
+
+    def with_base(self, T_world_base: Array) -> ShiftArm:
+        return ShiftArm(self.geometry.with_base(T_world_base), self.errors, self.hall)
+
+
+class ShiftTwin(DigitalTwin):
+    """The digital twin whose arm also follows the hall (``hall``, set when the shift begins)."""
+
+    def __init__(self, workshop: Workshop, simulation: Simulation, seed: int) -> None:
+        super().__init__(workshop, simulation, seed)
+        self.hall: HallProfile | None = None
+
+    def arm(self, workstation: str | None = None) -> ShiftArm:
+        a = super().arm(workstation)
+        return ShiftArm(a.geometry, a.errors, self.hall)
+
+    def true_geometry(self, workstation: str | None = None):
+        a = self.arm(workstation)
+        return expanded(a.geometry, a.errors, a.temperature(self.minutes))
+
+
+@dataclass(frozen=True, eq=False)
+class ShiftRun:
+    """A simulated shift: the calibration, the hall, the monitoring, the batch check, the scores."""
+
+    run: online.OnlineRun
+    kind: str
+    hall: HallProfile
+    minutes: Array  # the twin's clock at each check (min)
+    monitor: MonitorResult
+    options: MonitorOptions
+    recursive_vs_batch_max_mm: float
+    with_update_mm: Array  # (K,) mean task-pose error of the model in use at each check
+    without_update_mm: Array  # (K,)
+    magnitude_mm: float
+    seconds: dict
+
+
+def calibration_data(run: online.OnlineRun) -> Measurements:
+    """The calibration's measurements with the covariance its final fit used (``Σ θ_k C_k``)."""
+    data, comps = online._weighted_data(list(run.measurements), run.controller, run.options, "calibration")
+    return rescaled(data, comps, run.variance.components) if comps else data
+
+
+def batch_refit(run: online.OnlineRun, checks: list[Measurements]):
+    """The batch refit of the calibration's and every check's measurements (same free parameters)."""
+    cal = calibration_data(run)
+    parts = [cal, *checks]
+    C = block_diag(*[p.covariance_mm2 for p in parts])
+    data = Measurements(q=np.concatenate([p.q for p in parts]), p_world=np.concatenate([p.p_world for p in parts]),
+                        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), covariance_mm2=C,
+                        source="calibration + checks")  # fmt: skip
+    r = run.result
+    return identify_joint(r.model, data, free=list(r.free), initial=r.model)
+
+
+def score_shift(twin: ShiftTwin, run: online.OnlineRun, monitor: MonitorResult, minutes: Array) -> tuple[Array, Array]:
+    """Mean task-pose error (mm) at each check of the model in use before it, with and without the
+    updates: ``‖p_true(q, t) − f(x, q)‖`` over the task configurations, the true arm's mean visit (no
+    repeatability draw: the error of the model, not of one visit). The scorer's: reads the truth."""
+    q = run.task_q
+    arm = twin.arm(run.workshop.workstations[0].name)
+    p_without = tcp_position(run.result.model, q)
+    w, wo = [], []
+    for k, t in enumerate(minutes):  # one step per check, batched over the task configurations
+        p_true = arm.T_world_tcp(q, float(t), None)[:, :3, 3]
+        w.append(np.linalg.norm(p_true - tcp_position(monitor.models[k], q), axis=1).mean())
+        wo.append(np.linalg.norm(p_true - p_without, axis=1).mean())
+    return np.array(w), np.array(wo)
+
+
+def drift_magnitude_mm(twin: ShiftTwin, run: online.OnlineRun, hall: HallProfile, minutes: float) -> float:
+    """Largest TCP displacement over the task configurations that the added drift causes at ``minutes``."""
+    if hall.onset_h is None:
+        return 0.0
+    arm = twin.arm(run.workshop.workstations[0].name)
+    calm = ShiftArm(arm.geometry, arm.errors, hall.without_drift())
+    d = arm.T_world_tcp(run.task_q, minutes, None)[:, :3, 3] - calm.T_world_tcp(run.task_q, minutes, None)[:, :3, 3]
+    return float(np.linalg.norm(d, axis=1).max())
+
+
+def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, checks_per_hour: int, drift: str = "none",
+                   onset_h: float | None = None, drift_K: float = DRIFT_K, options: MonitorOptions | None = None,
+                   procedure: online.ProcedureOptions | None = None,
+                   progress: Callable[[str, float], None] | None = None) -> ShiftRun:  # fmt: skip
+    """Calibrate at the first workstation, then monitor a shift of ``hours`` (see module docs)."""
+    if not hours > 0 or checks_per_hour < 1:
+        raise AimmcalError(f"monitor: need hours > 0 and checks_per_hour >= 1, got {hours} and {checks_per_hour}")
+    n_checks = int(round(hours * checks_per_hour))
+    if n_checks < 1:
+        raise AimmcalError(f"monitor: {hours} h at {checks_per_hour} checks per hour is no check")
+    opt = options or MonitorOptions()
+    t0 = time.perf_counter()
+    ws1 = replace(ws, workstations=ws.workstations[:1])
+    twin = ShiftTwin(ws1, sim, seed)
+    run = online.run_procedure(ws1, twin.devices(), np.random.default_rng([seed, 0]), options=procedure, progress=progress)
+    t_cal = time.perf_counter() - t0
+    start = twin.minutes
+    hall = hall_profile(drift, hours, start, sim.budget.arm.warmup_minutes, np.random.default_rng([seed, 11]),
+                        onset_h=onset_h, drift_K=drift_K)  # fmt: skip
+    twin.hall = hall
+    # ---- the procedure's side: devices only
+    devices = twin.devices()
+    plan = check_plan(run)
+    sigma_q = calibration_arm_sigma(run)
+    mon = Monitor(RecursiveState.from_result(run.result), opt)
+    minutes = []
+    for k in range(n_checks):
+        t_h = (k + 1) / checks_per_hour
+        twin.minutes = start + 60.0 * t_h  # production between the checks (the truth's clock)
+        minutes.append(twin.minutes)
+        ms = measure_check(devices, run, plan, plan.check(k, opt.per_check))
+        mon.step(t_h, check_measurements(ms, mon.state.model, sigma_q, run.variance.components))
+        if progress:
+            progress(f"checks: {k + 1}/{n_checks}", (k + 1) / n_checks)
+    result = mon.result()
+    t_mon = time.perf_counter() - t0 - t_cal
+    # ---- recursive (no process noise) against the batch refit of all the data
+    checks = [d for d in result.data if d is not None]
+    batch = batch_refit(run, checks)
+    q_cmp = np.concatenate([run.task_q, plan.q])
+    rvb = float(np.abs(tcp_position(result.static.model, q_cmp) - tcp_position(batch.model, q_cmp)).max())
+    # ---- the scorer's side: the truth
+    minutes_a = np.array(minutes)
+    w, wo = score_shift(twin, run, result, minutes_a)
+    mag = drift_magnitude_mm(twin, run, hall, float(minutes_a[-1]))
+    seconds = {"calibration": t_cal, "monitoring": t_mon, "total": time.perf_counter() - t0}
+    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, w, wo, mag, seconds)
+
+
+def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, tracking: dict | None = None,
+                     recursive_vs_batch_max_mm: float | None = None, extra: dict | None = None) -> dict:  # fmt: skip
+    """The monitor's results JSON (keys in docs/monitor.md)."""
+    alarms = monitor.alarms_h
+    doc = {
+        "units": {"time": "h", "length": "mm"},
+        "checks": int(monitor.time_h.size),
+        "alarms_h": alarms,
+        "first_alarm_h": alarms[0] if alarms else None,
+        "drift": drift,
+        "tracking": tracking,
+        "recursive_vs_batch_max_mm": recursive_vs_batch_max_mm,
+        "drift_test": monitor.test.to_dict(),
+        "series": {"time_h": monitor.time_h.tolist(), "chi2": _nan_none(monitor.statistic), "dof": monitor.dof.tolist(),
+                   "z": _nan_none(monitor.z), "cusum": monitor.cusum.tolist(), "alarm": monitor.alarm.tolist(),
+                   "residual_rms_mm": _nan_none(monitor.residual_rms_mm), "measured": monitor.measured.tolist()},
+    }  # fmt: skip
+    doc.update(extra or {})
+    return doc
+
+
+def _nan_none(a: Array) -> list:
+    return [None if not np.isfinite(v) else float(v) for v in a]
+
+
+def shift_document(s: ShiftRun, *, seed: int) -> dict:
+    """:func:`monitor_document` of a simulated shift (drift, tracking, the batch check, timings)."""
+    drift = {"kind": s.kind, "onset_h": s.hall.onset_h, "magnitude_mm": s.magnitude_mm, "hall_K": s.hall.drift_K}
+    tracking = {"with_update_mean_mm": float(s.with_update_mm.mean()),
+                "without_update_mean_mm": float(s.without_update_mm.mean()),
+                "with_update_mm": s.with_update_mm.tolist(), "without_update_mm": s.without_update_mm.tolist()}  # fmt: skip
+    extra = {"seed": seed, "workshop": s.run.workshop.name, "seconds": s.seconds,
+             "calibration": {"measurements": len(s.run.data), "clock_min": float(s.minutes[0] - 60.0 * s.monitor.time_h[0]),
+                             "arm_repeatability_urad": calibration_arm_sigma(s.run) * 1e6,
+                             "predicted_after_mean_mm": float(np.mean(s.run.predicted_after_mm))}}  # fmt: skip
+    return monitor_document(s.monitor, drift=drift, tracking=tracking, recursive_vs_batch_max_mm=s.recursive_vs_batch_max_mm,
+                            extra=extra)  # fmt: skip
