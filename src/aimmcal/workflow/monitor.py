@@ -32,15 +32,20 @@ checks per hour); a mean shift of ``z`` by 1 is found after ~10 checks, by 3 aft
 
 The update
 ----------
-Every check updates the model (:func:`aimmcal.identification.recursive.recursive_update`): a check
-is information, and discarding it between alarms would waste it. Link lengths (``*.a``, ``*.d``
-and the tool point) are given process noise ``Q = (α ℓ)² σ_T² Δt`` per check (a random walk of the
-structure temperature, ``σ_T`` K/√h, ``α`` the steel expansion coefficient, ``ℓ`` the length),
-so the model follows a slow thermal drift. On an alarm the lengths get in addition
-``(α ℓ ΔT_alarm)²`` — the model may move by a temperature step of ``ΔT_alarm`` at once — so a
-detected change is absorbed by that check and the next few. Alongside runs the same update without
-any process noise (:attr:`MonitorResult.static`): on the same data it equals the batch refit of
-the calibration and every check (the check ``recursive_vs_batch_max_mm`` of ``aimmcal monitor``).
+The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at an alarm and at
+each of the ``follow_checks`` checks after it (a new alarm restarts the count); between updates it
+is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
+``Q = (α ℓ)² σ_T² Δt`` (a random walk of the structure temperature, ``σ_T`` K/√h, ``α`` the steel
+expansion coefficient, ``ℓ`` the length, ``Δt`` since the last update), which also enters the
+test's ``S``; at the alarm they get in addition ``(α ℓ ΔT_alarm)²`` — the lengths may move by a
+temperature step of ``ΔT_alarm`` at once — so the detected change is absorbed by that check and the
+next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
+(a few µm each, shared by every measurement at a station) the update cannot tell from new
+information; counted again at every check they pull the model toward the stations' errors — on the
+built-in workshop updating at every check made the task-pose error *worse* without drift (seed 2:
+0.166 mm against 0.132 mm without updates, 8 h at 4 checks per hour). The same update at every
+check without process noise equals the batch refit of the calibration and every check
+(``recursive_vs_batch_max_mm`` of ``aimmcal monitor``, :func:`aimmcal.workflow.shift.recursive_vs_batch`).
 
 The checks' measurements share their stations' pose errors with the calibration's: the update
 treats them as independent (the recursive form cannot hold that correlation), and the test's ``S``
@@ -147,6 +152,8 @@ class MonitorOptions:
         σ of the random walk of the structure temperature the process noise models (K/√h).
     alarm_step_K : float
         Temperature step the lengths may take at once when an alarm is raised (K).
+    follow_checks : int
+        Checks after an alarm that update the model too.
     expansion_per_K : float
         Expansion coefficient of the structure used for the process noise (1/K).
     """
@@ -155,13 +162,14 @@ class MonitorOptions:
     test: DriftTest = field(default_factory=DriftTest)
     temperature_walk_K_per_sqrt_h: float = 0.2
     alarm_step_K: float = 3.0
+    follow_checks: int = 4
     expansion_per_K: float = STEEL_EXPANSION_PER_K
 
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
-        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0:
-            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h and alarm_step_K must be >= 0")
+        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0 or self.follow_checks < 0:
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K and follow_checks must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,10 +271,9 @@ class MonitorResult:
 
     ``time_h`` (K,) hours since the calibration; ``statistic`` χ² ``T``, ``dof``, ``z`` (normal
     score), ``cusum`` ``g``, ``alarm`` (bool) per check; ``residual_rms_mm`` RMS of the check
-    residuals; ``measured`` configurations per check; ``models`` the model in use *before* each check
+    residuals; ``measured`` configurations per check; ``updated`` whether the check updated the model; ``models`` the model in use *before* each check
     (``models[k]``; the last entry is the model after the last check, K + 1 entries);
-    ``state`` the final state (with process noise), ``static`` the final state without process
-    noise (equals the batch refit); ``data`` the check measurements (None: nothing measured).
+    ``state`` the final state; ``data`` the check measurements (None: nothing measured).
     """
 
     time_h: Array
@@ -277,9 +284,9 @@ class MonitorResult:
     alarm: Array
     residual_rms_mm: Array
     measured: Array
+    updated: Array
     models: tuple[KinematicModel, ...]
     state: RecursiveState
-    static: RecursiveState
     data: tuple[Measurements | None, ...]
     test: DriftTest
 
@@ -298,43 +305,47 @@ class Monitor:
     def __init__(self, state: RecursiveState, options: MonitorOptions | None = None) -> None:
         self.options = options or MonitorOptions()
         self.state = state
-        self.static = state
         self._g = 0.0
-        self._last_h = 0.0
+        self._last_update_h = 0.0
+        self._follow = 0
         self.rows: list[tuple] = []
         self.models: list[KinematicModel] = [state.model]
         self.data: list[Measurements | None] = []
 
     def step(self, time_h: float, data: Measurements | None) -> bool:
-        """Test and update by one check at ``time_h`` (hours since the calibration); returns the alarm."""
+        """Test (and on an alarm or after one, update) by one check at ``time_h`` (hours since the
+        calibration); returns the alarm."""
         opt, test = self.options, self.options.test
-        dt = time_h - self._last_h
-        self._last_h = time_h
         self.data.append(data)
         if data is None:  # nothing measurable: no statistic, no update
-            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0))
+            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0, False))
             self.models.append(self.state.model)
             return False
+        dt = time_h - self._last_update_h
         Q = length_process_noise(self.state, dt, 0.0, opt)
         T, dof, r = innovation(self.state, data, Q)
         z = float(normal_score(T, dof))
         g = max(0.0, self._g + z - test.k)
         alarm = bool(g > test.h or z > test.z_limit)
         self._g = 0.0 if alarm else g
-        if alarm:
-            Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
-        self.state = recursive_update(self.state, data, process_noise=Q)
-        self.static = recursive_update(self.static, data)
-        self.rows.append((time_h, T, dof, z, g, alarm, float(np.sqrt(np.mean(r**2))), len(data)))
+        update = alarm or self._follow > 0
+        self._follow = opt.follow_checks if alarm else max(self._follow - 1, 0)
+        if update:
+            if alarm:
+                Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
+            self.state = recursive_update(self.state, data, process_noise=Q)
+            self._last_update_h = time_h
+        self.rows.append((time_h, T, dof, z, g, alarm, float(np.sqrt(np.mean(r**2))), len(data), update))
         self.models.append(self.state.model)
         return alarm
 
     def result(self) -> MonitorResult:
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 8
+        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 9
         a = [np.array(c, dtype=float) for c in cols]
         return MonitorResult(time_h=a[0], statistic=a[1], dof=a[2].astype(int), z=a[3], cusum=a[4],
                              alarm=a[5].astype(bool), residual_rms_mm=a[6], measured=a[7].astype(int),
-                             models=tuple(self.models), state=self.state, static=self.static, data=tuple(self.data),
+                             updated=a[8].astype(bool),
+                             models=tuple(self.models), state=self.state, data=tuple(self.data),
                              test=self.options.test)  # fmt: skip
 
 
@@ -353,3 +364,30 @@ def monitor_checks(state: RecursiveState, checks: Sequence[tuple[float, Measurem
 def calibration_arm_sigma(run: OnlineRun) -> float:
     """The arm's repeatability the calibration found (rad): prior × √θ_arm."""
     return run.options.arm_repeatability_urad * 1e-6 * float(np.sqrt(run.variance.components.get("arm", 1.0)))
+
+
+def prior_state(model: KinematicModel, *, sigma_mm: float, sigma_rad: float) -> RecursiveState:
+    """A state for a calibrated robot file without its covariance: every geometric parameter free,
+    independent, with σ ``sigma_mm`` (lengths, tool point, base position) or ``sigma_rad`` (angles)."""
+    if not (sigma_mm > 0 and sigma_rad > 0):
+        raise AimmcalError(f"monitor: prior sigmas must be > 0, got {sigma_mm} mm and {sigma_rad} rad")
+    free = tuple(model.geometric_parameter_names)
+    lengths = np.array([n.endswith((".a", ".d", ".x", ".y", ".z")) for n in free])
+    s = np.where(lengths, sigma_mm, sigma_rad)
+    return RecursiveState(model, free, np.diag(1.0 / s**2), 0)
+
+
+def monitor_recorded(model: KinematicModel, checks: Sequence[tuple[float, tuple[str, ...], Measurements]], *,
+                     joint_sigma_rad: float, state: RecursiveState | None = None, sigma_mm: float = 0.05,
+                     sigma_rad: float = 20e-6, options: MonitorOptions | None = None,
+                     progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+    """Monitor recorded checks (:func:`aimmcal.io.checks.read_checks`) of the calibrated ``model``:
+    the arm's repeatability ``joint_sigma_rad`` is added to each row's stated covariance; ``state``
+    (default :func:`prior_state`) holds the calibration's parameter uncertainty."""
+    st = state or prior_state(model, sigma_mm=sigma_mm, sigma_rad=sigma_rad)
+    mon = Monitor(st, options)
+    for i, (t, _, data) in enumerate(checks):
+        mon.step(t, with_arm(data, mon.state.model, joint_sigma_rad))
+        if progress:
+            progress(f"checks: {i + 1}/{len(checks)}", (i + 1) / len(checks))
+    return mon.result()

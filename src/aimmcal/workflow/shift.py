@@ -39,9 +39,8 @@ from scipy.linalg import block_diag
 
 from aimmcal.errors import AimmcalError
 from aimmcal.identification.data import Measurements
-from aimmcal.identification.fit import identify_joint
-from aimmcal.identification.recursive import RecursiveState
-from aimmcal.kinematics.fk import forward_kinematics, tcp_position
+from aimmcal.identification.recursive import RecursiveState, recursive_update
+from aimmcal.kinematics.fk import forward_kinematics, identification_jacobian, tcp_position
 from aimmcal.simulation.arm import AsBuiltArm, expanded, temperature_rise
 from aimmcal.transforms import Array
 from aimmcal.workflow import online
@@ -159,6 +158,7 @@ class ShiftRun:
     without_update_mm: Array  # (K,)
     magnitude_mm: float
     seconds: dict
+    check_rows: tuple = ()  # (time_h, stations, q, p, covariance (n, 3, 3)) per check: a check file's content
 
 
 def calibration_data(run: online.OnlineRun) -> Measurements:
@@ -167,16 +167,48 @@ def calibration_data(run: online.OnlineRun) -> Measurements:
     return rescaled(data, comps, run.variance.components) if comps else data
 
 
-def batch_refit(run: online.OnlineRun, checks: list[Measurements]):
-    """The batch refit of the calibration's and every check's measurements (same free parameters)."""
-    cal = calibration_data(run)
-    parts = [cal, *checks]
+def _stacked(parts: list[Measurements]) -> Measurements:
     C = block_diag(*[p.covariance_mm2 for p in parts])
-    data = Measurements(q=np.concatenate([p.q for p in parts]), p_world=np.concatenate([p.p_world for p in parts]),
+    return Measurements(q=np.concatenate([p.q for p in parts]), p_world=np.concatenate([p.p_world for p in parts]),
                         sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), covariance_mm2=C,
                         source="calibration + checks")  # fmt: skip
-    r = run.result
-    return identify_joint(r.model, data, free=list(r.free), initial=r.model)
+
+
+def batch_refit(model, free: tuple[str, ...], data: Measurements, *, iterations: int = 50,
+                tol: float = 1e-14) -> RecursiveState:  # fmt: skip
+    """The weighted least-squares fit of ``data`` from ``model`` by Gauss–Newton run to convergence
+    (relative step ≤ ``tol``; the trust-region fit of :func:`~aimmcal.identification.fit.identify_joint`
+    stops ~1e-5 mm short of the optimum, too coarse for a 1e-6 mm comparison), as a state
+    (information ``JᵀWJ`` at the solution)."""
+    from scipy.linalg import cho_factor, solve_triangular
+
+    idx = np.array(model.index(list(free)), dtype=int)
+    L = cho_factor(data.covariance_mm2, lower=True)[0]
+    white = lambda a: solve_triangular(L, a, lower=True, check_finite=False)  # noqa: E731
+    p = model.parameters.copy()
+    for _ in range(iterations):
+        r = white((data.p_world - tcp_position(model, data.q, parameters=p)).ravel())
+        J = white(identification_jacobian(model, data.q, parameters=p)[:, :, idx].reshape(-1, idx.size))
+        dx = np.linalg.lstsq(J, r, rcond=None)[0]
+        p[idx] += dx
+        if np.linalg.norm(dx) <= tol * max(np.linalg.norm(p[idx]), 1.0):
+            break
+    new = model.with_parameters(p)
+    J = white(identification_jacobian(new, data.q)[:, :, idx].reshape(-1, idx.size))
+    return RecursiveState(new, tuple(free), J.T @ J, 0)
+
+
+def recursive_vs_batch(run: online.OnlineRun, checks: list[Measurements], q: Array) -> float:
+    """Largest difference (mm) in predicted TCP positions at ``q`` between the recursive update by every
+    check (no process noise) and the batch refit of the calibration and all the checks, both from the
+    calibration's own data refitted to convergence."""
+    cal = calibration_data(run)
+    start = batch_refit(run.result.model, tuple(run.result.free), cal)
+    rec = start
+    for d in checks:
+        rec = recursive_update(rec, d)
+    batch = batch_refit(start.model, start.free, _stacked([cal, *checks]))
+    return float(np.abs(tcp_position(rec.model, q) - tcp_position(batch.model, q)).max())
 
 
 def score_shift(twin: ShiftTwin, run: online.OnlineRun, monitor: MonitorResult, minutes: Array) -> tuple[Array, Array]:
@@ -229,28 +261,29 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
     plan = check_plan(run)
     sigma_q = calibration_arm_sigma(run)
     mon = Monitor(RecursiveState.from_result(run.result), opt)
-    minutes = []
+    minutes, rows = [], []
     for k in range(n_checks):
         t_h = (k + 1) / checks_per_hour
         twin.minutes = start + 60.0 * t_h  # production between the checks (the truth's clock)
         minutes.append(twin.minutes)
         ms = measure_check(devices, run, plan, plan.check(k, opt.per_check))
         mon.step(t_h, check_measurements(ms, mon.state.model, sigma_q, run.variance.components))
+        ok = [m for m in ms if m.p_world is not None]
+        rows.append((t_h, tuple(m.station for m in ok), np.array([m.q for m in ok]).reshape(-1, len(plan.q[0])),
+                     np.array([m.p_world for m in ok]).reshape(-1, 3), np.array([m.covariance for m in ok]).reshape(-1, 3, 3)))
         if progress:
             progress(f"checks: {k + 1}/{n_checks}", (k + 1) / n_checks)
     result = mon.result()
     t_mon = time.perf_counter() - t0 - t_cal
     # ---- recursive (no process noise) against the batch refit of all the data
     checks = [d for d in result.data if d is not None]
-    batch = batch_refit(run, checks)
-    q_cmp = np.concatenate([run.task_q, plan.q])
-    rvb = float(np.abs(tcp_position(result.static.model, q_cmp) - tcp_position(batch.model, q_cmp)).max())
+    rvb = recursive_vs_batch(run, checks, np.concatenate([run.task_q, plan.q]))
     # ---- the scorer's side: the truth
     minutes_a = np.array(minutes)
     w, wo = score_shift(twin, run, result, minutes_a)
     mag = drift_magnitude_mm(twin, run, hall, float(minutes_a[-1]))
     seconds = {"calibration": t_cal, "monitoring": t_mon, "total": time.perf_counter() - t0}
-    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, w, wo, mag, seconds)
+    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, w, wo, mag, seconds, tuple(rows))
 
 
 def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, tracking: dict | None = None,
@@ -268,7 +301,8 @@ def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, track
         "drift_test": monitor.test.to_dict(),
         "series": {"time_h": monitor.time_h.tolist(), "chi2": _nan_none(monitor.statistic), "dof": monitor.dof.tolist(),
                    "z": _nan_none(monitor.z), "cusum": monitor.cusum.tolist(), "alarm": monitor.alarm.tolist(),
-                   "residual_rms_mm": _nan_none(monitor.residual_rms_mm), "measured": monitor.measured.tolist()},
+                   "residual_rms_mm": _nan_none(monitor.residual_rms_mm), "measured": monitor.measured.tolist(),
+                   "updated": monitor.updated.tolist()},
     }  # fmt: skip
     doc.update(extra or {})
     return doc
