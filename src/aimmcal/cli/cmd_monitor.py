@@ -1,0 +1,189 @@
+"""``aimmcal monitor``: a shift after the calibration — checks, drift test, recursive update."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import click
+import numpy as np
+
+from aimmcal.cli._app import cli
+from aimmcal.errors import AimmcalError
+from aimmcal.io.text import MAX_YAML_BYTES
+
+
+@cli.command("monitor")
+@click.argument("workshop", required=False, type=click.Path(dir_okay=False))
+@click.option("--hours", default=8.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Length of the simulated shift after the calibration (h).")
+@click.option("--checks-per-hour", default=4, show_default=True, type=click.IntRange(min=1), help="Checks per hour.")
+@click.option("--per-check", default=3, show_default=True, type=click.IntRange(min=1),
+              help="Station configurations measured per check.")
+@click.option("--drift", type=click.Choice(["none", "thermal"]), default="none", show_default=True,
+              help="none: the twin's own warm-up and a steady hall; thermal: plus a hall temperature change.")
+@click.option("--onset-h", type=float, default=None, help="Onset of the thermal drift (h after the calibration; "
+              "default drawn from the seed in [H/8, 3H/4]).")
+@click.option("--drift-k", "drift_K", type=float, default=None, help="Hall temperature change of --drift thermal (K; default 3).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the simulated workshop and shift.")
+@click.option("--checks", "checks_path", type=click.Path(dir_okay=False),
+              help="Recorded check file (docs/formats.md): monitor it instead of simulating; needs --robot.")
+@click.option("--robot", help="Calibrated robot file (or preset) the recorded checks are tested against.")
+@click.option("--repeatability-urad", default=10.0, show_default=True, type=click.FloatRange(min=0.0),
+              help="Recorded checks: the arm's per-visit joint repeatability σ (µrad).")
+@click.option("--prior-mm", default=0.05, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Recorded checks: σ of the robot file's lengths (mm).")
+@click.option("--prior-urad", default=20.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
+              help="Recorded checks: σ of the robot file's angles (µrad).")
+@click.option("--record-checks", "record_path", type=click.Path(dir_okay=False),
+              help="Simulated shift: also write its checks as a check file.")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results JSON here.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Folder for the plots and results.json.")
+@click.option("--db", "db_path", type=click.Path(dir_okay=False), help="Run database (SQLite); default as for aimmcal run.")
+@click.option("--no-db", is_flag=True, help="Do not record the run.")
+@click.option("--force", is_flag=True, help="Replace OUT even if it holds files that aimmcal did not write.")
+def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h, drift_K, seed, checks_path, robot,
+                    repeatability_urad, prior_mm, prior_urad, record_path, json_path, out_dir, db_path, no_db,
+                    force) -> None:  # fmt: skip
+    """Monitor a shift after the on-line calibration: checks at base stations, a drift test
+    (χ² + CUSUM), the recursive update (docs/monitor.md). Simulated in the twin, or from --checks."""
+    from aimmcal.io.atomic import atomic_write_text
+    from aimmcal.io.outdir import check_output_file, check_output_folder, publish, stage_folder
+    from aimmcal.io.store import RunStore
+    from aimmcal.workflow.monitor import MonitorOptions
+
+    if checks_path and not robot:
+        raise AimmcalError("--checks needs --robot (the calibrated robot file the checks are tested against)")
+    if robot and not checks_path:
+        raise AimmcalError("--robot goes with --checks (a simulated shift calibrates its own robot)")
+    if checks_path and (drift != "none" or onset_h is not None or drift_K is not None or record_path):
+        raise AimmcalError("--drift, --onset-h, --drift-k and --record-checks are for a simulated shift, not with --checks")
+    if out_dir:
+        check_output_folder(out_dir, replace=True, force=force)
+    for f in (json_path, record_path):
+        if f:
+            check_output_file(f)
+    options = MonitorOptions(per_check=per_check)
+    raw = ""
+    if workshop and Path(workshop).is_file() and Path(workshop).stat().st_size <= MAX_YAML_BYTES:
+        raw = Path(workshop).read_text(encoding="utf-8", errors="replace")
+    store = None if no_db else RunStore(db_path)
+    try:
+        if checks_path:
+            doc, plots, measurements, final = _recorded(checks_path, robot, repeatability_urad, prior_mm, prior_urad,
+                                                        options)  # fmt: skip
+        else:
+            doc, plots, measurements, shift = _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed,
+                                                         options)  # fmt: skip
+            final = shift.monitor.state.model
+            if record_path:
+                from aimmcal.io.checks import write_checks
+
+                write_checks(record_path, shift.check_rows, shift.run.result.model)
+        files = {}
+        if out_dir:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            out = Path(out_dir)
+            staging = stage_folder(out)
+            try:
+                from aimmcal.kinematics.robot_file import save_robot
+
+                save_robot(final, staging / "monitored_robot.yaml",
+                           description="the model at the end of the monitoring (aimmcal monitor, docs/monitor.md)")
+                files["monitored_robot.yaml"] = str(out.resolve() / "monitored_robot.yaml")
+                for name, draw in plots.items():
+                    draw(staging / name)
+                    files[name] = str(out.resolve() / name)
+                atomic_write_text(staging / "results.json", json.dumps(doc, indent=2) + "\n")
+                files["results.json"] = str(out.resolve() / "results.json")
+                publish(staging, out, force=force)
+            except BaseException:
+                shutil.rmtree(staging, ignore_errors=True)
+                raise
+        if json_path:
+            atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
+        if store is not None:
+            store.record_run(workshop_yaml=raw or f"(monitor {checks_path or workshop or 'built-in'})",
+                             seed=None if checks_path else seed, measurements=measurements, results=doc, outputs=files)  # fmt: skip
+    except BaseException as exc:
+        if store is not None:
+            cause = "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc
+            store.record_failure(raw or f"(monitor {checks_path or workshop or 'built-in'})", None if checks_path else seed,
+                                 cause)  # fmt: skip
+        raise
+    finally:
+        if store is not None:
+            store.close()
+    first = doc["first_alarm_h"]
+    line = (f"{doc['checks']} checks, {len(doc['alarms_h'])} alarm(s)" + (f", first at {first:.2f} h" if first is not None
+            else "") + f" (stated false-alarm rate {100 * doc['drift_test']['false_alarm_rate']:.2f} % of checks)")  # fmt: skip
+    click.echo(line)
+    if doc.get("tracking"):
+        tr, dr = doc["tracking"], doc["drift"]
+        click.echo(f"drift {dr['kind']}" + (f" from {dr['onset_h']:.2f} h, {dr['magnitude_mm']:.3f} mm at the TCP"
+                   if dr["onset_h"] is not None else "") + f"; task-pose error with the update {tr['with_update_mean_mm']:.4f} mm,"
+                   f" without {tr['without_update_mean_mm']:.4f} mm; recursive vs batch {doc['recursive_vs_batch_max_mm']:.2e} mm")  # fmt: skip
+    if out_dir:
+        click.echo(f"plots and results in {out_dir}")
+
+
+def _progress():
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from aimmcal.cli.cmd_run import _LineProgress
+    from aimmcal.report.tables import console
+
+    err = console(stderr=True)
+    if err.is_terminal:
+        return Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err, transient=False)
+    return _LineProgress(err.file)
+
+
+def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, options):
+    from aimmcal.report.monitor import plot_checks, plot_tracking
+    from aimmcal.workflow.shift import DRIFT_K, shift_document, simulate_shift
+    from aimmcal.workflow.workshop import load_workshop_and_simulation
+
+    ws, sim = load_workshop_and_simulation(workshop)
+    if sim is None:
+        raise AimmcalError(f"{ws.source}: no 'simulation.truth': a simulated shift needs a truth (or give --checks)")
+    with _progress() as bar:
+        current = {"name": None, "id": None}
+
+        def progress(message: str, fraction: float) -> None:
+            name = message.split(":")[0]
+            if current["name"] != name:
+                current["name"] = name
+                current["id"] = bar.add_task(message, total=1.0)
+            bar.update(current["id"], completed=fraction, description=message)
+
+        s = simulate_shift(ws, sim, seed, hours=hours, checks_per_hour=checks_per_hour, drift=drift, onset_h=onset_h,
+                           drift_K=DRIFT_K if drift_K is None else drift_K, options=options, progress=progress)  # fmt: skip
+    doc = shift_document(s, seed=seed)
+    mon = s.monitor
+    plots = {"monitor_checks.png": lambda p: plot_checks(mon, p, onset_h=s.hall.onset_h),
+             "monitor_tracking.png": lambda p: plot_tracking(mon.time_h, s.with_update_mm, s.without_update_mm, p,
+                                                             alarms_h=mon.alarms_h, onset_h=s.hall.onset_h)}  # fmt: skip
+    meas = {"time_h": mon.time_h, "z": mon.z, "with_update_mm": s.with_update_mm, "without_update_mm": s.without_update_mm}
+    return doc, plots, meas, s
+
+
+def _recorded(checks_path, robot, repeatability_urad, prior_mm, prior_urad, options):
+    from aimmcal.io.checks import read_checks
+    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.report.monitor import plot_checks
+    from aimmcal.workflow.monitor import monitor_recorded
+    from aimmcal.workflow.shift import monitor_document
+
+    model = load_robot(robot)
+    checks = read_checks(checks_path, model)
+    mon = monitor_recorded(model, checks, joint_sigma_rad=repeatability_urad * 1e-6, sigma_mm=prior_mm,
+                           sigma_rad=prior_urad * 1e-6, options=options)  # fmt: skip
+    doc = monitor_document(mon, extra={"checks_file": str(checks_path), "robot": model.name,
+                                       "prior": {"sigma_mm": prior_mm, "sigma_urad": prior_urad},
+                                       "repeatability_urad": repeatability_urad})  # fmt: skip
+    plots = {"monitor_checks.png": lambda p: plot_checks(mon, p)}
+    return doc, plots, {"time_h": mon.time_h, "z": mon.z}, mon.state.model

@@ -1,0 +1,163 @@
+"""The monitor's drift test, its update and the recursive-vs-batch identity; the check files."""
+
+import numpy as np
+import pytest
+from scipy.stats import chi2, ncx2
+
+from aimmcal.errors import AimmcalError, DataError
+from aimmcal.identification.data import Measurements
+from aimmcal.identification.fit import identify_joint
+from aimmcal.identification.recursive import RecursiveState, recursive_update
+from aimmcal.io.checks import read_checks, write_checks
+from aimmcal.kinematics import kuka_kr500, kuka_kr500_paper_truth, sample_configurations, tcp_position
+from aimmcal.simulation.arm import expanded
+from aimmcal.simulation.budget import ArmErrors
+from aimmcal.workflow.monitor import DriftTest, Monitor, MonitorOptions, normal_score, prior_state, with_arm
+from aimmcal.workflow.shift import _stacked, batch_refit
+
+
+def test_cusum_arl_matches_siegmund():
+    """Without the per-check rule the chain is the one-sided CUSUM: Siegmund's approximation
+    ARL₀ ≈ (e^{2kb} − 2kb − 1) / (2k²), b = h + 1.166 (accurate to ~1 %)."""
+    k, h = 0.5, 5.0
+    b = h + 1.166
+    siegmund = (np.exp(2 * k * b) - 2 * k * b - 1) / (2 * k**2)
+    assert DriftTest(alpha=1e-15, k=k, h=h).average_run_length() == pytest.approx(siegmund, rel=0.02)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_false_alarm_rate_on_no_drift_checks_matches_the_stated_rate(seed):
+    test = DriftTest()
+    rate = test.false_alarm_rate()
+    assert 0.002 < rate < 0.01  # per-check χ² at 0.2 % plus the CUSUM
+    rng = np.random.default_rng(seed)
+    n = 40_000
+    dof = rng.choice([6, 9], size=n)  # checks with a missing measurement too
+    _, alarm = test.run(normal_score(chi2.rvs(dof, random_state=rng), dof))
+    tol = 4.0 * np.sqrt(rate * (1 - rate) / n) * 1.5  # renewal process: a little more scatter than binomial
+    assert abs(alarm.mean() - rate) <= tol
+
+
+def test_a_step_is_detected_within_a_few_checks(rng):
+    test = DriftTest()
+    delays = []
+    for _ in range(40):
+        T = np.concatenate([chi2.rvs(9, size=60, random_state=rng), ncx2.rvs(9, 25.0, size=40, random_state=rng)])
+        _, alarm = test.run(normal_score(T, 9))
+        after = np.flatnonzero(alarm[60:])
+        delays.append(after[0] if after.size else 99)
+    assert np.median(delays) <= 2 and max(delays) <= 8
+    # the Markov chain's ARL at a shift of the score: shorter with a larger shift
+    assert test.average_run_length(3.0) < test.average_run_length(1.0) < 0.1 * test.average_run_length(0.0)
+
+
+def test_normal_score_is_standard_normal():
+    rng = np.random.default_rng(5)
+    z = normal_score(chi2.rvs(9, size=20000, random_state=rng), 9)
+    assert abs(z.mean()) < 0.05 and abs(z.std() - 1) < 0.05
+
+
+def test_drift_test_rejects_bad_settings():
+    with pytest.raises(AimmcalError, match="alpha must be in"):
+        DriftTest(alpha=0.0)
+    with pytest.raises(AimmcalError, match="need k >= 0 and h > 0"):
+        DriftTest(h=0.0)
+    with pytest.raises(AimmcalError, match="per_check must be"):
+        MonitorOptions(per_check=0)
+
+
+def _calibrated(truth, rng, n=80, sigma=0.02):
+    q = sample_configurations(truth, n, rng)
+    C = np.eye(3 * n) * sigma**2
+    data = Measurements(q=q, p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)), sigma_mm=np.full(n, sigma),
+                        covariance_mm2=C)
+    return identify_joint(kuka_kr500(), data), data
+
+
+def _check(truth, q, rng, sigma=0.02):
+    n = len(q)
+    return Measurements(q=q, p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)), sigma_mm=np.full(n, sigma),
+                        covariance_mm2=np.eye(3 * n) * sigma**2)
+
+
+def test_monitor_finds_a_thermal_step_and_the_update_follows_it(rng):
+    truth = kuka_kr500_paper_truth()
+    fit, _ = _calibrated(truth, rng)
+    mon = Monitor(RecursiveState.from_result(fit), MonitorOptions())
+    q_task = sample_configurations(truth, 50, rng)
+    warm = expanded(truth, ArmErrors(), 4.0)  # +4 K: every length grows by 46 ppm
+    q_checks = sample_configurations(truth, 60, rng)
+    for k in range(20):
+        world = truth if k < 10 else warm
+        mon.step(0.25 * (k + 1), _check(world, q_checks[3 * k : 3 * k + 3], rng))
+    r = mon.result()
+    assert not r.alarm[:10].any()
+    assert r.alarm[10:13].any()  # within three checks of the step
+    assert r.updated[np.flatnonzero(r.alarm)[0]]
+    err = lambda m: np.linalg.norm(tcp_position(m, q_task) - tcp_position(warm, q_task), axis=1).mean()  # noqa: E731
+    assert err(r.state.model) < 0.5 * err(fit.model)
+    assert r.models[0] is fit.model and len(r.models) == 21
+
+
+def test_recursive_update_by_checks_equals_the_batch_refit(rng):
+    truth = kuka_kr500_paper_truth()
+    fit, cal = _calibrated(truth, rng)
+    start = batch_refit(fit.model, tuple(fit.free), cal)
+    checks = [_check(truth, sample_configurations(truth, 3, rng), rng) for _ in range(8)]
+    rec = start
+    for d in checks:
+        rec = recursive_update(rec, d)
+    batch = batch_refit(start.model, start.free, _stacked([cal, *checks]))
+    q = sample_configurations(truth, 100, rng)
+    assert np.abs(tcp_position(rec.model, q) - tcp_position(batch.model, q)).max() <= 1e-6
+
+
+def test_recorded_checks_round_trip_and_monitor(tmp_path, rng):
+    model = kuka_kr500_paper_truth()
+    rows = []
+    for k in range(3):
+        q = sample_configurations(model, 2, rng)
+        A = rng.normal(0, 0.01, (2, 3, 3))
+        rows.append((0.5 * (k + 1), ("S1", "S2"), q, tcp_position(model, q), A @ A.transpose(0, 2, 1) + 1e-4 * np.eye(3)))
+    p = tmp_path / "checks.csv"
+    write_checks(p, rows, model)
+    back = read_checks(p, model)
+    assert [t for t, _, _ in back] == [0.5, 1.0, 1.5] and back[0][1] == ("S1", "S2")
+    for (t, s, q, x, C), (t2, s2, m) in zip(rows, back, strict=True):
+        np.testing.assert_allclose(m.q, q, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(m.p_world, x, rtol=1e-15)
+        np.testing.assert_allclose(m.covariance_mm2[:3, :3], C[0], rtol=1e-15)
+        assert np.all(m.covariance_mm2[:3, 3:] == 0)
+    d = with_arm(back[0][2], model, 14e-6)
+    assert np.all(np.diagonal(d.covariance_mm2) > np.diagonal(back[0][2].covariance_mm2))
+    mon = Monitor(prior_state(model, sigma_mm=0.05, sigma_rad=20e-6))
+    for t, _, m in back:
+        mon.step(t, with_arm(m, mon.state.model, 14e-6))
+    assert mon.result().time_h.tolist() == [0.5, 1.0, 1.5] and not mon.result().alarm.any()
+
+
+HEADER = "time_h,station,q1,q2,q3,q4,q5,q6,x,y,z,sigma_mm"
+ROW = "0.25,S1,10,20,-30,40,50,60,3500,4300,1500,0.02"
+
+
+@pytest.mark.parametrize(("text", "match"), [
+    ("", "no header line"),
+    (HEADER.replace(",q6", "") + "\n", r"missing column\(s\) \['q6'\]"),
+    (HEADER + ",colour\n", r"unknown column\(s\) \['colour'\]"),
+    (HEADER + ",cxx,cxy,cxz,cyy,cyz,czz\n", "either sigma_mm or all six"),
+    (HEADER.replace(",sigma_mm", "") + "\n", "either sigma_mm or all six"),
+    (HEADER + "\n", "no data rows"),
+    (HEADER + "\n" + ROW.replace(",3500,", ",abc,") + "\n", r"checks.csv:2: column 'x': not a number"),
+    (HEADER + "\n" + ROW.replace(",3500,", ",nan,") + "\n", r"checks.csv:2: column 'x': 'nan' is not a finite"),
+    (HEADER + "\n" + ROW + "\n" + ROW.replace("0.25,", "0.1,", 1) + "\n", r"checks.csv:3: time_h must be >= 0 and never"),
+    (HEADER + "\n" + ROW.replace(",0.02", ",0") + "\n", r"checks.csv:2: column 'sigma_mm' must be >="),
+    (HEADER + "\n" + ROW.replace(",S1,", ",,") + "\n", r"checks.csv:2: column 'station': empty"),
+    (HEADER + "\n" + ROW + ",1\n", r"checks.csv:2: 13 cells, header has 12"),
+    (HEADER.replace(",sigma_mm", ",cxx,cxy,cxz,cyy,cyz,czz") + "\n" + ROW.replace(",0.02", ",1,2,0,1,0,1") + "\n",
+     r"checks.csv:2: covariance cxx..czz is not positive definite"),
+])  # fmt: skip
+def test_check_file_errors_name_file_and_line(tmp_path, text, match):
+    p = tmp_path / "checks.csv"
+    p.write_text(text)
+    with pytest.raises(DataError, match=match):
+        read_checks(p, kuka_kr500())
