@@ -121,10 +121,10 @@ class DriftTest:
         z = np.asarray(z, dtype=float)
         g = np.zeros(z.size)
         alarm = np.zeros(z.size, dtype=bool)
-        prev = 0.0
+        prev, limit = 0.0, self.z_limit
         for i, zi in enumerate(z):  # sequential by nature: one step per check
             gi = max(0.0, prev + zi - self.k)
-            alarm[i] = gi > self.h or zi > self.z_limit
+            alarm[i] = gi > self.h or zi > limit
             g[i] = gi
             prev = 0.0 if alarm[i] else gi
         return g, alarm
