@@ -17,7 +17,7 @@ from aimmcal.workflow.shift import _stacked, batch_refit
 
 
 def test_cusum_arl_matches_siegmund():
-    """Without the per-check rule the chain is the one-sided CUSUM: Siegmund's approximation
+    """With a negligible per-check rule the chain is the one-sided CUSUM: Siegmund's approximation
     ARL₀ ≈ (e^{2kb} − 2kb − 1) / (2k²), b = h + 1.166 (accurate to ~1 %)."""
     k, h = 0.5, 5.0
     b = h + 1.166
@@ -33,17 +33,19 @@ def test_false_alarm_rate_on_no_drift_checks_matches_the_stated_rate(seed):
     rng = np.random.default_rng(seed)
     n = 40_000
     dof = rng.choice([6, 9], size=n)  # checks with a missing measurement too
-    _, alarm = test.run(normal_score(chi2.rvs(dof, random_state=rng), dof))
+    u = rng.standard_normal(n)
+    rest = chi2.rvs(dof - 1, random_state=rng)
+    _, alarm = test.run(normal_score(u**2, 1), normal_score(rest, dof - 1))
     tol = 4.0 * np.sqrt(rate * (1 - rate) / n) * 1.5  # renewal process: a little more scatter than binomial
     assert abs(alarm.mean() - rate) <= tol
 
 
-def test_a_step_is_detected_within_a_few_checks(rng):
+def test_a_step_of_three_sigma_in_the_thermal_score_is_found_within_a_few_checks(rng):
     test = DriftTest()
     delays = []
     for _ in range(40):
-        T = np.concatenate([chi2.rvs(9, size=60, random_state=rng), ncx2.rvs(9, 25.0, size=40, random_state=rng)])
-        _, alarm = test.run(normal_score(T, 9))
+        u2 = np.concatenate([chi2.rvs(1, size=60, random_state=rng), ncx2.rvs(1, 9.0, size=40, random_state=rng)])
+        _, alarm = test.run(normal_score(u2, 1), normal_score(chi2.rvs(8, size=100, random_state=rng), 8))
         after = np.flatnonzero(alarm[60:])
         delays.append(after[0] if after.size else 99)
     assert np.median(delays) <= 2 and max(delays) <= 8

@@ -11,17 +11,19 @@ from aimmcal.workflow.monitor import MonitorResult
 
 
 def plot_checks(mon: MonitorResult, path: str | os.PathLike[str], *, onset_h: float | None = None) -> None:
-    """Check residual RMS (mm), the normal score ``z`` with the per-check χ² limit, the CUSUM with
-    its limit ``h``, and the alarms, over the shift (hours since the calibration)."""
+    """Check residual RMS (µm); the thermal score ``u`` and the remainder's normal score with the
+    per-check χ² limit; the CUSUM with its limit ``h``; the alarms; over the shift (hours since the
+    calibration)."""
     plt = _figure()
     fig, ax = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     t = mon.time_h
     ax[0].plot(t, 1000 * mon.residual_rms_mm, "o-", ms=3)
     ax[0].set_ylabel("check residual RMS (µm)")
-    ax[1].plot(t, mon.z, "o-", ms=3, label="z = Φ⁻¹(F_χ²(T))")
-    ax[1].axhline(mon.test.z_limit, color="r", ls="--", label=f"χ² limit (α = {mon.test.alpha:g})")
-    ax[1].set_ylabel("normal score z")
-    ax[2].plot(t, mon.cusum, "o-", ms=3, label=f"CUSUM (k = {mon.test.k:g})")
+    ax[1].plot(t, mon.thermal_score, "o-", ms=3, label="thermal score u")
+    ax[1].plot(t, mon.z_rest, "s-", ms=3, label="remainder T − u² as a normal score")
+    ax[1].axhline(mon.test.z_limit, color="r", ls="--", label=f"χ² limit of the remainder (α = {mon.test.alpha:g})")
+    ax[1].set_ylabel("scores")
+    ax[2].plot(t, mon.cusum, "o-", ms=3, label=f"CUSUM of Φ⁻¹(F_χ²₁(u²)) (k = {mon.test.k:g})")
     ax[2].axhline(mon.test.h, color="r", ls="--", label=f"h = {mon.test.h:g}")
     ax[2].set_ylabel("CUSUM g")
     ax[2].set_xlabel("hours since the calibration")

@@ -16,19 +16,25 @@ with ``C_meas`` the station measurement's covariance (station pose and geometry,
 :func:`aimmcal.workflow.online.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
 repeatability at that visit (``σ_q`` the calibration's estimate: prior × √θ_arm of its
 variance-component estimation), ``P = Λ⁻¹`` the current parameter covariance and ``Q`` the process
-noise since the last check. ``T`` is mapped to a standard normal score
-``z = Φ⁻¹(F_χ²(T; 3n))`` (exact under no drift, for any ``n``), and two rules run on it
-(:class:`DriftTest`):
+noise since the last update. ``T`` is split along the signature of a thermal drift, ``d = ∂f/∂ε``
+(the TCP's motion when every link length and the tool point grow by ``1 + ε``,
+:func:`thermal_direction`): the score ``u = dᵀS⁻¹r / √(dᵀS⁻¹d) ~ N(0, 1)`` and the remainder
+``T − u² ~ χ²(3n − 1)``, independent of ``u`` without drift. Two rules (:class:`DriftTest`):
 
-* **per-check χ²**: alarm when ``T`` exceeds its ``1 − alpha`` quantile (``z > Φ⁻¹(1 − alpha)``);
-* **CUSUM** on ``z``: ``g_k = max(0, g_{k−1} + z_k − k)``, alarm when ``g_k > h``; ``g`` restarts at 0
-  after every alarm.
+* **CUSUM** on ``z = Φ⁻¹(F_χ²(u²; 1))`` (a standard normal score of the thermal part, either sign):
+  ``g_k = max(0, g_{k−1} + z_k − k)``, alarm when ``g_k > h``; ``g`` restarts at 0 after every alarm;
+* **per-check χ²** on the remainder: alarm when ``T − u² > χ²_{1−alpha}(3n − 1)`` — any other change
+  of the arm or a station, seen at once.
 
+The thermal score is the locally most powerful test against the drift the shop floor brings (a
+uniform temperature change of the structure); the CUSUM on the whole ``T`` (an earlier state of this
+branch) needed ~1.2 h to see the 3 K hall change that this one sees in under one.
 The stated false-alarm rate of both together (alarms per check without drift, long run) is
 ``1 / ARL₀``, the in-control average run length of the combined scheme, computed by the Markov
-chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`). Defaults ``alpha = 0.002``,
-``k = 0.5``, ``h = 5``: 0.40 % of checks (one false alarm in ~250 checks, ~8 shifts of 8 h at 4
-checks per hour); a mean shift of ``z`` by 1 is found after ~10 checks, by 3 after ~2.
+chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`; the two rules are independent
+without drift). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 5``: 0.31 % of checks (one false
+alarm in ~320 checks, ten shifts of 8 h at 4 checks per hour); a mean shift of ``z`` by 1 is found
+after ~10 checks, by 3 after ~2.
 
 The update
 ----------
@@ -42,8 +48,8 @@ temperature step of ``ΔT_alarm`` at once — so the detected change is absorbed
 next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
 (a few µm each, shared by every measurement at a station) the update cannot tell from new
 information; counted again at every check they pull the model toward the stations' errors — on the
-built-in workshop updating at every check made the task-pose error *worse* without drift (seed 2:
-0.166 mm against 0.132 mm without updates, 8 h at 4 checks per hour). The same update at every
+built-in workshop, updating at every check without drift was 2 % better on average over seeds 0–8
+but worse on 3 of them by up to 25 % (docs/monitor.md); so the model changes only on evidence. The same update at every
 check without process noise equals the batch refit of the calibration and every check
 (``recursive_vs_batch_max_mm`` of ``aimmcal monitor``, :func:`aimmcal.workflow.shift.recursive_vs_batch`).
 
@@ -95,20 +101,21 @@ class DriftTest:
         return float(norm.isf(self.alpha))
 
     def average_run_length(self, shift: float = 0.0, *, states: int = 400) -> float:
-        """Average number of checks to an alarm when ``z ~ N(shift, 1)`` (Brook–Evans Markov chain,
+        """Average number of checks to an alarm when the CUSUM's input is ``z ~ N(shift, 1)`` and the
+        per-check rule fires with probability ``alpha`` independently (Brook–Evans Markov chain,
         ``states`` cells on ``[0, h]``); ``shift = 0``: the in-control ARL₀."""
         m = states
         w = 2.0 * self.h / (2 * m - 1)
         centres = np.arange(m) * w
-        c = self.z_limit
 
-        def F(x: Array) -> Array:  # P(z ≤ x and no per-check alarm)
-            return norm.cdf(np.minimum(x, c) - shift)
+        def F(x: Array) -> Array:
+            return norm.cdf(x - shift)
 
         # from cell i to cell j ≥ 1: g + z − k in [c_j − w/2, c_j + w/2); to 0: g + z − k < w/2
         d = centres[None, :] - centres[:, None] + self.k
         P = np.clip(F(d + w / 2) - F(d - w / 2), 0.0, None)
         P[:, 0] = F(-centres + self.k + w / 2)
+        P *= 1.0 - self.alpha  # and no per-check alarm (independent of the CUSUM's input)
         arl = np.linalg.solve(np.eye(m) - P, np.ones(m))
         return float(arl[0])
 
@@ -116,15 +123,17 @@ class DriftTest:
         """Stated false-alarm rate: alarms per check without drift, ``1 / ARL₀``."""
         return 1.0 / self.average_run_length(0.0)
 
-    def run(self, z: ArrayLike) -> tuple[Array, Array]:
-        """CUSUM values ``g`` and alarms (bool) for the scores ``z`` of successive checks."""
+    def run(self, z: ArrayLike, z_rest: ArrayLike | None = None) -> tuple[Array, Array]:
+        """CUSUM values ``g`` and alarms (bool) for successive checks: ``z`` the CUSUM's input (the
+        thermal score's normal score), ``z_rest`` the per-check rule's (the remainder's; None: none)."""
         z = np.asarray(z, dtype=float)
+        zr = np.full(z.size, -np.inf) if z_rest is None else np.asarray(z_rest, dtype=float)
         g = np.zeros(z.size)
         alarm = np.zeros(z.size, dtype=bool)
         prev, limit = 0.0, self.z_limit
         for i, zi in enumerate(z):  # sequential by nature: one step per check
             gi = max(0.0, prev + zi - self.k)
-            alarm[i] = gi > self.h or zi > limit
+            alarm[i] = gi > self.h or zr[i] > limit
             g[i] = gi
             prev = 0.0 if alarm[i] else gi
         return g, alarm
@@ -254,24 +263,52 @@ def length_process_noise(state: RecursiveState, hours: float, step_K: float, opt
     return q
 
 
-def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> tuple[float, int, Array]:
-    """``T = rᵀ S⁻¹ r``, its degrees of freedom ``3n`` and the residuals ``r (n, 3)`` (mm)."""
+def thermal_direction(model: KinematicModel, q: ArrayLike) -> Array:
+    """``∂f/∂ε`` ``(N, 3)`` (mm per unit strain): how the TCP moves when every link length and the tool
+    point grow by ``1 + ε`` (uniform thermal growth), at configurations ``q``."""
+    names = model.parameter_names
+    mask = np.array([(n.endswith((".a", ".d")) and not n.startswith("base.")) or n in ("tool.x", "tool.y", "tool.z")
+                     for n in names])  # fmt: skip
+    J = identification_jacobian(model, q)
+    return J[..., mask] @ model.parameters[mask]
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """One check against the current model: ``T = rᵀS⁻¹r`` (``dof = 3n``), the thermal score
+    ``u = dᵀS⁻¹r / √(dᵀS⁻¹d)`` (N(0, 1) without drift), the remainder ``T − u²`` (χ²(3n − 1),
+    independent of ``u``), and the residuals ``r (n, 3)`` (mm)."""
+
+    T: float
+    dof: int
+    u: float
+    rest: float
+    r: Array
+
+
+def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> Innovation:
+    """The check's residuals against ``state`` with ``S = C + J (P + Q) Jᵀ`` (see module docs)."""
     r = data.p_world - tcp_position(state.model, data.q)
     J = identification_jacobian(state.model, data.q)[..., state.model.index(list(state.free))].reshape(-1, len(state.free))
     P = state.covariance + np.diag(process_noise)
     S = data.covariance_mm2 + J @ P @ J.T
     L = np.linalg.cholesky(0.5 * (S + S.T))
     w = np.linalg.solve(L, r.ravel())
-    return float(w @ w), r.size, r
+    a = np.linalg.solve(L, thermal_direction(state.model, data.q).ravel())
+    u = float(a @ w / np.linalg.norm(a))
+    T = float(w @ w)
+    return Innovation(T, r.size, u, max(T - u * u, 0.0), r)
 
 
 @dataclass(frozen=True, eq=False)
 class MonitorResult:
     """What monitoring a sequence of checks gave (no truth in it).
 
-    ``time_h`` (K,) hours since the calibration; ``statistic`` χ² ``T``, ``dof``, ``z`` (normal
-    score), ``cusum`` ``g``, ``alarm`` (bool) per check; ``residual_rms_mm`` RMS of the check
-    residuals; ``measured`` configurations per check; ``updated`` whether the check updated the model; ``models`` the model in use *before* each check
+    ``time_h`` (K,) hours since the calibration; per check: ``statistic`` χ² ``T``, ``dof``,
+    ``thermal_score`` ``u``, ``z`` (the CUSUM's input, normal score of ``u²``), ``z_rest`` (normal
+    score of the remainder ``T − u²``), ``cusum`` ``g``, ``alarm``; ``residual_rms_mm`` RMS of the
+    check residuals; ``measured`` configurations; ``updated`` whether the check updated the model;
+    ``models`` the model in use *before* each check
     (``models[k]``; the last entry is the model after the last check, K + 1 entries);
     ``state`` the final state; ``data`` the check measurements (None: nothing measured).
     """
@@ -285,6 +322,8 @@ class MonitorResult:
     residual_rms_mm: Array
     measured: Array
     updated: Array
+    thermal_score: Array
+    z_rest: Array
     models: tuple[KinematicModel, ...]
     state: RecursiveState
     data: tuple[Measurements | None, ...]
@@ -318,15 +357,16 @@ class Monitor:
         opt, test = self.options, self.options.test
         self.data.append(data)
         if data is None:  # nothing measurable: no statistic, no update
-            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0, False))
+            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0, False, np.nan, np.nan))
             self.models.append(self.state.model)
             return False
         dt = time_h - self._last_update_h
         Q = length_process_noise(self.state, dt, 0.0, opt)
-        T, dof, r = innovation(self.state, data, Q)
-        z = float(normal_score(T, dof))
+        inn = innovation(self.state, data, Q)
+        z = float(normal_score(inn.u**2, 1))
+        z_rest = float(normal_score(inn.rest, inn.dof - 1)) if inn.dof > 1 else -np.inf
         g = max(0.0, self._g + z - test.k)
-        alarm = bool(g > test.h or z > test.z_limit)
+        alarm = bool(g > test.h or z_rest > test.z_limit)
         self._g = 0.0 if alarm else g
         update = alarm or self._follow > 0
         self._follow = opt.follow_checks if alarm else max(self._follow - 1, 0)
@@ -335,16 +375,17 @@ class Monitor:
                 Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
             self.state = recursive_update(self.state, data, process_noise=Q)
             self._last_update_h = time_h
-        self.rows.append((time_h, T, dof, z, g, alarm, float(np.sqrt(np.mean(r**2))), len(data), update))
+        self.rows.append((time_h, inn.T, inn.dof, z, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update,
+                          inn.u, z_rest))  # fmt: skip
         self.models.append(self.state.model)
         return alarm
 
     def result(self) -> MonitorResult:
-        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 9
+        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 11
         a = [np.array(c, dtype=float) for c in cols]
         return MonitorResult(time_h=a[0], statistic=a[1], dof=a[2].astype(int), z=a[3], cusum=a[4],
                              alarm=a[5].astype(bool), residual_rms_mm=a[6], measured=a[7].astype(int),
-                             updated=a[8].astype(bool),
+                             updated=a[8].astype(bool), thermal_score=a[9], z_rest=a[10],
                              models=tuple(self.models), state=self.state, data=tuple(self.data),
                              test=self.options.test)  # fmt: skip
 

@@ -159,6 +159,8 @@ class ShiftRun:
     magnitude_mm: float
     seconds: dict
     check_rows: tuple = ()  # (time_h, stations, q, p, covariance (n, 3, 3)) per check: a check file's content
+    change_with_mm: Array | None = None  # (K,) error of the change since the calibration (see score_shift)
+    change_without_mm: Array | None = None  # (K,) the true TCP change itself
 
 
 def calibration_data(run: online.OnlineRun) -> Measurements:
@@ -211,19 +213,29 @@ def recursive_vs_batch(run: online.OnlineRun, checks: list[Measurements], q: Arr
     return float(np.abs(tcp_position(rec.model, q) - tcp_position(batch.model, q)).max())
 
 
-def score_shift(twin: ShiftTwin, run: online.OnlineRun, monitor: MonitorResult, minutes: Array) -> tuple[Array, Array]:
-    """Mean task-pose error (mm) at each check of the model in use before it, with and without the
-    updates: ``‖p_true(q, t) − f(x, q)‖`` over the task configurations, the true arm's mean visit (no
-    repeatability draw: the error of the model, not of one visit). The scorer's: reads the truth."""
+def score_shift(twin: ShiftTwin, run: online.OnlineRun, monitor: MonitorResult, minutes: Array) -> dict[str, Array]:
+    """Task-pose errors (mm) at each check of the model in use before it, with and without the updates.
+
+    ``with``/``without``: mean over the task configurations of ``‖p_true(q, t) − f(x, q)‖``, the true
+    arm's mean visit (no repeatability draw: the error of the model, not of one visit);
+    ``change_with``/``change_without``: the same for what changed since the end of the calibration,
+    ``‖(p_true(q, t) − p_true(q, t₀)) − (f(x_t, q) − f(x₀, q))‖`` — how well the updates follow the
+    drift, without the calibration's own error (``change_without`` is the true TCP drift itself).
+    The scorer's: reads the truth."""
     q = run.task_q
     arm = twin.arm(run.workshop.workstations[0].name)
-    p_without = tcp_position(run.result.model, q)
-    w, wo = [], []
+    p0 = tcp_position(run.result.model, q)
+    t0 = float(minutes[0]) - 60.0 * float(monitor.time_h[0])
+    true0 = arm.T_world_tcp(q, t0, None)[:, :3, 3]
+    out: dict[str, list] = {"with": [], "without": [], "change_with": [], "change_without": []}
     for k, t in enumerate(minutes):  # one step per check, batched over the task configurations
         p_true = arm.T_world_tcp(q, float(t), None)[:, :3, 3]
-        w.append(np.linalg.norm(p_true - tcp_position(monitor.models[k], q), axis=1).mean())
-        wo.append(np.linalg.norm(p_true - p_without, axis=1).mean())
-    return np.array(w), np.array(wo)
+        pk = tcp_position(monitor.models[k], q)
+        out["with"].append(np.linalg.norm(p_true - pk, axis=1).mean())
+        out["without"].append(np.linalg.norm(p_true - p0, axis=1).mean())
+        out["change_with"].append(np.linalg.norm((p_true - true0) - (pk - p0), axis=1).mean())
+        out["change_without"].append(np.linalg.norm(p_true - true0, axis=1).mean())
+    return {k: np.array(v) for k, v in out.items()}
 
 
 def drift_magnitude_mm(twin: ShiftTwin, run: online.OnlineRun, hall: HallProfile, minutes: float) -> float:
@@ -280,10 +292,11 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
     rvb = recursive_vs_batch(run, checks, np.concatenate([run.task_q, plan.q]))
     # ---- the scorer's side: the truth
     minutes_a = np.array(minutes)
-    w, wo = score_shift(twin, run, result, minutes_a)
+    sc = score_shift(twin, run, result, minutes_a)
     mag = drift_magnitude_mm(twin, run, hall, float(minutes_a[-1]))
     seconds = {"calibration": t_cal, "monitoring": t_mon, "total": time.perf_counter() - t0}
-    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, w, wo, mag, seconds, tuple(rows))
+    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, sc["with"], sc["without"], mag, seconds, tuple(rows),
+                    sc["change_with"], sc["change_without"])
 
 
 def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, tracking: dict | None = None,
@@ -300,7 +313,8 @@ def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, track
         "recursive_vs_batch_max_mm": recursive_vs_batch_max_mm,
         "drift_test": monitor.test.to_dict(),
         "series": {"time_h": monitor.time_h.tolist(), "chi2": _nan_none(monitor.statistic), "dof": monitor.dof.tolist(),
-                   "z": _nan_none(monitor.z), "cusum": monitor.cusum.tolist(), "alarm": monitor.alarm.tolist(),
+                   "thermal_score": _nan_none(monitor.thermal_score), "z": _nan_none(monitor.z),
+                   "z_rest": _nan_none(monitor.z_rest), "cusum": monitor.cusum.tolist(), "alarm": monitor.alarm.tolist(),
                    "residual_rms_mm": _nan_none(monitor.residual_rms_mm), "measured": monitor.measured.tolist(),
                    "updated": monitor.updated.tolist()},
     }  # fmt: skip
@@ -317,7 +331,9 @@ def shift_document(s: ShiftRun, *, seed: int) -> dict:
     drift = {"kind": s.kind, "onset_h": s.hall.onset_h, "magnitude_mm": s.magnitude_mm, "hall_K": s.hall.drift_K}
     tracking = {"with_update_mean_mm": float(s.with_update_mm.mean()),
                 "without_update_mean_mm": float(s.without_update_mm.mean()),
-                "with_update_mm": s.with_update_mm.tolist(), "without_update_mm": s.without_update_mm.tolist()}  # fmt: skip
+                "with_update_mm": s.with_update_mm.tolist(), "without_update_mm": s.without_update_mm.tolist(),
+                "change_with_update_mean_mm": float(s.change_with_mm.mean()),
+                "change_without_update_mean_mm": float(s.change_without_mm.mean())}  # fmt: skip
     extra = {"seed": seed, "workshop": s.run.workshop.name, "seconds": s.seconds,
              "calibration": {"measurements": len(s.run.data), "clock_min": float(s.minutes[0] - 60.0 * s.monitor.time_h[0]),
                              "arm_repeatability_urad": calibration_arm_sigma(s.run) * 1e6,
