@@ -163,3 +163,15 @@ def test_check_file_errors_name_file_and_line(tmp_path, text, match):
     p.write_text(text)
     with pytest.raises(DataError, match=match):
         read_checks(p, kuka_kr500())
+
+
+def test_thermal_direction_is_the_derivative_of_uniform_growth(rng):
+    from aimmcal.workflow.monitor import thermal_direction
+
+    model = kuka_kr500_paper_truth()
+    q = sample_configurations(model, 5, rng)
+    errors = ArmErrors()
+    dT = 1e-3  # K: central differences of the growth by 1 ± α dT
+    fd = (tcp_position(expanded(model, errors, dT), q) - tcp_position(expanded(model, errors, -dT), q)) / (
+        2 * dT * errors.expansion_per_K)
+    np.testing.assert_allclose(thermal_direction(model, q), fd, rtol=1e-6, atol=1e-6)

@@ -34,7 +34,7 @@ The stated false-alarm rate of both together (alarms per check without drift, lo
 chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`; the two rules are independent
 without drift). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 5``: 0.31 % of checks (one false
 alarm in ~320 checks, ten shifts of 8 h at 4 checks per hour); a mean shift of ``z`` by 1 is found
-after ~10 checks, by 3 after ~2.
+after ~10 checks, by 3 after ~2.6.
 
 The update
 ----------
