@@ -27,36 +27,50 @@ START, END = "<!-- bench:monitor:start -->", "<!-- bench:monitor:end -->"
 INTRO = "# Benchmarks\n"
 
 
-def run(seeds: int = 1) -> str:
+PLANS = (("all", None), ("designed, budget 30", {"plan": "designed", "budget": 30}))
+
+
+def _one(ws, sim, seed: int, procedure) -> str:
     from aimmcal.io.checks import read_checks, write_checks
     from aimmcal.workflow.monitor import monitor_recorded
     from aimmcal.workflow.shift import simulate_shift
+
+    s = simulate_shift(ws, sim, seed, hours=8, checks_per_hour=4, drift="thermal", procedure=procedure)
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "checks.csv"
+        write_checks(p, s.check_rows, s.run.result.model)
+        t = time.perf_counter()
+        monitor_recorded(s.run.result.model, read_checks(p, s.run.result.model), joint_sigma_rad=14e-6)
+        rec = time.perf_counter() - t
+    sec = s.seconds
+    tr = s.with_update_mm.mean(), s.without_update_mm.mean()
+    return (f"{len(s.run.data)} | {sec['calibration']:.1f} | {sec['monitoring']:.2f} | {sec['total']:.1f} | {rec:.2f} | "
+            f"{sec['monitoring'] / sec['calibration']:.3f} | {tr[0]:.4f} / {tr[1]:.4f} |")  # fmt: skip
+
+
+def run(seeds: int = 1) -> str:
+    from aimmcal.workflow.online import ProcedureOptions
     from aimmcal.workflow.workshop import load_workshop_and_simulation
 
     ws, sim = load_workshop_and_simulation(None)
     rows = []
     for seed in range(seeds):
-        with threadpool_limits(1):
-            s = simulate_shift(ws, sim, seed, hours=8, checks_per_hour=4, drift="thermal")
-            with tempfile.TemporaryDirectory() as d:
-                p = Path(d) / "checks.csv"
-                write_checks(p, s.check_rows, s.run.result.model)
-                t = time.perf_counter()
-                monitor_recorded(s.run.result.model, read_checks(p, s.run.result.model), joint_sigma_rad=14e-6)
-                rec = time.perf_counter() - t
-        sec = s.seconds
-        rows.append(f"| {seed} | {sec['calibration']:.1f} | {sec['monitoring']:.2f} | {sec['total']:.1f} | {rec:.2f} | "
-                    f"{sec['monitoring'] / sec['calibration']:.3f} |")  # fmt: skip
+        for label, proc in PLANS:
+            with threadpool_limits(1):
+                cells = _one(ws, sim, seed, None if proc is None else ProcedureOptions(**proc))
+            rows.append(f"| {seed} | {label} | {cells}")
     return "\n".join([
         "## Monitoring a shift (`aimmcal monitor`, 8 h × 4 checks/h)",
         "",
         f"Built-in workshop, `--drift thermal`, one BLAS thread; CPU: {_common.cpu_model()} (2 cores shared with other "
         "work: absolute times vary by ×2 with the load, the ratio less). The goal of issue 11 is < 20 s for the whole "
-        "command; the calibration (first workstation, three visits per configuration) is its baseline.",
+        "command; the calibration (the on-line procedure at the first workstation; `aimmcal monitor --plan designed "
+        "--budget 30` for the reduced one) is the baseline, timed in the same call.",
         "",
-        "| seed | calibration (s) | monitoring: 32 checks, batch refit, scoring (s) | total (s) | the same checks from a "
-        "check file (s) | monitoring / calibration |",
-        "|---|---|---|---|---|---|",
+        "| seed | calibration plan | calibration measurements | calibration (s) | monitoring: 32 checks, batch refit, "
+        "scoring (s) | total (s) | the same checks from a check file (s) | monitoring / calibration | task-pose error "
+        "with / without update (mm) |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
     ])  # fmt: skip
 

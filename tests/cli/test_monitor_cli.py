@@ -78,3 +78,5 @@ def test_monitor_errors_are_one_line(shift, capsys, tmp_path):
     code, _, err = _run(["monitor", "--checks", str(shift / "checks.csv"), "--robot", "kuka-kr500", "--drift", "thermal",
                          "--no-db"], capsys)  # fmt: skip
     assert code == 2 and "are for a simulated shift" in err
+    code, _, err = _run(["monitor", "--budget", "10", "--no-db"], capsys)
+    assert code == 2 and "--budget needs --plan designed" in err

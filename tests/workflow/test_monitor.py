@@ -125,7 +125,7 @@ def test_recorded_checks_round_trip_and_monitor(tmp_path, rng):
     write_checks(p, rows, model)
     back = read_checks(p, model)
     assert [t for t, _, _ in back] == [0.5, 1.0, 1.5] and back[0][1] == ("S1", "S2")
-    for (t, s, q, x, C), (t2, s2, m) in zip(rows, back, strict=True):
+    for (_, _, q, x, C), (_, _, m) in zip(rows, back, strict=True):
         np.testing.assert_allclose(m.q, q, rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(m.p_world, x, rtol=1e-15)
         np.testing.assert_allclose(m.covariance_mm2[:3, :3], C[0], rtol=1e-15)

@@ -7,7 +7,6 @@ import shutil
 from pathlib import Path
 
 import click
-import numpy as np
 
 from aimmcal.cli._app import cli
 from aimmcal.errors import AimmcalError
@@ -36,6 +35,10 @@ from aimmcal.io.text import MAX_YAML_BYTES
               help="Recorded checks: σ of the robot file's lengths (mm).")
 @click.option("--prior-urad", default=20.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
               help="Recorded checks: σ of the robot file's angles (µrad).")
+@click.option("--plan", type=click.Choice(["all", "designed"]), default="all", show_default=True,
+              help="Simulated shift: the calibration's plan (designed: the I-optimal order cut by --budget; faster).")
+@click.option("--budget", type=click.IntRange(min=1), default=None,
+              help="Simulated shift, --plan designed: at most this many calibration configurations.")
 @click.option("--record-checks", "record_path", type=click.Path(dir_okay=False),
               help="Simulated shift: also write its checks as a check file.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results JSON here.")
@@ -44,8 +47,8 @@ from aimmcal.io.text import MAX_YAML_BYTES
 @click.option("--no-db", is_flag=True, help="Do not record the run.")
 @click.option("--force", is_flag=True, help="Replace OUT even if it holds files that aimmcal did not write.")
 def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h, drift_K, seed, checks_path, robot,
-                    repeatability_urad, prior_mm, prior_urad, record_path, json_path, out_dir, db_path, no_db,
-                    force) -> None:  # fmt: skip
+                    repeatability_urad, prior_mm, prior_urad, plan, budget, record_path, json_path, out_dir, db_path,
+                    no_db, force) -> None:  # fmt: skip
     """Monitor a shift after the on-line calibration: checks at base stations, a drift test
     (χ² + CUSUM), the recursive update (docs/monitor.md). Simulated in the twin, or from --checks."""
     from aimmcal.io.atomic import atomic_write_text
@@ -57,8 +60,12 @@ def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h,
         raise AimmcalError("--checks needs --robot (the calibrated robot file the checks are tested against)")
     if robot and not checks_path:
         raise AimmcalError("--robot goes with --checks (a simulated shift calibrates its own robot)")
-    if checks_path and (drift != "none" or onset_h is not None or drift_K is not None or record_path):
-        raise AimmcalError("--drift, --onset-h, --drift-k and --record-checks are for a simulated shift, not with --checks")
+    if checks_path and (drift != "none" or onset_h is not None or drift_K is not None or record_path or plan != "all"
+                        or budget is not None):
+        raise AimmcalError("--drift, --onset-h, --drift-k, --plan, --budget and --record-checks are for a simulated shift, "
+                           "not with --checks")
+    if budget is not None and plan != "designed":
+        raise AimmcalError("--budget needs --plan designed")
     if out_dir:
         check_output_folder(out_dir, replace=True, force=force)
     for f in (json_path, record_path):
@@ -75,7 +82,7 @@ def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h,
                                                         options)  # fmt: skip
         else:
             doc, plots, measurements, shift = _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed,
-                                                         options)  # fmt: skip
+                                                         options, plan, budget)  # fmt: skip
             final = shift.monitor.state.model
             if record_path:
                 from aimmcal.io.checks import write_checks
@@ -124,8 +131,10 @@ def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h,
     if doc.get("tracking"):
         tr, dr = doc["tracking"], doc["drift"]
         click.echo(f"drift {dr['kind']}" + (f" from {dr['onset_h']:.2f} h, {dr['magnitude_mm']:.3f} mm at the TCP"
-                   if dr["onset_h"] is not None else "") + f"; task-pose error with the update {tr['with_update_mean_mm']:.4f} mm,"
-                   f" without {tr['without_update_mean_mm']:.4f} mm; recursive vs batch {doc['recursive_vs_batch_max_mm']:.2e} mm")  # fmt: skip
+                   if dr["onset_h"] is not None else "")
+                   + f"; task-pose error with the update {tr['with_update_mean_mm']:.4f} mm, without "
+                   f"{tr['without_update_mean_mm']:.4f} mm; recursive vs batch "
+                   f"{doc['recursive_vs_batch_max_mm']:.2e} mm")  # fmt: skip
     if out_dir:
         click.echo(f"plots and results in {out_dir}")
 
@@ -142,8 +151,9 @@ def _progress():
     return _LineProgress(err.file)
 
 
-def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, options):
+def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, options, plan="all", budget=None):
     from aimmcal.report.monitor import plot_checks, plot_tracking
+    from aimmcal.workflow.online import ProcedureOptions
     from aimmcal.workflow.shift import DRIFT_K, shift_document, simulate_shift
     from aimmcal.workflow.workshop import load_workshop_and_simulation
 
@@ -161,7 +171,8 @@ def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, 
             bar.update(current["id"], completed=fraction, description=message)
 
         s = simulate_shift(ws, sim, seed, hours=hours, checks_per_hour=checks_per_hour, drift=drift, onset_h=onset_h,
-                           drift_K=DRIFT_K if drift_K is None else drift_K, options=options, progress=progress)  # fmt: skip
+                           drift_K=DRIFT_K if drift_K is None else drift_K, options=options,
+                           procedure=ProcedureOptions(plan=plan, budget=budget), progress=progress)  # fmt: skip
     doc = shift_document(s, seed=seed)
     mon = s.monitor
     plots = {"monitor_checks.png": lambda p: plot_checks(mon, p, onset_h=s.hall.onset_h),
