@@ -41,11 +41,12 @@ The update
 The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at an alarm and at
 each of the ``follow_checks`` checks after it (a new alarm restarts the count); between updates it
 is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
-``Q = (α ℓ)² σ_T² Δt`` (a random walk of the structure temperature, ``σ_T`` K/√h, ``α`` the steel
-expansion coefficient, ``ℓ`` the length, ``Δt`` since the last update), which also enters the
-test's ``S``; at the alarm they get in addition ``(α ℓ ΔT_alarm)²`` — the lengths may move by a
-temperature step of ``ΔT_alarm`` at once — so the detected change is absorbed by that check and the
-next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
+``Q = α² σ_T² Δt (g gᵀ + γ diag(g²))`` (a random walk of the structure temperature, ``σ_T`` K/√h,
+``α`` the steel expansion coefficient, ``g`` the lengths, ``Δt`` since the last update: a uniform
+temperature change moves all lengths together, ``γ = 0.1`` lets them move a little apart for
+gradients), which also enters the test's ``S``; at the alarm ``σ_T² Δt`` gets ``ΔT_alarm²`` added —
+the lengths may move by a temperature step of ``ΔT_alarm`` at once — so the detected change is
+absorbed by that check and the next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
 (a few µm each, shared by every measurement at a station) the update cannot tell from new
 information; counted again at every check they pull the model toward the stations' errors — on the
 built-in workshop, updating at every check without drift was 2 % better on average over seeds 0–8
@@ -161,6 +162,9 @@ class MonitorOptions:
         σ of the random walk of the structure temperature the process noise models (K/√h).
     alarm_step_K : float
         Temperature step the lengths may take at once when an alarm is raised (K).
+    gradient_fraction : float
+        Independent share of the lengths' process noise (temperature gradients), beside the part
+        common to all lengths (a uniform temperature change).
     follow_checks : int
         Checks after an alarm that update the model too.
     expansion_per_K : float
@@ -171,14 +175,15 @@ class MonitorOptions:
     test: DriftTest = field(default_factory=DriftTest)
     temperature_walk_K_per_sqrt_h: float = 0.2
     alarm_step_K: float = 3.0
+    gradient_fraction: float = 0.1
     follow_checks: int = 4
     expansion_per_K: float = STEEL_EXPANSION_PER_K
 
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
-        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0 or self.follow_checks < 0:
-            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K and follow_checks must be >= 0")
+        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0 or self.follow_checks < 0 or self.gradient_fraction < 0:
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, gradient_fraction and follow_checks must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -252,15 +257,24 @@ def with_arm(data: Measurements, model: KinematicModel, joint_sigma_rad: float) 
     return replace(data, covariance_mm2=C, sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)))
 
 
+def _is_length(name: str) -> bool:
+    return (name.endswith((".a", ".d")) and not name.startswith("base.")) or name in ("tool.x", "tool.y", "tool.z")
+
+
 def length_process_noise(state: RecursiveState, hours: float, step_K: float, opt: MonitorOptions) -> Array:
-    """Process noise ``(p_free,)`` of one check: ``(α ℓ)² (σ_T² Δt + ΔT_step²)`` on the link lengths
-    and the tool point, 0 on every other parameter."""
-    q = np.zeros(len(state.free))
-    for i, name in enumerate(state.free):
-        if name.endswith((".a", ".d")) and not name.startswith("base.") or name in ("tool.x", "tool.y", "tool.z"):
-            growth = opt.expansion_per_K * abs(state.model[name])
-            q[i] = growth**2 * (opt.temperature_walk_K_per_sqrt_h**2 * max(hours, 0.0) + step_K**2)
-    return q
+    """Process noise ``(p_free, p_free)`` of one check on the link lengths and the tool point (0 on every
+    other parameter): a uniform temperature change moves them *together*,
+    ``Q = α² (σ_T² Δt + ΔT_step²) (g gᵀ + γ diag(g²))`` with ``g`` the free lengths' values (mm) and
+    ``γ`` = :attr:`MonitorOptions.gradient_fraction` an independent part for temperature gradients."""
+    g = np.array([state.model[n] if _is_length(n) else 0.0 for n in state.free])
+    var = opt.expansion_per_K**2 * (opt.temperature_walk_K_per_sqrt_h**2 * max(hours, 0.0) + step_K**2)
+    return var * (np.outer(g, g) + opt.gradient_fraction * np.diag(g**2))
+
+
+def inflated(state: RecursiveState, Q: Array) -> RecursiveState:
+    """``state`` with the process noise ``Q`` (p × p) added to its covariance: ``Λ ← (Λ⁻¹ + Q)⁻¹``."""
+    info = np.linalg.inv(state.covariance + Q)
+    return RecursiveState(state.model, state.free, 0.5 * (info + info.T), state.updates)
 
 
 def thermal_direction(model: KinematicModel, q: ArrayLike) -> Array:
@@ -286,11 +300,11 @@ class Innovation:
     r: Array
 
 
-def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> Innovation:
+def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> Innovation:  # Q: (p, p)
     """The check's residuals against ``state`` with ``S = C + J (P + Q) Jᵀ`` (see module docs)."""
     r = data.p_world - tcp_position(state.model, data.q)
     J = identification_jacobian(state.model, data.q)[..., state.model.index(list(state.free))].reshape(-1, len(state.free))
-    P = state.covariance + np.diag(process_noise)
+    P = state.covariance + process_noise
     S = data.covariance_mm2 + J @ P @ J.T
     L = np.linalg.cholesky(0.5 * (S + S.T))
     w = np.linalg.solve(L, r.ravel())
@@ -373,7 +387,7 @@ class Monitor:
         if update:
             if alarm:
                 Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
-            self.state = recursive_update(self.state, data, process_noise=Q)
+            self.state = recursive_update(inflated(self.state, Q), data)
             self._last_update_h = time_h
         self.rows.append((time_h, inn.T, inn.dof, z, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update,
                           inn.u, z_rest))  # fmt: skip
