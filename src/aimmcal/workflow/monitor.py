@@ -27,8 +27,9 @@ noise since the last update. ``T`` is split along the signature of a thermal dri
   of the arm or a station, seen at once.
 
 The thermal score is the locally most powerful test against the drift the shop floor brings (a
-uniform temperature change of the structure); the CUSUM on the whole ``T`` (an earlier state of this
-branch) needed ~1.2 h to see the 3 K hall change that this one sees in under one.
+uniform temperature change of the structure); on the 3 K hall change of the simulated shift, seeds
+0–3, the CUSUM on the whole ``T`` (an earlier state of this branch) alarmed 0.62–1.16 h after the
+onset, this one 0.59–0.67 h (docs/monitor.md).
 The stated false-alarm rate of both together (alarms per check without drift, long run) is
 ``1 / ARL₀``, the in-control average run length of the combined scheme, computed by the Markov
 chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`; the two rules are independent
