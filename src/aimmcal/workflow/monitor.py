@@ -183,8 +183,10 @@ class MonitorOptions:
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
-        if self.temperature_walk_K_per_sqrt_h < 0 or self.alarm_step_K < 0 or self.follow_checks < 0 or self.gradient_fraction < 0:
-            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, gradient_fraction and follow_checks must be >= 0")
+        values = (self.temperature_walk_K_per_sqrt_h, self.alarm_step_K, self.follow_checks, self.gradient_fraction)
+        if min(values) < 0:
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks and "
+                               "gradient_fraction must be >= 0")  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
