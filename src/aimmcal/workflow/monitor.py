@@ -1,0 +1,451 @@
+"""Monitoring a calibration over a shift: checks at base stations, a drift test, the recursive update.
+
+After the on-line calibration the cell keeps working; every so often (``checks_per_hour``) the arm
+visits a few of the base stations it was calibrated at (a *check*: ``per_check`` configurations
+measured during calibration, each at a different station, the next ones of a round-robin over the
+calibration's measured configurations). This module is the procedure side of it: it sees the
+devices (:mod:`aimmcal.workflow.devices`) or a recorded check file, never the truth.
+
+The test of one check
+---------------------
+The check's ``n`` measured TCP positions ``p`` (world, mm) against the current model ``f(x, q)``:
+
+``r = p − f(x, q)``,   ``S = C_meas + C_arm + J (P + Q) Jᵀ``,   ``T = rᵀ S⁻¹ r  ~  χ²(3n)``
+
+with ``C_meas`` the station measurement's covariance (station pose and geometry, sensor, target:
+:func:`aimmcal.workflow.online.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
+repeatability at that visit (``σ_q`` the calibration's estimate: prior × √θ_arm of its
+variance-component estimation), ``P = Λ⁻¹`` the current parameter covariance and ``Q`` the process
+noise since the last update. ``T`` is split along the signature of a thermal drift, ``d = ∂f/∂ε``
+(the TCP's motion when every link length and the tool point grow by ``1 + ε``,
+:func:`thermal_direction`): the score ``u = dᵀS⁻¹r / √(dᵀS⁻¹d) ~ N(0, 1)`` and the remainder
+``T − u² ~ χ²(3n − 1)``, independent of ``u`` without drift. Two rules (:class:`DriftTest`):
+
+* **CUSUM** on ``z = Φ⁻¹(F_χ²(u²; 1))`` (a standard normal score of the thermal part, either sign):
+  ``g_k = max(0, g_{k−1} + z_k − k)``, alarm when ``g_k > h``; ``g`` restarts at 0 after every alarm;
+* **per-check χ²** on the remainder: alarm when ``T − u² > χ²_{1−alpha}(3n − 1)`` — any other change
+  of the arm or a station, seen at once.
+
+The thermal score is the locally most powerful test against the drift the shop floor brings (a
+uniform temperature change of the structure); on the 3 K hall change of the simulated shift, seeds
+0–3, the CUSUM on the whole ``T`` (an earlier state of this branch) alarmed 0.62–1.16 h after the
+onset, this one 0.59–0.67 h (docs/monitor.md).
+The stated false-alarm rate of both together (alarms per check without drift, long run) is
+``1 / ARL₀``, the in-control average run length of the combined scheme, computed by the Markov
+chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`; the two rules are independent
+without drift). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 5``: 0.31 % of checks (one false
+alarm in ~320 checks, ten shifts of 8 h at 4 checks per hour); a mean shift of ``z`` by 1 is found
+after ~10 checks, by 3 after ~2.6.
+
+The update
+----------
+The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at an alarm and at
+each of the ``follow_checks`` checks after it (a new alarm restarts the count); between updates it
+is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
+``Q = α² σ_T² Δt (g gᵀ + γ diag(g²))`` (a random walk of the structure temperature, ``σ_T`` K/√h,
+``α`` the steel expansion coefficient, ``g`` the lengths, ``Δt`` since the last update: a uniform
+temperature change moves all lengths together, ``γ = 0.1`` lets them move a little apart for
+gradients), which also enters the test's ``S``; at the alarm ``σ_T² Δt`` gets ``ΔT_alarm²`` added —
+the lengths may move by a temperature step of ``ΔT_alarm`` at once — so the detected change is
+absorbed by that check and the next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
+(a few µm each, shared by every measurement at a station) the update cannot tell from new
+information; counted again at every check they pull the model toward the stations' errors — on the
+built-in workshop, updating at every check without drift was 2 % better on average over seeds 0–8
+but worse on 3 of them by up to 25 % (docs/monitor.md); so the model changes only on evidence. The same update at every
+check without process noise equals the batch refit of the calibration and every check
+(``recursive_vs_batch_max_mm`` of ``aimmcal monitor``, :func:`aimmcal.workflow.shift.recursive_vs_batch`).
+
+The checks' measurements share their stations' pose errors with the calibration's: the update
+treats them as independent (the recursive form cannot hold that correlation), and the test's ``S``
+counts the whole station variance although the calibrated model absorbed part of it — the test is
+conservative there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.stats import chi2, norm
+
+from aimmcal.errors import AimmcalError
+from aimmcal.identification.data import Measurements
+from aimmcal.identification.recursive import RecursiveState, recursive_update
+from aimmcal.kinematics.fk import identification_jacobian, joint_jacobian, tcp_position
+from aimmcal.kinematics.model import KinematicModel
+from aimmcal.transforms import Array
+from aimmcal.workflow.devices import Devices
+from aimmcal.workflow.online import OnlineRun, StationMeasurement, _read_station, covariance_components
+
+#: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
+STEEL_EXPANSION_PER_K = 11.5e-6
+
+
+@dataclass(frozen=True)
+class DriftTest:
+    """The drift test of the checks (see module docs): per-check χ² at ``alpha`` and a CUSUM ``(k, h)``."""
+
+    alpha: float = 0.002
+    k: float = 0.5
+    h: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.alpha < 1.0:
+            raise AimmcalError(f"drift test: alpha must be in (0, 1), got {self.alpha}")
+        if not (self.k >= 0.0 and self.h > 0.0):
+            raise AimmcalError(f"drift test: need k >= 0 and h > 0, got k = {self.k}, h = {self.h}")
+
+    @property
+    def z_limit(self) -> float:
+        """The per-check χ² limit as a normal score, ``Φ⁻¹(1 − alpha)``."""
+        return float(norm.isf(self.alpha))
+
+    def average_run_length(self, shift: float = 0.0, *, states: int = 400) -> float:
+        """Average number of checks to an alarm when the CUSUM's input is ``z ~ N(shift, 1)`` and the
+        per-check rule fires with probability ``alpha`` independently (Brook–Evans Markov chain,
+        ``states`` cells on ``[0, h]``); ``shift = 0``: the in-control ARL₀."""
+        m = states
+        w = 2.0 * self.h / (2 * m - 1)
+        centres = np.arange(m) * w
+
+        def F(x: Array) -> Array:
+            return norm.cdf(x - shift)
+
+        # from cell i to cell j ≥ 1: g + z − k in [c_j − w/2, c_j + w/2); to 0: g + z − k < w/2
+        d = centres[None, :] - centres[:, None] + self.k
+        P = np.clip(F(d + w / 2) - F(d - w / 2), 0.0, None)
+        P[:, 0] = F(-centres + self.k + w / 2)
+        P *= 1.0 - self.alpha  # and no per-check alarm (independent of the CUSUM's input)
+        arl = np.linalg.solve(np.eye(m) - P, np.ones(m))
+        return float(arl[0])
+
+    def false_alarm_rate(self) -> float:
+        """Stated false-alarm rate: alarms per check without drift, ``1 / ARL₀``."""
+        return 1.0 / self.average_run_length(0.0)
+
+    def run(self, z: ArrayLike, z_rest: ArrayLike | None = None) -> tuple[Array, Array]:
+        """CUSUM values ``g`` and alarms (bool) for successive checks: ``z`` the CUSUM's input (the
+        thermal score's normal score), ``z_rest`` the per-check rule's (the remainder's; None: none)."""
+        z = np.asarray(z, dtype=float)
+        zr = np.full(z.size, -np.inf) if z_rest is None else np.asarray(z_rest, dtype=float)
+        g = np.zeros(z.size)
+        alarm = np.zeros(z.size, dtype=bool)
+        prev, limit = 0.0, self.z_limit
+        for i, zi in enumerate(z):  # sequential by nature: one step per check
+            gi = max(0.0, prev + zi - self.k)
+            alarm[i] = gi > self.h or zr[i] > limit
+            g[i] = gi
+            prev = 0.0 if alarm[i] else gi
+        return g, alarm
+
+    def to_dict(self) -> dict:
+        return {"chi2_alpha": self.alpha, "cusum_k": self.k, "cusum_h": self.h,
+                "false_alarm_rate": self.false_alarm_rate()}  # fmt: skip
+
+
+def normal_score(T: ArrayLike, dof: ArrayLike) -> Array:
+    """``z = Φ⁻¹(F_χ²(T; dof))``: a χ² statistic as a standard normal score (exact in distribution)."""
+    return norm.isf(chi2.sf(np.asarray(T, float), np.asarray(dof, float)))
+
+
+@dataclass(frozen=True)
+class MonitorOptions:
+    """Choices of the monitoring (see module docs).
+
+    Attributes
+    ----------
+    per_check : int
+        Configurations measured per check (each at a different station where possible).
+    test : DriftTest
+    temperature_walk_K_per_sqrt_h : float
+        σ of the random walk of the structure temperature the process noise models (K/√h).
+    alarm_step_K : float
+        Temperature step the lengths may take at once when an alarm is raised (K).
+    gradient_fraction : float
+        Independent share of the lengths' process noise (temperature gradients), beside the part
+        common to all lengths (a uniform temperature change).
+    follow_checks : int
+        Checks after an alarm that update the model too.
+    expansion_per_K : float
+        Expansion coefficient of the structure used for the process noise (1/K).
+    """
+
+    per_check: int = 3
+    test: DriftTest = field(default_factory=DriftTest)
+    temperature_walk_K_per_sqrt_h: float = 0.2
+    alarm_step_K: float = 3.0
+    gradient_fraction: float = 0.1
+    follow_checks: int = 4
+    expansion_per_K: float = STEEL_EXPANSION_PER_K
+
+    def __post_init__(self) -> None:
+        if self.per_check < 1:
+            raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
+        values = (self.temperature_walk_K_per_sqrt_h, self.alarm_step_K, self.follow_checks, self.gradient_fraction)
+        if min(values) < 0:
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks and "
+                               "gradient_fraction must be >= 0")  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class CheckPlan:
+    """The configurations checks visit, in order: ``station``, ``rotation`` (target turn) and ``q``."""
+
+    station: tuple[str, ...]
+    rotation: tuple[int, ...]
+    q: Array  # (M, n_joints) rad
+
+    def check(self, index: int, per_check: int) -> list[int]:
+        """Row indices of the ``index``-th check (round robin)."""
+        M = len(self.station)
+        return [(index * per_check + j) % M for j in range(min(per_check, M))]
+
+
+def check_plan(run: OnlineRun) -> CheckPlan:
+    """The calibration's measured configurations (first visits), interleaved by station so that
+    successive ones are at different stations."""
+    first = [m for m in run.measurements if m.p_world is not None and m.repeat_of is None]
+    if not first:
+        raise AimmcalError("monitor: the calibration measured no configuration to check")
+    by: dict[str, list[StationMeasurement]] = {}
+    for m in first:
+        by.setdefault(m.station, []).append(m)
+    order = [by[s][i] for i in range(max(map(len, by.values()))) for s in by if i < len(by[s])]
+    return CheckPlan(tuple(m.station for m in order), tuple(int(m.rotation) for m in order),
+                     np.array([m.q for m in order]))  # fmt: skip
+
+
+def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
+    """One check: the arm goes straight to each planned configuration (it was measurable at
+    calibration) and the station reads; devices only."""
+    out = []
+    for i in rows:
+        devices.move_to(plan.q[i])
+        out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0,
+                                 "check"))  # fmt: skip
+    return out
+
+
+def check_measurements(ms: Sequence[StationMeasurement], model: KinematicModel, joint_sigma_rad: float,
+                       theta: dict | None = None, *, source: str = "check") -> Measurements | None:  # fmt: skip
+    """The measured ones of a check as :class:`Measurements` with the covariance
+    ``Σ θ_k C_k`` (station, sensor, target, arm at ``joint_sigma_rad``); None when none measured."""
+    ok = [m for m in ms if m.p_world is not None]
+    if not ok:
+        return None
+    comps = covariance_components(ok, model, joint_sigma_rad)
+    th = theta or {}
+    C = sum(th.get(k, 1.0) * c for k, c in comps.items() if k != "arm") + comps["arm"]
+    return Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]),
+                        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), source=source,
+                        covariance_mm2=C)  # fmt: skip
+
+
+def with_arm(data: Measurements, model: KinematicModel, joint_sigma_rad: float) -> Measurements:
+    """Recorded check rows: their stated measurement covariance plus the arm's repeatability."""
+    from dataclasses import replace
+
+    n = len(data)
+    C = np.zeros((3 * n, 3 * n))
+    if data.covariance_mm2 is not None:
+        C += data.covariance_mm2
+    else:
+        C += np.diag(np.repeat(np.asarray(data.sigma_mm, float) ** 2, 3))
+    _, Jq = joint_jacobian(model, data.q)
+    arm = joint_sigma_rad**2 * np.einsum("nij,nkj->nik", Jq[:, :3], Jq[:, :3])
+    idx = np.arange(n)
+    C.reshape(n, 3, n, 3)[idx, :, idx, :] += arm
+    return replace(data, covariance_mm2=C, sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)))
+
+
+def _is_length(name: str) -> bool:
+    return (name.endswith((".a", ".d")) and not name.startswith("base.")) or name in ("tool.x", "tool.y", "tool.z")
+
+
+def length_process_noise(state: RecursiveState, hours: float, step_K: float, opt: MonitorOptions) -> Array:
+    """Process noise ``(p_free, p_free)`` of one check on the link lengths and the tool point (0 on every
+    other parameter): a uniform temperature change moves them *together*,
+    ``Q = α² (σ_T² Δt + ΔT_step²) (g gᵀ + γ diag(g²))`` with ``g`` the free lengths' values (mm) and
+    ``γ`` = :attr:`MonitorOptions.gradient_fraction` an independent part for temperature gradients."""
+    g = np.array([state.model[n] if _is_length(n) else 0.0 for n in state.free])
+    var = opt.expansion_per_K**2 * (opt.temperature_walk_K_per_sqrt_h**2 * max(hours, 0.0) + step_K**2)
+    return var * (np.outer(g, g) + opt.gradient_fraction * np.diag(g**2))
+
+
+def inflated(state: RecursiveState, Q: Array) -> RecursiveState:
+    """``state`` with the process noise ``Q`` (p × p) added to its covariance: ``Λ ← (Λ⁻¹ + Q)⁻¹``."""
+    info = np.linalg.inv(state.covariance + Q)
+    return RecursiveState(state.model, state.free, 0.5 * (info + info.T), state.updates)
+
+
+def thermal_direction(model: KinematicModel, q: ArrayLike) -> Array:
+    """``∂f/∂ε`` ``(N, 3)`` (mm per unit strain): how the TCP moves when every link length and the tool
+    point grow by ``1 + ε`` (uniform thermal growth), at configurations ``q``."""
+    names = model.parameter_names
+    mask = np.array([(n.endswith((".a", ".d")) and not n.startswith("base.")) or n in ("tool.x", "tool.y", "tool.z")
+                     for n in names])  # fmt: skip
+    J = identification_jacobian(model, q)
+    return J[..., mask] @ model.parameters[mask]
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """One check against the current model: ``T = rᵀS⁻¹r`` (``dof = 3n``), the thermal score
+    ``u = dᵀS⁻¹r / √(dᵀS⁻¹d)`` (N(0, 1) without drift), the remainder ``T − u²`` (χ²(3n − 1),
+    independent of ``u``), and the residuals ``r (n, 3)`` (mm)."""
+
+    T: float
+    dof: int
+    u: float
+    rest: float
+    r: Array
+
+
+def innovation(state: RecursiveState, data: Measurements, process_noise: Array) -> Innovation:  # Q: (p, p)
+    """The check's residuals against ``state`` with ``S = C + J (P + Q) Jᵀ`` (see module docs)."""
+    r = data.p_world - tcp_position(state.model, data.q)
+    J = identification_jacobian(state.model, data.q)[..., state.model.index(list(state.free))].reshape(-1, len(state.free))
+    P = state.covariance + process_noise
+    S = data.covariance_mm2 + J @ P @ J.T
+    L = np.linalg.cholesky(0.5 * (S + S.T))
+    w = np.linalg.solve(L, r.ravel())
+    a = np.linalg.solve(L, thermal_direction(state.model, data.q).ravel())
+    u = float(a @ w / np.linalg.norm(a))
+    T = float(w @ w)
+    return Innovation(T, r.size, u, max(T - u * u, 0.0), r)
+
+
+@dataclass(frozen=True, eq=False)
+class MonitorResult:
+    """What monitoring a sequence of checks gave (no truth in it).
+
+    ``time_h`` (K,) hours since the calibration; per check: ``statistic`` χ² ``T``, ``dof``,
+    ``thermal_score`` ``u``, ``z`` (the CUSUM's input, normal score of ``u²``), ``z_rest`` (normal
+    score of the remainder ``T − u²``), ``cusum`` ``g``, ``alarm``; ``residual_rms_mm`` RMS of the
+    check residuals; ``measured`` configurations; ``updated`` whether the check updated the model;
+    ``models`` the model in use *before* each check
+    (``models[k]``; the last entry is the model after the last check, K + 1 entries);
+    ``state`` the final state; ``data`` the check measurements (None: nothing measured).
+    """
+
+    time_h: Array
+    statistic: Array
+    dof: Array
+    z: Array
+    cusum: Array
+    alarm: Array
+    residual_rms_mm: Array
+    measured: Array
+    updated: Array
+    thermal_score: Array
+    z_rest: Array
+    models: tuple[KinematicModel, ...]
+    state: RecursiveState
+    data: tuple[Measurements | None, ...]
+    test: DriftTest
+
+    @property
+    def alarms_h(self) -> list[float]:
+        return [float(t) for t in self.time_h[self.alarm]]
+
+
+class Monitor:
+    """The monitoring of one shift, check by check (the loop of :func:`monitor_checks`).
+
+    Holds the running state; each :meth:`step` returns nothing and appends to the record, so a live
+    cell (or the simulated shift) can interleave its checks with production.
+    """
+
+    def __init__(self, state: RecursiveState, options: MonitorOptions | None = None) -> None:
+        self.options = options or MonitorOptions()
+        self.state = state
+        self._g = 0.0
+        self._last_update_h = 0.0
+        self._follow = 0
+        self.rows: list[tuple] = []
+        self.models: list[KinematicModel] = [state.model]
+        self.data: list[Measurements | None] = []
+
+    def step(self, time_h: float, data: Measurements | None) -> bool:
+        """Test (and on an alarm or after one, update) by one check at ``time_h`` (hours since the
+        calibration); returns the alarm."""
+        opt, test = self.options, self.options.test
+        self.data.append(data)
+        if data is None:  # nothing measurable: no statistic, no update
+            self.rows.append((time_h, np.nan, 0, np.nan, self._g, False, np.nan, 0, False, np.nan, np.nan))
+            self.models.append(self.state.model)
+            return False
+        dt = time_h - self._last_update_h
+        Q = length_process_noise(self.state, dt, 0.0, opt)
+        inn = innovation(self.state, data, Q)
+        z = float(normal_score(inn.u**2, 1))
+        z_rest = float(normal_score(inn.rest, inn.dof - 1)) if inn.dof > 1 else -np.inf
+        g = max(0.0, self._g + z - test.k)
+        alarm = bool(g > test.h or z_rest > test.z_limit)
+        self._g = 0.0 if alarm else g
+        update = alarm or self._follow > 0
+        self._follow = opt.follow_checks if alarm else max(self._follow - 1, 0)
+        if update:
+            if alarm:
+                Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
+            self.state = recursive_update(inflated(self.state, Q), data)
+            self._last_update_h = time_h
+        self.rows.append((time_h, inn.T, inn.dof, z, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update,
+                          inn.u, z_rest))  # fmt: skip
+        self.models.append(self.state.model)
+        return alarm
+
+    def result(self) -> MonitorResult:
+        cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 11
+        a = [np.array(c, dtype=float) for c in cols]
+        return MonitorResult(time_h=a[0], statistic=a[1], dof=a[2].astype(int), z=a[3], cusum=a[4],
+                             alarm=a[5].astype(bool), residual_rms_mm=a[6], measured=a[7].astype(int),
+                             updated=a[8].astype(bool), thermal_score=a[9], z_rest=a[10],
+                             models=tuple(self.models), state=self.state, data=tuple(self.data),
+                             test=self.options.test)  # fmt: skip
+
+
+def monitor_checks(state: RecursiveState, checks: Sequence[tuple[float, Measurements | None]],
+                   options: MonitorOptions | None = None,
+                   progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+    """Monitor a sequence of checks ``(time_h, data)`` (data with the full covariance, arm included)."""
+    mon = Monitor(state, options)
+    for i, (t, d) in enumerate(checks):
+        mon.step(t, d)
+        if progress:
+            progress(f"checks: {i + 1}/{len(checks)}", (i + 1) / len(checks))
+    return mon.result()
+
+
+def calibration_arm_sigma(run: OnlineRun) -> float:
+    """The arm's repeatability the calibration found (rad): prior × √θ_arm."""
+    return run.options.arm_repeatability_urad * 1e-6 * float(np.sqrt(run.variance.components.get("arm", 1.0)))
+
+
+def prior_state(model: KinematicModel, *, sigma_mm: float, sigma_rad: float) -> RecursiveState:
+    """A state for a calibrated robot file without its covariance: every geometric parameter free,
+    independent, with σ ``sigma_mm`` (lengths, tool point, base position) or ``sigma_rad`` (angles)."""
+    if not (sigma_mm > 0 and sigma_rad > 0):
+        raise AimmcalError(f"monitor: prior sigmas must be > 0, got {sigma_mm} mm and {sigma_rad} rad")
+    free = tuple(model.geometric_parameter_names)
+    lengths = np.array([n.endswith((".a", ".d", ".x", ".y", ".z")) for n in free])
+    s = np.where(lengths, sigma_mm, sigma_rad)
+    return RecursiveState(model, free, np.diag(1.0 / s**2), 0)
+
+
+def monitor_recorded(model: KinematicModel, checks: Sequence[tuple[float, tuple[str, ...], Measurements]], *,
+                     joint_sigma_rad: float, state: RecursiveState | None = None, sigma_mm: float = 0.05,
+                     sigma_rad: float = 20e-6, options: MonitorOptions | None = None,
+                     progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+    """Monitor recorded checks (:func:`aimmcal.io.checks.read_checks`) of the calibrated ``model``:
+    the arm's repeatability ``joint_sigma_rad`` is added to each row's stated covariance; ``state``
+    (default :func:`prior_state`) holds the calibration's parameter uncertainty."""
+    st = state or prior_state(model, sigma_mm=sigma_mm, sigma_rad=sigma_rad)
+    mon = Monitor(st, options)
+    for i, (t, _, data) in enumerate(checks):
+        mon.step(t, with_arm(data, mon.state.model, joint_sigma_rad))
+        if progress:
+            progress(f"checks: {i + 1}/{len(checks)}", (i + 1) / len(checks))
+    return mon.result()
