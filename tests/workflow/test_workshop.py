@@ -71,3 +71,40 @@ def test_malformed_and_missing(tmp_path):
     with pytest.raises(DataError, match="malformed YAML"):
         load_workshop(p)
     assert yaml.safe_load(workshop_yaml(default_workshop_dict()))["format"] == "aimmcal-workshop/1"
+
+
+def _robot_file_with(tmp_path, **extra):
+    from aimmcal.kinematics.presets import kuka_kr500
+    from aimmcal.kinematics.robot_file import robot_to_dict
+
+    doc = {**robot_to_dict(kuka_kr500()), **extra}
+    path = tmp_path / "kr500.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def test_robot_file_declares_the_repeatability_prior(tmp_path):
+    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
+    from aimmcal.workflow.online import DEFAULT_ARM_REPEATABILITY_URAD, ProcedureOptions, resolved_options
+
+    robot = _robot_file_with(tmp_path, repeatability_urad=14.0)
+    info = load_robot_info(str(robot))
+    assert info.repeatability_urad == 14.0
+    save_robot_with_info(info.model, info, tmp_path / "again.yaml")  # a calibrated file keeps it
+    assert load_robot_info(str(tmp_path / "again.yaml")).repeatability_urad == 14.0
+    ws = _write(tmp_path, lambda d: d.update(robot=str(robot)))
+    w = load_workshop(ws)
+    assert w.arm_repeatability_urad == 14.0
+    assert resolved_options(w, None).arm_repeatability_urad == 14.0
+    assert resolved_options(w, ProcedureOptions(arm_repeatability_urad=7.0)).arm_repeatability_urad == 7.0
+    assert resolved_options(default_workshop(), None).arm_repeatability_urad == DEFAULT_ARM_REPEATABILITY_URAD
+
+
+@pytest.mark.parametrize("value, match", [(-3, r"repeatability_urad: expected a joint σ in \(0, 10000\]"),
+                                          ("ten", r"repeatability_urad"), (1e9, r"expected a joint σ")])
+def test_robot_file_repeatability_errors(tmp_path, value, match):
+    from aimmcal.kinematics.robot_info import load_robot_info
+
+    robot = _robot_file_with(tmp_path, repeatability_urad=value)
+    with pytest.raises(DataError, match=match):
+        load_robot_info(str(robot))

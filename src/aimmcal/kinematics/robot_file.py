@@ -50,7 +50,7 @@ FORMAT = "aimmcal-robot/1"
 LENGTH_UNITS = {"mm": 1.0, "m": 1000.0}
 ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
 _TOP_KEYS = {"format", "name", "units", "convention", "base", "tool", "joints", "description", "tools", "load",
-             "compliance_urad_per_Nm", "controller"}  # controller: read by aimmcal.kinematics.robot_info
+             "compliance_urad_per_Nm", "controller", "repeatability_urad"}  # these two: read by aimmcal.kinematics.robot_info
 _LOAD_KEYS = {"payload_kg", "payload_com_mm", "links", "gravity_world"}
 #: File unit of the compliances: µrad/(N·m).
 COMPLIANCE_FILE_UNIT = 1e-6

@@ -8,6 +8,9 @@
   second), used in the URDF's ``<limit>``; a joint without them gets
   :data:`DEFAULT_EFFORT` / :data:`DEFAULT_VELOCITY` (placeholders for a 500 kg-class arm, NOT a
   data sheet: write your robot's values into its file);
+* ``repeatability_urad`` (optional, top level): the arm's random joint error per visit, σ in µrad
+  (every joint), the prior of the measurement covariance's arm term in ``aimmcal run`` /
+  ``process`` (re-estimated there by variance-component estimation from repeated visits);
 * the :class:`~aimmcal.kinematics.controller.ControllerMapping` of the optional top-level
   ``controller`` key (identity when absent; :data:`~aimmcal.kinematics.controller.KR500_CONTROLLER`
   for the ``kuka-kr500`` presets).
@@ -67,6 +70,7 @@ class RobotInfo:
     model: KinematicModel
     motion: MotionLimits
     controller: ControllerMapping
+    repeatability_urad: float | None = None
 
 
 def robot_info_from_dict(data: Any, model: KinematicModel, source: str = "robot") -> RobotInfo:
@@ -92,7 +96,13 @@ def robot_info_from_dict(data: Any, model: KinematicModel, source: str = "robot"
     if "controller" in data:
         controller = mapping_from_dict(data["controller"], model.joint_types, angle_scale=a_s, length_scale=l_s,
                                        source=source)  # fmt: skip
-    return RobotInfo(model, MotionLimits(effort, velocity), controller)
+    repeatability = None
+    if "repeatability_urad" in data:
+        repeatability = finite_number(data["repeatability_urad"], f"{source}: repeatability_urad")
+        if not 0 < repeatability <= 1e4:
+            raise DataError(f"expected a joint σ in (0, 10000] µrad, got {data['repeatability_urad']!r}",
+                            source=f"{source}: repeatability_urad")  # fmt: skip
+    return RobotInfo(model, MotionLimits(effort, velocity), controller, repeatability)
 
 
 def load_robot_info(robot: str | os.PathLike[str] | KinematicModel) -> RobotInfo:
@@ -125,6 +135,8 @@ def save_robot_with_info(model: KinematicModel, info: RobotInfo, path: str | os.
     c = info.controller
     if not (np.all(c.sign == 1) and np.all(c.offset == 0)):
         doc["controller"] = mapping_to_dict(c, model.joint_types)
+    if info.repeatability_urad is not None:
+        doc["repeatability_urad"] = float(info.repeatability_urad)
     text = "# aimmcal robot file: lengths in mm, angles in degrees"
     if model.load is not None:
         text += ", masses in kg, compliances in µrad/(N·m)"

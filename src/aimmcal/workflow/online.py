@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -73,15 +73,20 @@ Progress = Callable[[str, float], None]
 VCE_FIXED = ("sensor", "target", "station")
 
 
+#: Prior σ of the arm's per-visit joint error when the robot file declares none (µrad).
+DEFAULT_ARM_REPEATABILITY_URAD = 10.0
+
+
 @dataclass(frozen=True)
 class ProcedureOptions:
     """Choices of the procedure (the workshop file's ``procedure:`` section gives some of them).
 
     Attributes
     ----------
-    arm_repeatability_urad : float
-        Prior σ of the arm's random joint error per visit (µrad); 10 µrad is what the KR500's
-        ISO 9283 RP of ±0.08 mm gives. Re-estimated by variance-component estimation.
+    arm_repeatability_urad : float or None
+        Prior σ of the arm's random joint error per visit (µrad). None (default): the robot file's
+        ``repeatability_urad``, else :data:`DEFAULT_ARM_REPEATABILITY_URAD` (10 µrad, what the KR500's
+        ISO 9283 RP of ±0.08 mm gives). Re-estimated by variance-component estimation.
     visits : int
         Visits of every measured configuration at the first workstation (the arm leaves and comes
         back between them): the repeatability is measured, not only assumed, and averaged.
@@ -124,7 +129,7 @@ class ProcedureOptions:
         as long (docs/workshop.md).
     """
 
-    arm_repeatability_urad: float = 10.0
+    arm_repeatability_urad: float | None = None
     visits: int = 3
     vce: bool = True
     significance: float = 0.05
@@ -576,6 +581,16 @@ def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2:
     return np.sqrt(np.einsum("nk,sk->ns", w, z2)).mean(axis=-1)
 
 
+def resolved_options(ws: Workshop, options: ProcedureOptions | None) -> ProcedureOptions:
+    """``options`` (default :class:`ProcedureOptions`) with the arm's repeatability prior filled in: the
+    robot file's ``repeatability_urad`` when the options leave it None, else 10 µrad."""
+    opt = options or ProcedureOptions()
+    if opt.arm_repeatability_urad is None:
+        declared = ws.arm_repeatability_urad
+        opt = replace(opt, arm_repeatability_urad=DEFAULT_ARM_REPEATABILITY_URAD if declared is None else float(declared))
+    return opt
+
+
 def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, options: ProcedureOptions | None = None,
                   progress: Progress | None = None) -> OnlineRun:  # fmt: skip
     """The whole on-line procedure (see module docs) against ``devices``.
@@ -591,7 +606,7 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     options : ProcedureOptions, optional
     progress : callable(message, fraction), optional
     """
-    opt = options or ProcedureOptions()
+    opt = resolved_options(ws, options)
     stages: list[Stage] = []
     t0 = time.perf_counter()
 

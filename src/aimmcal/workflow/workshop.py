@@ -190,6 +190,7 @@ class Workshop:
     plan_budget: int | None = None  # procedure.budget: configurations of the designed plan at most
     measurement_target_mm: float | None = None  # procedure.measurement_target_mm: stop the designed plan there
     controller: object = None  # the robot's controller axis mapping (aimmcal.kinematics.controller.ControllerMapping)
+    arm_repeatability_urad: float | None = None  # the robot file's repeatability_urad (per-visit joint σ, µrad) or None
     load: object = None  # documented payload and link masses (aimmcal.kinematics.compliance.LoadModel) or None
     ir_cameras: tuple = ()  # the IR cameras as designed (aimmcal.vision.camera.Camera); the run calibrates their poses (eq. 7)
     ccd: object = None  # the stations' CCD camera intrinsics (aimmcal.vision.camera.Camera)
@@ -529,6 +530,7 @@ def _parse(data: Any, source: str, text: str, *, errors: Any = None,
         text=text,
         load=load,
         controller=info.controller,
+        arm_repeatability_urad=info.repeatability_urad,
         ir_cameras=ir_cameras,
         ccd=ccd,
     ), simulation
