@@ -1,4 +1,8 @@
-"""The memory cases fail cleanly in well under a second under a 2 GB address-space limit."""
+"""The memory cases fail cleanly under a 2 GB address-space limit, each within run_case's 10 s timeout.
+
+No wall-time bound below that: on a loaded 2-core machine a refusal that takes 5 ms alone took over a
+second (timings are measured by ``python tests/hostile/cases.py``, not asserted).
+"""
 
 import json
 import os
@@ -46,5 +50,4 @@ def test_memory_cases_fail_fast_under_2gb(hostile_ctx):
     rows = json.loads(r.stdout.splitlines()[-1])
     assert len(rows) >= len(MEMORY_CASES)
     for row in rows:
-        assert row["kind"] == "clean", row
-        assert row["seconds"] < 1.0, row
+        assert row["kind"] == "clean", row  # a case past the 10 s timeout is "timeout", not clean

@@ -390,22 +390,28 @@ def _designed_order(ws: Workshop, net: NetworkCalibration, controller: Kinematic
                     opt: ProcedureOptions, visits: int, plan_log: dict | None) -> list:  # fmt: skip
     """The jobs ordered (and cut) by the I-optimal plan over the workstation's task configurations.
 
-    Each candidate's TCP covariance before measuring: the station's pose (from the network) at
-    its nominal measuring point, the stated sensor σ and the arm's repeatability prior, the last two
-    divided by ``visits``; the candidates are treated as independent (the station-shared part is
-    not modelled in the plan).
+    Each candidate's own TCP covariance before measuring: the stated sensor σ and the arm's
+    repeatability prior, divided by ``visits``. What the candidates of one station share — the
+    station's pose error from the network at its nominal measuring point — is planned as it is
+    fitted (:func:`covariance_components`): a translation offset per station, a nuisance parameter
+    of the plan with that covariance as its prior, so a further candidate at an already measured
+    station is worth less than one at a new station.
     """
-    from aimmcal.design import plan_measurements
+    from aimmcal.design import select_design
+    from aimmcal.design.criteria import design_problem
 
     q_pool = np.array([q for _, _, q in jobs])
     _, Jq = joint_jacobian(controller, q_pool)
     arm = (opt.arm_repeatability_urad * 1e-6) ** 2 * np.einsum("nij,nkj->nik", Jq[:, :3], Jq[:, :3])
     cov = np.empty((len(jobs), 3, 3))
+    stations = list(dict.fromkeys(name for name, _, _ in jobs))
+    shared = {}
     for i, (name, _, _) in enumerate(jobs):
         st, tg = station_designs(ws)[name]
-        p = (st.T_station_target_nominal @ tg.T_target_tcp)[:3, 3]
-        _, C = net.T_world_station[name].transform_points(p)
-        cov[i] = C + (arm[i] + np.eye(3) * float(np.mean(st.sigma)) ** 2) / visits
+        if name not in shared:
+            p = (st.T_station_target_nominal @ tg.T_target_tcp)[:3, 3]
+            shared[name] = net.T_world_station[name].transform_points(p)[1]
+        cov[i] = (arm[i] + np.eye(3) * float(np.mean(st.sigma)) ** 2) / visits
     task = sample_configurations(controller, ws.workstation(workstation).task_poses, np.random.default_rng(opt.seed + 7919),
                                  limits=controller.joint_limits + np.deg2rad(5.0) * np.array([1.0, -1.0]))  # fmt: skip
     n = min(opt.budget or len(jobs), len(jobs))
@@ -416,12 +422,38 @@ def _designed_order(ws: Workshop, net: NetworkCalibration, controller: Kinematic
         cands = [*controller.geometric_parameter_names,
                  *(f"joint{j + 1}.c" for j in range(1, controller.n_joints) if controller.joint_types[j] == "revolute")]
         free = list(analyze_identifiability(controller, q_pool, candidates=cands).free)
-    d = plan_measurements(controller, q_pool, task, n=n, target_rms_mm=opt.measurement_target_mm, covariance_mm2=cov,
-                          free=free)  # fmt: skip
+    problem = _with_station_offsets(design_problem(controller, q_pool, task_q=task, covariance_mm2=cov, free=free),
+                                    [stations.index(name) for name, _, _ in jobs], [shared[s] for s in stations],
+                                    np.linalg.inv(np.linalg.cholesky(cov)), stations)  # fmt: skip
+    d = select_design(problem, n, criterion="I", target_rms_mm=opt.measurement_target_mm)
     if plan_log is not None:
         plan_log.update(candidates=len(jobs), chosen=len(d.indices), status=d.status,
                         predicted_rms_mm=[float(v) for v in d.predicted_rms_mm])  # fmt: skip
     return [jobs[i] for i in d.indices]
+
+
+def _with_station_offsets(problem, station_of: list[int], C_station: list[Array], Linv: Array, names: list[str]):
+    """``problem`` with a translation offset per station (mm) as nuisance parameters: column block ``I``
+    for the candidates of that station (whitened by ``Linv`` ``(K, 3, 3)``), prior information
+    ``C_station⁻¹``, no weight in the task criterion."""
+    from dataclasses import replace as _replace
+
+    K, _, p = problem.X.shape
+    m = len(C_station)
+    E = np.zeros((K, 3, 3 * m))
+    for s in range(m):
+        rows = np.flatnonzero(np.asarray(station_of) == s)
+        E[rows, :, 3 * s:3 * s + 3] = Linv[rows]
+    M0 = np.zeros((p + 3 * m, p + 3 * m))
+    M0[:p, :p] = problem.M0
+    for s, C in enumerate(C_station):
+        M0[p + 3 * s:p + 3 * s + 3, p + 3 * s:p + 3 * s + 3] = np.linalg.inv(C)
+    W = np.zeros_like(M0)
+    W[:p, :p] = problem.W
+    task_J = np.concatenate([problem.task_J, np.zeros(problem.task_J.shape[:2] + (3 * m,))], axis=2)
+    return _replace(problem, X=np.concatenate([problem.X, E], axis=2), M0=M0, W=W, task_J=task_J,
+                    scale=np.concatenate([problem.scale, np.ones(3 * m)]),
+                    free=(*problem.free, *(f"station[{n}].{a}" for n in names for a in "xyz")))  # fmt: skip
 
 
 def _link_repeats(ms: list[StationMeasurement]) -> list[StationMeasurement]:
