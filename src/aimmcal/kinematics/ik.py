@@ -113,17 +113,21 @@ def inverse_kinematics(
         done = (pos_err <= tol_mm) & (rot_err <= tol_rad)
         if done.all():
             break
-        JtJ = np.einsum("nri,nrj->nij", Js, Js)
-        g = np.einsum("nri,nr->ni", Js, e)
-        A = JtJ + lam[:, None, None] * (eye + np.einsum("nii->ni", JtJ)[:, :, None] * eye)
+        # only the rows still iterating are evaluated: a converged row never changes again, and
+        # every row's step depends on that row alone (so a batch gives what a loop gives)
+        a = np.flatnonzero(~done)
+        Ja, ea = Js[a], e[a]
+        JtJ = np.einsum("nri,nrj->nij", Ja, Ja)
+        g = np.einsum("nri,nr->ni", Ja, ea)
+        A = JtJ + lam[a, None, None] * (eye + np.einsum("nii->ni", JtJ)[:, :, None] * eye)
         step = np.linalg.solve(A, g[..., None])[..., 0]
-        q_new = np.clip(q + step, lo, hi)
-        e_new, Js_new, dp_new = _errors(model, q_new, tgt, position_only, L)
+        q_new = np.clip(q[a] + step, lo, hi)
+        e_new, Js_new, dp_new = _errors(model, q_new, tgt[a], position_only, L)
         cost_new = (e_new**2).sum(axis=1)
-        better = (cost_new < cost) & ~done
-        q[better] = q_new[better]
-        e[better], Js[better], dp[better], cost[better] = e_new[better], Js_new[better], dp_new[better], cost_new[better]
-        lam = np.where(better, np.maximum(lam / 10, 1e-12), np.minimum(lam * 10, 1e8))
+        better = cost_new < cost[a]
+        b = a[better]
+        q[b], e[b], Js[b], dp[b], cost[b] = q_new[better], e_new[better], Js_new[better], dp_new[better], cost_new[better]
+        lam[a] = np.where(better, np.maximum(lam[a] / 10, 1e-12), np.minimum(lam[a] * 10, 1e8))
     pos_err = np.linalg.norm(dp, axis=1)
     rot_err = np.zeros_like(pos_err) if position_only else np.linalg.norm(e[:, 3:], axis=1)
     success = (pos_err <= tol_mm) & (rot_err <= tol_rad) & model.within_limits(q)

@@ -212,32 +212,31 @@ def plan_configurations(
     """
     lim = controller.joint_limits
     revolute = np.array([t == "revolute" for t in controller.joint_types])
-
-    def distance(a: Array, b: Array) -> float:
-        d = a - b
-        d = np.where(revolute, np.angle(np.exp(1j * d)), d)
-        return float(np.abs(d).max())
-
+    goals = np.asarray(T_world_tcp_goals, dtype=float).reshape(-1, 4, 4)
+    n_goals = goals.shape[0]
+    if n_goals == 0:
+        return []
+    # every goal's random starts in one IK batch (the draws are those of one draw per goal in turn)
+    q0 = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, size=(n_goals, seeds, controller.n_joints))
+    ik = inverse_kinematics(controller, np.broadcast_to(goals[:, None], (n_goals, seeds, 4, 4)), q0, tol_mm=1e-3,
+                            tol_rad=1e-6, max_iterations=60)  # fmt: skip
+    inside = ((ik.q >= lim[:, 0] + limit_margin) & (ik.q <= lim[:, 1] - limit_margin)).all(axis=-1)
+    ok = ik.success & inside  # (goals, seeds)
+    margin = np.full(ok.shape, -np.inf)
+    if ok.any():
+        margin[ok] = singular_margin(controller, ik.q[ok])
     out: list[list[Array]] = []
-    for T in T_world_tcp_goals:
-        q0 = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, size=(seeds, controller.n_joints))
-        ik = inverse_kinematics(controller, np.broadcast_to(T, (seeds, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6,
-                                max_iterations=60)  # fmt: skip
-        inside = ((ik.q >= lim[:, 0] + limit_margin) & (ik.q <= lim[:, 1] - limit_margin)).all(axis=1)
-        good = ik.q[ik.success & inside]
-        if good.size == 0:
-            out.append([])
-            continue
-        margin = singular_margin(controller, good)
-        order = np.argsort(-margin)
+    for g in range(n_goals):  # greedy choice among a goal's few good solutions
+        good = ik.q[g][ok[g]]
+        m = margin[g][ok[g]]
         chosen: list[Array] = []
-        for i in order:
-            if margin[i] < min_singular:
+        for i in np.argsort(-m):
+            if m[i] < min_singular or len(chosen) >= branches:
                 break
-            if all(distance(good[i], c) > min_separation for c in chosen):
+            d = good[i] - np.array(chosen).reshape(-1, controller.n_joints)
+            d = np.where(revolute, np.angle(np.exp(1j * d)), d)  # q and q + 2π are the same arm pose
+            if (np.abs(d).max(axis=1, initial=0.0) > min_separation).all():
                 chosen.append(good[i])
-            if len(chosen) >= branches:
-                break
         out.append(chosen)
     return out
 
@@ -313,14 +312,17 @@ def _measure_at(devices: Devices, ws: Workshop, net: NetworkCalibration, control
 
 def _jobs(ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str, rng: np.random.Generator,
           limit: int | None) -> list[tuple[str, int, Array]]:  # fmt: skip
-    jobs = []
-    for spec in ws.stations_at(workstation):
+    specs = ws.stations_at(workstation)
+    goals = []
+    for spec in specs:
         st, tg = station_designs(ws)[spec.name]
         T_ws = net.T_world_station[spec.name].T
-        goals = np.array([T_ws @ st.T_station_target_nominal @ invert(rotated(invert(tg.T_target_tcp), k, ws.rotations))
-                          for k in range(ws.rotations)])  # fmt: skip
-        for k, qs in enumerate(plan_configurations(controller, goals, rng, branches=ws.branches)):
-            jobs.extend((spec.name, k, q) for q in qs)
+        goals += [T_ws @ st.T_station_target_nominal @ invert(rotated(invert(tg.T_target_tcp), k, ws.rotations))
+                  for k in range(ws.rotations)]  # fmt: skip
+    # one IK batch for every goal of the workstation (station by station, rotation by rotation)
+    plans = plan_configurations(controller, np.array(goals).reshape(-1, 4, 4), rng, branches=ws.branches)
+    jobs = [(spec.name, k, q) for i, spec in enumerate(specs) for k in range(ws.rotations)
+            for q in plans[i * ws.rotations + k]]  # fmt: skip
     if limit is not None:
         # few measurements: interleave the stations (one configuration of each in turn) so that
         # the first `limit` successful ones spread over every station that can be reached
