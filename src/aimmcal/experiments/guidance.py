@@ -421,6 +421,7 @@ def run_guidance_experiment(
             in_range=st.in_range,
             pixel_sigma=0.2,
             render=i < render_trials,
+            render_cache={} if i < render_trials and example is None else None,  # the example: the first view again
         )
         res: GuidanceResult = guide_to_station(controller, partial(cell.read, rng=rng), plan, Q_MEASURE)
         status.append(res.status)

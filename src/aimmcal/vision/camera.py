@@ -13,6 +13,7 @@ Lengths in millimetres, angles in radians.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -142,14 +143,8 @@ class Camera:
         Points beyond 1.05 × this radius are never reported as visible: the distortion
         polynomial folds back outside the calibrated field and would map them into the image.
         """
-        w, h = self.width, self.height
-        edge = np.array(
-            [[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [(w - 1) / 2, 0], [0, (h - 1) / 2],
-             [w - 1, (h - 1) / 2], [(w - 1) / 2, h - 1]],
-            dtype=float,
-        )
-        xy = cv2.undistortPoints(edge.reshape(-1, 1, 2), self.K, self.dist).reshape(-1, 2)
-        return float(np.sqrt((xy**2).sum(axis=1)).max())
+        # computed once per intrinsics (every projection asks): the arrays are read-only
+        return _max_normalized_radius(self.K.tobytes() + self.dist.tobytes(), self.width, self.height)
 
 
 def rvec_tvec_from_T_camera_world(T_camera_world: ArrayLike) -> tuple[Array, Array]:
@@ -187,6 +182,20 @@ class Projection:
     pixels: Array
     depth: Array
     in_image: Array
+
+
+@functools.lru_cache(maxsize=256)
+def _max_normalized_radius(intrinsics: bytes, w: int, h: int) -> float:
+    """:meth:`Camera.max_normalized_radius` for ``K`` (9 doubles) then ``dist`` (5 doubles) as bytes."""
+    v = np.frombuffer(intrinsics, dtype=float)
+    K, dist = v[:9].reshape(3, 3), v[9:]
+    edge = np.array(
+        [[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [(w - 1) / 2, 0], [0, (h - 1) / 2],
+         [w - 1, (h - 1) / 2], [(w - 1) / 2, h - 1]],
+        dtype=float,
+    )
+    xy = cv2.undistortPoints(edge.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
+    return float(np.sqrt((xy**2).sum(axis=1)).max())
 
 
 def project(camera: Camera, points_world: ArrayLike, *, min_depth: float = 1.0) -> Projection:

@@ -14,6 +14,7 @@ Gaussian blur (:func:`cv2.GaussianBlur`), additive Gaussian noise from an explic
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,7 +26,7 @@ from aimmcal.errors import DataError
 from aimmcal.transforms import Array, apply, check_transform, invert
 from aimmcal.vision.camera import Camera, normalized_rays, project
 
-__all__ = ["ImageEffects", "PlanarTarget", "finish_image", "render_planar"]
+__all__ = ["ImageEffects", "PlanarTarget", "finish_image", "ray_field", "render_planar"]
 
 #: A shading function: plane coordinates x, y (mm, same shape) -> intensity in [0, 1].
 Shader = Callable[[Array, Array], Array]
@@ -136,39 +137,91 @@ def render_planar(
     offs = (np.arange(s) + 0.5) / s - 0.5
     # undistorted rays at the pixel centres of the ROI (and one pixel around), interpolated
     # bilinearly at the sub-samples: the ray field is smooth, and undistortion is the cost
-    pu = np.arange(u0 - 1, u1 + 1, dtype=float)
-    pv = np.arange(v0 - 1, v1 + 1, dtype=float)
-    PU, PV = np.meshgrid(pu, pv)
-    xy = normalized_rays(camera, np.stack([PU, PV], axis=-1))[..., :2].astype(np.float32)
+    # (the camera's field is kept, in tiles, for its next image: see ray_field)
+    xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1)
     uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
     vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
     mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
-    rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    rx = rx.astype(float)
-    ry = ry.astype(float)
+    rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # ray (rx, ry, 1) meets the plane z = 0 of T (normal n, point t, camera frame) at λ
     n = T[:3, 2]
     t = T[:3, 3]
-    denom = rx * n[0] + ry * n[1] + n[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lam = (t @ n) / denom
-    hit = np.isfinite(lam) & (lam > 0)
-    lam = np.where(hit, lam, 0.0)
-    dx, dy, dz = lam * rx - t[0], lam * ry - t[1], lam - t[2]
     R = T[:3, :3]
-    px = dx * R[0, 0] + dy * R[1, 0] + dz * R[2, 0]  # plane coordinates
-    py = dx * R[0, 1] + dy * R[1, 1] + dz * R[2, 1]
-    on = hit & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
-    # a uniform background (no ``image`` given) is one number: no per-sample copy of it
-    bg = float(background) if image is None else np.repeat(np.repeat(out[v0:v1, u0:u1], s, axis=0), s, axis=1)
-    if back:
-        val = np.full(px.shape, float(target.back_value))
-    else:
-        val = np.asarray(target.shade(np.where(on, px, 0.0), np.where(on, py, 0.0)), dtype=float)
-    samples = np.where(on & ~np.isnan(val), val, bg)
-    hs, ws = v1 - v0, u1 - u0
-    out[v0:v1, u0:u1] = samples.reshape(hs, s, ws, s).mean(axis=(1, 3))
+    ws = u1 - u0
+    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
+    # pixel averages its own samples, so the bands give the image one whole pass would
+    band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
+    for r0 in range(v0, v1, band):
+        r1 = min(v1, r0 + band)
+        rows = slice((r0 - v0) * s, (r1 - v0) * s)
+        rx = rx_all[rows].astype(float)
+        ry = ry_all[rows].astype(float)
+        denom = rx * n[0] + ry * n[1] + n[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = (t @ n) / denom
+        hit = np.isfinite(lam) & (lam > 0)
+        lam = np.where(hit, lam, 0.0)
+        dx, dy, dz = lam * rx - t[0], lam * ry - t[1], lam - t[2]
+        px = dx * R[0, 0] + dy * R[1, 0] + dz * R[2, 0]  # plane coordinates
+        py = dx * R[0, 1] + dy * R[1, 1] + dz * R[2, 1]
+        on = hit & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
+        # a uniform background (no ``image`` given) is one number: no per-sample copy of it
+        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
+        if back:
+            val = np.full(px.shape, float(target.back_value))
+        else:
+            val = np.asarray(target.shade(np.where(on, px, 0.0), np.where(on, py, 0.0)), dtype=float)
+        samples = np.where(on & ~np.isnan(val), val, bg)
+        out[r0:r1, u0:u1] = samples.reshape(r1 - r0, s, ws, s).mean(axis=(1, 3))
+    return out
+
+
+#: Samples per band of :func:`render_planar` (a band's temporaries stay in the CPU cache).
+RENDER_BAND_SAMPLES = 1 << 14
+#: Side (pixels) of the square tiles in which :func:`ray_field` keeps a camera's rays.
+RAY_TILE_PX = 64
+#: Cameras (distinct intrinsics) whose ray tiles are kept; the least recently used go first.
+RAY_FIELD_CAMERAS = 4
+_RAY_FIELDS: OrderedDict[bytes, dict[tuple[int, int], NDArray[np.float32]]] = OrderedDict()
+
+
+def ray_field(camera: Camera, u0: int, u1: int, v0: int, v1: int) -> NDArray[np.float32]:
+    """Undistorted normalised ray coordinates ``(x, y)`` at the pixel centres ``u0 ≤ u < u1``, ``v0 ≤ v < v1``.
+
+    Shape ``(v1 - v0, u1 - u0, 2)``, float32; pixels from -1 to ``width`` / ``height`` (one beyond
+    the image on each side). Each value is :func:`~aimmcal.vision.camera.normalized_rays` of that
+    pixel, computed once per camera: the rays depend only on the intrinsics and distortion (not
+    the pose), so they are kept in tiles of ``RAY_TILE_PX``² pixels, keyed by those values (for
+    the last ``RAY_FIELD_CAMERAS`` cameras), and only the tiles an image needs are computed.
+    """
+    w, h = camera.width, camera.height
+    if not (-1 <= u0 < u1 <= w + 1 and -1 <= v0 < v1 <= h + 1):
+        raise DataError(f"ray field [{u0}, {u1}) x [{v0}, {v1}) outside the image and its border", source="ray_field")
+    key = camera.K.tobytes() + camera.dist.tobytes() + np.array([w, h]).tobytes()
+    tiles = _RAY_FIELDS.pop(key, None)
+    if tiles is None:
+        tiles = {}
+        while len(_RAY_FIELDS) >= RAY_FIELD_CAMERAS:
+            _RAY_FIELDS.popitem(last=False)
+    _RAY_FIELDS[key] = tiles  # most recently used last
+    t = RAY_TILE_PX
+    out = np.empty((v1 - v0, u1 - u0, 2), dtype=np.float32)
+    # tile (i, j) holds the pixels u in [j t - 1, (j + 1) t - 1), v in [i t - 1, (i + 1) t - 1), clipped
+    for i in range((v0 + 1) // t, (v1 + t) // t):
+        for j in range((u0 + 1) // t, (u1 + t) // t):
+            tu0, tv0 = j * t - 1, i * t - 1
+            tile = tiles.get((i, j))
+            if tile is None:
+                pu = np.arange(tu0, min(tu0 + t, w + 1), dtype=float)
+                pv = np.arange(tv0, min(tv0 + t, h + 1), dtype=float)
+                PU, PV = np.meshgrid(pu, pv)
+                tile = normalized_rays(camera, np.stack([PU, PV], axis=-1))[..., :2].astype(np.float32)
+                tiles[(i, j)] = tile
+            a0, a1 = max(u0, tu0), min(u1, tu0 + tile.shape[1])
+            b0, b1 = max(v0, tv0), min(v1, tv0 + tile.shape[0])
+            if a1 > a0 and b1 > b0:
+                out[b0 - v0 : b1 - v0, a0 - u0 : a1 - u0] = tile[b0 - tv0 : b1 - tv0, a0 - tu0 : a1 - tu0]
     return out
 
 
@@ -196,9 +249,16 @@ def finish_image(
         out *= 1.0 + gu * u[None, :] + gv * v[:, None]
     if effects.blur_sigma_px > 0:
         out = cv2.GaussianBlur(out, (0, 0), effects.blur_sigma_px)
-    if effects.noise_sigma > 0:
-        out += rng.normal(0.0, effects.noise_sigma, size=out.shape)
-    out *= 255.0
-    np.rint(out, out=out)
-    np.clip(out, 0, 255, out=out)
-    return out.astype(np.uint8)
+    result = np.empty((h, w), dtype=np.uint8)
+    # noise and quantisation in bands of rows that stay in the cache: the generator draws the
+    # bands' noise in the order one whole-image draw would (row-major), so the image is the same
+    band = max(1, RENDER_BAND_SAMPLES // max(w, 1))
+    for r0 in range(0, h, band):
+        o = out[r0 : r0 + band]
+        if effects.noise_sigma > 0:
+            o += rng.normal(0.0, effects.noise_sigma, size=o.shape)
+        o *= 255.0
+        np.rint(o, out=o)
+        np.clip(o, 0, 255, out=o)
+        result[r0 : r0 + band] = o
+    return result

@@ -72,6 +72,10 @@ class SimulatedCell:
         Render images and detect the rings instead of the fast path.
     effects : ImageEffects
         Image effects of the rendered path.
+    render_cache : dict, optional
+        Where :meth:`image` keeps the noiseless rendering of each view it has rendered (a
+        rendering depends on the view alone), so an image of a view seen before is not rendered
+        again; None keeps none.
     """
 
     true_tcp: Callable[[Array], Array]
@@ -85,6 +89,7 @@ class SimulatedCell:
     pixel_sigma: float = 0.2
     render: bool = False
     effects: ImageEffects = field(default_factory=lambda: ImageEffects(blur_sigma_px=1.2, noise_sigma=0.01))
+    render_cache: dict | None = field(default=None, repr=False, compare=False)
 
     def T_station_target(self, q: ArrayLike) -> Array:
         """True target pose in the station frame at joint values ``q``."""
@@ -99,8 +104,27 @@ class SimulatedCell:
         return invert(self.T_world_station @ self.T_station_camera) @ self.T_world_marker(q)
 
     def image(self, q: ArrayLike, rng: np.random.Generator) -> NDArray[np.uint8]:
-        """The CCD image with the arm at ``q``."""
-        ideal = render_planar(self.camera, self.T_camera_marker(q), self.marker.target(), background=0.15)
+        """The CCD image with the arm at ``q`` (a new noise draw from ``rng`` each call).
+
+        With a ``render_cache``, each view's noiseless rendering is kept there (the box of
+        pixels that differ from the background) and a second image of a view already seen (a
+        repeated read, an example image) only gets its new noise.
+        """
+        T = self.T_camera_marker(q)
+        key = T.tobytes()
+        bg = 0.15
+        kept = None if self.render_cache is None else self.render_cache.get(key)
+        if kept is None:
+            ideal = render_planar(self.camera, T, self.marker.target(), background=bg)
+            if self.render_cache is not None:
+                differs = ideal != bg
+                rows, cols = np.flatnonzero(differs.any(axis=1)), np.flatnonzero(differs.any(axis=0))
+                box = (rows[0], rows[-1] + 1, cols[0], cols[-1] + 1) if rows.size else (0, 0, 0, 0)
+                self.render_cache[key] = (box, ideal[box[0] : box[1], box[2] : box[3]].copy())
+        else:
+            box, crop = kept
+            ideal = np.full((self.camera.height, self.camera.width), bg)
+            ideal[box[0] : box[1], box[2] : box[3]] = crop
         return finish_image(ideal, self.effects, rng)
 
     def read(self, q: ArrayLike, rng: np.random.Generator) -> CellReading:

@@ -1,0 +1,98 @@
+"""The fast rendering paths give exactly what the plain ones give: bands = one pass, cached rays = fresh rays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aimmcal.errors import DataError
+from aimmcal.experiments.guidance import BOARD
+from aimmcal.transforms import from_xyz_euler, translation
+from aimmcal.vision import render
+from aimmcal.vision.camera import Camera, _max_normalized_radius, normalized_rays
+from aimmcal.vision.marker import RingMarker
+from aimmcal.vision.render import ImageEffects, finish_image, ray_field, render_planar
+from aimmcal.vision.simulation import SimulatedCell
+
+SMALL = Camera.from_intrinsics(fx=400.0, cx=151.0, cy=97.5, width=300, height=200, dist=[-0.1, 0.04, 0.001, -0.002, 0.0])
+
+
+def test_ray_field_equals_normalized_rays(rng):
+    render._RAY_FIELDS.clear()
+    for _ in range(6):  # overlapping windows: later ones come partly from tiles kept by earlier ones
+        u0, v0 = int(rng.integers(-1, 250)), int(rng.integers(-1, 150))
+        u1, v1 = int(rng.integers(u0 + 1, 302)), int(rng.integers(v0 + 1, 202))
+        PU, PV = np.meshgrid(np.arange(u0, u1, dtype=float), np.arange(v0, v1, dtype=float))
+        direct = normalized_rays(SMALL, np.stack([PU, PV], axis=-1))[..., :2].astype(np.float32)
+        np.testing.assert_array_equal(ray_field(SMALL, u0, u1, v0, v1), direct)
+    whole = ray_field(SMALL, -1, 301, -1, 201)
+    assert whole.shape == (202, 302, 2) and np.isfinite(whole).all()
+    other = Camera.from_intrinsics(fx=401.0, cx=151.0, cy=97.5, width=300, height=200)  # other intrinsics, own field
+    assert not np.array_equal(ray_field(other, 0, 10, 0, 10), whole[1:11, 1:11])
+    with pytest.raises(DataError, match=r"ray field \[-2, 5\)"):
+        ray_field(SMALL, -2, 5, 0, 5)
+
+
+def test_ray_field_keeps_few_cameras():
+    render._RAY_FIELDS.clear()
+    for k in range(render.RAY_FIELD_CAMERAS + 2):
+        ray_field(Camera.from_intrinsics(fx=300.0 + k, width=64, height=48), 0, 8, 0, 8)
+    assert len(render._RAY_FIELDS) == render.RAY_FIELD_CAMERAS
+
+
+@pytest.mark.parametrize("supersample", [1, 2, 3])
+def test_bands_give_the_one_pass_image(monkeypatch, rng, supersample):
+    T_marker = from_xyz_euler([15.0, -8.0, 220.0], [0.3, -0.2, 0.7])
+    T_board = from_xyz_euler([-300.0, -200.0, 2500.0], [np.pi + 0.2, 0.1, 0.3])
+    cases = [(SMALL, T_marker, RingMarker().target(), None), (SMALL, T_board, BOARD.target(), None),
+             (SMALL, T_board, BOARD.target(), rng.uniform(0, 1, (200, 300)))]  # fmt: skip
+    for cam, T, target, under in cases:
+        banded = render_planar(cam, T, target, supersample=supersample, image=under)
+        monkeypatch.setattr(render, "RENDER_BAND_SAMPLES", 1 << 40)  # one band: the whole region at once
+        render._RAY_FIELDS.clear()
+        whole = render_planar(cam, T, target, supersample=supersample, image=under)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(banded, whole)
+        assert (banded != (0.05 if under is None else under)).sum() > 100  # the target is in the image
+
+
+def test_finish_image_bands_draw_the_noise_of_one_draw(monkeypatch, rng):
+    img = rng.uniform(-0.1, 1.1, (123, 77))
+    eff = ImageEffects(gain=0.7, offset=0.05, gradient=(1e-3, -2e-3), blur_sigma_px=1.1, noise_sigma=0.03)
+    monkeypatch.setattr(render, "RENDER_BAND_SAMPLES", 77 * 10)  # 13 bands, the last one short
+    r1 = np.random.default_rng(7)
+    banded = finish_image(img, eff, r1)
+    # the plain computation, written out
+    r2 = np.random.default_rng(7)
+    u, v = np.arange(77) - 38.0, np.arange(123) - 61.0
+    ref = (0.7 * img + 0.05) * (1.0 + 1e-3 * u[None, :] - 2e-3 * v[:, None])
+    import cv2
+
+    ref = cv2.GaussianBlur(ref, (0, 0), 1.1) + r2.normal(0.0, 0.03, size=ref.shape)
+    np.testing.assert_array_equal(banded, np.clip(np.rint(ref * 255.0), 0, 255).astype(np.uint8))
+    assert r1.bit_generator.state == r2.bit_generator.state
+
+
+def test_max_normalized_radius_is_cached_and_right():
+    cam = SMALL.with_pose(translation([1.0, 2.0, 3.0]))
+    w, h = cam.width, cam.height
+    edge = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [(w - 1) / 2, 0], [0, (h - 1) / 2],
+                     [w - 1, (h - 1) / 2], [(w - 1) / 2, h - 1]], dtype=float)  # fmt: skip
+    ref = np.hypot(*normalized_rays(cam, edge)[:, :2].T).max()
+    assert cam.max_normalized_radius() == pytest.approx(ref, rel=1e-9)
+    hits = _max_normalized_radius.cache_info().hits
+    assert SMALL.max_normalized_radius() == cam.max_normalized_radius()  # the pose does not enter
+    assert _max_normalized_radius.cache_info().hits == hits + 2
+
+
+def test_render_cache_gives_the_same_images():
+    T_tcp = from_xyz_euler([0.0, 0.0, 250.0], [0.1, 0.05, 0.2])
+    base = dict(true_tcp=lambda q: translation([q[0], 0.0, 0.0]) @ T_tcp, T_world_station=np.eye(4),
+                T_station_camera=np.eye(4), T_tcp_target=np.eye(4), T_target_marker=np.eye(4), camera=SMALL,
+                marker=RingMarker(), in_range=lambda T: False, render=True)  # fmt: skip
+    plain, cached = SimulatedCell(**base), SimulatedCell(**base, render_cache={})
+    r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
+    for q in ([0.0], [5.0], [0.0], [5.0]):  # the second image of each view comes from the cache
+        np.testing.assert_array_equal(plain.image(np.array(q), r1), cached.image(np.array(q), r2))
+    assert len(cached.render_cache) == 2
+    assert np.ptp(plain.image(np.array([0.0]), r1)) > 200  # the marker's black and white are in the image
