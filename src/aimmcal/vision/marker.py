@@ -312,15 +312,26 @@ def _refine_pose(
         d = np.linalg.norm(rays * lam[:, None] - X, axis=1)
         return (d - (r + pol * b)) * scale
 
+    def residuals(xs: Array) -> Array:
+        """``residual`` of each row of ``xs`` (k, 6), computed as it computes one (the same values)."""
+        n = n0 + xs[:, 3:4] * e1 + xs[:, 4:5] * e2
+        X = xs[:, :3]
+        rows = []
+        for Xk, nk in zip(X, n, strict=True):
+            nk = nk / np.linalg.norm(nk)
+            rows.append((nk @ Xk) / (rays @ nk))
+        lam = np.array(rows)  # (k, m)
+        d = np.linalg.norm(rays * lam[:, :, None] - X[:, None, :], axis=2)
+        return (d - (r + pol * xs[:, 5:6])) * scale
+
     x = np.concatenate([X0, [0.0, 0.0, b0]])
     h = np.array([1e-3, 1e-3, 1e-2, 1e-6, 1e-6, 1e-4])
+    steps = np.diag(h)
     res = residual(x)
     for _ in range(iterations):
-        J = np.empty((res.size, 6))
-        for k in range(6):
-            dx = np.zeros(6)
-            dx[k] = h[k]
-            J[:, k] = (residual(x + dx) - residual(x - dx)) / (2 * h[k])
+        # the 12 evaluations of the central differences in one batch: plus and minus each h_k
+        both = residuals(np.concatenate([x + steps, x - steps]))
+        J = ((both[:6] - both[6:]) / (2 * h[:, None])).T
         step, *_ = np.linalg.lstsq(J, -res, rcond=None)
         x_new = x + step
         res_new = residual(x_new)
