@@ -11,8 +11,10 @@ time) and :data:`BASE_COMMIT` (where this tree's speed-ups started, same world m
 older trees come from ``git archive`` into a temporary folder. Variants run round-robin, the
 order rotated every round, so the machine's load falls on all of them alike; the wall time of
 each run (process start to exit: imports, the work, writing the report) and the 1-minute load
-average before it are recorded. Ratios are taken per round (run against run of the same round)
-and their median reported, with the medians and bests of the times.
+average before it are recorded, and the process's CPU time (user + system, from
+``getrusage(RUSAGE_CHILDREN)``: much less sensitive to the other users of a shared machine than
+the wall time). Ratios are taken per round (run against run of the same round) and their median
+reported, with the medians and bests of the times.
 
 The results files are compared too: this tree against :data:`BASE_COMMIT` must be identical
 (apart from the stage timings); against :data:`OLD_COMMIT` the world model differs (default
@@ -25,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -58,18 +61,21 @@ def extract(commit: str, folder: Path) -> Path:
     return dest / "src"
 
 
-def run_once(src: Path, args: list[str], work: Path, tag: str) -> tuple[float, dict]:
-    """Wall time (s) of one CLI run with ``src`` first on the path, and its results JSON."""
+def run_once(src: Path, args: list[str], work: Path, tag: str) -> tuple[float, float, dict]:
+    """Wall time and CPU time (user + system, s) of one CLI run with ``src`` first on the path; its results JSON."""
     out, js = work / f"{tag}-out", work / f"{tag}.json"
     extra = ["--out", str(out), "--json", str(js)] if args[0] == "run" else ["--json", str(js)]
     env = {**os.environ, "PYTHONPATH": str(src), "OPENBLAS_NUM_THREADS": "1"}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _ENTRY, *args, *extra], env=env, cwd=work, capture_output=True,
                           text=True)  # fmt: skip
     dt = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if proc.returncode != 0:
         raise RuntimeError(f"{tag}: exit {proc.returncode}: {proc.stderr.strip()[-400:]}")
-    return dt, json.loads(js.read_text())
+    return dt, cpu, json.loads(js.read_text())
 
 
 def _strip(doc: dict) -> dict:
@@ -99,6 +105,7 @@ def run(repeats: int = 3) -> str:
     }
     names = list(variants)
     times: dict[str, list[float]] = {n: [] for n in names}
+    cpus: dict[str, list[float]] = {n: [] for n in names}
     loads: list[float] = []
     docs: dict[str, dict] = {}
     load_start = os.getloadavg()
@@ -107,15 +114,18 @@ def run(repeats: int = 3) -> str:
         for n in order:
             loads.append(os.getloadavg()[0])
             src, args = variants[n]
-            dt, doc = run_once(src, args, work, n.replace(" ", "_"))
+            dt, cpu, doc = run_once(src, args, work, n.replace(" ", "_"))
             times[n].append(dt)
+            cpus[n].append(cpu)
             docs.setdefault(n, doc)
-            print(f"[bench_online] round {r + 1}/{repeats} {n}: {dt:.2f} s (load {loads[-1]:.2f})", file=sys.stderr)
+            print(f"[bench_online] round {r + 1}/{repeats} {n}: {dt:.2f} s, CPU {cpu:.2f} s (load {loads[-1]:.2f})",
+                  file=sys.stderr)  # fmt: skip
     load_end = os.getloadavg()
     t = {n: np.array(v) for n, v in times.items()}
+    c = {n: np.array(v) for n, v in cpus.items()}
 
-    def ratio(a: str, b: str) -> tuple[float, float, float]:
-        q = t[a] / t[b]
+    def ratio(a: str, b: str, x: dict[str, np.ndarray]) -> tuple[float, float, float]:
+        q = x[a] / x[b]
         return float(np.median(q)), float(q.min()), float(q.max())
 
     lines = [
@@ -126,17 +136,20 @@ def run(repeats: int = 3) -> str:
         "`OPENBLAS_NUM_THREADS=1`. Old = "
         f"`{OLD_COMMIT}`, base = `{BASE_COMMIT}` (this branch's start, same world model as this tree).",
         "",
-        "| variant | median s | best s | runs |",
-        "|---|---:|---:|---|",
+        "| variant | wall: median s | best s | runs | CPU (user + sys): median s | best s |",
+        "|---|---:|---:|---|---:|---:|",
     ]
     for n in names:
-        lines.append(f"| {n} | {np.median(t[n]):.2f} | {t[n].min():.2f} | {', '.join(f'{x:.1f}' for x in t[n])} |")
-    lines += ["", "| ratio (per round: median [min–max]) | value |", "|---|---|"]
+        lines.append(f"| {n} | {np.median(t[n]):.2f} | {t[n].min():.2f} | {', '.join(f'{x:.1f}' for x in t[n])} | "
+                     f"{np.median(c[n]):.2f} | {c[n].min():.2f} |")  # fmt: skip
+    lines += ["", "| ratio (per round: median [min–max]) | wall | CPU | wall, best / best |", "|---|---|---|---:|"]
     pairs = [("run new", "run old"), ("run new ideal", "run old"), ("run new", "run base"),
              ("run new ideal", "run base ideal"), ("guidance new", "guidance old"), ("guidance new", "guidance base")]
     for a, b in pairs:
-        m, lo, hi = ratio(a, b)
-        lines.append(f"| {a} / {b} | **{m:.2f}** [{lo:.2f}–{hi:.2f}] |")
+        m, lo, hi = ratio(a, b, t)
+        mc, loc, hic = ratio(a, b, c)
+        lines.append(f"| {a} / {b} | **{m:.2f}** [{lo:.2f}–{hi:.2f}] | **{mc:.2f}** [{loc:.2f}–{hic:.2f}] | "
+                     f"{t[a].min() / t[b].min():.2f} |")  # fmt: skip
     same = {
         "run": _strip(docs["run new"]) == _strip(docs["run base"]),
         "run --errors ideal": _strip(docs["run new ideal"]) == _strip(docs["run base ideal"]),

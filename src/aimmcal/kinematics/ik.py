@@ -92,6 +92,14 @@ def inverse_kinematics(
     -------
     IKResult
         Never raises for an unreachable target: ``success`` is False there.
+
+    Notes
+    -----
+    Every row iterates on its own (its own damping, its own acceptance of a step), and a row that
+    has converged is not evaluated again: one call over many targets and starts gives exactly what
+    a loop of calls gives, and the cost per iteration is that of the rows still iterating. Solve
+    many goals in one call (``T_world_tcp`` ``(G, S, 4, 4)`` against starts ``(G, S, n)``) rather than
+    a loop over goals: ``iterations`` is then that of the slowest row.
     """
     target = check_transform(T_world_tcp, "T_world_tcp")
     q0 = model.check_joints(q0, "q0")
