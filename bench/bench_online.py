@@ -182,7 +182,7 @@ def run(repeats: int = 3) -> str:
 
 
 def main(out: str | None = None, repeats: int = 3) -> str:
-    body = "## `bench_online.py` — `aimmcal run` and the guidance experiment, whole commands\n\n" + run(repeats)
+    body = "## Whole commands: `aimmcal run` and the guidance experiment (`bench_online.py`)\n\n" + run(repeats)
     print(body)
     if out:
         _common.write_section(out, body, start=START, end=END, intro=INTRO)
