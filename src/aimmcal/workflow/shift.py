@@ -200,12 +200,22 @@ def batch_refit(model, free: tuple[str, ...], data: Measurements, *, iterations:
     return RecursiveState(new, tuple(free), J.T @ J, 0)
 
 
+def monitored_state(result) -> RecursiveState:
+    """The calibration as the monitor's state: its geometric parameters, conditioned on the compliance
+    and payload values it estimated (information sub-block). A shift changes lengths and offsets, not
+    stiffness or the payload; and the payload's columns are proportional to the compliances, a bilinear
+    pair whose curvature would otherwise part the re-linearised update from the batch refit."""
+    full = RecursiveState.from_result(result)
+    keep = [i for i, n in enumerate(full.free) if not result.model.is_non_geometric(n)]
+    return RecursiveState(full.model, tuple(full.free[i] for i in keep), full.information[np.ix_(keep, keep)], 0)
+
+
 def recursive_vs_batch(run: online.OnlineRun, checks: list[Measurements], q: Array) -> float:
     """Largest difference (mm) in predicted TCP positions at ``q`` between the recursive update by every
     check (no process noise) and the batch refit of the calibration and all the checks, both from the
     calibration's own data refitted to convergence."""
     cal = calibration_data(run)
-    start = batch_refit(run.result.model, tuple(run.result.free), cal)
+    start = batch_refit(run.result.model, monitored_state(run.result).free, cal)
     rec = start
     for d in checks:
         rec = recursive_update(rec, d)
@@ -272,7 +282,7 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
     devices = twin.devices()
     plan = check_plan(run)
     sigma_q = calibration_arm_sigma(run)
-    mon = Monitor(RecursiveState.from_result(run.result), opt)
+    mon = Monitor(monitored_state(run.result), opt)
     minutes, rows = [], []
     for k in range(n_checks):
         t_h = (k + 1) / checks_per_hour
