@@ -765,7 +765,9 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         arm = result.model.with_base(rough[ws2])
         second = tuple(acquire(devices, ws, net, arm, ws2, rng, limit=ws.second_station_measurements, visits=1,
                                progress=progress))  # fmt: skip
-        data2, _ = _weighted_data(list(second), arm, opt, f"{ws.name}:{ws2}")
+        data2, comps2 = _weighted_data(list(second), arm, opt, f"{ws.name}:{ws2}")
+        if comps2 and variance.reweighted:  # the components as re-estimated at the first workstation
+            data2 = rescaled(data2, comps2, variance.components)
         second_result = identify_joint(arm, data2, free=list(arm.base_parameter_names))
         q2 = sample_configurations(arm, ws.workstation(ws2).task_poses, rng, limits=task_limits)
         stage("second workstation", f"{ws2}: base re-estimated from {len(data2)} measurements")
