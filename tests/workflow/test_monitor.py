@@ -150,7 +150,7 @@ ROW = "0.25,S1,10,20,-30,40,50,60,3500,4300,1500,0.02"
     (HEADER.replace(",sigma_mm", "") + "\n", "either sigma_mm or all six"),
     (HEADER + "\n", "no data rows"),
     (HEADER + "\n" + ROW.replace(",3500,", ",abc,") + "\n", r"checks.csv:2: column 'x': not a number"),
-    (HEADER + "\n" + ROW.replace(",3500,", ",nan,") + "\n", r"checks.csv:2: column 'x': 'nan' is not a finite"),
+    (HEADER + "\n" + ROW.replace(",3500,", ",nan,") + "\n", r"checks.csv:2: column 'x': not finite: 'nan'"),
     (HEADER + "\n" + ROW + "\n" + ROW.replace("0.25,", "0.1,", 1) + "\n", r"checks.csv:3: time_h must be >= 0 and never"),
     (HEADER + "\n" + ROW.replace(",0.02", ",0") + "\n", r"checks.csv:2: column 'sigma_mm' must be >="),
     (HEADER + "\n" + ROW.replace(",S1,", ",,") + "\n", r"checks.csv:2: column 'station': empty"),

@@ -33,7 +33,7 @@ import numpy as np
 from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.text import MAX_CSV_BYTES, csv_lines, read_text
+from aimmcal.io.text import MAX_CSV_BYTES, csv_lines, numeric_cells, read_text
 from aimmcal.io.values import MAX_ABS_DEG, MAX_ABS_MM, SIGMA_RANGE_MM
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import Array
@@ -107,17 +107,7 @@ def _parse(lines: list[str], head: int, model: KinematicModel, name: str) -> lis
             continue
         if len(row) != len(header):
             raise DataError(f"{len(row)} cells, header has {len(header)}", source=f"{name}:{line}")
-        vals = []
-        for c in numeric:
-            cell = row[col[c]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataError(f"column {c!r}: not a number: {cell!r}", source=f"{name}:{line}") from None
-            if not math.isfinite(v) or abs(v) > limit[c]:
-                raise DataError(f"column {c!r}: {cell!r} is not a finite number within ±{limit[c]:g}",
-                                source=f"{name}:{line}")  # fmt: skip
-            vals.append(v)
+        vals = numeric_cells(row, col, numeric, limit, f"{name}:{line}")
         t = vals[0]
         if t < 0 or (values and t < values[-1][0]):
             raise DataError(f"time_h must be >= 0 and never decrease, got {t:g}", source=f"{name}:{line}")

@@ -39,7 +39,7 @@ import numpy as np
 from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.text import MAX_CSV_BYTES, IrregularText, csv_lines, iter_line_blocks, read_text
+from aimmcal.io.text import MAX_CSV_BYTES, IrregularText, csv_lines, iter_line_blocks, numeric_cells, read_text
 from aimmcal.io.values import MAX_ABS_DEG, MAX_ABS_MM, SIGMA_RANGE_MM
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import rotation_defects
@@ -134,20 +134,7 @@ def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
             continue
         if len(row) != len(header):
             raise DataError(f"{len(row)} cells, header has {len(header)}", source=f"{name}:{line_no}")
-        vals = []
-        for c in numeric:
-            cell = row[col[c]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise DataError(f"column {c!r}: not a number: {cell!r}", source=f"{name}:{line_no}") from None
-            if not math.isfinite(v):
-                raise DataError(f"column {c!r}: not finite: {cell!r}", source=f"{name}:{line_no}")
-            v *= unit_scale.get(c, 1.0)
-            if abs(v) > limit[c]:
-                raise DataError(f"column {c!r}: {cell} is beyond the limit of {limit[c]:g} (units: deg, mm)",
-                                source=f"{name}:{line_no}")  # fmt: skip
-            vals.append(v)
+        vals = numeric_cells(row, col, numeric, limit, f"{name}:{line_no}", unit_scale)
         if "split" in col:
             s = row[col["split"]].strip().lower()
             if s not in SPLITS:

@@ -176,3 +176,24 @@ def iter_line_blocks(path: str | os.PathLike[str], *, max_bytes: int, max_lines:
                 return
     finally:
         f.close()
+
+
+def numeric_cells(row: list[str], col: dict[str, int], numeric: list[str], limit: dict[str, float], where: str,
+                  scale: dict[str, float] | None = None) -> list[float]:  # fmt: skip
+    """The cells ``numeric`` of one CSV row as floats: each a number, finite, and (times ``scale[c]``, the
+    column's unit conversion) within ``±limit[c]``; otherwise DataError naming the column at ``where``."""
+    out = []
+    for c in numeric:
+        cell = row[col[c]].strip()
+        try:
+            v = float(cell)
+        except ValueError:
+            raise DataError(f"column {c!r}: not a number: {cell!r}", source=where) from None
+        if v != v or v in (float("inf"), float("-inf")):
+            raise DataError(f"column {c!r}: not finite: {cell!r}", source=where)
+        if scale:
+            v *= scale.get(c, 1.0)
+        if abs(v) > limit[c]:
+            raise DataError(f"column {c!r}: {cell} is beyond the limit of {limit[c]:g} (units: deg, mm)", source=where)
+        out.append(v)
+    return out
