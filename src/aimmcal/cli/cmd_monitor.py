@@ -160,15 +160,10 @@ def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, 
     ws, sim = load_workshop_and_simulation(workshop)
     if sim is None:
         raise AimmcalError(f"{ws.source}: no 'simulation.truth': a simulated shift needs a truth (or give --checks)")
-    with _progress() as bar:
-        current = {"name": None, "id": None}
+    from aimmcal.cli.cmd_run import stage_progress
 
-        def progress(message: str, fraction: float) -> None:
-            name = message.split(":")[0]
-            if current["name"] != name:
-                current["name"] = name
-                current["id"] = bar.add_task(message, total=1.0)
-            bar.update(current["id"], completed=fraction, description=message)
+    with _progress() as bar:
+        progress = stage_progress(bar)
 
         s = simulate_shift(ws, sim, seed, hours=hours, checks_per_hour=checks_per_hour, drift=drift, onset_h=onset_h,
                            drift_K=DRIFT_K if drift_K is None else drift_K, options=options,

@@ -13,6 +13,21 @@ from aimmcal.errors import AimmcalError
 from aimmcal.io.text import MAX_YAML_BYTES
 
 
+def stage_progress(bar):
+    """A procedure's ``progress(message, fraction)`` callback on ``bar``: one task per stage (the text
+    before the first colon), updated in place."""
+    current = {"name": None, "id": None}
+
+    def progress(message: str, fraction: float) -> None:
+        name = message.split(":")[0]
+        if current["name"] != name:
+            current["name"] = name
+            current["id"] = bar.add_task(message, total=1.0)
+        bar.update(current["id"], completed=fraction, description=message)
+
+    return progress
+
+
 class _LineProgress:
     """Progress for a file or pipe: one flushed line per stage (a rich bar shows only at the end there)."""
 
@@ -105,14 +120,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
                             transient=False) if err.is_terminal else _LineProgress(err.file)  # fmt: skip
         with bar_kind as bar:
             twin = DigitalTwin(ws, sim, seed)
-            current = {"name": None, "id": None}
-
-            def progress(message: str, fraction: float) -> None:
-                name = message.split(":")[0]
-                if current["name"] != name:
-                    current["name"] = name
-                    current["id"] = bar.add_task(message, total=1.0)
-                bar.update(current["id"], completed=fraction, description=message)
+            progress = stage_progress(bar)
 
             plan = plan or ws.plan
             budget = ws.plan_budget if budget is None else budget
