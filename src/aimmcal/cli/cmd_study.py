@@ -1,0 +1,157 @@
+"""``aimmcal study``: many simulated calibrations on a local or existing Dask cluster (docs/study.md)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+import numpy as np
+
+from aimmcal.cli._app import cli
+from aimmcal.errors import DataError
+
+
+class _LineProgress:
+    """Progress for a file or pipe: one flushed line at every tenth of the runs."""
+
+    def __init__(self, stream, total: int) -> None:
+        self._stream, self._total, self._shown = stream, total, -1
+
+    def __call__(self, done: int, total: int) -> None:
+        step = (10 * done) // max(total, 1)
+        if step != self._shown:
+            self._shown = step
+            self._stream.write(f"study: {done}/{total} runs\n")
+            self._stream.flush()
+
+
+def _table(summary: list[dict], title: str):
+    from rich.table import Table
+
+    def f(v, d=4):
+        return "—" if v is None else f"{v:.{d}f}"
+
+    t = Table(title=title, header_style="bold")
+    for c in ("noise σ / mm", "poses", "design", "robot", "runs", "after mean / mm", "± std", "min … max / mm",
+              "predicted / mm", "before / mm", "variance factor"):  # fmt: skip
+        t.add_column(c, justify="left" if c in ("design", "robot") else "right")
+    for row in summary:
+        a = row["after_mean_mm"]
+        runs = f"{row['succeeded']}" if row["succeeded"] == row["runs"] else f"{row['succeeded']} of {row['runs']}"
+        t.add_row(f"{row['noise_mm']:g}", str(row["poses"]), row["design"], row["robot"], runs, f(a["mean"]), f(a["std"]),
+                  f"{f(a['min'])} … {f(a['max'])}", f(row["predicted_mean_mm"]), f(row["before_mean_mm"], 3),
+                  f(row["variance_factor"], 3))  # fmt: skip
+    return t
+
+
+@cli.command("study")
+@click.argument("study_file", required=False, type=click.Path(dir_okay=False))
+@click.option("--preset", "preset_name", default=None, metavar="NAME",
+              help="A built-in study instead of a file: paper-noise (the paper experiment over noise levels and "
+                   "seeds) or fleet-poses (as-built fleet over pose counts).")
+@click.option("--runs", type=click.IntRange(1), default=None,
+              help="Run only the first N runs (replicates added or cut as needed; every grid cell covered as evenly "
+                   "as N allows).")
+@click.option("--workers", type=click.IntRange(1), default=None,
+              help="1: in this process (no Dask); N: a local Dask cluster of N processes, one BLAS thread each "
+                   "[default: the usable CPUs].")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run on an existing Dask distributed cluster, e.g. tcp://127.0.0.1:8786 (its workers must import aimmcal).")
+@click.option("--start-method", type=click.Choice(["fork", "spawn"]), default=None,
+              help="How the local cluster starts its worker processes [default: fork on Linux, else spawn].")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=None, help="Study seed (overrides the file's seed).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results JSON here.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False),
+              help="Folder for results.json, runs.csv (the results table), study.yaml and the summary plots.")
+@click.option("--db", "db_path", type=click.Path(dir_okay=False),
+              help="Run database (SQLite); default under the user's data directory (AIMMCAL_DB overrides).")
+@click.option("--no-db", is_flag=True, help="Do not record the study.")
+def study_command(study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path, no_db) -> None:
+    """Many simulated calibrations (noise × poses × design × robot × seeds) from STUDY_FILE or --preset."""
+    import dataclasses
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from aimmcal.io.atomic import atomic_write_text
+    from aimmcal.io.outdir import check_outputs
+    from aimmcal.io.store import RunStore
+    from aimmcal.report.tables import console
+    from aimmcal.study import expand, load_study, preset, run_study, runs_csv, study_document
+
+    if (study_file is None) == (preset_name is None):
+        raise DataError("give either a study file or --preset NAME (not both)", source="study")
+    check_outputs(out_dir, json_path)
+    spec = preset(preset_name) if preset_name is not None else load_study(study_file)
+    if seed is not None:
+        spec = dataclasses.replace(spec, seed=seed)
+    run_specs = expand(spec, runs)
+    err = console(stderr=True)
+    engine = "dask" if scheduler else ("in-process" if workers == 1 else "local")
+    err.print(f"study {spec.name}: {len(run_specs)} runs, seed {spec.seed}, engine {engine}", markup=False, highlight=False)
+    store = None if no_db else RunStore(db_path)
+    try:
+        if err.is_terminal:
+            # no refresh thread (auto_refresh=False): the local cluster may fork its workers from this process
+            with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                          console=err, auto_refresh=False) as bar:  # fmt: skip
+                task = bar.add_task("runs", total=len(run_specs))
+
+                def advance(done: int, total: int) -> None:
+                    bar.update(task, completed=done)
+                    bar.refresh()
+
+                outcome = run_study(run_specs, workers=workers, scheduler=scheduler, progress=advance,
+                                    start_method=start_method)  # fmt: skip
+        else:
+            outcome = run_study(run_specs, workers=workers, scheduler=scheduler, start_method=start_method,
+                                progress=_LineProgress(err.file, len(run_specs)))  # fmt: skip
+        doc = study_document(spec, run_specs, outcome, preset=preset_name)
+        text = json.dumps(doc, indent=2, allow_nan=True) + "\n"
+        files: dict[str, str] = {}
+        if out_dir:
+            from aimmcal.report.study_plots import plot_study
+
+            d = Path(out_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(d / "results.json", text)
+            atomic_write_text(d / "runs.csv", runs_csv(outcome.runs))
+            atomic_write_text(d / "study.yaml", spec.text)
+            files = {"results": str(d / "results.json"), "runs": str(d / "runs.csv"), "study": str(d / "study.yaml")}
+            axes = [a for a in ("noise_mm", "poses") if len(spec.axis_values(a)) > 1] or ["noise_mm"]
+            for a in axes:
+                name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
+                plot_study(doc["runs"], a, d / name, title=f"Study {spec.name}: {len(outcome.runs)} runs")
+                files[name.removesuffix(".png")] = str(d / name)
+        if json_path:
+            atomic_write_text(json_path, text)
+        run_id = None
+        if store is not None:
+            def column(key: str) -> np.ndarray:
+                return np.array([np.nan if r.values[key] is None else r.values[key] for r in outcome.runs], dtype=float)
+
+            measurements = {"index": np.array([r.index for r in outcome.runs], dtype=np.int64),
+                            "seed": np.array([r.seed for r in outcome.runs], dtype=np.int64),
+                            "before_mean_mm": column("before_mean_mm"), "after_mean_mm": column("after_mean_mm"),
+                            "predicted_mean_mm": column("predicted_mean_mm")}  # fmt: skip
+            run_id = store.record_run(workshop_yaml=spec.text, seed=spec.seed, measurements=measurements, results=doc,
+                                      outputs={k: str(Path(v).resolve()) for k, v in files.items()},
+                                      message=f"study {spec.name}: {len(outcome.runs)} runs, {outcome.engine}, "
+                                              f"{outcome.workers} workers")  # fmt: skip
+    except BaseException as exc:
+        if store is not None:
+            store.record_failure(spec.text, spec.seed, "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc)
+        raise
+    finally:
+        if store is not None:
+            store.close()
+    out = console()
+    out.print(_table(doc["summary"], f"Study {spec.name}: validation error after calibration ({spec.methods[0]} method)"))
+    failed = f", {len(doc['failed'])} failed (indices {doc['failed'][:10]})" if doc["failed"] else ""
+    out.print(f"{doc['n_runs']} runs{failed}; engine {outcome.engine}, {outcome.workers} workers; "
+              f"{outcome.wall_seconds:.1f} s wall ({outcome.startup_seconds:.1f} s start-up, "
+              f"{outcome.compute_seconds:.1f} s computing)", markup=False, highlight=False)  # fmt: skip
+    for where in ([out_dir] if out_dir else []) + ([json_path] if json_path else []):
+        out.print(f"wrote {where}", markup=False, highlight=False)
+    if run_id is not None:
+        out.print(f"recorded as run {run_id} in {store.path}", markup=False, highlight=False)

@@ -1,0 +1,69 @@
+"""Summary plots of a study: validation error against noise σ or pose count, with its spread over seeds."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from aimmcal.report.plots import _figure, save_figure
+
+__all__ = ["plot_study"]
+
+_OTHER = {"noise_mm": "poses", "poses": "noise_mm"}
+_XLABEL = {"noise_mm": "measurement noise σ per axis / mm", "poses": "calibration poses N"}
+
+
+def _family(robot: str) -> str:
+    return "fleet" if robot.startswith("fleet-") else robot
+
+
+def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *, title: str = "") -> None:
+    """Mean validation error after calibration against ``x`` (``"noise_mm"`` or ``"poses"``).
+
+    One line per (design, robot family, value of the other axis): the mean over the runs that
+    succeeded of ``after_mean_mm``, a band of ± one standard deviation, every run as a dot, and
+    the covariance-predicted mean (``predicted_mean_mm``) dashed. Fleet members are pooled.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        The ``runs`` of the study JSON.
+    x : {"noise_mm", "poses"}
+    path : path-like
+        Image file (PNG), written atomically.
+    """
+    plt = _figure()
+    other = _OTHER[x]
+    groups: dict[tuple, list[Mapping]] = {}
+    for r in runs:
+        if r.get("success") and r.get("after_mean_mm") is not None:
+            p = r["params"]
+            groups.setdefault((p["design"], _family(p["robot"]), p[other]), []).append(r)
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    for i, ((design, robot, o), rs) in enumerate(sorted(groups.items(), key=lambda kv: tuple(map(str, kv[0])))):
+        colour = f"C{i % 10}"
+        xs = np.array(sorted({r["params"][x] for r in rs}), dtype=float)
+        by_x = [np.array([r["after_mean_mm"] for r in rs if r["params"][x] == v]) for v in xs]
+        mean = np.array([a.mean() for a in by_x])
+        std = np.array([a.std(ddof=1) if a.size > 1 else 0.0 for a in by_x])
+        pred = [np.mean([r["predicted_mean_mm"] for r in rs if r["params"][x] == v and r["predicted_mean_mm"] is not None]
+                        or [np.nan]) for v in xs]  # fmt: skip
+        unit = "mm" if other == "noise_mm" else "poses"
+        label = f"{design}, {robot}, {o:g} {unit}" if isinstance(o, float) else f"{design}, {robot}, {o} {unit}"
+        ax.plot(xs, mean, "-o", color=colour, ms=4, label=label)
+        ax.fill_between(xs, mean - std, mean + std, color=colour, alpha=0.18, lw=0)
+        ax.plot(xs, pred, "--", color=colour, lw=1)
+        dots_x = np.concatenate([np.full(a.size, v) for v, a in zip(xs, by_x, strict=True)])
+        ax.plot(dots_x, np.concatenate(by_x), ".", color=colour, ms=3, alpha=0.5)
+    finite_x = [r["params"][x] for rs in groups.values() for r in rs]
+    if finite_x and min(finite_x) > 0 and max(finite_x) / min(finite_x) >= 10:
+        ax.set_xscale("log")
+    ax.set_xlabel(_XLABEL[x])
+    ax.set_ylabel("mean position error after calibration / mm")
+    ax.set_title(title or "Validation error after calibration (mean ± 1 std over seeds; dashed: predicted)")
+    ax.grid(True, alpha=0.3)
+    if groups:
+        ax.legend(fontsize=8)
+    save_figure(fig, path)
