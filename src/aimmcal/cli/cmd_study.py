@@ -67,7 +67,8 @@ def _table(summary: list[dict], title: str):
 @click.option("--db", "db_path", type=click.Path(dir_okay=False),
               help="Run database (SQLite); default under the user's data directory (AIMMCAL_DB overrides).")
 @click.option("--no-db", is_flag=True, help="Do not record the study.")
-def study_command(study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path, no_db) -> None:
+def study_command(study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path,
+                  no_db) -> None:
     """Many simulated calibrations (noise × poses × design × robot × seeds) from STUDY_FILE or --preset."""
     import dataclasses
 

@@ -6,7 +6,7 @@
 in-process     ``workers=1`` and no scheduler: a loop in this process, no Dask involved.
 local          ``workers=N > 1`` (default: the CPUs this process may use): a
                ``distributed.LocalCluster`` of N worker *processes* with one thread each,
-               on 127.0.0.1, no dashboard, started here and closed when the study ends.
+               on 127.0.0.1 (every port, the HTTP one too, chosen free), started here and closed when the study ends.
                Workers are forked by default on Linux (``start_method="fork"``): they
                start with aimmcal already imported, in ~0.2 s instead of the ~1.5–3 s of
                ``"spawn"`` (a fresh interpreter importing numpy, scipy, distributed and
@@ -181,7 +181,7 @@ def run_study(runs: Sequence[RunSpec], *, workers: int | None = None, scheduler:
         engine, n = "local", workers
         with dask.config.set({"distributed.worker.multiprocessing-method": start_method}), \
                 LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                             dashboard_address=None, silence_logs=logging.ERROR, env=dict(WORKER_ENV)) as cluster, \
+                             dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, env=dict(WORKER_ENV)) as cluster, \
                 Client(cluster) as client:  # fmt: skip
             client.run(_warm)
             t1 = time.perf_counter()
