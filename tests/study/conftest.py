@@ -9,9 +9,12 @@ import pytest
 from aimmcal.study import study_from_mapping
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def dask_cluster():
-    """A ``LocalCluster`` of 2 single-thread workers in this process (threads: starts in well under a second)."""
+    """A ``LocalCluster`` of 2 single-thread workers in this process (threads: starts in well under a second).
+
+    Package scope: one cluster for every study test, closed when they are done, because its threads
+    draw from the ``random`` module while later hypothesis tests elsewhere generate examples."""
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1",
                                   dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR) as cluster:  # fmt: skip
