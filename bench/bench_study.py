@@ -67,8 +67,9 @@ def dask_pair(workers: int = 2):
                                "127.0.0.1:0"], **quiet)]  # fmt: skip
     try:
         time.sleep(1.0)
-        procs.append(subprocess.Popen([str(exe), "worker", address, "--nworkers", str(workers), "--nthreads", "1", "--host",
-                                       "127.0.0.1", "--dashboard-address", "127.0.0.1:0", "--death-timeout", "60"], **quiet))  # fmt: skip
+        procs.append(subprocess.Popen([str(exe), "worker", address, "--nworkers", str(workers), "--nthreads", "1",
+                                       "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0", "--death-timeout", "60"],
+                                      **quiet))  # fmt: skip
         with Client(address, timeout=60) as client:
             client.wait_for_workers(workers, timeout=120)
         yield address
@@ -99,9 +100,9 @@ def _row(name: str, outs: list, base: list | None) -> str:
 
 
 def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]:
+    import distributed
     import scipy
 
-    import distributed
     from aimmcal.study import expand, preset, run_study
 
     load_start = os.getloadavg()

@@ -23,8 +23,9 @@ def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *,
     """Mean validation error after calibration against ``x`` (``"noise_mm"`` or ``"poses"``).
 
     One line per (design, robot family, value of the other axis): the mean over the runs that
-    succeeded of ``after_mean_mm``, a band of ± one standard deviation, every run as a dot, and
-    the covariance-predicted mean (``predicted_mean_mm``) dashed. Fleet members are pooled.
+    succeeded of ``after_mean_mm``, a band of ± one standard deviation over the runs at that point
+    (seeds, fleet members: fleet members are pooled), every run as a dot, and the
+    covariance-predicted mean (``predicted_mean_mm``) dashed.
 
     Parameters
     ----------
@@ -57,12 +58,21 @@ def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *,
         ax.plot(xs, pred, "--", color=colour, lw=1)
         dots_x = np.concatenate([np.full(a.size, v) for v, a in zip(xs, by_x, strict=True)])
         ax.plot(dots_x, np.concatenate(by_x), ".", color=colour, ms=3, alpha=0.5)
-    finite_x = [r["params"][x] for rs in groups.values() for r in rs]
-    if finite_x and min(finite_x) > 0 and max(finite_x) / min(finite_x) >= 10:
+    xs_all = [r["params"][x] for rs in groups.values() for r in rs]
+    ys_all = [r["after_mean_mm"] for rs in groups.values() for r in rs]
+    if xs_all and min(xs_all) > 0 and max(xs_all) / min(xs_all) >= 10:
         ax.set_xscale("log")
+        if min(ys_all) > 0:  # error ∝ σ (or ∝ 1/√N) is a straight line on log–log axes
+            ax.set_yscale("log")
+        from matplotlib.ticker import FuncFormatter
+
+        for a in (ax.xaxis, ax.yaxis):
+            a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            a.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else ""))
     ax.set_xlabel(_XLABEL[x])
     ax.set_ylabel("mean position error after calibration / mm")
-    ax.set_title(title or "Validation error after calibration (mean ± 1 std over seeds; dashed: predicted)")
+    ax.set_title((title + "\n" if title else "") + "validation error after calibration: mean ± 1 std over the runs of a point, "
+                 "dots: runs, dashed: predicted", fontsize=10)
     ax.grid(True, alpha=0.3)
     if groups:
         ax.legend(fontsize=8)
