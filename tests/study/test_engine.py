@@ -118,3 +118,14 @@ def test_bad_engine_arguments(tiny_spec, monkeypatch):
     monkeypatch.setattr(engine_module, "CONNECT_TIMEOUT_S", 0.5)
     with pytest.raises(DataError, match=r"^--scheduler: cannot reach a Dask scheduler at 'tcp://127\.0\.0\.1:9'"):
         run_study(runs, scheduler="tcp://127.0.0.1:9")
+
+
+def test_engine_choice(monkeypatch):
+    from aimmcal.study.engine import engine_for
+
+    assert engine_for(1, None) == "in-process" and engine_for(3, None) == "local"
+    assert engine_for(1, "tcp://127.0.0.1:8786") == "dask"
+    monkeypatch.setattr(engine_module, "default_workers", lambda: 1)
+    assert engine_for(None, None) == "in-process"
+    monkeypatch.setattr(engine_module, "default_workers", lambda: 2)
+    assert engine_for(None, None) == "local"

@@ -79,6 +79,7 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
     from aimmcal.io.store import RunStore
     from aimmcal.report.tables import console
     from aimmcal.study import expand, load_study, preset, run_study, runs_csv, study_document
+    from aimmcal.study.engine import engine_for
 
     if (study_file is None) == (preset_name is None):
         raise DataError("give either a study file or --preset NAME (not both)", source="study")
@@ -88,7 +89,7 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
         spec = dataclasses.replace(spec, seed=seed)
     run_specs = expand(spec, runs)
     err = console(stderr=True)
-    engine = "dask" if scheduler else ("in-process" if workers == 1 else "local")
+    engine = engine_for(workers, scheduler)
     err.print(f"study {spec.name}: {len(run_specs)} runs, seed {spec.seed}, engine {engine}", markup=False, highlight=False)
     store = None if no_db else RunStore(db_path)
     try:

@@ -38,7 +38,8 @@ from aimmcal.errors import DataError
 from aimmcal.study.grid import RunSpec
 from aimmcal.study.task import RunResult, run_one
 
-__all__ = ["DEFAULT_START_METHOD", "ENGINES", "START_METHODS", "WORKER_ENV", "StudyOutcome", "default_workers", "run_study"]
+__all__ = ["DEFAULT_START_METHOD", "ENGINES", "START_METHODS", "WORKER_ENV", "StudyOutcome", "default_workers", "engine_for",
+           "run_study"]
 
 #: The values of :attr:`StudyOutcome.engine`.
 ENGINES = ("in-process", "local", "dask")
@@ -80,6 +81,13 @@ def default_workers() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         return os.cpu_count() or 1
+
+
+def engine_for(workers: int | None, scheduler: str | None) -> str:
+    """The engine :func:`run_study` chooses for these arguments (one of :data:`ENGINES`)."""
+    if scheduler is not None:
+        return "dask"
+    return "in-process" if (default_workers() if workers is None else workers) == 1 else "local"
 
 
 def _warm() -> bool:

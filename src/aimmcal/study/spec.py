@@ -16,6 +16,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from aimmcal.design.criteria import CRITERIA
@@ -103,7 +104,7 @@ class StudySpec:
     name: str
     seed: int = 0
     replicates: int = 1
-    grid: Mapping[str, tuple] = field(default_factory=dict)
+    grid: Mapping[str, tuple] = field(default_factory=lambda: MappingProxyType({}))
     validation: int = 200
     candidates: int = 1000
     orientation_noise_deg: float = 0.005
@@ -255,7 +256,8 @@ def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = No
     if any(d != "random" for d in grid["design"]) and candidates < max(grid["poses"]):
         raise DataError(f"a designed run picks its poses from the pool: expected >= the largest grid.poses "
                         f"({max(grid['poses'])}), got {candidates}", source=_where(source, "fixed.candidates"))  # fmt: skip
-    spec = StudySpec(name=name, seed=seed, replicates=replicates, grid=grid, validation=validation, candidates=candidates,
+    spec = StudySpec(name=name, seed=seed, replicates=replicates, grid=MappingProxyType(grid),
+                     validation=validation, candidates=candidates,
                      orientation_noise_deg=orient, methods=methods, fleet=fleet, description=description, text="",
                      source=source)  # fmt: skip
     if spec.n_runs > LIMITS["runs"][1]:
