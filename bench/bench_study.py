@@ -42,7 +42,7 @@ INTRO = "# Benchmarks\n"
 
 
 def _comparable(outcome) -> list[dict]:
-    return [{k: v for k, v in r.to_dict().items() if k != "seconds"} for r in outcome.runs]
+    return [{k: v for k, v in r.to_dict().items() if k not in ("seconds", "cpu_seconds")} for r in outcome.runs]
 
 
 def _free_port() -> int:
@@ -88,8 +88,11 @@ def _row(name: str, outs: list, base: list | None) -> str:
     wall = [o.wall_seconds for o in outs]
     comp = [o.compute_seconds for o in outs]
     start = [o.startup_seconds for o in outs]
+    cpu = [sum(r.cpu_seconds for r in o.runs) / len(o.runs) for o in outs]
+    own = [sum(r.seconds for r in o.runs) / len(o.runs) for o in outs]
     cells = [name, f"{min(wall):.2f}", f"{statistics.median(wall):.2f}", f"{statistics.median(start):.2f}",
-             f"{min(comp):.2f}", f"{statistics.median(comp):.2f}"]  # fmt: skip
+             f"{min(comp):.2f}", f"{statistics.median(comp):.2f}", f"{statistics.median(cpu):.3f}",
+             f"{statistics.median(own):.3f}"]  # fmt: skip
     if base is None:
         cells += ["1", "1"]
     else:
@@ -140,8 +143,9 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
             identical &= same
             lines += [f"### {n} runs (per-run results identical on every engine: {'yes' if same else 'NO'})", "",
                       "| engine | wall best / s | wall median / s | start-up median / s | computing best / s | "
-                      "computing median / s | speed-up, wall (median / best) | speed-up, computing (median / best) |",
-                      "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+                      "computing median / s | CPU per run / s | wall per run / s | speed-up, wall (median / best) | "
+                      "speed-up, computing (median / best) |",
+                      "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
             base = None
             for name in variants:
                 lines.append(_row(name, outs[name], base))
@@ -152,11 +156,14 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
             summary[f"compute_speedup_{n}"] = statistics.median(o.compute_seconds for o in one) / statistics.median(
                 o.compute_seconds for o in two)
             lines.append("")
-    lines += ["Speed-up = in-process time / the row's time. Start-up is the cluster's start (or the connection to the "
-              "existing scheduler) and every worker importing aimmcal; the existing cluster's processes were started "
-              "before the rounds, so its start-up is only the connection. Computing is first run submitted to last "
-              "result. With other engineers' jobs on the 2 cores (see the load average), two workers get less than "
-              "two free cores and the ratio falls towards 1."]  # fmt: skip
+    lines += [" ".join([
+        "Speed-up = in-process time / the row's time. CPU per run is the CPU time of the thread that ran it",
+        "(the same on every engine when nothing is wrong); wall per run is its elapsed time on its worker, which",
+        "exceeds the CPU time by however much the other jobs on the machine took. Start-up is the cluster's start",
+        "(or the connection to the existing scheduler) and every worker importing aimmcal; the existing cluster's",
+        "processes were started before the rounds, so its start-up is only the connection. Computing is first run",
+        "submitted to last result. With other engineers' jobs on the 2 cores (see the load average), two workers",
+        "get less than two free cores and the ratio falls towards 1."])]  # fmt: skip
     summary["identical"] = float(identical)
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))
     return body, summary

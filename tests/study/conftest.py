@@ -30,5 +30,5 @@ def tiny_spec():
 
 
 def comparable(doc_runs):
-    """The runs without the only engine-dependent field (``seconds``)."""
-    return [{k: v for k, v in r.items() if k != "seconds"} for r in doc_runs]
+    """The runs without the engine-dependent fields (``seconds``, ``cpu_seconds``)."""
+    return [{k: v for k, v in r.items() if k not in ("seconds", "cpu_seconds")} for r in doc_runs]

@@ -84,6 +84,7 @@ def study_document(spec: StudySpec, runs: Sequence[RunSpec], outcome: StudyOutco
         "startup_seconds": outcome.startup_seconds,
         "compute_seconds": outcome.compute_seconds,
         "run_seconds_total": float(sum(r.seconds for r in results)),
+        "run_cpu_seconds_total": float(sum(r.cpu_seconds for r in results)),
         # headline numbers of the run store (means over the runs that succeeded)
         "before": {"mean_mm": mean_of("before_mean_mm")},
         "after": {"mean_mm": mean_of("after_mean_mm")},

@@ -32,8 +32,9 @@ class RunResult:
     ``status`` is ``"ok"``, ``"not_converged"`` (the first method's fit did not converge) or
     ``"failed"`` (an :class:`~aimmcal.errors.AimmcalError`, e.g. too few poses; ``message`` says it).
     ``values`` holds :data:`RESULT_KEYS` for the first method (``None`` for a failed run);
-    ``methods`` the same per method; ``seconds`` is the run's own time on its worker (the only
-    field that differs between engines).
+    ``methods`` the same per method; ``seconds`` is the run's own wall time on its worker and
+    ``cpu_seconds`` the CPU time of the thread that ran it (the only fields that differ between
+    engines: on a shared machine the wall time grows with the load, the CPU time hardly).
     """
 
     index: int
@@ -46,6 +47,7 @@ class RunResult:
     methods: dict = field(default_factory=dict)
     design_predicted_mean_mm: float | None = None
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
 
     def to_dict(self) -> dict:
         doc = {"index": self.index, "seed": self.seed, "params": dict(self.params), "success": self.success,
@@ -54,6 +56,7 @@ class RunResult:
         doc["design_predicted_mean_mm"] = self.design_predicted_mean_mm
         doc["methods"] = {m: dict(v) for m, v in self.methods.items()}
         doc["seconds"] = self.seconds
+        doc["cpu_seconds"] = self.cpu_seconds
         return doc
 
 
@@ -92,7 +95,7 @@ def run_one(run: RunSpec) -> RunResult:
     """Simulate, identify and evaluate one run (see module docs)."""
     from aimmcal.experiments.paper import run_paper_experiment
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     with single_blas_thread():
         try:
             exp = run_paper_experiment(poses=run.poses, validation=run.validation, noise_mm=run.noise_mm, seed=run.seed,
@@ -101,10 +104,11 @@ def run_one(run: RunSpec) -> RunResult:
         except AimmcalError as exc:
             return RunResult(index=run.index, seed=run.seed, params=run.params, success=False, status="failed",
                              message=" ".join(str(exc).split()), values=dict.fromkeys(RESULT_KEYS),
-                             seconds=time.perf_counter() - t0)  # fmt: skip
+                             seconds=time.perf_counter() - t0, cpu_seconds=time.thread_time() - c0)  # fmt: skip
     methods = {m: _values(o) for m, o in exp.outcomes.items()}
     first = exp.outcomes[run.methods[0]].result
     design = None if exp.design is None else _finite(float(exp.design.design_errors.mean()))
     return RunResult(index=run.index, seed=run.seed, params=run.params, success=bool(first.success),
                      status="ok" if first.success else "not_converged", message=str(first.message), values=methods[run.methods[0]],
-                     methods=methods, design_predicted_mean_mm=design, seconds=time.perf_counter() - t0)  # fmt: skip
+                     methods=methods, design_predicted_mean_mm=design, seconds=time.perf_counter() - t0,
+                     cpu_seconds=time.thread_time() - c0)  # fmt: skip
