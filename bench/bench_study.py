@@ -8,8 +8,9 @@ variant once, in the same order: in-process (``--workers 1``), a local cluster o
 (``--scheduler``). Every variant's per-run results are compared with the in-process ones (all fields
 but ``seconds``). Reported: best and median wall time (cluster start or connection included), start-up,
 computing (first run submitted to last result), and the speed-up of each variant over in-process as the
-ratio of medians and of bests. The load average is recorded: the machine is shared, and two workers can
-only be faster than one when a second core is free.
+ratio of medians and of bests. The load average is recorded, and before each round the *machine ceiling*:
+the throughput of two concurrent pure-Python busy loops over one alone (2.00 with two free cores). The
+machine is shared; two workers can only be faster than one when a second core is free.
 
 Run ``python bench/bench_study.py`` (Markdown on stdout) or ``python bench/bench_study.py --out
 docs/benchmarks.md`` (rewrites the section between ``<!-- bench:study:start -->`` and
@@ -84,6 +85,32 @@ def dask_pair(workers: int = 2):
                 p.wait()
 
 
+def _spin(n: int = 15_000_000) -> int:
+    x = 0
+    for i in range(n):
+        x += i
+    return x
+
+
+def ceiling() -> float:
+    """What the machine gives two processes right now: throughput of 2 concurrent busy loops / 1 loop alone.
+
+    2.0 on two free cores; on a shared machine it falls with the other jobs. No study can beat it."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    t0 = time.perf_counter()
+    _spin()
+    one = time.perf_counter() - t0
+    procs = [ctx.Process(target=_spin) for _ in range(2)]
+    t0 = time.perf_counter()
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    return 2 * one / (time.perf_counter() - t0)
+
+
 def _row(name: str, outs: list, base: list | None) -> str:
     wall = [o.wall_seconds for o in outs]
     comp = [o.compute_seconds for o in outs]
@@ -135,7 +162,9 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
             if n != sizes[0]:
                 variants = {k: v for i, (k, v) in enumerate(variants.items()) if i in (0, 1, 3)}
             outs: dict[str, list] = {k: [] for k in variants}
+            ceilings = []
             for _ in range(repeats):
+                ceilings.append(ceiling())
                 for name, kwargs in variants.items():
                     outs[name].append(run_study(runs, **kwargs))
             ref = _comparable(outs[next(iter(variants))][0])
@@ -146,10 +175,14 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
                       "computing median / s | CPU per run / s | wall per run / s | speed-up, wall (median / best) | "
                       "speed-up, computing (median / best) |",
                       "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+            ceiling_text = ", ".join(f"{c:.2f}" for c in ceilings)
             base = None
             for name in variants:
                 lines.append(_row(name, outs[name], base))
                 base = base or outs[name]
+            lines += ["", f"Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free "
+                      f"cores): {ceiling_text}."]  # fmt: skip
+            summary[f"ceiling_median_{n}"] = statistics.median(ceilings)
             one, two = outs[next(iter(variants))], outs[list(variants)[1]]
             summary[f"wall_speedup_{n}"] = statistics.median(o.wall_seconds for o in one) / statistics.median(
                 o.wall_seconds for o in two)
@@ -163,7 +196,8 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
         "(or the connection to the existing scheduler) and every worker importing aimmcal; the existing cluster's",
         "processes were started before the rounds, so its start-up is only the connection. Computing is first run",
         "submitted to last result. With other engineers' jobs on the 2 cores (see the load average), two workers",
-        "get less than two free cores and the ratio falls towards 1."])]  # fmt: skip
+        "get less than two free cores and the ratio falls towards 1: the machine ceiling, measured just before each",
+        "round, bounds what any two-process engine can reach then."])]  # fmt: skip
     summary["identical"] = float(identical)
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))
     return body, summary
