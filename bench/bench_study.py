@@ -95,7 +95,7 @@ def _spin(n: int = 15_000_000) -> int:
 def ceiling() -> float:
     """What the machine gives two processes right now: throughput of 2 concurrent busy loops / 1 loop alone.
 
-    2.0 on two free cores; on a shared machine it falls with the other jobs. No study can beat it."""
+    2.0 on two free cores; on a shared machine it falls with the other jobs (a snapshot: the load moves within seconds)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("fork")
@@ -196,8 +196,8 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
         "(or the connection to the existing scheduler) and every worker importing aimmcal; the existing cluster's",
         "processes were started before the rounds, so its start-up is only the connection. Computing is first run",
         "submitted to last result. With other engineers' jobs on the 2 cores (see the load average), two workers",
-        "get less than two free cores and the ratio falls towards 1: the machine ceiling, measured just before each",
-        "round, bounds what any two-process engine can reach then."])]  # fmt: skip
+        "get less than two free cores and the ratio falls towards 1; the machine ceiling, measured just before each",
+        "round, says how much of a second core was free at that moment (the load moves within seconds)."])]  # fmt: skip
     summary["identical"] = float(identical)
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))
     return body, summary
