@@ -30,7 +30,7 @@ def test_in_process_outcome(in_process, tiny_spec):
     assert [r.index for r in outcome.runs] == list(range(8))
     assert all(r.success and r.status == "ok" for r in outcome.runs)
     assert outcome.wall_seconds >= outcome.compute_seconds > 0
-    doc = study_document(tiny_spec, runs, outcome)
+    doc = study_document(tiny_spec, outcome)
     assert doc["engine"] == "in-process" and doc["n_runs"] == 8 and doc["failed"] == []
     r0 = doc["runs"][0]
     assert r0["params"] == {"noise_mm": 0.02, "poses": 20, "design": "random", "robot": "paper", "replicate": 0}

@@ -108,7 +108,7 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
         else:
             outcome = run_study(run_specs, workers=workers, scheduler=scheduler, start_method=start_method,
                                 progress=_LineProgress(err.file, len(run_specs)))  # fmt: skip
-        doc = study_document(spec, run_specs, outcome, preset=preset_name)
+        doc = study_document(spec, outcome, preset=preset_name)
         text = json.dumps(doc, indent=2, allow_nan=True) + "\n"
         files: dict[str, str] = {}
         if out_dir:

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from aimmcal.study.engine import StudyOutcome
-from aimmcal.study.grid import RunSpec
 from aimmcal.study.spec import AXES, StudySpec
 from aimmcal.study.task import RESULT_KEYS, RunResult
 
@@ -54,7 +53,7 @@ def summarise(runs: Sequence[RunResult]) -> list[dict]:
     return rows
 
 
-def study_document(spec: StudySpec, runs: Sequence[RunSpec], outcome: StudyOutcome, *, preset: str | None = None) -> dict:
+def study_document(spec: StudySpec, outcome: StudyOutcome, *, preset: str | None = None) -> dict:
     """The results JSON of a study (``docs/study.md``, "JSON")."""
     results = outcome.runs
     ok = [r for r in results if r.success]
