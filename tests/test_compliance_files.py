@@ -247,3 +247,52 @@ def test_robot_file_round_trip_property(tmp_path_factory, payload, com, links, c
     np.testing.assert_allclose(back.parameters, m.parameters, rtol=1e-14, atol=1e-14)
     assert back.load.payload_kg == m.load.payload_kg and back.load.is_unit_load == m.load.is_unit_load
     np.testing.assert_array_equal(back.load.reference, m.load.reference)
+
+
+def _payload_csv(tmp_path, n=80, noise=0.01, seed=3):
+    """A robot file documenting a 130 kg payload on the flange axis, data from a truth with it 47 mm off."""
+    rng = np.random.default_rng(seed)
+    load = LoadModel(payload_kg=130.0, payload_com_mm=(0.0, 0.0, 250.0), link_masses_kg=[0, 420, 310, 60, 40, 15])
+    nominal = kuka_kr500().with_load(load)
+    truth = kuka_kr500_paper_truth().with_load(load, reference=nominal).with_parameters(
+        {"joint2.c": 4e-8, "joint3.c": 7e-8, "joint4.c": 2.5e-7, "joint5.c": 3.3e-7, "payload.x": 40.0, "payload.y": -25.0})
+    q = sample_configurations(nominal, n, rng)
+    p = tcp_position(truth, q) + rng.normal(0.0, noise, (n, 3))
+    save_robot(nominal, tmp_path / "robot.yaml")
+    write_measurements(tmp_path / "m.csv", nominal, Measurements(q, p, sigma_mm=np.full(n, noise)))
+    return tmp_path / "robot.yaml", tmp_path / "m.csv"
+
+
+def test_calibrate_payload_identifies_the_centre_of_mass(tmp_path, capsys):
+    robot, csv = _payload_csv(tmp_path, noise=0.001)  # well below what the documented centre of mass leaves
+    runs = {}
+    for tag, extra in (("plain", []), ("payload", ["--payload"])):
+        j = tmp_path / f"{tag}.json"
+        code, _, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", "2,3,4,5", *extra,
+                            "--json", str(j), "--out", str(tmp_path / tag)], capsys)
+        assert code == 0, err
+        runs[tag] = json.loads(j.read_text())
+    doc = runs["payload"]
+    com, std = doc["payload_com_mm"], doc["payload_com_std_mm"]
+    assert set(std) == {"payload.x", "payload.y"} and com["payload.z"] == 250.0
+    for name, v in (("payload.x", 40.0), ("payload.y", -25.0)):
+        assert abs(com[name] - v) < 4 * std[name] + 1e-9 and 0 < std[name] < 2.0
+    assert doc["after"]["mean_mm"] < 0.5 * runs["plain"]["after"]["mean_mm"]
+    back = load_robot(tmp_path / "payload" / "calibrated_robot.yaml")  # the calibrated file carries it
+    assert back.payload_com()[0] == pytest.approx(com["payload.x"], abs=1e-9)
+
+
+@pytest.mark.parametrize(("extra", "match"), [
+    ([], r"--payload: --payload needs --compliance"),
+    (["--compliance", "2,3", "--method", "paper"], r"--compliance needs --method joint"),
+])
+def test_calibrate_payload_errors(tmp_path, capsys, extra, match):
+    robot, csv = _payload_csv(tmp_path, n=30)
+    code, _, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--payload", *extra], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and re.search(match, err), err
+
+
+def test_calibrate_payload_needs_a_payload_mass(tmp_path, capsys):
+    _, robot, csv = _target_csv(tmp_path, n=30)  # compliance on the unit load: no payload parameters
+    code, _, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", "2,3", "--payload"], capsys)
+    assert code == 2 and re.search(r"--payload needs a robot file whose load: gives a payload mass", err), err

@@ -122,6 +122,9 @@ def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
 @click.option("--robust", is_flag=True, help="Soft-L1 loss: down-weight outlier rows and report them instead of refusing.")
 @click.option("--compliance", "compliance_text", default=None,
               help="Also identify the gravity compliance of these joints (1-based, comma-separated, e.g. 2,3).")
+@click.option("--payload", is_flag=True,
+              help="With --compliance: also identify the payload's centre of mass across the flange axis (payload.x/y; "
+                   "the robot file's load: needs a payload mass).")
 @click.option("--allow-large-changes", is_flag=True,
               help="Accept a fit the plausibility gate finds implausible (docs/identification.md); never a non-converged one.")
 @click.option("--joint-values", type=click.Choice(["model", "controller"]), default="model", show_default=True,
@@ -131,7 +134,7 @@ def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
               help="Folder for calibrated_robot.yaml, calibrated_robot.urdf (metres), calibrated_base.yaml and a plot.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
 def calibrate_command(robot, data_path, method, orientation_sigma_deg, seed, validation_fraction, robust, compliance_text,
-                      allow_large_changes, joint_values, out_dir, json_path) -> None:
+                      payload, allow_large_changes, joint_values, out_dir, json_path) -> None:
     """Calibrate a robot from a measurement file; write the calibrated robot file."""
     from aimmcal.experiments.paper import parameter_rows
     from aimmcal.identification.pipeline import calibrate
@@ -159,7 +162,7 @@ def calibrate_command(robot, data_path, method, orientation_sigma_deg, seed, val
         run = calibrate(nominal, mf.measurements, rng=np.random.default_rng(seed), split=mf.split,
                         validation_fraction=validation_fraction, method=method, robust=robust,
                         orientation_sigma_rad=float(np.deg2rad(orientation_sigma_deg)), compliance=compliance,
-                        allow_large_changes=allow_large_changes)
+                        payload=payload, allow_large_changes=allow_large_changes)
     for note in run.warnings:
         err.print(f"warning: {note}", markup=False, highlight=False)
     r = run.result
@@ -211,6 +214,9 @@ def calibrate_command(robot, data_path, method, orientation_sigma_deg, seed, val
             "free": [n for n in names if n in r.free],
             "fixed_reasons": {n: r.identifiability.reason(n) for n in names if n not in r.free},
         }
+    if r.model.payload_parameter_names:
+        doc["payload_com_mm"] = {n: r.model[n] for n in r.model.payload_parameter_names}
+        doc["payload_com_std_mm"] = {n: r.std_of(n) for n in r.model.payload_parameter_names if n in r.free}
     if r.model.targets:
         doc["targets"] = {t: [r.model[f"tool[{t}].{a}"] for a in "xyz"] for t in r.model.targets}
     if out_dir:

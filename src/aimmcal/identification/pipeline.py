@@ -85,6 +85,7 @@ def calibrate(
     sigma_mm: float | None = None,
     orientation_sigma_rad: float | None = None,
     compliance: tuple[int, ...] | None = None,
+    payload: bool = False,
     allow_large_changes: bool = False,
 ) -> CalibrationRun:
     """Run the whole calibration of one measurement set (see module docs).
@@ -93,7 +94,10 @@ def calibrate(
     with a 6-DoF tool initialised from the data); ``sigma_mm`` (default: the file's ``sigma_mm``
     column, else 0.05 mm) and ``orientation_sigma_rad`` (default 0.01°) weigh the two kinds of
     residual against each other. ``compliance`` (1-based joints) frees their joint compliances
-    (``method="joint"`` only, see :func:`~aimmcal.identification.fit.identify_joint`).
+    (``method="joint"`` only, see :func:`~aimmcal.identification.fit.identify_joint`). ``payload``
+    also frees the payload's centre of mass across the flange axis (``payload.x``, ``payload.y``;
+    needs ``compliance`` and a load with a payload mass): a second fit from the first one's
+    compliances, since the centre's columns are proportional to them (``docs/robots.md``).
     ``allow_large_changes`` accepts a fit that the plausibility gate finds implausible (never
     one that did not converge); ``warnings`` of the run then list the problems.
     """
@@ -102,9 +106,14 @@ def calibrate(
     if dups:
         a, b = dups[0]
         raise DataError(f"rows {a} and {b} have the same joint values (duplicate pose)", source=data.source)
-    if method != "joint" and (compliance or data.target is not None):
-        what = "--compliance" if compliance else "a target column"
+    if method != "joint" and (compliance or data.target is not None or payload):
+        what = "--compliance" if compliance else "--payload" if payload else "a target column"
         raise DataError(f"{what} needs --method joint", source=data.source)
+    if payload and not compliance:
+        raise DataError("--payload needs --compliance (the centre of mass acts through the joint compliances)",
+                        source="--payload")  # fmt: skip
+    if payload and not nominal.payload_parameter_names:
+        raise DataError("--payload needs a robot file whose load: gives a payload mass (payload_kg > 0)", source=nominal.name)
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
     cal, val = split_measurements(data, split, validation_fraction=validation_fraction, rng=rng)
     notes: list[str] = []
@@ -114,6 +123,10 @@ def calibrate(
         notes.append(f"base/tool not initialised from the data ({why}): the fit starts from the nominal base and tool")
     if method == "joint":
         result = identify_joint(nominal, cal, initial=init, loss="soft_l1" if robust else "linear", compliance=compliance)
+        if payload:
+            result = identify_joint(nominal, cal, initial=result.model, loss="soft_l1" if robust else "linear",
+                                    compliance=compliance, candidates=[*nominal.geometric_parameter_names, "payload.x",
+                                                                       "payload.y"])  # fmt: skip
     elif method == "paper":
         result = identify_paper(init, cal)
     elif method == "pose":
