@@ -774,7 +774,8 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     return OnlineRun(
         workshop=ws, options=opt, network=net, ir_cameras=tuple(cams), rough_base=rough, measurements=tuple(ms), data=data,
         result=result, variance=variance, task_q=task_q, controller=controller, predicted_after_mm=predicted,
-        predicted_parameters_mm=predicted_params, predicted_budget_mm=budget, desired=desired, geometric_only=geometric, compensation=comp,
+        predicted_parameters_mm=predicted_params, predicted_budget_mm=budget, desired=desired, geometric_only=geometric,
+        compensation=comp,
         second_measurements=second, second_result=second_result,
         second_controller=arm, second_task_q=q2, validation=validation, validation_before_mm=val_before,
         validation_after_mm=val_after, stages=tuple(stages), summary={"plan": opt.plan, **plan_log},
