@@ -29,7 +29,7 @@ def test_cusum_arl_matches_siegmund():
 def test_false_alarm_rate_on_no_drift_checks_matches_the_stated_rate(seed):
     test = DriftTest()
     rate = test.false_alarm_rate()
-    assert 0.002 < rate < 0.01  # per-check χ² at 0.2 % plus the CUSUM
+    assert 0.002 < rate < 0.02  # per-check χ² at 0.2 % plus the CUSUM, within the 2 % budget of issue 11
     rng = np.random.default_rng(seed)
     n = 40_000
     dof = rng.choice([6, 9], size=n)  # checks with a missing measurement too
@@ -99,6 +99,29 @@ def test_monitor_finds_a_thermal_step_and_the_update_follows_it(rng):
     err = lambda m: np.linalg.norm(tcp_position(m, q_task) - tcp_position(warm, q_task), axis=1).mean()  # noqa: E731
     assert err(r.state.model) < 0.5 * err(fit.model)
     assert r.models[0] is fit.model and len(r.models) == 21
+
+
+def test_first_check_re_anchors_a_calibration_that_stands_for_a_cooler_arm(rng):
+    """A calibration 0.7 K cooler than production: the first check takes up the offset without an alarm,
+    and the checks after it see no drift; without the re-anchoring the offset raises an alarm."""
+    truth = kuka_kr500_paper_truth()
+    fit, _ = _calibrated(truth, rng)
+    warm = expanded(truth, ArmErrors(), 0.7)
+    q_checks = sample_configurations(truth, 30, rng)
+    q_task = sample_configurations(truth, 50, rng)
+    err = lambda m: np.linalg.norm(tcp_position(m, q_task) - tcp_position(warm, q_task), axis=1).mean()  # noqa: E731
+    results = {}
+    for step in (1.0, 0.0):
+        mon = Monitor(RecursiveState.from_result(fit), MonitorOptions(anchor_step_K=step))
+        for k in range(10):
+            mon.step(0.25 * (k + 1), _check(warm, q_checks[3 * k : 3 * k + 3], np.random.default_rng(k)))
+        results[step] = mon.result()
+    on, off = results[1.0], results[0.0]
+    assert on.updated[0] and not on.alarm.any() and not on.updated[1:].any()
+    assert not off.updated[0] and off.alarm.any()  # the offset looks like a drift
+    assert err(on.models[1]) < 0.5 * err(fit.model)  # taken up by the first check
+    with pytest.raises(AimmcalError, match="anchor_step_K must be >= 0"):
+        MonitorOptions(anchor_step_K=-1.0)
 
 
 def test_recursive_update_by_checks_equals_the_batch_refit(rng):

@@ -33,15 +33,17 @@ onset, this one 0.59–0.67 h (docs/monitor.md).
 The stated false-alarm rate of both together (alarms per check without drift, long run) is
 ``1 / ARL₀``, the in-control average run length of the combined scheme, computed by the Markov
 chain of Brook & Evans (1972) (:meth:`DriftTest.false_alarm_rate`; the two rules are independent
-without drift). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 5``: 0.31 % of checks (one false
-alarm in ~320 checks, ten shifts of 8 h at 4 checks per hour); a mean shift of ``z`` by 1 is found
-after ~10 checks, by 3 after ~2.6.
+without drift). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 3``: 1.04 % of checks (one false
+alarm in ~96 checks, three shifts of 8 h at 4 checks per hour; about half the 2 % budget of issue
+11); a mean shift of ``z`` by 1 is found after ~6.4 checks, by 3 after ~1.8.
 
 The update
 ----------
-The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at an alarm and at
-each of the ``follow_checks`` checks after it (a new alarm restarts the count); between updates it
-is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
+The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at the first
+measured check (it re-anchors the calibration's model, which stands for the calibration's mean
+temperature, with a step of ``anchor_step_K`` in the process noise and in that check's ``S``), at an
+alarm and at each of the ``follow_checks`` checks after it (a new alarm restarts the count); between
+updates it is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
 ``Q = α² σ_T² Δt (g gᵀ + γ diag(g²))`` (a random walk of the structure temperature, ``σ_T`` K/√h,
 ``α`` the steel expansion coefficient, ``g`` the lengths, ``Δt`` since the last update: a uniform
 temperature change moves all lengths together, ``γ = 0.1`` lets them move a little apart for
@@ -89,7 +91,7 @@ class DriftTest:
 
     alpha: float = 0.002
     k: float = 0.5
-    h: float = 5.0
+    h: float = 3.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -168,6 +170,11 @@ class MonitorOptions:
         common to all lengths (a uniform temperature change).
     follow_checks : int
         Checks after an alarm that update the model too.
+    anchor_step_K : float
+        Temperature step the lengths may have taken between the calibration and the first check (K):
+        the calibration lasts hours while the structure warms, so the model it leaves stands for its
+        mean temperature, not the one production starts at. The first check is tested with this
+        step in its covariance and always updates the model (re-anchors it); 0 turns it off.
     expansion_per_K : float
         Expansion coefficient of the structure used for the process noise (1/K).
     """
@@ -178,15 +185,17 @@ class MonitorOptions:
     alarm_step_K: float = 3.0
     gradient_fraction: float = 0.1
     follow_checks: int = 4
+    anchor_step_K: float = 1.0
     expansion_per_K: float = STEEL_EXPANSION_PER_K
 
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
-        values = (self.temperature_walk_K_per_sqrt_h, self.alarm_step_K, self.follow_checks, self.gradient_fraction)
+        values = (self.temperature_walk_K_per_sqrt_h, self.alarm_step_K, self.follow_checks, self.gradient_fraction,
+                  self.anchor_step_K)
         if min(values) < 0:
-            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks and "
-                               "gradient_fraction must be >= 0")  # fmt: skip
+            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks, "
+                               "gradient_fraction and anchor_step_K must be >= 0")  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -378,18 +387,19 @@ class Monitor:
             self.models.append(self.state.model)
             return False
         dt = time_h - self._last_update_h
-        Q = length_process_noise(self.state, dt, 0.0, opt)
+        anchor = opt.anchor_step_K > 0 and not any(r[7] for r in self.rows)  # the first measured check
+        Q = length_process_noise(self.state, dt, opt.anchor_step_K if anchor else 0.0, opt)
         inn = innovation(self.state, data, Q)
         z = float(normal_score(inn.u**2, 1))
         z_rest = float(normal_score(inn.rest, inn.dof - 1)) if inn.dof > 1 else -np.inf
         g = max(0.0, self._g + z - test.k)
         alarm = bool(g > test.h or z_rest > test.z_limit)
         self._g = 0.0 if alarm else g
-        update = alarm or self._follow > 0
+        update = alarm or self._follow > 0 or anchor
         self._follow = opt.follow_checks if alarm else max(self._follow - 1, 0)
         if update:
             if alarm:
-                Q = length_process_noise(self.state, dt, opt.alarm_step_K, opt)
+                Q = length_process_noise(self.state, dt, max(opt.alarm_step_K, opt.anchor_step_K if anchor else 0.0), opt)
             self.state = recursive_update(inflated(self.state, Q), data)
             self._last_update_h = time_h
         self.rows.append((time_h, inn.T, inn.dof, z, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update,
