@@ -6,6 +6,7 @@ import json
 import pytest
 
 from aimmcal.cli import main
+from aimmcal.workflow.monitor import MonitorOptions
 from aimmcal.workflow.workshop import default_workshop_dict, workshop_yaml
 
 
@@ -55,7 +56,7 @@ def test_monitor_json_has_the_documented_keys(shift):
 
 def test_recorded_checks_of_the_shift_are_monitored(shift, capsys, tmp_path):
     rows = [r for r in (shift / "checks.csv").read_text().splitlines() if not r.startswith("#")]
-    assert rows[0].startswith("time_h,station,q1") and len(rows) == 1 + 4 * 3
+    assert rows[0].startswith("time_h,station,q1") and len(rows) == 1 + 4 * MonitorOptions().per_check
     code, out, err = _run(["monitor", "--checks", str(shift / "checks.csv"), "--robot", str(shift / "out" / "monitored_robot.yaml"),
                            "--json", str(tmp_path / "r.json"), "--no-db"], capsys)  # fmt: skip
     assert code == 0, err

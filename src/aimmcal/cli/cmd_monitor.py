@@ -18,7 +18,7 @@ from aimmcal.io.text import MAX_YAML_BYTES
 @click.option("--hours", default=8.0, show_default=True, type=click.FloatRange(min=0.0, min_open=True),
               help="Length of the simulated shift after the calibration (h).")
 @click.option("--checks-per-hour", default=4, show_default=True, type=click.IntRange(min=1), help="Checks per hour.")
-@click.option("--per-check", default=3, show_default=True, type=click.IntRange(min=1),
+@click.option("--per-check", default=5, show_default=True, type=click.IntRange(min=1),
               help="Station configurations measured per check.")
 @click.option("--drift", type=click.Choice(["none", "thermal"]), default="none", show_default=True,
               help="none: the twin's own warm-up and a steady hall; thermal: plus a hall temperature change.")

@@ -179,7 +179,7 @@ class MonitorOptions:
         Expansion coefficient of the structure used for the process noise (1/K).
     """
 
-    per_check: int = 3
+    per_check: int = 5
     test: DriftTest = field(default_factory=DriftTest)
     temperature_walk_K_per_sqrt_h: float = 0.2
     alarm_step_K: float = 3.0
