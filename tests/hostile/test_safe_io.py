@@ -232,7 +232,7 @@ def test_run_stores_absolute_output_paths(hostile_ctx):
 
 # --------------------------------------------------------------------------- newcomer friction
 def test_progress_off_a_terminal_is_one_flushed_line_per_stage():
-    from aimmcal.cli.cmd_run import _LineProgress
+    from aimmcal.cli._progress import LineProgress
 
     class Stream(io.StringIO):
         flushes = 0
@@ -241,7 +241,7 @@ def test_progress_off_a_terminal_is_one_flushed_line_per_stage():
             Stream.flushes += 1
 
     s = Stream()
-    with _LineProgress(s) as bar:
+    with LineProgress(s) as bar:
         t = bar.add_task("network", total=1.0)
         bar.update(t, completed=0.5)
         bar.update(t, completed=1.0, description="network: 11 stations")

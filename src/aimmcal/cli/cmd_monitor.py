@@ -140,15 +140,10 @@ def monitor_command(workshop, hours, checks_per_hour, per_check, drift, onset_h,
 
 
 def _progress():
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from aimmcal.cli.cmd_run import _LineProgress
+    from aimmcal.cli._progress import stage_bar
     from aimmcal.report.tables import console
 
-    err = console(stderr=True)
-    if err.is_terminal:
-        return Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err, transient=False)
-    return _LineProgress(err.file)
+    return stage_bar(console(stderr=True))
 
 
 def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, options, plan="all", budget=None):
@@ -160,7 +155,7 @@ def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, 
     ws, sim = load_workshop_and_simulation(workshop)
     if sim is None:
         raise AimmcalError(f"{ws.source}: no 'simulation.truth': a simulated shift needs a truth (or give --checks)")
-    from aimmcal.cli.cmd_run import stage_progress
+    from aimmcal.cli._progress import stage_progress
 
     with _progress() as bar:
         progress = stage_progress(bar)

@@ -9,50 +9,9 @@ import click
 import numpy as np
 
 from aimmcal.cli._app import cli
+from aimmcal.cli._progress import stage_bar, stage_progress
 from aimmcal.errors import AimmcalError
 from aimmcal.io.text import MAX_YAML_BYTES
-
-
-def stage_progress(bar):
-    """A procedure's ``progress(message, fraction)`` callback on ``bar``: one task per stage (the text
-    before the first colon), updated in place."""
-    current = {"name": None, "id": None}
-
-    def progress(message: str, fraction: float) -> None:
-        name = message.split(":")[0]
-        if current["name"] != name:
-            current["name"] = name
-            current["id"] = bar.add_task(message, total=1.0)
-        bar.update(current["id"], completed=fraction, description=message)
-
-    return progress
-
-
-class _LineProgress:
-    """Progress for a file or pipe: one flushed line per stage (a rich bar shows only at the end there)."""
-
-    def __init__(self, stream) -> None:
-        self._stream, self._names, self._done = stream, {}, set()
-
-    def __enter__(self) -> _LineProgress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        pass
-
-    def add_task(self, description: str, total: float = 1.0) -> int:
-        self._names[len(self._names)] = description
-        self._line(f"{description} …")
-        return len(self._names) - 1
-
-    def update(self, task: int, completed: float = 0.0, description: str | None = None) -> None:
-        if completed >= 1.0 and task not in self._done:
-            self._done.add(task)
-            self._line(f"{description or self._names[task]}: done")
-
-    def _line(self, text: str) -> None:
-        self._stream.write(text + "\n")
-        self._stream.flush()
 
 
 @cli.command("run")
@@ -88,7 +47,6 @@ class _LineProgress:
 def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, errors, weighting, no_vce, plan, budget,
                 target_mm, umap_draws, orientation, allow_large_changes, force) -> None:  # fmt: skip
     """On-line calibration of the AIMM in a workshop (built-in paper workshop if WORKSHOP is omitted)."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_output_file, check_output_folder, publish, stage_folder
@@ -116,9 +74,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
                                "(see docs/workshop.md), the simulated workshop needs a truth")
         err = console(stderr=True)
         out = Path(out_dir)
-        bar_kind = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=err,
-                            transient=False) if err.is_terminal else _LineProgress(err.file)  # fmt: skip
-        with bar_kind as bar:
+        with stage_bar(err) as bar:
             twin = DigitalTwin(ws, sim, seed)
             progress = stage_progress(bar)
 

@@ -8,6 +8,7 @@ imports other than the error type.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -189,7 +190,7 @@ def numeric_cells(row: list[str], col: dict[str, int], numeric: list[str], limit
             v = float(cell)
         except ValueError:
             raise DataError(f"column {c!r}: not a number: {cell!r}", source=where) from None
-        if v != v or v in (float("inf"), float("-inf")):
+        if not math.isfinite(v):
             raise DataError(f"column {c!r}: not finite: {cell!r}", source=where)
         if scale:
             v *= scale.get(c, 1.0)

@@ -438,8 +438,6 @@ def _with_station_offsets(problem, station_of: list[int], C_station: list[Array]
     """``problem`` with a translation offset per station (mm) as nuisance parameters: column block ``I``
     for the candidates of that station (whitened by ``Linv`` ``(K, 3, 3)``), prior information
     ``C_station⁻¹``, no weight in the task criterion."""
-    from dataclasses import replace as _replace
-
     K, _, p = problem.X.shape
     m = len(C_station)
     E = np.zeros((K, 3, 3 * m))
@@ -453,15 +451,13 @@ def _with_station_offsets(problem, station_of: list[int], C_station: list[Array]
     W = np.zeros_like(M0)
     W[:p, :p] = problem.W
     task_J = np.concatenate([problem.task_J, np.zeros(problem.task_J.shape[:2] + (3 * m,))], axis=2)
-    return _replace(problem, X=np.concatenate([problem.X, E], axis=2), M0=M0, W=W, task_J=task_J,
+    return replace(problem, X=np.concatenate([problem.X, E], axis=2), M0=M0, W=W, task_J=task_J,
                     scale=np.concatenate([problem.scale, np.ones(3 * m)]),
                     free=(*problem.free, *(f"station[{n}].{a}" for n in names for a in "xyz")))  # fmt: skip
 
 
 def _link_repeats(ms: list[StationMeasurement]) -> list[StationMeasurement]:
     """Mark recorded measurements whose joint values repeat an earlier one's (the same visit target)."""
-    from dataclasses import replace
-
     seen: dict[tuple, int] = {}
     out = []
     for i, m in enumerate(ms):
