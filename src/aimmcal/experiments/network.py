@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from aimmcal.errors import DataError
+from aimmcal.errors import DataError, IdentificationError
 from aimmcal.metrology.multilateration import (
     DistanceReadings,
     NetworkPrecision,
@@ -217,7 +217,10 @@ def design_layout(
       planned points for grid nodes while the larger of the two stations' worst tracker sigma
       decreases (the reduced normal matrix is a sum over points, so each swap is a rank update).
 
-    Trackers are rounded to ``round_to_mm`` (rules enforced with that margin). Takes a few minutes.
+    Each station's search starts from the documented layout (:data:`TRACKERS_A`,
+    :data:`TRACKERS_B_LOCAL`, a member of the first population), so even a short search returns a
+    layout that obeys the rules. Trackers are rounded to ``round_to_mm`` (rules enforced with that
+    margin). Takes a few minutes.
     """
     T_ab = paper_T_a_b()
     T_ba = invert(T_ab)
@@ -250,6 +253,9 @@ def design_layout(
         P_local = apply(invert(T), P_world)
         res = differential_evolution(objective, bounds, args=(T, P_local, exempt), seed=int(rng.integers(2**31)),
                                      maxiter=maxiter, popsize=popsize, tol=1e-9, polish=True, x0=x0)  # fmt: skip
+        if res.fun >= 1.0:  # every member broke a rule (cannot happen from a feasible x0; kept as a guard)
+            raise IdentificationError(f"design_layout: no tracker layout obeying the rules after {maxiter} "
+                                      "generations; raise maxiter or popsize")  # fmt: skip
         return res.x
 
     def exchange(SA: Array, SB: Array, sel: Array) -> Array:
@@ -281,7 +287,9 @@ def design_layout(
                 break
         return sel
 
-    va = vb = None
+    # the documented layout seeds each station's population (scipy keeps x0 in it), so the best member
+    # obeys the rules even after a few generations; with x0 None a short search could end infeasible
+    va, vb = (S[[1, 2, 2, 3, 3, 3], [0, 0, 1, 0, 1, 2]] for S in (TRACKERS_A, TRACKERS_B_LOCAL))
     for r in range(rounds + 1):
         va = trackers(np.eye(4), cand[sel], None, va)
         vb = trackers(T_ab, cand[sel], 0, vb)
