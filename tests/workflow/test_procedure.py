@@ -6,11 +6,13 @@ import dataclasses
 import numpy as np
 import pytest
 
+from aimmcal.kinematics.fk import tcp_position
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.simulation.arm import AsBuiltArm
 from aimmcal.workflow.devices import CALLS, device_interface
 from aimmcal.workflow.online import OnlineRun, run_procedure
 from aimmcal.workflow.scoring import score
+from aimmcal.workflow.task import in_task_box
 from aimmcal.workflow.twin import AsBuiltWorld, DigitalTwin
 from aimmcal.workflow.workshop import Simulation, Workshop, default_workshop_dict, workshop_yaml
 
@@ -106,7 +108,14 @@ def test_scorer_compares_with_the_truth(procedure, rng):
     assert s.before.mean > 2.0 > s.after.mean
     # the real-world estimator: compliance identified, beats the geometric-only fit of the same data;
     # the variance factor passes after re-weighting; the prediction is near what the truth says
-    assert run.geometric_only is not None and s.geometric_only.mean > 2.0 * s.after.mean
+    assert run.geometric_only is not None and s.geometric_only.mean > 1.3 * s.after.mean
+    # in the task volume the stations surround; over the whole joint space the compliance terms
+    # matter more still, and the calibration is an extrapolation there (larger error, and predicted so)
+    js = s.joint_space
+    assert js is not None and js["geometric_only"].mean > 2.0 * js["after"].mean > 2.0 * s.after.mean
+    assert 0.6 <= js["after"].mean / run.predicted_joint_space_mm.mean() <= 1.7
+    assert in_task_box(tcp_position(run.controller, run.task_q), run.workshop.workstations[0].T_world_platform,
+                       run.workshop.workstations[0].task_box_platform).all()
     assert any(n.endswith(".c") for n in run.result.free)
     assert 0.5 <= run.variance.variance_factor <= 2.0 and run.variance.passed
     assert 0.6 <= s.after.mean / run.predicted_after_mm.mean() <= 1.7
@@ -138,7 +147,8 @@ def test_orientation_enters_as_frame_points(tmp_path, rng):
     T = twin.arm().T_world_tcp(m.q[None], twin.minutes, None)[0]
     assert np.linalg.norm((pts[1] - pts[0]) / FRAME_LEG_MM - T[:3, 0]) < 5e-3
     s = score(run, twin, rng)
-    assert s.after.mean < 0.5 * s.geometric_only.mean
+    assert s.after.mean < s.geometric_only.mean
+    assert s.joint_space["after"].mean < 0.5 * s.joint_space["geometric_only"].mean
 
 
 def test_designed_plan_measures_the_i_optimal_order_within_its_budget(tmp_path):

@@ -51,6 +51,14 @@ def _write(tmp_path, mutate):
         (lambda d: d["cameras"].update(ir=d["cameras"]["ir"][:1]), r"cameras.ir: the IR array needs at least 2 cameras"),
         (lambda d: d["cameras"]["ir"][3].update(zoom=2), r"cameras.ir\[3\]: unknown key\(s\) \['zoom'\]"),
         (lambda d: d["cameras"]["ccd"].update(dist=[0.1]), r"cameras.ccd: dist: expected 4, 5 or 8 numbers"),
+        (lambda d: d["workstations"][1]["task_volume"].update(max=[1000.0, 1500.0, 1500.0]),
+         r"workstations\[1\].task_volume: max must exceed min on every axis"),
+        (lambda d: d["workstations"][0]["task_volume"].update(min=[1, 2]),
+         r"workstations\[0\].task_volume.min: expected a list of 3"),
+        (lambda d: d["workstations"][0]["task_volume"].update(frame="world"),
+         r"workstations\[0\].task_volume: unknown key\(s\) \['frame'\]"),
+        (lambda d: d["workstations"][0]["task_volume"].pop("max"), r"workstations\[0\].task_volume: missing key 'max'"),
+        (lambda d: d["workstations"][0].update(task_volume={"min": [0, 0, 0], "max": [1e6, 1, 1]}), r"within ±100 m"),
     ],
 )
 def test_workshop_errors(tmp_path, mutate, match):
@@ -108,3 +116,14 @@ def test_robot_file_repeatability_errors(tmp_path, value, match):
     robot = _robot_file_with(tmp_path, repeatability_urad=value)
     with pytest.raises(DataError, match=match):
         load_robot_info(str(robot))
+
+
+def test_task_volume_read_in_the_platform_frame(tmp_path):
+    ws = default_workshop()
+    for w in ws.workstations:  # the built-in part box in front of the platform, both workstations
+        np.testing.assert_array_equal(w.task_box_platform, [[1300.0, -1500.0, 100.0], [2700.0, 1500.0, 1500.0]])
+    d = default_workshop_dict()
+    del d["workstations"][0]["task_volume"]  # optional: the task poses then span the joint space
+    p = tmp_path / "w.yaml"
+    p.write_text(workshop_yaml(d))
+    assert load_workshop(p).workstations[0].task_box_platform is None

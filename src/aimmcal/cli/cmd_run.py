@@ -139,6 +139,8 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
     o = console()
     stats = {"before (nominal, IR base)": doc["before"], "after (calibrated on site)": doc["after"],
              "compensated task poses": doc["compensated"]}  # fmt: skip
+    if "joint_space" in doc:  # the task poses lie in the task volume; the whole joint space for comparison
+        stats[f"after, whole joint space ({doc['joint_space']['poses']} poses)"] = doc["joint_space"]["after"]
     if "second_station" in doc:
         stats[f"second workstation ({doc['second_station']['measurements']} meas.)"] = doc["second_station"]
     o.print(error_table(stats, title=f"Held-out task poses, workshop {ws.name}"))

@@ -50,7 +50,7 @@ from aimmcal.identification.pipeline import split_measurements
 from aimmcal.kinematics.fk import forward_kinematics, identification_jacobian, joint_jacobian
 from aimmcal.kinematics.ik import IKResult, inverse_kinematics
 from aimmcal.kinematics.model import KinematicModel
-from aimmcal.kinematics.sampling import sample_configurations, singular_margin
+from aimmcal.kinematics.sampling import singular_margin
 from aimmcal.metrology.base_station import measure_tcp
 from aimmcal.metrology.network import NetworkCalibration, calibrate_network
 from aimmcal.metrology.tracker import TRACKER_ERRORS_PAPER_SPEC
@@ -59,6 +59,7 @@ from aimmcal.transforms import Array, invert, skew
 from aimmcal.vision.guidance import GuidancePlan, NominalArm, guide_to_station
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform
 from aimmcal.workflow.devices import Devices
+from aimmcal.workflow.task import joint_space_configurations, task_configurations
 from aimmcal.workflow.twin import rotated, station_designs
 from aimmcal.workflow.variance import VarianceTest, predicted_error_budget, rescaled, weighted_fit
 from aimmcal.workflow.workshop import Workshop
@@ -201,6 +202,10 @@ class OnlineRun:
     validation_before_mm: Array | None = None
     validation_after_mm: Array | None = None
     geometric_only: CalibrationResult | None = None
+    #: With a task volume: configurations over the whole joint space and their predicted error, for
+    #: comparison (the task poses then lie in the volume); None without one (the task poses are those).
+    joint_space_q: Array | None = None
+    predicted_joint_space_mm: Array | None = None
     stages: tuple[Stage, ...] = ()
     summary: dict = field(default_factory=dict)
 
@@ -414,8 +419,10 @@ def _designed_order(ws: Workshop, net: NetworkCalibration, controller: Kinematic
             p = (st.T_station_target_nominal @ tg.T_target_tcp)[:3, 3]
             shared[name] = net.T_world_station[name].transform_points(p)[1]
         cov[i] = (arm[i] + np.eye(3) * float(np.mean(st.sigma)) ** 2) / visits
-    task = sample_configurations(controller, ws.workstation(workstation).task_poses, np.random.default_rng(opt.seed + 7919),
-                                 limits=controller.joint_limits + np.deg2rad(5.0) * np.array([1.0, -1.0]))  # fmt: skip
+    spec = ws.workstation(workstation)
+    task = task_configurations(controller, spec.task_poses, np.random.default_rng(opt.seed + 7919),
+                               T_world_platform=spec.T_world_platform, box_platform=spec.task_box_platform,
+                               where=f"{ws.source}: workstation {workstation}: task_volume")  # fmt: skip
     n = min(opt.budget or len(jobs), len(jobs))
     free = None
     if controller.load is not None:  # plan for the compliance terms the fit will try, too
@@ -729,9 +736,9 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
 
     # 5. evaluation and compensation ---------------------------------------------------------
     spec1 = ws.workstation(ws1)
-    # task poses are planned away from the joint limits (5°), so their compensation has room
-    task_limits = controller.joint_limits + np.deg2rad(5.0) * np.array([1.0, -1.0])
-    task_q = sample_configurations(controller, spec1.task_poses, rng, limits=task_limits)
+    # task poses in the workstation's task volume (or over the joint space), 5° inside the joint limits
+    task_q = task_configurations(controller, spec1.task_poses, rng, T_world_platform=spec1.T_world_platform,
+                                 box_platform=spec1.task_box_platform, where=f"{ws.source}: workstation {ws1}: task_volume")
     desired = forward_kinematics(controller, task_q)  # the task poses as the controller plans them
     comp = inverse_kinematics(result.model, desired, task_q, tol_mm=1e-6, tol_rad=1e-9)
     if not comp.success.any():
@@ -765,10 +772,17 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         if comps2 and variance.reweighted:  # the components as re-estimated at the first workstation
             data2 = rescaled(data2, comps2, variance.components)
         second_result = identify_joint(arm, data2, free=list(arm.base_parameter_names))
-        q2 = sample_configurations(arm, ws.workstation(ws2).task_poses, rng, limits=task_limits)
+        spec2 = ws.workstation(ws2)
+        q2 = task_configurations(arm, spec2.task_poses, rng, T_world_platform=spec2.T_world_platform,
+                                 box_platform=spec2.task_box_platform, where=f"{ws.source}: workstation {ws2}: task_volume")
         stage("second workstation", f"{ws2}: base re-estimated from {len(data2)} measurements")
+    joint_q = predicted_joint = None
+    if spec1.task_box_platform is not None:  # for comparison: the same calibration over the whole joint space
+        joint_q = joint_space_configurations(controller, spec1.task_poses, np.random.default_rng(rng.integers(2**63)))
+        predicted_joint = predicted_error_mm(result, joint_q, arm_var if opt.weighting == "full" else 0.0)
     return OnlineRun(
-        workshop=ws, options=opt, network=net, ir_cameras=tuple(cams), rough_base=rough, measurements=tuple(ms), data=data,
+        workshop=ws, options=opt, joint_space_q=joint_q, predicted_joint_space_mm=predicted_joint,
+        network=net, ir_cameras=tuple(cams), rough_base=rough, measurements=tuple(ms), data=data,
         result=result, variance=variance, task_q=task_q, controller=controller, predicted_after_mm=predicted,
         predicted_parameters_mm=predicted_params, predicted_budget_mm=budget, desired=desired, geometric_only=geometric,
         compensation=comp,

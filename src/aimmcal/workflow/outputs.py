@@ -95,6 +95,14 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "stages": [{"name": s.name, "seconds": s.seconds, "summary": s.summary} for s in run.stages],
         "scoring_note": "errors are against the digital twin's truth, which the estimator never read",
     }
+    spec = run.workshop.workstations[0]
+    doc["task_volume"] = None if spec.task_box_platform is None else {
+        "frame": f"platform at {spec.name} (nominal parking pose)", "units": "mm",
+        "min": [float(v) for v in spec.task_box_platform[0]], "max": [float(v) for v in spec.task_box_platform[1]]}
+    if scores.joint_space is not None and run.predicted_joint_space_mm is not None:
+        doc["joint_space"] = {"poses": len(run.joint_space_q), "before": _stats(scores.joint_space["before"], per_pose=False),
+                              **{k: _stats(v, per_pose=False) for k, v in scores.joint_space.items() if k != "before"},
+                              "predicted_after_mean_mm": float(run.predicted_joint_space_mm.mean())}  # fmt: skip
     if scores.geometric_only is not None:
         doc["geometric_only"] = {"after": _stats(scores.geometric_only, per_pose=False)}
     if scores.second_after is not None and run.second_result is not None:
@@ -239,6 +247,15 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
         tables["ISO 9283 pose accuracy and repeatability (30 cycles at P1…P5, worst pose)"] = (
             ["commanded by", "AP / mm", "RP / mm"],
             [[k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"] for k in ("before", "after")])
+    if doc.get("task_volume"):
+        tv, js = doc["task_volume"], doc.get("joint_space") or {}
+        rows = [["task volume (mm, " + tv["frame"] + ")", f"min {tv['min']}, max {tv['max']}", ""],
+                ["after, task poses in the volume", f"{doc['after']['mean_mm']:.4f}", f"{doc['predicted_after_mean_mm']:.4f}"]]
+        if js:
+            rows.append([f"after, {js['poses']} poses over the whole joint space", f"{js['after']['mean_mm']:.4f}",
+                         f"{js['predicted_after_mean_mm']:.4f}"])
+        tables["Where the calibration holds: the task volume against the whole joint space"] = (
+            ["", "mean / mm", "predicted / mm"], rows)
     if "geometric_only" in doc:
         g = doc["geometric_only"]["after"]
         tables["Geometric model only (same measurements)"] = (["", "mean / mm", "max / mm"],

@@ -39,6 +39,9 @@ class Scores:
     truth_at_first: KinematicModel
     errors: dict = field(default_factory=dict)
     iso9283: dict | None = None  # {"before", "after"}: ISO 9283 AP/RP of the true arm commanded by each model
+    #: With a task volume: the calibration over the whole joint space, {"before", "after"[,
+    #: "geometric_only"]} (ErrorStats)
+    joint_space: dict | None = None
 
 
 def _rp(twin: DigitalTwin, controller: KinematicModel, task_q: Array, workstation: str, rng: np.random.Generator) -> float:
@@ -115,7 +118,13 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
         # one RP figure: the standard's, of the arm commanded by the nominal model (the cube's poses
         # reached by position-only IK where the full pose is not reachable)
         errors["robot_repeatability_mm"] = iso["before"]["RP_mm"] if iso else _rp(twin, run.controller, run.task_q, ws1, rng)
-    return Scores(before=before, after=after, compensated=compensated, geometric_only=geo, second_before=second_before,
-                  second_after=second_after, platform_error_mm=plat, base_error_mm=base, station_error_mm=station,
+    joint = None
+    if run.joint_space_q is not None:  # the run's comparison set, drawn last (the stream above is unchanged)
+        aj = twin.visit_tcp(run.joint_space_q, workstation=ws1, rng=np.random.default_rng(rng.integers(2**63)))
+        joint = {k: ErrorStats.of(np.linalg.norm(aj - tcp_position(m, run.joint_space_q), axis=1))
+                 for k, m in (("before", run.controller), ("after", run.result.model),
+                              ("geometric_only", getattr(run.geometric_only, "model", None))) if m is not None}
+    return Scores(before=before, after=after, compensated=compensated, geometric_only=geo,
+                  second_before=second_before, second_after=second_after, joint_space=joint, platform_error_mm=plat, base_error_mm=base, station_error_mm=station,
                   ir_camera_position_error_mm_max=float(cam.position_error_mm.max()) if cam is not None else float("nan"),
                   truth_at_first=truth, errors=errors, iso9283=iso)  # fmt: skip

@@ -44,6 +44,12 @@ def _pose(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
     return from_xyz_euler(np.asarray(xyz, float), np.asarray(rpy_deg, float), "XYZ", degrees=True)
 
 
+#: The built-in workstations' task volume (mm, in the platform frame of the nominal parking pose):
+#: the part, a 1.4 m deep × 3 m wide × 1.4 m high box in front of the platform, which the
+#: workstation's base stations surround (the paper places them "near the processing position").
+TASK_VOLUME = {"min": [1300.0, -1500.0, 100.0], "max": [2700.0, 1500.0, 1500.0]}
+
+
 def default_workshop_dict() -> dict[str, Any]:
     """The built-in workshop as the content of a workshop file (mm, degrees)."""
     # Workstation 1 puts the base where the paper's Table 2 says the IR array located it.
@@ -128,8 +134,10 @@ def default_workshop_dict() -> dict[str, Any]:
             "distance_noise_um": 5.0,  # stated (data sheet) σ; the twin draws from errors.trackers
         },
         "workstations": [
-            {"name": "WS1", "platform": {"xyz": [float(v) for v in plat1[:3, 3]], "yaw": 35.0}, "task_poses": 60},
-            {"name": "WS2", "platform": {"xyz": [float(v) for v in plat2[:3, 3]], "yaw": yaw2}, "task_poses": 60},
+            {"name": "WS1", "platform": {"xyz": [float(v) for v in plat1[:3, 3]], "yaw": 35.0}, "task_poses": 60,
+             "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()}},
+            {"name": "WS2", "platform": {"xyz": [float(v) for v in plat2[:3, 3]], "yaw": yaw2}, "task_poses": 60,
+             "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()}},
         ],
         "procedure": {"rotations": 4, "branches": 3, "second_station_measurements": 10, "max_corrections": 6},
         "simulation": {
@@ -154,6 +162,9 @@ class WorkstationSpec:
     name: str
     T_world_platform: Array  # where the platform is sent (nominal parking pose)
     task_poses: int
+    #: The task volume (the part's box, mm) in the frame of the nominal parking pose, (2, 3) min/max
+    #: rows, or None: task poses anywhere in the arm's joint space (docs/workshop.md, "Task volume").
+    task_box_platform: Array | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,6 +322,18 @@ def _vec(v: Any, n: int, where: str) -> Array:
     return a
 
 
+def _task_box(d: Any, where: str) -> Array:
+    """A workstation's ``task_volume: {min: [x, y, z], max: [x, y, z]}`` (mm, platform frame) as (2, 3)."""
+    _check_keys(d, {"min", "max"}, where)
+    box = np.array([_vec(_get(d, k, where, list), 3, f"{where}.{k}") for k in ("min", "max")])
+    if not (box[1] > box[0]).all():
+        raise DataError(f"max must exceed min on every axis, got min {box[0].tolist()} max {box[1].tolist()}",
+                        source=where)  # fmt: skip
+    if (np.abs(box) > 1e5).any():
+        raise DataError("expected coordinates within ±100 m of the platform (mm)", source=where)
+    return box
+
+
 def _pose_of(d: Any, where: str) -> Array:
     if not isinstance(d, dict) or set(d) - {"xyz", "rpy"}:
         raise DataError("expected {xyz: [x, y, z], rpy: [rx, ry, rz]}", source=where)
@@ -439,13 +462,15 @@ def _parse(data: Any, source: str, text: str, *, errors: Any = None,
     workstations = []
     for i, w in enumerate(raw_ws):
         where = f"{source}: workstations[{i}]"
-        _check_keys(w, {"name", "platform", "task_poses"}, where)
+        _check_keys(w, {"name", "platform", "task_poses", "task_volume"}, where)
         p = _get(w, "platform", where, dict)
         _check_keys(p, {"xyz", "yaw"}, f"{where}.platform")
         T = _pose(_vec(_get(p, "xyz", f"{where}.platform", list), 3, f"{where}.platform.xyz"),
                   [0.0, 0.0, float(_get(p, "yaw", f"{where}.platform"))])  # fmt: skip
+        box = _task_box(w["task_volume"], f"{where}.task_volume") if "task_volume" in w else None
         workstations.append(WorkstationSpec(_name(_get(w, "name", where, str), f"{where}.name"), T,
-                                            _count(_get(w, "task_poses", where), "workstations[].task_poses", where)))
+                                            _count(_get(w, "task_poses", where), "workstations[].task_poses", where),
+                                            box))  # fmt: skip
     if len(workstations) < 1:
         raise DataError("at least one workstation is needed", source=source)
     if len(set(ws_names)) != len(ws_names):
