@@ -26,7 +26,14 @@ def test_summary_and_table():
     (s,) = summarise(rows)
     assert s["seeds"] == 2 and np.isclose(s["after_mean_mm"], 0.2) and np.isclose(s["after_worst_seed_mm"], 0.3)
     table = markdown_table([s])
-    assert "| a | 0.2000 | 0.3000 | 0.1000 | — → 1.00 |" in table
+    assert "| a | 0.2000 | 0.3000 | 0.1000 | — → 1.00 |\n" in table and "joint space" not in table
+    # with a task volume the whole joint space's columns are averaged and shown as well
+    for r, j in zip(rows, (0.4, 0.6), strict=True):
+        r.update(joint_space_mean_mm=j, joint_space_predicted_mm=0.45)
+    (s,) = summarise(rows)
+    assert np.isclose(s["joint_space_mean_mm"], 0.5)
+    table = markdown_table([s])
+    assert "whole joint space / mm" in table and "| a | 0.2000 | 0.3000 | 0.1000 | — → 1.00 | 0.5000 | 0.4500 |" in table
 
 
 def test_bad_options(capsys):

@@ -60,6 +60,9 @@ def run_case(ws: Workshop, sim: Simulation, case: Case, seed: int) -> dict:
         out["geometric_only_mean_mm"] = s.geometric_only.mean
     if s.second_after is not None:
         out["second_mean_mm"] = s.second_after.mean
+    if s.joint_space is not None and run.predicted_joint_space_mm is not None:  # with a task volume
+        out["joint_space_mean_mm"] = s.joint_space["after"].mean
+        out["joint_space_predicted_mm"] = float(run.predicted_joint_space_mm.mean())
     return out
 
 
@@ -75,6 +78,8 @@ def summarise(rows: list[dict]) -> list[dict]:
             "predicted_mm": float(np.mean([r["predicted_mm"] for r in rs])),
             "initial_variance_factor": float(np.mean([r["initial_variance_factor"] for r in rs])),
             "variance_factor": float(np.mean([r["variance_factor"] for r in rs])),
+            **({k: float(np.mean([r[k] for r in rs])) for k in ("joint_space_mean_mm", "joint_space_predicted_mm")}
+               if all("joint_space_mean_mm" in r for r in rs) else {}),
         })  # fmt: skip
     return out
 
@@ -84,11 +89,15 @@ def _vf(v: float) -> str:
 
 
 def markdown_table(summary: list[dict]) -> str:
-    head = ("| case | after mean / mm | worst seed / mm | predicted / mm | variance factor (stated → final) |\n"
-            "|---|---|---|---|---|\n")  # fmt: skip
+    """The summary as a Markdown table; with a task volume, the whole joint space's columns too."""
+    joint = all("joint_space_mean_mm" in s for s in summary)
+    head = ("| case | after mean / mm | worst seed / mm | predicted / mm | variance factor (stated → final) |"
+            + (" whole joint space / mm | predicted there / mm |" if joint else "")
+            + "\n|---|---|---|---|---|" + ("---|---|" if joint else "") + "\n")  # fmt: skip
     return head + "".join(f"| {s['case']} | {s['after_mean_mm']:.4f} | {s['after_worst_seed_mm']:.4f} | "
-                          f"{s['predicted_mm']:.4f} | {_vf(s['initial_variance_factor'])} → {_vf(s['variance_factor'])} |\n"
-                          for s in summary)  # fmt: skip
+                          f"{s['predicted_mm']:.4f} | {_vf(s['initial_variance_factor'])} → {_vf(s['variance_factor'])} |"
+                          + (f" {s['joint_space_mean_mm']:.4f} | {s['joint_space_predicted_mm']:.4f} |" if joint else "")
+                          + "\n" for s in summary)  # fmt: skip
 
 
 def run_study(ws: Workshop, sim: Simulation, seeds: list[int], cases: list[Case] | None = None,
