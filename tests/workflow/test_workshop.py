@@ -59,6 +59,7 @@ def _write(tmp_path, mutate):
          r"workstations\[0\].task_volume: unknown key\(s\) \['frame'\]"),
         (lambda d: d["workstations"][0]["task_volume"].pop("max"), r"workstations\[0\].task_volume: missing key 'max'"),
         (lambda d: d["workstations"][0].update(task_volume={"min": [0, 0, 0], "max": [1e6, 1, 1]}), r"within ±100 m"),
+        (lambda d: d["procedure"].update(visits=0), r"procedure: visits: expected an integer from 1 to 100, got 0"),
     ],
 )
 def test_workshop_errors(tmp_path, mutate, match):
@@ -127,3 +128,15 @@ def test_task_volume_read_in_the_platform_frame(tmp_path):
     p = tmp_path / "w.yaml"
     p.write_text(workshop_yaml(d))
     assert load_workshop(p).workstations[0].task_box_platform is None
+
+
+def test_procedure_visits_fill_the_options(tmp_path):
+    from aimmcal.workflow.online import ProcedureOptions, resolved_options
+
+    assert resolved_options(default_workshop(), None).visits == 3
+    d = default_workshop_dict()
+    d["procedure"]["visits"] = 2
+    p = tmp_path / "w.yaml"
+    p.write_text(workshop_yaml(d))
+    ws = load_workshop(p)
+    assert resolved_options(ws, None).visits == 2 and resolved_options(ws, ProcedureOptions(visits=5)).visits == 5

@@ -34,6 +34,8 @@ from aimmcal.io.text import MAX_YAML_BYTES
               help="Measure every planned configuration, or the I-optimal order cut by --budget / --target-mm "
                    "(default: the workshop file's procedure.plan, else all).")
 @click.option("--budget", type=click.IntRange(min=1), default=None, help="Designed plan: at most this many configurations.")
+@click.option("--visits", type=click.IntRange(min=1, max=100), default=None,
+              help="Visits of every measured configuration (default: the workshop's procedure.visits, else 3).")
 @click.option("--target-mm", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="Designed plan: stop when the predicted RMS task error reaches this (mm).")
 @click.option("--uncertainty-map", "umap_draws", type=click.IntRange(min=0), default=None, metavar="DRAWS",
@@ -44,7 +46,7 @@ from aimmcal.io.text import MAX_YAML_BYTES
 @click.option("--allow-large-changes", is_flag=True,
               help="Accept a fit the plausibility gate finds implausible (docs/identification.md).")
 @click.option("--force", is_flag=True, help="Replace OUT even if it holds files that aimmcal did not write.")
-def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, errors, weighting, no_vce, plan, budget,
+def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, errors, weighting, no_vce, plan, budget, visits,
                 target_mm, umap_draws, orientation, allow_large_changes, force) -> None:  # fmt: skip
     """On-line calibration of the AIMM in a workshop (built-in paper workshop if WORKSHOP is omitted)."""
 
@@ -84,7 +86,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
             if plan == "all" and (budget is not None or target_mm is not None):
                 raise AimmcalError("--budget and --target-mm need --plan designed")
             opts = online.ProcedureOptions(weighting=weighting, vce=not no_vce, orientation=orientation, plan=plan,
-                                           budget=budget, measurement_target_mm=target_mm)  # fmt: skip
+                                           budget=budget, measurement_target_mm=target_mm, visits=visits)  # fmt: skip
             run = online.run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=opts, progress=progress)
             # the gate is the command's, not the procedure's (a library caller judges the fit itself)
             verdict = _plausibility_gate(run.result, run.data, run.validation, allow_large_changes=allow_large_changes,

@@ -88,9 +88,10 @@ class ProcedureOptions:
         Prior σ of the arm's random joint error per visit (µrad). None (default): the robot file's
         ``repeatability_urad``, else :data:`DEFAULT_ARM_REPEATABILITY_URAD` (10 µrad, what the KR500's
         ISO 9283 RP of ±0.08 mm gives). Re-estimated by variance-component estimation.
-    visits : int
+    visits : int or None
         Visits of every measured configuration at the first workstation (the arm leaves and comes
-        back between them): the repeatability is measured, not only assumed, and averaged.
+        back between them): the repeatability is measured, not only assumed, and averaged. None
+        (default): the workshop's ``procedure.visits`` (3 unless the file says otherwise).
     vce : bool
         Re-weight by variance-component estimation when the χ² test of the variance factor fails.
     significance : float
@@ -131,7 +132,7 @@ class ProcedureOptions:
     """
 
     arm_repeatability_urad: float | None = None
-    visits: int = 3
+    visits: int | None = None
     vce: bool = True
     significance: float = 0.05
     weighting: str = "full"
@@ -393,6 +394,11 @@ def acquire(devices: Devices, ws: Workshop, net: NetworkCalibration, controller:
     return out
 
 
+#: Joint compliance (rad/(N·m)) at which the designed plan evaluates the payload's columns: the order
+#: of heavy arms' joints (stiffness 10⁶–10⁷ N·m/rad; Dumas et al. 2011), not a value of this arm.
+PLAN_COMPLIANCE = 1e-7
+
+
 def _designed_order(ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str, jobs: list,
                     opt: ProcedureOptions, visits: int, plan_log: dict | None) -> list:  # fmt: skip
     """The jobs ordered (and cut) by the I-optimal plan over the workstation's task configurations.
@@ -425,13 +431,19 @@ def _designed_order(ws: Workshop, net: NetworkCalibration, controller: Kinematic
                                where=f"{ws.source}: workstation {workstation}: task_volume")  # fmt: skip
     n = min(opt.budget or len(jobs), len(jobs))
     free = None
+    model = controller
     if controller.load is not None:  # plan for the compliance terms the fit will try, too
         from aimmcal.identification.identifiability import analyze_identifiability
 
-        cands = [*controller.geometric_parameter_names,
-                 *(f"joint{j + 1}.c" for j in range(1, controller.n_joints) if controller.joint_types[j] == "revolute")]
-        free = list(analyze_identifiability(controller, q_pool, candidates=cands).free)
-    problem = _with_station_offsets(design_problem(controller, q_pool, task_q=task, covariance_mm2=cov, free=free),
+        joints = [j + 1 for j in range(1, controller.n_joints) if controller.joint_types[j] == "revolute"]
+        cands = [*controller.geometric_parameter_names, *(f"joint{j}.c" for j in joints)]
+        if opt.payload and PLAN_COMPLIANCE > 0:
+            # the payload's columns are c_j ∂τ_j/∂c, zero at the controller's c = 0: plan at a prior
+            # compliance of the arm's class so the plan sees what the fit will identify
+            model = controller.with_parameters({f"joint{j}.c": PLAN_COMPLIANCE for j in joints})
+            cands += [n for n in controller.payload_parameter_names if n != "payload.z"]
+        free = list(analyze_identifiability(model, q_pool, candidates=cands).free)
+    problem = _with_station_offsets(design_problem(model, q_pool, task_q=task, covariance_mm2=cov, free=free),
                                     [stations.index(name) for name, _, _ in jobs], [shared[s] for s in stations],
                                     np.linalg.inv(np.linalg.cholesky(cov)), stations)  # fmt: skip
     d = select_design(problem, n, criterion="I", target_rms_mm=opt.measurement_target_mm)
@@ -619,9 +631,12 @@ def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2:
 
 
 def resolved_options(ws: Workshop, options: ProcedureOptions | None) -> ProcedureOptions:
-    """``options`` (default :class:`ProcedureOptions`) with the arm's repeatability prior filled in: the
-    robot file's ``repeatability_urad`` when the options leave it None, else 10 µrad."""
+    """``options`` (default :class:`ProcedureOptions`) with what they leave None filled in: the visits
+    from the workshop's ``procedure.visits``; the arm's repeatability prior from the robot file's
+    ``repeatability_urad``, else 10 µrad."""
     opt = options or ProcedureOptions()
+    if opt.visits is None:
+        opt = replace(opt, visits=ws.visits)
     if opt.arm_repeatability_urad is None:
         declared = ws.arm_repeatability_urad
         opt = replace(opt, arm_repeatability_urad=DEFAULT_ARM_REPEATABILITY_URAD if declared is None else float(declared))

@@ -125,6 +125,7 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
                  for k, m in (("before", run.controller), ("after", run.result.model),
                               ("geometric_only", getattr(run.geometric_only, "model", None))) if m is not None}
     return Scores(before=before, after=after, compensated=compensated, geometric_only=geo,
-                  second_before=second_before, second_after=second_after, joint_space=joint, platform_error_mm=plat, base_error_mm=base, station_error_mm=station,
+                  second_before=second_before, second_after=second_after, joint_space=joint, platform_error_mm=plat,
+                  base_error_mm=base, station_error_mm=station,
                   ir_camera_position_error_mm_max=float(cam.position_error_mm.max()) if cam is not None else float("nan"),
                   truth_at_first=truth, errors=errors, iso9283=iso)  # fmt: skip

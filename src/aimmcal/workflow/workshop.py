@@ -199,6 +199,7 @@ class Workshop:
     text: str
     plan: str = "all"  # procedure.plan: every planned configuration, or the designed order (docs/workshop.md)
     plan_budget: int | None = None  # procedure.budget: configurations of the designed plan at most
+    visits: int = 3  # procedure.visits: visits of every measured configuration (the arm leaves and comes back)
     measurement_target_mm: float | None = None  # procedure.measurement_target_mm: stop the designed plan there
     controller: object = None  # the robot's controller axis mapping (aimmcal.kinematics.controller.ControllerMapping)
     arm_repeatability_urad: float | None = None  # the robot file's repeatability_urad (per-visit joint σ, µrad) or None
@@ -246,6 +247,7 @@ LIMITS: dict[str, tuple[int, int]] = {
     "procedure.second_station_measurements": (2, 1_000),
     "procedure.max_corrections": (0, 100),
     "procedure.budget": (1, 10_000),
+    "procedure.visits": (1, 100),
 }
 #: Longest name (workstation, station, observation station, camera) in characters.
 MAX_NAME_CHARS = 64
@@ -476,7 +478,7 @@ def _parse(data: Any, source: str, text: str, *, errors: Any = None,
     if len(set(ws_names)) != len(ws_names):
         raise DataError("workstation names must be unique", source=f"{source}: workstations")
     proc = data.get("procedure", {})
-    _check_keys(proc, {"rotations", "branches", "second_station_measurements", "max_corrections", "plan", "budget",
+    _check_keys(proc, {"rotations", "branches", "second_station_measurements", "max_corrections", "plan", "budget", "visits",
                        "measurement_target_mm"}, f"{source}: procedure")  # fmt: skip
     plan = _get(proc, "plan", f"{source}: procedure", str, default="all")
     if plan not in ("all", "designed"):
@@ -550,6 +552,7 @@ def _parse(data: Any, source: str, text: str, *, errors: Any = None,
                                f"{source}: procedure"),
         plan=plan,
         plan_budget=plan_budget,
+        visits=_count(_get(proc, "visits", f"{source}: procedure", default=3), "procedure.visits", f"{source}: procedure"),
         measurement_target_mm=target,
         source=source,
         text=text,
