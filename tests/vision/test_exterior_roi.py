@@ -33,8 +33,9 @@ def _hall_views(seed: int, n: int):
 def test_roi_and_whole_image_corners_agree(seed):
     found = 0
     for img, truth in _hall_views(seed, 5):
-        full = detect_chessboard(img, BOARD, exhaustive=False, roi=False)
-        part = detect_chessboard(img, BOARD, exhaustive=False, roi=True, fallback=False)
+        # the full-resolution search (downscale=1), in the whole image and in the board's region
+        full = detect_chessboard(img, BOARD, exhaustive=False, roi=False, downscale=1)
+        part = detect_chessboard(img, BOARD, exhaustive=False, roi=True, fallback=False, downscale=1)
         if not (full.found and part.found):
             continue
         found += 1
@@ -71,8 +72,9 @@ def test_board_missing_from_its_region_is_not_found():
     img[200:300, 300:400] = 230
     assert board_region(img) is not None
     for fallback in (True, False):
-        det = detect_chessboard(img, BOARD, exhaustive=False, fallback=fallback)
-        assert (det.found, det.pixels, det.status) == (False, None, "not_found")
+        for downscale in (1, 2):
+            det = detect_chessboard(img, BOARD, exhaustive=False, fallback=fallback, downscale=downscale)
+            assert (det.found, det.pixels, det.status) == (False, None, "not_found")
 
 
 def test_shade_parity_matches_float_modulo(rng):
@@ -101,6 +103,9 @@ def test_calibrate_ir_array_accuracy_two_seeds():
     cams = ir_cameras()
     for seed in (0, 1):
         cal = calibrate_ir_array(cams, np.random.default_rng(seed))
-        assert 0.0 < cal.position_error_mm.max() < 8.0
-        assert 0.0 < cal.rotation_error_rad.max() < 2e-3
+        # the downscaled search finds every rendered board (the full-resolution one: 20 of 24)
+        np.testing.assert_array_equal(cal.boards_found, cal.boards_seen)
+        assert cal.boards_seen.sum() == 24
+        assert 0.0 < cal.position_error_mm.max() < 2.0
+        assert 0.0 < cal.rotation_error_rad.max() < 0.4e-3
         assert (cal.rms_px > 0.02).all() and (cal.rms_px < 0.4).all()

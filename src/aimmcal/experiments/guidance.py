@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from aimmcal.errors import DataError
 from aimmcal.transforms import Array, apply, from_xyz_euler, invert, rot_z, translation
 from aimmcal.vision.camera import Camera, look_at
-from aimmcal.vision.exterior import BoardView, Chessboard, calibrate_exterior
+from aimmcal.vision.exterior import SEARCH_DOWNSCALE, BoardView, Chessboard, calibrate_exterior
 from aimmcal.vision.guidance import GuidancePlan, GuidanceResult, NominalArm, guide_to_station
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform, observe_points, view_counts
 from aimmcal.vision.marker import RingMarker, detect_marker, draw_marker_detection
@@ -52,6 +52,7 @@ from aimmcal.vision.simulation import MeasurableBox, SimulatedCell
 __all__ = [
     "GuidanceExperiment",
     "Q_MEASURE",
+    "board_views",
     "calibrate_ir_array",
     "ir_cameras",
     "marker_accuracy",
@@ -117,12 +118,45 @@ def board_stations() -> tuple[tuple[Array, Array], ...]:
 
 @dataclass(frozen=True)
 class IRCalibration:
-    """Estimated IR cameras and their pose errors (position mm, rotation rad)."""
+    """Estimated IR cameras and their pose errors (position mm, rotation rad).
+
+    ``boards_seen`` / ``boards_found`` per camera: board images rendered / boards detected and used.
+    """
 
     cameras: tuple[Camera, ...]
     position_error_mm: Array
     rotation_error_rad: Array
     rms_px: Array
+    boards_seen: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+    boards_found: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+
+def board_views(
+    camera: Camera, rng: np.random.Generator, *, effects: ImageEffects | None = None,
+    max_view_angle: float = np.radians(50.0),
+) -> list[BoardView]:
+    """The hall's boards rendered in ``camera`` (true pose), skipping those seen from behind or too obliquely.
+
+    A board is rendered when all its corners are in front of the camera and the angle between the
+    viewing direction (to the corners' centroid) and the board normal is at most ``max_view_angle``;
+    lens effects ``effects`` (default blur σ = 0.8 px, noise σ = 0.01), 2×2 samples per pixel.
+    """
+    eff = effects or ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01)
+    target = BOARD.target()
+    views = []
+    for T_ws, T_sb in board_stations():
+        T_cb = camera.T_camera_world @ T_ws @ T_sb
+        if invert(T_cb)[2, 3] >= 0:  # the camera sees the back of this board: nothing to render
+            continue
+        corners_cam = apply(T_cb, BOARD.corners)
+        if not (corners_cam[:, 2] > 0).all():
+            continue
+        view = corners_cam.mean(axis=0)
+        if np.arccos(view @ T_cb[:3, 2] / np.linalg.norm(view)) > max_view_angle:
+            continue  # too oblique to be worth detecting
+        img = finish_image(render_planar(camera, T_cb, target, background=0.1, supersample=2), eff, rng)
+        views.append(BoardView(img, BOARD, T_ws, T_sb))
+    return views
 
 
 def calibrate_ir_array(
@@ -132,6 +166,7 @@ def calibrate_ir_array(
     effects: ImageEffects | None = None,
     max_view_angle: float = np.radians(50.0),
     nominal_cameras: tuple[Camera, ...] | None = None,
+    downscale: int = SEARCH_DOWNSCALE,
 ) -> IRCalibration:
     """Render each board in each camera that faces it, detect, and solve eq. (7) per camera.
 
@@ -139,42 +174,31 @@ def calibrate_ir_array(
     ``nominal_cameras`` when given (what the calibration certificate says), else the true ones.
 
     Boards seen from behind or more obliquely than ``max_view_angle`` (between the viewing
-    direction and the board normal) are not rendered.
+    direction and the board normal) are not rendered. ``downscale`` is the chessboard search's
+    (:func:`~aimmcal.vision.exterior.detect_chessboard`; 1: full resolution only).
     """
     from aimmcal.transforms import rotation_angle
 
-    eff = effects or ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01)
-    est, perr, rerr, rms = [], [], [], []
-    stations = board_stations()
-    target = BOARD.target()
+    est, perr, rerr, rms, seen, found = [], [], [], [], [], []
     for i, cam in enumerate(true_cameras):
-        views = []
-        for T_ws, T_sb in stations:
-            T_cb = cam.T_camera_world @ T_ws @ T_sb
-            if invert(T_cb)[2, 3] >= 0:  # the camera sees the back of this board: nothing to render
-                continue
-            corners_cam = apply(T_cb, BOARD.corners)
-            if not (corners_cam[:, 2] > 0).all():
-                continue
-            view = corners_cam.mean(axis=0)
-            if np.arccos(view @ T_cb[:3, 2] / np.linalg.norm(view)) > max_view_angle:
-                continue  # too oblique to be worth detecting
-            img = finish_image(render_planar(cam, T_cb, target, background=0.1, supersample=2), eff, rng)
-            views.append(BoardView(img, BOARD, T_ws, T_sb))
+        views = board_views(cam, rng, effects=effects, max_view_angle=max_view_angle)
         solver = cam if nominal_cameras is None else nominal_cameras[i]
         # one board on a uniform background per image: search its region only (see detect_chessboard)
-        cal = calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False)
+        cal = calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False,
+                                 downscale=downscale)
         c = cal.require()
         est.append(c.with_pose(c.T_world_camera))
         perr.append(np.linalg.norm(c.T_world_camera[:3, 3] - cam.T_world_camera[:3, 3]))
         rerr.append(rotation_angle(c.T_world_camera[:3, :3] @ cam.T_world_camera[:3, :3].T))
         rms.append(cal.rms_px)
+        seen.append(len(views))
+        found.append(len(cal.boards_used))
     named = tuple(e.with_pose(e.T_world_camera) for e in est)
     named = tuple(
         Camera(K=e.K, dist=e.dist, width=e.width, height=e.height, T_world_camera=e.T_world_camera, name=t.name)
         for e, t in zip(named, true_cameras, strict=True)
     )
-    return IRCalibration(named, np.array(perr), np.array(rerr), np.array(rms))
+    return IRCalibration(named, np.array(perr), np.array(rerr), np.array(rms), np.array(seen), np.array(found))
 
 
 def marker_accuracy(

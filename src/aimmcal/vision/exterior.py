@@ -2,7 +2,7 @@
 
 A chessboard is mounted at a known pose ``T_station_board`` on a base station whose pose
 ``T_world_station`` comes from the metrology network (Sec. IV.B). A camera that sees the board
-finds its inner corners (:func:`cv2.findChessboardCorners` + :func:`cv2.cornerSubPix`) and its
+finds its inner corners (:func:`cv2.findChessboardCornersSB` + :func:`cv2.cornerSubPix`) and its
 pose relative to the board by PnP, so that
 
     T_world_camera = T_world_station · T_station_board · T_board_camera        (7)
@@ -153,33 +153,103 @@ def board_region(image: NDArray[np.uint8]) -> tuple[int, int, int, int] | None:
     return u0, v0, u1, v1
 
 
+#: Downscaling of the first chessboard search in :func:`detect_chessboard` (1: full resolution only).
+SEARCH_DOWNSCALE = 2
+#: Half window of the corner refinement after a downscaled search, as a fraction of the smallest
+#: spacing between neighbouring corners (pixels): the window stops short of the next corner.
+REFINE_WINDOW_FRACTION = 0.5
+
+
+def _search(img: NDArray[np.uint8], size: tuple[int, int], roi: bool) -> Array | None:
+    """:func:`cv2.findChessboardCornersSB` in ``img`` (in its :func:`board_region` if ``roi``); (n, 2) or None."""
+    region = board_region(img) if roi else None
+    if region is None:
+        ok, corners = cv2.findChessboardCornersSB(img, size, flags=0)
+        return corners.reshape(-1, 2).astype(float) if ok else None
+    u0, v0, u1, v1 = region
+    ok, corners = cv2.findChessboardCornersSB(np.ascontiguousarray(img[v0:v1, u0:u1]), size, flags=0)
+    return corners.reshape(-1, 2).astype(float) + np.array([u0, v0], dtype=float) if ok else None
+
+
+def _refine(img: NDArray[np.uint8], corners: Array, half_window: int) -> Array:
+    out = cv2.cornerSubPix(
+        img, corners.astype(np.float32).reshape(-1, 1, 2), (half_window, half_window), (-1, -1),
+        (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-4),
+    )
+    return out.reshape(-1, 2).astype(float)
+
+
+def _corner_spacing(corners: Array, board: Chessboard) -> float:
+    """Smallest distance between neighbouring corners of the grid (pixels)."""
+    g = corners.reshape(board.rows, board.cols, 2)
+    along = np.linalg.norm(np.diff(g, axis=1), axis=2).min()
+    across = np.linalg.norm(np.diff(g, axis=0), axis=2).min()
+    return float(min(along, across))
+
+
+def _downscaled_search(img: NDArray[np.uint8], board: Chessboard, f: int, roi: bool,
+                       refine_window_px: int) -> Array | None:
+    """Search a copy downscaled ``f``× (area averaging), map the corners back, refine on ``img``."""
+    h, w = (img.shape[0] // f) * f, (img.shape[1] // f) * f
+    small = cv2.resize(img[:h, :w], (w // f, h // f), interpolation=cv2.INTER_AREA)
+    coarse = _search(small, (board.cols, board.rows), roi)
+    if coarse is None:
+        return None
+    coarse = f * coarse + (f - 1) / 2.0  # small pixel i averages full pixels f·i … f·i + f − 1
+    half = refine_window_px or int(REFINE_WINDOW_FRACTION * _corner_spacing(coarse, board))
+    if half < 2:  # squares of under 4 px: too small to refine here (the full-resolution search follows)
+        return None
+    fine = _refine(img, coarse, half)
+    # the coarse corners are good to a few tenths of a pixel: a refined corner that moved by more
+    # than f pixels has locked onto something else (then the full-resolution search decides)
+    if not np.isfinite(fine).all() or np.abs(fine - coarse).max() > f:
+        return None
+    return fine
+
+
 def detect_chessboard(
     image: NDArray[np.uint8], board: Chessboard, *, refine_window_px: int = 0, exhaustive: bool = True,
-    roi: bool = True, fallback: bool = True,
+    roi: bool = True, fallback: bool = True, downscale: int = SEARCH_DOWNSCALE,
 ) -> ChessboardDetection:
     """Find the inner corners of ``board`` in a grey ``uint8`` image.
 
-    Uses OpenCV's sector-based detector :func:`cv2.findChessboardCornersSB` (sub-pixel
-    corners). The classic :func:`cv2.findChessboardCorners` took 5–50 s per 3-megapixel image
-    on the project's 2-core machines (most when no board is there) against 0.2 s here.
-    ``refine_window_px > 0`` adds :func:`cv2.cornerSubPix` with that half window; keep it
-    below half a square's size in pixels. ``exhaustive`` retries a failed search with
-    ``CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY`` (finds smaller, more oblique boards; ~2 s).
+    Uses OpenCV's sector-based detector :func:`cv2.findChessboardCornersSB`. The classic
+    :func:`cv2.findChessboardCorners` took 5–50 s per 3-megapixel image on the project's 2-core
+    machines (most when no board is there) against 0.2 s here.
 
-    ``roi`` searches first in :func:`board_region` (found from the image alone; 4–8× fewer
-    pixels for a board filling a tenth of the image) and, with ``fallback``, searches the whole
-    image (and the exhaustive retry, if asked) when the board is not found there; without it, a
-    board missed in a found region is reported ``"not_found"`` (for images whose only contrast
-    is the board, as rendered scenes: a failed search is the slowest case, ~0.1 s in the region
-    and ~0.2 s more in a whole 1280 × 1024 image). The detector's sub-pixel corners depend on
-    where the image starts at the level of a few hundredths of a pixel (shifting a whole image
-    by one column moves them by up to ~0.04 px), so ROI and whole-image corners agree to that
-    level.
+    ``downscale`` > 1 (default :data:`SEARCH_DOWNSCALE`) searches first in a copy of the image
+    downscaled that many times (:func:`cv2.resize`, area averaging; in its :func:`board_region`
+    when ``roi``), maps the corners back (small pixel ``i`` is full pixel ``f·i + (f − 1)/2``)
+    and refines them on the full image with :func:`cv2.cornerSubPix`, half window
+    ``refine_window_px`` or, when 0, :data:`REFINE_WINDOW_FRACTION` of the smallest spacing
+    between neighbouring corners. On rendered boards of the guidance hall this finds more boards
+    (the oblique ones the full-resolution search misses) in about a third of the time, and its
+    corners are closer to the true projections (``docs/vision.md``). When it finds nothing (e.g.
+    squares under ~8 px), or a refined corner moves by more than ``downscale`` pixels, the
+    full-resolution search below runs; ``downscale=1`` runs only that one.
+
+    Full-resolution search: the detector's own sub-pixel corners, plus
+    :func:`cv2.cornerSubPix` with half window ``refine_window_px`` when > 0 (keep it below half
+    a square's size in pixels). ``roi`` searches first in :func:`board_region` (found from the
+    image alone; 4–8× fewer pixels for a board filling a tenth of the image) and, with
+    ``fallback``, searches the whole image (and, with ``exhaustive``, retries with
+    ``CALIB_CB_EXHAUSTIVE | CALIB_CB_ACCURACY``: smaller, more oblique boards; ~2 s) when the
+    board is not found there; without ``fallback``, a board missed in a found region is reported
+    ``"not_found"`` (for images whose only contrast is the board, as rendered scenes: a failed
+    search is the slowest case). The detector's sub-pixel corners depend on where the image
+    starts at the level of a few hundredths of a pixel (shifting a whole image by one column
+    moves them by up to ~0.04 px), so ROI and whole-image corners agree to that level.
     """
     img = np.asarray(image)
     if img.ndim != 2 or img.dtype != np.uint8:
         raise DataError(f"expected a 2-D uint8 image, got {img.dtype} {img.shape}", source="detect_chessboard")
+    if int(downscale) != downscale or downscale < 1:
+        raise DataError(f"downscale must be an integer >= 1, got {downscale!r}", source="detect_chessboard")
     size = (board.cols, board.rows)
+    if downscale > 1 and min(img.shape) >= 32 * downscale:
+        fine = _downscaled_search(img, board, int(downscale), roi, refine_window_px)
+        if fine is not None:
+            return ChessboardDetection(True, fine, "ok")
     ok, corners = False, None
     region = board_region(img) if roi else None
     if region is not None:
@@ -194,12 +264,10 @@ def detect_chessboard(
         ok, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
     if not ok:
         return ChessboardDetection(False, None, "not_found")
+    pixels = corners.reshape(-1, 2).astype(float)
     if refine_window_px > 0:
-        corners = cv2.cornerSubPix(
-            img, corners.astype(np.float32), (refine_window_px, refine_window_px), (-1, -1),
-            (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-4),
-        )
-    return ChessboardDetection(True, corners.reshape(-1, 2).astype(float), "ok")
+        pixels = _refine(img, pixels, refine_window_px)
+    return ChessboardDetection(True, pixels, "ok")
 
 
 @dataclass(frozen=True)
@@ -293,7 +361,7 @@ def _orient(img: NDArray[np.uint8], board: Chessboard, pixels: Array, camera: Ca
 
 def calibrate_exterior(
     camera: Camera, views: Sequence[BoardView], *, exhaustive: bool = True, roi: bool = True,
-    fallback: bool = True,
+    fallback: bool = True, downscale: int = SEARCH_DOWNSCALE,
 ) -> ExteriorCalibration:
     """Estimate ``T_world_camera`` from calibration boards at known poses (eq. 7).
 
@@ -304,6 +372,7 @@ def calibrate_exterior(
     views : sequence of BoardView
         Images of boards by this camera, with the boards' world poses.
     exhaustive, roi, fallback : bool
+    downscale : int
         Passed to :func:`detect_chessboard`.
 
     Returns
@@ -314,8 +383,9 @@ def calibrate_exterior(
 
     Notes
     -----
-    Detection: :func:`detect_chessboard` (:func:`cv2.findChessboardCornersSB`, first in the
-    image's :func:`board_region`). Pose: per board
+    Detection: :func:`detect_chessboard` (:func:`cv2.findChessboardCornersSB` in a 2×
+    downscaled copy, first in its :func:`board_region`, corners refined by
+    :func:`cv2.cornerSubPix` on the full image). Pose: per board
     :data:`cv2.SOLVEPNP_IPPE` (planar) for the corner order check, then one
     :data:`cv2.SOLVEPNP_SQPNP` over the world coordinates of every detected corner, refined
     by Levenberg–Marquardt (:func:`cv2.solvePnPRefineLM`).
@@ -325,7 +395,7 @@ def calibrate_exterior(
     used: list[int] = []
     for k, view in enumerate(views):
         det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi,
-                                 fallback=fallback)
+                                 fallback=fallback, downscale=downscale)
         if not det.found or det.pixels is None:
             continue
         pix = _orient(view.image, view.board, det.pixels, camera)
