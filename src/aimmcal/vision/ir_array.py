@@ -147,7 +147,8 @@ def triangulate(
     min_angle : float
         Smallest largest angle between two viewing rays of a point (rad).
     iterations : int
-        Gauss–Newton iterations of the refinement.
+        Most Gauss–Newton iterations of the refinement (it stops early when an iteration leaves
+        every point unchanged to the last bit: the rest would repeat it).
 
     Returns
     -------
@@ -213,7 +214,10 @@ def triangulate(
                 break
             step = np.zeros((n_pts, 3))
             step[ok] = np.linalg.solve(H[ok], g[ok][..., None])[..., 0]
-            X = np.where(ok[:, None], X + step, X)
+            X_next = np.where(ok[:, None], X + step, X)
+            if np.array_equal(X_next, X, equal_nan=True):
+                break  # a fixed point to the last bit: the remaining iterations would repeat this one
+            X = X_next
     Xc = np.einsum("cij,nj->cni", R, np.nan_to_num(X)) + t[:, None, :]
     in_front = ((Xc[..., 2] > 0) | ~seen).all(axis=0)
     z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
