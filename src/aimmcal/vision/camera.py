@@ -123,10 +123,16 @@ class Camera:
             name=name,
         )
 
-    @property
+    @functools.cached_property
     def T_camera_world(self) -> Array:
-        """``invert(T_world_camera)``: maps world points into the camera frame."""
-        return invert(self.T_world_camera)
+        """``invert(T_world_camera)``: maps world points into the camera frame (read-only; once per camera)."""
+        return _readonly(invert(self.T_world_camera))
+
+    @functools.cached_property
+    def _rvec_tvec(self) -> tuple[Array, Array]:
+        """OpenCV's ``(rvec, tvec)`` of :attr:`T_camera_world` (read-only; once per camera: every projection asks)."""
+        rvec, tvec = rvec_tvec_from_T_camera_world(self.T_camera_world)
+        return _readonly(rvec), _readonly(tvec)
 
     @property
     def centre_world(self) -> Array:
@@ -227,7 +233,7 @@ def project(camera: Camera, points_world: ArrayLike, *, min_depth: float = 1.0) 
     flat = p.reshape(-1, 3)
     pc = apply(camera.T_camera_world, flat)
     depth = pc[:, 2]
-    rvec, tvec = rvec_tvec_from_T_camera_world(camera.T_camera_world)
+    rvec, tvec = camera._rvec_tvec
     if flat.shape[0]:
         uv, _ = cv2.projectPoints(flat.reshape(-1, 1, 3), rvec, tvec, camera.K, camera.dist)
         uv = uv.reshape(-1, 2)

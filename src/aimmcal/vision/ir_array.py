@@ -126,6 +126,10 @@ class Triangulation:
     status: Array
 
 
+#: Gauss–Newton step (m, centred and scaled world) below which :func:`triangulate` stops iterating.
+GN_STOP_STEP_M = 1e-12
+
+
 def triangulate(
     cameras: Sequence[Camera],
     pixels: ArrayLike,
@@ -147,8 +151,8 @@ def triangulate(
     min_angle : float
         Smallest largest angle between two viewing rays of a point (rad).
     iterations : int
-        Most Gauss–Newton iterations of the refinement (it stops early when an iteration leaves
-        every point unchanged to the last bit: the rest would repeat it).
+        Most Gauss–Newton iterations of the refinement; it stops when no point's step exceeds
+        :data:`GN_STOP_STEP_M` (in the centred world scaled to metres: 1e-9 mm).
 
     Returns
     -------
@@ -214,10 +218,9 @@ def triangulate(
                 break
             step = np.zeros((n_pts, 3))
             step[ok] = np.linalg.solve(H[ok], g[ok][..., None])[..., 0]
-            X_next = np.where(ok[:, None], X + step, X)
-            if np.array_equal(X_next, X, equal_nan=True):
-                break  # a fixed point to the last bit: the remaining iterations would repeat this one
-            X = X_next
+            X = np.where(ok[:, None], X + step, X)
+            if not np.abs(step[ok]).max() > GN_STOP_STEP_M:
+                break  # converged (quadratically): the remaining steps would move no point by 1e-9 mm
     Xc = np.einsum("cij,nj->cni", R, np.nan_to_num(X)) + t[:, None, :]
     in_front = ((Xc[..., 2] > 0) | ~seen).all(axis=0)
     z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
