@@ -16,8 +16,9 @@ average before it are recorded, and the process's CPU time (user + system, from
 the wall time). Ratios are taken per round (run against run of the same round) and their median
 reported, with the medians and bests of the times.
 
-The results files are compared too: this tree against :data:`BASE_COMMIT` must be identical
-(apart from the stage timings); against :data:`OLD_COMMIT` the world model differs (default
+The results files are compared too: this tree against :data:`BASE_COMMIT` (identical, apart from
+the stage timings, until the chessboard search in a downscaled image changed the IR cameras'
+calibration; the base rows of the headline tables show by how much); against :data:`OLD_COMMIT` the world model differs (default
 error profile ``paper-spec``, three visits per configuration, more stations, compliance, VCE),
 so its headline figures are printed side by side, for today's default and ``--errors ideal``.
 """
@@ -156,21 +157,31 @@ def run(repeats: int = 3) -> str:
         "guidance": docs["guidance new"] == docs["guidance base"],
     }
     lines += ["", "Results against base (JSON, stage timings left out): "
-              + ", ".join(f"{k} {'identical' if v else '**differ**'}" for k, v in same.items()) + ".", ""]  # fmt: skip
+              + ", ".join(f"{k} {'identical' if v else '**differ**'}" for k, v in same.items())
+              + ". Since the chessboard search in a downscaled image (issue 12 item 4) the IR cameras' "
+              "calibration differs from base's, and every figure that goes through the IR platform fix with it: "
+              "see the base and new rows below.", ""]  # fmt: skip
     lines += ["Headline figures (the world model differs between old and today):", "",
-              "| run | before mean mm | after mean mm | compensated mean mm | measured configurations |",
-              "|---|---:|---:|---:|---:|"]  # fmt: skip
-    for n in ("run old", "run new", "run new ideal"):
+              "| run | before mean mm | after mean mm | compensated mean mm | measured configurations | "
+              "IR platform error mm | IR camera position error max mm |",
+              "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for n in ("run old", "run base", "run new", "run base ideal", "run new ideal"):
         d = docs[n]
+        ir = (d.get("errors") or {}).get("ir_platform_error_mm")
+        cam = (d.get("guidance") or {}).get("ir_camera_position_error_mm_max")
         lines.append(f"| {n} | {_fig(d, 'before')} | {_fig(d, 'after')} | {_fig(d, 'compensated')} | "
-                     f"{d['measurements']['measured']} |")  # fmt: skip
+                     f"{d['measurements']['measured']} | {'—' if ir is None else f'{ir:.4g}'} | "
+                     f"{'—' if cam is None else f'{cam:.4g}'} |")  # fmt: skip
     lines += ["", "| guidance | success rate | platform error mean mm | marker error mean mm | final offset mean mm | "
-              "station error mean µm |", "|---|---:|---:|---:|---:|---:|"]  # fmt: skip
-    for n in ("guidance old", "guidance new"):
+              "station error mean µm | IR camera position error mean mm | IR camera rotation error mean mrad |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for n in ("guidance old", "guidance base", "guidance new"):
         d = docs[n]
+        ir = d.get("ir_calibration") or {}
         lines.append(f"| {n} | {d['success_rate']:.3f} | {_fig(d, 'platform_error_mm', 'mean')} | "
                      f"{_fig(d, 'marker_error_mm', 'mean')} | {_fig(d, 'final_offset_mm', 'mean')} | "
-                     f"{_fig(d, 'station_error_um', 'mean')} |")  # fmt: skip
+                     f"{_fig(d, 'station_error_um', 'mean')} | {_fig(ir, 'position_error_mm', 'mean')} | "
+                     f"{_fig(ir, 'rotation_error_mrad', 'mean')} |")  # fmt: skip
     stages = {n: {s["name"]: s["seconds"] for s in docs[n].get("stages", [])} for n in ("run old", "run base", "run new")}
     all_stages = list(dict.fromkeys(s for v in stages.values() for s in v))
     lines += ["", "Stage times of the first round's runs (s, from the results JSON; the rest of a run's wall time is "

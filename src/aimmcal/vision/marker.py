@@ -313,14 +313,11 @@ def _refine_pose(
         return (d - (r + pol * b)) * scale
 
     def residuals(xs: Array) -> Array:
-        """``residual`` of each row of ``xs`` (k, 6), computed as it computes one (the same values)."""
+        """``residual`` of each row of ``xs`` (k, 6), all rows at once (equal to ``residual`` to rounding)."""
         n = n0 + xs[:, 3:4] * e1 + xs[:, 4:5] * e2
         X = xs[:, :3]
-        rows = []
-        for Xk, nk in zip(X, n, strict=True):
-            nk = nk / np.linalg.norm(nk)
-            rows.append((nk @ Xk) / (rays @ nk))
-        lam = np.array(rows)  # (k, m)
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        lam = (n * X).sum(axis=1)[:, None] / (n @ rays.T)  # (k, m)
         d = np.linalg.norm(rays * lam[:, :, None] - X[:, None, :], axis=2)
         return (d - (r + pol * xs[:, 5:6])) * scale
 
