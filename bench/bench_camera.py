@@ -6,10 +6,11 @@
 ``threadpool_limits(1)`` and one OpenCV thread (``cv2.setNumThreads(1)``, restored afterwards).
 
 ``calibrate_ir_array`` on the built-in workshop's IR cameras (true = nominal intrinsics), per
-seed, with this tree's code and with the code of :data:`REFERENCE_COMMIT` (``vision/render.py``,
+seed, with this tree's code (its default 2× downscaled chessboard search and ``downscale=1``, the
+full-resolution search) and with the code of :data:`REFERENCE_COMMIT` (``vision/render.py``,
 ``vision/exterior.py`` and ``experiments/guidance.py`` loaded from git history into this process
-as temporary modules): wall time (best of the seed's one run, summed over seeds), and the camera
-position / rotation errors of both over all cameras and seeds.
+as temporary modules): wall time (summed over seeds), boards found, and the camera position /
+rotation errors of each over all cameras and seeds.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -65,37 +67,51 @@ def reference_calibrate_ir_array():
 def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
     cams = default_workshop().ir_cameras
     ref = reference_calibrate_ir_array()
-    times = {"new": 0.0, "ref": 0.0}
-    errs: dict[str, list] = {"new": [], "ref": []}
+    variants = {  # key -> (label, function)
+        "ref": (f"reference ({REFERENCE_COMMIT}, whole image)", ref),
+        "full": ("this tree, `downscale=1` (full-resolution search in the board region)",
+                 partial(calibrate_ir_array, downscale=1)),
+        "new": ("this tree (2× downscaled search + `cornerSubPix`)", calibrate_ir_array),
+    }
+    times = dict.fromkeys(variants, 0.0)
+    errs: dict[str, list] = {k: [] for k in variants}
+    boards: dict[str, list] = {k: [0, 0] for k in variants}
     for seed in range(seeds):
-        for key, fn in (("ref", ref), ("new", calibrate_ir_array)):
+        for key, (_, fn) in variants.items():
             t = time.perf_counter()
             cal = fn(cams, np.random.default_rng(seed), nominal_cameras=cams)
             times[key] += time.perf_counter() - t
             errs[key].append(np.stack([cal.position_error_mm, cal.rotation_error_rad * 1e3, cal.rms_px], 1))
+            if hasattr(cal, "boards_found"):
+                boards[key][0] += int(cal.boards_found.sum())
+                boards[key][1] += int(cal.boards_seen.sum())
     rows = []
-    for key, label in (("ref", f"reference ({REFERENCE_COMMIT})"), ("new", "this tree")):
+    for key, (label, _) in variants.items():
         e = np.concatenate(errs[key])
-        rows.append(f"| {label} | {times[key] / seeds:.2f} | {e[:, 0].mean():.3f} | {np.median(e[:, 0]):.3f} | "
+        found = f"{boards[key][0]} / {boards[key][1]}" if boards[key][1] else "—"
+        rows.append(f"| {label} | {times[key] / seeds:.2f} | {found} | {e[:, 0].mean():.3f} | {np.median(e[:, 0]):.3f} | "
                     f"{e[:, 0].max():.3f} | {e[:, 1].mean():.4f} | {e[:, 1].max():.4f} | {e[:, 2].mean():.3f} |")
-    d = np.concatenate(errs["new"]) - np.concatenate(errs["ref"])
+    d = np.concatenate(errs["new"]) - np.concatenate(errs["full"])
     ratio = times["ref"] / times["new"]
     body = "\n".join([
         "## IR camera exterior calibration (`calibrate_ir_array`)",
         "",
         f"{len(cams)} cameras of the built-in workshop, 1280 × 1024 px, {seeds} seeds, one BLAS and one OpenCV thread; "
         f"CPU: {_common.cpu_model()}. Same process, same rendered images (the renderer's outputs are bit-identical); "
-        "the reference is the whole-image `findChessboardCornersSB` search.",
+        "true intrinsics = nominal. Time per call includes rendering the boards (the same for all three).",
         "",
-        "| code | s per call | position error mean (mm) | median | max | rotation error mean (mrad) | max | RMS residual (px) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| code | s per call | boards found | position error mean (mm) | median | max | rotation error mean (mrad) | max "
+        "| RMS residual (px) |",
+        "|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
-        f"Speed-up: **{ratio:.1f}×**. Per camera and seed, this tree minus the reference: position error "
+        f"Speed-up against the reference: **{ratio:.1f}×**; against `downscale=1`: "
+        f"**{times['full'] / times['new']:.1f}×**. Per camera and seed, this tree minus `downscale=1`: position error "
         f"{d[:, 0].mean():+.3f} ± {d[:, 0].std():.3f} mm, rotation {d[:, 1].mean():+.4f} ± {d[:, 1].std():.4f} mrad "
-        "(the detector's own sub-pixel jitter: shifting an image by one column moves its corners by up to ~0.04 px).",
+        f"(smaller for {(d[:, 0] < 0).mean():.0%} and {(d[:, 1] < 0).mean():.0%} of the cameras).",
     ])
-    return body, {"speedup": ratio, "new_s": times["new"] / seeds, "ref_s": times["ref"] / seeds}
+    return body, {"speedup": ratio, "new_s": times["new"] / seeds, "ref_s": times["ref"] / seeds,
+                  "full_s": times["full"] / seeds}
 
 
 def main(out: str | None = None, *, seeds: int = 4) -> dict[str, float]:
