@@ -12,6 +12,7 @@ of workers or the order in which runs finish.
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,18 +65,25 @@ class RunSpec:
                 "replicate": self.replicate}  # fmt: skip
 
 
-def expand(spec: StudySpec, runs: int | None = None) -> tuple[RunSpec, ...]:
+def expand(spec: StudySpec, runs: int | None = None) -> tuple:
     """The runs of ``spec`` in index order; ``runs`` cuts the study to its first ``runs`` runs
-    (replicates added as needed, see module docs)."""
-    cells = list(itertools.product(*(spec.axis_values(a) for a in AXES)))
-    if not cells:
+    (replicates added as needed, see module docs). An on-line study
+    (:class:`~aimmcal.study.online.OnlineStudySpec`) gives :class:`~aimmcal.study.online.OnlineRunSpec` values."""
+    online = getattr(spec, "experiment", "paper") == "online"
+    n_cells = spec.cells if online else math.prod(len(spec.axis_values(a)) for a in AXES)
+    if not n_cells:
         raise DataError("the grid has no cell (an empty fleet?)", source=f"{spec.source}: grid")
     if runs is not None:
         if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
             raise DataError(f"expected an integer >= 1, got {runs!r}", source="--runs")
         total = runs
     else:
-        total = spec.replicates * len(cells)
+        total = spec.replicates * n_cells
+    if online:
+        from aimmcal.study.online import expand_online
+
+        return expand_online(spec, total)
+    cells = list(itertools.product(*(spec.axis_values(a) for a in AXES)))
     out = []
     for index in range(total):
         replicate, cell = divmod(index, len(cells))

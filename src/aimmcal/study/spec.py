@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from aimmcal.design.criteria import CRITERIA
 from aimmcal.errors import DataError
@@ -25,7 +25,10 @@ from aimmcal.experiments.paper import DESIGNS, METHODS
 from aimmcal.io.text import MAX_YAML_BYTES, read_text
 from aimmcal.io.yaml_io import dump_yaml, parse_yaml
 
-__all__ = ["AXES", "FORMAT", "LIMITS", "PRESETS", "FleetSpec", "StudySpec", "load_study", "parse_study", "preset"]
+if TYPE_CHECKING:
+    from aimmcal.study.online import OnlineStudySpec
+
+__all__ = ["AXES", "EXPERIMENTS", "FORMAT", "LIMITS", "PRESETS", "FleetSpec", "StudySpec", "load_study", "parse_study", "preset"]
 
 #: Value of the optional ``format`` key.
 FORMAT = "aimmcal-study 1"
@@ -46,7 +49,11 @@ LIMITS: dict[str, tuple[float, float]] = {
     "orientation_noise_deg": (0.0, 10.0),
     "fleet.size": (1, 10_000),
     "tolerance": (0.0, 1_000.0),
+    "budget": (1, 10_000),
 }
+
+#: The values of ``experiment``: the paper's simulated calibration, or ``aimmcal run``'s on-line procedure.
+EXPERIMENTS = ("paper", "online")
 
 _TOP = ("format", "name", "description", "seed", "experiment", "replicates", "grid", "fixed", "fleet")
 _FIXED = ("validation", "candidates", "orientation_noise_deg", "methods")
@@ -223,13 +230,20 @@ def _fleet(d: Any, source: str) -> FleetSpec:
     return FleetSpec(size=size, **values)
 
 
-def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = None) -> StudySpec:
-    """A :class:`StudySpec` from the content of a study file (see ``docs/study.md``)."""
+def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = None,
+                       folder: str | os.PathLike[str] | None = None) -> StudySpec | OnlineStudySpec:  # fmt: skip
+    """A :class:`StudySpec` from the content of a study file (see ``docs/study.md``); with
+    ``experiment: online`` an :class:`~aimmcal.study.online.OnlineStudySpec` (``folder``: where its
+    relative workshop paths are resolved, default the folder of ``source``)."""
+    if isinstance(doc, dict) and doc.get("experiment") == "online":
+        from aimmcal.study.online import online_from_mapping
+
+        return online_from_mapping(doc, source=source, text=text, folder=folder)
     doc = _keys(doc, _TOP, source, "")
     if "format" in doc and doc["format"] != FORMAT:
         raise DataError(f"expected {FORMAT!r}, got {doc['format']!r}", source=_where(source, "format"))
     if doc.get("experiment", "paper") != "paper":
-        raise DataError(f"expected 'paper' (the only experiment a study runs), got {doc['experiment']!r}",
+        raise DataError(f"expected one of {', '.join(EXPERIMENTS)}, got {doc['experiment']!r}",
                         source=_where(source, "experiment"))  # fmt: skip
     name = doc.get("name", Path(source).stem if source.endswith((".yaml", ".yml")) else "study")
     if not isinstance(name, str) or not name.strip() or len(name) > 64 or not name.isprintable():
@@ -271,13 +285,14 @@ def _with_text(spec: StudySpec, text: str) -> StudySpec:
     return replace(spec, text=text)
 
 
-def parse_study(text: str, source: str = "study") -> StudySpec:
-    """A :class:`StudySpec` from YAML text (the package's strict YAML reader)."""
-    return study_from_mapping(parse_yaml(text, source), source=source, text=text)
+def parse_study(text: str, source: str = "study", *, folder: str | os.PathLike[str] | None = None
+                ) -> StudySpec | OnlineStudySpec:  # fmt: skip
+    """A study from YAML text (the package's strict YAML reader); see :func:`study_from_mapping`."""
+    return study_from_mapping(parse_yaml(text, source), source=source, text=text, folder=folder)
 
 
-def load_study(path: str | os.PathLike[str]) -> StudySpec:
-    """A :class:`StudySpec` from a study file."""
+def load_study(path: str | os.PathLike[str]) -> StudySpec | OnlineStudySpec:
+    """A study from a study file (relative workshop paths of an on-line study: from its folder)."""
     text = read_text(path, max_bytes=MAX_YAML_BYTES, what="YAML")  # what load_yaml reads; the text is kept
     return parse_study(text, os.fspath(path))
 
@@ -303,11 +318,32 @@ PRESETS: dict[str, dict] = {
         "fleet": {"size": 8},
         "fixed": {"validation": 200, "methods": ["joint"]},
     },
+    "layouts": {
+        "name": "layouts",
+        "description": "aimmcal run in the digital twin of two workshop layouts (the built-in paper workshop, and "
+                       "the same with 6 instead of 12 base stations at workstation 1) under the paper-spec error "
+                       "budget, every configuration measured, 3 seeds.",
+        "seed": 0,
+        "experiment": "online",
+        "replicates": 3,
+        "grid": {"workshop": ["builtin", "workshops/fewer-stations.yaml"], "errors": ["paper-spec"], "plan": ["all"]},
+        "fixed": {"weighting": "full", "vce": True},
+    },
 }
 
 
-def preset(name: str) -> StudySpec:
-    """The built-in study ``name`` (see :data:`PRESETS`)."""
+def preset(name: str, *, folder: str | os.PathLike[str] | None = None) -> StudySpec | OnlineStudySpec:
+    """The built-in study ``name`` (see :data:`PRESETS`).
+
+    An on-line preset's workshop files (:data:`aimmcal.study.online.PRESET_FILES`) are written under
+    ``folder`` first (required for those presets): its study reads them from there.
+    """
     if name not in PRESETS:
         raise DataError(f"unknown preset {name!r} (expected one of {', '.join(PRESETS)})", source="--preset")
-    return study_from_mapping(PRESETS[name], source=f"preset {name}")
+    if PRESETS[name].get("experiment") == "online":
+        from aimmcal.study.online import write_preset_files
+
+        if folder is None:
+            raise DataError(f"preset {name!r} writes workshop files: give the folder for them", source="--preset")
+        write_preset_files(name, folder)
+    return study_from_mapping(PRESETS[name], source=f"preset {name}", folder=folder)

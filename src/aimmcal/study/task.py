@@ -35,6 +35,8 @@ class RunResult:
     ``methods`` the same per method; ``seconds`` is the run's own wall time on its worker and
     ``cpu_seconds`` the CPU time of the thread that ran it (the only fields that differ between
     engines: on a shared machine the wall time grows with the load, the CPU time hardly).
+    ``experiment`` is ``"paper"`` or ``"online"`` (whose ``values`` are
+    :data:`aimmcal.study.online_task.ONLINE_RESULT_KEYS`, without ``methods`` and the design prediction).
     """
 
     index: int
@@ -48,13 +50,15 @@ class RunResult:
     design_predicted_mean_mm: float | None = None
     seconds: float = 0.0
     cpu_seconds: float = 0.0
+    experiment: str = "paper"
 
     def to_dict(self) -> dict:
         doc = {"index": self.index, "seed": self.seed, "params": dict(self.params), "success": self.success,
                "status": self.status, "message": self.message}  # fmt: skip
         doc.update(self.values)
-        doc["design_predicted_mean_mm"] = self.design_predicted_mean_mm
-        doc["methods"] = {m: dict(v) for m, v in self.methods.items()}
+        if self.experiment == "paper":
+            doc["design_predicted_mean_mm"] = self.design_predicted_mean_mm
+            doc["methods"] = {m: dict(v) for m, v in self.methods.items()}
         doc["seconds"] = self.seconds
         doc["cpu_seconds"] = self.cpu_seconds
         return doc
@@ -91,9 +95,15 @@ def truth_of(run: RunSpec):
     return fleet_robot(run.fleet, run.study_seed, int(run.robot.split("-", 1)[1]))
 
 
-def run_one(run: RunSpec) -> RunResult:
-    """Simulate, identify and evaluate one run (see module docs)."""
+def run_one(run) -> RunResult:
+    """Simulate, identify and evaluate one run (see module docs): a :class:`RunSpec` of the paper
+    experiment, or an :class:`~aimmcal.study.online.OnlineRunSpec` (:func:`aimmcal.study.online_task.run_online`)."""
     from aimmcal.experiments.paper import run_paper_experiment
+
+    if not isinstance(run, RunSpec):
+        from aimmcal.study.online_task import run_online
+
+        return run_online(run)
 
     t0, c0 = time.perf_counter(), time.thread_time()
     with single_blas_thread():
