@@ -32,6 +32,8 @@ def _table(summary: list[dict], title: str):
     def f(v, d=4):
         return "—" if v is None else f"{v:.{d}f}"
 
+    if summary and "workshop" in summary[0]:
+        return _online_table(summary, title)
     t = Table(title=title, header_style="bold")
     for c in ("noise σ / mm", "poses", "design", "robot", "runs", "after mean / mm", "± std", "min … max / mm",
               "predicted / mm", "before / mm", "variance factor"):  # fmt: skip
@@ -45,11 +47,34 @@ def _table(summary: list[dict], title: str):
     return t
 
 
+def _online_table(summary: list[dict], title: str):
+    from rich.table import Table
+
+    def f(v, d=4):
+        return "—" if v is None else f"{v:.{d}f}"
+
+    t = Table(title=title, header_style="bold")
+    for c in ("workshop", "errors", "plan", "budget", "runs", "after mean / mm", "± std", "min … max / mm", "predicted / mm",
+              "2nd station / mm", "measurements", "minutes", "variance factor"):  # fmt: skip
+        t.add_column(c, justify="left" if c in ("workshop", "errors", "plan") else "right")
+    for row in summary:
+        a = row["after_mean_mm"]
+        runs = f"{row['succeeded']}" if row["succeeded"] == row["runs"] else f"{row['succeeded']} of {row['runs']}"
+        if row["plausible"] != row["succeeded"]:
+            runs += f" ({row['succeeded'] - row['plausible']} implausible)"
+        t.add_row(row["workshop"], row["errors"], row["plan"], "—" if row["budget"] is None else str(row["budget"]), runs,
+                  f(a["mean"]), f(a["std"]), f"{f(a['min'])} … {f(a['max'])}", f(row["predicted_after_mean_mm"]),
+                  f(row["second_station_mean_mm"]), f(row["measurements"], 0), f(row["run_minutes"], 0),
+                  f(row["variance_factor"], 3))  # fmt: skip
+    return t
+
+
 @cli.command("study")
 @click.argument("study_file", required=False, type=click.Path(dir_okay=False))
 @click.option("--preset", "preset_name", default=None, metavar="NAME",
               help="A built-in study instead of a file: paper-noise (the paper experiment over noise levels and "
-                   "seeds) or fleet-poses (as-built fleet over pose counts).")
+                   "seeds), fleet-poses (as-built fleet over pose counts) or layouts (aimmcal run in two workshop "
+                   "layouts; its workshop files are written into --out).")
 @click.option("--runs", type=click.IntRange(1), default=None,
               help="Run only the first N runs (replicates added or cut as needed; every grid cell covered as evenly "
                    "as N allows).")
@@ -69,24 +94,42 @@ def _table(summary: list[dict], title: str):
 @click.option("--no-db", is_flag=True, help="Do not record the study.")
 def study_command(study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path,
                   no_db) -> None:
-    """Many simulated calibrations (noise × poses × design × robot × seeds) from STUDY_FILE or --preset."""
+    """Many simulated calibrations (noise × poses × design × robot × seeds, or aimmcal run over workshop
+    layouts × errors × plan × seeds) from STUDY_FILE or --preset."""
+    import contextlib
     import dataclasses
+    import tempfile
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.store import RunStore
-    from aimmcal.report.tables import console
-    from aimmcal.study import expand, load_study, preset, run_study, runs_csv, study_document
-    from aimmcal.study.engine import engine_for
+    from aimmcal.study import PRESETS, load_study, preset
 
     if (study_file is None) == (preset_name is None):
         raise DataError("give either a study file or --preset NAME (not both)", source="study")
     check_outputs(out_dir, json_path)
-    spec = preset(preset_name) if preset_name is not None else load_study(study_file)
-    if seed is not None:
-        spec = dataclasses.replace(spec, seed=seed)
+    with contextlib.ExitStack() as stack:
+        if preset_name is not None:
+            folder = None
+            if PRESETS.get(preset_name, {}).get("experiment") == "online":
+                # its workshop files go into --out (else into a folder that lives as long as the study)
+                folder = out_dir or stack.enter_context(tempfile.TemporaryDirectory(prefix="aimmcal-study-"))
+            spec = preset(preset_name, folder=folder)
+        else:
+            spec = load_study(study_file)
+        if seed is not None:
+            spec = dataclasses.replace(spec, seed=seed)
+        _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, out_dir, db_path, no_db)
+
+
+def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, out_dir, db_path, no_db) -> None:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from aimmcal.io.atomic import atomic_write_text
+    from aimmcal.io.store import RunStore
+    from aimmcal.report.tables import console
+    from aimmcal.study import expand, run_study, runs_csv, study_document
+    from aimmcal.study.engine import engine_for
+
+    online = getattr(spec, "experiment", "paper") == "online"
     run_specs = expand(spec, runs)
     err = console(stderr=True)
     engine = engine_for(workers, scheduler)
@@ -120,7 +163,12 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
             atomic_write_text(d / "runs.csv", runs_csv(outcome.runs))
             atomic_write_text(d / "study.yaml", spec.text)
             files = {"results": str(d / "results.json"), "runs": str(d / "runs.csv"), "study": str(d / "study.yaml")}
-            axes = [a for a in ("noise_mm", "poses") if len(spec.axis_values(a)) > 1] or ["noise_mm"]
+            axes = [] if online else [a for a in ("noise_mm", "poses") if len(spec.axis_values(a)) > 1] or ["noise_mm"]
+            if online:
+                from aimmcal.report.study_plots import plot_layouts
+
+                plot_layouts(doc["runs"], d / "error_per_layout.png", title=f"Study {spec.name}: {len(outcome.runs)} runs")
+                files["error_per_layout"] = str(d / "error_per_layout.png")
             for a in axes:
                 name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
                 plot_study(doc["runs"], a, d / name, title=f"Study {spec.name}: {len(outcome.runs)} runs")
@@ -135,7 +183,7 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
             measurements = {"index": np.array([r.index for r in outcome.runs], dtype=np.int64),
                             "seed": np.array([r.seed for r in outcome.runs], dtype=np.int64),
                             "before_mean_mm": column("before_mean_mm"), "after_mean_mm": column("after_mean_mm"),
-                            "predicted_mean_mm": column("predicted_mean_mm")}  # fmt: skip
+                            "predicted_mean_mm": column("predicted_after_mean_mm" if online else "predicted_mean_mm")}  # fmt: skip
             run_id = store.record_run(workshop_yaml=spec.text, seed=spec.seed, measurements=measurements, results=doc,
                                       outputs={k: str(Path(v).resolve()) for k, v in files.items()},
                                       message=f"study {spec.name}: {len(outcome.runs)} runs, {outcome.engine}, "
@@ -148,7 +196,9 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
         if store is not None:
             store.close()
     out = console()
-    out.print(_table(doc["summary"], f"Study {spec.name}: validation error after calibration ({spec.methods[0]} method)"))
+    what = "held-out task poses after the on-line calibration" if online else \
+        f"validation error after calibration ({spec.methods[0]} method)"
+    out.print(_table(doc["summary"], f"Study {spec.name}: {what}"))
     failed = f", {len(doc['failed'])} failed (indices {doc['failed'][:10]})" if doc["failed"] else ""
     out.print(f"{doc['n_runs']} runs{failed}; engine {outcome.engine}, {outcome.workers} workers; "
               f"{outcome.wall_seconds:.1f} s wall ({outcome.startup_seconds:.1f} s start-up, "

@@ -1,4 +1,4 @@
-"""Summary plots of a study: validation error against noise σ or pose count, with its spread over seeds."""
+"""Summary plots of a study: validation error against noise σ or pose count, or per workshop layout, with its spread over seeds."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 
 from aimmcal.report.plots import _figure, save_figure
 
-__all__ = ["plot_study"]
+__all__ = ["plot_layouts", "plot_study"]
 
 _OTHER = {"noise_mm": "poses", "poses": "noise_mm"}
 _XLABEL = {"noise_mm": "measurement noise σ per axis / mm", "poses": "calibration poses N"}
@@ -74,6 +74,58 @@ def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *,
     ax.set_title((title + "\n" if title else "") + "validation error after calibration: mean ± 1 std over the runs of a point, "
                  "dots: runs, dashed: predicted", fontsize=10)
     ax.grid(True, alpha=0.3)
+    if groups:
+        ax.legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def plot_layouts(runs: Sequence[Mapping], path: str | os.PathLike[str], *, title: str = "") -> None:
+    """Error after the on-line calibration per workshop layout, with its spread over the seeds.
+
+    One column per ``workshop``, one offset marker per (errors, plan, budget): every run's
+    ``after_mean_mm`` as a dot, the mean over the runs that succeeded with a ± 1 std bar, and the
+    predicted mean (``predicted_after_mean_mm``) as a cross.
+
+    Parameters
+    ----------
+    runs : sequence of mapping
+        The ``runs`` of an on-line study's JSON.
+    path : path-like
+        Image file (PNG), written atomically.
+    """
+    plt = _figure()
+    layouts = list(dict.fromkeys(r["params"]["workshop"] for r in runs))
+    groups: dict[tuple, list[Mapping]] = {}
+    for r in runs:
+        if r.get("success") and r.get("after_mean_mm") is not None:
+            p = r["params"]
+            groups.setdefault((p["errors"], p["plan"], p["budget"]), []).append(r)
+    keys = sorted(groups, key=lambda k: tuple(map(str, k)))
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(layouts) + 2.5), 4.2))
+    width = 0.7 / max(len(keys), 1)
+    for i, key in enumerate(keys):
+        colour, rs = f"C{i % 10}", groups[key]
+        errors, plan, budget = key
+        label = f"{errors}, {plan}" + ("" if budget is None else f" ({budget} configurations)")
+        for j, layout in enumerate(layouts):
+            x = j + (i - (len(keys) - 1) / 2) * width
+            a = np.array([r["after_mean_mm"] for r in rs if r["params"]["workshop"] == layout])
+            if a.size == 0:
+                continue
+            pred = [r["predicted_after_mean_mm"] for r in rs
+                    if r["params"]["workshop"] == layout and r.get("predicted_after_mean_mm") is not None]  # fmt: skip
+            ax.errorbar([x], [a.mean()], yerr=[a.std(ddof=1) if a.size > 1 else 0.0], fmt="o", color=colour, capsize=4,
+                        ms=6, label=label if j == 0 else None)  # fmt: skip
+            ax.plot(np.full(a.size, x + width * 0.25), a, ".", color=colour, ms=4, alpha=0.6)
+            if pred:
+                ax.plot([x], [np.mean(pred)], "x", color=colour, ms=7)
+    ax.set_xticks(range(len(layouts)), layouts, rotation=15 if len(layouts) > 3 else 0)
+    ax.set_xlim(-0.6, len(layouts) - 0.4)
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel("workshop layout")
+    ax.set_ylabel("mean task-pose error after calibration / mm")
+    ax.set_title((title + "\n" if title else "") + "mean ± 1 std over the seeds, dots: runs, ×: predicted", fontsize=10)
+    ax.grid(True, axis="y", alpha=0.3)
     if groups:
         ax.legend(fontsize=8)
     save_figure(fig, path)

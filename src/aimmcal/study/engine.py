@@ -19,7 +19,8 @@ dask           ``scheduler="tcp://HOST:PORT"``: an existing Dask distributed clu
 =============  ==========================================================================
 
 Every engine calls :func:`aimmcal.study.task.run_one` on the same
-:class:`~aimmcal.study.grid.RunSpec` (or :class:`~aimmcal.study.online.OnlineRunSpec`) values; each run fixes BLAS to one thread itself (and the
+:class:`~aimmcal.study.grid.RunSpec` (or :class:`~aimmcal.study.online.OnlineRunSpec`) values;
+each run fixes BLAS to one thread itself (and the
 local cluster's workers also start with ``OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1``),
 so a run's result is the same bits whatever the engine. Results come back as they finish
 (``distributed.as_completed``, reported through ``progress``) and are returned sorted by index.

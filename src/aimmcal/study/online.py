@@ -304,4 +304,3 @@ def write_preset_files(name: str, folder: str | os.PathLike[str]) -> list[Path]:
         atomic_write_text(p, make())
         out.append(p)
     return out
-
