@@ -63,9 +63,9 @@ def test_presets():
     assert spec.grid["noise_mm"] == (0.01, 0.02, 0.05, 0.1, 0.2, 0.5) and spec.methods == ("joint", "paper")
     assert spec.axis_values("robot") == ("paper",) and spec.n_runs == 60
     assert parse_study(spec.text, "t").grid == spec.grid  # the stored text is the preset as a study file
-    assert set(PRESETS) == {"paper-noise", "fleet-poses"}
+    assert set(PRESETS) == {"paper-noise", "fleet-poses", "layouts"}
     assert preset("fleet-poses").axis_values("robot")[-1] == "fleet-7"
-    with pytest.raises(DataError, match=r"^--preset: unknown preset 'nope' \(expected one of paper-noise, fleet-poses\)$"):
+    with pytest.raises(DataError, match=r"^--preset: unknown preset 'nope' \(expected one of paper-noise, fleet-poses, layouts\)$"):
         preset("nope")
 
 
@@ -73,7 +73,7 @@ BAD = [
     ("gird: {}", r"^s\.yaml: unknown key 'gird' \(expected one of format, name"),
     ("[1, 2]", r"^s\.yaml: expected a mapping, got list$"),
     ("format: aimmcal-study 2", r"^s\.yaml: format: expected 'aimmcal-study 1', got 'aimmcal-study 2'$"),
-    ("experiment: network", r"^s\.yaml: experiment: expected 'paper'"),
+    ("experiment: network", r"^s\.yaml: experiment: expected one of paper, online, got 'network'$"),
     ("name: ''", r"^s\.yaml: name: expected a name of 1 to 64 printable characters, got ''$"),
     ("description: [1]", r"^s\.yaml: description: expected text, got list$"),
     ("seed: -1", r"^s\.yaml: seed: expected an integer from 0 to"),
