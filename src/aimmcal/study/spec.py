@@ -6,7 +6,8 @@ pose designs and robots (the paper's Table-3 arm, or a fleet of as-built arms dr
 tolerances), each grid cell repeated ``replicates`` times with a different seed. The file
 format is in ``docs/study.md``; every problem is one :class:`~aimmcal.errors.DataError` naming
 the file and the key (``study.yaml: grid.noise_mm[2]: expected a number from 0 to 100, got 'x'``).
-Units: mm and degrees in the file, as everywhere on the command line.
+Units: mm and degrees in the file, as everywhere on the command line. A file with
+``experiment: online`` is an on-line study instead (:mod:`aimmcal.study.online`).
 """
 
 from __future__ import annotations
