@@ -48,24 +48,30 @@ def _table(summary: list[dict], title: str):
 
 
 def _online_table(summary: list[dict], title: str):
+    """Per cell: runs, after-calibration error mean ± std (min … max in the JSON), predicted, second
+    workstation, measurements, simulated minutes, variance factor; mm, 3 decimals (µm)."""
     from rich.table import Table
 
-    def f(v, d=4):
+    def f(v, d=3):
         return "—" if v is None else f"{v:.{d}f}"
 
-    t = Table(title=title, header_style="bold")
-    for c in ("workshop", "errors", "plan", "budget", "runs", "after mean / mm", "± std", "min … max / mm", "predicted / mm",
-              "2nd station / mm", "measurements", "minutes", "variance factor"):  # fmt: skip
-        t.add_column(c, justify="left" if c in ("workshop", "errors", "plan") else "right")
+    rows = []
     for row in summary:
         a = row["after_mean_mm"]
         runs = f"{row['succeeded']}" if row["succeeded"] == row["runs"] else f"{row['succeeded']} of {row['runs']}"
         if row["plausible"] != row["succeeded"]:
             runs += f" ({row['succeeded'] - row['plausible']} implausible)"
-        t.add_row(row["workshop"], row["errors"], row["plan"], "—" if row["budget"] is None else str(row["budget"]), runs,
-                  f(a["mean"]), f(a["std"]), f"{f(a['min'])} … {f(a['max'])}", f(row["predicted_after_mean_mm"]),
-                  f(row["second_station_mean_mm"]), f(row["measurements"], 0), f(row["run_minutes"], 0),
-                  f(row["variance_factor"], 3))  # fmt: skip
+        setting = f"{row['errors']}, {row['plan']}" + ("" if row["budget"] is None else f" {row['budget']}")
+        rows.append((row["workshop"], setting, runs, f"{f(a['mean'])} ± {f(a['std'])}", f(row["predicted_after_mean_mm"]),
+                     f(row["second_station_mean_mm"]), f(row["measurements"], 0), f(row["run_minutes"], 0),
+                     f(row["variance_factor"], 2)))  # fmt: skip
+    t = Table(title=title + " (mm)", header_style="bold")
+    for k, c in enumerate(("workshop", "errors, plan", "runs", "after ± std", "predicted", "2nd WS", "meas.", "minutes",
+                           "var. factor")):  # fmt: skip
+        width = max(len(r[k]) for r in rows)  # headers wrap, values do not (the workshop folds beyond 20 characters)
+        t.add_column(c, justify="left" if k < 2 else "right", overflow="fold", min_width=min(width, 20) if k == 0 else width)
+    for r in rows:
+        t.add_row(*r)
     return t
 
 
