@@ -84,7 +84,7 @@ def plot_layouts(runs: Sequence[Mapping], path: str | os.PathLike[str], *, title
 
     One column per ``workshop``, one offset marker per (errors, plan, budget): every run's
     ``after_mean_mm`` as a dot, the mean over the runs that succeeded with a ± 1 std bar, and the
-    predicted mean (``predicted_after_mean_mm``) as a cross.
+    predicted mean (``predicted_after_mean_mm``) as a cross beside it.
 
     Parameters
     ----------
@@ -117,14 +117,15 @@ def plot_layouts(runs: Sequence[Mapping], path: str | os.PathLike[str], *, title
             ax.errorbar([x], [a.mean()], yerr=[a.std(ddof=1) if a.size > 1 else 0.0], fmt="o", color=colour, capsize=4,
                         ms=6, label=label if j == 0 else None)  # fmt: skip
             ax.plot(np.full(a.size, x + width * 0.25), a, ".", color=colour, ms=4, alpha=0.6)
-            if pred:
-                ax.plot([x], [np.mean(pred)], "x", color=colour, ms=7)
+            if pred:  # beside the mean, left; the runs right
+                ax.plot([x - width * 0.25], [np.mean(pred)], "x", color=colour, ms=7, mew=1.5,
+                        label="predicted" if i == 0 and j == 0 else None)  # fmt: skip
     ax.set_xticks(range(len(layouts)), layouts, rotation=15 if len(layouts) > 3 else 0)
     ax.set_xlim(-0.6, len(layouts) - 0.4)
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel("workshop layout")
     ax.set_ylabel("mean task-pose error after calibration / mm")
-    ax.set_title((title + "\n" if title else "") + "mean ± 1 std over the seeds, dots: runs, ×: predicted", fontsize=10)
+    ax.set_title((title + "\n" if title else "") + "mean ± 1 std over the seeds; dots: runs; ×: predicted mean", fontsize=10)
     ax.grid(True, axis="y", alpha=0.3)
     if groups:
         ax.legend(fontsize=8)
