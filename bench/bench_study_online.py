@@ -54,6 +54,19 @@ def _layout_table(doc: dict) -> list[str]:
     return lines
 
 
+def _stretch(outcome) -> float:
+    return sum(r.seconds for r in outcome.runs) / sum(r.cpu_seconds for r in outcome.runs)
+
+
+def _makespan(costs: list[float], workers: int) -> float:
+    """Finish time of ``costs`` handed out in order, each to the first worker that is free."""
+    free = [0.0] * workers
+    for c in costs:
+        k = free.index(min(free))
+        free[k] += c
+    return max(free)
+
+
 def run(repeats: int = 2) -> tuple[str, dict]:
     import distributed
     import scipy
@@ -98,10 +111,14 @@ def run(repeats: int = 2) -> tuple[str, dict]:
     lines += ["", "Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free cores): "
               + ", ".join(f"{c:.2f}" for c in ceilings) + ".", "", "Results (the first in-process round):", ""]  # fmt: skip
     lines += _layout_table(doc)
-    lines += ["", "Six runs of unequal length (≈ 19 s of CPU for the built-in workshop, ≈ 8 s for the 6-station one) on "
-              "two workers cannot split evenly: the ideal ratio is total / the larger worker's share, below 2 even on "
-              "two free cores."]  # fmt: skip
     one, two = outs[next(iter(variants))], outs[list(variants)[1]]
+    cpu = [r.cpu_seconds for r in one[0].runs]
+    lines += ["", f"CPU per run (first in-process round, s): {', '.join(f'{c:.1f}' for c in cpu)}. Runs of unequal length "
+              f"do not split evenly: handed out in index order to the first free of two workers, the ideal speed-up on "
+              f"two free cores would be {sum(cpu) / _makespan(cpu, 2):.2f}. Wall per run over CPU per run says how much "
+              f"of a core the runs got: {statistics.median(_stretch(o) for o in one):.2f}× in-process, "
+              f"{statistics.median(_stretch(o) for o in two):.2f}× on the 2 workers (Σ wall / Σ CPU of the runs, median "
+              f"over the rounds; 1.00 = a whole core each)."]  # fmt: skip
     speedup = statistics.median(o.wall_seconds for o in one) / statistics.median(o.wall_seconds for o in two)
     summary = {"identical": float(same), "ceiling_median": statistics.median(ceilings), "wall_speedup": speedup}
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))
