@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -232,3 +233,31 @@ def test_cli_bad_online_study_names_the_key(folder, tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 2
     assert err == f"aimmcal: error: {f}: grid.workshop[1]: no such workshop file 'missing.yaml' (relative to {tmp_path})\n"
+
+
+def test_cli_preset_layouts_writes_its_workshops_into_out(tmp_path, capsys, monkeypatch):
+    """The command's wiring for an on-line preset (the runs replaced by made-up results: ~2 min of work otherwise)."""
+    import aimmcal.study
+    from aimmcal.study.engine import StudyOutcome
+
+    seen = []
+
+    def fake_run_study(runs, **kwargs):
+        seen.append([(r.workshop, r.workshop_path) for r in runs])
+        return StudyOutcome(runs=tuple(_result(r.index, r.workshop, 0.1 + 0.01 * r.index) for r in runs), engine="in-process",
+                            workers=1, scheduler=None, wall_seconds=0.0, startup_seconds=0.0, compute_seconds=0.0)  # fmt: skip
+
+    monkeypatch.setattr(aimmcal.study, "run_study", fake_run_study)
+    out_dir = tmp_path / "out"
+    code = main(["study", "--preset", "layouts", "--workers", "1", "--no-db", "--out", str(out_dir)])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    written = out_dir / "workshops" / "fewer-stations.yaml"
+    assert seen[0][:2] == [("builtin", None), ("workshops/fewer-stations.yaml", str(written.resolve()))] and len(seen[0]) == 6
+    assert load_study(out_dir / "study.yaml").workshops["workshops/fewer-stations.yaml"].path == str(written.resolve())
+    assert (out_dir / "error_per_layout.png").is_file() and "Study layouts" in out
+    code = main(["study", "--preset", "layouts", "--workers", "1", "--no-db", "--runs", "2"])  # no --out: a temporary folder
+    capsys.readouterr()
+    path = seen[1][1][1]
+    assert code == 0 and path.endswith("workshops/fewer-stations.yaml") and "aimmcal-study-" in path
+    assert not Path(path).exists()  # removed when the study ended
