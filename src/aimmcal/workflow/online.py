@@ -602,6 +602,11 @@ def _weighted_data(ms: list[StationMeasurement], controller: KinematicModel, opt
     return to_measurements(ok, source, covariance=sum(comps.values())), comps
 
 
+def _significant(r: CalibrationResult, name: str, k: float) -> bool:
+    """Whether parameter ``name`` was identified and is at least ``k`` standard uncertainties from 0."""
+    return name in r.free and abs(r.estimate[r.free.index(name)]) >= k * r.std_of(name)
+
+
 def _compliance_joints(opt: ProcedureOptions, nominal: KinematicModel, trial: Callable[[tuple[int, ...]], CalibrationResult]
                        ) -> tuple[tuple[int, ...], CalibrationResult | None]:  # fmt: skip
     """The joints whose compliance is identified (see :attr:`ProcedureOptions.compliance`) and the
@@ -612,10 +617,7 @@ def _compliance_joints(opt: ProcedureOptions, nominal: KinematicModel, trial: Ca
         return (), None
     candidates = tuple(j + 1 for j in range(1, nominal.n_joints) if nominal.joint_types[j] == "revolute")
     r = trial(candidates)
-    def significant(name: str) -> bool:
-        return name in r.free and abs(r.estimate[r.free.index(name)]) >= opt.compliance_significance * r.std_of(name)
-
-    return tuple(j for j in candidates if significant(f"joint{j}.c")), r
+    return tuple(j for j in candidates if _significant(r, f"joint{j}.c", opt.compliance_significance)), r
 
 
 def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2: float, *, samples: int = 4000) -> Array:
@@ -741,6 +743,18 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         payload = ()
         result, variance = weighted_fit(lambda d: fit(d, joints), data, comps, significance=opt.significance,
                                         vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
+    if opt.compliance is None and joints:
+        # the trial chose the compliances on the documented centre of mass; with the centre of mass
+        # fitted, a compliance whose moment comes mostly from it (joint 4 under an off-axis payload)
+        # trades against it: each compliance kept must be significant in the final fit as well
+        weak = tuple(j for j in joints if not _significant(result, f"joint{j}.c", opt.compliance_significance))
+        if weak:
+            joints = tuple(j for j in joints if j not in weak)
+            payload = payload if joints else ()
+            start = start.with_parameters({f"joint{j}.c": 0.0 for j in weak})
+            result, variance = weighted_fit(lambda d: fit(d, joints, start, payload), data, comps,
+                                            significance=opt.significance, vce=opt.vce and bool(comps),
+                                            fixed=VCE_FIXED)  # fmt: skip
     geometric = None
     if joints:
         geometric = fit(rescaled(data, comps, variance.components) if comps else data)
