@@ -27,7 +27,7 @@ from typing import Any
 
 from aimmcal.errors import AimmcalError, DataError
 from aimmcal.io.yaml_io import dump_yaml
-from aimmcal.study.spec import FORMAT, LIMITS, _int, _keys, _list, _unique, _where, _word
+from aimmcal.study.spec import FORMAT, LIMITS, _int, _keys, _list, _unique, _where, _word, study_header
 
 __all__ = ["BUILTIN", "ERRORS", "ONLINE_AXES", "PLANS", "WEIGHTINGS", "OnlineRunSpec", "OnlineStudySpec", "WorkshopRef",
            "expand_online", "fewer_stations_workshop", "online_from_mapping"]
@@ -206,14 +206,7 @@ def online_from_mapping(doc: Any, *, source: str = "study", text: str | None = N
     if folder is None:
         folder = Path(source).parent if source.endswith((".yaml", ".yml")) else Path.cwd()
     folder = Path(folder).resolve()
-    name = doc.get("name", Path(source).stem if source.endswith((".yaml", ".yml")) else "study")
-    if not isinstance(name, str) or not name.strip() or len(name) > 64 or not name.isprintable():
-        raise DataError(f"expected a name of 1 to 64 printable characters, got {name!r}", source=_where(source, "name"))
-    description = doc.get("description", "")
-    if not isinstance(description, str):
-        raise DataError(f"expected text, got {type(description).__name__}", source=_where(source, "description"))
-    seed = _int(doc.get("seed", 0), "seed", source, "seed")
-    replicates = _int(doc.get("replicates", 1), "replicates", source, "replicates")
+    name, description, seed, replicates = study_header(doc, source)
     grid_raw = _keys(doc.get("grid", {}), ONLINE_AXES, source, "grid")
 
     def axis(a: str, default: list, parse) -> tuple:

@@ -157,6 +157,18 @@ def _where(source: str, key: str) -> str:
     return f"{source}: {key}"
 
 
+
+def study_header(doc: Mapping, source: str) -> tuple[str, str, int, int]:
+    """The keys every study file has, validated: ``name``, ``description``, ``seed``, ``replicates``."""
+    name = doc.get("name", Path(source).stem if source.endswith((".yaml", ".yml")) else "study")
+    if not isinstance(name, str) or not name.strip() or len(name) > 64 or not name.isprintable():
+        raise DataError(f"expected a name of 1 to 64 printable characters, got {name!r}", source=_where(source, "name"))
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise DataError(f"expected text, got {type(description).__name__}", source=_where(source, "description"))
+    return (name, description, _int(doc.get("seed", 0), "seed", source, "seed"),
+            _int(doc.get("replicates", 1), "replicates", source, "replicates"))
+
 def _keys(d: Any, allowed: tuple[str, ...], source: str, key: str) -> dict:
     where = source if not key else _where(source, key)
     if not isinstance(d, dict):
@@ -246,14 +258,7 @@ def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = No
     if doc.get("experiment", "paper") != "paper":
         raise DataError(f"expected one of {', '.join(EXPERIMENTS)}, got {doc['experiment']!r}",
                         source=_where(source, "experiment"))  # fmt: skip
-    name = doc.get("name", Path(source).stem if source.endswith((".yaml", ".yml")) else "study")
-    if not isinstance(name, str) or not name.strip() or len(name) > 64 or not name.isprintable():
-        raise DataError(f"expected a name of 1 to 64 printable characters, got {name!r}", source=_where(source, "name"))
-    description = doc.get("description", "")
-    if not isinstance(description, str):
-        raise DataError(f"expected text, got {type(description).__name__}", source=_where(source, "description"))
-    seed = _int(doc.get("seed", 0), "seed", source, "seed")
-    replicates = _int(doc.get("replicates", 1), "replicates", source, "replicates")
+    name, description, seed, replicates = study_header(doc, source)
     grid_raw = _keys(doc.get("grid", {}), AXES, source, "grid")
     grid = {a: _axis(grid_raw, a, source, d) for a, d in
             (("robot", ["paper"]), ("design", ["random"]), ("poses", [50]), ("noise_mm", [0.1]))}  # fmt: skip
