@@ -24,6 +24,9 @@ def test_default_round_trip(tmp_path):
     T = a.workstations[0].T_world_platform @ a.T_platform_base
     np.testing.assert_allclose(T[:3, 3], [3497.934, 4302.207, 520.342], atol=1e-9)
     assert load_workshop(None).name == "paper-default"
+    for wa, wb in zip(a.workstations, b.workstations, strict=True):  # the task volume survives the file
+        np.testing.assert_array_equal(wa.task_box_platform, wb.task_box_platform)
+        assert wa.task_box_platform is not None
 
 
 def _write(tmp_path, mutate):

@@ -22,10 +22,13 @@ Stages:
    all measurements of a station; sensor errors; the arm's repeatability ``J_q Σ_q J_qᵀ`` per
    visit). The variance factor is tested (χ², :attr:`ProcedureOptions.significance`); when the
    test fails, the three components are re-weighted by variance-component estimation and the
-   fit repeated;
-5. **evaluation** — predicted TCP error on planned task configurations and **compensation**
-   (joint targets from the calibrated model); with ``validation_fraction`` > 0, measured errors
-   on held-out measurements;
+   fit repeated. With a documented load the joints' gravity compliances are tried and kept when
+   significant (then ``payload.x/y`` too), and each kept compliance must stay significant in the
+   final fit;
+5. **evaluation** — predicted TCP error on planned task configurations (in the workstation's task
+   volume when it has one, :mod:`aimmcal.workflow.task`; then also over the whole joint space, for
+   comparison) and **compensation** (joint targets from the calibrated model); with
+   ``validation_fraction`` > 0, measured errors on held-out measurements;
 6. **moving on** — at the second workstation only ``T_world_base`` is re-estimated from a few
    measurements; the arm's parameters carry over.
 
