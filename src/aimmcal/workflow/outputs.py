@@ -249,12 +249,12 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
             [[k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"] for k in ("before", "after")])
     if doc.get("task_volume"):
         tv, js = doc["task_volume"], doc.get("joint_space") or {}
-        rows = [["task volume (mm, " + tv["frame"] + ")", f"min {tv['min']}, max {tv['max']}", ""],
-                ["after, task poses in the volume", f"{doc['after']['mean_mm']:.4f}", f"{doc['predicted_after_mean_mm']:.4f}"]]
+        rows = [["after, task poses in the volume", f"{doc['after']['mean_mm']:.4f}", f"{doc['predicted_after_mean_mm']:.4f}"]]
         if js:
             rows.append([f"after, {js['poses']} poses over the whole joint space", f"{js['after']['mean_mm']:.4f}",
                          f"{js['predicted_after_mean_mm']:.4f}"])
-        tables["Where the calibration holds: the task volume against the whole joint space"] = (
+        box = f"min {tv['min']}, max {tv['max']} mm in the {tv['frame']}"
+        tables[f"Where the calibration holds: the task volume ({box}) against the whole joint space"] = (
             ["", "mean / mm", "predicted / mm"], rows)
     if "geometric_only" in doc:
         g = doc["geometric_only"]["after"]
@@ -263,7 +263,8 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
                                                                  f"{g['max_mm']:.4f}"]])  # fmt: skip
     report = write_html_report(d / "report.html", title=f"aimmcal on-line calibration — {ws.name}", results=doc,
                                images=images, workshop_yaml=ws.text, tables=tables,
-                               meta={"workshop": ws.name, "robot": ws.robot.name, **({"run": doc["run_id"]} if "run_id" in doc else {}),
+                               meta={"workshop": ws.name, "robot": ws.robot.name,
+                                     **({"run": doc["run_id"]} if "run_id" in doc else {}),
                                      "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
                                      "seed": doc["seed"], "status": "ok"})  # fmt: skip
     put("report (HTML)", Path(report))
