@@ -139,24 +139,13 @@ def render_planar(
     # bilinearly at the sub-samples: the ray field is smooth, and undistortion is the cost
     # (the camera's field is kept, in tiles, for its next image: see ray_field)
     xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1)
-    uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
-    vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
-    mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
-    rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # ray (rx, ry, 1) meets the plane z = 0 of T (normal n, point t, camera frame) at λ
     n = T[:3, 2]
     t = T[:3, 3]
     R = T[:3, :3]
-    ws = u1 - u0
-    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
-    # pixel averages its own samples, so the bands give the image one whole pass would
-    band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
-    for r0 in range(v0, v1, band):
-        r1 = min(v1, r0 + band)
-        rows = slice((r0 - v0) * s, (r1 - v0) * s)
-        rx = rx_all[rows].astype(float)
-        ry = ry_all[rows].astype(float)
+
+    def sample_values(rx: Array, ry: Array, bg: float | Array) -> Array:
+        """The intensity seen along rays ``(rx, ry, 1)`` (any shape; ``bg`` where no plate is hit)."""
         denom = rx * n[0] + ry * n[1] + n[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = (t @ n) / denom
@@ -166,13 +155,65 @@ def render_planar(
         px = dx * R[0, 0] + dy * R[1, 0] + dz * R[2, 0]  # plane coordinates
         py = dx * R[0, 1] + dy * R[1, 1] + dz * R[2, 1]
         on = hit & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
-        # a uniform background (no ``image`` given) is one number: no per-sample copy of it
-        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
         if back:
             val = np.full(px.shape, float(target.back_value))
         else:
             val = np.asarray(target.shade(np.where(on, px, 0.0), np.where(on, py, 0.0)), dtype=float)
-        samples = np.where(on & ~np.isnan(val), val, bg)
+        return np.where(on & ~np.isnan(val), val, bg)
+
+    ws, hs = u1 - u0, v1 - v0
+    if image is None and s > 1:
+        # Supersampling only where it can matter. The value seen at every pixel centre of the ROI and
+        # of a one-pixel ring around it (the ray field's own samples): a pixel whose 3×3 neighbourhood
+        # of centres all see the same value lies inside one uniform patch of the scene (its samples are
+        # within half a pixel of its centre; a patch edge crossing them would separate some of these
+        # nine centres, unless the scene has features narrower than about a pixel), so each of its
+        # samples has that value; the other pixels get every sample computed, exactly as below.
+        lab = sample_values(xy[..., 0].astype(float), xy[..., 1].astype(float), float(background))
+        centre = lab[1:-1, 1:-1]
+        same = np.ones((hs + 2, ws + 2), dtype=bool)  # 3 × 3 neighbourhood uniform (ROI and its ring)
+        same[1:-1, 1:-1] = False
+        inner = np.ones((hs, ws), dtype=bool)
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                inner &= lab[di : di + hs, dj : dj + ws] == centre
+        same[1:-1, 1:-1] = inner
+        # and the same for the 8 neighbours (a 5 × 5 neighbourhood where they exist): margin for slivers
+        uniform = inner.copy()
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                uniform &= same[di : di + hs, dj : dj + ws]
+        ei, ej = np.nonzero(~uniform)  # pixels to supersample (ROI-relative)
+        samples = np.empty((hs, s, ws, s))
+        samples[...] = centre[:, None, :, None]
+        if ei.size:
+            su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
+            sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
+            mu = np.ascontiguousarray(np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(ei.size, s * s))
+            mv = np.ascontiguousarray(np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(ei.size, s * s))
+            rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            vals = sample_values(rx.astype(float), ry.astype(float), float(background)).reshape(ei.size, s, s)
+            samples[ei, :, ej, :] = vals
+        # the same average of each pixel's s × s samples as the whole pass below
+        band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
+        for r0 in range(0, hs, band):
+            out[v0 + r0 : v0 + min(hs, r0 + band), u0:u1] = samples[r0 : r0 + band].mean(axis=(1, 3))
+        return out
+    uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
+    vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
+    mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
+    rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
+    # pixel averages its own samples, so the bands give the image one whole pass would
+    band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
+    for r0 in range(v0, v1, band):
+        r1 = min(v1, r0 + band)
+        rows = slice((r0 - v0) * s, (r1 - v0) * s)
+        # a uniform background (no ``image`` given) is one number: no per-sample copy of it
+        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
+        samples = sample_values(rx_all[rows].astype(float), ry_all[rows].astype(float), bg)
         out[r0:r1, u0:u1] = samples.reshape(r1 - r0, s, ws, s).mean(axis=(1, 3))
     return out
 
