@@ -56,6 +56,39 @@ def test_bands_give_the_one_pass_image(monkeypatch, rng, supersample):
         assert (banded != (0.05 if under is None else under)).sum() > 100  # the target is in the image
 
 
+@pytest.mark.parametrize("supersample", [2, 3])
+def test_edge_supersampling_gives_every_sample_image(monkeypatch, rng, supersample):
+    """Supersampling only near edges = every pixel supersampled (a given background image takes that pass)."""
+    monkeypatch.setattr(render, "REMAP_COLS", 37)  # sample maps over several rows, a ragged last one
+    marker, board = RingMarker().target(), BOARD.target()
+    large = 0
+    for k in range(12):
+        ang = rng.uniform(-1.2, 1.2, 3)  # up to ~70° tilt: thin, oblique slivers too
+        ang[2] = rng.uniform(-np.pi, np.pi)
+        if k % 2:
+            target, T = marker, from_xyz_euler([rng.uniform(-30, 30), rng.uniform(-20, 20), rng.uniform(150, 900)], ang)
+        else:
+            ang[0] += np.pi  # the board's printed face (-z) toward the camera
+            T = from_xyz_euler([rng.uniform(-900, -300), rng.uniform(-600, -200), rng.uniform(2000, 9000)], ang)
+            target = board
+        evaluated = []
+
+        def counting(x, y, shade=target.shade, evaluated=evaluated):
+            evaluated.append(np.size(x))
+            return shade(x, y)
+
+        spy = render.PlanarTarget(shade=counting, extent=target.extent, back_value=target.back_value)
+        fast = render_planar(SMALL, T, spy, background=0.1, supersample=supersample)
+        n_fast = sum(evaluated)
+        evaluated.clear()
+        every = render_planar(SMALL, T, spy, background=0.1, supersample=supersample, image=np.full((200, 300), 0.1))
+        np.testing.assert_array_equal(fast, every)
+        if (every != 0.1).sum() > 2000 and evaluated:  # a large front view: most pixels in uniform patches
+            large += 1
+            assert n_fast < sum(evaluated)
+    assert large >= 3
+
+
 def test_finish_image_bands_draw_the_noise_of_one_draw(monkeypatch, rng):
     img = rng.uniform(-0.1, 1.1, (123, 77))
     eff = ImageEffects(gain=0.7, offset=0.05, gradient=(1e-3, -2e-3), blur_sigma_px=1.1, noise_sigma=0.03)

@@ -189,11 +189,19 @@ def render_planar(
         if ei.size:
             su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
             sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
-            mu = np.ascontiguousarray(np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(ei.size, s * s))
-            mv = np.ascontiguousarray(np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(ei.size, s * s))
+            # the sample positions as one flat list, laid out in rows of REMAP_COLS (remap's maps must have
+            # fewer than 2^15 rows and columns); each sample is interpolated on its own, as in the whole pass
+            m = ei.size * s * s
+            cols = min(m, REMAP_COLS)
+            mu = np.zeros(-(-m // cols) * cols, dtype=np.float32)
+            mv = np.zeros_like(mu)
+            mu[:m] = np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(-1)
+            mv[:m] = np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(-1)
+            mu, mv = mu.reshape(-1, cols), mv.reshape(-1, cols)
             rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            vals = sample_values(rx.astype(float), ry.astype(float), float(background)).reshape(ei.size, s, s)
+            rx, ry = rx.reshape(-1)[:m].astype(float), ry.reshape(-1)[:m].astype(float)
+            vals = sample_values(rx, ry, float(background)).reshape(ei.size, s, s)
             samples[ei, :, ej, :] = vals
         # the same average of each pixel's s × s samples as the whole pass below
         band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
@@ -220,6 +228,8 @@ def render_planar(
 
 #: Samples per band of :func:`render_planar` (a band's temporaries stay in the CPU cache).
 RENDER_BAND_SAMPLES = 1 << 14
+#: Row length of the sample maps :func:`render_planar` hands to :func:`cv2.remap` for the edge pixels.
+REMAP_COLS = 4096
 #: Side (pixels) of the square tiles in which :func:`ray_field` keeps a camera's rays.
 RAY_TILE_PX = 64
 #: Cameras (distinct intrinsics) whose ray tiles are kept; the least recently used go first.
