@@ -106,6 +106,32 @@ def test_finish_image_bands_draw_the_noise_of_one_draw(monkeypatch, rng):
     assert r1.bit_generator.state == r2.bit_generator.state
 
 
+def test_finish_image_blurs_only_rows_off_the_background(rng):
+    """A uniform background outside some rows: the blur of those rows' band = the whole image's, bitwise."""
+    import cv2
+
+    used = 0
+    for _ in range(60):
+        h, w = int(rng.integers(30, 300)), int(rng.integers(20, 400))
+        img = np.full((h, w), float(rng.choice([0.1, 0.15, rng.uniform()])))
+        bh, bw = int(rng.integers(1, h // 4)), int(rng.integers(1, w // 2))
+        r, c = int(rng.integers(0, h - bh + 1)), int(rng.integers(0, w - bw + 1))  # may touch the border
+        img[r : r + bh, c : c + bw] = rng.choice([0.0, 1.0, rng.uniform()], size=(bh, bw))
+        eff = ImageEffects(gain=float(rng.uniform(0.5, 1.0)), offset=0.05, blur_sigma_px=float(rng.uniform(0.3, 4.0)),
+                           noise_sigma=0.02)  # fmt: skip
+        box = render._blur_box(img, eff.blur_sigma_px)
+        whole = cv2.GaussianBlur(eff.gain * img + eff.offset, (0, 0), eff.blur_sigma_px)
+        if box is not None:
+            used += 1
+            np.testing.assert_array_equal(render._blur_uniform_outside(img, box, eff), whole)
+        seed = int(rng.integers(1 << 30))
+        ref = np.clip(np.rint((whole + np.random.default_rng(seed).normal(0.0, 0.02, size=(h, w))) * 255.0), 0, 255)
+        np.testing.assert_array_equal(finish_image(img, eff, np.random.default_rng(seed)), ref.astype(np.uint8))
+    assert used >= 20
+    assert render._blur_box(np.full((50, 60), 0.3), 1.2) == (0, 0)
+    assert render._blur_box(rng.uniform(0, 1, (50, 60)), 1.2) is None  # nothing uniform: the whole image is blurred
+
+
 def test_max_normalized_radius_is_cached_and_right():
     cam = SMALL.with_pose(translation([1.0, 2.0, 3.0]))
     w, h = cam.width, cam.height

@@ -292,14 +292,20 @@ def finish_image(
     img = np.asarray(image, dtype=float)
     h, w = img.shape
     gu, gv = effects.gradient
-    out = effects.gain * img
-    out += effects.offset
-    if gu != 0 or gv != 0:  # a uniform light multiplies by exactly 1: skipped
-        u = np.arange(w) - (w - 1) / 2
-        v = np.arange(h) - (h - 1) / 2
-        out *= 1.0 + gu * u[None, :] + gv * v[:, None]
-    if effects.blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), effects.blur_sigma_px)
+    box = None
+    if gu == 0 and gv == 0 and effects.blur_sigma_px > 0 and img.size:
+        box = _blur_box(img, effects.blur_sigma_px)
+    if box is not None:
+        out = _blur_uniform_outside(img, box, effects)
+    else:
+        out = effects.gain * img
+        out += effects.offset
+        if gu != 0 or gv != 0:  # a uniform light multiplies by exactly 1: skipped
+            u = np.arange(w) - (w - 1) / 2
+            v = np.arange(h) - (h - 1) / 2
+            out *= 1.0 + gu * u[None, :] + gv * v[:, None]
+        if effects.blur_sigma_px > 0:
+            out = cv2.GaussianBlur(out, (0, 0), effects.blur_sigma_px)
     result = np.empty((h, w), dtype=np.uint8)
     # noise and quantisation in bands of rows that stay in the cache: the generator draws the
     # bands' noise in the order one whole-image draw would (row-major), so the image is the same
@@ -313,3 +319,52 @@ def finish_image(
         np.clip(o, 0, 255, out=o)
         result[r0 : r0 + band] = o
     return result
+
+
+def _blur_radius(sigma: float) -> int:
+    """Half width of OpenCV's Gaussian kernel for ``sigma`` on a float image (``ksize = round(8 σ + 1) | 1``)."""
+    return (int(round(sigma * 8 + 1)) | 1) // 2
+
+
+def _blur_box(img: NDArray[np.float64], sigma: float) -> tuple[int, int] | None:
+    """``(r0, r1)``: the rows whose blur can differ from a uniform background's; None if that does not pay.
+
+    The background is ``img[0, 0]``; the rows are those holding another value, grown by the
+    kernel's half width. None when they are more than three quarters of the image.
+    """
+    c = img[0, 0]
+    rows = np.flatnonzero((img != c).any(axis=1))
+    h = img.shape[0]
+    if rows.size == 0:
+        return 0, 0
+    k = _blur_radius(sigma)
+    r0, r1 = max(0, int(rows[0]) - k), min(h, int(rows[-1]) + 1 + k)
+    return None if r1 - r0 > 0.75 * h else (r0, r1)
+
+
+def _blur_uniform_outside(
+    img: NDArray[np.float64], box: tuple[int, int], effects: ImageEffects
+) -> NDArray[np.float64]:
+    """``GaussianBlur(gain · img + offset)`` of an image uniform (``img[0, 0]``) outside the rows ``box`` (:func:`_blur_box`).
+
+    Rows whose kernel windows hold the background alone get the blur of a uniform image (one
+    whole-width strip of background blurred the same way: OpenCV's result may depend on the column
+    in its last bit); the other rows are the blur of a whole-width band of rows around them, grown by
+    the kernel's half width (clipped to the image, where OpenCV's border rule then applies as on the
+    whole image), so every window sees what it sees in the whole image.
+    """
+    h, w = img.shape
+    sigma = effects.blur_sigma_px
+    k = _blur_radius(sigma)
+    bg = effects.gain * img[:1]
+    bg += effects.offset
+    strip = cv2.GaussianBlur(np.repeat(bg, 4 * k + 3, axis=0), (0, 0), sigma)
+    out = np.empty((h, w))
+    out[...] = strip[2 * k + 1]
+    r0, r1 = box
+    if r1 > r0:
+        a0, a1 = max(0, r0 - k), min(h, r1 + k)
+        band = effects.gain * img[a0:a1]
+        band += effects.offset
+        out[r0:r1] = cv2.GaussianBlur(band, (0, 0), sigma)[r0 - a0 : r1 - a0]
+    return out
