@@ -184,8 +184,10 @@ def render_planar(
             for dj in (0, 1, 2):
                 uniform &= same[di : di + hs, dj : dj + ws]
         ei, ej = np.nonzero(~uniform)  # pixels to supersample (ROI-relative)
-        samples = np.empty((hs, s, ws, s))
-        samples[...] = centre[:, None, :, None]
+        # every pixel's mean of its s × s samples, added as numpy's mean over the sample axes of the
+        # whole pass adds them: each row of samples left to right, then the row sums top to bottom,
+        # divided by s² (checked bitwise against that pass in tests/vision/test_render_speed.py)
+        acc = _mean_of_samples(np.broadcast_to(centre[:, :, None, None], (hs, ws, s, s)))
         if ei.size:
             su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
             sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
@@ -201,12 +203,8 @@ def render_planar(
             rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             rx, ry = rx.reshape(-1)[:m].astype(float), ry.reshape(-1)[:m].astype(float)
-            vals = sample_values(rx, ry, float(background)).reshape(ei.size, s, s)
-            samples[ei, :, ej, :] = vals
-        # the same average of each pixel's s × s samples as the whole pass below
-        band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
-        for r0 in range(0, hs, band):
-            out[v0 + r0 : v0 + min(hs, r0 + band), u0:u1] = samples[r0 : r0 + band].mean(axis=(1, 3))
+            acc[ei, ej] = _mean_of_samples(sample_values(rx, ry, float(background)).reshape(ei.size, s, s))
+        out[v0:v1, u0:u1] = acc
         return out
     uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
     vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
@@ -224,6 +222,23 @@ def render_planar(
         samples = sample_values(rx_all[rows].astype(float), ry_all[rows].astype(float), bg)
         out[r0:r1, u0:u1] = samples.reshape(r1 - r0, s, ws, s).mean(axis=(1, 3))
     return out
+
+
+def _mean_of_samples(x: Array) -> Array:
+    """Mean over the last two axes (sample rows, samples in a row), in numpy's order for ``mean(axis=(1, 3))``.
+
+    ``x[..., a, b]`` is sample ``b`` of row ``a`` of a pixel; the row sums (left to right) are
+    added top to bottom and divided by the number of samples.
+    """
+    s_rows, s_cols = x.shape[-2:]
+    total = None
+    for a in range(s_rows):
+        row = x[..., a, 0].copy()
+        for b in range(1, s_cols):
+            row += x[..., a, b]
+        total = row if total is None else total + row
+    assert total is not None
+    return total / float(s_rows * s_cols)
 
 
 #: Samples per band of :func:`render_planar` (a band's temporaries stay in the CPU cache).
