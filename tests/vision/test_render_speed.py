@@ -117,6 +117,8 @@ def test_finish_image_blurs_only_rows_off_the_background(rng):
         bh, bw = int(rng.integers(1, h // 4)), int(rng.integers(1, w // 2))
         r, c = int(rng.integers(0, h - bh + 1)), int(rng.integers(0, w - bw + 1))  # may touch the border
         img[r : r + bh, c : c + bw] = rng.choice([0.0, 1.0, rng.uniform()], size=(bh, bw))
+        if rng.uniform() < 0.3:  # something in the first row, away from its first pixel
+            img[0, int(rng.integers(1, w)) :] = 0.9
         eff = ImageEffects(gain=float(rng.uniform(0.5, 1.0)), offset=0.05, blur_sigma_px=float(rng.uniform(0.3, 4.0)),
                            noise_sigma=0.02)  # fmt: skip
         box = render._blur_box(img, eff.blur_sigma_px)

@@ -325,10 +325,15 @@ def finish_image(
     # noise and quantisation in bands of rows that stay in the cache: the generator draws the
     # bands' noise in the order one whole-image draw would (row-major), so the image is the same
     band = max(1, RENDER_BAND_SAMPLES // max(w, 1))
+    noise = np.empty((min(band, h), w))
     for r0 in range(0, h, band):
         o = out[r0 : r0 + band]
         if effects.noise_sigma > 0:
-            o += rng.normal(0.0, effects.noise_sigma, size=o.shape)
+            # rng.normal(0, σ) is 0 + σ · standard_normal, the same draws: into one reused buffer
+            z = noise[: o.shape[0]]
+            rng.standard_normal(out=z)
+            z *= effects.noise_sigma
+            o += z
         o *= 255.0
         np.rint(o, out=o)
         np.clip(o, 0, 255, out=o)
@@ -371,7 +376,7 @@ def _blur_uniform_outside(
     h, w = img.shape
     sigma = effects.blur_sigma_px
     k = _blur_radius(sigma)
-    bg = effects.gain * img[:1]
+    bg = effects.gain * np.full((1, w), img[0, 0])  # the background, even where row 0 is not all background
     bg += effects.offset
     strip = cv2.GaussianBlur(np.repeat(bg, 4 * k + 3, axis=0), (0, 0), sigma)
     out = np.empty((h, w))
