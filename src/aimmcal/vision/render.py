@@ -5,7 +5,9 @@ and **faces -z** (the z axis points into the plate, as for OpenCV calibration bo
 camera looking at the face has its z axis roughly along the plate's). A camera on the +z side
 sees the plate's uniform back. The shading is a vectorised function of the plane coordinates
 ``(x, y)`` (mm), evaluated at ``supersample²`` sub-pixel samples per pixel, through the exact
-lens model (rays from :func:`cv2.undistortPoints`), and averaged: edges are anti-aliased.
+lens model (rays from :func:`cv2.undistortPoints`), and averaged: edges are anti-aliased. On a
+uniform background only the pixels near an edge are supersampled (the others see one value at
+every sample: the image is the same, see :func:`render_planar`).
 
 Image effects (:func:`finish_image`): lighting gain/offset and a linear illumination gradient,
 Gaussian blur (:func:`cv2.GaussianBlur`), additive Gaussian noise from an explicit ``rng``,
