@@ -56,6 +56,39 @@ def test_bands_give_the_one_pass_image(monkeypatch, rng, supersample):
         assert (banded != (0.05 if under is None else under)).sum() > 100  # the target is in the image
 
 
+@pytest.mark.parametrize("supersample", [2, 3])
+def test_edge_supersampling_gives_every_sample_image(monkeypatch, rng, supersample):
+    """Supersampling only near edges = every pixel supersampled (a given background image takes that pass)."""
+    monkeypatch.setattr(render, "REMAP_COLS", 37)  # sample maps over several rows, a ragged last one
+    marker, board = RingMarker().target(), BOARD.target()
+    large = 0
+    for k in range(12):
+        ang = rng.uniform(-1.2, 1.2, 3)  # up to ~70° tilt: thin, oblique slivers too
+        ang[2] = rng.uniform(-np.pi, np.pi)
+        if k % 2:
+            target, T = marker, from_xyz_euler([rng.uniform(-30, 30), rng.uniform(-20, 20), rng.uniform(150, 900)], ang)
+        else:
+            ang[0] += np.pi  # the board's printed face (-z) toward the camera
+            T = from_xyz_euler([rng.uniform(-900, -300), rng.uniform(-600, -200), rng.uniform(2000, 9000)], ang)
+            target = board
+        evaluated = []
+
+        def counting(x, y, shade=target.shade, evaluated=evaluated):
+            evaluated.append(np.size(x))
+            return shade(x, y)
+
+        spy = render.PlanarTarget(shade=counting, extent=target.extent, back_value=target.back_value)
+        fast = render_planar(SMALL, T, spy, background=0.1, supersample=supersample)
+        n_fast = sum(evaluated)
+        evaluated.clear()
+        every = render_planar(SMALL, T, spy, background=0.1, supersample=supersample, image=np.full((200, 300), 0.1))
+        np.testing.assert_array_equal(fast, every)
+        if (every != 0.1).sum() > 2000 and evaluated:  # a large front view: most pixels in uniform patches
+            large += 1
+            assert n_fast < sum(evaluated)
+    assert large >= 3
+
+
 def test_finish_image_bands_draw_the_noise_of_one_draw(monkeypatch, rng):
     img = rng.uniform(-0.1, 1.1, (123, 77))
     eff = ImageEffects(gain=0.7, offset=0.05, gradient=(1e-3, -2e-3), blur_sigma_px=1.1, noise_sigma=0.03)
@@ -71,6 +104,34 @@ def test_finish_image_bands_draw_the_noise_of_one_draw(monkeypatch, rng):
     ref = cv2.GaussianBlur(ref, (0, 0), 1.1) + r2.normal(0.0, 0.03, size=ref.shape)
     np.testing.assert_array_equal(banded, np.clip(np.rint(ref * 255.0), 0, 255).astype(np.uint8))
     assert r1.bit_generator.state == r2.bit_generator.state
+
+
+def test_finish_image_blurs_only_rows_off_the_background(rng):
+    """A uniform background outside some rows: the blur of those rows' band = the whole image's, bitwise."""
+    import cv2
+
+    used = 0
+    for _ in range(60):
+        h, w = int(rng.integers(30, 300)), int(rng.integers(20, 400))
+        img = np.full((h, w), float(rng.choice([0.1, 0.15, rng.uniform()])))
+        bh, bw = int(rng.integers(1, h // 4)), int(rng.integers(1, w // 2))
+        r, c = int(rng.integers(0, h - bh + 1)), int(rng.integers(0, w - bw + 1))  # may touch the border
+        img[r : r + bh, c : c + bw] = rng.choice([0.0, 1.0, rng.uniform()], size=(bh, bw))
+        if rng.uniform() < 0.3:  # something in the first row, away from its first pixel
+            img[0, int(rng.integers(1, w)) :] = 0.9
+        eff = ImageEffects(gain=float(rng.uniform(0.5, 1.0)), offset=0.05, blur_sigma_px=float(rng.uniform(0.3, 4.0)),
+                           noise_sigma=0.02)  # fmt: skip
+        box = render._blur_box(img, eff.blur_sigma_px)
+        whole = cv2.GaussianBlur(eff.gain * img + eff.offset, (0, 0), eff.blur_sigma_px)
+        if box is not None:
+            used += 1
+            np.testing.assert_array_equal(render._blur_uniform_outside(img, box, eff), whole)
+        seed = int(rng.integers(1 << 30))
+        ref = np.clip(np.rint((whole + np.random.default_rng(seed).normal(0.0, 0.02, size=(h, w))) * 255.0), 0, 255)
+        np.testing.assert_array_equal(finish_image(img, eff, np.random.default_rng(seed)), ref.astype(np.uint8))
+    assert used >= 20
+    assert render._blur_box(np.full((50, 60), 0.3), 1.2) == (0, 0)
+    assert render._blur_box(rng.uniform(0, 1, (50, 60)), 1.2) is None  # nothing uniform: the whole image is blurred
 
 
 def test_max_normalized_radius_is_cached_and_right():

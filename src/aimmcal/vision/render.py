@@ -5,7 +5,9 @@ and **faces -z** (the z axis points into the plate, as for OpenCV calibration bo
 camera looking at the face has its z axis roughly along the plate's). A camera on the +z side
 sees the plate's uniform back. The shading is a vectorised function of the plane coordinates
 ``(x, y)`` (mm), evaluated at ``supersample²`` sub-pixel samples per pixel, through the exact
-lens model (rays from :func:`cv2.undistortPoints`), and averaged: edges are anti-aliased.
+lens model (rays from :func:`cv2.undistortPoints`), and averaged: edges are anti-aliased. On a
+uniform background only the pixels near an edge are supersampled (the others see one value at
+every sample: the image is the same, see :func:`render_planar`).
 
 Image effects (:func:`finish_image`): lighting gain/offset and a linear illumination gradient,
 Gaussian blur (:func:`cv2.GaussianBlur`), additive Gaussian noise from an explicit ``rng``,
@@ -139,24 +141,13 @@ def render_planar(
     # bilinearly at the sub-samples: the ray field is smooth, and undistortion is the cost
     # (the camera's field is kept, in tiles, for its next image: see ray_field)
     xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1)
-    uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
-    vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
-    mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
-    rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # ray (rx, ry, 1) meets the plane z = 0 of T (normal n, point t, camera frame) at λ
     n = T[:3, 2]
     t = T[:3, 3]
     R = T[:3, :3]
-    ws = u1 - u0
-    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
-    # pixel averages its own samples, so the bands give the image one whole pass would
-    band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
-    for r0 in range(v0, v1, band):
-        r1 = min(v1, r0 + band)
-        rows = slice((r0 - v0) * s, (r1 - v0) * s)
-        rx = rx_all[rows].astype(float)
-        ry = ry_all[rows].astype(float)
+
+    def sample_values(rx: Array, ry: Array, bg: float | Array) -> Array:
+        """The intensity seen along rays ``(rx, ry, 1)`` (any shape; ``bg`` where no plate is hit)."""
         denom = rx * n[0] + ry * n[1] + n[2]
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = (t @ n) / denom
@@ -166,19 +157,96 @@ def render_planar(
         px = dx * R[0, 0] + dy * R[1, 0] + dz * R[2, 0]  # plane coordinates
         py = dx * R[0, 1] + dy * R[1, 1] + dz * R[2, 1]
         on = hit & (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
-        # a uniform background (no ``image`` given) is one number: no per-sample copy of it
-        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
         if back:
             val = np.full(px.shape, float(target.back_value))
         else:
             val = np.asarray(target.shade(np.where(on, px, 0.0), np.where(on, py, 0.0)), dtype=float)
-        samples = np.where(on & ~np.isnan(val), val, bg)
+        return np.where(on & ~np.isnan(val), val, bg)
+
+    ws, hs = u1 - u0, v1 - v0
+    if image is None and s > 1:
+        # Supersampling only where it can matter. The value seen at every pixel centre of the ROI and
+        # of a one-pixel ring around it (the ray field's own samples): a pixel whose 3×3 neighbourhood
+        # of centres all see the same value lies inside one uniform patch of the scene (its samples are
+        # within half a pixel of its centre; a patch edge crossing them would separate some of these
+        # nine centres, unless the scene has features narrower than about a pixel), so each of its
+        # samples has that value; the other pixels get every sample computed, exactly as below.
+        lab = sample_values(xy[..., 0].astype(float), xy[..., 1].astype(float), float(background))
+        centre = lab[1:-1, 1:-1]
+        same = np.ones((hs + 2, ws + 2), dtype=bool)  # 3 × 3 neighbourhood uniform (ROI and its ring)
+        same[1:-1, 1:-1] = False
+        inner = np.ones((hs, ws), dtype=bool)
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                inner &= lab[di : di + hs, dj : dj + ws] == centre
+        same[1:-1, 1:-1] = inner
+        # and the same for the 8 neighbours (a 5 × 5 neighbourhood where they exist): margin for slivers
+        uniform = inner.copy()
+        for di in (0, 1, 2):
+            for dj in (0, 1, 2):
+                uniform &= same[di : di + hs, dj : dj + ws]
+        ei, ej = np.nonzero(~uniform)  # pixels to supersample (ROI-relative)
+        # every pixel's mean of its s × s samples, added as numpy's mean over the sample axes of the
+        # whole pass adds them: each row of samples left to right, then the row sums top to bottom,
+        # divided by s² (checked bitwise against that pass in tests/vision/test_render_speed.py)
+        acc = _mean_of_samples(np.broadcast_to(centre[:, :, None, None], (hs, ws, s, s)))
+        if ei.size:
+            su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
+            sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
+            # the sample positions as one flat list, laid out in rows of REMAP_COLS (remap's maps must have
+            # fewer than 2^15 rows and columns); each sample is interpolated on its own, as in the whole pass
+            m = ei.size * s * s
+            cols = min(m, REMAP_COLS)
+            mu = np.zeros(-(-m // cols) * cols, dtype=np.float32)
+            mv = np.zeros_like(mu)
+            mu[:m] = np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(-1)
+            mv[:m] = np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(-1)
+            mu, mv = mu.reshape(-1, cols), mv.reshape(-1, cols)
+            rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            rx, ry = rx.reshape(-1)[:m].astype(float), ry.reshape(-1)[:m].astype(float)
+            acc[ei, ej] = _mean_of_samples(sample_values(rx, ry, float(background)).reshape(ei.size, s, s))
+        out[v0:v1, u0:u1] = acc
+        return out
+    uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
+    vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
+    mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
+    rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
+    # pixel averages its own samples, so the bands give the image one whole pass would
+    band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
+    for r0 in range(v0, v1, band):
+        r1 = min(v1, r0 + band)
+        rows = slice((r0 - v0) * s, (r1 - v0) * s)
+        # a uniform background (no ``image`` given) is one number: no per-sample copy of it
+        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
+        samples = sample_values(rx_all[rows].astype(float), ry_all[rows].astype(float), bg)
         out[r0:r1, u0:u1] = samples.reshape(r1 - r0, s, ws, s).mean(axis=(1, 3))
     return out
 
 
+def _mean_of_samples(x: Array) -> Array:
+    """Mean over the last two axes (sample rows, samples in a row), in numpy's order for ``mean(axis=(1, 3))``.
+
+    ``x[..., a, b]`` is sample ``b`` of row ``a`` of a pixel; the row sums (left to right) are
+    added top to bottom and divided by the number of samples.
+    """
+    s_rows, s_cols = x.shape[-2:]
+    total = None
+    for a in range(s_rows):
+        row = x[..., a, 0].copy()
+        for b in range(1, s_cols):
+            row += x[..., a, b]
+        total = row if total is None else total + row
+    assert total is not None
+    return total / float(s_rows * s_cols)
+
+
 #: Samples per band of :func:`render_planar` (a band's temporaries stay in the CPU cache).
 RENDER_BAND_SAMPLES = 1 << 14
+#: Row length of the sample maps :func:`render_planar` hands to :func:`cv2.remap` for the edge pixels.
+REMAP_COLS = 4096
 #: Side (pixels) of the square tiles in which :func:`ray_field` keeps a camera's rays.
 RAY_TILE_PX = 64
 #: Cameras (distinct intrinsics) whose ray tiles are kept; the least recently used go first.
@@ -241,24 +309,84 @@ def finish_image(
     img = np.asarray(image, dtype=float)
     h, w = img.shape
     gu, gv = effects.gradient
-    out = effects.gain * img
-    out += effects.offset
-    if gu != 0 or gv != 0:  # a uniform light multiplies by exactly 1: skipped
-        u = np.arange(w) - (w - 1) / 2
-        v = np.arange(h) - (h - 1) / 2
-        out *= 1.0 + gu * u[None, :] + gv * v[:, None]
-    if effects.blur_sigma_px > 0:
-        out = cv2.GaussianBlur(out, (0, 0), effects.blur_sigma_px)
+    box = None
+    if gu == 0 and gv == 0 and effects.blur_sigma_px > 0 and img.size:
+        box = _blur_box(img, effects.blur_sigma_px)
+    if box is not None:
+        out = _blur_uniform_outside(img, box, effects)
+    else:
+        out = effects.gain * img
+        out += effects.offset
+        if gu != 0 or gv != 0:  # a uniform light multiplies by exactly 1: skipped
+            u = np.arange(w) - (w - 1) / 2
+            v = np.arange(h) - (h - 1) / 2
+            out *= 1.0 + gu * u[None, :] + gv * v[:, None]
+        if effects.blur_sigma_px > 0:
+            out = cv2.GaussianBlur(out, (0, 0), effects.blur_sigma_px)
     result = np.empty((h, w), dtype=np.uint8)
     # noise and quantisation in bands of rows that stay in the cache: the generator draws the
     # bands' noise in the order one whole-image draw would (row-major), so the image is the same
     band = max(1, RENDER_BAND_SAMPLES // max(w, 1))
+    noise = np.empty((min(band, h), w))
     for r0 in range(0, h, band):
         o = out[r0 : r0 + band]
         if effects.noise_sigma > 0:
-            o += rng.normal(0.0, effects.noise_sigma, size=o.shape)
+            # rng.normal(0, σ) is 0 + σ · standard_normal, the same draws: into one reused buffer
+            z = noise[: o.shape[0]]
+            rng.standard_normal(out=z)
+            z *= effects.noise_sigma
+            o += z
         o *= 255.0
         np.rint(o, out=o)
         np.clip(o, 0, 255, out=o)
         result[r0 : r0 + band] = o
     return result
+
+
+def _blur_radius(sigma: float) -> int:
+    """Half width of OpenCV's Gaussian kernel for ``sigma`` on a float image (``ksize = round(8 σ + 1) | 1``)."""
+    return (int(round(sigma * 8 + 1)) | 1) // 2
+
+
+def _blur_box(img: NDArray[np.float64], sigma: float) -> tuple[int, int] | None:
+    """``(r0, r1)``: the rows whose blur can differ from a uniform background's; None if that does not pay.
+
+    The background is ``img[0, 0]``; the rows are those holding another value, grown by the
+    kernel's half width. None when they are more than three quarters of the image.
+    """
+    c = img[0, 0]
+    rows = np.flatnonzero((img != c).any(axis=1))
+    h = img.shape[0]
+    if rows.size == 0:
+        return 0, 0
+    k = _blur_radius(sigma)
+    r0, r1 = max(0, int(rows[0]) - k), min(h, int(rows[-1]) + 1 + k)
+    return None if r1 - r0 > 0.75 * h else (r0, r1)
+
+
+def _blur_uniform_outside(
+    img: NDArray[np.float64], box: tuple[int, int], effects: ImageEffects
+) -> NDArray[np.float64]:
+    """``GaussianBlur(gain · img + offset)`` of an image uniform (``img[0, 0]``) outside the rows ``box`` (:func:`_blur_box`).
+
+    Rows whose kernel windows hold the background alone get the blur of a uniform image (one
+    whole-width strip of background blurred the same way: OpenCV's result may depend on the column
+    in its last bit); the other rows are the blur of a whole-width band of rows around them, grown by
+    the kernel's half width (clipped to the image, where OpenCV's border rule then applies as on the
+    whole image), so every window sees what it sees in the whole image.
+    """
+    h, w = img.shape
+    sigma = effects.blur_sigma_px
+    k = _blur_radius(sigma)
+    bg = effects.gain * np.full((1, w), img[0, 0])  # the background, even where row 0 is not all background
+    bg += effects.offset
+    strip = cv2.GaussianBlur(np.repeat(bg, 4 * k + 3, axis=0), (0, 0), sigma)
+    out = np.empty((h, w))
+    out[...] = strip[2 * k + 1]
+    r0, r1 = box
+    if r1 > r0:
+        a0, a1 = max(0, r0 - k), min(h, r1 + k)
+        band = effects.gain * img[a0:a1]
+        band += effects.offset
+        out[r0:r1] = cv2.GaussianBlur(band, (0, 0), sigma)[r0 - a0 : r1 - a0]
+    return out
