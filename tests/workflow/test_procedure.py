@@ -194,3 +194,17 @@ def test_workshop_file_sets_the_designed_plan(tmp_path):
     d["procedure"].update(budget=10, measurement_target_mm=-1)
     with pytest.raises(DataError, match="measurement_target_mm: must be > 0"):
         workshop_from_dict(d, "ws.yaml")
+
+
+def test_a_compliance_is_kept_only_when_identified_and_significant():
+    """The rule the trial and the final fit both apply (|c| ≥ k σ_c, and identified at all)."""
+    from types import SimpleNamespace
+
+    from aimmcal.workflow.online import _significant
+
+    r = SimpleNamespace(free=("joint2.c", "joint4.c"), estimate=np.array([0.06, 1.4]),
+                        std_of=lambda n: {"joint2.c": 0.007, "joint4.c": 0.49}[n])
+    assert _significant(r, "joint2.c", 3.0)  # 8.6 σ
+    assert not _significant(r, "joint4.c", 3.0)  # 2.9 σ: dropped (designed seed 9, docs/workshop.md)
+    assert _significant(r, "joint4.c", 2.5)
+    assert not _significant(r, "joint5.c", 0.0)  # fixed by the identifiability analysis: not identified
