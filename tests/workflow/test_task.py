@@ -60,3 +60,18 @@ def test_a_box_out_of_reach_names_the_workstation(arm, rng):
     far = np.array([[20000.0, 0.0, 0.0], [21000.0, 100.0, 100.0]])
     with pytest.raises(DataError, match=r"WS7: task_volume: only 0 of 5 task poses found"):
         task_configurations(arm, 5, rng, T_world_platform=_platform(arm), box_platform=far, where="WS7: task_volume")
+
+
+def test_run_refuses_an_unreachable_task_volume_before_any_work(tmp_path, capsys):
+    from aimmcal.cli import main
+    from aimmcal.workflow.workshop import default_workshop_dict, workshop_yaml
+
+    d = default_workshop_dict()
+    d["workstations"][1]["task_volume"] = {"min": [8000.0, 0.0, 0.0], "max": [9000.0, 500.0, 500.0]}
+    ws = tmp_path / "far.yaml"
+    ws.write_text(workshop_yaml(d))
+    out = tmp_path / "out"
+    assert main(["run", str(ws), "--no-db", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "far.yaml: workstation WS2: task_volume: only 0 of 1 task poses found" in err and "Traceback" not in err
+    assert not out.exists()

@@ -635,6 +635,18 @@ def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2:
     return np.sqrt(np.einsum("nk,sk->ns", w, z2)).mean(axis=-1)
 
 
+def check_task_volumes(ws: Workshop) -> None:
+    """Refuse, before any device is used, a task volume the arm cannot reach from the workstation's
+    nominal parking pose (:class:`~aimmcal.errors.DataError` naming the workstation). Its own
+    generator: the procedure's random stream is not touched."""
+    for spec in ws.workstations:
+        if spec.task_box_platform is not None:
+            task_configurations(ws.robot.with_base(spec.T_world_platform @ ws.T_platform_base), 1,
+                                np.random.default_rng(0), T_world_platform=spec.T_world_platform,
+                                box_platform=spec.task_box_platform,
+                                where=f"{ws.source}: workstation {spec.name}: task_volume")  # fmt: skip
+
+
 def resolved_options(ws: Workshop, options: ProcedureOptions | None) -> ProcedureOptions:
     """``options`` (default :class:`ProcedureOptions`) with what they leave None filled in: the visits
     from the workshop's ``procedure.visits``; the arm's repeatability prior from the robot file's
@@ -664,6 +676,7 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     progress : callable(message, fraction), optional
     """
     opt = resolved_options(ws, options)
+    check_task_volumes(ws)
     stages: list[Stage] = []
     t0 = time.perf_counter()
 
