@@ -10,12 +10,17 @@ scans every loaded shared library (~0.3 ms, which thousands of small solves per 
 seconds), while limiting through an existing one is ~10 µs. A controller knows only the
 libraries loaded when it was built, so it is rebuilt when modules have been imported since
 (``len(sys.modules)`` changed; native BLAS libraries arrive with imports).
+
+Call it from the main thread: the OpenBLAS bundled with numpy 2.4 (0.3.31) ignores
+``openblas_set_num_threads`` from any other thread (measured: the count read back is unchanged),
+so a block in a worker thread limits nothing.
 """
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import sys
 from collections.abc import Callable, Iterator
 from typing import ParamSpec, TypeVar
@@ -38,6 +43,11 @@ def single_blas_thread() -> Iterator[None]:
     """Limit BLAS/LAPACK libraries to one thread inside the ``with`` block (previous limits restored)."""
     with _controller().limit(limits=1, user_api="blas"):
         yield
+
+
+def cpu_count() -> int:
+    """CPUs this process may run on (its affinity where the system tells it)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 P = ParamSpec("P")

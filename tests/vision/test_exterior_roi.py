@@ -109,3 +109,17 @@ def test_calibrate_ir_array_accuracy_two_seeds():
         assert 0.0 < cal.position_error_mm.max() < 2.0
         assert 0.0 < cal.rotation_error_rad.max() < 0.4e-3
         assert (cal.rms_px > 0.02).all() and (cal.rms_px < 0.4).all()
+
+
+def test_calibrate_ir_array_pipeline_threads_change_nothing(monkeypatch):
+    """Rendering ahead and solving in threads gives the calibration of one thread, to the bit."""
+    import aimmcal._threads
+
+    cams = ir_cameras()[:3]
+    threaded = calibrate_ir_array(cams, np.random.default_rng(7))
+    monkeypatch.setattr(aimmcal._threads, "cpu_count", lambda: 1)
+    single = calibrate_ir_array(cams, np.random.default_rng(7))
+    for a, b in zip(threaded.cameras, single.cameras, strict=True):
+        np.testing.assert_array_equal(a.T_world_camera, b.T_world_camera)
+    np.testing.assert_array_equal(threaded.rms_px, single.rms_px)
+    np.testing.assert_array_equal(threaded.boards_found, single.boards_found)

@@ -168,7 +168,8 @@ def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, 
     plots = {"monitor_checks.png": lambda p: plot_checks(mon, p, onset_h=s.hall.onset_h),
              "monitor_tracking.png": lambda p: plot_tracking(mon.time_h, s.with_update_mm, s.without_update_mm, p,
                                                              alarms_h=mon.alarms_h, onset_h=s.hall.onset_h)}  # fmt: skip
-    meas = {"time_h": mon.time_h, "thermal_score": mon.thermal_score, "with_update_mm": s.with_update_mm, "without_update_mm": s.without_update_mm}
+    meas = {"time_h": mon.time_h, "thermal_score": mon.thermal_score, "with_update_mm": s.with_update_mm,
+            "without_update_mm": s.without_update_mm}
     return doc, plots, meas, s
 
 

@@ -68,6 +68,9 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
         raw_text = Path(workshop).read_text(encoding="utf-8", errors="replace")
     store = None if no_db else RunStore(db_path)
     ws_text = raw_text
+    from aimmcal.report.background import FigureWorkers
+
+    figures = FigureWorkers()  # started now, in the background: ready with matplotlib when the figures are due
     try:
         ws, sim = load_workshop_and_simulation(workshop, errors=_errors_arg(errors))
         ws_text = ws.text
@@ -107,7 +110,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
         doc["plausibility"] = verdict.to_dict()
         staging = stage_folder(out)
         try:
-            files = write_outputs(run, scores, doc, staging, uncertainty=umap)
+            files = write_outputs(run, scores, doc, staging, uncertainty=umap, figures=figures)
             if record:
                 from aimmcal.workflow.recorded import write_device_files
 
@@ -136,6 +139,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
             store.record_failure(ws_text or raw_text or f"(unreadable workshop {workshop})", seed, cause)
         raise
     finally:
+        figures.close(cancel=True)
         if store is not None:
             store.close()
     o = console()

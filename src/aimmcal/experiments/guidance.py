@@ -131,19 +131,10 @@ class IRCalibration:
     boards_found: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
-def board_views(
-    camera: Camera, rng: np.random.Generator, *, effects: ImageEffects | None = None,
-    max_view_angle: float = np.radians(50.0),
-) -> list[BoardView]:
-    """The hall's boards rendered in ``camera`` (true pose), skipping those seen from behind or too obliquely.
-
-    A board is rendered when all its corners are in front of the camera and the angle between the
-    viewing direction (to the corners' centroid) and the board normal is at most ``max_view_angle``;
-    lens effects ``effects`` (default blur σ = 0.8 px, noise σ = 0.01), 2×2 samples per pixel.
-    """
-    eff = effects or ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01)
+def _board_renders(camera: Camera, max_view_angle: float) -> list[tuple[Array, Array, Array]]:
+    """The ideal images ``(image, T_world_station, T_station_board)`` of the boards ``camera`` sees (no noise)."""
     target = BOARD.target()
-    views = []
+    out = []
     for T_ws, T_sb in board_stations():
         T_cb = camera.T_camera_world @ T_ws @ T_sb
         if invert(T_cb)[2, 3] >= 0:  # the camera sees the back of this board: nothing to render
@@ -154,9 +145,29 @@ def board_views(
         view = corners_cam.mean(axis=0)
         if np.arccos(view @ T_cb[:3, 2] / np.linalg.norm(view)) > max_view_angle:
             continue  # too oblique to be worth detecting
-        img = finish_image(render_planar(camera, T_cb, target, background=0.1, supersample=2), eff, rng)
-        views.append(BoardView(img, BOARD, T_ws, T_sb))
-    return views
+        out.append((render_planar(camera, T_cb, target, background=0.1, supersample=2), T_ws, T_sb))
+    return out
+
+
+def _finished(renders: list[tuple[Array, Array, Array]], eff: ImageEffects, rng: np.random.Generator) -> list[BoardView]:
+    return [BoardView(finish_image(img, eff, rng), BOARD, T_ws, T_sb) for img, T_ws, T_sb in renders]
+
+
+#: Lens effects of the IR cameras' board images: blur σ = 0.8 px, noise σ = 0.01.
+BOARD_EFFECTS = ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01)
+
+
+def board_views(
+    camera: Camera, rng: np.random.Generator, *, effects: ImageEffects | None = None,
+    max_view_angle: float = np.radians(50.0),
+) -> list[BoardView]:
+    """The hall's boards rendered in ``camera`` (true pose), skipping those seen from behind or too obliquely.
+
+    A board is rendered when all its corners are in front of the camera and the angle between the
+    viewing direction (to the corners' centroid) and the board normal is at most ``max_view_angle``;
+    lens effects ``effects`` (default :data:`BOARD_EFFECTS`), 2×2 samples per pixel.
+    """
+    return _finished(_board_renders(camera, max_view_angle), effects or BOARD_EFFECTS, rng)
 
 
 def calibrate_ir_array(
@@ -177,22 +188,52 @@ def calibrate_ir_array(
     direction and the board normal) are not rendered. ``downscale`` is the chessboard search's
     (:func:`~aimmcal.vision.exterior.detect_chessboard`; 1: full resolution only).
     """
+    from concurrent.futures import Future, ThreadPoolExecutor
+
+    from aimmcal._threads import cpu_count
     from aimmcal.transforms import rotation_angle
 
-    est, perr, rerr, rms, seen, found = [], [], [], [], [], []
-    for i, cam in enumerate(true_cameras):
-        views = board_views(cam, rng, effects=effects, max_view_angle=max_view_angle)
-        solver = cam if nominal_cameras is None else nominal_cameras[i]
+    def solve(solver: Camera, views: list[BoardView]):
         # one board on a uniform background per image: search its region only (see detect_chessboard)
-        cal = calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False,
-                                 downscale=downscale)
-        c = cal.require()
-        est.append(c.with_pose(c.T_world_camera))
-        perr.append(np.linalg.norm(c.T_world_camera[:3, 3] - cam.T_world_camera[:3, 3]))
-        rerr.append(rotation_angle(c.T_world_camera[:3, :3] @ cam.T_world_camera[:3, :3].T))
-        rms.append(cal.rms_px)
-        seen.append(len(views))
-        found.append(len(cal.boards_used))
+        return calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False,
+                                  downscale=downscale)
+
+    # three steps per camera in a pipeline: the ideal images (no randomness) in one thread, ahead; the
+    # noise here, camera by camera, so ``rng`` is drawn in the same order as without threads and the
+    # images do not depend on them; detection and solve in another thread (OpenCV and numpy's large
+    # loops release the GIL)
+    def now(fn, *args) -> Future:
+        f: Future = Future()
+        f.set_result(fn(*args))
+        return f
+
+    eff = effects or BOARD_EFFECTS
+    threaded = cpu_count() > 1
+    with ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-render") as render, \
+            ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-solve") as solving:  # fmt: skip
+        def ahead(i: int) -> Future | None:  # at most two cameras' ideal images (~10 MB each) wait
+            return (render.submit if threaded else now)(_board_renders, true_cameras[i], max_view_angle) \
+                if i < len(true_cameras) else None  # fmt: skip
+
+        renders = [ahead(0), ahead(1)]
+        jobs = []
+        for i, cam in enumerate(true_cameras):
+            ideal = renders.pop(0).result()
+            renders.append(ahead(i + 2))
+            views = _finished(ideal, eff, rng)
+            del ideal
+            solver = cam if nominal_cameras is None else nominal_cameras[i]
+            jobs.append((cam, len(views), (solving.submit if threaded else now)(solve, solver, views)))
+        est, perr, rerr, rms, seen, found = [], [], [], [], [], []
+        for cam, n_views, job in jobs:
+            cal = job.result()
+            c = cal.require()
+            est.append(c.with_pose(c.T_world_camera))
+            perr.append(np.linalg.norm(c.T_world_camera[:3, 3] - cam.T_world_camera[:3, 3]))
+            rerr.append(rotation_angle(c.T_world_camera[:3, :3] @ cam.T_world_camera[:3, :3].T))
+            rms.append(cal.rms_px)
+            seen.append(n_views)
+            found.append(len(cal.boards_used))
     named = tuple(e.with_pose(e.T_world_camera) for e in est)
     named = tuple(
         Camera(K=e.K, dist=e.dist, width=e.width, height=e.height, T_world_camera=e.T_world_camera, name=t.name)

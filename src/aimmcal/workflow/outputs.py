@@ -17,6 +17,7 @@ from aimmcal.io.atomic import atomic_write_text
 from aimmcal.io.measurements import write_measurements
 from aimmcal.io.urdf import save_base_pose, save_urdf
 from aimmcal.kinematics.robot_file import save_robot
+from aimmcal.report.background import FigureWorkers
 from aimmcal.transforms import Array
 from aimmcal.workflow.online import OnlineRun
 from aimmcal.workflow.scoring import Scores
@@ -124,20 +125,71 @@ def _csv_text(header: list[str], rows: list[list]) -> str:
     return out.getvalue()
 
 
-def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path, *, uncertainty=None) -> dict[str, str]:
+def _compensated_all(run: OnlineRun, scores: Scores) -> Array:
+    """The compensated error (mm) of every task pose, NaN where the compensation failed."""
+    out = np.full(len(run.task_q), np.nan)
+    done = np.setdiff1d(np.arange(len(run.task_q)), np.asarray(run.uncompensated, dtype=int))
+    out[done] = scores.compensated.per_pose
+    return out
+
+
+def _submit_figures(run: OnlineRun, scores: Scores, d: Path, figures: FigureWorkers, uncertainty) -> dict[str, Path]:
+    """Send the run's figures to ``figures``; return ``{caption: path}`` in the report's order."""
+    from aimmcal.report.figures import plot_error_histogram, plot_workshop_layout
+    from aimmcal.report.plots import plot_errors_per_pose
+
+    ws = run.workshop
+    images = {}
+    figures.submit(plot_errors_per_pose, scores.before.per_pose,
+                   {"after": scores.after.per_pose, "compensated": _compensated_all(run, scores)},
+                   d / "errors_per_pose.png", title="Task-pose position error before/after on-site calibration")
+    images["Task-pose errors before / after calibration (cf. Fig. 15)"] = d / "errors_per_pose.png"
+    figures.submit(plot_error_histogram, scores.before.per_pose, scores.after.per_pose, scores.compensated.per_pose,
+                   d / "error_histogram.png")
+    images["Error histogram"] = d / "error_histogram.png"
+    if uncertainty is not None:
+        from aimmcal.report.maps import plot_uncertainty_map
+
+        figures.submit(plot_uncertainty_map, uncertainty, d / "uncertainty_map.png")
+        images["Uncertainty map: predicted TCP error over the task workspace"] = d / "uncertainty_map.png"
+    curve = run.summary.get("predicted_rms_mm")
+    if curve:
+        from aimmcal.report.figures import plot_predicted_curve
+
+        figures.submit(plot_predicted_curve, curve, d / "designed_plan.png")
+        images["Designed plan: predicted RMS task error after each configuration"] = d / "designed_plan.png"
+    hall = (0.0, float(ws.hall_mm[0]), 0.0, float(ws.hall_mm[1]))
+    stations = [(s.name, (float(s.T_world_station[0, 3]), float(s.T_world_station[1, 3])),
+                 float(np.arctan2(s.T_world_station[1, 2], s.T_world_station[0, 2]))) for s in ws.stations]  # fmt: skip
+    trackers = [(f"{k}{i + 1}", (float(p[0]), float(p[1]))) for k, v in ws.trackers.items() for i, p in enumerate(v)]
+    workstations = [(w.name, (float(w.T_world_platform[0, 3]), float(w.T_world_platform[1, 3]))) for w in ws.workstations]
+    poses = [(f"base {k}", (float(T[0, 3]), float(T[1, 3])), float(np.arctan2(T[1, 0], T[0, 0])))
+             for k, T in run.rough_base.items()]  # fmt: skip
+    cameras = [(c.name, (float(c.T_world_camera[0, 3]), float(c.T_world_camera[1, 3])),
+                float(np.arctan2(c.T_world_camera[1, 2], c.T_world_camera[0, 2]))) for c in ws.ir_cameras]  # fmt: skip
+    figures.submit(plot_workshop_layout, d / "workshop_layout.png", hall_mm=hall, stations=stations, trackers=trackers,
+                   workstations=workstations, platform_poses=poses, cameras=cameras)  # fmt: skip
+    images["Workshop layout (top view)"] = d / "workshop_layout.png"
+    return images
+
+
+def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path, *, uncertainty=None,
+                  figures: FigureWorkers | None = None) -> dict[str, str]:  # fmt: skip
     """Write every output file of a run into ``out_dir``; return ``{name: path}``.
 
     ``uncertainty``: an :class:`aimmcal.uncertainty_map.UncertaintyMap` to plot as ``uncertainty_map.png``.
+    ``figures``: worker processes that draw the figures while the other files are written
+    (:class:`aimmcal.report.background.FigureWorkers`; default: drawn here, the same files).
     """
-    from aimmcal.report.figures import plot_error_histogram, plot_workshop_layout
     from aimmcal.report.html import write_html_report
-    from aimmcal.report.plots import plot_errors_per_pose
 
     d = Path(out_dir)
     files: dict[str, str] = {}
 
     def put(name: str, path: Path) -> None:
         files[name] = str(path)
+
+    images = _submit_figures(run, scores, d, figures or FigureWorkers(0), uncertainty)
 
     ws = run.workshop
     model = run.result.model.with_parameters(run.result.model.parameters, name=f"{ws.robot.name}-calibrated-on-site")
@@ -166,8 +218,7 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
               "corrections", "guidance", "result", "repeat_of"]  # fmt: skip
     atomic_write_text(d / "station_measurements.csv", _csv_text(header, rows))
     put("guided measurements (per pose)", d / "station_measurements.csv")
-    comp = iter(scores.compensated.per_pose)
-    comp_all = [float("nan") if i in set(run.uncompensated) else next(comp) for i in range(len(run.task_q))]
+    comp_all = _compensated_all(run, scores)
     # the compensated commands, as model joints and as the controller's own axis values (A1 … for a KUKA)
     from aimmcal.kinematics.controller import ControllerMapping, to_controller
 
@@ -192,35 +243,8 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
     atomic_write_text(d / "results.json", json.dumps(doc, indent=2) + "\n")
     put("results (JSON)", d / "results.json")
 
-    images = {}
-    plot_errors_per_pose(scores.before.per_pose, {"after": scores.after.per_pose, "compensated": np.array(comp_all)},
-                         d / "errors_per_pose.png", title="Task-pose position error before/after on-site calibration")
-    images["Task-pose errors before / after calibration (cf. Fig. 15)"] = d / "errors_per_pose.png"
-    plot_error_histogram(scores.before.per_pose, scores.after.per_pose, scores.compensated.per_pose, d / "error_histogram.png")
-    images["Error histogram"] = d / "error_histogram.png"
-    if uncertainty is not None:
-        from aimmcal.report.maps import plot_uncertainty_map
-
-        plot_uncertainty_map(uncertainty, d / "uncertainty_map.png")
-        images["Uncertainty map: predicted TCP error over the task workspace"] = d / "uncertainty_map.png"
-    curve = run.summary.get("predicted_rms_mm")
-    if curve:
-        from aimmcal.report.figures import plot_predicted_curve
-
-        plot_predicted_curve(curve, d / "designed_plan.png")
-        images["Designed plan: predicted RMS task error after each configuration"] = d / "designed_plan.png"
-    hall = (0.0, float(ws.hall_mm[0]), 0.0, float(ws.hall_mm[1]))
-    stations = [(s.name, (float(s.T_world_station[0, 3]), float(s.T_world_station[1, 3])),
-                 float(np.arctan2(s.T_world_station[1, 2], s.T_world_station[0, 2]))) for s in ws.stations]  # fmt: skip
-    trackers = [(f"{k}{i + 1}", (float(p[0]), float(p[1]))) for k, v in ws.trackers.items() for i, p in enumerate(v)]
-    workstations = [(w.name, (float(w.T_world_platform[0, 3]), float(w.T_world_platform[1, 3]))) for w in ws.workstations]
-    poses = [(f"base {k}", (float(T[0, 3]), float(T[1, 3])), float(np.arctan2(T[1, 0], T[0, 0])))
-             for k, T in run.rough_base.items()]  # fmt: skip
-    cameras = [(c.name, (float(c.T_world_camera[0, 3]), float(c.T_world_camera[1, 3])),
-                float(np.arctan2(c.T_world_camera[1, 2], c.T_world_camera[0, 2]))) for c in ws.ir_cameras]  # fmt: skip
-    plot_workshop_layout(d / "workshop_layout.png", hall_mm=hall, stations=stations, trackers=trackers,
-                         workstations=workstations, platform_poses=poses, cameras=cameras)  # fmt: skip
-    images["Workshop layout (top view)"] = d / "workshop_layout.png"
+    if figures is not None:
+        figures.wait()  # the report embeds them
     for k, v in images.items():
         put(k, v)
     vt = doc["variance_test"]
