@@ -109,3 +109,16 @@ def _sleep(seconds: float) -> None:
     import time
 
     time.sleep(seconds)
+
+
+def test_started_later_or_by_the_first_figure(tmp_path, rng):
+    before, after, comp = _data(rng)
+    w = FigureWorkers(1, start=False)
+    assert w._procs == []
+    w.submit(plot_error_histogram, before, after, comp, tmp_path / "h.png")  # starts them
+    assert len(w._procs) == 1
+    w.start()  # once only
+    assert len(w._procs) == 1
+    w.wait()
+    w.close()
+    assert (tmp_path / "h.png").exists()

@@ -70,7 +70,9 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
     ws_text = raw_text
     from aimmcal.report.background import FigureWorkers
 
-    figures = FigureWorkers()  # started now, in the background: ready with matplotlib when the figures are due
+    # started once the IR cameras are calibrated (that stage keeps both CPUs busy): ready with
+    # matplotlib when the figures are due
+    figures = FigureWorkers(start=False)
     try:
         ws, sim = load_workshop_and_simulation(workshop, errors=_errors_arg(errors))
         ws_text = ws.text
@@ -90,7 +92,8 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
                 raise AimmcalError("--budget and --target-mm need --plan designed")
             opts = online.ProcedureOptions(weighting=weighting, vce=not no_vce, orientation=orientation, plan=plan,
                                            budget=budget, measurement_target_mm=target_mm, visits=visits)  # fmt: skip
-            run = online.run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=opts, progress=progress)
+            run = online.run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=opts, progress=progress,
+                                       on_stage=lambda s: figures.start() if s.name == "camera exterior calibration" else None)  # fmt: skip
             # the gate is the command's, not the procedure's (a library caller judges the fit itself)
             verdict = _plausibility_gate(run.result, run.data, run.validation, allow_large_changes=allow_large_changes,
                                          source=ws.source)  # fmt: skip

@@ -4,7 +4,7 @@ Started as ``python -c`` with the caller's ``sys.path``; reads messages ``(modul
 kwargs)`` from stdin (a reader thread takes them as they come, so the caller never waits on a
 busy worker), calls ``module.name(*args, **kwargs)`` and answers each with ``("ok", None)`` or
 ``("error", exception)`` on its own copy of stdout (``print`` output goes to stderr). Ends at the
-end of stdin. It runs at a lower priority (``nice`` 10), so its start takes what CPU the caller
+end of stdin. It runs at a lower priority (``nice`` 19), so its start takes what CPU the caller
 leaves over.
 """
 
@@ -19,7 +19,7 @@ import threading
 
 os.environ["MPLBACKEND"] = "Agg"  # files only
 if hasattr(os, "nice"):
-    os.nice(10)  # the caller's work first: the workers start on what CPU is left over
+    os.nice(19)  # the caller's work first: the workers start on what CPU is left over
 
 import matplotlib.pyplot  # noqa: E402, F401  - imported while the caller works
 

@@ -3,8 +3,8 @@
 A matplotlib figure is pure Python work (the GIL is held throughout), so a thread cannot draw it
 beside other work; a process can. :class:`FigureWorkers` starts ``processes`` fresh Python
 interpreters (:mod:`aimmcal.report._figure_worker`, with the caller's ``sys.path``) as soon as it
-is made; they import matplotlib (Agg backend: files only) and the plotting modules while the
-caller works, so neither the start nor matplotlib's import (~0.6 s) waits on anyone. Nothing of
+is made (or at :meth:`FigureWorkers.start`); they import matplotlib (Agg backend: files only)
+and the plotting modules while the caller works, so neither the start nor matplotlib's import (~0.6 s) waits on anyone. Nothing of
 the caller is copied (no fork), and nothing of the caller's ``__main__`` is run.
 
 :meth:`FigureWorkers.submit` sends a plotting function (module-level, named by module and name)
@@ -82,22 +82,37 @@ class FigureWorkers:
     ----------
     processes : int, optional
         Number of worker processes; default :func:`default_processes`. ``0`` draws in the caller.
+    start : bool
+        Start the workers at once (default), or at :meth:`start` / the first :meth:`submit` — for a
+        caller that wants its own busiest stretch (all CPUs at work) over before they boot.
     """
 
-    def __init__(self, processes: int | None = None) -> None:
+    def __init__(self, processes: int | None = None, *, start: bool = True) -> None:
         self.processes = default_processes() if processes is None else int(processes)
         if self.processes < 0:
             raise ValueError(f"processes must be >= 0, got {processes}")
+        self._procs: list[subprocess.Popen] = []
+        self._pending: list[list[str]] = []  # per worker: the figures it has not answered yet
+        self._next = 0
+        self._started = False
+        if start:
+            self.start()
+
+    def start(self) -> None:
+        """Start the workers now (once; :meth:`submit` starts them if this was not called)."""
+        if self._started:
+            return
+        self._started = True
         env = {**os.environ, "MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
         paths = json.dumps([p for p in sys.path if p])
         self._procs = [subprocess.Popen([sys.executable, "-c", _BOOT, paths], stdin=subprocess.PIPE,
                                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
                        for _ in range(self.processes)]  # fmt: skip
-        self._pending: list[list[str]] = [[] for _ in self._procs]  # names of the figures each has not answered
-        self._next = 0
+        self._pending = [[] for _ in self._procs]
 
     def submit(self, fn: Callable[..., object], /, *args: object, **kwargs: object) -> None:
         """Draw ``fn(*args, **kwargs)`` (a module-level function that writes its file) in a worker."""
+        self.start()
         if not self._procs:
             fn(*args, **kwargs)
             return
@@ -152,6 +167,7 @@ class FigureWorkers:
                         pass
         self._procs = []
         self._pending = []
+        self._started = True  # closed: figures submitted from now on are drawn in the caller
 
     def __enter__(self) -> FigureWorkers:
         return self

@@ -663,7 +663,7 @@ def resolved_options(ws: Workshop, options: ProcedureOptions | None) -> Procedur
 
 
 def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, options: ProcedureOptions | None = None,
-                  progress: Progress | None = None) -> OnlineRun:  # fmt: skip
+                  progress: Progress | None = None, on_stage: Callable[[Stage], None] | None = None) -> OnlineRun:  # fmt: skip
     """The whole on-line procedure (see module docs) against ``devices``.
 
     Parameters
@@ -676,6 +676,10 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         The procedure's own randomness (configuration planning, task poses).
     options : ProcedureOptions, optional
     progress : callable(message, fraction), optional
+    on_stage : callable(Stage), optional
+        Called as each stage ends (``Stage.name``: ``"network"``, ``"camera exterior calibration"``,
+        ``"driving mode"``, ``"machining mode"``, ``"identification"``, ``"evaluation"``,
+        ``"second workstation"``), e.g. to start other work once a busy stage is over.
     """
     opt = resolved_options(ws, options)
     check_task_volumes(ws)
@@ -687,6 +691,8 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         now = time.perf_counter()
         stages.append(Stage(name, now - t0, summary))
         t0 = now
+        if on_stage:
+            on_stage(stages[-1])
         if progress:
             progress(f"{name}: {summary}", 1.0)
 
