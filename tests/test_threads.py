@@ -68,3 +68,17 @@ def test_exception_inside_restores_limits():
             assert set(blas_threads()) == {1}
             1 / 0  # noqa: B018
         assert set(blas_threads()) == {2}
+
+
+def test_cpu_count_from_the_environment(monkeypatch):
+    monkeypatch.delenv(threads.ENV_CPUS, raising=False)
+    every = threads.cpu_count()
+    assert every >= 1
+    monkeypatch.setenv(threads.ENV_CPUS, "1")
+    assert threads.cpu_count() == 1
+    monkeypatch.setenv(threads.ENV_CPUS, "64")
+    assert threads.cpu_count() == every  # never more than the process may use
+    for bad in ("0", "two", "-3"):
+        monkeypatch.setenv(threads.ENV_CPUS, bad)
+        with pytest.raises(ValueError, match=rf"AIMMCAL_CPUS='{bad}': expected a whole number of CPUs >= 1"):
+            threads.cpu_count()

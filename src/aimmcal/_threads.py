@@ -45,9 +45,28 @@ def single_blas_thread() -> Iterator[None]:
         yield
 
 
+#: Environment variable: at most this many CPUs for aimmcal's own threads and figure processes in a process.
+ENV_CPUS = "AIMMCAL_CPUS"
+
+
 def cpu_count() -> int:
-    """CPUs this process may run on (its affinity where the system tells it)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """CPUs aimmcal's own pipelines may use here: ``AIMMCAL_CPUS`` if set, else the CPUs this process may run on.
+
+    The study engine's workers run with ``AIMMCAL_CPUS=1`` (one worker per CPU already).
+    """
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    raw = os.environ.get(ENV_CPUS)
+    if raw is None:
+        return cpus
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if n < 1:
+        from aimmcal.errors import AimmcalError
+
+        raise AimmcalError(f"{ENV_CPUS}={raw!r}: expected a whole number of CPUs >= 1")
+    return min(n, cpus)
 
 
 P = ParamSpec("P")

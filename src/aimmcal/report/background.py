@@ -42,7 +42,7 @@ class FigureError(AimmcalError):
 
 
 def default_processes() -> int:
-    """Figure processes to use: ``AIMMCAL_FIGURE_PROCESSES``, else 2 on a machine with 2 or more CPUs, else 0."""
+    """Figure processes to use: ``AIMMCAL_FIGURE_PROCESSES``, else 2 with 2 or more CPUs (``aimmcal._threads.cpu_count``), else 0."""
     raw = os.environ.get(ENV)
     if raw is not None:
         try:

@@ -21,7 +21,8 @@ dask           ``scheduler="tcp://HOST:PORT"``: an existing Dask distributed clu
 Every engine calls :func:`aimmcal.study.task.run_one` on the same
 :class:`~aimmcal.study.grid.RunSpec` (or :class:`~aimmcal.study.online.OnlineRunSpec`) values;
 each run fixes BLAS to one thread itself (and the
-local cluster's workers also start with ``OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1``),
+local cluster's workers also start with ``OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1`` and
+``AIMMCAL_CPUS=1``),
 so a run's result is the same bits whatever the engine. Results come back as they finish
 (``distributed.as_completed``, reported through ``progress``) and are returned sorted by index.
 """
@@ -45,8 +46,9 @@ __all__ = ["DEFAULT_START_METHOD", "ENGINES", "START_METHODS", "WORKER_ENV", "St
 #: The values of :attr:`StudyOutcome.engine`.
 ENGINES = ("in-process", "local", "dask")
 
-#: Environment of the local cluster's worker processes: one BLAS/OpenMP thread each.
-WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: Environment of the local cluster's worker processes: one BLAS/OpenMP thread each, and no threads
+#: of aimmcal's own pipelines (``aimmcal._threads.cpu_count``): the workers already fill the CPUs.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "AIMMCAL_CPUS": "1"}
 
 #: How the local cluster starts its workers (see module docs): fork where the platform has it safely.
 DEFAULT_START_METHOD = "fork" if sys.platform.startswith("linux") else "spawn"
