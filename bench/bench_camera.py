@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import subprocess
 import sys
 import tempfile
@@ -64,6 +65,23 @@ def reference_calibrate_ir_array():
     return module.calibrate_ir_array
 
 
+def _one_thread(fn):
+    """``fn`` with aimmcal's own threads off (the pipeline of ``calibrate_ir_array`` runs in the caller)."""
+
+    def call(*args, **kwargs):
+        saved = os.environ.get("AIMMCAL_CPUS")
+        os.environ["AIMMCAL_CPUS"] = "1"
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if saved is None:
+                del os.environ["AIMMCAL_CPUS"]
+            else:
+                os.environ["AIMMCAL_CPUS"] = saved
+
+    return call
+
+
 def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
     cams = default_workshop().ir_cameras
     ref = reference_calibrate_ir_array()
@@ -71,7 +89,9 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
         "ref": (f"reference ({REFERENCE_COMMIT}, whole image)", ref),
         "full": ("this tree, `downscale=1` (full-resolution search in the board region)",
                  partial(calibrate_ir_array, downscale=1)),
-        "new": ("this tree (2× downscaled search + `cornerSubPix`)", calibrate_ir_array),
+        "one": ("this tree, one thread (`AIMMCAL_CPUS=1`)", _one_thread(calibrate_ir_array)),
+        "new": ("this tree (2× downscaled search + `cornerSubPix`; rendering, noise and solves pipelined over "
+                "threads)", calibrate_ir_array),
     }
     times = dict.fromkeys(variants, 0.0)
     errs: dict[str, list] = {k: [] for k in variants}
@@ -98,7 +118,8 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
         "",
         f"{len(cams)} cameras of the built-in workshop, 1280 × 1024 px, {seeds} seeds, one BLAS and one OpenCV thread; "
         f"CPU: {_common.cpu_model()}. Same process, same rendered images (the renderer's outputs are bit-identical); "
-        "true intrinsics = nominal. Time per call includes rendering the boards (the same for all three).",
+        "true intrinsics = nominal. Time per call includes rendering the boards; this tree's variants but the "
+        "one-thread one render ahead and solve beside in threads (the reference runs its own code, in one thread).",
         "",
         "| code | s per call | boards found | position error mean (mm) | median | max | rotation error mean (mrad) | max "
         "| RMS residual (px) |",
@@ -106,7 +127,8 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
         *rows,
         "",
         f"Speed-up against the reference: **{ratio:.1f}×**; against `downscale=1`: "
-        f"**{times['full'] / times['new']:.1f}×**. Per camera and seed, this tree minus `downscale=1`: position error "
+        f"**{times['full'] / times['new']:.1f}×**; the threads' pipeline against one thread: "
+        f"**{times['one'] / times['new']:.2f}×** (same result to the bit). Per camera and seed, this tree minus `downscale=1`: position error "
         f"{d[:, 0].mean():+.3f} ± {d[:, 0].std():.3f} mm, rotation {d[:, 1].mean():+.4f} ± {d[:, 1].std():.4f} mrad "
         f"(smaller for {(d[:, 0] < 0).mean():.0%} and {(d[:, 1] < 0).mean():.0%} of the cameras).",
     ])
