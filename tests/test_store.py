@@ -164,6 +164,23 @@ def test_interrupt_inside_the_transaction_rolls_back(db, rng, monkeypatch):
     assert row_counts(db) == {"runs": 0, "measurements": 0, "outputs": 0}
 
 
+def test_before_commit_sees_the_id_inside_the_transaction_and_can_undo_it(db, rng):
+    seen = []
+    with RunStore(db) as s:
+        rid = s.record_run(**sample_run(rng), before_commit=lambda i: seen.append((i, row_counts(db)["runs"])))
+        # called with the new id while the row is not yet visible to another connection
+        assert seen == [(rid, 0)] and row_counts(db)["runs"] == 1
+        before = row_counts(db)
+
+        def fail(i: int) -> None:
+            raise OSError(f"cannot publish the folder of run {i}")
+
+        with pytest.raises(OSError, match=rf"cannot publish the folder of run {rid + 1}"):
+            s.record_run(**sample_run(rng), before_commit=fail)
+        assert row_counts(db) == before
+        assert s.record_run(**sample_run(rng)) == rid + 1  # the undone id was not consumed
+
+
 def test_failed_run_is_recorded_with_its_cause(db):
     with RunStore(db) as s:
         rid = s.record_failure(WORKSHOP, 11, DataError("row 3: expected 6 joint values, got 5", source="m.csv"))

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from aimmcal.cli import main
+from aimmcal.errors import AimmcalError
 from aimmcal.io.urdf import urdf_chain_pose
 from aimmcal.kinematics import forward_kinematics, load_robot
 from aimmcal.workflow.workshop import default_workshop_dict, workshop_yaml
@@ -61,6 +62,29 @@ def test_run_outputs_load_back(run_dir):
     # the measurements file is the calibrate format: the same data calibrate on their own
     assert main(["calibrate", "--robot", "kuka-kr500", "--data", str(out / "measurements.csv"), "--json",
                  str(run_dir / "c.json")]) == 0
+
+
+def test_report_and_results_name_the_recorded_run(run_dir):
+    out = run_dir / "out"
+    (rid,) = [r[0] for r in sqlite3.connect(run_dir / "runs.sqlite").execute("SELECT id FROM runs WHERE status = 'ok'")]
+    assert json.loads((out / "results.json").read_text())["run_id"] == rid
+    assert json.loads((run_dir / "r.json").read_text())["run_id"] == rid
+    assert f"<span><b>run</b>: {rid}</span>" in (out / "report.html").read_text()  # the report's header
+
+
+def test_a_folder_that_cannot_be_published_leaves_no_ok_record(tmp_path, monkeypatch, capsys):
+    import aimmcal.io.outdir as outdir
+
+    def refuse(staging, out, *, force=False):
+        raise AimmcalError(f"{out}: cannot publish (test)")
+
+    monkeypatch.setattr(outdir, "publish", refuse)
+    db = tmp_path / "runs.sqlite"
+    assert main(["run", "--out", str(tmp_path / "out"), "--db", str(db), "--errors", "ideal", "--visits", "1"]) == 2
+    assert "cannot publish (test)" in capsys.readouterr().err
+    (status, message), = _runs(db)
+    assert status == "failed" and "cannot publish (test)" in message
+    assert not (tmp_path / "out").exists() and not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
 
 
 def test_history_and_show(run_dir, capsys):

@@ -55,7 +55,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
     from aimmcal.io.store import RunStore
     from aimmcal.report.tables import console, error_table
     from aimmcal.workflow import online
-    from aimmcal.workflow.outputs import results_document, write_outputs
+    from aimmcal.workflow.outputs import results_document, write_outputs, write_report
     from aimmcal.workflow.scoring import score
     from aimmcal.workflow.twin import DigitalTwin
     from aimmcal.workflow.workshop import load_workshop_and_simulation
@@ -111,9 +111,12 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
         if umap is not None:
             doc["uncertainty_map"] = umap.to_dict()
         doc["plausibility"] = verdict.to_dict()
+        measurements = {"q_rad": run.data.q, "p_world_mm": run.data.p_world, "sigma_mm": run.data.sigma_mm,
+                        "task_q_rad": run.task_q}  # fmt: skip
+        run_id = None
         staging = stage_folder(out)
         try:
-            files = write_outputs(run, scores, doc, staging, uncertainty=umap, figures=figures)
+            files, images = write_outputs(run, scores, doc, staging, uncertainty=umap, figures=figures)
             if record:
                 from aimmcal.workflow.recorded import write_device_files
 
@@ -121,21 +124,28 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
             outside = [v for v in files.values() if not Path(v).resolve().is_relative_to(staging.resolve())]
             if outside:
                 raise AimmcalError(f"{out}: refusing output paths outside the folder: {outside}")
-            publish(staging, out, force=force)
+            final = {k: str(out.resolve() / Path(v).relative_to(staging)) for k, v in files.items()}  # absolute: show --html
+
+            def finish(new_id: int | None) -> None:
+                # inside the store's transaction: the report names the run, and a folder that cannot be
+                # published leaves no record (the failure is recorded instead)
+                if new_id is not None:
+                    doc["run_id"] = new_id
+                    write_report(run, doc, staging, images)
+                publish(staging, out, force=force)
+
+            if store is None:
+                finish(None)
+            else:
+                run_id = store.record_run(workshop_yaml=ws_text, seed=seed, measurements=measurements, results=doc,
+                                          outputs=final, status="ok", before_commit=finish)  # fmt: skip
         except BaseException:
             shutil.rmtree(staging, ignore_errors=True)
             raise
-        files = {k: str(out.resolve() / Path(v).relative_to(staging)) for k, v in files.items()}  # absolute: show --html
         if json_path:
             import json
 
             atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
-        measurements = {"q_rad": run.data.q, "p_world_mm": run.data.p_world, "sigma_mm": run.data.sigma_mm,
-                        "task_q_rad": run.task_q}  # fmt: skip
-        run_id = None
-        if store is not None:
-            run_id = store.record_run(workshop_yaml=ws_text, seed=seed, measurements=measurements, results=doc,
-                                      outputs=files, status="ok")  # fmt: skip
     except BaseException as exc:  # any failure, bad input or bug or Ctrl-C, is recorded with its cause
         if store is not None:
             cause = "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc

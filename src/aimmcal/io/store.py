@@ -37,7 +37,7 @@ import io
 import json
 import os
 import sqlite3
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -396,6 +396,7 @@ class RunStore:
         outputs: Mapping[str, str | os.PathLike[str]],
         status: str = "ok",
         message: str = "",
+        before_commit: Callable[[int], None] | None = None,
     ) -> int:
         """Record a completed run in one transaction; return its id.
 
@@ -417,6 +418,10 @@ class RunStore:
             Failed runs are recorded with :meth:`record_failure`.
         message : str
             Free text shown by ``aimmcal history``.
+        before_commit : callable(run_id), optional
+            Called inside the transaction once every row is written, with the new id (e.g. to put
+            the id into the run's report and publish its folder): if it raises, nothing is
+            recorded and its exception propagates. Other writers wait while it runs.
 
         Raises
         ------
@@ -454,6 +459,8 @@ class RunStore:
             # The results document is encoded last, inside the transaction: an unserialisable value
             # found here undoes the run, measurement and output rows written above.
             con.execute("UPDATE runs SET results_json = ? WHERE id = ?", (_encode_results(results), run_id))
+            if before_commit is not None:
+                before_commit(run_id)
         return run_id
 
     def record_failure(self, workshop_yaml: str, seed: int | None, error_message: str | BaseException) -> int:

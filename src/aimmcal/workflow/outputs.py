@@ -174,15 +174,13 @@ def _submit_figures(run: OnlineRun, scores: Scores, d: Path, figures: FigureWork
 
 
 def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path, *, uncertainty=None,
-                  figures: FigureWorkers | None = None) -> dict[str, str]:  # fmt: skip
-    """Write every output file of a run into ``out_dir``; return ``{name: path}``.
+                  figures: FigureWorkers | None = None) -> tuple[dict[str, str], dict[str, Path]]:  # fmt: skip
+    """Write every output file of a run into ``out_dir``; return ``({name: path}, {figure caption: path})``.
 
     ``uncertainty``: an :class:`aimmcal.uncertainty_map.UncertaintyMap` to plot as ``uncertainty_map.png``.
     ``figures``: worker processes that draw the figures while the other files are written
     (:class:`aimmcal.report.background.FigureWorkers`; default: drawn here, the same files).
     """
-    from aimmcal.report.html import write_html_report
-
     d = Path(out_dir)
     files: dict[str, str] = {}
 
@@ -240,13 +238,25 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
               *[f"compensated_{name}_{u}" for name, u in zip(mapping.names, unit, strict=True)]]  # fmt: skip
     atomic_write_text(d / "task_poses.csv", _csv_text(header, trows))
     put("task-pose errors (per pose)", d / "task_poses.csv")
-    atomic_write_text(d / "results.json", json.dumps(doc, indent=2) + "\n")
-    put("results (JSON)", d / "results.json")
-
     if figures is not None:
         figures.wait()  # the report embeds them
     for k, v in images.items():
         put(k, v)
+    files.update(write_report(run, doc, d, images))
+    return files, images
+
+
+def write_report(run: OnlineRun, doc: dict, out_dir: str | Path, images: dict[str, Path]) -> dict[str, str]:
+    """Write ``results.json`` and ``report.html`` (embedding ``images``: caption → PNG) into ``out_dir``.
+
+    Called by :func:`write_outputs`; again by ``aimmcal run`` once the run store has given the run
+    its id (``doc["run_id"]``, named in the report's header). Returns ``{name: path}``.
+    """
+    from aimmcal.report.html import write_html_report
+
+    d = Path(out_dir)
+    ws = run.workshop
+    atomic_write_text(d / "results.json", json.dumps(doc, indent=2) + "\n")
     vt = doc["variance_test"]
     variance_rows = [["variance factor (final)", f"{doc['variance_factor']:.3f}"],
                      ["χ² two-sided p-value", f"{doc['chi2_p_value']:.3g} (significance {vt['significance']})"],
@@ -291,5 +301,4 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
                                      **({"run": doc["run_id"]} if "run_id" in doc else {}),
                                      "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
                                      "seed": doc["seed"], "status": "ok"})  # fmt: skip
-    put("report (HTML)", Path(report))
-    return files
+    return {"results (JSON)": str(d / "results.json"), "report (HTML)": str(report)}
