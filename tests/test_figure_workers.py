@@ -56,7 +56,14 @@ def test_an_exception_that_does_not_pickle_comes_back_as_its_text(tmp_path):
 def test_a_worker_that_dies_is_reported_with_its_exit_code():
     with FigureWorkers(1) as w:
         w.submit(os._exit, 3)
-        with pytest.raises(FigureError, match=r"figure posix._exit: the figure process exited \(code 3\)"):
+        with pytest.raises(FigureError, match=r"figure posix._exit: the figure process exited \(code 3\)$"):
+            w.wait()
+
+
+def test_a_worker_that_dies_is_reported_with_its_last_words():
+    with FigureWorkers(1) as w:
+        w.submit(_die_saying, "matplotlib: cannot load the Agg backend (test)")
+        with pytest.raises(FigureError, match=r"exited \(code 5\): matplotlib: cannot load the Agg backend \(test\)$"):
             w.wait()
 
 
@@ -103,6 +110,14 @@ class _Unpicklable(Exception):
 
 def _raise_unpicklable(text: str) -> None:
     raise _Unpicklable(text)
+
+
+def _die_saying(text: str) -> None:
+    import sys
+
+    sys.stderr.write(f"first line\n{text}\n")
+    sys.stderr.flush()
+    os._exit(5)
 
 
 def _sleep(seconds: float) -> None:

@@ -11,7 +11,7 @@ the caller is copied (no fork), and nothing of the caller's ``__main__`` is run.
 and its arguments (arrays, tuples, paths) to a worker, in turn; :meth:`FigureWorkers.wait`
 returns when every figure is written and re-raises the first failure with its own type and
 message (or as :class:`FigureError` when it cannot be rebuilt). A worker that dies is reported by
-its exit code. With ``processes=0`` — or ``AIMMCAL_FIGURE_PROCESSES=0`` — each figure is drawn at
+its exit code and the last line it wrote on stderr. With ``processes=0`` — or ``AIMMCAL_FIGURE_PROCESSES=0`` — each figure is drawn at
 once in the caller: the same files, byte for byte.
 
 The messages between the processes are pickles of this package's own objects over the workers'
@@ -26,6 +26,7 @@ import pickle
 import struct
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable
 
 from aimmcal._threads import cpu_count
@@ -75,6 +76,17 @@ def receive(stream) -> object:
     return pickle.loads(data)  # noqa: S301 - our own worker's reply over its pipe, never a file
 
 
+def _last_line(log) -> str:
+    """``": <the last line the worker wrote on stderr>"``, or nothing."""
+    try:
+        log.seek(0, os.SEEK_END)
+        log.seek(max(0, log.tell() - 4096))
+        lines = [ln for ln in log.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+    except (OSError, ValueError):
+        return ""
+    return f": {lines[-1].strip()}" if lines else ""
+
+
 class FigureWorkers:
     """Worker processes for figures (see module docs). Use as a context manager, or call :meth:`close`.
 
@@ -92,6 +104,7 @@ class FigureWorkers:
         if self.processes < 0:
             raise ValueError(f"processes must be >= 0, got {processes}")
         self._procs: list[subprocess.Popen] = []
+        self._errs: list = []
         self._pending: list[list[str]] = []  # per worker: the figures it has not answered yet
         self._next = 0
         self._started = False
@@ -105,9 +118,10 @@ class FigureWorkers:
         self._started = True
         env = {**os.environ, "MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
         paths = json.dumps([p for p in sys.path if p])
+        self._errs = [tempfile.TemporaryFile() for _ in range(self.processes)]  # a dying worker's last words
         self._procs = [subprocess.Popen([sys.executable, "-c", _BOOT, paths], stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
-                       for _ in range(self.processes)]  # fmt: skip
+                                        stdout=subprocess.PIPE, stderr=err, env=env)
+                       for err in self._errs]  # fmt: skip
         self._pending = [[] for _ in self._procs]
 
     def submit(self, fn: Callable[..., object], /, *args: object, **kwargs: object) -> None:
@@ -128,14 +142,14 @@ class FigureWorkers:
     def wait(self) -> None:
         """Return when every submitted figure is written; re-raise the first failure."""
         first: BaseException | None = None
-        for proc, pending in zip(self._procs, self._pending, strict=True):
+        for proc, pending, log in zip(self._procs, self._pending, self._errs, strict=True):
             while pending:
                 name = pending.pop(0)
                 try:
                     status, payload = receive(proc.stdout)
                 except EOFError:
                     pending.clear()
-                    err = FigureError(f"figure {name}: the figure process exited (code {proc.wait()})")
+                    err = FigureError(f"figure {name}: the figure process exited (code {proc.wait()}){_last_line(log)}")
                     first = first or err
                     break
                 if status != "ok" and first is None:
@@ -165,8 +179,9 @@ class FigureWorkers:
                         s.close()
                     except OSError:
                         pass
-        self._procs = []
-        self._pending = []
+        for log in self._errs:
+            log.close()
+        self._procs, self._pending, self._errs = [], [], []
         self._started = True  # closed: figures submitted from now on are drawn in the caller
 
     def __enter__(self) -> FigureWorkers:
