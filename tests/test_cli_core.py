@@ -198,3 +198,56 @@ def test_orientation_columns_and_paper_method(tmp_path, capsys):
     partial.write_text("q1,q2,q3,q4,q5,q6,x,y,z,r11\n0,0,0,0,0,0,1,2,3,1\n")
     code, _, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(partial)], capsys)
     assert code == 2 and "needs all of r11..r33" in err
+
+
+def test_out_folder_gets_every_file_or_none(tmp_path, monkeypatch, capsys):
+    """A failure after some of calibrate's files are written leaves --out as it was (files_into)."""
+    import aimmcal.report.plots as plots
+    from aimmcal.errors import DataError
+
+    data = tmp_path / "m.csv"
+    assert main(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "40", "--noise-mm", "0.05",
+                 "--seed", "1", "--out", str(data)]) == 0  # fmt: skip
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "errors.png").write_bytes(b"the user's own file")
+    (out / "notes.txt").write_text("keep me")
+
+    def broken_plot(*args, **kwargs):
+        raise DataError("plot failed (test)")
+
+    monkeypatch.setattr(plots, "plot_errors_per_pose", broken_plot)
+    assert main(["calibrate", "--robot", "kuka-kr500", "--data", str(data), "--out", str(out)]) == 2
+    assert "plot failed (test)" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["errors.png", "notes.txt"]  # no half of the outputs
+    assert (out / "errors.png").read_bytes() == b"the user's own file"
+    monkeypatch.undo()
+    assert main(["calibrate", "--robot", "kuka-kr500", "--data", str(data), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["calibrated_base.yaml", "calibrated_robot.urdf",
+                                                     "calibrated_robot.yaml", "errors.png", "notes.txt"]
+    assert (out / "errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "notes.txt").read_text() == "keep me"
+
+
+def test_files_into_moves_files_only_when_the_block_succeeds(tmp_path):
+    from aimmcal.errors import DataError
+    from aimmcal.io.outdir import MARKER, files_into
+
+    new = tmp_path / "new"
+    with pytest.raises(RuntimeError, match="half-way"), files_into(new) as stage:
+        (stage / "a.txt").write_text("a")
+        raise RuntimeError("half-way")
+    assert not new.exists()  # created by the call, removed with the failure
+    with files_into(new) as stage:
+        (stage / "a.txt").write_text("a")
+        (stage / "sub").mkdir()
+    assert sorted(p.name for p in new.iterdir()) == ["a.txt", "sub"] and not (new / MARKER).exists()
+    with pytest.raises(DataError, match=r"new: 'sub' exists already; refusing to merge a folder into it"), \
+            files_into(new) as stage:  # fmt: skip
+        (stage / "sub").mkdir()
+    # a killed command's staging folder (its process gone) is removed by the next call
+    stale = new / ".aimmcal-partial-999999999-x"
+    stale.mkdir()
+    (stale / MARKER).write_text("x")
+    with files_into(new):
+        pass
+    assert not stale.exists() and sorted(p.name for p in new.iterdir()) == ["a.txt", "sub"]

@@ -11,7 +11,7 @@ import numpy as np
 from aimmcal.cli._app import cli, experiment
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.outdir import check_outputs
+from aimmcal.io.outdir import check_outputs, files_into
 
 
 def _write_json(path: str | Path, doc: dict) -> None:
@@ -80,11 +80,13 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
     doc = experiment_summary(exp, method)
     if out_dir:
         d = Path(out_dir)
-        plot_errors_per_pose(first.evaluation.before.per_pose,
-                             {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()}, d / "fig15_errors.png")
-        for m, o in exp.outcomes.items():
-            save_robot(o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
-                       d / f"calibrated_{m}.yaml", description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}")
+        with files_into(d) as stage:
+            plot_errors_per_pose(first.evaluation.before.per_pose,
+                                 {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()}, stage / "fig15_errors.png")
+            for m, o in exp.outcomes.items():
+                save_robot(o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
+                           stage / f"calibrated_{m}.yaml",
+                           description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}")
         out.print(f"wrote {d / 'fig15_errors.png'} and calibrated robot files in {d}")
     if json_path:
         _write_json(json_path, doc)
@@ -222,15 +224,16 @@ def calibrate_command(robot, data_path, method, orientation_sigma_deg, seed, val
     if out_dir:
         d = Path(out_dir)
         calibrated = r.model.with_parameters(r.model.parameters, name=f"{nominal.name}-calibrated")
-        save_robot_with_info(calibrated, info, d / "calibrated_robot.yaml",
-                             description=f"calibrated by aimmcal from {data_path}")  # fmt: skip
-        save_urdf(calibrated, d / "calibrated_robot.urdf", motion=info.motion)
-        save_base_pose(calibrated, d / "calibrated_base.yaml", parent=f"frame of {Path(data_path).name}")
         before_label = "nominal arm, base/tool fitted" if run.base_tool_fitted else "nominal as given"
+        with files_into(d) as stage:  # all four files, or none
+            save_robot_with_info(calibrated, info, stage / "calibrated_robot.yaml",
+                                 description=f"calibrated by aimmcal from {data_path}")  # fmt: skip
+            save_urdf(calibrated, stage / "calibrated_robot.urdf", motion=info.motion)
+            save_base_pose(calibrated, stage / "calibrated_base.yaml", parent=f"frame of {Path(data_path).name}")
+            plot_errors_per_pose(run.before_aligned.per_pose, {method: run.after.per_pose}, stage / "errors.png",
+                                 title=f"Validation error of {nominal.name} (before: {before_label})")
         for line in urdf_omissions(calibrated):
             out.print(f"note: calibrated_robot.urdf cannot carry the {line}; calibrated_robot.yaml has it")
-        plot_errors_per_pose(run.before_aligned.per_pose, {method: run.after.per_pose}, d / "errors.png",
-                             title=f"Validation error of {nominal.name} (before: {before_label})")
         out.print(f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} (arm from base_link), "
                   f"{d / 'calibrated_base.yaml'} (its base pose) and {d / 'errors.png'}")
     if json_path:

@@ -73,14 +73,16 @@ def network_command(seed: int, distance_noise_um: float, n_points: int, point_la
     t.add_row("σ0 of self-calibration A / B", f"{s['sigma0_a']:.3f} / {s['sigma0_b']:.3f}", "")
     out.print(t)
     if out_dir:
+        from aimmcal.io.outdir import files_into
         from aimmcal.metrology.files import save_distance_readings, save_point_set
         from aimmcal.metrology.network import network_point_set
 
         d = Path(out_dir)
-        plot_network_experiment(exp, str(d / "fig12_common_point_errors.png"))
-        save_point_set(d / "common_points_A.csv", network_point_set(exp.solution_a, "A"))
-        save_point_set(d / "common_points_B.csv", network_point_set(exp.solution_b, "B"))
-        save_distance_readings(d / "distances.csv", {"A": exp.readings_a, "B": exp.readings_b})
+        with files_into(d) as stage:  # all four files, or none
+            plot_network_experiment(exp, str(stage / "fig12_common_point_errors.png"))
+            save_point_set(stage / "common_points_A.csv", network_point_set(exp.solution_a, "A"))
+            save_point_set(stage / "common_points_B.csv", network_point_set(exp.solution_b, "B"))
+            save_distance_readings(stage / "distances.csv", {"A": exp.readings_a, "B": exp.readings_b})
         out.print(f"wrote {d / 'fig12_common_point_errors.png'}, distances.csv and common_points_A/B.csv in {d}")
     if json_path:
         _write_json(json_path, s)

@@ -161,24 +161,26 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
         text = json.dumps(doc, indent=2, allow_nan=True) + "\n"
         files: dict[str, str] = {}
         if out_dir:
+            from aimmcal.io.outdir import files_into
             from aimmcal.report.study_plots import plot_study
 
             d = Path(out_dir)
-            d.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(d / "results.json", text)
-            atomic_write_text(d / "runs.csv", runs_csv(outcome.runs))
-            atomic_write_text(d / "study.yaml", spec.text)
             files = {"results": str(d / "results.json"), "runs": str(d / "runs.csv"), "study": str(d / "study.yaml")}
             axes = [] if online else [a for a in ("noise_mm", "poses") if len(spec.axis_values(a)) > 1] or ["noise_mm"]
-            if online:
-                from aimmcal.report.study_plots import plot_layouts
+            with files_into(d) as stage:  # every file, or none
+                atomic_write_text(stage / "results.json", text)
+                atomic_write_text(stage / "runs.csv", runs_csv(outcome.runs))
+                atomic_write_text(stage / "study.yaml", spec.text)
+                if online:
+                    from aimmcal.report.study_plots import plot_layouts
 
-                plot_layouts(doc["runs"], d / "error_per_layout.png", title=f"Study {spec.name}: {len(outcome.runs)} runs")
-                files["error_per_layout"] = str(d / "error_per_layout.png")
-            for a in axes:
-                name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
-                plot_study(doc["runs"], a, d / name, title=f"Study {spec.name}: {len(outcome.runs)} runs")
-                files[name.removesuffix(".png")] = str(d / name)
+                    plot_layouts(doc["runs"], stage / "error_per_layout.png",
+                                 title=f"Study {spec.name}: {len(outcome.runs)} runs")
+                    files["error_per_layout"] = str(d / "error_per_layout.png")
+                for a in axes:
+                    name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
+                    plot_study(doc["runs"], a, stage / name, title=f"Study {spec.name}: {len(outcome.runs)} runs")
+                    files[name.removesuffix(".png")] = str(d / name)
         if json_path:
             atomic_write_text(json_path, text)
         run_id = None

@@ -6,7 +6,13 @@ builds carries a marker file, :data:`MARKER`; an existing ``DIR`` is replaced on
 the marker (an earlier aimmcal output) or is empty, otherwise the run is refused before any
 work unless ``force`` is given. Staging folders left by killed runs (marker present, their
 process gone) are removed at the next run. The published folder has the usual permissions
-(``0777 & ~umask``). Leaf utility: no aimmcal imports other than the error type.
+(``0777 & ~umask``).
+
+The other commands write their files *into* ``--out`` (files of other names there are left
+alone). They build them with :func:`files_into`: in a hidden staging folder inside ``--out``
+(``.aimmcal-partial-<pid>-<random>``, with the marker), moved in one by one only once every file
+is written, so a failure half-way leaves ``--out`` as it was. Leaf utility: no aimmcal imports
+other than the error type.
 """
 
 from __future__ import annotations
@@ -17,12 +23,13 @@ import re
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from aimmcal.errors import DataError
 
-__all__ = ["MARKER", "check_output_file", "check_output_folder", "check_outputs", "clean_stale_staging", "publish", "safe_child",
-           "stage_folder"]  # fmt: skip
+__all__ = ["MARKER", "check_output_file", "check_output_folder", "check_outputs", "clean_stale_staging", "files_into",
+           "publish", "safe_child", "stage_folder"]  # fmt: skip
 
 #: File inside every output folder aimmcal builds; only such a folder is ever replaced.
 MARKER = ".aimmcal-output"
@@ -107,11 +114,18 @@ def clean_stale_staging(path: str | os.PathLike[str], *, max_age_s: float = 7 * 
     :data:`MARKER`, whose process is gone or which are older than ``max_age_s``, are removed.
     """
     p = Path(path)
-    if not p.parent.is_dir():
+    return _clean_stale(p.parent, re.compile(rf"^\.{re.escape(p.name)}\.(?:partial|old)-(\d+)(?:-.*)?$"), max_age_s)
+
+
+_INSIDE = re.compile(r"^\.aimmcal-partial-(\d+)-.*$")
+
+
+def _clean_stale(folder: Path, pattern: re.Pattern, max_age_s: float) -> list[Path]:
+    """Remove the staging folders in ``folder`` named by ``pattern`` (group 1: the pid) of gone or old processes."""
+    if not folder.is_dir():
         return []
-    pattern = re.compile(rf"^\.{re.escape(p.name)}\.(?:partial|old)-(\d+)(?:-.*)?$")
     removed = []
-    for entry in p.parent.iterdir():
+    for entry in folder.iterdir():
         m = pattern.match(entry.name)
         if not m or not entry.is_dir() or entry.is_symlink() or not (entry / MARKER).is_file():
             continue
@@ -152,6 +166,42 @@ def publish(staging: Path, path: str | os.PathLike[str], *, force: bool = False)
     os.replace(staging, out)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def files_into(folder: str | os.PathLike[str], *, max_age_s: float = 7 * 24 * 3600.0) -> Iterator[Path]:
+    """A staging folder for a command's files in ``folder``; they are moved in only if the block succeeds.
+
+    Yields ``folder/.aimmcal-partial-<pid>-<random>`` (with :data:`MARKER`; ``folder`` is created
+    if needed). On a normal exit every file written there is moved into ``folder``
+    (:func:`os.replace`: a file of the same name is replaced, nothing else is touched); on an
+    exception the staging folder is removed, and ``folder`` too if this call created it and it is
+    still empty. Staging folders of killed commands are removed by the next call. Files only: a
+    subfolder whose name already exists in ``folder`` is refused (its content is not aimmcal's to
+    merge or delete).
+    """
+    target = Path(folder)
+    created = not target.exists()
+    target.mkdir(parents=True, exist_ok=True)
+    _clean_stale(target, _INSIDE, max_age_s)
+    staging = Path(tempfile.mkdtemp(prefix=f".aimmcal-partial-{os.getpid()}-", dir=target))
+    try:
+        (staging / MARKER).write_text(f"written by aimmcal (pid {os.getpid()}); moved into its folder when complete\n",
+                                      encoding="utf-8")  # fmt: skip
+        yield staging
+        entries = [e for e in sorted(staging.iterdir()) if e.name != MARKER]
+        clash = [e.name for e in entries if e.is_dir() and (target / e.name).exists()]
+        if clash:
+            raise DataError(f"{clash[0]!r} exists already; refusing to merge a folder into it", source=os.fspath(folder))
+        for entry in entries:
+            os.replace(entry, target / entry.name)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                target.rmdir()  # only if nothing else came in meanwhile
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
 
 
 def safe_child(folder: str | os.PathLike[str], name: str) -> Path:
