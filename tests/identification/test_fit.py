@@ -224,3 +224,33 @@ def test_covariance_validation():
         Measurements(q, np.zeros((2, 3)), covariance_mm2=-np.eye(6))
     m = Measurements(np.zeros((3, 6)) + np.arange(3)[:, None], np.zeros((3, 3)), covariance_mm2=np.diag(np.arange(1.0, 10.0)))
     np.testing.assert_allclose(np.diag(m.subset([2, 0]).covariance_mm2), [7, 8, 9, 1, 2, 3])
+
+
+@pytest.mark.parametrize("loss", ["soft_l1", "huber", "cauchy"])
+def test_memory_bounded_robust_pass_reaches_scipys_robust_solution(nominal, loss, monkeypatch):
+    """The IRLS robust pass on the reduced problem against scipy's robust loss on the full one.
+
+    Seeds 0–2, 5 % of the rows moved by 5–20 mm: the same rows are left out, and the estimates agree
+    to 1e-5 of their standard deviation (both stop at their own tolerances).
+    """
+    import aimmcal.identification.fit as fit
+
+    truth = kuka_kr500_paper_truth()
+    for seed in range(3):
+        rng = np.random.default_rng(seed)
+        q = sample_configurations(nominal, 80, rng)
+        data = measure_tcp(truth, q, rng, noise_mm=0.05)
+        p = data.p_world.copy()
+        bad = rng.choice(80, 4, replace=False)
+        u = rng.normal(size=(4, 3))
+        p[bad] += rng.uniform(5.0, 20.0, (4, 1)) * u / np.linalg.norm(u, axis=1, keepdims=True)
+        d = Measurements(q, p)
+        new = identify_joint(nominal, d, loss=loss)
+        with monkeypatch.context() as m:
+            m.setattr(fit, "REDUCE_BLOCK", 0)  # the full-matrix path, scipy's robust loss
+            old = identify_joint(nominal, d, loss=loss)
+        assert new.downweighted_rows == old.downweighted_rows
+        assert set(bad) <= set(new.downweighted_rows)
+        assert new.free == old.free
+        gap = np.abs(new.estimate - old.estimate) / old.std
+        assert gap.max() < 1e-5, (seed, gap.max())  # measured ≤ 6.2e-7

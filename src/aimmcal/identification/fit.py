@@ -204,6 +204,45 @@ def _with_compliance(nominal: KinematicModel, start: KinematicModel, compliance:
     return nominal, start, free, candidates
 
 
+#: ρ(z) of scipy's robust losses (z = (f / C)²): the robust objective is C² Σ ρ(z).
+_RHO = {"huber": lambda z: np.where(z <= 1, z, 2 * np.sqrt(z) - 1), "soft_l1": lambda z: 2 * (np.sqrt(1 + z) - 1),
+        "cauchy": np.log1p}
+
+
+def _irls(solve, residuals, weight, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float,
+          max_iterations: int) -> tuple[Array, Array, float]:  # fmt: skip
+    """Robust pass by iteratively re-weighted least squares; returns ``(x, residuals (m, 3), C)``.
+
+    A plain solve from ``x0`` gives the scale ``C = f_scale_sigma · 1.4826 · MAD`` of its residuals;
+    then, repeatedly, every residual component gets the weight ``sqrt(ρ'(z))`` of its current
+    ``z = (f / C)²`` (``holder["v"]``, read by the reduced problem) and the weighted problem is solved
+    from the last solution, until the robust objective ``C² Σ ρ(z)`` falls by less than ``ftol``
+    of itself (or ``max_iterations`` passes). Each pass does not raise the objective (the weighted
+    problem majorises it for these concave ρ), and its fixed point has the robust gradient zero.
+    """
+    x = solve(x0, "linear").x
+    f = residuals(x)
+    mad = 1.4826 * np.median(np.abs(f - np.median(f)))
+    C = f_scale_sigma * max(mad, 1e-12)
+    rho = _RHO[loss]
+    cost = C**2 * float(rho((f / C) ** 2).sum())
+    try:
+        for _ in range(max(1, max_iterations)):
+            holder["v"] = np.sqrt(weight((f / C) ** 2))
+            x_new = solve(x, "linear").x
+            f_new = residuals(x_new)
+            cost_new = C**2 * float(rho((f_new / C) ** 2).sum())
+            if cost_new > cost:  # cannot happen in exact arithmetic: rounding at the optimum
+                break
+            done = cost - cost_new <= ftol * cost
+            x, f, cost = x_new, f_new, cost_new
+            if done:
+                break
+    finally:
+        holder.clear()
+    return x, f, C
+
+
 @one_blas_thread
 def identify_joint(
     nominal: KinematicModel,
@@ -315,6 +354,10 @@ def identify_joint(
         r = data.p_world[rows_in] - tcp_position(start, data.q[rows_in], parameters=params(x), target=tg(rows_in))
         return white(r.ravel())
 
+    def _whitened_residuals(x: Array) -> Array:
+        """Weighted residuals ``(m, 3)`` of every row (no covariance: per-row σ weights)."""
+        return (data.p_world - tcp_position(start, data.q, parameters=params(x), target=codes)) * w[:, None]
+
     last: dict[str, Array] = {}  # the last Jacobian (unweighted, all rows in), reused at the solution
 
     def jac(x: Array) -> Array:
@@ -328,6 +371,7 @@ def identify_joint(
 
     k = len(idx)
     reduced_cache: dict[str, Array] = {}  # R at the last residual call; R at the last Jacobian call
+    robust_w: dict[str, Array] = {}  # "v": per-component weights (m, 3) of a robust pass (IRLS), else empty
 
     def reduced(x: Array) -> Array:
         """R factor ``(k + 1, k + 1)`` of ``[∂fun/∂x | fun]`` over the rows in, built block by block."""
@@ -338,6 +382,8 @@ def identify_joint(
             r = rows[i : i + REDUCE_BLOCK]
             Jr, pos, _ = jacobian_and_position(start, data.q[r], parameters=p_, target=tg(r), columns=idx)
             w3 = np.repeat(w[r], 3)
+            if "v" in robust_w:
+                w3 = w3 * robust_w["v"][r].ravel()
             A = np.empty((3 * r.size, k + 1))
             A[:, :k] = Jr.reshape(-1, k)
             A[:, :k] *= -w3[:, None]
@@ -373,19 +419,27 @@ def identify_joint(
     if loss != "linear":
         # plain pass, robust pass scaled by the residual spread, then a plain pass on the inliers
         # (rows whose robust weight is >= 0.5), so the covariance is that of ordinary least squares.
-        pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
-        mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
-        f_scale = f_scale_sigma * max(mad, 1e-12)
-        rob = solve(pre.x, loss, f_scale)
-        z = (np.abs(rob.fun.reshape(-1, 3)) / f_scale) ** 2
         rho = {"huber": lambda s: np.where(s <= 1, 1.0, s**-0.5), "soft_l1": lambda s: (1 + s) ** -0.5,
-               "cauchy": lambda s: 1 / (1 + s)}[loss]
+               "cauchy": lambda s: 1 / (1 + s)}[loss]  # ρ'(z): the weight of a residual with z = (f / C)²
+        if data.covariance_mm2 is None and REDUCE_BLOCK > 0:
+            # memory bounded: the robust pass as iteratively re-weighted least squares on the reduced
+            # problem (no m × k matrix), to the stationary point of C² Σ ρ(f²/C²) that scipy's robust
+            # loss solves for (the same gradient Σ ρ'(z) f ∇f = 0); docs/identification.md
+            x_rob, f_rob, f_scale = _irls(solve, lambda x: _whitened_residuals(x), rho, loss, x0, f_scale_sigma,
+                                          robust_w, ftol=ftol, max_iterations=max_nfev)  # fmt: skip
+        else:
+            pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
+            mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
+            f_scale = f_scale_sigma * max(mad, 1e-12)
+            rob = solve(pre.x, loss, f_scale)
+            x_rob, f_rob = rob.x, rob.fun
+        z = (np.abs(f_rob.reshape(-1, 3)) / f_scale) ** 2
         weights = rho(z).min(axis=1)
         downweighted = tuple(int(r) for r in data.rows[weights < 0.5])
         rows_in = weights >= 0.5
         white = whitener(rows_in)
         _check_enough(3 * int(rows_in.sum()), len(idx), data.source)
-        sol = solve(rob.x, "linear")
+        sol = solve(x_rob, "linear")
     else:
         sol = solve(x0, "linear")
     model = start.with_parameters(params(sol.x))
