@@ -97,55 +97,61 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
             # the gate is the command's, not the procedure's (a library caller judges the fit itself)
             verdict = _plausibility_gate(run.result, run.data, run.validation, allow_large_changes=allow_large_changes,
                                          source=ws.source)  # fmt: skip
+            scoring = "scoring: the held-out task poses against the twin's truth"
+            progress(scoring, 0.0)
             scores = score(run, twin, np.random.default_rng([seed, 4]))
+            progress(scoring, 1.0)
             umap = None
             if umap_draws is not None:
                 from aimmcal.uncertainty_map import uncertainty_map
 
-                progress(f"uncertainty map: {umap_draws} Monte Carlo refits", 0.0)
+                mapping = f"uncertainty map: {umap_draws} Monte Carlo refits"
+                progress(mapping, 0.0)
                 arm_sigma = run.options.arm_repeatability_urad * 1e-6 * np.sqrt(run.variance.components.get("arm", 1.0))
                 umap = uncertainty_map(run.result, run.data, run.task_q, np.random.default_rng([seed, 6]),
                                        joint_sigma_rad=arm_sigma, draws=umap_draws)  # fmt: skip
-                progress("uncertainty map: done", 1.0)
-        doc = results_document(run, scores, seed=seed)
-        if umap is not None:
-            doc["uncertainty_map"] = umap.to_dict()
-        doc["plausibility"] = verdict.to_dict()
-        measurements = {"q_rad": run.data.q, "p_world_mm": run.data.p_world, "sigma_mm": run.data.sigma_mm,
-                        "task_q_rad": run.task_q}  # fmt: skip
-        run_id = None
-        staging = stage_folder(out)
-        try:
-            files, images = write_outputs(run, scores, doc, staging, uncertainty=umap, figures=figures)
-            if record:
-                from aimmcal.workflow.recorded import write_device_files
+                progress(mapping, 1.0)
+            progress("outputs: report, figures, robot files, CSVs", 0.0)
+            doc = results_document(run, scores, seed=seed)
+            if umap is not None:
+                doc["uncertainty_map"] = umap.to_dict()
+            doc["plausibility"] = verdict.to_dict()
+            measurements = {"q_rad": run.data.q, "p_world_mm": run.data.p_world, "sigma_mm": run.data.sigma_mm,
+                            "task_q_rad": run.task_q}  # fmt: skip
+            run_id = None
+            staging = stage_folder(out)
+            try:
+                files, images = write_outputs(run, scores, doc, staging, uncertainty=umap, figures=figures)
+                if record:
+                    from aimmcal.workflow.recorded import write_device_files
 
-                files.update(write_device_files(twin, run.ir_cameras, staging / "devices"))
-            outside = [v for v in files.values() if not Path(v).resolve().is_relative_to(staging.resolve())]
-            if outside:
-                raise AimmcalError(f"{out}: refusing output paths outside the folder: {outside}")
-            final = {k: str(out.resolve() / Path(v).relative_to(staging)) for k, v in files.items()}  # absolute: show --html
+                    files.update(write_device_files(twin, run.ir_cameras, staging / "devices"))
+                outside = [v for v in files.values() if not Path(v).resolve().is_relative_to(staging.resolve())]
+                if outside:
+                    raise AimmcalError(f"{out}: refusing output paths outside the folder: {outside}")
+                final = {k: str(out.resolve() / Path(v).relative_to(staging)) for k, v in files.items()}  # absolute: show --html
 
-            def finish(new_id: int | None) -> None:
-                # inside the store's transaction: the report names the run, and a folder that cannot be
-                # published leaves no record (the failure is recorded instead)
-                if new_id is not None:
-                    doc["run_id"] = new_id
-                    write_report(run, doc, staging, images)
-                publish(staging, out, force=force)
+                def finish(new_id: int | None) -> None:
+                    # inside the store's transaction: the report names the run, and a folder that cannot be
+                    # published leaves no record (the failure is recorded instead)
+                    if new_id is not None:
+                        doc["run_id"] = new_id
+                        write_report(run, doc, staging, images)
+                    publish(staging, out, force=force)
 
-            if store is None:
-                finish(None)
-            else:
-                run_id = store.record_run(workshop_yaml=ws_text, seed=seed, measurements=measurements, results=doc,
-                                          outputs=final, status="ok", before_commit=finish)  # fmt: skip
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
-        if json_path:
-            import json
+                if store is None:
+                    finish(None)
+                else:
+                    run_id = store.record_run(workshop_yaml=ws_text, seed=seed, measurements=measurements, results=doc,
+                                              outputs=final, status="ok", before_commit=finish)  # fmt: skip
+            except BaseException:
+                shutil.rmtree(staging, ignore_errors=True)
+                raise
+            if json_path:
+                import json
 
-            atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
+                atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
+            progress(f"outputs: written to {out}", 1.0)
     except BaseException as exc:  # any failure, bad input or bug or Ctrl-C, is recorded with its cause
         if store is not None:
             cause = "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc
