@@ -187,3 +187,26 @@ def test_unexpected_crash_recorded(tmp_path, monkeypatch):
     (status, message), = _runs(db)
     assert status == "failed" and message == "RuntimeError: solver exploded"
     assert not (tmp_path / "out").exists()
+
+
+def test_a_failure_while_the_figures_are_drawn_leaves_no_folder(tmp_path, monkeypatch, capsys):
+    """The figure workers are stopped before the staging folder goes: nothing of the run is left behind."""
+    import aimmcal.workflow.outputs as outputs
+
+    def broken(*args, **kwargs):
+        raise AimmcalError("task_poses.csv: cannot write (test)")
+
+    import shutil
+    import time
+
+    real_rmtree = shutil.rmtree
+
+    def slow_rmtree(path, *args, **kwargs):  # the removal, then time for a live worker to write a figure
+        real_rmtree(path, *args, **kwargs)
+        time.sleep(1.5)
+
+    monkeypatch.setattr(outputs, "_csv_text", broken)  # after the figures were sent to the workers
+    monkeypatch.setattr(shutil, "rmtree", slow_rmtree)
+    assert main(["run", "--out", str(tmp_path / "out"), "--no-db", "--errors", "ideal", "--visits", "1"]) == 2
+    assert "cannot write (test)" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # no staging folder brought back by a figure

@@ -145,6 +145,7 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
                     run_id = store.record_run(workshop_yaml=ws_text, seed=seed, measurements=measurements, results=doc,
                                               outputs=final, status="ok", before_commit=finish)  # fmt: skip
             except BaseException:
+                figures.close(cancel=True)  # first: a worker still drawing would write into the removed folder
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
             if json_path:
