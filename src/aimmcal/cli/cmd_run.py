@@ -236,7 +236,7 @@ def process_command(devices, workshop, out_dir, json_path, validation_fraction, 
 
     from aimmcal.experiments.paper import parameter_rows
     from aimmcal.io.atomic import atomic_write_text
-    from aimmcal.io.outdir import check_outputs
+    from aimmcal.io.outdir import check_outputs, files_into
     from aimmcal.io.urdf import save_base_pose, save_urdf
     from aimmcal.kinematics.robot_file import save_robot
     from aimmcal.report.tables import console, error_table
@@ -287,9 +287,10 @@ def process_command(devices, workshop, out_dir, json_path, validation_fraction, 
     if out_dir:
         d = Path(out_dir)
         model = r.model.with_parameters(r.model.parameters, name=f"{ws.robot.name}-calibrated")
-        save_robot(model, d / "calibrated_robot.yaml", description=f"calibrated by aimmcal process from {devices}")
-        save_urdf(model, d / "calibrated_robot.urdf")
-        save_base_pose(model, d / "calibrated_base.yaml", parent=ws.workstations[0].name)
+        with files_into(d) as stage:  # all three files, or none
+            save_robot(model, stage / "calibrated_robot.yaml", description=f"calibrated by aimmcal process from {devices}")
+            save_urdf(model, stage / "calibrated_robot.urdf")
+            save_base_pose(model, stage / "calibrated_base.yaml", parent=ws.workstations[0].name)
         o.print(f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} and {d / 'calibrated_base.yaml'}")
     if json_path:
         atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
