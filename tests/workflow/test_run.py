@@ -153,6 +153,8 @@ def test_recorded_device_files_give_the_same_calibration(run_dir, tmp_path):
     # the files round readings to 1 nm and pixels to 1e-4 px: the same calibration to ~1e-4
     assert max(abs(live[k] - files[k]) for k in live) < 1e-3
     # the geometry (base, 6 Hayati joints, tool point) and the procedure's six joint compliances (load: in the workshop)
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["calibrated_base.yaml", "calibrated_robot.urdf",
+                                                                  "calibrated_robot.yaml"]  # no staging left
     calibrated = load_robot(tmp_path / "o" / "calibrated_robot.yaml")
     assert len(calibrated.geometric_parameter_names) == 39 and len(calibrated.compliance_parameter_names) == 6
     assert main(["process", str(devices), "--json", str(tmp_path / "h.json")]) == 0
