@@ -208,22 +208,21 @@ def calibrate_ir_array(
         return f
 
     eff = effects or BOARD_EFFECTS
-    threaded = cpu_count() > 1
+    n = len(true_cameras)
     with ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-render") as render, \
             ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-solve") as solving:  # fmt: skip
-        def ahead(i: int) -> Future | None:  # at most two cameras' ideal images (~10 MB each) wait
-            return (render.submit if threaded else now)(_board_renders, true_cameras[i], max_view_angle) \
-                if i < len(true_cameras) else None  # fmt: skip
-
-        renders = [ahead(0), ahead(1)]
+        to_render, to_solve = (render.submit, solving.submit) if cpu_count() > 1 else (now, now)
+        # at most two cameras' ideal images (~10 MB each) wait
+        renders = [to_render(_board_renders, true_cameras[i], max_view_angle) for i in range(min(2, n))]
         jobs = []
         for i, cam in enumerate(true_cameras):
             ideal = renders.pop(0).result()
-            renders.append(ahead(i + 2))
+            if i + 2 < n:
+                renders.append(to_render(_board_renders, true_cameras[i + 2], max_view_angle))
             views = _finished(ideal, eff, rng)
             del ideal
             solver = cam if nominal_cameras is None else nominal_cameras[i]
-            jobs.append((cam, len(views), (solving.submit if threaded else now)(solve, solver, views)))
+            jobs.append((cam, len(views), to_solve(solve, solver, views)))
         est, perr, rerr, rms, seen, found = [], [], [], [], [], []
         for cam, n_views, job in jobs:
             cal = job.result()

@@ -207,9 +207,12 @@ def _with_compliance(nominal: KinematicModel, start: KinematicModel, compliance:
 #: ρ(z) of scipy's robust losses (z = (f / C)²): the robust objective is C² Σ ρ(z).
 _RHO = {"huber": lambda z: np.where(z <= 1, z, 2 * np.sqrt(z) - 1), "soft_l1": lambda z: 2 * (np.sqrt(1 + z) - 1),
         "cauchy": np.log1p}
+#: ρ'(z): the weight of a residual with z = (f / C)² under each loss.
+_WEIGHT = {"huber": lambda z: np.where(z <= 1, 1.0, z**-0.5), "soft_l1": lambda z: (1 + z) ** -0.5,
+           "cauchy": lambda z: 1 / (1 + z)}
 
 
-def _irls(solve, residuals, weight, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float,
+def _irls(solve, residuals, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float,
           max_iterations: int) -> tuple[Array, Array, float]:  # fmt: skip
     """Robust pass by iteratively re-weighted least squares; returns ``(x, residuals (m, 3), C)``.
 
@@ -224,7 +227,7 @@ def _irls(solve, residuals, weight, loss: str, x0: Array, f_scale_sigma: float, 
     f = residuals(x)
     mad = 1.4826 * np.median(np.abs(f - np.median(f)))
     C = f_scale_sigma * max(mad, 1e-12)
-    rho = _RHO[loss]
+    rho, weight = _RHO[loss], _WEIGHT[loss]
     cost = C**2 * float(rho((f / C) ** 2).sum())
     try:
         for _ in range(max(1, max_iterations)):
@@ -354,7 +357,7 @@ def identify_joint(
         r = data.p_world[rows_in] - tcp_position(start, data.q[rows_in], parameters=params(x), target=tg(rows_in))
         return white(r.ravel())
 
-    def _whitened_residuals(x: Array) -> Array:
+    def residuals_all(x: Array) -> Array:
         """Weighted residuals ``(m, 3)`` of every row (no covariance: per-row σ weights)."""
         return (data.p_world - tcp_position(start, data.q, parameters=params(x), target=codes)) * w[:, None]
 
@@ -419,14 +422,12 @@ def identify_joint(
     if loss != "linear":
         # plain pass, robust pass scaled by the residual spread, then a plain pass on the inliers
         # (rows whose robust weight is >= 0.5), so the covariance is that of ordinary least squares.
-        rho = {"huber": lambda s: np.where(s <= 1, 1.0, s**-0.5), "soft_l1": lambda s: (1 + s) ** -0.5,
-               "cauchy": lambda s: 1 / (1 + s)}[loss]  # ρ'(z): the weight of a residual with z = (f / C)²
         if data.covariance_mm2 is None and REDUCE_BLOCK > 0:
             # memory bounded: the robust pass as iteratively re-weighted least squares on the reduced
             # problem (no m × k matrix), to the stationary point of C² Σ ρ(f²/C²) that scipy's robust
             # loss solves for (the same gradient Σ ρ'(z) f ∇f = 0); docs/identification.md
-            x_rob, f_rob, f_scale = _irls(solve, lambda x: _whitened_residuals(x), rho, loss, x0, f_scale_sigma,
-                                          robust_w, ftol=ftol, max_iterations=max_nfev)  # fmt: skip
+            x_rob, f_rob, f_scale = _irls(solve, residuals_all, loss, x0, f_scale_sigma, robust_w, ftol=ftol,
+                                          max_iterations=max_nfev)  # fmt: skip
         else:
             pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
             mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
@@ -434,7 +435,7 @@ def identify_joint(
             rob = solve(pre.x, loss, f_scale)
             x_rob, f_rob = rob.x, rob.fun
         z = (np.abs(f_rob.reshape(-1, 3)) / f_scale) ** 2
-        weights = rho(z).min(axis=1)
+        weights = _WEIGHT[loss](z).min(axis=1)
         downweighted = tuple(int(r) for r in data.rows[weights < 0.5])
         rows_in = weights >= 0.5
         white = whitener(rows_in)

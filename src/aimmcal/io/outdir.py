@@ -142,10 +142,18 @@ def stage_folder(path: str | os.PathLike[str]) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     clean_stale_staging(p)
-    staging = Path(tempfile.mkdtemp(prefix=f".{p.name}.partial-{os.getpid()}-", dir=p.parent))
-    os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700
-    (staging / MARKER).write_text(f"written by aimmcal (pid {os.getpid()}); replaced whole by the next run\n",
-                                  encoding="utf-8")  # fmt: skip
+    return _new_staging(p.parent, f".{p.name}.partial-{os.getpid()}-", "replaced whole by the next run")
+
+
+def _new_staging(parent: Path, prefix: str, note: str) -> Path:
+    """A new folder ``parent/prefix<random>`` with the usual permissions and :data:`MARKER` (saying ``note``)."""
+    staging = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+    try:
+        os.chmod(staging, 0o777 & ~_umask())  # mkdtemp makes 0700
+        (staging / MARKER).write_text(f"written by aimmcal (pid {os.getpid()}); {note}\n", encoding="utf-8")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
     return staging
 
 
@@ -184,10 +192,8 @@ def files_into(folder: str | os.PathLike[str], *, max_age_s: float = 7 * 24 * 36
     created = not target.exists()
     target.mkdir(parents=True, exist_ok=True)
     _clean_stale(target, _INSIDE, max_age_s)
-    staging = Path(tempfile.mkdtemp(prefix=f".aimmcal-partial-{os.getpid()}-", dir=target))
+    staging = _new_staging(target, f".aimmcal-partial-{os.getpid()}-", "moved into its folder when complete")
     try:
-        (staging / MARKER).write_text(f"written by aimmcal (pid {os.getpid()}); moved into its folder when complete\n",
-                                      encoding="utf-8")  # fmt: skip
         yield staging
         entries = [e for e in sorted(staging.iterdir()) if e.name != MARKER]
         clash = [e.name for e in entries if e.is_dir() and (target / e.name).exists()]

@@ -308,7 +308,7 @@ class DigitalTwin:
         T = self.T_world_platform[wsn] @ self.workshop.T_platform_base
         # the arm is immutable: the one built for this base is reused while the base stays (a visit
         # asks for it every time; building it converts the base to parameters, about 0.5 ms)
-        key = (wsn, T.tobytes(), id(self.world.arm))
+        key = T.tobytes()
         hit = self._arms.get(wsn)
         if hit is not None and hit[0] == key and hit[1] is self.world.arm:
             return hit[2]
