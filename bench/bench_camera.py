@@ -82,6 +82,21 @@ def _one_thread(fn):
     return call
 
 
+def _beside_booting_workers(fn):
+    """``fn`` called right after two figure workers were started (they import matplotlib meanwhile)."""
+
+    def call(*args, **kwargs):
+        from aimmcal.report.background import FigureWorkers
+
+        workers = FigureWorkers(2)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            workers.close(cancel=True)
+
+    return call
+
+
 def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
     cams = default_workshop().ir_cameras
     ref = reference_calibrate_ir_array()
@@ -90,6 +105,8 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
         "full": ("this tree, `downscale=1` (full-resolution search in the board region)",
                  partial(calibrate_ir_array, downscale=1)),
         "one": ("this tree, one thread (`AIMMCAL_CPUS=1`)", _one_thread(calibrate_ir_array)),
+        "boot": ("this tree, with two figure workers booting beside it (as `aimmcal run` did before it "
+                 "started them after this stage)", _beside_booting_workers(calibrate_ir_array)),
         "new": ("this tree (2× downscaled search + `cornerSubPix`; rendering, noise and solves pipelined over "
                 "threads)", calibrate_ir_array),
     }
@@ -128,7 +145,8 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
         "",
         f"Speed-up against the reference: **{ratio:.1f}×**; against `downscale=1`: "
         f"**{times['full'] / times['new']:.1f}×**; the threads' pipeline against one thread: "
-        f"**{times['one'] / times['new']:.2f}×** (same result to the bit). Per camera and seed, this tree minus `downscale=1`: position error "
+        f"**{times['one'] / times['new']:.2f}×** (same result to the bit); two figure workers booting beside it "
+        f"slow it by **{times['boot'] / times['new']:.2f}×**. Per camera and seed, this tree minus `downscale=1`: position error "
         f"{d[:, 0].mean():+.3f} ± {d[:, 0].std():.3f} mm, rotation {d[:, 1].mean():+.4f} ± {d[:, 1].std():.4f} mrad "
         f"(smaller for {(d[:, 0] < 0).mean():.0%} and {(d[:, 1] < 0).mean():.0%} of the cameras).",
     ])
