@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 
 import numpy as np
 import pytest
@@ -81,7 +82,7 @@ def test_cancel_stops_the_workers_at_once():
     procs = list(w._procs)
     w.submit(_sleep, 30.0)
     w.close(cancel=True)
-    assert all(p.poll() is not None for p in procs)
+    assert [p.returncode for p in procs] == [-signal.SIGKILL] * 2  # killed, not waited for
 
 
 def test_processes_from_the_environment(monkeypatch):
