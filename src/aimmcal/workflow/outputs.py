@@ -133,15 +133,17 @@ def _compensated_all(run: OnlineRun, scores: Scores) -> Array:
     return out
 
 
-def _submit_figures(run: OnlineRun, scores: Scores, d: Path, figures: FigureWorkers, uncertainty) -> dict[str, Path]:
-    """Send the run's figures to ``figures``; return ``{caption: path}`` in the report's order."""
+def _submit_figures(run: OnlineRun, scores: Scores, comp_all: Array, d: Path, figures: FigureWorkers,
+                    uncertainty) -> dict[str, Path]:  # fmt: skip
+    """Send the run's figures to ``figures`` (``comp_all``: :func:`_compensated_all`); return ``{caption: path}``
+    in the report's order."""
     from aimmcal.report.figures import plot_error_histogram, plot_workshop_layout
     from aimmcal.report.plots import plot_errors_per_pose
 
     ws = run.workshop
     images = {}
     figures.submit(plot_errors_per_pose, scores.before.per_pose,
-                   {"after": scores.after.per_pose, "compensated": _compensated_all(run, scores)},
+                   {"after": scores.after.per_pose, "compensated": comp_all},
                    d / "errors_per_pose.png", title="Task-pose position error before/after on-site calibration")
     images["Task-pose errors before / after calibration (cf. Fig. 15)"] = d / "errors_per_pose.png"
     figures.submit(plot_error_histogram, scores.before.per_pose, scores.after.per_pose, scores.compensated.per_pose,
@@ -187,7 +189,8 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
     def put(name: str, path: Path) -> None:
         files[name] = str(path)
 
-    images = _submit_figures(run, scores, d, figures or FigureWorkers(0), uncertainty)
+    comp_all = _compensated_all(run, scores)
+    images = _submit_figures(run, scores, comp_all, d, figures or FigureWorkers(0), uncertainty)
 
     ws = run.workshop
     model = run.result.model.with_parameters(run.result.model.parameters, name=f"{ws.robot.name}-calibrated-on-site")
@@ -216,7 +219,6 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
               "corrections", "guidance", "result", "repeat_of"]  # fmt: skip
     atomic_write_text(d / "station_measurements.csv", _csv_text(header, rows))
     put("guided measurements (per pose)", d / "station_measurements.csv")
-    comp_all = _compensated_all(run, scores)
     # the compensated commands, as model joints and as the controller's own axis values (A1 … for a KUKA)
     from aimmcal.kinematics.controller import ControllerMapping, to_controller
 
