@@ -92,8 +92,12 @@ def run_command(workshop, out_dir, json_path, seed, db_path, no_db, record, erro
                 raise AimmcalError("--budget and --target-mm need --plan designed")
             opts = online.ProcedureOptions(weighting=weighting, vce=not no_vce, orientation=orientation, plan=plan,
                                            budget=budget, measurement_target_mm=target_mm, visits=visits)  # fmt: skip
+            def on_stage(s) -> None:
+                if s.name == "camera exterior calibration":
+                    figures.start()
+
             run = online.run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=opts, progress=progress,
-                                       on_stage=lambda s: figures.start() if s.name == "camera exterior calibration" else None)  # fmt: skip
+                                       on_stage=on_stage)  # fmt: skip
             # the gate is the command's, not the procedure's (a library caller judges the fit itself)
             verdict = _plausibility_gate(run.result, run.data, run.validation, allow_large_changes=allow_large_changes,
                                          source=ws.source)  # fmt: skip

@@ -4,15 +4,17 @@ A matplotlib figure is pure Python work (the GIL is held throughout), so a threa
 beside other work; a process can. :class:`FigureWorkers` starts ``processes`` fresh Python
 interpreters (:mod:`aimmcal.report._figure_worker`, with the caller's ``sys.path``) as soon as it
 is made (or at :meth:`FigureWorkers.start`); they import matplotlib (Agg backend: files only)
-and the plotting modules while the caller works, so neither the start nor matplotlib's import (~0.6 s) waits on anyone. Nothing of
-the caller is copied (no fork), and nothing of the caller's ``__main__`` is run.
+and the plotting modules while the caller works, so neither the start nor matplotlib's import
+(~0.6 s) waits on anyone. Nothing of the caller is copied (no fork), and nothing of the caller's
+``__main__`` is run.
 
 :meth:`FigureWorkers.submit` sends a plotting function (module-level, named by module and name)
 and its arguments (arrays, tuples, paths) to a worker, in turn; :meth:`FigureWorkers.wait`
 returns when every figure is written and re-raises the first failure with its own type and
 message (or as :class:`FigureError` when it cannot be rebuilt). A worker that dies is reported by
-its exit code and the last line it wrote on stderr. With ``processes=0`` — or ``AIMMCAL_FIGURE_PROCESSES=0`` — each figure is drawn at
-once in the caller: the same files, byte for byte.
+its exit code and the last line it wrote on stderr. With ``processes=0`` — or
+``AIMMCAL_FIGURE_PROCESSES=0`` — each figure is drawn at once in the caller: the same files, byte
+for byte.
 
 The messages between the processes are pickles of this package's own objects over the workers'
 pipes: no file is unpickled.
@@ -43,7 +45,8 @@ class FigureError(AimmcalError):
 
 
 def default_processes() -> int:
-    """Figure processes to use: ``AIMMCAL_FIGURE_PROCESSES``, else 2 with 2 or more CPUs (``aimmcal._threads.cpu_count``), else 0."""
+    """Figure processes to use: ``AIMMCAL_FIGURE_PROCESSES``, else 2 with 2 or more CPUs
+    (:func:`aimmcal._threads.cpu_count`), else 0."""
     raw = os.environ.get(ENV)
     if raw is not None:
         try:
