@@ -3,6 +3,7 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+RUFF_VERSION := 0.17.8
 
 .PHONY: test demo bench lint clean
 
@@ -22,8 +23,9 @@ bench: $(STAMP)
 	$(BIN)/python bench/run_all.py --out docs/benchmarks.md
 
 lint: $(STAMP)
-	$(BIN)/python -m pip install --quiet ruff
+	$(BIN)/python -m pip install --quiet 'ruff==$(RUFF_VERSION)'
 	$(BIN)/ruff check src tests bench
+	$(BIN)/ruff format --check src tests bench
 
 clean:
 	rm -rf $(VENV) demo-output demo-output.json .pytest_cache

@@ -52,8 +52,9 @@ def reference_calibrate_ir_array():
     folder = Path(tempfile.mkdtemp(prefix="aimmcal-refcam-"))
     module = None
     for name, path in _FILES.items():
-        text = subprocess.run(["git", "show", f"{REFERENCE_COMMIT}:{path}"], cwd=root, check=True,
-                              capture_output=True, text=True).stdout  # fmt: skip
+        text = subprocess.run(
+            ["git", "show", f"{REFERENCE_COMMIT}:{path}"], cwd=root, check=True, capture_output=True, text=True
+        ).stdout
         text = text.replace("from aimmcal.simulation.render import", "from _ref_render import")
         text = text.replace("from aimmcal.vision.exterior import", "from _ref_exterior import")
         file = folder / f"{name}.py"
@@ -102,13 +103,16 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
     ref = reference_calibrate_ir_array()
     variants = {  # key -> (label, function)
         "ref": (f"reference ({REFERENCE_COMMIT}, whole image)", ref),
-        "full": ("this tree, `downscale=1` (full-resolution search in the board region)",
-                 partial(calibrate_ir_array, downscale=1)),
+        "full": ("this tree, `downscale=1` (full-resolution search in the board region)", partial(calibrate_ir_array, downscale=1)),
         "one": ("this tree, one thread (`AIMMCAL_CPUS=1`)", _one_thread(calibrate_ir_array)),
-        "boot": ("this tree, with two figure workers booting beside it (as `aimmcal run` did before it "
-                 "started them after this stage)", _beside_booting_workers(calibrate_ir_array)),
-        "new": ("this tree (2× downscaled search + `cornerSubPix`; rendering, noise and solves pipelined over "
-                "threads)", calibrate_ir_array),
+        "boot": (
+            "this tree, with two figure workers booting beside it (as `aimmcal run` did before it started them after this stage)",
+            _beside_booting_workers(calibrate_ir_array),
+        ),
+        "new": (
+            "this tree (2× downscaled search + `cornerSubPix`; rendering, noise and solves pipelined over threads)",
+            calibrate_ir_array,
+        ),
     }
     times = dict.fromkeys(variants, 0.0)
     errs: dict[str, list] = {k: [] for k in variants}
@@ -126,32 +130,36 @@ def run(seeds: int = 4) -> tuple[str, dict[str, float]]:
     for key, (label, _) in variants.items():
         e = np.concatenate(errs[key])
         found = f"{boards[key][0]} / {boards[key][1]}" if boards[key][1] else "—"
-        rows.append(f"| {label} | {times[key] / seeds:.2f} | {found} | {e[:, 0].mean():.3f} | {np.median(e[:, 0]):.3f} | "
-                    f"{e[:, 0].max():.3f} | {e[:, 1].mean():.4f} | {e[:, 1].max():.4f} | {e[:, 2].mean():.3f} |")
+        rows.append(
+            f"| {label} | {times[key] / seeds:.2f} | {found} | {e[:, 0].mean():.3f} | {np.median(e[:, 0]):.3f} | "
+            f"{e[:, 0].max():.3f} | {e[:, 1].mean():.4f} | {e[:, 1].max():.4f} | {e[:, 2].mean():.3f} |"
+        )
     d = np.concatenate(errs["new"]) - np.concatenate(errs["full"])
     ratio = times["ref"] / times["new"]
-    body = "\n".join([
-        "## IR camera exterior calibration (`calibrate_ir_array`)",
-        "",
-        f"{len(cams)} cameras of the built-in workshop, 1280 × 1024 px, {seeds} seeds, one BLAS and one OpenCV thread; "
-        f"CPU: {_common.cpu_model()}. Same process, same rendered images (the renderer's outputs are bit-identical); "
-        "true intrinsics = nominal. Time per call includes rendering the boards; this tree's variants but the "
-        "one-thread one render ahead and solve beside in threads (the reference runs its own code, in one thread).",
-        "",
-        "| code | s per call | boards found | position error mean (mm) | median | max | rotation error mean (mrad) | max "
-        "| RMS residual (px) |",
-        "|---|---|---|---|---|---|---|---|---|",
-        *rows,
-        "",
-        f"Speed-up against the reference: **{ratio:.1f}×**; against `downscale=1`: "
-        f"**{times['full'] / times['new']:.1f}×**; the threads' pipeline against one thread: "
-        f"**{times['one'] / times['new']:.2f}×** (same result to the bit); two figure workers booting beside it "
-        f"slow it by **{times['boot'] / times['new']:.2f}×**. Per camera and seed, this tree minus `downscale=1`: position error "
-        f"{d[:, 0].mean():+.3f} ± {d[:, 0].std():.3f} mm, rotation {d[:, 1].mean():+.4f} ± {d[:, 1].std():.4f} mrad "
-        f"(smaller for {(d[:, 0] < 0).mean():.0%} and {(d[:, 1] < 0).mean():.0%} of the cameras).",
-    ])
-    return body, {"speedup": ratio, "new_s": times["new"] / seeds, "ref_s": times["ref"] / seeds,
-                  "full_s": times["full"] / seeds}
+    body = "\n".join(
+        [
+            "## IR camera exterior calibration (`calibrate_ir_array`)",
+            "",
+            f"{len(cams)} cameras of the built-in workshop, 1280 × 1024 px, {seeds} seeds, one BLAS and one OpenCV thread; "
+            f"CPU: {_common.cpu_model()}. Same process, same rendered images (the renderer's outputs are bit-identical); "
+            "true intrinsics = nominal. Time per call includes rendering the boards; this tree's variants but the "
+            "one-thread one render ahead and solve beside in threads (the reference runs its own code, in one thread).",
+            "",
+            "| code | s per call | boards found | position error mean (mm) | median | max | rotation error mean (mrad) | max "
+            "| RMS residual (px) |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *rows,
+            "",
+            f"Speed-up against the reference: **{ratio:.1f}×**; against `downscale=1`: "
+            f"**{times['full'] / times['new']:.1f}×**; the threads' pipeline against one thread: "
+            f"**{times['one'] / times['new']:.2f}×** (same result to the bit); two figure workers booting beside it "
+            f"slow it by **{times['boot'] / times['new']:.2f}×**. Per camera and seed, this tree minus `downscale=1`: "
+            f"position error "
+            f"{d[:, 0].mean():+.3f} ± {d[:, 0].std():.3f} mm, rotation {d[:, 1].mean():+.4f} ± {d[:, 1].std():.4f} mrad "
+            f"(smaller for {(d[:, 0] < 0).mean():.0%} and {(d[:, 1] < 0).mean():.0%} of the cameras).",
+        ]
+    )
+    return body, {"speedup": ratio, "new_s": times["new"] / seeds, "ref_s": times["ref"] / seeds, "full_s": times["full"] / seeds}
 
 
 def main(out: str | None = None, *, seeds: int = 4) -> dict[str, float]:

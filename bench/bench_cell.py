@@ -48,8 +48,13 @@ def _port() -> int:
 
 def _serve(seed: int) -> tuple[subprocess.Popen, str]:
     url = f"opc.tcp://127.0.0.1:{_port()}"
-    p = subprocess.Popen([sys.executable, "-c", _ENTRY, "cell", "serve", "--seed", str(seed), "--endpoint", url],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=_env())  # fmt: skip
+    p = subprocess.Popen(
+        [sys.executable, "-c", _ENTRY, "cell", "serve", "--seed", str(seed), "--endpoint", url],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
     for line in p.stderr:
         if "cell: serving" in line:
             return p, url
@@ -71,16 +76,18 @@ def measure(repeats: int, seed: int) -> dict:
         d = Path(tmp)
         for k in range(repeats):
             times, stats = {}, ""
-            for variant in (("inproc", "cell") if k % 2 == 0 else ("cell", "inproc")):
+            for variant in ("inproc", "cell") if k % 2 == 0 else ("cell", "inproc"):
                 out = d / f"{variant}{k}"
                 if variant == "inproc":
-                    times[variant], _ = _timed(["run", "--seed", str(seed), "--no-db", "--out", str(out),
-                                                "--json", str(out) + ".json"])  # fmt: skip
+                    times[variant], _ = _timed(
+                        ["run", "--seed", str(seed), "--no-db", "--out", str(out), "--json", str(out) + ".json"]
+                    )
                 else:
                     server, url = _serve(seed)
                     try:
-                        times[variant], err = _timed(["run", "--cell", url, "--no-db", "--out", str(out),
-                                                      "--json", str(out) + ".json"])  # fmt: skip
+                        times[variant], err = _timed(
+                            ["run", "--cell", url, "--no-db", "--out", str(out), "--json", str(out) + ".json"]
+                        )
                     finally:
                         server.kill()
                         server.wait()
@@ -88,11 +95,22 @@ def measure(repeats: int, seed: int) -> dict:
             a = {r["name"]: r["estimate"] for r in json.loads(Path(f"{d}/inproc{k}.json").read_text())["parameters"]}
             b = {r["name"]: r["estimate"] for r in json.loads(Path(f"{d}/cell{k}.json").read_text())["parameters"]}
             diff = max(abs(a[n] - b[n]) for n in a)
-            rows.append({**times, "ratio": times["cell"] / times["inproc"], "parameter_diff": diff, "stats": stats,
-                         "load": os.getloadavg()[0]})  # fmt: skip
-    return {"rows": rows, "ratio": float(np.median([r["ratio"] for r in rows])),
-            "inproc_s": float(np.median([r["inproc"] for r in rows])), "cell_s": float(np.median([r["cell"] for r in rows])),
-            "parameter_diff": max(r["parameter_diff"] for r in rows)}  # fmt: skip
+            rows.append(
+                {
+                    **times,
+                    "ratio": times["cell"] / times["inproc"],
+                    "parameter_diff": diff,
+                    "stats": stats,
+                    "load": os.getloadavg()[0],
+                }
+            )
+    return {
+        "rows": rows,
+        "ratio": float(np.median([r["ratio"] for r in rows])),
+        "inproc_s": float(np.median([r["inproc"] for r in rows])),
+        "cell_s": float(np.median([r["cell"] for r in rows])),
+        "parameter_diff": max(r["parameter_diff"] for r in rows),
+    }
 
 
 def markdown(res: dict, seed: int) -> str:
@@ -107,10 +125,14 @@ def markdown(res: dict, seed: int) -> str:
         "|---|---|---|---|---|---|",
     ]
     for i, r in enumerate(res["rows"], 1):
-        lines.append(f"| {i} | {r['inproc']:.1f} | {r['cell']:.1f} | {r['ratio']:.2f} | {r['parameter_diff']:.1e} | "
-                     f"{r['load']:.1f} |")  # fmt: skip
-    lines += ["", f"Median ratio **{res['ratio']:.2f}** (target ≤ 1.5); median times {res['inproc_s']:.1f} s in process, "
-              f"{res['cell_s']:.1f} s over OPC UA. Client statistics (last round): `{res['rows'][-1]['stats']}`."]  # fmt: skip
+        lines.append(
+            f"| {i} | {r['inproc']:.1f} | {r['cell']:.1f} | {r['ratio']:.2f} | {r['parameter_diff']:.1e} | {r['load']:.1f} |"
+        )
+    lines += [
+        "",
+        f"Median ratio **{res['ratio']:.2f}** (target ≤ 1.5); median times {res['inproc_s']:.1f} s in process, "
+        f"{res['cell_s']:.1f} s over OPC UA. Client statistics (last round): `{res['rows'][-1]['stats']}`.",
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -99,8 +99,9 @@ def measure(fn: Callable[[], object], repeats: int, *, warmup: int = 1) -> tuple
     return Timing(tuple(times)), out
 
 
-def measure_interleaved(fns: dict[str, Callable[[], object]], repeats: int, *,
-                        settle_s: float = 0.0) -> dict[str, tuple[Timing, object]]:
+def measure_interleaved(
+    fns: dict[str, Callable[[], object]], repeats: int, *, settle_s: float = 0.0
+) -> dict[str, tuple[Timing, object]]:
     """Time each of ``fns`` ``repeats`` times, round-robin (one warm-up round), so load drift hits all alike.
 
     ``settle_s``: untimed pause before each call, so that BLAS worker threads left spinning by a
@@ -180,15 +181,27 @@ def bench_fk(repeats: int) -> tuple[str, dict[str, float]]:
     sample = q_all[:FK_LOOP_SAMPLE]
     t_naive, T_naive = measure(lambda: fk_naive(model, sample), max(3, repeats // 2))
     t_call, T_call = measure(lambda: fk_per_call(model, sample), max(3, repeats // 2))
-    err = max(float(np.abs(T_naive - forward_kinematics(model, sample)).max()),
-              float(np.abs(T_call - forward_kinematics(model, sample)).max()))
+    err = max(
+        float(np.abs(T_naive - forward_kinematics(model, sample)).max()),
+        float(np.abs(T_call - forward_kinematics(model, sample)).max()),
+    )
     per_naive = t_naive.best / FK_LOOP_SAMPLE
     per_call = t_call.best / FK_LOOP_SAMPLE
     rows = [
-        [f"naive loop, 4×4 products per element ({FK_LOOP_SAMPLE} configs)", _ms(t_naive.median),
-         _ms(t_naive.best), _us(per_naive), "1×"],
-        [f"loop of `forward_kinematics(model, q[i])` ({FK_LOOP_SAMPLE} configs)", _ms(t_call.median),
-         _ms(t_call.best), _us(per_call), _ratio(per_naive, per_call)],
+        [
+            f"naive loop, 4×4 products per element ({FK_LOOP_SAMPLE} configs)",
+            _ms(t_naive.median),
+            _ms(t_naive.best),
+            _us(per_naive),
+            "1×",
+        ],
+        [
+            f"loop of `forward_kinematics(model, q[i])` ({FK_LOOP_SAMPLE} configs)",
+            _ms(t_call.median),
+            _ms(t_call.best),
+            _us(per_call),
+            _ratio(per_naive, per_call),
+        ],
     ]
     summary: dict[str, float] = {}
     for n in FK_SIZES:
@@ -196,13 +209,16 @@ def bench_fk(repeats: int) -> tuple[str, dict[str, float]]:
         t, _ = measure(lambda q=q: forward_kinematics(model, q), repeats)
         per = t.best / n
         summary[f"fk_ratio_{n}"] = per_naive / per
-        rows.append([f"batched `forward_kinematics(model, q)`, N = {n:,}", _ms(t.median), _ms(t.best), _us(per),
-                     _ratio(per_naive, per)])
+        rows.append(
+            [f"batched `forward_kinematics(model, q)`, N = {n:,}", _ms(t.median), _ms(t.best), _us(per), _ratio(per_naive, per)]
+        )
     text = _table(["variant", "median ms", "best ms", "best µs / config", "speed-up vs naive"], rows)
-    text += (f"\n\nKUKA KR500 (`kuka_kr500()`, {len(model.elements)} elementary transforms), q uniform within the"
-             f" joint limits. The loop baselines are timed on the first {FK_LOOP_SAMPLE} configurations (their"
-             f" cost per configuration does not depend on N); max |difference| of the baselines from the batched"
-             f" result: {err:.1e}.")
+    text += (
+        f"\n\nKUKA KR500 (`kuka_kr500()`, {len(model.elements)} elementary transforms), q uniform within the"
+        f" joint limits. The loop baselines are timed on the first {FK_LOOP_SAMPLE} configurations (their"
+        f" cost per configuration does not depend on N); max |difference| of the baselines from the batched"
+        f" result: {err:.1e}."
+    )
     return text, summary
 
 
@@ -228,8 +244,7 @@ class Problem:
 
     def fun(self, x: np.ndarray) -> np.ndarray:
         # identical to identify_joint's residual: (p_measured − p_model) / σ, flattened (3N,)
-        return ((self.data.p_world - tcp_position(self.nominal, self.data.q, parameters=self.params(x)))
-                * self.w[:, None]).ravel()
+        return ((self.data.p_world - tcp_position(self.nominal, self.data.q, parameters=self.params(x))) * self.w[:, None]).ravel()
 
     def jac(self, x: np.ndarray) -> np.ndarray:
         J = identification_jacobian(self.nominal, self.data.q, parameters=self.params(x))[:, :, self.idx]
@@ -244,8 +259,17 @@ class Problem:
         jac_fn, n_jac = _counted(self.jac)
         limit = single_blas_thread() if threads == 1 else threadpool_limits(limits=threads, user_api="blas")
         with limit:
-            sol = least_squares(fun, self.base[self.idx], jac=jac_fn if jac == "analytic" else jac, x_scale="jac",
-                                method="trf", max_nfev=MAX_NFEV, ftol=TOL, xtol=TOL, gtol=TOL)
+            sol = least_squares(
+                fun,
+                self.base[self.idx],
+                jac=jac_fn if jac == "analytic" else jac,
+                x_scale="jac",
+                method="trf",
+                max_nfev=MAX_NFEV,
+                ftol=TOL,
+                xtol=TOL,
+                gtol=TOL,
+            )
         return sol, n_fun[0], n_jac[0]
 
     def rms_mm(self, x: np.ndarray) -> float:
@@ -333,15 +357,40 @@ def bench_identification(repeats: int) -> tuple[str, dict[str, float]]:
                 calls = f"{n_fun} / {n_jac}"
                 ratio = _ratio(t.best, t_solve)
             dx = float(np.max(np.abs(x - ref.estimate) / ref.std))
-            rows.append([str(n), str(len(prob.idx)), label, _ms(t.median), _ms(t.best), nfev, calls,
-                         f"{rms:.6f}", f"{dx:.0e}" if dx > 0 else "0", ratio])
+            rows.append(
+                [
+                    str(n),
+                    str(len(prob.idx)),
+                    label,
+                    _ms(t.median),
+                    _ms(t.best),
+                    nfev,
+                    calls,
+                    f"{rms:.6f}",
+                    f"{dx:.0e}" if dx > 0 else "0",
+                    ratio,
+                ]
+            )
         for scheme in ("2-point", "3-point"):
             key = scheme[0]
             summary[f"e2e_fd{key}_{n}"] = res[f"identify_joint, jac={scheme}"][0].best / t_e2e
             summary[f"solve_fd{key}_{n}"] = res[f"least_squares only, jac={scheme}"][0].best / t_solve
         summary[f"overhead_{n}"] = t_e2e / t_solve
-    text = _table(["N poses", "free", "variant", "median ms", "best ms", "nfev / njev (scipy)",
-                   "residual / Jacobian calls", "final RMS mm", "max |Δx|/σ", "best time vs analytic"], rows)
+    text = _table(
+        [
+            "N poses",
+            "free",
+            "variant",
+            "median ms",
+            "best ms",
+            "nfev / njev (scipy)",
+            "residual / Jacobian calls",
+            "final RMS mm",
+            "max |Δx|/σ",
+            "best time vs analytic",
+        ],
+        rows,
+    )
     text += (
         "\n\nData: `sample_configurations(kuka_kr500(), N, rng)`, `measure_tcp(kuka_kr500_paper_truth(), q, rng,"
         f" noise_mm={NOISE_MM})`, start at the nominal model. *identify_joint, analytic / jac=…*: the whole"
@@ -349,11 +398,11 @@ def bench_identification(repeats: int) -> tuple[str, dict[str, float]]:
         " are section 3), with `least_squares` handed a finite-difference scheme instead of the analytic"
         " Jacobian (the bench patches `aimmcal.identification.fit.least_squares`); everything else is identical."
         " *least_squares only*: exactly `identify_joint`'s problem (same free parameters, taken from its result;"
-        " same residual `(p_world − tcp_position(...)) / σ`; `x_scale=\"jac\"`, `method=\"trf\"`,"
+        ' same residual `(p_world − tcp_position(...)) / σ`; `x_scale="jac"`, `method="trf"`,'
         f" ftol = xtol = gtol = {TOL:g}, max_nfev = {MAX_NFEV}; inside `single_blas_thread()`) without the"
-        " identifiability analysis and covariance. \"best time vs analytic\": best time divided by that of the"
+        ' identifiability analysis and covariance. "best time vs analytic": best time divided by that of the'
         " analytic row of the same group. scipy's `nfev` does not count the residual calls spent on finite differences;"
-        " \"residual / Jacobian calls\" counts every call. max |Δx|/σ: largest difference from the analytic"
+        ' "residual / Jacobian calls" counts every call. max |Δx|/σ: largest difference from the analytic'
         " `identify_joint` estimate in units of its standard uncertainty. Variants run interleaved, round"
         " by round."
     )
@@ -391,6 +440,7 @@ def bench_threads(repeats: int) -> tuple[str, dict[str, float]]:
         def run() -> object:
             with threadpool_limits(limits=threads, user_api="blas"):
                 return fn()
+
         return run
 
     def unpatched_identify() -> object:
@@ -411,27 +461,47 @@ def bench_threads(repeats: int) -> tuple[str, dict[str, float]]:
 
     def row(label: str, one: str, two: str) -> list[str]:
         t1, t2 = res[one][0], res[two][0]
-        return [label, _ms(t1.median), _ms(t2.median), f"{_ms(t2.best)}–{_ms(max(t2.times))}",
-                _ratio(t2.median, t1.median), _ratio(t2.best, t1.best)]
+        return [
+            label,
+            _ms(t1.median),
+            _ms(t2.median),
+            f"{_ms(t2.best)}–{_ms(max(t2.times))}",
+            _ratio(t2.median, t1.median),
+            _ratio(t2.best, t1.best),
+        ]
 
     rows = [
         row("`identify_joint` (2 threads: `single_blas_thread` disabled)", "id1", "id2"),
-        row(f"`identify_joint` as shipped (process default, {default} threads, except inside `least_squares`)",
-            "id1", "shipped"),
+        row(f"`identify_joint` as shipped (process default, {default} threads, except inside `least_squares`)", "id1", "shipped"),
         row("its `least_squares` solve (analytic Jacobian)", "ls1", "ls2"),
         row("its `analyze_identifiability(nominal, q)` (SVD + Gram–Schmidt, 3000 × 39)", "an1", "an2"),
     ]
-    text = _table(["N = 1000", "1 thread, median ms", "2 threads, median ms", "2 threads, best–worst ms",
-                   "2 / 1 threads, medians", "2 / 1 threads, bests"], rows)
-    text += (f"\n\n{repeats} interleaved rounds with an untimed {SETTLE_S:g} s pause before each call (OpenBLAS"
-             " workers keep spinning for a while after a multi-threaded call and would slow whatever runs next);"
-             " 1 thread = `threadpool_limits(1)` around the call, 2 threads = `threadpool_limits(2)`. The"
-             " two-thread times scatter widely: spinning OpenBLAS threads compete"
-             " with every other process for the two cores, so the penalty depends on what else the machine is"
-             " doing.")
+    text = _table(
+        [
+            "N = 1000",
+            "1 thread, median ms",
+            "2 threads, median ms",
+            "2 threads, best–worst ms",
+            "2 / 1 threads, medians",
+            "2 / 1 threads, bests",
+        ],
+        rows,
+    )
+    text += (
+        f"\n\n{repeats} interleaved rounds with an untimed {SETTLE_S:g} s pause before each call (OpenBLAS"
+        " workers keep spinning for a while after a multi-threaded call and would slow whatever runs next);"
+        " 1 thread = `threadpool_limits(1)` around the call, 2 threads = `threadpool_limits(2)`. The"
+        " two-thread times scatter widely: spinning OpenBLAS threads compete"
+        " with every other process for the two cores, so the penalty depends on what else the machine is"
+        " doing."
+    )
     summary = {}
-    for key, two, one in (("thread_trap", "id2", "id1"), ("shipped_vs_one_thread", "shipped", "id1"),
-                          ("ls_trap", "ls2", "ls1"), ("analyze_trap", "an2", "an1")):
+    for key, two, one in (
+        ("thread_trap", "id2", "id1"),
+        ("shipped_vs_one_thread", "shipped", "id1"),
+        ("ls_trap", "ls2", "ls1"),
+        ("analyze_trap", "an2", "an1"),
+    ):
         summary[key] = res[two][0].median / res[one][0].median
         summary[key + "_best"] = res[two][0].best / res[one][0].best
         summary[key + "_worst"] = max(res[two][0].times) / res[one][0].median
@@ -447,8 +517,10 @@ def machine_info(pools: list[dict], load_start: tuple[float, ...]) -> str:
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     load0 = " / ".join(f"{x:.2f}" for x in load_start)
-    env_names = sorted({"OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                        "MKL_NUM_THREADS"} | {k for k in os.environ if "BLAS" in k or k.startswith("OMP_")})
+    env_names = sorted(
+        {"OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"}
+        | {k for k in os.environ if "BLAS" in k or k.startswith("OMP_")}
+    )
     env = ", ".join(f"`{k}={os.environ[k]}`" if k in os.environ else f"`{k}` unset" for k in env_names)
     lines = [
         f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
@@ -458,11 +530,22 @@ def machine_info(pools: list[dict], load_start: tuple[float, ...]) -> str:
         f" scipy {scipy.__version__}, threadpoolctl {threadpoolctl.__version__}",
         f"- Environment: {env}",
     ]
-    info_rows = [[str(i.get("internal_api")), str(i.get("version")), str(i.get("num_threads")),
-                  str(i.get("architecture")), str(i.get("threading_layer")), f"`{Path(i['filepath']).name}`"]
-                 for i in pools]
-    return "\n".join(lines) + "\n\n`threadpoolctl.threadpool_info()` at the start of the run:\n\n" + _table(
-        ["library", "version", "num_threads", "architecture", "threading", "file"], info_rows)
+    info_rows = [
+        [
+            str(i.get("internal_api")),
+            str(i.get("version")),
+            str(i.get("num_threads")),
+            str(i.get("architecture")),
+            str(i.get("threading_layer")),
+            f"`{Path(i['filepath']).name}`",
+        ]
+        for i in pools
+    ]
+    return (
+        "\n".join(lines)
+        + "\n\n`threadpoolctl.threadpool_info()` at the start of the run:\n\n"
+        + _table(["library", "version", "num_threads", "architecture", "threading", "file"], info_rows)
+    )
 
 
 # ------------------------------------------------------------------------------------------------ output
@@ -485,37 +568,48 @@ def run(repeats: int = 7) -> tuple[str, dict[str, float]]:
     summary = {**fk, **ident, **th}
     headline = _table(
         ["quantity", "measured"],
-        [[f"batched FK vs naive loop, per configuration, N = {n:,}", f"{summary[f'fk_ratio_{n}']:.0f}×"]
-         for n in FK_SIZES]
-        + [[f"identification N = {n}: time with FD 2-point (3-point) / analytic, whole `identify_joint`"
-            " (1 thread); `least_squares` only",
-            f"{summary[f'e2e_fd2_{n}']:.1f}× ({summary[f'e2e_fd3_{n}']:.1f}×); "
-            f"{summary[f'solve_fd2_{n}']:.1f}× ({summary[f'solve_fd3_{n}']:.1f}×)"] for n in ID_SIZES]
-        + [[label + " (medians; bests; slowest 2-thread call / 1-thread median)",
-            f"{summary[key]:.1f}×; {summary[key + '_best']:.1f}×; {summary[key + '_worst']:.0f}×"] for label, key in (
-            ("thread trap, `identify_joint` N = 1000: 2 BLAS threads / 1 thread", "thread_trap"),
-            ("… its `least_squares` alone", "ls_trap"),
-            ("… its `analyze_identifiability` alone", "analyze_trap"),
-            ("`identify_joint` N = 1000 as shipped / everything on 1 thread", "shipped_vs_one_thread"))]
-        ,
+        [[f"batched FK vs naive loop, per configuration, N = {n:,}", f"{summary[f'fk_ratio_{n}']:.0f}×"] for n in FK_SIZES]
+        + [
+            [
+                f"identification N = {n}: time with FD 2-point (3-point) / analytic, whole `identify_joint`"
+                " (1 thread); `least_squares` only",
+                f"{summary[f'e2e_fd2_{n}']:.1f}× ({summary[f'e2e_fd3_{n}']:.1f}×); "
+                f"{summary[f'solve_fd2_{n}']:.1f}× ({summary[f'solve_fd3_{n}']:.1f}×)",
+            ]
+            for n in ID_SIZES
+        ]
+        + [
+            [
+                label + " (medians; bests; slowest 2-thread call / 1-thread median)",
+                f"{summary[key]:.1f}×; {summary[key + '_best']:.1f}×; {summary[key + '_worst']:.0f}×",
+            ]
+            for label, key in (
+                ("thread trap, `identify_joint` N = 1000: 2 BLAS threads / 1 thread", "thread_trap"),
+                ("… its `least_squares` alone", "ls_trap"),
+                ("… its `analyze_identifiability` alone", "analyze_trap"),
+                ("`identify_joint` N = 1000 as shipped / everything on 1 thread", "shipped_vs_one_thread"),
+            )
+        ],
     )
-    body = "\n\n".join([
-        "## Calibration core",
-        f"Written by `bench/bench_core.py` (repeats = {repeats}; run time {elapsed:.0f} s). Ratios > 1× mean"
-        " the baseline is slower. FK and Jacobian ratios divide *best* times (the machine is shared, and the"
-        " minimum estimates the uncontended cost); thread ratios are given for medians and bests, since"
-        " contention is the effect measured there.",
-        "### Summary",
-        headline,
-        "### Machine",
-        machine_info(pools, load_start),
-        "### 1. Batched forward kinematics",
-        fk_text,
-        "### 2. Identification: analytic Jacobian vs finite differences",
-        id_text,
-        "### 3. BLAS threads around `identify_joint`",
-        th_text,
-    ])
+    body = "\n\n".join(
+        [
+            "## Calibration core",
+            f"Written by `bench/bench_core.py` (repeats = {repeats}; run time {elapsed:.0f} s). Ratios > 1× mean"
+            " the baseline is slower. FK and Jacobian ratios divide *best* times (the machine is shared, and the"
+            " minimum estimates the uncontended cost); thread ratios are given for medians and bests, since"
+            " contention is the effect measured there.",
+            "### Summary",
+            headline,
+            "### Machine",
+            machine_info(pools, load_start),
+            "### 1. Batched forward kinematics",
+            fk_text,
+            "### 2. Identification: analytic Jacobian vs finite differences",
+            id_text,
+            "### 3. BLAS threads around `identify_joint`",
+            th_text,
+        ]
+    )
     return body, summary
 
 

@@ -49,14 +49,18 @@ def _stats(times: list[float]) -> str:
 def machine_info(load_start: tuple[float, ...]) -> str:
     cores = os.cpu_count()
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
-    return "\n".join([
-        f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
-        f"- CPU: {_common.cpu_model()}; {cores} logical CPUs ({usable} usable); load average (1/5/15 min) "
-        + " / ".join(f"{x:.2f}" for x in load_start) + " at the start, "
-        + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " at the end",
-        f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}; "
-        "BLAS limited to 1 thread (`threadpool_limits(1)`)",
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+            f"- CPU: {_common.cpu_model()}; {cores} logical CPUs ({usable} usable); load average (1/5/15 min) "
+            + " / ".join(f"{x:.2f}" for x in load_start)
+            + " at the start, "
+            + " / ".join(f"{x:.2f}" for x in os.getloadavg())
+            + " at the end",
+            f"- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}; "
+            "BLAS limited to 1 thread (`threadpool_limits(1)`)",
+        ]
+    )
 
 
 def naive_scores(M: np.ndarray, X: np.ndarray, W: np.ndarray) -> np.ndarray:
@@ -72,8 +76,12 @@ def run(repeats: int) -> tuple[str, dict[str, float]]:
     load_start = os.getloadavg()
     t_start = time.perf_counter()
     model = kuka_kr500()
-    phases: dict[str, list[float]] = {"pool (5000 candidates)": [], "set-up (Jacobians, scaling)": [],
-                                      "greedy + exchange": [], "relaxation bound": []}
+    phases: dict[str, list[float]] = {
+        "pool (5000 candidates)": [],
+        "set-up (Jacobians, scaling)": [],
+        "greedy + exchange": [],
+        "relaxation bound": [],
+    }
     cpu_design, design = [], None
     for _ in range(repeats):
         rng = np.random.default_rng(SEED)

@@ -46,8 +46,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 def old_package(rev: str, where: Path) -> None:
     """Extract ``src/aimmcal`` at ``rev`` into ``where/aimmcal_old`` with its imports renamed."""
-    tar = subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", rev, "src/aimmcal"],
-                         check=True, capture_output=True).stdout  # fmt: skip
+    tar = subprocess.run(
+        ["git", "-C", str(REPO), "archive", "--format=tar", rev, "src/aimmcal"], check=True, capture_output=True
+    ).stdout
     with tarfile.open(fileobj=io.BytesIO(tar)) as tf:
         tf.extractall(where, filter="data")
     pkg = where / "aimmcal_old"
@@ -68,8 +69,7 @@ def workloads(pkg: str) -> dict[str, Callable[[], list]]:
     T = importlib.import_module(f"{pkg}.transforms")
     rng = np.random.default_rng(12)
     rigid = K.kuka_kr500()
-    load = C.LoadModel(payload_kg=125.0, payload_com_mm=(0.0, 0.0, 250.0),
-                       link_masses_kg=(600.0, 400.0, 300.0, 55.0, 35.0, 12.0))  # fmt: skip
+    load = C.LoadModel(payload_kg=125.0, payload_com_mm=(0.0, 0.0, 250.0), link_masses_kg=(600.0, 400.0, 300.0, 55.0, 35.0, 12.0))
     compliant = rigid.with_load(load).with_parameters({"joint2.c": 5e-8, "joint3.c": 8e-8, "joint5.c": 3e-7})
     lim = rigid.joint_limits
     q = rng.uniform(0.6 * lim[:, 0], 0.6 * lim[:, 1], size=(60, 6))
@@ -79,11 +79,12 @@ def workloads(pkg: str) -> dict[str, Callable[[], list]]:
     starts = rng.uniform(0.9 * lim[:, 0], 0.9 * lim[:, 1], size=(24, 24, 6))
     goals_batch = np.broadcast_to(K.forward_kinematics(compliant, gq)[:, None], (24, 24, 4, 4))
     station, target = B.design_base_station(sigma=0.002)
-    poses = [T.from_xyz_euler(rng.normal(0, 1.0, 3), rng.normal(0, 0.005, 3)) @ station.T_station_target_nominal
-             for _ in range(60)]  # fmt: skip
+    poses = [T.from_xyz_euler(rng.normal(0, 1.0, 3), rng.normal(0, 0.005, 3)) @ station.T_station_target_nominal for _ in range(60)]
     # the readings' simulation moved to aimmcal.simulation.stations (issue 19); the reference commit has it here
-    simulate = getattr(B, "simulate_sensor_readings", None) or importlib.import_module(
-        f"{pkg}.simulation.stations").simulate_sensor_readings
+    simulate = (
+        getattr(B, "simulate_sensor_readings", None)
+        or importlib.import_module(f"{pkg}.simulation.stations").simulate_sensor_readings
+    )
     readings = [simulate(station, target, P, rng) for P in poses]
     arm = A.AsBuiltArm(rigid, E.ArmErrors())
     qa = q[:1]
@@ -94,8 +95,9 @@ def workloads(pkg: str) -> dict[str, Callable[[], list]]:
     return {
         "IK, one pose per call (compliant, 60 calls)": ik_single(compliant, goals_load),
         "IK, one pose per call (rigid, 60 calls)": ik_single(rigid, goals_rigid),
-        "IK, 24 goals × 24 starts in one call (compliant)": lambda: [K.inverse_kinematics(
-            compliant, goals_batch, starts, tol_mm=1e-3, tol_rad=1e-6, max_iterations=60)],
+        "IK, 24 goals × 24 starts in one call (compliant)": lambda: [
+            K.inverse_kinematics(compliant, goals_batch, starts, tol_mm=1e-3, tol_rad=1e-6, max_iterations=60)
+        ],
         "locate_target (60 reading sets)": lambda: [B.locate_target(station, target, r) for r in readings],
         "AsBuiltArm.T_world_tcp (200 visits)": lambda: [arm.T_world_tcp(qa, 10.0 + 0.1 * i, None) for i in range(200)],
     }
@@ -116,8 +118,9 @@ def _arrays(x: object) -> list[np.ndarray]:
 
 def identical(a: list, b: list) -> bool:
     xa, xb = _arrays(a), _arrays(b)
-    return len(xa) == len(xb) and all(u.shape == v.shape and np.array_equal(u, v, equal_nan=True)
-                                      for u, v in zip(xa, xb, strict=True))  # fmt: skip
+    return len(xa) == len(xb) and all(
+        u.shape == v.shape and np.array_equal(u, v, equal_nan=True) for u, v in zip(xa, xb, strict=True)
+    )
 
 
 def run(rev: str, repeats: int) -> str:
@@ -147,8 +150,10 @@ def run(rev: str, repeats: int) -> str:
         "|---|---:|---:|---:|:---:|",
     ]
     for name, bo, mo, bn, mn, same in rows:
-        lines.append(f"| {name} | {bo:.3f} / {mo:.3f} | {bn:.3f} / {mn:.3f} | {bn / bo:.2f}, {mn / mo:.2f} | "
-                     f"{'to the bit' if same else '**no**'} |")  # fmt: skip
+        lines.append(
+            f"| {name} | {bo:.3f} / {mo:.3f} | {bn:.3f} / {mn:.3f} | {bn / bo:.2f}, {mn / mo:.2f} | "
+            f"{'to the bit' if same else '**no**'} |"
+        )
     return "\n".join(lines) + "\n"
 
 

@@ -72,12 +72,17 @@ def _rates(model, q, T, new, old):
     Tn = forward_kinematics(model, new.q[ok])
     pos = np.linalg.norm(Tn[:, :3, 3] - T[ok, :3, 3], axis=1)  # checked here, not taken from the result
     old_branch = old.success & (ik_branch(model, old.q) == want)
-    return {"new": ok.mean(), "new_pos_max": pos.max() if pos.size else np.nan,
-            "new_rot_max": new.orientation_error_rad[ok].max() if ok.any() else np.nan,
-            "branch_kept": (new.branch[ok] == want[ok]).mean(), "old": old.success.mean(),
-            "old_branch": old_branch.mean(), "failed": int((~ok).sum()),
-            "statuses": {str(s): int((new.status == s).sum()) for s in np.unique(new.status[~ok])},
-            "stages": {str(s): int((new.stage == s).sum()) for s in np.unique(new.stage[ok]) if s != "newton"}}  # fmt: skip
+    return {
+        "new": ok.mean(),
+        "new_pos_max": pos.max() if pos.size else np.nan,
+        "new_rot_max": new.orientation_error_rad[ok].max() if ok.any() else np.nan,
+        "branch_kept": (new.branch[ok] == want[ok]).mean(),
+        "old": old.success.mean(),
+        "old_branch": old_branch.mean(),
+        "failed": int((~ok).sum()),
+        "statuses": {str(s): int((new.status == s).sum()) for s in np.unique(new.status[~ok])},
+        "stages": {str(s): int((new.stage == s).sum()) for s in np.unique(new.stage[ok]) if s != "newton"},
+    }
 
 
 def run(repeats: int) -> str:
@@ -87,15 +92,19 @@ def run(repeats: int) -> str:
 
     rng = np.random.default_rng(21)
     models = [kuka_kr500_paper_truth(), calibrated_ur10e(rng)]
-    lines = ["## Inverse kinematics (`bench_ik.py`)", "",
-             "`solve_ik` (closed form of the ideal arm on the target corrected by the calibrated model's deviation, "
-             "then Newton on the calibrated model, fallbacks for the rest) against `inverse_kinematics` (LM from a "
-             "start within ±0.3 rad) on the same reachable targets; solved = within 1e-6 mm / 1e-8 rad inside the "
-             "limits (for `solve_ik` also in the drawing joints' branch). CPU time, best of "
-             f"{repeats}, one BLAS thread. Machine: {_common.cpu_model()}.", "",
-             "| arm | targets | solve_ik solved | max error (mm / rad) | branch kept | µs / target | "
-             "inverse_kinematics solved (branch kept) | µs / target | ratio old / new |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "## Inverse kinematics (`bench_ik.py`)",
+        "",
+        "`solve_ik` (closed form of the ideal arm on the target corrected by the calibrated model's deviation, "
+        "then Newton on the calibrated model, fallbacks for the rest) against `inverse_kinematics` (LM from a "
+        "start within ±0.3 rad) on the same reachable targets; solved = within 1e-6 mm / 1e-8 rad inside the "
+        "limits (for `solve_ik` also in the drawing joints' branch). CPU time, best of "
+        f"{repeats}, one BLAS thread. Machine: {_common.cpu_model()}.",
+        "",
+        "| arm | targets | solve_ik solved | max error (mm / rad) | branch kept | µs / target | "
+        "inverse_kinematics solved (branch kept) | µs / target | ratio old / new |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     notes = []
     for m in models:
         for n in (20_000, 100_000):
@@ -110,23 +119,29 @@ def run(repeats: int) -> str:
                 to, old = _timed(lambda: inverse_kinematics(m, T, q0, tol_mm=TOL_MM, tol_rad=TOL_RAD), 1)  # noqa: B023
                 t_new, t_old = min(t_new, tn), min(t_old, to)
             r = _rates(m, q, T, new, old)
-            lines.append(f"| {m.name} | {n} | {100 * r['new']:.3f} % ({r['failed']} not) | {r['new_pos_max']:.1e} / "
-                         f"{r['new_rot_max']:.1e} | {100 * r['branch_kept']:.2f} % | {1e6 * t_new / n:.1f} | "
-                         f"{100 * r['old']:.2f} % ({100 * r['old_branch']:.2f} %) | {1e6 * t_old / n:.1f} | "
-                         f"{t_old / t_new:.2f} |")  # fmt: skip
+            lines.append(
+                f"| {m.name} | {n} | {100 * r['new']:.3f} % ({r['failed']} not) | {r['new_pos_max']:.1e} / "
+                f"{r['new_rot_max']:.1e} | {100 * r['branch_kept']:.2f} % | {1e6 * t_new / n:.1f} | "
+                f"{100 * r['old']:.2f} % ({100 * r['old_branch']:.2f} %) | {1e6 * t_old / n:.1f} | "
+                f"{t_old / t_new:.2f} |"
+            )
             if n == 100_000:
                 bs = np.abs(boundary_sines(ideal_arm(m), q))
                 fail = ~new.success
-                notes.append(f"* {m.name}, 100 000 targets: not solved {r['statuses'] or 'none'}; of those "
-                             f"{int((fail & (bs[:, 1] < 0.01)).sum())} have a straight wrist (|sin φ5| < 0.01), "
-                             f"{int((fail & (bs[:, 0] < 0.01)).sum())} a stretched or folded elbow; solved by a "
-                             f"fallback stage: {r['stages'] or 'none'}.")  # fmt: skip
+                notes.append(
+                    f"* {m.name}, 100 000 targets: not solved {r['statuses'] or 'none'}; of those "
+                    f"{int((fail & (bs[:, 1] < 0.01)).sum())} have a straight wrist (|sin φ5| < 0.01), "
+                    f"{int((fail & (bs[:, 0] < 0.01)).sum())} a stretched or folded elbow; solved by a "
+                    f"fallback stage: {r['stages'] or 'none'}."
+                )
                 for label, rows in (("straight wrist", bs[:, 1] < 0.01), ("elbow at the edge", bs[:, 0] < 0.01)):
                     k = int(rows.sum())
                     kept = (old.success[rows] & (ik_branch(m, old.q[rows]) == b[rows])).mean()
-                    notes.append(f"  * {label} ({k} targets): solve_ik {100 * new.success[rows].mean():.2f} %, "
-                                 f"inverse_kinematics {100 * old.success[rows].mean():.2f} % "
-                                 f"(branch kept {100 * kept:.2f} %)")  # fmt: skip
+                    notes.append(
+                        f"  * {label} ({k} targets): solve_ik {100 * new.success[rows].mean():.2f} %, "
+                        f"inverse_kinematics {100 * old.success[rows].mean():.2f} % "
+                        f"(branch kept {100 * kept:.2f} %)"
+                    )
     return "\n".join([*lines, "", *notes]) + "\n"
 
 

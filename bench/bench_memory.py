@@ -49,8 +49,19 @@ def _sources_at(commit: str, into: Path) -> Path:
 def _calibrate(src: Path, data: Path, out: Path, extra: tuple[str, ...] = ()) -> tuple[float, float, dict]:
     """Run ``aimmcal calibrate [extra]`` with ``src`` first on the path: (peak RSS in MB, wall s, its JSON)."""
     env = {**os.environ, "PYTHONPATH": str(src), "OPENBLAS_NUM_THREADS": "1"}
-    cmd = [*CLI, "calibrate", "--robot", "kuka-kr500", "--data", str(data),
-           "--out", str(out / "dir"), "--json", str(out / "r.json"), *extra]
+    cmd = [
+        *CLI,
+        "calibrate",
+        "--robot",
+        "kuka-kr500",
+        "--data",
+        str(data),
+        "--out",
+        str(out / "dir"),
+        "--json",
+        str(out / "r.json"),
+        *extra,
+    ]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
@@ -67,13 +78,34 @@ def run(rows: int = 100_000, repeats: int = 2, baseline: str = BASELINE) -> tupl
         tmp_path = Path(tmp)
         data = tmp_path / "m.csv"
         env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-        subprocess.run([*CLI, "simulate", "--robot", "kuka-kr500", "--truth", "paper",
-                        "--poses", str(rows), "--noise-mm", "0.1", "--seed", "0", "--out", str(data)],
-                       check=True, env=env, capture_output=True)
+        subprocess.run(
+            [
+                *CLI,
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                str(rows),
+                "--noise-mm",
+                "0.1",
+                "--seed",
+                "0",
+                "--out",
+                str(data),
+            ],
+            check=True,
+            env=env,
+            capture_output=True,
+        )
         robust_src = _sources_at(ROBUST_BASELINE, tmp_path / "robust-base")
-        srcs = {"this tree": (ROOT / "src", ()), f"baseline {baseline}": (_sources_at(baseline, tmp_path / "base"), ()),
-                "this tree, `--robust`": (ROOT / "src", ("--robust",)),
-                f"{ROBUST_BASELINE}, `--robust` (the full problem's robust pass)": (robust_src, ("--robust",))}
+        srcs = {
+            "this tree": (ROOT / "src", ()),
+            f"baseline {baseline}": (_sources_at(baseline, tmp_path / "base"), ()),
+            "this tree, `--robust`": (ROOT / "src", ("--robust",)),
+            f"{ROBUST_BASELINE}, `--robust` (the full problem's robust pass)": (robust_src, ("--robust",)),
+        }
         res: dict[str, list[tuple[float, float, dict]]] = {k: [] for k in srcs}
         for r in range(repeats):
             for j, (label, (src, extra)) in enumerate(srcs.items()):
@@ -91,28 +123,43 @@ def run(rows: int = 100_000, repeats: int = 2, baseline: str = BASELINE) -> tupl
 
     diff, robust_diff = diff_of(now, base), diff_of(rob_now, rob_base)
     table_rows = []
-    summary = {"peak_mb": min(r[0] for r in now), "baseline_peak_mb": min(r[0] for r in base),
-               "wall_s": min(r[1] for r in now), "baseline_wall_s": min(r[1] for r in base), "estimate_diff": diff,
-               "robust_peak_mb": min(r[0] for r in rob_now), "robust_baseline_peak_mb": min(r[0] for r in rob_base),
-               "robust_estimate_diff": robust_diff}
+    summary = {
+        "peak_mb": min(r[0] for r in now),
+        "baseline_peak_mb": min(r[0] for r in base),
+        "wall_s": min(r[1] for r in now),
+        "baseline_wall_s": min(r[1] for r in base),
+        "estimate_diff": diff,
+        "robust_peak_mb": min(r[0] for r in rob_now),
+        "robust_baseline_peak_mb": min(r[0] for r in rob_base),
+        "robust_estimate_diff": robust_diff,
+    }
     for label, rs in res.items():
         peak, wall = min(r[0] for r in rs), min(r[1] for r in rs)
-        table_rows.append([label, f"{peak:.0f}", f"{1e3 * peak / rows:.1f}", f"{wall:.1f}",
-                           ", ".join(f"{r[0]:.0f} MB / {r[1]:.1f} s" for r in rs)])
-    text = "\n\n".join([
-        "## `calibrate` memory",
-        f"Written by `bench/bench_memory.py` (rows = {rows:,}, repeats = {repeats}; CPU {_common.cpu_model()}).",
-        _common_table(["code", "peak RSS MB (min)", "KB per row", "wall s (min)", "every run"], table_rows),
-        f"`aimmcal simulate --robot kuka-kr500 --truth paper --poses {rows} --noise-mm 0.1 --seed 0` ({size_mb:.1f} MB),"
-        " then `aimmcal calibrate --robot kuka-kr500 --data m.csv --out DIR --json r.json` in a child process"
-        " (`OPENBLAS_NUM_THREADS=1`), alternating between the two source trees; peak = the child's maximum"
-        " resident set size (as `/usr/bin/time -v` reports it; about 125 MB of it is Python with numpy, scipy,"
-        f" matplotlib and OpenCV imported). Both give the same calibration: largest estimate difference {diff:.1e}"
-        f" (mm or rad), rank {now[0][2]['rank']} and {base[0][2]['rank']}, {now[0][2]['iterations']} and"
-        f" {base[0][2]['iterations']} evaluations. With `--robust`, against {ROBUST_BASELINE} (scipy's robust loss on"
-        f" the 3N × k problem): largest estimate difference {robust_diff:.1e}, down-weighted rows"
-        f" {len(rob_now[0][2]['downweighted_rows'])} and {len(rob_base[0][2]['downweighted_rows'])}.",
-    ])
+        table_rows.append(
+            [
+                label,
+                f"{peak:.0f}",
+                f"{1e3 * peak / rows:.1f}",
+                f"{wall:.1f}",
+                ", ".join(f"{r[0]:.0f} MB / {r[1]:.1f} s" for r in rs),
+            ]
+        )
+    text = "\n\n".join(
+        [
+            "## `calibrate` memory",
+            f"Written by `bench/bench_memory.py` (rows = {rows:,}, repeats = {repeats}; CPU {_common.cpu_model()}).",
+            _common_table(["code", "peak RSS MB (min)", "KB per row", "wall s (min)", "every run"], table_rows),
+            f"`aimmcal simulate --robot kuka-kr500 --truth paper --poses {rows} --noise-mm 0.1 --seed 0` ({size_mb:.1f} MB),"
+            " then `aimmcal calibrate --robot kuka-kr500 --data m.csv --out DIR --json r.json` in a child process"
+            " (`OPENBLAS_NUM_THREADS=1`), alternating between the two source trees; peak = the child's maximum"
+            " resident set size (as `/usr/bin/time -v` reports it; about 125 MB of it is Python with numpy, scipy,"
+            f" matplotlib and OpenCV imported). Both give the same calibration: largest estimate difference {diff:.1e}"
+            f" (mm or rad), rank {now[0][2]['rank']} and {base[0][2]['rank']}, {now[0][2]['iterations']} and"
+            f" {base[0][2]['iterations']} evaluations. With `--robust`, against {ROBUST_BASELINE} (scipy's robust loss on"
+            f" the 3N × k problem): largest estimate difference {robust_diff:.1e}, down-weighted rows"
+            f" {len(rob_now[0][2]['downweighted_rows'])} and {len(rob_base[0][2]['downweighted_rows'])}.",
+        ]
+    )
     return text, summary
 
 

@@ -44,8 +44,10 @@ def _one(ws, sim, seed: int, procedure) -> str:
         rec = time.perf_counter() - t
     sec = s.seconds
     tr = s.with_update_mm.mean(), s.without_update_mm.mean()
-    return (f"{len(s.run.data)} | {sec['calibration']:.1f} | {sec['monitoring']:.2f} | {sec['total']:.1f} | {rec:.2f} | "
-            f"{sec['monitoring'] / sec['calibration']:.3f} | {tr[0]:.4f} / {tr[1]:.4f} |")  # fmt: skip
+    return (
+        f"{len(s.run.data)} | {sec['calibration']:.1f} | {sec['monitoring']:.2f} | {sec['total']:.1f} | {rec:.2f} | "
+        f"{sec['monitoring'] / sec['calibration']:.3f} | {tr[0]:.4f} / {tr[1]:.4f} |"
+    )
 
 
 def run(seeds: int = 1) -> str:
@@ -59,20 +61,22 @@ def run(seeds: int = 1) -> str:
             with threadpool_limits(1):
                 cells = _one(ws, sim, seed, None if proc is None else ProcedureOptions(**proc))
             rows.append(f"| {seed} | {label} | {cells}")
-    return "\n".join([
-        "## Monitoring a shift (`aimmcal monitor`, 8 h × 4 checks/h)",
-        "",
-        f"Built-in workshop, `--drift thermal`, one BLAS thread; CPU: {_common.cpu_model()} (2 cores shared with other "
-        "work: absolute times vary by ×2 with the load, the ratio less). The goal of issue 11 is < 20 s for the whole "
-        "command; the calibration (the on-line procedure at the first workstation; `aimmcal monitor --plan designed "
-        "--budget 30` for the reduced one) is the baseline, timed in the same call.",
-        "",
-        "| seed | calibration plan | calibration measurements | calibration (s) | monitoring: 32 checks, batch refit, "
-        "scoring (s) | total (s) | the same checks from a check file (s) | monitoring / calibration | task-pose error "
-        "with / without update (mm) |",
-        "|---|---|---|---|---|---|---|---|---|",
-        *rows,
-    ])  # fmt: skip
+    return "\n".join(
+        [
+            "## Monitoring a shift (`aimmcal monitor`, 8 h × 4 checks/h)",
+            "",
+            f"Built-in workshop, `--drift thermal`, one BLAS thread; CPU: {_common.cpu_model()} (2 cores shared with other "
+            "work: absolute times vary by ×2 with the load, the ratio less). The goal of issue 11 is < 20 s for the whole "
+            "command; the calibration (the on-line procedure at the first workstation; `aimmcal monitor --plan designed "
+            "--budget 30` for the reduced one) is the baseline, timed in the same call.",
+            "",
+            "| seed | calibration plan | calibration measurements | calibration (s) | monitoring: 32 checks, batch refit, "
+            "scoring (s) | total (s) | the same checks from a check file (s) | monitoring / calibration | task-pose error "
+            "with / without update (mm) |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
 
 
 def main(out: str | None = None, seeds: int = 1) -> None:

@@ -91,16 +91,22 @@ def _table(header: list[str], rows: list[list[str]], align: str | None = None) -
 def machine_info(load_start: tuple[float, ...]) -> str:
     cores = os.cpu_count()
     usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
-    env = ", ".join(f"`{k}={os.environ[k]}`" if k in os.environ else f"`{k}` unset"
-                    for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"))  # fmt: skip
-    return "\n".join([
-        f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
-        f"- CPU: {_common.cpu_model()}; {cores} logical CPUs ({usable} usable); load average (1/5/15 min) "
-        + " / ".join(f"{x:.2f}" for x in load_start) + " at the start, "
-        + " / ".join(f"{x:.2f}" for x in os.getloadavg()) + " at the end",
-        f"- Python {platform.python_version()} ({platform.system()} {platform.machine()}), numpy {np.__version__}, "
-        f"scipy {scipy.__version__}; BLAS limited to 1 thread (`threadpool_limits(1)`); environment: {env}",
-    ])  # fmt: skip
+    env = ", ".join(
+        f"`{k}={os.environ[k]}`" if k in os.environ else f"`{k}` unset"
+        for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    )
+    return "\n".join(
+        [
+            f"- Date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}",
+            f"- CPU: {_common.cpu_model()}; {cores} logical CPUs ({usable} usable); load average (1/5/15 min) "
+            + " / ".join(f"{x:.2f}" for x in load_start)
+            + " at the start, "
+            + " / ".join(f"{x:.2f}" for x in os.getloadavg())
+            + " at the end",
+            f"- Python {platform.python_version()} ({platform.system()} {platform.machine()}), numpy {np.__version__}, "
+            f"scipy {scipy.__version__}; BLAS limited to 1 thread (`threadpool_limits(1)`); environment: {env}",
+        ]
+    )
 
 
 def bench_timing(repeats: int) -> tuple[str, dict[str, float]]:
@@ -116,8 +122,17 @@ def bench_timing(repeats: int) -> tuple[str, dict[str, float]]:
             times.append(time.perf_counter() - t)
         err = float(np.linalg.norm(sol.tracker_positions - TRACKERS_A, axis=1).max())
         best_t[n] = min(times)
-        rows.append([f"{n:,}", f"{6 + 3 * n:,}", f"{4 * n:,}", f"{min(times):.3f}", f"{float(np.median(times)):.3f}",
-                     str(sol.nfev), f"{err:.4f}"])  # fmt: skip
+        rows.append(
+            [
+                f"{n:,}",
+                f"{6 + 3 * n:,}",
+                f"{4 * n:,}",
+                f"{min(times):.3f}",
+                f"{float(np.median(times)):.3f}",
+                str(sol.nfev),
+                f"{err:.4f}",
+            ]
+        )
     ratio = best_t[10000] / best_t[1000]
     text = (
         _table(["points n", "unknowns", "readings", "best (s)", "median (s)", "nfev", "max tracker error (mm)"], rows)
@@ -139,12 +154,13 @@ def bench_design() -> tuple[str, dict[str, float]]:
         ub.append(network_precision(TRACKERS_B_LOCAL, apply(T_ba, P), 0.005).worst_tracker_sigma)
     rows = [
         ["worst tracker 3D σ, planned points", f"{1e3 * a.worst_tracker_sigma:.2f}", f"{1e3 * b.worst_tracker_sigma:.2f}"],
-        ["… uniformly random points (mean / 95th pct of 200 draws)",
-         f"{1e3 * np.mean(ua):.2f} / {1e3 * np.quantile(ua, 0.95):.2f}",
-         f"{1e3 * np.mean(ub):.2f} / {1e3 * np.quantile(ub, 0.95):.2f}"],
-        ["datum-free rms point σ, planned points", f"{1e3 * a.point_rms_datum_free:.2f}",
-         f"{1e3 * b.point_rms_datum_free:.2f}"],
-    ]  # fmt: skip
+        [
+            "… uniformly random points (mean / 95th pct of 200 draws)",
+            f"{1e3 * np.mean(ua):.2f} / {1e3 * np.quantile(ua, 0.95):.2f}",
+            f"{1e3 * np.mean(ub):.2f} / {1e3 * np.quantile(ub, 0.95):.2f}",
+        ],
+        ["datum-free rms point σ, planned points", f"{1e3 * a.point_rms_datum_free:.2f}", f"{1e3 * b.point_rms_datum_free:.2f}"],
+    ]
     text = _table(["predicted (µm, 5 µm readings, 50 points)", "station A", "station B"], rows) + (
         "\n\nFrom `network_precision` (the self-calibration covariance at the planned geometry; no readings,"
         " no truth): the criterion `design_layout` minimised."
@@ -153,14 +169,24 @@ def bench_design() -> tuple[str, dict[str, float]]:
 
 
 def _dist(x: np.ndarray) -> str:
-    return (f"{np.median(x):.4f} | {np.quantile(x, 0.9):.4f} | {np.quantile(x, 0.99):.4f} | {x.max():.4f} | "
-            f"{100 * np.mean(x <= 0.02):.1f} %")  # fmt: skip
+    return (
+        f"{np.median(x):.4f} | {np.quantile(x, 0.9):.4f} | {np.quantile(x, 0.99):.4f} | {x.max():.4f} | "
+        f"{100 * np.mean(x <= 0.02):.1f} %"
+    )
 
 
 def bench_recovery(seeds: int) -> tuple[str, dict[str, float]]:
-    keys = ("tracker_error_a_mm", "tracker_error_b_mm", "validation_mean_mm_ref_a", "validation_mean_mm_ref_b",
-            "transform_error_mm", "transform_predicted_mm", "transform_error_deg", "single_tracker_mean_mm",
-            "igps_mean_mm")  # fmt: skip
+    keys = (
+        "tracker_error_a_mm",
+        "tracker_error_b_mm",
+        "validation_mean_mm_ref_a",
+        "validation_mean_mm_ref_b",
+        "transform_error_mm",
+        "transform_predicted_mm",
+        "transform_error_deg",
+        "single_tracker_mean_mm",
+        "igps_mean_mm",
+    )
     res, rows, summary = {}, [], {}
     for layout in ("planned", "uniform"):
         S = np.array([[run_network_experiment(seed=s, points=layout).summary()[k] for k in keys] for s in range(seeds)])
@@ -169,12 +195,19 @@ def bench_recovery(seeds: int) -> tuple[str, dict[str, float]]:
             rows.append([layout, st, _dist(S[:, col]), f"{S[1, col]:.4f}"])
             summary[f"{layout}_frac_{st}"] = float(np.mean(S[:, col] <= 0.02))
             summary[f"{layout}_max_{st}"] = float(S[:, col].max())
-    rec = _table(["common points", "station", "median (mm)", "90th pct", "99th pct", "max", "≤ 0.02 mm", "seed 1"],
-                 rows, "--rrrrrr")  # fmt: skip
+    rec = _table(
+        ["common points", "station", "median (mm)", "90th pct", "99th pct", "max", "≤ 0.02 mm", "seed 1"], rows, "--rrrrrr"
+    )
     vrows = []
-    labels = ("validation mean, A reference", "validation mean, B reference", "transform error at the validation points",
-              "… predicted by the transform covariance", "transform rotation error (deg)",
-              "one AT960-like tracker with angles", "iGPS-like system")  # fmt: skip
+    labels = (
+        "validation mean, A reference",
+        "validation mean, B reference",
+        "transform error at the validation points",
+        "… predicted by the transform covariance",
+        "transform rotation error (deg)",
+        "one AT960-like tracker with angles",
+        "iGPS-like system",
+    )
     for i, label in enumerate(labels, start=2):
         p, u = res["planned"][:, i], res["uniform"][:, i]
         fmt = ".5f" if "deg" in label else ".4f"
@@ -211,18 +244,28 @@ def bench_spheres(poses: int, mc_trials: int) -> tuple[str, dict[str, float]]:
     for k, label in (("free", "free fit (3 sensors, exactly determined)"), ("adjusted", "adjusted to the target layout")):
         e, p = 1e3 * np.array(err[k]), 1e3 * np.array(pred[k])
         blocks = e[: e.size // 2000 * 2000].reshape(-1, 2000).max(axis=1)
-        rows.append([label, f"{p.mean():.2f}", f"{e.mean():.2f}", f"{np.sqrt((e**2).mean()):.2f}",
-                     f"{np.quantile(e, 0.99):.2f}", f"{np.quantile(e, 0.999):.2f}", f"{e.max():.2f}",
-                     f"{np.median(blocks):.2f} ({100 * np.mean(blocks <= 10):.0f} % ≤ 10)" if blocks.size else "—"])  # fmt: skip
-        summary.update({f"{k}_p999_um": float(np.quantile(e, 0.999)), f"{k}_max_um": float(e.max()),
-                        f"{k}_sigma_um": float(p.mean())})  # fmt: skip
+        rows.append(
+            [
+                label,
+                f"{p.mean():.2f}",
+                f"{e.mean():.2f}",
+                f"{np.sqrt((e**2).mean()):.2f}",
+                f"{np.quantile(e, 0.99):.2f}",
+                f"{np.quantile(e, 0.999):.2f}",
+                f"{e.max():.2f}",
+                f"{np.median(blocks):.2f} ({100 * np.mean(blocks <= 10):.0f} % ≤ 10)" if blocks.size else "—",
+            ]
+        )
+        summary.update(
+            {f"{k}_p999_um": float(np.quantile(e, 0.999)), f"{k}_max_um": float(e.max()), f"{k}_sigma_um": float(p.mean())}
+        )
     text = (
         f"Sphere centres, σ_sensor = {1e3 * float(station.sigma.max()):g} µm, {poses} target poses within ±2 mm / ±0.5°"
         " of nominal"
         f" ({4 * poses} centres; µm):\n\n"
         + _table(
             ["centres", "predicted 3D σ", "mean", "RMS", "99th pct", "99.9th pct", "max", "max of 2000: median (share ≤ 10)"], rows
-        )  # fmt: skip
+        )
     )
     b = run_base_station_experiment(seed=0, trials=mc_trials).summary()
     brow = [
@@ -230,8 +273,9 @@ def bench_spheres(poses: int, mc_trials: int) -> tuple[str, dict[str, float]]:
         for k, v in b.items()
         if k.startswith(("tcp_", "station_term", "reading_term", "predicted_share", "dominant", "sphere_", "adjusted_"))
     ]
-    text += (f"\n\nBase-station chain, {mc_trials} trials (5 µm trackers, 2 µm sensors, seed 0):\n\n"
-             + _table(["quantity (mm)", "value"], brow))  # fmt: skip
+    text += f"\n\nBase-station chain, {mc_trials} trials (5 µm trackers, 2 µm sensors, seed 0):\n\n" + _table(
+        ["quantity (mm)", "value"], brow
+    )
     summary.update({"tcp_rms_mm": b["tcp_error_rms_mm"], "tcp_max_mm": b["tcp_error_max_mm"]})
     return text, summary
 
@@ -239,8 +283,9 @@ def bench_spheres(poses: int, mc_trials: int) -> tuple[str, dict[str, float]]:
 def _git_module(path: str, name: str):
     """Import ``path`` as it was at :data:`DENSE_REFERENCE_COMMIT` (module ``name``)."""
     root = Path(__file__).resolve().parents[1]
-    text = subprocess.run(["git", "show", f"{DENSE_REFERENCE_COMMIT}:{path}"], cwd=root, check=True, capture_output=True,
-                          text=True).stdout  # fmt: skip
+    text = subprocess.run(
+        ["git", "show", f"{DENSE_REFERENCE_COMMIT}:{path}"], cwd=root, check=True, capture_output=True, text=True
+    ).stdout
     folder = Path(tempfile.mkdtemp(prefix="aimmcal-dense-"))
     file = folder / f"{name}.py"
     file.write_text(text, encoding="utf-8")
@@ -291,8 +336,11 @@ def _three_stations(n: int, seed: int, point_set: type = PointSet) -> dict[str, 
     ids = tuple(f"C{i}" for i in range(n))
     C = np.eye(3) * 1e-4 * rng.uniform(0.5, 2.0, (n, 1, 1))
     out = {}
-    for name, T, sel in (("A", np.eye(4), np.arange(0, 2 * n // 3)), ("B", T_ab, np.arange(n // 6, n)),
-                         ("C", T_ac, np.arange(n // 3, n))):  # fmt: skip
+    for name, T, sel in (
+        ("A", np.eye(4), np.arange(0, 2 * n // 3)),
+        ("B", T_ab, np.arange(n // 6, n)),
+        ("C", T_ac, np.arange(n // 3, n)),
+    ):
         out[name] = point_set(tuple(ids[i] for i in sel), apply(invert(T), X[sel]) + rng.normal(0, 0.01, (sel.size, 3)), C[sel])
     return out
 
@@ -311,9 +359,11 @@ def bench_scale() -> tuple[str, dict[str, float]]:
         row = [f"{n:,}", f"{t:.2f}", f"{peak:.0f}"]
         if n in dense:
             ref, td, pd = dense[n]
-            diff = max(_rel(exp.transfer_ref_a.pose.covariance, ref.transfer_ref_a.pose.covariance),
-                       _rel(exp.transfer_ref_a.T_a_b, ref.transfer_ref_a.T_a_b),
-                       *(_rel(exp.summary()[k], ref.summary()[k]) for k in keys))  # fmt: skip
+            diff = max(
+                _rel(exp.transfer_ref_a.pose.covariance, ref.transfer_ref_a.pose.covariance),
+                _rel(exp.transfer_ref_a.T_a_b, ref.transfer_ref_a.T_a_b),
+                *(_rel(exp.summary()[k], ref.summary()[k]) for k in keys),
+            )
             row += [f"{td:.2f}", f"{pd:.0f}", f"{td / t:.0f}×", f"{diff:.1e}"]
             summary[f"experiment_dense_time_{n}"] = td
             summary[f"experiment_max_rel_diff_{n}"] = diff
@@ -324,8 +374,9 @@ def bench_scale() -> tuple[str, dict[str, float]]:
     ratio = new[10000][1] / new[1000][1]
     summary["experiment_ratio_10k_1k"] = ratio
     text = (
-        _table(["points n", "time (s)", "peak (MB)", "dense: time (s)", "dense: peak (MB)", "speed-up",
-                "max rel. difference"], rows)  # fmt: skip
+        _table(
+            ["points n", "time (s)", "peak (MB)", "dense: time (s)", "dense: peak (MB)", "speed-up", "max rel. difference"], rows
+        )
         + f"\n\n`run_network_experiment(seed=0, n_points=n, n_register=n // 2)` (self-calibration of both stations,"
         " the joint point covariances, three station transfers, hold-out errors), one timed run and one under"
         f" `tracemalloc` (peak of Python/numpy allocations). **10k / 1k time ratio: {ratio:.1f}** (linear: 10)."
@@ -339,8 +390,11 @@ def bench_scale() -> tuple[str, dict[str, float]]:
         row = [f"{n:,}", f"{6 * 2 + 3 * n:,}", f"{t:.2f}", f"{peak:.0f}"]
         if n in ADJUST_DENSE_SIZES:
             ref, td, pd = _measure(lambda n=n: old_t.adjust_stations(_three_stations(n, n, old_t.PointSet), "A"))
-            diff = max(_rel(adj.point_covariances, ref.point_covariances), _rel(adj.points, ref.points),
-                       *(_rel(adj.poses[s].covariance, ref.poses[s].covariance) for s in "BC"))  # fmt: skip
+            diff = max(
+                _rel(adj.point_covariances, ref.point_covariances),
+                _rel(adj.points, ref.points),
+                *(_rel(adj.poses[s].covariance, ref.poses[s].covariance) for s in "BC"),
+            )
             row += [f"{td:.2f}", f"{pd:.0f}", f"{td / t:.0f}×", f"{diff:.1e}"]
             summary[f"adjust_dense_time_{n}"], summary[f"adjust_max_rel_diff_{n}"] = td, diff
         else:
@@ -351,8 +405,19 @@ def bench_scale() -> tuple[str, dict[str, float]]:
     summary["adjust_ratio_10k_1k"] = aratio
     text += (
         "\n\n"
-        + _table(["points n", "unknowns", "time (s)", "peak (MB)", "dense: time (s)", "dense: peak (MB)", "speed-up",
-                  "max rel. difference"], arows)  # fmt: skip
+        + _table(
+            [
+                "points n",
+                "unknowns",
+                "time (s)",
+                "peak (MB)",
+                "dense: time (s)",
+                "dense: peak (MB)",
+                "speed-up",
+                "max rel. difference",
+            ],
+            arows,
+        )
         + f"\n\n`adjust_stations` of three stations (A sees the first 2/3 of the points, B the last 5/6, C the last"
         f" 2/3; 10 µm), including building the point sets. **10k / 1k time ratio: {aratio:.1f}**. *dense*: commit"
         f" `{DENSE_REFERENCE_COMMIT}` (exact dense trust-region steps up to 3000 unknowns, dense inverse of the normal"
@@ -371,23 +436,25 @@ def run(seeds: int = 200, repeats: int = 3, mc_trials: int = 500, sphere_poses: 
         spheres, s4 = bench_spheres(sphere_poses, mc_trials)
         scale, s5 = bench_scale()
     elapsed = time.perf_counter() - t0
-    body = "\n\n".join([
-        "## Measurement network",
-        f"Written by `bench/bench_network.py` (seeds = {seeds}, repeats = {repeats}, base-station trials ="
-        f" {mc_trials}, sphere poses = {sphere_poses}; run time {elapsed:.0f} s). See docs/metrology.md.",
-        "### Machine",
-        machine_info(load_start),
-        "### 1. Self-calibration time (eqs. 4–5)",
-        timing,
-        "### 2. Planned layout, predicted",
-        design,
-        "### 3. Tracker recovery and VI.A over seeds",
-        recovery,
-        "### 4. Sphere centres and the base-station chain",
-        spheres,
-        "### 5. The network at scale (station transfer, joint adjustment, point covariances)",
-        scale,
-    ])  # fmt: skip
+    body = "\n\n".join(
+        [
+            "## Measurement network",
+            f"Written by `bench/bench_network.py` (seeds = {seeds}, repeats = {repeats}, base-station trials ="
+            f" {mc_trials}, sphere poses = {sphere_poses}; run time {elapsed:.0f} s). See docs/metrology.md.",
+            "### Machine",
+            machine_info(load_start),
+            "### 1. Self-calibration time (eqs. 4–5)",
+            timing,
+            "### 2. Planned layout, predicted",
+            design,
+            "### 3. Tracker recovery and VI.A over seeds",
+            recovery,
+            "### 4. Sphere centres and the base-station chain",
+            spheres,
+            "### 5. The network at scale (station transfer, joint adjustment, point covariances)",
+            scale,
+        ]
+    )
     return body, {**s1, **s2, **s3, **s4, **s5, "elapsed_s": elapsed}
 
 
@@ -396,8 +463,9 @@ def write_section(path: str | os.PathLike[str], body: str) -> None:
     _common.write_section(path, body, start=START, end=END, intro=INTRO)
 
 
-def main(out: str | None = None, *, seeds: int = 200, repeats: int = 3, mc_trials: int = 500,
-         sphere_poses: int = 5000) -> dict[str, float]:  # fmt: skip
+def main(
+    out: str | None = None, *, seeds: int = 200, repeats: int = 3, mc_trials: int = 500, sphere_poses: int = 5000
+) -> dict[str, float]:
     """Run the benchmark, print the Markdown, and with ``out`` rewrite that file's network section."""
     body, summary = run(seeds, repeats, mc_trials, sphere_poses)
     print(body)

@@ -69,8 +69,7 @@ def run_once(src: Path, args: list[str], work: Path, tag: str) -> tuple[float, f
     env = {**os.environ, "PYTHONPATH": str(src), "OPENBLAS_NUM_THREADS": "1"}
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", _ENTRY, *args, *extra], env=env, cwd=work, capture_output=True,
-                          text=True)  # fmt: skip
+    proc = subprocess.run([sys.executable, "-c", _ENTRY, *args, *extra], env=env, cwd=work, capture_output=True, text=True)
     dt = time.perf_counter() - t
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -119,8 +118,9 @@ def run(repeats: int = 3) -> str:
             times[n].append(dt)
             cpus[n].append(cpu)
             docs.setdefault(n, doc)
-            print(f"[bench_online] round {r + 1}/{repeats} {n}: {dt:.2f} s, CPU {cpu:.2f} s (load {loads[-1]:.2f})",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"[bench_online] round {r + 1}/{repeats} {n}: {dt:.2f} s, CPU {cpu:.2f} s (load {loads[-1]:.2f})", file=sys.stderr
+            )
     load_end = os.getloadavg()
     t = {n: np.array(v) for n, v in times.items()}
     c = {n: np.array(v) for n, v in cpus.items()}
@@ -141,52 +141,80 @@ def run(repeats: int = 3) -> str:
         "|---|---:|---:|---|---:|---:|",
     ]
     for n in names:
-        lines.append(f"| {n} | {np.median(t[n]):.2f} | {t[n].min():.2f} | {', '.join(f'{x:.1f}' for x in t[n])} | "
-                     f"{np.median(c[n]):.2f} | {c[n].min():.2f} |")  # fmt: skip
+        lines.append(
+            f"| {n} | {np.median(t[n]):.2f} | {t[n].min():.2f} | {', '.join(f'{x:.1f}' for x in t[n])} | "
+            f"{np.median(c[n]):.2f} | {c[n].min():.2f} |"
+        )
     lines += ["", "| ratio (per round: median [min–max]) | wall | CPU | wall, best / best |", "|---|---|---|---:|"]
-    pairs = [("run new", "run old"), ("run new ideal", "run old"), ("run new", "run base"),
-             ("run new ideal", "run base ideal"), ("guidance new", "guidance old"), ("guidance new", "guidance base")]
+    pairs = [
+        ("run new", "run old"),
+        ("run new ideal", "run old"),
+        ("run new", "run base"),
+        ("run new ideal", "run base ideal"),
+        ("guidance new", "guidance old"),
+        ("guidance new", "guidance base"),
+    ]
     for a, b in pairs:
         m, lo, hi = ratio(a, b, t)
         mc, loc, hic = ratio(a, b, c)
-        lines.append(f"| {a} / {b} | **{m:.2f}** [{lo:.2f}–{hi:.2f}] | **{mc:.2f}** [{loc:.2f}–{hic:.2f}] | "
-                     f"{t[a].min() / t[b].min():.2f} |")  # fmt: skip
+        lines.append(
+            f"| {a} / {b} | **{m:.2f}** [{lo:.2f}–{hi:.2f}] | **{mc:.2f}** [{loc:.2f}–{hic:.2f}] | {t[a].min() / t[b].min():.2f} |"
+        )
     same = {
         "run": _strip(docs["run new"]) == _strip(docs["run base"]),
         "run --errors ideal": _strip(docs["run new ideal"]) == _strip(docs["run base ideal"]),
         "guidance": docs["guidance new"] == docs["guidance base"],
     }
-    lines += ["", "Results against base (JSON, stage timings left out): "
-              + ", ".join(f"{k} {'identical' if v else '**differ**'}" for k, v in same.items())
-              + ". Since the chessboard search in a downscaled image (issue 12 item 4) the IR cameras' "
-              "calibration differs from base's, and every figure that goes through the IR platform fix with it: "
-              "see the base and new rows below.", ""]  # fmt: skip
-    lines += ["Headline figures (the world model differs between old and today):", "",
-              "| run | before mean mm | after mean mm | compensated mean mm | measured configurations | "
-              "IR platform error mm | IR camera position error max mm |",
-              "|---|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines += [
+        "",
+        "Results against base (JSON, stage timings left out): "
+        + ", ".join(f"{k} {'identical' if v else '**differ**'}" for k, v in same.items())
+        + ". Since the chessboard search in a downscaled image (issue 12 item 4) the IR cameras' "
+        "calibration differs from base's, and every figure that goes through the IR platform fix with it: "
+        "see the base and new rows below.",
+        "",
+    ]
+    lines += [
+        "Headline figures (the world model differs between old and today):",
+        "",
+        "| run | before mean mm | after mean mm | compensated mean mm | measured configurations | "
+        "IR platform error mm | IR camera position error max mm |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for n in ("run old", "run base", "run new", "run base ideal", "run new ideal"):
         d = docs[n]
         ir = (d.get("errors") or {}).get("ir_platform_error_mm")
         cam = (d.get("guidance") or {}).get("ir_camera_position_error_mm_max")
-        lines.append(f"| {n} | {_fig(d, 'before')} | {_fig(d, 'after')} | {_fig(d, 'compensated')} | "
-                     f"{d['measurements']['measured']} | {'—' if ir is None else f'{ir:.4g}'} | "
-                     f"{'—' if cam is None else f'{cam:.4g}'} |")  # fmt: skip
-    lines += ["", "| guidance | success rate | platform error mean mm | marker error mean mm | final offset mean mm | "
-              "station error mean µm | IR camera position error mean mm | IR camera rotation error mean mrad |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+        lines.append(
+            f"| {n} | {_fig(d, 'before')} | {_fig(d, 'after')} | {_fig(d, 'compensated')} | "
+            f"{d['measurements']['measured']} | {'—' if ir is None else f'{ir:.4g}'} | "
+            f"{'—' if cam is None else f'{cam:.4g}'} |"
+        )
+    lines += [
+        "",
+        "| guidance | success rate | platform error mean mm | marker error mean mm | final offset mean mm | "
+        "station error mean µm | IR camera position error mean mm | IR camera rotation error mean mrad |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for n in ("guidance old", "guidance base", "guidance new"):
         d = docs[n]
         ir = d.get("ir_calibration") or {}
-        lines.append(f"| {n} | {d['success_rate']:.3f} | {_fig(d, 'platform_error_mm', 'mean')} | "
-                     f"{_fig(d, 'marker_error_mm', 'mean')} | {_fig(d, 'final_offset_mm', 'mean')} | "
-                     f"{_fig(d, 'station_error_um', 'mean')} | {_fig(ir, 'position_error_mm', 'mean')} | "
-                     f"{_fig(ir, 'rotation_error_mrad', 'mean')} |")  # fmt: skip
+        lines.append(
+            f"| {n} | {d['success_rate']:.3f} | {_fig(d, 'platform_error_mm', 'mean')} | "
+            f"{_fig(d, 'marker_error_mm', 'mean')} | {_fig(d, 'final_offset_mm', 'mean')} | "
+            f"{_fig(d, 'station_error_um', 'mean')} | {_fig(ir, 'position_error_mm', 'mean')} | "
+            f"{_fig(ir, 'rotation_error_mrad', 'mean')} |"
+        )
     stages = {n: {s["name"]: s["seconds"] for s in docs[n].get("stages", [])} for n in ("run old", "run base", "run new")}
     all_stages = list(dict.fromkeys(s for v in stages.values() for s in v))
-    lines += ["", "Stage times of the first round's runs (s, from the results JSON; the rest of a run's wall time is "
-              "start-up, imports, twin set-up and writing the outputs):", "",
-              "| stage | " + " | ".join(stages) + " |", "|---|" + "---:|" * len(stages)]  # fmt: skip
+    lines += [
+        "",
+        "Stage times of the first round's runs (s, from the results JSON; the rest of a run's wall time is "
+        "start-up, imports, twin set-up and writing the outputs):",
+        "",
+        "| stage | " + " | ".join(stages) + " |",
+        "|---|" + "---:|" * len(stages),
+    ]
     for s in all_stages:
         lines.append(f"| {s} | " + " | ".join(f"{stages[n][s]:.2f}" if s in stages[n] else "—" for n in stages) + " |")
     return "\n".join(lines)

@@ -99,15 +99,35 @@ def bench_fk(repeats: int) -> tuple[str, dict[str, float]]:
     rows, summary = [], {"fk_check_mm": err_mm}
     for n in FK_SIZES:
         q = q_all[:n]
-        res = measure_interleaved({"ours": lambda q=q: forward_kinematics(model, q), "pin": lambda q=q: loop(q)},
-                                  repeats)
+        res = measure_interleaved({"ours": lambda q=q: forward_kinematics(model, q), "pin": lambda q=q: loop(q)}, repeats)
         t_ours, t_pin = res["ours"][0], res["pin"][0]
         ratio = t_ours.best / t_pin.best
         summary[f"fk_vs_pin_{n}"] = ratio
-        rows.append([f"{n:,}", _ms(t_ours.median), _ms(t_ours.best), _us(t_ours.best / n), _ms(t_pin.median),
-                     _ms(t_pin.best), _us(t_pin.best / n), f"{ratio:.2f}×"])
-    text = _table(["N configs", "ours median ms", "ours best ms", "ours µs/config", "pinocchio median ms",
-                   "pinocchio best ms", "pinocchio µs/config", "ours / pinocchio (best)"], rows)
+        rows.append(
+            [
+                f"{n:,}",
+                _ms(t_ours.median),
+                _ms(t_ours.best),
+                _us(t_ours.best / n),
+                _ms(t_pin.median),
+                _ms(t_pin.best),
+                _us(t_pin.best / n),
+                f"{ratio:.2f}×",
+            ]
+        )
+    text = _table(
+        [
+            "N configs",
+            "ours median ms",
+            "ours best ms",
+            "ours µs/config",
+            "pinocchio median ms",
+            "pinocchio best ms",
+            "pinocchio µs/config",
+            "ours / pinocchio (best)",
+        ],
+        rows,
+    )
     text += (
         f"\n\nSame robot: `kuka_kr500()`; pinocchio {_version('pin')} builds its model from our URDF export"
         " (`aimmcal.io.urdf.model_to_urdf`, metres). Agreement first, on 1000 configurations: largest TCP position"
@@ -132,8 +152,7 @@ def truth_without_beta(nominal: KinematicModel, rng: np.random.Generator) -> Kin
         kind = name.split(".", 1)[1]
         if kind == "beta":
             continue
-        change[name] = nominal[name] + (rng.normal(0, np.deg2rad(0.05)) if nominal.is_angular(name)
-                                        else rng.normal(0, 0.5))
+        change[name] = nominal[name] + (rng.normal(0, np.deg2rad(0.05)) if nominal.is_angular(name) else rng.normal(0, 0.5))
     return nominal.with_parameters(change, name="kr500-as-built")
 
 
@@ -166,12 +185,10 @@ def pybotics_fit(nominal: KinematicModel):
     last[0, 3] = v[f"joint{n}.a"]
     tool = last.copy()
     tool[:3, 3] = last[:3, :3] @ [v["tool.x"], v["tool.y"], v["tool.z"]] + last[:3, 3]
-    robot = Robot(MDHKinematicChain(np.array(rows)), tool=Tool(matrix=tool),
-                  world_frame=chain_transform(nominal, "world", "base"))
+    robot = Robot(MDHKinematicChain(np.array(rows)), tool=Tool(matrix=tool), world_frame=chain_transform(nominal, "world", "base"))
 
     def fit(q: np.ndarray, p: np.ndarray):
-        handler = OptimizationHandler(robot=robot, kinematic_chain_mask=True, tool_mask=[True] * 3 + [False] * 3,
-                                      world_mask=True)
+        handler = OptimizationHandler(robot=robot, kinematic_chain_mask=True, tool_mask=[True] * 3 + [False] * 3, world_mask=True)
         x0 = handler.generate_optimization_vector()
         sol = least_squares(optimize_accuracy, x0, args=(handler, q, p))  # pybotics' README routine
         handler.apply_optimization_vector(sol.x)
@@ -208,19 +225,32 @@ def bench_identification(repeats: int) -> tuple[str, dict[str, float]]:
     t_ours = res["ours"][0]
     fd_sol = res["fd2"][1][0]
     rows = [
-        ["`identify_joint(nominal, data)` (whole call)", _ms(t_ours.median), _ms(t_ours.best),
-         str(res["ours"][1].iterations), f"{err(tcp_position(res['ours'][1].model, qv)):.4f}", "1×"],
-        ["`least_squares` only, analytic Jacobian (bench_core's problem)", _ms(res["ls"][0].median),
-         _ms(res["ls"][0].best), str(res["ls"][1][0].nfev),
-         f"{err(tcp_position(nominal, qv, parameters=prob.params(res['ls'][1][0].x))):.4f}",
-         f"{res['ls'][0].best / t_ours.best:.2f}×"],
-        ["scipy `least_squares(jac='2-point')` on our FK, same problem", _ms(res["fd2"][0].median),
-         _ms(res["fd2"][0].best), f"{fd_sol.nfev} (+ {res['fd2'][1][1] - fd_sol.nfev} for differences)",
-         f"{err(tcp_position(nominal, qv, parameters=prob.params(fd_sol.x))):.4f}",
-         f"{res['fd2'][0].best / t_ours.best:.1f}×"],
+        [
+            "`identify_joint(nominal, data)` (whole call)",
+            _ms(t_ours.median),
+            _ms(t_ours.best),
+            str(res["ours"][1].iterations),
+            f"{err(tcp_position(res['ours'][1].model, qv)):.4f}",
+            "1×",
+        ],
+        [
+            "`least_squares` only, analytic Jacobian (bench_core's problem)",
+            _ms(res["ls"][0].median),
+            _ms(res["ls"][0].best),
+            str(res["ls"][1][0].nfev),
+            f"{err(tcp_position(nominal, qv, parameters=prob.params(res['ls'][1][0].x))):.4f}",
+            f"{res['ls'][0].best / t_ours.best:.2f}×",
+        ],
+        [
+            "scipy `least_squares(jac='2-point')` on our FK, same problem",
+            _ms(res["fd2"][0].median),
+            _ms(res["fd2"][0].best),
+            f"{fd_sol.nfev} (+ {res['fd2'][1][1] - fd_sol.nfev} for differences)",
+            f"{err(tcp_position(nominal, qv, parameters=prob.params(fd_sol.x))):.4f}",
+            f"{res['fd2'][0].best / t_ours.best:.1f}×",
+        ],
     ]
-    summary = {"id_vs_fd2": res["fd2"][0].best / t_ours.best,
-               "id_err_ours_mm": err(tcp_position(res["ours"][1].model, qv))}
+    summary = {"id_vs_fd2": res["fd2"][0].best / t_ours.best, "id_err_ours_mm": err(tcp_position(res["ours"][1].model, qv))}
     peer = pybotics_fit(nominal)
     note = ""
     if peer is None:
@@ -239,27 +269,47 @@ def bench_identification(repeats: int) -> tuple[str, dict[str, float]]:
         summary["id_err_pybotics_mm"] = e_py
         summary["nominal_err_mm"] = err(predict_nominal(qv))
         summary["pybotics_conversion_mm"] = float(np.abs(predict_nominal(qv) - tcp_position(nominal, qv)).max())
-        rows.append(["pybotics: `OptimizationHandler` + `optimize_accuracy` in `least_squares` (its routine)",
-                     _ms(float(np.median(times))), _ms(min(times)), f"{sol.nfev} (+ differences)", f"{e_py:.4f}",
-                     f"{min(times) / t_ours.best:.0f}×"])
-        note = (f" pybotics {_version('pybotics')} (the current release; it installs with numpy 2) models the arm in"
-                " Craig's MDH and **has no β parameter**, so the truth here has no β error (every θ, d, a, α off by"
-                " ~0.05° / 0.5 mm, base and tool moved) and both models can represent it exactly; pybotics' MDH"
-                " is built from the nominal Hayati table (α, a shifted one link, the last link's α, a folded into the"
-                f" tool; its nominal reproduces ours to {summary['pybotics_conversion_mm']:.1e} mm on the held-out"
-                f" poses, where the nominal is {summary['nominal_err_mm']:.2f} mm off the truth on average). Its fit"
-                " frees every MDH parameter, the tool point and the world frame and minimises the"
-                " per-pose distance errors with scipy's defaults (trf, 2-point differences), as in its README;"
-                f" timed {len(times)}×.")
-    text = _table(["N = 1000 poses, noise 0.1 mm", "median ms", "best ms", "nfev", "mean error on 500 held-out"
-                   " poses vs truth, mm", "best time vs ours"], rows)
-    text += ("\n\nAccuracy first: each fit's mean TCP position error against the truth on 500 held-out"
-             " configurations (noise-free), so that the times compare fits of comparable quality. *least_squares"
-             " only* rows: exactly `identify_joint`'s free parameters and residual (bench_core), without the"
-             " identifiability analysis and covariance; the 2-point row hands scipy the same problem with"
-             " `jac='2-point'` (its nfev leaves out the residual calls spent on differences, counted in brackets)."
-             f" Ours and finite differences: {repeats} interleaved rounds under `threadpool_limits(1)`; ratios of"
-             " best times." + note)
+        rows.append(
+            [
+                "pybotics: `OptimizationHandler` + `optimize_accuracy` in `least_squares` (its routine)",
+                _ms(float(np.median(times))),
+                _ms(min(times)),
+                f"{sol.nfev} (+ differences)",
+                f"{e_py:.4f}",
+                f"{min(times) / t_ours.best:.0f}×",
+            ]
+        )
+        note = (
+            f" pybotics {_version('pybotics')} (the current release; it installs with numpy 2) models the arm in"
+            " Craig's MDH and **has no β parameter**, so the truth here has no β error (every θ, d, a, α off by"
+            " ~0.05° / 0.5 mm, base and tool moved) and both models can represent it exactly; pybotics' MDH"
+            " is built from the nominal Hayati table (α, a shifted one link, the last link's α, a folded into the"
+            f" tool; its nominal reproduces ours to {summary['pybotics_conversion_mm']:.1e} mm on the held-out"
+            f" poses, where the nominal is {summary['nominal_err_mm']:.2f} mm off the truth on average). Its fit"
+            " frees every MDH parameter, the tool point and the world frame and minimises the"
+            " per-pose distance errors with scipy's defaults (trf, 2-point differences), as in its README;"
+            f" timed {len(times)}×."
+        )
+    text = _table(
+        [
+            "N = 1000 poses, noise 0.1 mm",
+            "median ms",
+            "best ms",
+            "nfev",
+            "mean error on 500 held-out poses vs truth, mm",
+            "best time vs ours",
+        ],
+        rows,
+    )
+    text += (
+        "\n\nAccuracy first: each fit's mean TCP position error against the truth on 500 held-out"
+        " configurations (noise-free), so that the times compare fits of comparable quality. *least_squares"
+        " only* rows: exactly `identify_joint`'s free parameters and residual (bench_core), without the"
+        " identifiability analysis and covariance; the 2-point row hands scipy the same problem with"
+        " `jac='2-point'` (its nfev leaves out the residual calls spent on differences, counted in brackets)."
+        f" Ours and finite differences: {repeats} interleaved rounds under `threadpool_limits(1)`; ratios of"
+        " best times." + note
+    )
     return text, summary
 
 
@@ -274,23 +324,28 @@ def run(repeats: int = 5) -> tuple[str, dict[str, float]]:
     summary = {**fk, **ident}
     head = []
     if "fk_vs_pin_100000" in summary:
-        head.append(["FK at 100k configurations: our time per configuration / pinocchio's (goal ≤ 0.6×)",
-                     f"{summary['fk_vs_pin_100000']:.2f}×"])
+        head.append(
+            [
+                "FK at 100k configurations: our time per configuration / pinocchio's (goal ≤ 0.6×)",
+                f"{summary['fk_vs_pin_100000']:.2f}×",
+            ]
+        )
     if "id_vs_pybotics" in summary:
         head.append(["identification N = 1000: pybotics' time / ours (goal ≥ 300×)", f"{summary['id_vs_pybotics']:.0f}×"])
-    head.append(["identification N = 1000: scipy 2-point differences on our FK / ours (goal ≥ 3×)",
-                 f"{summary['id_vs_fd2']:.1f}×"])
-    body = "\n\n".join([
-        "## Against peers",
-        f"Written by `bench/bench_peers.py` (repeats = {repeats}; run time {time.perf_counter() - t0:.0f} s; CPU"
-        f" {_common.cpu_model()}; load average {load0[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end;"
-        f" numpy {np.__version__}, pinocchio {_version('pin')}, pybotics {_version('pybotics')}).",
-        _table(["quantity", "measured"], head),
-        "### Forward kinematics vs pinocchio",
-        fk_text,
-        "### Identification vs pybotics and finite differences",
-        id_text,
-    ])
+    head.append(["identification N = 1000: scipy 2-point differences on our FK / ours (goal ≥ 3×)", f"{summary['id_vs_fd2']:.1f}×"])
+    body = "\n\n".join(
+        [
+            "## Against peers",
+            f"Written by `bench/bench_peers.py` (repeats = {repeats}; run time {time.perf_counter() - t0:.0f} s; CPU"
+            f" {_common.cpu_model()}; load average {load0[0]:.2f} at the start, {os.getloadavg()[0]:.2f} at the end;"
+            f" numpy {np.__version__}, pinocchio {_version('pin')}, pybotics {_version('pybotics')}).",
+            _table(["quantity", "measured"], head),
+            "### Forward kinematics vs pinocchio",
+            fk_text,
+            "### Identification vs pybotics and finite differences",
+            id_text,
+        ]
+    )
     return body, summary
 
 

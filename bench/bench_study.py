@@ -61,16 +61,41 @@ def dask_pair(workers: int = 2):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     src = str(HERE.parent / "src")
-    env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", ""), "OPENBLAS_NUM_THREADS": "1",
-           "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}  # fmt: skip
+    env = {
+        **os.environ,
+        "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        "OPENBLAS_NUM_THREADS": "1",
+        "OMP_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+    }
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env}
-    procs = [subprocess.Popen([str(exe), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address",
-                               "127.0.0.1:0"], **quiet)]  # fmt: skip
+    procs = [
+        subprocess.Popen(
+            [str(exe), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", "127.0.0.1:0"], **quiet
+        )
+    ]
     try:
         time.sleep(1.0)
-        procs.append(subprocess.Popen([str(exe), "worker", address, "--nworkers", str(workers), "--nthreads", "1",
-                                       "--host", "127.0.0.1", "--dashboard-address", "127.0.0.1:0", "--death-timeout", "60"],
-                                      **quiet))  # fmt: skip
+        procs.append(
+            subprocess.Popen(
+                [
+                    str(exe),
+                    "worker",
+                    address,
+                    "--nworkers",
+                    str(workers),
+                    "--nthreads",
+                    "1",
+                    "--host",
+                    "127.0.0.1",
+                    "--dashboard-address",
+                    "127.0.0.1:0",
+                    "--death-timeout",
+                    "60",
+                ],
+                **quiet,
+            )
+        )
         with Client(address, timeout=60) as client:
             client.wait_for_workers(workers, timeout=120)
         yield address
@@ -117,15 +142,24 @@ def _row(name: str, outs: list, base: list | None) -> str:
     start = [o.startup_seconds for o in outs]
     cpu = [sum(r.cpu_seconds for r in o.runs) / len(o.runs) for o in outs]
     own = [sum(r.seconds for r in o.runs) / len(o.runs) for o in outs]
-    cells = [name, f"{min(wall):.2f}", f"{statistics.median(wall):.2f}", f"{statistics.median(start):.2f}",
-             f"{min(comp):.2f}", f"{statistics.median(comp):.2f}", f"{statistics.median(cpu):.3f}",
-             f"{statistics.median(own):.3f}"]  # fmt: skip
+    cells = [
+        name,
+        f"{min(wall):.2f}",
+        f"{statistics.median(wall):.2f}",
+        f"{statistics.median(start):.2f}",
+        f"{min(comp):.2f}",
+        f"{statistics.median(comp):.2f}",
+        f"{statistics.median(cpu):.3f}",
+        f"{statistics.median(own):.3f}",
+    ]
     if base is None:
         cells += ["1", "1"]
     else:
         bw, bc = [o.wall_seconds for o in base], [o.compute_seconds for o in base]
-        cells += [f"{statistics.median(bw) / statistics.median(wall):.2f} / {min(bw) / min(wall):.2f}",
-                  f"{statistics.median(bc) / statistics.median(comp):.2f} / {min(bc) / min(comp):.2f}"]  # fmt: skip
+        cells += [
+            f"{statistics.median(bw) / statistics.median(wall):.2f} / {min(bw) / min(wall):.2f}",
+            f"{statistics.median(bc) / statistics.median(comp):.2f} / {min(bc) / min(comp):.2f}",
+        ]
     return "| " + " | ".join(cells) + " |"
 
 
@@ -149,16 +183,18 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
         f"- `study --preset paper-noise` (KR500, Table-3 truth, 50 random poses, 200 validation poses, joint and "
         f"paper methods, σ = 0.01 … 0.5 mm), {repeats} interleaved rounds per size",
         "",
-    ]  # fmt: skip
+    ]
     summary: dict[str, float] = {}
     identical = True
     with dask_pair(2) as address:
         for n in sizes:
             runs = expand(spec, n)
-            variants = {"in-process (`--workers 1`)": {"workers": 1},
-                        "local, 2 forked processes (`--workers 2`)": {"workers": 2},
-                        "local, 2 spawned processes (`--workers 2 --start-method spawn`)": {"workers": 2, "start_method": "spawn"},
-                        "`dask scheduler` + `dask worker --nworkers 2` (`--scheduler`)": {"scheduler": address}}  # fmt: skip
+            variants = {
+                "in-process (`--workers 1`)": {"workers": 1},
+                "local, 2 forked processes (`--workers 2`)": {"workers": 2},
+                "local, 2 spawned processes (`--workers 2 --start-method spawn`)": {"workers": 2, "start_method": "spawn"},
+                "`dask scheduler` + `dask worker --nworkers 2` (`--scheduler`)": {"scheduler": address},
+            }
             if n != sizes[0]:
                 variants = {k: v for i, (k, v) in enumerate(variants.items()) if i in (0, 1, 3)}
             outs: dict[str, list] = {k: [] for k in variants}
@@ -170,34 +206,47 @@ def run(repeats: int = 3, sizes: tuple[int, ...] = (24, 96)) -> tuple[str, dict]
             ref = _comparable(outs[next(iter(variants))][0])
             same = all(_comparable(o) == ref for v in outs.values() for o in v)
             identical &= same
-            lines += [f"### {n} runs (per-run results identical on every engine: {'yes' if same else 'NO'})", "",
-                      "| engine | wall best / s | wall median / s | start-up median / s | computing best / s | "
-                      "computing median / s | CPU per run / s | wall per run / s | speed-up, wall (median / best) | "
-                      "speed-up, computing (median / best) |",
-                      "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+            lines += [
+                f"### {n} runs (per-run results identical on every engine: {'yes' if same else 'NO'})",
+                "",
+                "| engine | wall best / s | wall median / s | start-up median / s | computing best / s | "
+                "computing median / s | CPU per run / s | wall per run / s | speed-up, wall (median / best) | "
+                "speed-up, computing (median / best) |",
+                "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+            ]
             ceiling_text = ", ".join(f"{c:.2f}" for c in ceilings)
             base = None
             for name in variants:
                 lines.append(_row(name, outs[name], base))
                 base = base or outs[name]
-            lines += ["", f"Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free "
-                      f"cores): {ceiling_text}."]  # fmt: skip
+            lines += [
+                "",
+                f"Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free "
+                f"cores): {ceiling_text}.",
+            ]
             summary[f"ceiling_median_{n}"] = statistics.median(ceilings)
             one, two = outs[next(iter(variants))], outs[list(variants)[1]]
             summary[f"wall_speedup_{n}"] = statistics.median(o.wall_seconds for o in one) / statistics.median(
-                o.wall_seconds for o in two)
+                o.wall_seconds for o in two
+            )
             summary[f"compute_speedup_{n}"] = statistics.median(o.compute_seconds for o in one) / statistics.median(
-                o.compute_seconds for o in two)
+                o.compute_seconds for o in two
+            )
             lines.append("")
-    lines += [" ".join([
-        "Speed-up = in-process time / the row's time. CPU per run is the CPU time of the thread that ran it",
-        "(the same on every engine when nothing is wrong); wall per run is its elapsed time on its worker, which",
-        "exceeds the CPU time by however much the other jobs on the machine took. Start-up is the cluster's start",
-        "(or the connection to the existing scheduler) and every worker importing aimmcal; the existing cluster's",
-        "processes were started before the rounds, so its start-up is only the connection. Computing is first run",
-        "submitted to last result. With other engineers' jobs on the 2 cores (see the load average), two workers",
-        "get less than two free cores and the ratio falls towards 1; the machine ceiling, measured just before each",
-        "round, says how much of a second core was free at that moment (the load moves within seconds)."])]  # fmt: skip
+    lines += [
+        " ".join(
+            [
+                "Speed-up = in-process time / the row's time. CPU per run is the CPU time of the thread that ran it",
+                "(the same on every engine when nothing is wrong); wall per run is its elapsed time on its worker, which",
+                "exceeds the CPU time by however much the other jobs on the machine took. Start-up is the cluster's start",
+                "(or the connection to the existing scheduler) and every worker importing aimmcal; the existing cluster's",
+                "processes were started before the rounds, so its start-up is only the connection. Computing is first run",
+                "submitted to last result. With other engineers' jobs on the 2 cores (see the load average), two workers",
+                "get less than two free cores and the ratio falls towards 1; the machine ceiling, measured just before each",
+                "round, says how much of a second core was free at that moment (the load moves within seconds).",
+            ]
+        )
+    ]
     summary["identical"] = float(identical)
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))
     return body, summary

@@ -41,16 +41,20 @@ def _layout_table(doc: dict) -> list[str]:
     def f(v, d=3):
         return "—" if v is None else f"{v:.{d}f}"
 
-    lines = ["| workshop | stations | runs | after mean / mm (mean ± std, min … max) | predicted / mm | before / mm | "
-             "2nd station / mm | measurements | minutes | variance factor | plausible |",
-             "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = [
+        "| workshop | stations | runs | after mean / mm (mean ± std, min … max) | predicted / mm | before / mm | "
+        "2nd station / mm | measurements | minutes | variance factor | plausible |",
+        "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for row in doc["summary"]:
         a = row["after_mean_mm"]
-        lines.append(f"| {row['workshop']} | {doc['workshops'][row['workshop']]['stations']} | {row['succeeded']} of "
-                     f"{row['runs']} | {f(a['mean'])} ± {f(a['std'])} ({f(a['min'])} … {f(a['max'])}) | "
-                     f"{f(row['predicted_after_mean_mm'])} | {f(row['before_mean_mm'], 2)} | "
-                     f"{f(row['second_station_mean_mm'])} | {f(row['measurements'], 0)} | {f(row['run_minutes'], 0)} | "
-                     f"{f(row['variance_factor'], 2)} | {row['plausible']} |")  # fmt: skip
+        lines.append(
+            f"| {row['workshop']} | {doc['workshops'][row['workshop']]['stations']} | {row['succeeded']} of "
+            f"{row['runs']} | {f(a['mean'])} ± {f(a['std'])} ({f(a['min'])} … {f(a['max'])}) | "
+            f"{f(row['predicted_after_mean_mm'])} | {f(row['before_mean_mm'], 2)} | "
+            f"{f(row['second_station_mean_mm'])} | {f(row['measurements'], 0)} | {f(row['run_minutes'], 0)} | "
+            f"{f(row['variance_factor'], 2)} | {row['plausible']} |"
+        )
     return lines
 
 
@@ -103,22 +107,32 @@ def run(repeats: int = 2) -> tuple[str, dict]:
         "| engine | wall best / s | wall median / s | start-up median / s | computing best / s | computing median / s | "
         "CPU per run / s | wall per run / s | speed-up, wall (median / best) | speed-up, computing (median / best) |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
-    ]  # fmt: skip
+    ]
     base = None
     for name in variants:
         lines.append(_row(name, outs[name], base))
         base = base or outs[name]
-    lines += ["", "Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free cores): "
-              + ", ".join(f"{c:.2f}" for c in ceilings) + ".", "", "Results (the first in-process round):", ""]  # fmt: skip
+    lines += [
+        "",
+        "Machine ceiling in each round (two busy-loop processes' throughput / one's; 2.00 = two free cores): "
+        + ", ".join(f"{c:.2f}" for c in ceilings)
+        + ".",
+        "",
+        "Results (the first in-process round):",
+        "",
+    ]
     lines += _layout_table(doc)
     one, two = outs[next(iter(variants))], outs[list(variants)[1]]
     cpu = [r.cpu_seconds for r in one[0].runs]
-    lines += ["", f"CPU per run (first in-process round, s): {', '.join(f'{c:.1f}' for c in cpu)}. Runs of unequal length "
-              f"do not split evenly: handed out in index order to the first free of two workers, the ideal speed-up on "
-              f"two free cores would be {sum(cpu) / _makespan(cpu, 2):.2f}. Wall per run over CPU per run says how much "
-              f"of a core the runs got: {statistics.median(_stretch(o) for o in one):.2f}× in-process, "
-              f"{statistics.median(_stretch(o) for o in two):.2f}× on the 2 workers (Σ wall / Σ CPU of the runs, median "
-              f"over the rounds; 1.00 = a whole core each)."]  # fmt: skip
+    lines += [
+        "",
+        f"CPU per run (first in-process round, s): {', '.join(f'{c:.1f}' for c in cpu)}. Runs of unequal length "
+        f"do not split evenly: handed out in index order to the first free of two workers, the ideal speed-up on "
+        f"two free cores would be {sum(cpu) / _makespan(cpu, 2):.2f}. Wall per run over CPU per run says how much "
+        f"of a core the runs got: {statistics.median(_stretch(o) for o in one):.2f}× in-process, "
+        f"{statistics.median(_stretch(o) for o in two):.2f}× on the 2 workers (Σ wall / Σ CPU of the runs, median "
+        f"over the rounds; 1.00 = a whole core each).",
+    ]
     speedup = statistics.median(o.wall_seconds for o in one) / statistics.median(o.wall_seconds for o in two)
     summary = {"identical": float(same), "ceiling_median": statistics.median(ceilings), "wall_speedup": speedup}
     body = "\n".join(lines).replace("END_LOAD", " / ".join(f"{x:.2f}" for x in os.getloadavg()))

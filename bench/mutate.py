@@ -119,8 +119,13 @@ def run_tests(src: Path, tests: list[str], timeout: float) -> tuple[str, float]:
     env = dict(os.environ, PYTHONPATH=str(src), OPENBLAS_NUM_THREADS="1", PYTHONDONTWRITEBYTECODE="1")
     t = time.time()
     try:
-        p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests], cwd=ROOT,
-                           env=env, capture_output=True, timeout=timeout)  # fmt: skip
+        p = subprocess.run(
+            [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            timeout=timeout,
+        )
         status = "survived" if p.returncode == 0 else "killed"
     except subprocess.TimeoutExpired:
         status = "killed (timeout)"
@@ -160,8 +165,16 @@ def main(argv=None) -> int:
     target.write_text(path.read_text())
     shutil.rmtree(work, ignore_errors=True)
     killed = sum(r["status"].startswith("killed") for r in rows)
-    summary = {"module": a.module, "functions": a.function, "tests": a.tests, "mutants": len(ms), "tried": len(rows),
-               "killed": killed, "survived": [r for r in rows if r["status"] == "survived"], "untried": len(todo) - len(rows)}
+    summary = {
+        "module": a.module,
+        "functions": a.function,
+        "tests": a.tests,
+        "mutants": len(ms),
+        "tried": len(rows),
+        "killed": killed,
+        "survived": [r for r in rows if r["status"] == "survived"],
+        "untried": len(todo) - len(rows),
+    }
     print(json.dumps({k: v for k, v in summary.items() if k != "survived"}))
     for r in summary["survived"]:
         print(f"SURVIVED #{r['index']} line {r['line']} {r['function']}: {r['what']}")

@@ -45,8 +45,13 @@ def run(seed: int, n_targets: int) -> str:
     res = online.run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=online.ProcedureOptions())
     scores = score(res, twin, np.random.default_rng([seed, 4]))
     ws1 = ws.workstations[0]
-    q = task_configurations(res.controller, n_targets, np.random.default_rng([seed, 21]),
-                            T_world_platform=ws1.T_world_platform, box_platform=ws1.task_box_platform)  # fmt: skip
+    q = task_configurations(
+        res.controller,
+        n_targets,
+        np.random.default_rng([seed, 21]),
+        T_world_platform=ws1.T_world_platform,
+        box_platform=ws1.task_box_platform,
+    )
     c = compensate(res.result.model, res.controller, q_nominal=q)
     intent = forward_kinematics(res.controller, q)[:, :3, 3]
     rng = np.random.default_rng([seed, 22])
@@ -56,20 +61,24 @@ def run(seed: int, n_targets: int) -> str:
     comp = np.linalg.norm(task_visits(twin, res, c.q[ok], ws1.name, rng) - intent[ok], axis=1)
     seconds = time.perf_counter() - t0
     lines = [
-        "## A compensated program on the twin (`study_compensate.py`)", "",
+        "## A compensated program on the twin (`study_compensate.py`)",
+        "",
         f"Built-in workshop, `aimmcal run --seed {seed}`'s procedure and calibration; a program of {n_targets} axis "
         f"targets in WS1's task volume compensated by `aimmcal.compensation.compensate`; each row visited on the "
-        f"twin as written and as compensated (true TCP against the program's intent, mm). {seconds:.0f} s.", "",
-        "| | mean (mm) | max (mm) |", "|---|---|---|",
+        f"twin as written and as compensated (true TCP against the program's intent, mm). {seconds:.0f} s.",
+        "",
+        "| | mean (mm) | max (mm) |",
+        "|---|---|---|",
         f"| program as written (nominal controller) | {plain.mean():.3f} | {plain.max():.3f} |",
         f"| compensated ({int(ok.sum())} of {len(ok)} rows) | {comp.mean():.4f} | {comp.max():.4f} |",
-        f"| the run's own \"after\" (its {len(scores.after.per_pose)} task poses, model vs "
+        f'| the run\'s own "after" (its {len(scores.after.per_pose)} task poses, model vs '
         f"truth) | {scores.after.mean:.4f} | {scores.after.max:.4f} |",
-        f"| the run's compensated task poses | {scores.compensated.mean:.4f} | {scores.compensated.max:.4f} |", "",
+        f"| the run's compensated task poses | {scores.compensated.mean:.4f} | {scores.compensated.max:.4f} |",
+        "",
         f"Compensated / after (mean): {comp.mean() / scores.after.mean:.3f}; as written / compensated (mean): "
         f"{plain.mean() / comp.mean():.0f}×. Residual of the compensation by the calibrated model: max "
         f"{np.nanmax(c.residual_mm[ok]):.1e} mm; rows not compensated: {c.message}.",
-    ]  # fmt: skip
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -47,11 +47,16 @@ def run(seeds: int, draws: int, candidates: int) -> list[dict]:
             q_val = sample_configurations(nominal, VALIDATION, rng)
             row: dict = {"seed": seed, "design": crit, "n": n, "safe": lim is not None}
             if crit != "random":
-                s = design_poses(nominal, n, np.random.default_rng([seed, 1]), criterion=crit, candidates=candidates,
-                                 limits=lim, sigma_mm=SIGMA)
+                s = design_poses(
+                    nominal, n, np.random.default_rng([seed, 1]), criterion=crit, candidates=candidates, limits=lim, sigma_mm=SIGMA
+                )
                 q_cal = s.design.q
-                row.update(design_rms_mm=s.design_rms_mm, bound_rms_mm=s.bound.lower_bound_rms_mm,
-                           relaxed_mean_mm=s.bound.relaxed_mean_mm, design_seconds=s.design.seconds)
+                row.update(
+                    design_rms_mm=s.design_rms_mm,
+                    bound_rms_mm=s.bound.lower_bound_rms_mm,
+                    relaxed_mean_mm=s.bound.relaxed_mean_mm,
+                    design_seconds=s.design.seconds,
+                )
             prob = design_problem(nominal, q_cal, task_q=q_val, sigma_mm=SIGMA)
             e_val, _ = predicted_errors(prob, np.arange(n))
             row["predicted_at_design_mm"] = float(e_val.mean())
@@ -63,8 +68,7 @@ def run(seeds: int, draws: int, candidates: int) -> list[dict]:
                 res = identify_joint(nominal, Measurements(q=m.q, p_world=m.p_world, source="study"))
                 after.append(evaluate(nominal, res.model, q_val, p_val).after.mean)
                 pred.append(float(res.predicted_error_mm(q_val).mean()))
-            row.update(after_mean_mm=float(np.mean(after)), predicted_after_mm=float(np.mean(pred)),
-                       after_per_draw=after)
+            row.update(after_mean_mm=float(np.mean(after)), predicted_after_mm=float(np.mean(pred)), after_per_draw=after)
             rows.append(row)
     return rows
 
@@ -73,27 +77,34 @@ def table(rows: list[dict]) -> str:
     groups: dict = {}
     for r in rows:
         groups.setdefault((r["design"], r["n"], r["safe"]), []).append(r)
-    out = ["| calibration poses | pool | after, mean (mm) | predicted by the calibration | predicted at design time "
-           "| achieved / predicted | design RMS vs bound | near a limit | near elbow / wrist sing. | design time (s) |",
-           "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    out = [
+        "| calibration poses | pool | after, mean (mm) | predicted by the calibration | predicted at design time "
+        "| achieved / predicted | design RMS vs bound | near a limit | near elbow / wrist sing. | design time (s) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
     for (crit, n, safe), rs in groups.items():
         a = np.array([r["after_mean_mm"] for r in rs])
         per_seed_sem = a.std(ddof=1) / np.sqrt(a.size) if a.size > 1 else float("nan")
         p = np.mean([r["predicted_after_mm"] for r in rs])
         pd = np.mean([r["predicted_at_design_mm"] for r in rs])
-        near = {k: np.mean([r["near"][k] for r in rs]) for k in ("near_limit_any", "near_elbow_singularity",
-                                                                  "near_wrist_singularity")}
+        near = {
+            k: np.mean([r["near"][k] for r in rs]) for k in ("near_limit_any", "near_elbow_singularity", "near_wrist_singularity")
+        }
         if crit == "random":
             bound, secs = "–", "–"
         else:
             above = np.mean([r["design_rms_mm"] / r["bound_rms_mm"] - 1 for r in rs])
-            bound = (f"{np.mean([r['design_rms_mm'] for r in rs]):.4f} vs {np.mean([r['bound_rms_mm'] for r in rs]):.4f}"
-                     f" (+{100 * above:.1f} %)")
+            bound = (
+                f"{np.mean([r['design_rms_mm'] for r in rs]):.4f} vs {np.mean([r['bound_rms_mm'] for r in rs]):.4f}"
+                f" (+{100 * above:.1f} %)"
+            )
             secs = f"{np.mean([r['design_seconds'] for r in rs]):.1f}"
-        out.append(f"| {'random' if crit == 'random' else 'designed ' + crit} {n} | {'safe' if safe else 'standard'} | "
-                   f"{a.mean():.4f} ± {per_seed_sem:.4f} | {p:.4f} | {pd:.4f} | {a.mean() / pd:.3f} | {bound} | "
-                   f"{100 * near['near_limit_any']:.0f} % | {100 * near['near_elbow_singularity']:.0f} % / "
-                   f"{100 * near['near_wrist_singularity']:.0f} % | {secs} |")
+        out.append(
+            f"| {'random' if crit == 'random' else 'designed ' + crit} {n} | {'safe' if safe else 'standard'} | "
+            f"{a.mean():.4f} ± {per_seed_sem:.4f} | {p:.4f} | {pd:.4f} | {a.mean() / pd:.3f} | {bound} | "
+            f"{100 * near['near_limit_any']:.0f} % | {100 * near['near_elbow_singularity']:.0f} % / "
+            f"{100 * near['near_wrist_singularity']:.0f} % | {secs} |"
+        )
     return "\n".join(out)
 
 
@@ -107,8 +118,10 @@ def main() -> None:
     t0 = time.perf_counter()
     rows = run(args.seeds, args.draws, args.candidates)
     print(table(rows))
-    print(f"\n{args.seeds} seeds × {args.draws} noise draws, {args.candidates} candidates; "
-          f"± is the standard error over seeds; {time.perf_counter() - t0:.0f} s")
+    print(
+        f"\n{args.seeds} seeds × {args.draws} noise draws, {args.candidates} candidates; "
+        f"± is the standard error over seeds; {time.perf_counter() - t0:.0f} s"
+    )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

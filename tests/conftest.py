@@ -35,8 +35,24 @@ def recorded_run(tmp_path_factory) -> Path:
     from aimmcal.cli import main
 
     d = tmp_path_factory.mktemp("run")
-    code = main(["run", "--out", str(d / "out"), "--db", str(d / "runs.sqlite"), "--json", str(d / "r.json"),
-                 "--seed", "0", "--record", "--errors", "ideal", "--uncertainty-map", "3"])  # fmt: skip
+    code = main(
+        [
+            "run",
+            "--out",
+            str(d / "out"),
+            "--db",
+            str(d / "runs.sqlite"),
+            "--json",
+            str(d / "r.json"),
+            "--seed",
+            "0",
+            "--record",
+            "--errors",
+            "ideal",
+            "--uncertainty-map",
+            "3",
+        ]
+    )
     assert code == 0
     return d
 

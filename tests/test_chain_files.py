@@ -80,14 +80,21 @@ def test_ur_chain_measurement_reader(tmp_path):
     assert ur.tcp == {"a": 0.2}
 
 
-@pytest.mark.parametrize(("line", "match"), [
-    ("p[0.1,0.2] f[1,2]", "chainMeasurement.dat:2: expected 12 joint angles and 12 torques, got 2 and 2"),
-    ("p[0.1,x,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0,1.1,1.2] f[1,2,3,4,5,6,7,8,9,10,11,12]",
-     "chainMeasurement.dat:2: expected comma-separated numbers"),
-    ("q 1 2 3", "chainMeasurement.dat:2: expected a line 'p\\[12 joint angles\\] f\\[12 joint torques\\]'"),
-    ("p[0.1,nan,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0,1.1,1.2] f[1,2,3,4,5,6,7,8,9,10,11,12]",
-     "chainMeasurement.dat:2: non-finite number"),
-])
+@pytest.mark.parametrize(
+    ("line", "match"),
+    [
+        ("p[0.1,0.2] f[1,2]", "chainMeasurement.dat:2: expected 12 joint angles and 12 torques, got 2 and 2"),
+        (
+            "p[0.1,x,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0,1.1,1.2] f[1,2,3,4,5,6,7,8,9,10,11,12]",
+            "chainMeasurement.dat:2: expected comma-separated numbers",
+        ),
+        ("q 1 2 3", "chainMeasurement.dat:2: expected a line 'p\\[12 joint angles\\] f\\[12 joint torques\\]'"),
+        (
+            "p[0.1,nan,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0,1.1,1.2] f[1,2,3,4,5,6,7,8,9,10,11,12]",
+            "chainMeasurement.dat:2: non-finite number",
+        ),
+    ],
+)
 def test_ur_reader_names_the_bad_line(tmp_path, line, match):
     f = tmp_path / "chainMeasurement.dat"
     f.write_text(UR_TEXT.splitlines()[0] + "\n" + line + "\n")
@@ -141,20 +148,23 @@ def test_chain_csv_units_and_order(tmp_path):
     assert not d.has_torques
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("q1_1 [rad],q2_1 [rad]\n1,x\n", "c.csv:1: 'q2_1 \\[rad\\]': not a number: 'x'"),
-    ("q1_1 [rad],q2_1 [rad]\n1,2\n3\n", "c.csv:2: expected 2 values, got 1"),
-    ("q1_1 [rad],q2_1 [furlong]\n1,2\n", "unit \\[furlong\\] not one of"),
-    ("q1_1 [rad],q2_1 [rad],tau1_1 [N],tau2_1 [N·m]\n1,2,3,4\n", "tau1_1 \\[N\\]'.*unit \\[N\\] not one of"),
-    ("q1_1 [rad],q1_1 [rad],q2_1 [rad]\n1,1,2\n", "duplicate column 'q1_1 \\[rad\\]'"),
-    ("q1_1 [rad]\n1\n", "missing column q2_1"),
-    ("q1_1 [rad],q2_1 [rad],tau1_1 [N·m]\n1,2,3\n", "torque columns incomplete: missing tau2_1"),
-    ("q1_1 [rad],q2_1 [rad],speed\n1,2,3\n", "unknown column 'speed'"),
-    ("q1_1 [rad],q2_2 [rad]\n1,2\n", "column 'q2_2 \\[rad\\]': arm 2 has joints 1..1"),
-    ("q1_1 [rad],q2_1 [rad]\n", "no data rows"),
-    ("", "empty file"),
-    ("q1_1 [rad],q2_1 [rad]\n1,inf\n", "c.csv:1: 'q2_1 \\[rad\\]': not finite"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("q1_1 [rad],q2_1 [rad]\n1,x\n", "c.csv:1: 'q2_1 \\[rad\\]': not a number: 'x'"),
+        ("q1_1 [rad],q2_1 [rad]\n1,2\n3\n", "c.csv:2: expected 2 values, got 1"),
+        ("q1_1 [rad],q2_1 [furlong]\n1,2\n", "unit \\[furlong\\] not one of"),
+        ("q1_1 [rad],q2_1 [rad],tau1_1 [N],tau2_1 [N·m]\n1,2,3,4\n", "tau1_1 \\[N\\]'.*unit \\[N\\] not one of"),
+        ("q1_1 [rad],q1_1 [rad],q2_1 [rad]\n1,1,2\n", "duplicate column 'q1_1 \\[rad\\]'"),
+        ("q1_1 [rad]\n1\n", "missing column q2_1"),
+        ("q1_1 [rad],q2_1 [rad],tau1_1 [N·m]\n1,2,3\n", "torque columns incomplete: missing tau2_1"),
+        ("q1_1 [rad],q2_1 [rad],speed\n1,2,3\n", "unknown column 'speed'"),
+        ("q1_1 [rad],q2_2 [rad]\n1,2\n", "column 'q2_2 \\[rad\\]': arm 2 has joints 1..1"),
+        ("q1_1 [rad],q2_1 [rad]\n", "no data rows"),
+        ("", "empty file"),
+        ("q1_1 [rad],q2_1 [rad]\n1,inf\n", "c.csv:1: 'q2_1 \\[rad\\]': not finite"),
+    ],
+)
 def test_chain_csv_errors_name_file_and_row(tmp_path, text, match):
     f = tmp_path / "c.csv"
     f.write_text(text)
@@ -176,10 +186,12 @@ def test_connector_yaml_round_trip_and_errors(tmp_path):
     X3, Y3 = load_connector(f)
     np.testing.assert_allclose(X3, T, atol=1e-12)
     np.testing.assert_allclose(Y3, np.eye(4))
-    for text, match in (("base_to_base: {}\n", "expected a mapping with 'connector:'"),
-                        ("connector: {xyz_mm: [1, 2]}\n", "connector.xyz_mm: xyz_mm must be a list of 3"),
-                        ("connector: {}\nwheels: 4\n", "unknown key 'wheels'"),
-                        ("connector: {xyz: [1, 2, 3]}\n", "expected a mapping with xyz_mm")):
+    for text, match in (
+        ("base_to_base: {}\n", "expected a mapping with 'connector:'"),
+        ("connector: {xyz_mm: [1, 2]}\n", "connector.xyz_mm: xyz_mm must be a list of 3"),
+        ("connector: {}\nwheels: 4\n", "unknown key 'wheels'"),
+        ("connector: {xyz: [1, 2, 3]}\n", "expected a mapping with xyz_mm"),
+    ):
         f.write_text(text)
         with pytest.raises(DataError, match=match):
             load_connector(f)

@@ -15,8 +15,23 @@ def run(args, capsys):
 
 def test_experiment_paper_json_and_outputs(tmp_path, capsys):
     j = tmp_path / "r.json"
-    code, out, err = run(["experiment", "paper", "--poses", "40", "--validation", "30", "--seed", "3",
-                          "--out", str(tmp_path / "o"), "--json", str(j)], capsys)
+    code, out, err = run(
+        [
+            "experiment",
+            "paper",
+            "--poses",
+            "40",
+            "--validation",
+            "30",
+            "--seed",
+            "3",
+            "--out",
+            str(tmp_path / "o"),
+            "--json",
+            str(j),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     for key in ("before", "after", "predicted_after_mean_mm", "rank", "n_parameters", "fixed", "method", "parameters"):
@@ -36,13 +51,32 @@ def test_experiment_paper_json_and_outputs(tmp_path, capsys):
 
 def test_simulate_then_calibrate_round_trip(tmp_path, capsys):
     csv = tmp_path / "m.csv"
-    code, out, err = run(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "60", "--validation", "40",
-                          "--noise-mm", "0.02", "--seed", "5", "--out", str(csv)], capsys)
+    code, out, err = run(
+        [
+            "simulate",
+            "--robot",
+            "kuka-kr500",
+            "--truth",
+            "paper",
+            "--poses",
+            "60",
+            "--validation",
+            "40",
+            "--noise-mm",
+            "0.02",
+            "--seed",
+            "5",
+            "--out",
+            str(csv),
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert csv.read_text().splitlines()[2].startswith("q1,q2,q3,q4,q5,q6,x,y,z")
     j = tmp_path / "c.json"
-    code, out, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(csv), "--out", str(tmp_path / "o"),
-                          "--json", str(j)], capsys)
+    code, out, err = run(
+        ["calibrate", "--robot", "kuka-kr500", "--data", str(csv), "--out", str(tmp_path / "o"), "--json", str(j)], capsys
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     assert doc["calibration_poses"] == 60 and doc["validation_poses"] == 40
@@ -54,13 +88,26 @@ def test_simulate_then_calibrate_round_trip(tmp_path, capsys):
 
     q = np.zeros((2, 6)) + [[0.1], [0.5]]
     T_world_base = load_base_pose(tmp_path / "o" / "calibrated_base.yaml")
-    np.testing.assert_allclose(T_world_base @ urdf_chain_pose((tmp_path / "o" / "calibrated_robot.urdf").read_text(), q),
-                               forward_kinematics(calibrated, q), atol=1e-6)
+    np.testing.assert_allclose(
+        T_world_base @ urdf_chain_pose((tmp_path / "o" / "calibrated_robot.urdf").read_text(), q),
+        forward_kinematics(calibrated, q),
+        atol=1e-6,
+    )
     # the calibrated file reproduces the calibrated model
     assert calibrated["joint2.beta"] == pytest.approx(np.deg2rad(doc["parameters"][15]["estimate"]), abs=1e-12)
     # and calibrating with it as the robot leaves almost nothing to correct
-    code, out, err = run(["calibrate", "--robot", str(tmp_path / "o" / "calibrated_robot.yaml"), "--data", str(csv),
-                          "--json", str(tmp_path / "c2.json")], capsys)
+    code, out, err = run(
+        [
+            "calibrate",
+            "--robot",
+            str(tmp_path / "o" / "calibrated_robot.yaml"),
+            "--data",
+            str(csv),
+            "--json",
+            str(tmp_path / "c2.json"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert json.loads((tmp_path / "c2.json").read_text())["before"]["mean_mm"] < 0.05
 
@@ -92,8 +139,9 @@ HEADER = "q1,q2,q3,q4,q5,q6,x,y,z\n"
 def test_calibrate_bad_csv(tmp_path, capsys, body, match):
     p = _csv(tmp_path, body)
     out_dir = tmp_path / "out"
-    code, out, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(p), "--out", str(out_dir),
-                          "--json", str(tmp_path / "x.json")], capsys)
+    code, out, err = run(
+        ["calibrate", "--robot", "kuka-kr500", "--data", str(p), "--out", str(out_dir), "--json", str(tmp_path / "x.json")], capsys
+    )
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err
@@ -105,8 +153,27 @@ def test_calibrate_bad_csv(tmp_path, capsys, body, match):
 
 def _simulated(tmp_path, capsys, poses, name="s.csv", seed=1):
     p = tmp_path / name
-    assert run(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", str(poses), "--noise-mm", "0.02",
-                "--seed", str(seed), "--out", str(p)], capsys)[0] == 0
+    assert (
+        run(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                str(poses),
+                "--noise-mm",
+                "0.02",
+                "--seed",
+                str(seed),
+                "--out",
+                str(p),
+            ],
+            capsys,
+        )[0]
+        == 0
+    )
     return p
 
 
@@ -153,8 +220,24 @@ def test_bad_robot_files(tmp_path, capsys):
 
 
 def test_simulate_bad_options(tmp_path, capsys):
-    code, _, err = run(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "5", "--noise-mm", "-1",
-                        "--seed", "0", "--out", str(tmp_path / "x.csv")], capsys)
+    code, _, err = run(
+        [
+            "simulate",
+            "--robot",
+            "kuka-kr500",
+            "--truth",
+            "paper",
+            "--poses",
+            "5",
+            "--noise-mm",
+            "-1",
+            "--seed",
+            "0",
+            "--out",
+            str(tmp_path / "x.csv"),
+        ],
+        capsys,
+    )
     assert code == 2 and "--noise-mm" in err and not (tmp_path / "x.csv").exists()
     code, _, err = run(["experiment", "paper", "--poses", "0"], capsys)
     assert code == 2 and "--poses" in err
@@ -167,18 +250,53 @@ def test_robots_and_version(capsys):
 
 def test_orientation_columns_and_paper_method(tmp_path, capsys):
     csv = tmp_path / "pose.csv"
-    code, _, err = run(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "50", "--validation", "30",
-                        "--noise-mm", "0.02", "--orientation-noise-deg", "0.002", "--seed", "4", "--out", str(csv)], capsys)
+    code, _, err = run(
+        [
+            "simulate",
+            "--robot",
+            "kuka-kr500",
+            "--truth",
+            "paper",
+            "--poses",
+            "50",
+            "--validation",
+            "30",
+            "--noise-mm",
+            "0.02",
+            "--orientation-noise-deg",
+            "0.002",
+            "--seed",
+            "4",
+            "--out",
+            str(csv),
+        ],
+        capsys,
+    )
     assert code == 0, err
     header = csv.read_text().splitlines()[2].split(",")
     assert header[9:18] == [f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)]
     j = tmp_path / "p.json"
-    code, _, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(csv), "--method", "paper", "--json", str(j)],
-                       capsys)
+    code, _, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(csv), "--method", "paper", "--json", str(j)], capsys)
     assert code == 0, err
     assert json.loads(j.read_text())["after"]["mean_mm"] < 0.05
-    code, _, err = run(["calibrate", "--robot", "kuka-kr500", "--data", str(csv), "--method", "pose",
-                        "--orientation-sigma-deg", "0.002", "--json", str(j), "--out", str(tmp_path / "po")], capsys)
+    code, _, err = run(
+        [
+            "calibrate",
+            "--robot",
+            "kuka-kr500",
+            "--data",
+            str(csv),
+            "--method",
+            "pose",
+            "--orientation-sigma-deg",
+            "0.002",
+            "--json",
+            str(j),
+            "--out",
+            str(tmp_path / "po"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     assert doc["after"]["mean_mm"] < 0.05 and doc["rank"] == 30 and doc["n_parameters"] == 42
@@ -206,8 +324,26 @@ def test_out_folder_gets_every_file_or_none(tmp_path, monkeypatch, capsys):
     from aimmcal.errors import DataError
 
     data = tmp_path / "m.csv"
-    assert main(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "40", "--noise-mm", "0.05",
-                 "--seed", "1", "--out", str(data)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "40",
+                "--noise-mm",
+                "0.05",
+                "--seed",
+                "1",
+                "--out",
+                str(data),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "out"
     out.mkdir()
     (out / "errors.png").write_bytes(b"the user's own file")
@@ -223,8 +359,13 @@ def test_out_folder_gets_every_file_or_none(tmp_path, monkeypatch, capsys):
     assert (out / "errors.png").read_bytes() == b"the user's own file"
     monkeypatch.undo()
     assert main(["calibrate", "--robot", "kuka-kr500", "--data", str(data), "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["calibrated_base.yaml", "calibrated_robot.urdf",
-                                                     "calibrated_robot.yaml", "errors.png", "notes.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "calibrated_base.yaml",
+        "calibrated_robot.urdf",
+        "calibrated_robot.yaml",
+        "errors.png",
+        "notes.txt",
+    ]
     assert (out / "errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "notes.txt").read_text() == "keep me"
 
 
@@ -241,8 +382,7 @@ def test_files_into_moves_files_only_when_the_block_succeeds(tmp_path):
         (stage / "a.txt").write_text("a")
         (stage / "sub").mkdir()
     assert sorted(p.name for p in new.iterdir()) == ["a.txt", "sub"] and not (new / MARKER).exists()
-    with pytest.raises(DataError, match=r"new: 'sub' exists already; refusing to merge a folder into it"), \
-            files_into(new) as stage:  # fmt: skip
+    with pytest.raises(DataError, match=r"new: 'sub' exists already; refusing to merge a folder into it"), files_into(new) as stage:
         (stage / "sub").mkdir()
     # a killed command's staging folder (its process gone) is removed by the next call
     stale = new / ".aimmcal-partial-999999999-x"

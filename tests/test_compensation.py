@@ -79,8 +79,14 @@ def test_axis_rows_at_the_stretched_elbow_are_really_unreachable(rng):
     bad = c.unreachable_rows
     assert len(edge) == 6 and bad.size >= 2 and set(c.status[bad]) <= {"unreachable", "not_converged"}
     starts = edge[bad, None] + rng.normal(0.0, 0.3, (bad.size, 100, 6))
-    brute = inverse_kinematics(CALIBRATED, np.broadcast_to(c.desired[bad, None], (bad.size, 100, 4, 4)), starts,
-                               tol_mm=1e-6, tol_rad=1e-8, max_iterations=200)  # fmt: skip
+    brute = inverse_kinematics(
+        CALIBRATED,
+        np.broadcast_to(c.desired[bad, None], (bad.size, 100, 4, 4)),
+        starts,
+        tol_mm=1e-6,
+        tol_rad=1e-8,
+        max_iterations=200,
+    )
     assert not brute.success.any()
     assert (brute.position_error_mm.min(axis=1) > 1e-3).all()
 
@@ -136,11 +142,20 @@ def _abc_matrix(a, b, c):
 
 
 def test_read_cartesian_program(tmp_path, rng):
-    rows = np.column_stack([rng.uniform(-2000, 2000, (20, 3)), rng.uniform(-170, 170, (20, 1)),
-                            rng.uniform(-80, 80, (20, 1)), rng.uniform(-170, 170, (20, 1))])  # fmt: skip
+    rows = np.column_stack(
+        [
+            rng.uniform(-2000, 2000, (20, 3)),
+            rng.uniform(-170, 170, (20, 1)),
+            rng.uniform(-80, 80, (20, 1)),
+            rng.uniform(-170, 170, (20, 1)),
+        ]
+    )
     p = tmp_path / "p.csv"
-    text = "# a program\nx_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n" + "\n".join(
-        ",".join(repr(float(v)) for v in r) + f",{i % 8}" for i, r in enumerate(rows)) + "\n"
+    text = (
+        "# a program\nx_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n"
+        + "\n".join(",".join(repr(float(v)) for v in r) + f",{i % 8}" for i, r in enumerate(rows))
+        + "\n"
+    )
     p.write_text(text)
     prog = read_program(p, NOMINAL, KR500_CONTROLLER)
     assert prog.kind == "pose" and prog.lines.tolist() == list(range(3, 23))
@@ -159,19 +174,22 @@ def test_read_axis_program_uses_the_controller_mapping(tmp_path):
     np.testing.assert_allclose(np.rad2deg(prog.q_nominal[1]), [10, 10, 5, 1, 2, 3], atol=1e-12)
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("", r"p\.csv: no header line"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg\n1,2,3,4,5\n", r"p\.csv:1: header must be x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\[,branch\]"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\n1,2,3,4,5,6\n", r"p\.csv:1: Cartesian targets need a branch"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,8\n", r"p\.csv:2: branch: expected an integer 0 … 7"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,1.5\n", r"p\.csv:2: branch: expected an integer"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,x,4,5,6,1\n", r"p\.csv:2: z_mm: expected a number, got 'x'"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,1\n1,2,inf,4,5,6,1\n", r"p\.csv:3: z_mm: expected a finite"),
-    ("a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n1,2,3\n", r"p\.csv:2: 3 cells, header has 6"),
-    ("a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n1,2,3,4,5,4000\n", r"p\.csv:2: a6_deg: 4000 is out of range"),
-    ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1e9,2,3,4,5,6,1\n", r"p\.csv:2: x_mm: 1e9 is out of range"),
-    ("# only a comment\na1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n", r"p\.csv: no data rows"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", r"p\.csv: no header line"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg\n1,2,3,4,5\n", r"p\.csv:1: header must be x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\[,branch\]"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\n1,2,3,4,5,6\n", r"p\.csv:1: Cartesian targets need a branch"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,8\n", r"p\.csv:2: branch: expected an integer 0 … 7"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,1.5\n", r"p\.csv:2: branch: expected an integer"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,x,4,5,6,1\n", r"p\.csv:2: z_mm: expected a number, got 'x'"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1,2,3,4,5,6,1\n1,2,inf,4,5,6,1\n", r"p\.csv:3: z_mm: expected a finite"),
+        ("a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n1,2,3\n", r"p\.csv:2: 3 cells, header has 6"),
+        ("a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n1,2,3,4,5,4000\n", r"p\.csv:2: a6_deg: 4000 is out of range"),
+        ("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg,branch\n1e9,2,3,4,5,6,1\n", r"p\.csv:2: x_mm: 1e9 is out of range"),
+        ("# only a comment\na1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n", r"p\.csv: no data rows"),
+    ],
+)
 def test_read_program_errors_name_file_and_line(tmp_path, text, match):
     p = tmp_path / "p.csv"
     p.write_text(text)
@@ -189,8 +207,9 @@ def test_krl_name():
 def _axis_program(path, rng, n=30):
     qn = _nominal_joints(rng, n)
     a = np.rad2deg(to_controller(KR500_CONTROLLER, qn))
-    path.write_text("# test program\na1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n"
-                    + "\n".join(",".join(f"{v:.9f}" for v in r) for r in a) + "\n")  # fmt: skip
+    path.write_text(
+        "# test program\na1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n" + "\n".join(",".join(f"{v:.9f}" for v in r) for r in a) + "\n"
+    )
     return qn
 
 
@@ -200,9 +219,23 @@ def test_cli_compensate_axis_program(tmp_path, rng, capsys):
     from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
 
     save_robot_with_info(CALIBRATED, load_robot_info("kuka-kr500"), calibrated)
-    code = main(["compensate", "--robot", str(calibrated), "--controller", "kuka-kr500", "--targets",
-                 str(tmp_path / "t.csv"), "--out", str(tmp_path / "c.csv"), "--krl", str(tmp_path / "c.src"),
-                 "--json", str(tmp_path / "c.json")])  # fmt: skip
+    code = main(
+        [
+            "compensate",
+            "--robot",
+            str(calibrated),
+            "--controller",
+            "kuka-kr500",
+            "--targets",
+            str(tmp_path / "t.csv"),
+            "--out",
+            str(tmp_path / "c.csv"),
+            "--krl",
+            str(tmp_path / "c.src"),
+            "--json",
+            str(tmp_path / "c.json"),
+        ]
+    )
     assert code == 0
     doc = json.loads((tmp_path / "c.json").read_text())
     assert {"targets", "solved", "unreachable", "residual_max_mm"} <= set(doc)
@@ -226,8 +259,21 @@ def test_cli_compensate_axis_program(tmp_path, rng, capsys):
 
 def test_cli_compensate_bad_rows_exit_2_and_write_nothing(tmp_path, capsys):
     (tmp_path / "t.csv").write_text("a1_deg,a2_deg,a3_deg,a4_deg,a5_deg,a6_deg\n0,-90,90,0,0,0\n1,2,zz,4,5,6\n")
-    code = main(["compensate", "--robot", "kuka-kr500-paper-truth", "--controller", "kuka-kr500", "--targets",
-                 str(tmp_path / "t.csv"), "--out", str(tmp_path / "c.csv"), "--json", str(tmp_path / "c.json")])
+    code = main(
+        [
+            "compensate",
+            "--robot",
+            "kuka-kr500-paper-truth",
+            "--controller",
+            "kuka-kr500",
+            "--targets",
+            str(tmp_path / "t.csv"),
+            "--out",
+            str(tmp_path / "c.csv"),
+            "--json",
+            str(tmp_path / "c.json"),
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "t.csv:3: a3_deg: expected a number, got 'zz'" in err and "Traceback" not in err
@@ -237,10 +283,24 @@ def test_cli_compensate_bad_rows_exit_2_and_write_nothing(tmp_path, capsys):
 def test_cli_krl_needs_kuka_axes(tmp_path, rng, capsys):
     m = PRESETS["ur10e"]()
     q = rng.uniform(-2, 2, (3, 6))
-    (tmp_path / "t.csv").write_text("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n"
-                                    + "\n".join(",".join(f"{v:.6f}" for v in np.rad2deg(r)) for r in q) + "\n")
-    code = main(["compensate", "--robot", "ur10e", "--controller", "ur10e", "--targets", str(tmp_path / "t.csv"),
-                 "--out", str(tmp_path / "c.csv"), "--krl", str(tmp_path / "c.src")])  # fmt: skip
+    (tmp_path / "t.csv").write_text(
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n" + "\n".join(",".join(f"{v:.6f}" for v in np.rad2deg(r)) for r in q) + "\n"
+    )
+    code = main(
+        [
+            "compensate",
+            "--robot",
+            "ur10e",
+            "--controller",
+            "ur10e",
+            "--targets",
+            str(tmp_path / "t.csv"),
+            "--out",
+            str(tmp_path / "c.csv"),
+            "--krl",
+            str(tmp_path / "c.src"),
+        ]
+    )
     assert code == 2
     assert "--krl: KRL needs a 6-axis KUKA controller" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.csv"]
@@ -249,10 +309,25 @@ def test_cli_krl_needs_kuka_axes(tmp_path, rng, capsys):
 
 def test_identity_mapping_has_no_axis_columns(tmp_path, rng):
     q = rng.uniform(-2, 2, (3, 6))
-    (tmp_path / "t.csv").write_text("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n"
-                                    + "\n".join(",".join(f"{v:.6f}" for v in np.rad2deg(r)) for r in q) + "\n")
-    assert main(["compensate", "--robot", "ur10e", "--controller", "ur10e", "--targets", str(tmp_path / "t.csv"),
-                 "--out", str(tmp_path / "c.csv")]) == 0  # fmt: skip
+    (tmp_path / "t.csv").write_text(
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n" + "\n".join(",".join(f"{v:.6f}" for v in np.rad2deg(r)) for r in q) + "\n"
+    )
+    assert (
+        main(
+            [
+                "compensate",
+                "--robot",
+                "ur10e",
+                "--controller",
+                "ur10e",
+                "--targets",
+                str(tmp_path / "t.csv"),
+                "--out",
+                str(tmp_path / "c.csv"),
+            ]
+        )
+        == 0
+    )
     header = [x for x in (tmp_path / "c.csv").read_text().splitlines() if not x.startswith("#")][0].split(",")
     assert "a1_deg" not in header and header[2] == "q1_deg"
     assert ControllerMapping.identity(6).names[0] == "q1"
@@ -268,10 +343,22 @@ def test_cli_compensate_cartesian_program(tmp_path, rng, capsys):
     xyz, abc = as_xyz_euler(T, "ZYX", degrees=True)
     rows = np.column_stack([xyz, abc])
     rows[2, 0] += 1e5
-    (tmp_path / "t.csv").write_text("x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\n"
-                                    + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n")
-    args = ["compensate", "--robot", "kuka-kr500-paper-truth", "--controller", "kuka-kr500", "--targets",
-            str(tmp_path / "t.csv"), "--out", str(tmp_path / "c.csv"), "--json", str(tmp_path / "c.json")]
+    (tmp_path / "t.csv").write_text(
+        "x_mm,y_mm,z_mm,a_deg,b_deg,c_deg\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n"
+    )
+    args = [
+        "compensate",
+        "--robot",
+        "kuka-kr500-paper-truth",
+        "--controller",
+        "kuka-kr500",
+        "--targets",
+        str(tmp_path / "t.csv"),
+        "--out",
+        str(tmp_path / "c.csv"),
+        "--json",
+        str(tmp_path / "c.json"),
+    ]
     assert main(args) == 2  # no branch column and no --branch
     assert "t.csv:1: Cartesian targets need a branch" in capsys.readouterr().err
     assert main([*args, "--branch", "0"]) == 0
@@ -307,11 +394,14 @@ def test_cli_compensate_a_ur_with_its_factory_calibration(tmp_path, rng):
     nominal, calibrated = PRESETS["ur10e"](), load_robot("ur10e", str(conf))
     q = rng.uniform(-2.5, 2.5, (20, 6))
     q[:, 4] = rng.uniform(0.4, 2.6, 20) * rng.choice([-1, 1], 20)  # keep the wrist away from straight
-    (tmp_path / "t.csv").write_text("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n"
-                                    + "\n".join(",".join(f"{v:.9f}" for v in np.rad2deg(r)) for r in q) + "\n")
+    (tmp_path / "t.csv").write_text(
+        "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n" + "\n".join(",".join(f"{v:.9f}" for v in np.rad2deg(r)) for r in q) + "\n"
+    )
     args = ["compensate", "--robot", "ur10e", "--controller", "ur10e", "--targets", str(tmp_path / "t.csv")]
-    assert main([*args, "--controller-calibration", str(conf), "--out", str(tmp_path / "c.csv"),
-                 "--json", str(tmp_path / "c.json")]) == 0  # fmt: skip
+    assert (
+        main([*args, "--controller-calibration", str(conf), "--out", str(tmp_path / "c.csv"), "--json", str(tmp_path / "c.json")])
+        == 0
+    )
     doc = json.loads((tmp_path / "c.json").read_text())
     assert doc["solved"] == 20 and doc["residual_max_mm"] <= 1e-6
     lines = [x for x in (tmp_path / "c.csv").read_text().splitlines() if not x.startswith("#")]
@@ -321,8 +411,7 @@ def test_cli_compensate_a_ur_with_its_factory_calibration(tmp_path, rng):
     # independent check: FK of the calibrated arm at the compensated joints = FK of the nominal at the program
     d = np.linalg.norm(forward_kinematics(calibrated, qc)[:, :3, 3] - forward_kinematics(nominal, q)[:, :3, 3], axis=1)
     assert d.max() < 1e-5
-    moved = np.linalg.norm(forward_kinematics(calibrated, q)[:, :3, 3] - forward_kinematics(nominal, q)[:, :3, 3],
-                           axis=1)  # fmt: skip
+    moved = np.linalg.norm(forward_kinematics(calibrated, q)[:, :3, 3] - forward_kinematics(nominal, q)[:, :3, 3], axis=1)
     assert 0.5 < moved.mean() < 5.0  # the factory calibration moves the flange by mm (1.6-2.0 mm mean measured)
     # without the conf the arm is its nominal: nothing to compensate
     assert main([*args, "--out", str(tmp_path / "n.csv")]) == 0

@@ -30,11 +30,14 @@ TARGETS = {"smr1": (150.0, 120.0, 200.0), "smr2": (-80.0, 60.0, 150.0), "smr3": 
 
 
 def rich_model():
-    load = LoadModel(payload_kg=250.0, payload_com_mm=(10.0, -5.0, 120.0), link_masses_kg=[0, 400, 250, 60, 30, 10],
-                     link_com_mm=[[0, 0, 0], [-600, 0, 50], [0, -20, 0], [0, 200, 0], [10, 0, 0], [0, 0, -40]],
-                     gravity_world=(0.0, 0.1, -1.0))
-    return kuka_kr500().with_targets(TARGETS).with_load(load).with_parameters({"joint2.c": 1.2345678e-7,
-                                                                               "joint3.c": -3.3e-8})
+    load = LoadModel(
+        payload_kg=250.0,
+        payload_com_mm=(10.0, -5.0, 120.0),
+        link_masses_kg=[0, 400, 250, 60, 30, 10],
+        link_com_mm=[[0, 0, 0], [-600, 0, 50], [0, -20, 0], [0, 200, 0], [10, 0, 0], [0, 0, -40]],
+        gravity_world=(0.0, 0.1, -1.0),
+    )
+    return kuka_kr500().with_targets(TARGETS).with_load(load).with_parameters({"joint2.c": 1.2345678e-7, "joint3.c": -3.3e-8})
 
 
 def test_robot_file_round_trip_with_targets_load_and_compliance(tmp_path, rng):
@@ -49,8 +52,7 @@ def test_robot_file_round_trip_with_targets_load_and_compliance(tmp_path, rng):
         np.testing.assert_allclose(getattr(back.load, attr), getattr(m.load, attr), rtol=1e-15, atol=1e-12)
     q = sample_configurations(m, 20, rng)
     for t in ("", "smr2"):
-        np.testing.assert_allclose(tcp_position(back, q, target=[t] * 20), tcp_position(m, q, target=[t] * 20),
-                                   rtol=0, atol=1e-9)
+        np.testing.assert_allclose(tcp_position(back, q, target=[t] * 20), tcp_position(m, q, target=[t] * 20), rtol=0, atol=1e-9)
     save_robot(back, tmp_path / "r2.yaml")
     assert (tmp_path / "r2.yaml").read_text(encoding="utf-8") == text
     # a rigid, single-tool model writes none of the new keys
@@ -108,8 +110,12 @@ def test_urdf_cannot_carry_compliance_or_targets(rng):
 def _target_csv(tmp_path, n=60, seed=2, noise=0.01):
     rng = np.random.default_rng(seed)
     nominal = kuka_kr500().with_targets(TARGETS)
-    truth = kuka_kr500_paper_truth().with_targets(TARGETS).with_load(LoadModel(), reference=nominal).with_parameters(
-        {"joint2.c": 2e-5, "joint3.c": 4e-5})
+    truth = (
+        kuka_kr500_paper_truth()
+        .with_targets(TARGETS)
+        .with_load(LoadModel(), reference=nominal)
+        .with_parameters({"joint2.c": 2e-5, "joint3.c": 4e-5})
+    )
     q = sample_configurations(nominal, n, rng)
     target = np.array(list(TARGETS) * n)[:n]
     p = tcp_position(truth, q, target=target) + rng.normal(0.0, noise, (n, 3))
@@ -165,8 +171,9 @@ def run(args, capsys):
 )
 def test_calibrate_compliance_option_errors(tmp_path, capsys, value, match):
     _, robot, csv = _target_csv(tmp_path, n=30)
-    code, out, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", value,
-                          "--json", str(tmp_path / "x.json")], capsys)
+    code, out, err = run(
+        ["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", value, "--json", str(tmp_path / "x.json")], capsys
+    )
     assert code == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err and re.search(match, lines[0]), err
@@ -185,8 +192,22 @@ def test_calibrate_compliance_refuses_a_prismatic_joint(tmp_path, capsys):
 def test_calibrate_with_targets_and_compliance(tmp_path, capsys):
     _, robot, csv = _target_csv(tmp_path)
     j = tmp_path / "c.json"
-    code, out, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", "2,3", "--json", str(j),
-                          "--out", str(tmp_path / "o")], capsys)
+    code, out, err = run(
+        [
+            "calibrate",
+            "--robot",
+            str(robot),
+            "--data",
+            str(csv),
+            "--compliance",
+            "2,3",
+            "--json",
+            str(j),
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     comp = doc["compliance"]
@@ -213,8 +234,29 @@ def test_simulate_from_a_compliant_truth_then_calibrate(tmp_path, capsys):
     d["compliance_urad_per_Nm"] = {"joint2": 40.0, "joint3": 60.0}  # unit load at the TCP: ~1 mm
     (tmp_path / "truth.yaml").write_text(yaml.safe_dump(d))
     csv = tmp_path / "s.csv"
-    assert run(["simulate", "--robot", "kuka-kr500", "--truth", str(tmp_path / "truth.yaml"), "--poses", "60",
-                "--validation", "40", "--noise-mm", "0.005", "--seed", "4", "--out", str(csv)], capsys)[0] == 0
+    assert (
+        run(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                str(tmp_path / "truth.yaml"),
+                "--poses",
+                "60",
+                "--validation",
+                "40",
+                "--noise-mm",
+                "0.005",
+                "--seed",
+                "4",
+                "--out",
+                str(csv),
+            ],
+            capsys,
+        )[0]
+        == 0
+    )
     docs = {}
     for name, extra in (("rigid", []), ("compliant", ["--compliance", "2,3"])):
         j = tmp_path / f"{name}.json"
@@ -232,9 +274,13 @@ finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=15, deadline=None)
-@given(payload=st.floats(0, 500), com=st.tuples(finite, finite, finite), links=st.none() | st.lists(st.floats(0, 300),
-       min_size=6, max_size=6), c=st.lists(st.floats(-1e-3, 1e-3), min_size=6, max_size=6),
-       ids=st.lists(st.text("abcXYZ019_-", min_size=1, max_size=6), max_size=3, unique=True))
+@given(
+    payload=st.floats(0, 500),
+    com=st.tuples(finite, finite, finite),
+    links=st.none() | st.lists(st.floats(0, 300), min_size=6, max_size=6),
+    c=st.lists(st.floats(-1e-3, 1e-3), min_size=6, max_size=6),
+    ids=st.lists(st.text("abcXYZ019_-", min_size=1, max_size=6), max_size=3, unique=True),
+)
 def test_robot_file_round_trip_property(tmp_path_factory, payload, com, links, c, ids):
     """save_robot then load_robot gives the same parameters, targets and load (any masses, compliances, ids)."""
     load = LoadModel(payload_kg=payload, payload_com_mm=com, link_masses_kg=links)
@@ -254,8 +300,13 @@ def _payload_csv(tmp_path, n=80, noise=0.01, seed=3):
     rng = np.random.default_rng(seed)
     load = LoadModel(payload_kg=130.0, payload_com_mm=(0.0, 0.0, 250.0), link_masses_kg=[0, 420, 310, 60, 40, 15])
     nominal = kuka_kr500().with_load(load)
-    truth = kuka_kr500_paper_truth().with_load(load, reference=nominal).with_parameters(
-        {"joint2.c": 4e-8, "joint3.c": 7e-8, "joint4.c": 2.5e-7, "joint5.c": 3.3e-7, "payload.x": 40.0, "payload.y": -25.0})
+    truth = (
+        kuka_kr500_paper_truth()
+        .with_load(load, reference=nominal)
+        .with_parameters(
+            {"joint2.c": 4e-8, "joint3.c": 7e-8, "joint4.c": 2.5e-7, "joint5.c": 3.3e-7, "payload.x": 40.0, "payload.y": -25.0}
+        )
+    )
     q = sample_configurations(nominal, n, rng)
     p = tcp_position(truth, q) + rng.normal(0.0, noise, (n, 3))
     save_robot(nominal, tmp_path / "robot.yaml")
@@ -268,8 +319,23 @@ def test_calibrate_payload_identifies_the_centre_of_mass(tmp_path, capsys):
     runs = {}
     for tag, extra in (("plain", []), ("payload", ["--payload"])):
         j = tmp_path / f"{tag}.json"
-        code, _, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--compliance", "2,3,4,5", *extra,
-                            "--json", str(j), "--out", str(tmp_path / tag)], capsys)
+        code, _, err = run(
+            [
+                "calibrate",
+                "--robot",
+                str(robot),
+                "--data",
+                str(csv),
+                "--compliance",
+                "2,3,4,5",
+                *extra,
+                "--json",
+                str(j),
+                "--out",
+                str(tmp_path / tag),
+            ],
+            capsys,
+        )
         assert code == 0, err
         runs[tag] = json.loads(j.read_text())
     doc = runs["payload"]
@@ -282,10 +348,13 @@ def test_calibrate_payload_identifies_the_centre_of_mass(tmp_path, capsys):
     assert back.payload_com()[0] == pytest.approx(com["payload.x"], abs=1e-9)
 
 
-@pytest.mark.parametrize(("extra", "match"), [
-    ([], r"--payload: --payload needs --compliance"),
-    (["--compliance", "2,3", "--method", "paper"], r"--compliance needs --method joint"),
-])
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ([], r"--payload: --payload needs --compliance"),
+        (["--compliance", "2,3", "--method", "paper"], r"--compliance needs --method joint"),
+    ],
+)
 def test_calibrate_payload_errors(tmp_path, capsys, extra, match):
     robot, csv = _payload_csv(tmp_path, n=30)
     code, _, err = run(["calibrate", "--robot", str(robot), "--data", str(csv), "--payload", *extra], capsys)

@@ -23,6 +23,7 @@ def rot_y(t):
 def rot_z(t):
     return _rz(t)[..., :3, :3]
 
+
 angle = st.floats(-170, 170)
 
 

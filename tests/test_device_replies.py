@@ -68,10 +68,18 @@ def _cell(reading_camera):
     goal = translation([0.0, 0.0, 65.5])
     T_tcp_target = translation([0.0, 0.0, -150.0])
     T_tcp = T_ws @ goal @ np.linalg.inv(T_tcp_target)
-    return SimulatedCell(true_tcp=lambda q: T_tcp, T_world_station=T_ws, T_station_camera=translation([0.0, 0.0, -300.0]),
-                         T_tcp_target=T_tcp_target, T_target_marker=translation([0.0, 0.0, -15.0]), camera=true,
-                         marker=RingMarker(), in_range=MeasurableBox(goal), pixel_sigma=0.0,
-                         reading_camera=reading_camera)  # fmt: skip
+    return SimulatedCell(
+        true_tcp=lambda q: T_tcp,
+        T_world_station=T_ws,
+        T_station_camera=translation([0.0, 0.0, -300.0]),
+        T_tcp_target=T_tcp_target,
+        T_target_marker=translation([0.0, 0.0, -15.0]),
+        camera=true,
+        marker=RingMarker(),
+        in_range=MeasurableBox(goal),
+        pixel_sigma=0.0,
+        reading_camera=reading_camera,
+    )
 
 
 def test_the_ccd_reading_uses_the_nominal_intrinsics(rng):

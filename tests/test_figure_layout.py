@@ -28,9 +28,15 @@ def fake_shift(rng, n: int = 32) -> SimpleNamespace:
     cusum = np.clip(np.cumsum(u) * 0.4, -0.9 * test.h, 0.9 * test.h)
     alarm = np.zeros(n, bool)
     alarm[n // 2] = True
-    return SimpleNamespace(time_h=t, residual_rms_mm=rng.uniform(0.005, 0.02, n), thermal_score=u,
-                           z_rest=rng.normal(0.0, 1.0, n).clip(-2.5, 0.95 * test.z_limit), cusum=cusum, alarm=alarm,
-                           test=test)  # fmt: skip
+    return SimpleNamespace(
+        time_h=t,
+        residual_rms_mm=rng.uniform(0.005, 0.02, n),
+        thermal_score=u,
+        z_rest=rng.normal(0.0, 1.0, n).clip(-2.5, 0.95 * test.z_limit),
+        cusum=cusum,
+        alarm=alarm,
+        test=test,
+    )
 
 
 def test_monitor_checks_legends_do_not_cover_the_limit_lines(rng, tmp_path):
@@ -54,7 +60,8 @@ def test_monitor_checks_legends_do_not_cover_the_limit_lines(rng, tmp_path):
             ab = ax.get_window_extent(renderer)
             assert ab.y0 <= y <= ab.y1, "the limit line is inside its axes"
             assert not (box.y0 <= y <= box.y1 and box.x0 < ab.x1 and box.x1 > ab.x0), (
-                f"legend {box} covers the limit line at y = {y:.1f} px of axes {ab}")
+                f"legend {box} covers the limit line at y = {y:.1f} px of axes {ab}"
+            )
         # and no data point is under the legend either
         for ln in ax.get_lines():
             xy = ax.transData.transform(np.column_stack([ln.get_xdata(), ln.get_ydata()]).astype(float))
@@ -83,14 +90,22 @@ def test_workshop_layout_labels_do_not_overlap_and_task_volumes_are_drawn(tmp_pa
     (ax,) = fig.axes
     texts = [t for t in ax.texts if t.get_text()]
     names = sorted(t.get_text() for t in texts)
-    expected = sorted([s[0] for s in kwargs["stations"]] + [t[0] for t in kwargs["trackers"]]
-                      + [c[0] for c in kwargs["cameras"]] + [w[0] for w in kwargs["workstations"]]
-                      + [p[0] for p in kwargs["platform_poses"]])  # fmt: skip
+    expected = sorted(
+        [s[0] for s in kwargs["stations"]]
+        + [t[0] for t in kwargs["trackers"]]
+        + [c[0] for c in kwargs["cameras"]]
+        + [w[0] for w in kwargs["workstations"]]
+        + [p[0] for p in kwargs["platform_poses"]]
+    )
     assert names == expected  # every label once (the ones the finding names among them)
     assert {"WS1", "base WS1", "BS2", "BS12", "BS15", "ir5"} <= set(names)
     boxes = [t.get_window_extent(renderer) for t in texts]
-    clash = [(texts[i].get_text(), texts[j].get_text()) for i in range(len(boxes)) for j in range(i + 1, len(boxes))
-             if boxes[i].overlaps(boxes[j])]  # fmt: skip
+    clash = [
+        (texts[i].get_text(), texts[j].get_text())
+        for i in range(len(boxes))
+        for j in range(i + 1, len(boxes))
+        if boxes[i].overlaps(boxes[j])
+    ]
     assert clash == []
     # nor over a device's symbol (the stations' triangles, workstations' squares, trackers, cameras), inside the axes
     symbols = [a.get_window_extent(renderer) for a in [*ax.patches, *ax.get_lines()] if a.get_gid() == "device symbol"]

@@ -20,25 +20,49 @@ CHROMIUM = Path("/usr/bin/chromium")
 
 def sample_results(rng: np.random.Generator, n: int = 40) -> dict:
     before, after, comp = (np.abs(rng.normal(s, s / 3, n)) for s in (2.0, 0.05, 0.08))
-    stats = lambda e: {"mean_mm": float(e.mean()), "max_mm": float(e.max()), "std_mm": float(e.std()),  # noqa: E731
-                       "per_pose_mm": e.tolist()}
+
+    def stats(e):
+        return {
+            "mean_mm": float(e.mean()),
+            "max_mm": float(e.max()),
+            "std_mm": float(e.std()),
+            "per_pose_mm": e.tolist(),
+        }
+
     names = [f"joint{j}.{p}" for j in range(1, 7) for p in ("theta", "d", "a", "alpha", "beta")][:24]
     params = []
     for i, name in enumerate(names):
         fixed = "linearly dependent on joint1.d" if i == 1 else None
-        params.append({"name": name, "unit": "deg" if name.endswith(("theta", "alpha", "beta")) else "mm",
-                       "nominal": 0.0, "estimate": 0.01 * i, "std": None if fixed else 0.0012,
-                       "truth": 0.0101 * i, "fixed": fixed})
-    params.append({"name": "tool.<z>&", "unit": "mm", "nominal": 300.0, "estimate": 300.2, "std": 0.01,
-                   "truth": 300.21, "fixed": None})
+        params.append(
+            {
+                "name": name,
+                "unit": "deg" if name.endswith(("theta", "alpha", "beta")) else "mm",
+                "nominal": 0.0,
+                "estimate": 0.01 * i,
+                "std": None if fixed else 0.0012,
+                "truth": 0.0101 * i,
+                "fixed": fixed,
+            }
+        )
+    params.append(
+        {"name": "tool.<z>&", "unit": "mm", "nominal": 300.0, "estimate": 300.2, "std": 0.01, "truth": 300.21, "fixed": None}
+    )
     return {
-        "before": stats(before), "after": stats(after), "compensated": stats(comp),
+        "before": stats(before),
+        "after": stats(after),
+        "compensated": stats(comp),
         "second_station": {"mean_mm": 0.0912, "max_mm": 0.2013, "measurements": [[1.0, 2.0, 3.0]] * 8},
         "parameters": params,
-        "identifiability": {"rank": 27, "n_parameters": 39, "structural_rank": 27,
-                            "fixed": {"joint1.d": "linearly dependent on joint1.d", "base.z": "<script>alert(1)</script>"}},
-        "stages": [{"name": "network", "seconds": 1.25, "summary": "3 stations, 2 trackers"},
-                   {"name": "identify", "seconds": 0.5, "summary": "rank 27 of 39"}],
+        "identifiability": {
+            "rank": 27,
+            "n_parameters": 39,
+            "structural_rank": 27,
+            "fixed": {"joint1.d": "linearly dependent on joint1.d", "base.z": "<script>alert(1)</script>"},
+        },
+        "stages": [
+            {"name": "network", "seconds": 1.25, "summary": "3 stations, 2 trackers"},
+            {"name": "identify", "seconds": 0.5, "summary": "rank 27 of 39"},
+        ],
     }
 
 
@@ -49,7 +73,8 @@ def report(tmp_path, rng):
     plot_error_histogram(res["before"]["per_pose_mm"], res["after"]["per_pose_mm"], res["compensated"]["per_pose_mm"], hist)
     layout = tmp_path / "layout.png"
     plot_workshop_layout(
-        layout, hall_mm=(0.0, 20000.0, 0.0, 12000.0),
+        layout,
+        hall_mm=(0.0, 20000.0, 0.0, 12000.0),
         stations=[("S1", (4000.0, 3000.0), 0.0), ("S2", (15000.0, 8000.0), math.pi / 2)],
         trackers=[("T1", (1000.0, 1000.0)), ("T2", (19000.0, 11000.0))],
         cameras=[("C1", (500.0, 11500.0), -math.pi / 4)],
@@ -57,10 +82,15 @@ def report(tmp_path, rng):
         platform_poses=[("P1", (4000.0, 4500.0), math.pi / 2), ("P2", (13500.0, 8000.0), 0.0)],
     )
     out = tmp_path / "report" / "run.html"
-    write_html_report(out, title="Run 3 <test> & co", results=res,
-                      images={"Error histogram": hist, "Workshop layout": layout},
-                      tables={"Trackers": (["name", "x / mm", "y / mm"], [["T1", 1000.0, 1000.0], ["T2", 19000.0, 11000.0]])},
-                      meta={"run": 3, "seed": 0, "status": "ok"}, workshop_yaml=WORKSHOP)
+    write_html_report(
+        out,
+        title="Run 3 <test> & co",
+        results=res,
+        images={"Error histogram": hist, "Workshop layout": layout},
+        tables={"Trackers": (["name", "x / mm", "y / mm"], [["T1", 1000.0, 1000.0], ["T2", 19000.0, 11000.0]])},
+        meta={"run": 3, "seed": 0, "status": "ok"},
+        workshop_yaml=WORKSHOP,
+    )
     return out, res, {"hist": hist, "layout": layout}
 
 
@@ -70,10 +100,23 @@ WORKSHOP = "hall: {x_mm: [0, 20000]}  # <not a tag>\n"
 def test_report_has_the_tables(report):
     out, res, _ = report
     text = out.read_text(encoding="utf-8")
-    for needle in ("Position error of the TCP", "before (nominal model)", "compensated commands",
-                   "Check at the second station", "second base station", "Identifiability", "structural rank",
-                   "Fixed (unidentifiable) parameters", "linearly dependent on joint1.d", "joint5.alpha",
-                   "Stage timings", "3 stations, 2 trackers", "1.75", "Trackers", "19000.0000"):
+    for needle in (
+        "Position error of the TCP",
+        "before (nominal model)",
+        "compensated commands",
+        "Check at the second station",
+        "second base station",
+        "Identifiability",
+        "structural rank",
+        "Fixed (unidentifiable) parameters",
+        "linearly dependent on joint1.d",
+        "joint5.alpha",
+        "Stage timings",
+        "3 stations, 2 trackers",
+        "1.75",
+        "Trackers",
+        "19000.0000",
+    ):
         assert needle in text, needle
     assert f"{res['before']['mean_mm']:.4f}" in text and f"{res['compensated']['max_mm']:.4f}" in text
     assert f"{res['second_station']['mean_mm']:.4f}" in text
@@ -97,8 +140,9 @@ def test_report_is_self_contained_and_escaped(report):
 
 
 def test_report_without_optional_sections(tmp_path):
-    out = write_html_report(tmp_path / "r.html", title="failed run", results={},
-                            meta={"status": "failed", "message": "tracker <T1> lost the SMR"})
+    out = write_html_report(
+        tmp_path / "r.html", title="failed run", results={}, meta={"status": "failed", "message": "tracker <T1> lost the SMR"}
+    )
     text = out.read_text()
     assert "Run failed: tracker &lt;T1&gt; lost the SMR" in text
     assert "No parameters in the results." in text and "<img" not in text
@@ -136,9 +180,20 @@ def test_report_renders_in_a_real_browser(report, tmp_path):
 
     out, _, _ = report
     shot = tmp_path / "shot.png"
-    cmd = [str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-           "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
-           f"--screenshot={shot}", "--window-size=1200,2000", out.resolve().as_uri()]
+    cmd = [
+        str(CHROMIUM),
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={tmp_path / 'profile'}",
+        f"--screenshot={shot}",
+        "--window-size=1200,2000",
+        out.resolve().as_uri(),
+    ]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     except subprocess.TimeoutExpired:

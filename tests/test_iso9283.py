@@ -24,7 +24,7 @@ from aimmcal.iso9283 import (
     iso9283_test_configurations,
     orientation_accuracy,
     orientation_repeatability,
-    pose_repeatability,  # fmt: skip
+    pose_repeatability,
 )
 from aimmcal.kinematics.fk import forward_kinematics
 from aimmcal.kinematics.presets import kuka_kr500, kuka_kr500_paper_truth
@@ -85,11 +85,11 @@ def test_ap_of_the_commanded_poses_is_zero_and_ap_is_the_offset(seed):
     d = rng.normal(0, 1.0, 3)
     w = rng.normal(0, 1e-3, 3)
     Rw = Rotation.from_rotvec(w).as_matrix()
-    r = iso9283_figures(np.broadcast_to(c + d, (4, 5, 3)), c, attained_R=np.broadcast_to(Rw @ Rc, (4, 5, 3, 3)),
-                        commanded_R=Rc)  # fmt: skip
+    r = iso9283_figures(np.broadcast_to(c + d, (4, 5, 3)), c, attained_R=np.broadcast_to(Rw @ Rc, (4, 5, 3, 3)), commanded_R=Rc)
     np.testing.assert_allclose([p.AP_mm for p in r.poses], np.linalg.norm(d), rtol=1e-9)
-    np.testing.assert_allclose(orientation_accuracy(np.broadcast_to(Rw @ Rc, (4, 5, 3, 3)), Rc), np.tile(w, (5, 1)),
-                               rtol=1e-9, atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        orientation_accuracy(np.broadcast_to(Rw @ Rc, (4, 5, 3, 3)), Rc), np.tile(w, (5, 1)), rtol=1e-9, atol=1e-15
+    )
 
 
 def test_cube_test_configurations_reach_the_cube(rng):
@@ -205,21 +205,37 @@ def _xyz(lines, header, f):
     "kwargs, match",
     [
         ({"cycles": 1}, r"at least 2 cycles, got 1"),
-        ({"edit": lambda L, h: _xyz(L, h, lambda v, i: v / 1000)},
-         r"iso\.csv: P\d: the attained positions are on average \d+\.?\d* mm from the commanded TCP .*bound 100 mm.*in mm"),
-        ({"edit": lambda L, h: _xyz(L, h, lambda v, i: v + (2000.0 if i == 0 else 0.0))},
-         r"iso\.csv: P\d: the attained positions are on average 200\d\.?\d* mm from the commanded TCP"),
-        ({"edit": lambda L, h: [s.replace(",P4,", ",P2,") if i > h and s.endswith(",P4," + s.split(",")[-1]) else s
-                                for i, s in enumerate(L)]}, r"pose\(s\) P4 missing"),  # fmt: skip
+        (
+            {"edit": lambda L, h: _xyz(L, h, lambda v, i: v / 1000)},
+            r"iso\.csv: P\d: the attained positions are on average \d+\.?\d* mm from the commanded TCP .*bound 100 mm.*in mm",
+        ),
+        (
+            {"edit": lambda L, h: _xyz(L, h, lambda v, i: v + (2000.0 if i == 0 else 0.0))},
+            r"iso\.csv: P\d: the attained positions are on average 200\d\.?\d* mm from the commanded TCP",
+        ),
+        (
+            {
+                "edit": lambda L, h: [
+                    s.replace(",P4,", ",P2,") if i > h and s.endswith(",P4," + s.split(",")[-1]) else s for i, s in enumerate(L)
+                ]
+            },
+            r"pose\(s\) P4 missing",
+        ),
         ({"drop": 7}, r"cycle 2 has no P3"),
         ({"edit": lambda L, h: _swap_pose(L, h, 6, "P1")}, r"iso\.csv:\d+: P1 of cycle 2 given twice \(first on line"),
         ({"edit": lambda L, h: _swap_pose(L, h, 3, "P6")}, r"iso\.csv:\d+: pose must be one of P1, .*got 'P6'"),
-        ({"edit": lambda L, h: [s + ",speed" if i == h else (s + ",1" if i > h else s) for i, s in enumerate(L)]},
-         r"unknown column\(s\) \['speed'\]"),
-        ({"edit": lambda L, h: [s.rsplit(",", 1)[0] for s in L[: h + 1]] + [s.rsplit(",", 1)[0] for s in L[h + 1:]]},
-         r"missing column\(s\) \['cycle'\]"),
-        ({"edit": lambda L, h: [s[: s.rindex(",") + 1] + "two" if i == h + 4 else s for i, s in enumerate(L)]},
-         r"iso\.csv:\d+: cycle must be an integer >= 1, got 'two'"),
+        (
+            {"edit": lambda L, h: [s + ",speed" if i == h else (s + ",1" if i > h else s) for i, s in enumerate(L)]},
+            r"unknown column\(s\) \['speed'\]",
+        ),
+        (
+            {"edit": lambda L, h: [s.rsplit(",", 1)[0] for s in L[: h + 1]] + [s.rsplit(",", 1)[0] for s in L[h + 1 :]]},
+            r"missing column\(s\) \['cycle'\]",
+        ),
+        (
+            {"edit": lambda L, h: [s[: s.rindex(",") + 1] + "two" if i == h + 4 else s for i, s in enumerate(L)]},
+            r"iso\.csv:\d+: cycle must be an integer >= 1, got 'two'",
+        ),
         ({"edit": lambda L, h: _set_q1(L, h, 12, 0.5)}, r"iso\.csv:\d+: commanded q1 of P3 differs by 0\.5"),
     ],
 )
@@ -246,7 +262,7 @@ def test_figures_of_all_poses_equal_each_pose_alone(rng):
     R = R @ Rc
     all_ = iso9283_figures(x, c, attained_R=R, commanded_R=Rc)
     for i in range(5):
-        one = iso9283_figures(x[:, i:i + 1], c[i:i + 1], attained_R=R[:, i:i + 1], commanded_R=Rc[i:i + 1]).poses[0]
+        one = iso9283_figures(x[:, i : i + 1], c[i : i + 1], attained_R=R[:, i : i + 1], commanded_R=Rc[i : i + 1]).poses[0]
         p = all_.poses[i]
         assert (one.AP_mm, one.RP_mm) == pytest.approx((p.AP_mm, p.RP_mm), rel=1e-12)
         np.testing.assert_allclose(one.RP_abc_rad, p.RP_abc_rad, rtol=1e-9)

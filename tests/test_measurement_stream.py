@@ -32,9 +32,16 @@ def outcome(reader, path, **kw):
     except DataError as exc:
         return ("error", str(exc))
     m = f.measurements
-    return ("ok", m.q.tolist(), m.p_world.tolist(), m.rows.tolist(), None if m.sigma_mm is None else m.sigma_mm.tolist(),
-            None if m.target is None else m.target.tolist(), None if f.split is None else f.split.tolist(),
-            {k: v.tolist() for k, v in f.extra.items()})
+    return (
+        "ok",
+        m.q.tolist(),
+        m.p_world.tolist(),
+        m.rows.tolist(),
+        None if m.sigma_mm is None else m.sigma_mm.tolist(),
+        None if m.target is None else m.target.tolist(),
+        None if f.split is None else f.split.tolist(),
+        {k: v.tolist() for k, v in f.extra.items()},
+    )
 
 
 def table(rng, n, *, units, sigma, split, target, extra):
@@ -54,20 +61,35 @@ def table(rng, n, *, units, sigma, split, target, extra):
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.booleans(), st.booleans(), st.booleans(), st.booleans(), st.booleans(),
-       st.sampled_from(["\n", "\r\n"]), st.booleans(), st.sampled_from(["none", "blank", "comment", "cells", "bad",
-                                                                        "quote", "cr", "nan", "limit", "split", "ragged"]))
+@given(
+    st.integers(0, 2**32 - 1),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.sampled_from(["\n", "\r\n"]),
+    st.booleans(),
+    st.sampled_from(["none", "blank", "comment", "cells", "bad", "quote", "cr", "nan", "limit", "split", "ragged"]),
+)
 def test_stream_equals_whole_file(tmp_path_factory, seed, units, sigma, split, target, extra, eol, bom, damage):
     rng = np.random.default_rng(seed)
-    header, rows = table(rng, int(rng.integers(1, 40)), units=units, sigma=sigma, split=split, target=target,
-                         extra=extra)
+    header, rows = table(rng, int(rng.integers(1, 40)), units=units, sigma=sigma, split=split, target=target, extra=extra)
     lines = ["# comment", ",".join(header)] + [",".join(r) for r in rows]
     k = int(rng.integers(2, len(lines) + 1))
     last, first_cell = lines[-1], lines[-1].split(",")[0]
-    insert = {"blank": "  ", "comment": "  # note, with a comma", "cells": " , ,", "bad": last + "x",
-              "quote": f'"{first_cell}"' + last[len(first_cell):], "cr": last + "\r",
-              "nan": last.replace(first_cell, "nan", 1), "limit": last.replace(first_cell, "1e12", 1),
-              "split": last + ",extra", "ragged": ",".join(last.split(",")[:-1])}.get(damage)
+    insert = {
+        "blank": "  ",
+        "comment": "  # note, with a comma",
+        "cells": " , ,",
+        "bad": last + "x",
+        "quote": f'"{first_cell}"' + last[len(first_cell) :],
+        "cr": last + "\r",
+        "nan": last.replace(first_cell, "nan", 1),
+        "limit": last.replace(first_cell, "1e12", 1),
+        "split": last + ",extra",
+        "ragged": ",".join(last.split(",")[:-1]),
+    }.get(damage)
     if insert is not None:
         lines.insert(k, insert)
     path = tmp_path_factory.mktemp("stream") / "m.csv"

@@ -18,8 +18,28 @@ from aimmcal.kinematics.robot_file import robot_to_dict
 @pytest.fixture(scope="module")
 def measured(tmp_path_factory):
     d = tmp_path_factory.mktemp("m")
-    assert main(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "60", "--validation", "20",
-                 "--noise-mm", "0.02", "--seed", "1", "--out", str(d / "m.csv")]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "60",
+                "--validation",
+                "20",
+                "--noise-mm",
+                "0.02",
+                "--seed",
+                "1",
+                "--out",
+                str(d / "m.csv"),
+            ]
+        )
+        == 0
+    )
     lines = [ln for ln in (d / "m.csv").read_text().splitlines() if not ln.startswith("#")]
     rows = list(csv.reader(lines))
     return d, rows[0], rows[1:]
@@ -61,14 +81,20 @@ def one_line_error(code, err):
     return err
 
 
-@pytest.mark.parametrize(("kind", "match"), [
-    ("metres", r"implausible calibration: joint\d\.[ad] changed by .*positions in metres instead of mm"),
-    ("swap_xy", r"(did not converge|implausible calibration).*two of the x, y, z columns are swapped"),
-    # x in the q1 column (thousands of "degrees") is refused by the reader's value bound before any fit
-    ("swap_q1_x", r"(implausible calibration: the residual RMS .* q1 is outside its limits .*a swapped column"
-                  r"|:2: column 'q1': .* is beyond the limit of 3600)"),
-    ("radians", r"(did not converge|implausible calibration).*the joint columns look like radians"),
-])
+@pytest.mark.parametrize(
+    ("kind", "match"),
+    [
+        ("metres", r"implausible calibration: joint\d\.[ad] changed by .*positions in metres instead of mm"),
+        ("swap_xy", r"(did not converge|implausible calibration).*two of the x, y, z columns are swapped"),
+        # x in the q1 column (thousands of "degrees") is refused by the reader's value bound before any fit
+        (
+            "swap_q1_x",
+            r"(implausible calibration: the residual RMS .* q1 is outside its limits .*a swapped column"
+            r"|:2: column 'q1': .* is beyond the limit of 3600)",
+        ),
+        ("radians", r"(did not converge|implausible calibration).*the joint columns look like radians"),
+    ],
+)
 def test_wrong_data_is_refused(measured, tmp_path, capsys, kind, match):
     csv_path = variant(measured, tmp_path, kind)
     out = tmp_path / "out"
@@ -90,13 +116,22 @@ def test_robot_file_declaring_metres_but_holding_mm(measured, tmp_path, capsys):
 
 def test_allow_large_changes_accepts_and_warns_but_not_a_non_converged_fit(measured, tmp_path, capsys):
     j = tmp_path / "r.json"
-    code, _, err = calibrate(capsys, "--robot", "kuka-kr500", "--data", str(variant(measured, tmp_path, "metres")),
-                             "--allow-large-changes", "--json", str(j))
+    code, _, err = calibrate(
+        capsys,
+        "--robot",
+        "kuka-kr500",
+        "--data",
+        str(variant(measured, tmp_path, "metres")),
+        "--allow-large-changes",
+        "--json",
+        str(j),
+    )
     assert code == 0 and "warning: accepted (--allow-large-changes): joint" in err
     doc = json.loads(j.read_text())
     assert doc["plausibility"]["status"] == "implausible" and doc["plausibility"]["problems"]
-    code, _, err = calibrate(capsys, "--robot", "kuka-kr500", "--data", str(variant(measured, tmp_path, "radians")),
-                             "--allow-large-changes")
+    code, _, err = calibrate(
+        capsys, "--robot", "kuka-kr500", "--data", str(variant(measured, tmp_path, "radians")), "--allow-large-changes"
+    )
     assert "did not converge" in one_line_error(code, err)
 
 
@@ -113,8 +148,9 @@ def test_good_data_pass_and_say_so(measured, tmp_path, capsys):
 def test_few_poses_say_the_base_tool_fit_was_skipped_and_warn(measured, tmp_path, capsys):
     _, header, rows = measured
     # 10 calibration + 3 validation rows: below the 13 of the base/tool initialiser, 30 equations for 27 parameters
-    small = write(tmp_path / "small.csv", header, [r[:-1] + ["calibration" if i < 10 else "validation"]
-                                                   for i, r in enumerate(rows[:13])])
+    small = write(
+        tmp_path / "small.csv", header, [r[:-1] + ["calibration" if i < 10 else "validation"] for i, r in enumerate(rows[:13])]
+    )
     j = tmp_path / "r.json"
     code, out, err = calibrate(capsys, "--robot", "kuka-kr500", "--data", str(small), "--json", str(j))
     assert code == 0, err
@@ -161,8 +197,9 @@ def test_process_refuses_a_wrong_joint_angle_within_the_limits(recorded_devices,
     dev = corrupted_devices(recorded_devices, tmp_path, lambda q: repr(q + 2.0))
     for seed in ("0", "1"):
         code, _, err = process(capsys, str(dev), "--seed", seed, "--out", str(tmp_path / "o"))
-        assert re.search(r"implausible calibration: the (held-out )?residual RMS [0-9.e+]+ mm per axis is",
-                         one_line_error(code, err)), err
+        assert re.search(
+            r"implausible calibration: the (held-out )?residual RMS [0-9.e+]+ mm per axis is", one_line_error(code, err)
+        ), err
         assert "--allow-large-changes accepts it" in err and not (tmp_path / "o").exists()
 
 
@@ -196,16 +233,24 @@ def test_recorded_run_report_items(recorded_devices):
     assert "Mean error reduced by <b>" in html and doc["robot"] == "kuka-kr500"
     model = load_robot(out / "calibrated_robot.yaml")
     q = np.deg2rad([[10, 20, -30, 40, 50, 60]])
-    np.testing.assert_allclose(load_base_pose(out / "calibrated_base.yaml") @ urdf_chain_pose(
-        (out / "calibrated_robot.urdf").read_text(), q), forward_kinematics(model, q), atol=1e-6)
+    np.testing.assert_allclose(
+        load_base_pose(out / "calibrated_base.yaml") @ urdf_chain_pose((out / "calibrated_robot.urdf").read_text(), q),
+        forward_kinematics(model, q),
+        atol=1e-6,
+    )
 
 
 def test_show_html_has_run_id_robot_date_and_reduction(recorded_run, tmp_path, capsys):
     page = tmp_path / "r.html"
     assert main(["show", "1", "--db", str(recorded_run / "runs.sqlite"), "--html", str(page)]) == 0
     html = page.read_text()
-    for text in ("<b>run</b>: 1", "<b>robot</b>: kuka-kr500", "<b>time (UTC)</b>: 20", "Mean error reduced by <b>9",
-                 "camera exterior calibration"):
+    for text in (
+        "<b>run</b>: 1",
+        "<b>robot</b>: kuka-kr500",
+        "<b>time (UTC)</b>: 20",
+        "Mean error reduced by <b>9",
+        "camera exterior calibration",
+    ):
         assert text in html, text
 
 
@@ -220,8 +265,9 @@ def implausible_fit():
     rng = np.random.default_rng(5)
     nominal = kuka_kr500()
     q = sample_configurations(nominal, 40, rng)
-    data = Measurements(q, tcp_position(kuka_kr500_paper_truth(), q) + rng.normal(0, 0.02, (40, 3)),
-                        sigma_mm=np.full(40, 0.02), source="run")  # fmt: skip
+    data = Measurements(
+        q, tcp_position(kuka_kr500_paper_truth(), q) + rng.normal(0, 0.02, (40, 3)), sigma_mm=np.full(40, 0.02), source="run"
+    )
     good = identify_joint(nominal, data)
     model = good.model.with_parameters({"joint2.a": good.model["joint2.a"] + 100.0})
     moved = dataclasses.replace(data, p_world=tcp_position(model, q) + good.residuals)
@@ -243,7 +289,7 @@ def test_run_refuses_an_implausible_procedure_fit(tmp_path, monkeypatch, capsys)
     assert re.search(r"implausible calibration: joint2\.a changed by \+100\.\d+ mm .*--allow-large-changes accepts it", err)
     assert not (tmp_path / "out").exists()
     with sqlite3.connect(db) as con:
-        (status, message), = con.execute("SELECT status, message FROM runs").fetchall()
+        ((status, message),) = con.execute("SELECT status, message FROM runs").fetchall()
     assert status == "failed" and "joint2.a changed by" in message
 
 
@@ -253,7 +299,10 @@ def test_run_gate_accepts_with_allow_large_changes_and_warns(capsys):
     result, data = implausible_fit()
     v = _plausibility_gate(result, data, None, allow_large_changes=True, source="ws.yaml")
     assert not v.success and v.problems[0].name == "joint2.a"
-    assert re.match(r"warning: accepted \(--allow-large-changes\): joint2\.a changed by \+100\.\d+ mm \(nominal 1300 mm, "
-                    r"bound ±65 mm\)\n$", capsys.readouterr().err)
+    assert re.match(
+        r"warning: accepted \(--allow-large-changes\): joint2\.a changed by \+100\.\d+ mm \(nominal 1300 mm, "
+        r"bound ±65 mm\)\n$",
+        capsys.readouterr().err,
+    )
     with pytest.raises(IdentificationError, match=r"^ws.yaml: implausible calibration: joint2\.a changed by \+100\.\d+ mm"):
         _plausibility_gate(result, data, None, allow_large_changes=False, source="ws.yaml")

@@ -22,21 +22,50 @@ def sample_run(rng: np.random.Generator, n: int = 12) -> dict:
     a = rng.normal(size=(n, 3, 3))
     cov = 1e-3 * (a @ a.transpose(0, 2, 1) + np.eye(3))
     before, after, comp = (np.abs(rng.normal(s, s / 3, n)) for s in (2.0, 0.05, 0.08))
-    stats = lambda e: {"mean_mm": float(e.mean()), "max_mm": float(e.max()), "std_mm": float(e.std()),  # noqa: E731
-                       "per_pose_mm": e.tolist()}
+
+    def stats(e):
+        return {
+            "mean_mm": float(e.mean()),
+            "max_mm": float(e.max()),
+            "std_mm": float(e.std()),
+            "per_pose_mm": e.tolist(),
+        }
+
     results = {
-        "before": stats(before), "after": stats(after), "compensated": stats(comp),
+        "before": stats(before),
+        "after": stats(after),
+        "compensated": stats(comp),
         "second_station": {"mean_mm": 0.09, "max_mm": 0.2, "measurements": [[1.0, 2.0, 3.0]] * 4},
         "parameters": [
-            {"name": "joint2.beta", "unit": "deg", "nominal": 0.0, "estimate": -0.2931, "std": 0.0012,
-             "truth": -0.294, "fixed": None},
-            {"name": "base.z", "unit": "mm", "nominal": 0.0, "estimate": 0.0, "std": None, "truth": 0.3,
-             "fixed": "linearly dependent on joint1.d"},
+            {
+                "name": "joint2.beta",
+                "unit": "deg",
+                "nominal": 0.0,
+                "estimate": -0.2931,
+                "std": 0.0012,
+                "truth": -0.294,
+                "fixed": None,
+            },
+            {
+                "name": "base.z",
+                "unit": "mm",
+                "nominal": 0.0,
+                "estimate": 0.0,
+                "std": None,
+                "truth": 0.3,
+                "fixed": "linearly dependent on joint1.d",
+            },
         ],
-        "identifiability": {"rank": 27, "n_parameters": 39, "structural_rank": 27,
-                            "fixed": {"base.z": "linearly dependent on joint1.d"}},
-        "stages": [{"name": "network", "seconds": 1.25, "summary": "3 stations"},
-                   {"name": "identify", "seconds": 0.5, "summary": "rank 27"}],
+        "identifiability": {
+            "rank": 27,
+            "n_parameters": 39,
+            "structural_rank": 27,
+            "fixed": {"base.z": "linearly dependent on joint1.d"},
+        },
+        "stages": [
+            {"name": "network", "seconds": 1.25, "summary": "3 stations"},
+            {"name": "identify", "seconds": 0.5, "summary": "rank 27"},
+        ],
     }
     return {
         "workshop_yaml": WORKSHOP,
@@ -102,9 +131,13 @@ def test_round_trip_arrays_and_results_equal(db, rng):
 
 def test_numpy_values_in_results_and_non_finite_numbers(db):
     with RunStore(db) as s:
-        rid = s.record_run(workshop_yaml="", seed=None, measurements={}, outputs={},
-                           results={"before": {"mean_mm": np.float64(1.5)}, "n": np.int64(3),
-                                    "v": np.arange(3), "inf": float("inf")})
+        rid = s.record_run(
+            workshop_yaml="",
+            seed=None,
+            measurements={},
+            outputs={},
+            results={"before": {"mean_mm": np.float64(1.5)}, "n": np.int64(3), "v": np.arange(3), "inf": float("inf")},
+        )
         rec = s.get_run(rid)
         summary = s.list_runs()[0]
     assert rec.results == {"before": {"mean_mm": 1.5}, "n": 3, "v": [0, 1, 2], "inf": float("inf")}
@@ -327,9 +360,18 @@ def test_history_lists_runs(filled_db, capsys):
 def test_show_prints_headline_tables(filled_db, capsys):
     code, out, err = cli(["show", "1", "--db", str(filled_db)], capsys)
     assert code == 0, err
-    for text in ("run 1", "Position error of the TCP on 12 poses", "after (identified)", "compensated",
-                 "Check at the second station", "identifiability: rank 27 of 39 parameters, structural rank 27",
-                 "joint2.beta", "linearly dependent on joint1.d", "network", "errors_png"):
+    for text in (
+        "run 1",
+        "Position error of the TCP on 12 poses",
+        "after (identified)",
+        "compensated",
+        "Check at the second station",
+        "identifiability: rank 27 of 39 parameters, structural rank 27",
+        "joint2.beta",
+        "linearly dependent on joint1.d",
+        "network",
+        "errors_png",
+    ):
         assert text in out, text
     code, out, err = cli(["show", "2", "--db", str(filled_db)], capsys)
     assert code == 0, err
@@ -371,8 +413,12 @@ def test_show_writes_html_report_from_the_store(db, tmp_path, rng, capsys):
 
     run = sample_run(rng)
     png = tmp_path / "errors.png"
-    plot_error_histogram(run["results"]["before"]["per_pose_mm"], run["results"]["after"]["per_pose_mm"],
-                         run["results"]["compensated"]["per_pose_mm"], png)
+    plot_error_histogram(
+        run["results"]["before"]["per_pose_mm"],
+        run["results"]["after"]["per_pose_mm"],
+        run["results"]["compensated"]["per_pose_mm"],
+        png,
+    )
     run["outputs"] = {"errors_png": str(png), "gone_png": str(tmp_path / "deleted.png")}
     with RunStore(db) as s:
         rid = s.record_run(**run)

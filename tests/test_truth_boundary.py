@@ -36,8 +36,14 @@ print(json.dumps({"codes": codes, "loaded": loaded,
 
 def _child(modules: list[str], argv: list[list[str]]) -> dict:
     env = dict(os.environ, PYTHONPATH=str(SRC), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
-    out = subprocess.run([sys.executable, "-c", CHILD, json.dumps({"modules": modules, "argv": argv})],
-                         capture_output=True, text=True, env=env, timeout=600, check=False)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps({"modules": modules, "argv": argv})],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -45,17 +51,31 @@ def _child(modules: list[str], argv: list[list[str]]) -> dict:
 #: Everything the on-line procedure and ``process`` use, named explicitly (the runs below add what
 #: they import lazily).
 PROCEDURE_MODULES = [
-    "aimmcal.workflow.online", "aimmcal.workflow.devices", "aimmcal.workflow.workshop", "aimmcal.workflow.recorded",
-    "aimmcal.workflow.outputs", "aimmcal.workflow.task", "aimmcal.workflow.variance", "aimmcal.workflow.monitor",
-    "aimmcal.metrology", "aimmcal.metrology.network", "aimmcal.vision.exterior", "aimmcal.vision.ir_array",
-    "aimmcal.vision.guidance", "aimmcal.vision.marker", "aimmcal.identification.parameter_table", "aimmcal.cli.cmd_run",
-    "aimmcal.cli.cmd_monitor", "aimmcal.io.checks",
-]  # fmt: skip
+    "aimmcal.workflow.online",
+    "aimmcal.workflow.devices",
+    "aimmcal.workflow.workshop",
+    "aimmcal.workflow.recorded",
+    "aimmcal.workflow.outputs",
+    "aimmcal.workflow.task",
+    "aimmcal.workflow.variance",
+    "aimmcal.workflow.monitor",
+    "aimmcal.metrology",
+    "aimmcal.metrology.network",
+    "aimmcal.vision.exterior",
+    "aimmcal.vision.ir_array",
+    "aimmcal.vision.guidance",
+    "aimmcal.vision.marker",
+    "aimmcal.identification.parameter_table",
+    "aimmcal.cli.cmd_run",
+    "aimmcal.cli.cmd_monitor",
+    "aimmcal.io.checks",
+]
 
 
 def test_the_procedure_and_process_load_no_simulation(recorded_devices, tmp_path):
-    doc = _child(PROCEDURE_MODULES, [["process", str(recorded_devices), "--out", str(tmp_path / "p"),
-                                            "--json", str(tmp_path / "p.json")]])  # fmt: skip
+    doc = _child(
+        PROCEDURE_MODULES, [["process", str(recorded_devices), "--out", str(tmp_path / "p"), "--json", str(tmp_path / "p.json")]]
+    )
     assert doc["codes"] == [0]
     assert json.loads((tmp_path / "p.json").read_text())["validation_after"]  # process did its work ...
     assert "aimmcal.workflow.online" in doc["loaded"] and "aimmcal.workflow.recorded" in doc["loaded"]
@@ -77,9 +97,10 @@ def test_the_monitor_estimator_loads_no_simulation(recorded_run, tmp_path):
         p = tcp_position(model, q) + rng.normal(0.0, 0.01, (5, 3))
         checks.append((t, [f"S{i}" for i in range(5)], q, p, np.broadcast_to(np.eye(3) * 1e-4, (5, 3, 3))))
     write_checks(tmp_path / "checks.csv", checks, model)
-    doc = _child(["aimmcal.workflow.monitor", "aimmcal.cli.cmd_monitor"],
-                 [["monitor", "--checks", str(tmp_path / "checks.csv"), "--robot", str(robot),
-                   "--out", str(tmp_path / "m"), "--no-db"]])  # fmt: skip
+    doc = _child(
+        ["aimmcal.workflow.monitor", "aimmcal.cli.cmd_monitor"],
+        [["monitor", "--checks", str(tmp_path / "checks.csv"), "--robot", str(robot), "--out", str(tmp_path / "m"), "--no-db"]],
+    )
     assert doc["codes"] == [0]
     assert "aimmcal.workflow.monitor" in doc["loaded"]
     assert doc["simulation"] == []

@@ -101,9 +101,16 @@ def test_the_figure_draws_no_empty_height():
     T[:, :3, 3] = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
     reached = T[:, 2, 3] < 1000.0
     pred = np.linspace(0.02, 0.05, int(reached.sum()))
-    umap = SimpleNamespace(grid=SimpleNamespace(T_world_tcp=T, reached=reached), points_mm=T[reached, :3, 3],
-                           predicted_mm=pred, predicted_mean_mm=pred.mean(), predicted_max_mm=pred.max(),
-                           monte_carlo_mean_mm=np.nan, draws=0, failed_draws=0)  # fmt: skip
+    umap = SimpleNamespace(
+        grid=SimpleNamespace(T_world_tcp=T, reached=reached),
+        points_mm=T[reached, :3, 3],
+        predicted_mm=pred,
+        predicted_mean_mm=pred.mean(),
+        predicted_max_mm=pred.max(),
+        monte_carlo_mean_mm=np.nan,
+        draws=0,
+        failed_draws=0,
+    )
     fig = uncertainty_map_figure(umap)
     panels = [a for a in fig.axes if a.get_title().startswith("z = ")]
     assert [a.get_title() for a in panels] == ["z = 500 mm", "z = 800 mm"]
@@ -123,18 +130,60 @@ def test_errors_and_prediction_only(rng):
 
 def test_uncertainty_map_command(tmp_path, capsys):
     csv = tmp_path / "sim.csv"
-    assert main(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "40", "--validation", "10",
-                 "--noise-mm", "0.05", "--seed", "3", "--out", str(csv)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "40",
+                "--validation",
+                "10",
+                "--noise-mm",
+                "0.05",
+                "--seed",
+                "3",
+                "--out",
+                str(csv),
+            ]
+        )
+        == 0
+    )
     j, out = tmp_path / "u.json", tmp_path / "out"
-    assert main(["uncertainty-map", "--robot", "kuka-kr500", "--data", str(csv), "--grid", "3,3,2", "--draws", "20",
-                 "--repeatability-urad", "20", "--out", str(out), "--json", str(j)]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "uncertainty-map",
+                "--robot",
+                "kuka-kr500",
+                "--data",
+                str(csv),
+                "--grid",
+                "3,3,2",
+                "--draws",
+                "20",
+                "--repeatability-urad",
+                "20",
+                "--out",
+                str(out),
+                "--json",
+                str(j),
+            ]
+        )
+        == 0
+    )
     d = json.loads(j.read_text())["uncertainty_map"]
     assert d["grid"] == [3, 3, 2] and d["monte_carlo_draws"] == 20 and 0 < d["points"] <= 18
     assert 0.7 <= d["monte_carlo_over_predicted"] <= 1.4  # 20 draws only
     assert (out / "uncertainty_map.png").stat().st_size > 10000
     capsys.readouterr()
-    for args, match in [(["--grid", "5,5"], "--grid: expected three integers"),
-                        (["--repeatability-urad", "-3"], "--repeatability-urad: must be >= 0 µrad, got -3")]:  # fmt: skip
+    for args, match in [
+        (["--grid", "5,5"], "--grid: expected three integers"),
+        (["--repeatability-urad", "-3"], "--repeatability-urad: must be >= 0 µrad, got -3"),
+    ]:
         assert main(["uncertainty-map", "--robot", "kuka-kr500", "--data", str(csv), *args]) == 2
         err = capsys.readouterr().err
         assert match in err and len(err.strip().splitlines()) == 1

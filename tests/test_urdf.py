@@ -72,8 +72,9 @@ def test_limits_carry_the_robot_files_effort_and_velocity():
         assert lim.effort == pytest.approx(motion.effort[k]) and lim.velocity == pytest.approx(motion.velocity[k] * scale)
         assert (lim.lower, lim.upper) == pytest.approx(tuple(model.joint_limits[k] * scale))
     defaults = parsed(model_to_urdf(model))
-    assert all(defaults.joint_map[n].limit.effort > 0 and defaults.joint_map[n].limit.velocity > 0
-               for n in defaults.actuated_joint_names)
+    assert all(
+        defaults.joint_map[n].limit.effort > 0 and defaults.joint_map[n].limit.velocity > 0 for n in defaults.actuated_joint_names
+    )
     with pytest.raises(DataError, match="motion limits for 2 joints, the robot has 3"):
         model_to_urdf(model, motion=MotionLimits([1.0, 1.0], [1.0, 1.0]))
     with pytest.raises(DataError, match="effort limits must be finite and > 0"):

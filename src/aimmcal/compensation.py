@@ -143,8 +143,11 @@ def compensate(
     (True, True, True)
     """
     if nominal.n_joints != calibrated.n_joints or nominal.joint_types != calibrated.joint_types:
-        raise DataError(f"the controller's model {nominal.name!r} has joints {nominal.joint_types}, the calibrated "
-                        f"{calibrated.name!r} {calibrated.joint_types}", source="compensate")  # fmt: skip
+        raise DataError(
+            f"the controller's model {nominal.name!r} has joints {nominal.joint_types}, the calibrated "
+            f"{calibrated.name!r} {calibrated.joint_types}",
+            source="compensate",
+        )
     if (T_desired is None) == (q_nominal is None):
         raise DataError("give either T_desired (Cartesian rows) or q_nominal (axis rows)", source="compensate")
     if q_nominal is not None:
@@ -193,8 +196,18 @@ def compensate(
     n_ok = int(ok.sum())
     counts = {k: int((status == k).sum()) for k in np.unique(status[~ok])}
     message = f"{n_ok} of {len(ok)} rows compensated" + (
-        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else "")
-    return Compensation(q=q, T_command=T_cmd, desired=desired, success=ok, status=status,
-                        branch=got, residual_mm=res_mm, residual_rad=res_rad,
-                        command_residual_mm=cmd_res, uncompensated_mm=unc,
-                        message=message)  # fmt: skip
+        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else ""
+    )
+    return Compensation(
+        q=q,
+        T_command=T_cmd,
+        desired=desired,
+        success=ok,
+        status=status,
+        branch=got,
+        residual_mm=res_mm,
+        residual_rad=res_rad,
+        command_residual_mm=cmd_res,
+        uncompensated_mm=unc,
+        message=message,
+    )

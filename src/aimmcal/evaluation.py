@@ -50,8 +50,7 @@ class ErrorStats:
         return d
 
 
-def position_errors(model: KinematicModel, q: ArrayLike, p_reference: ArrayLike, *,
-                    target: ArrayLike | None = None) -> Array:
+def position_errors(model: KinematicModel, q: ArrayLike, p_reference: ArrayLike, *, target: ArrayLike | None = None) -> Array:
     """``‖p_reference − p_model(q)‖`` per configuration ``(N,)`` (mm); ``target``: measured point per row."""
     p = np.asarray(p_reference, dtype=float)
     pred = tcp_position(model, q, target=target)

@@ -106,8 +106,7 @@ def orientation_repeatability(attained: ArrayLike) -> Array:
     """``(RP_a, RP_b, RP_c) = 3 (S_a, S_b, S_c)`` (rad) per pose, ``(poses, 3)``, from ``(cycles, poses, 3, 3)``."""
     R = _check_rotations(attained, "attained orientations")
     if R.ndim != 4 or R.shape[0] < 2:
-        raise DataError(f"attained orientations must be (cycles >= 2, poses, 3, 3), got {R.shape}",
-                        source="ISO 9283 RP")  # fmt: skip
+        raise DataError(f"attained orientations must be (cycles >= 2, poses, 3, 3), got {R.shape}", source="ISO 9283 RP")
     return 3.0 * orientation_deviation(R, mean_orientation(R)).std(axis=0, ddof=1)
 
 
@@ -142,8 +141,14 @@ class PoseFigures:
     RP_abc_rad: Array | None
 
     def to_dict(self) -> dict:
-        d = {"name": self.name, "AP_mm": self.AP_mm, "AP_xyz_mm": self.AP_xyz_mm.tolist(), "RP_mm": self.RP_mm,
-             "commanded_mm": self.commanded_mm.tolist(), "barycentre_mm": self.barycentre_mm.tolist()}  # fmt: skip
+        d = {
+            "name": self.name,
+            "AP_mm": self.AP_mm,
+            "AP_xyz_mm": self.AP_xyz_mm.tolist(),
+            "RP_mm": self.RP_mm,
+            "commanded_mm": self.commanded_mm.tolist(),
+            "barycentre_mm": self.barycentre_mm.tolist(),
+        }
         if self.AP_abc_rad is not None:
             d["AP_abc_deg"] = np.rad2deg(self.AP_abc_rad).tolist()
             d["RP_abc_deg"] = np.rad2deg(self.RP_abc_rad).tolist()
@@ -232,11 +237,18 @@ def iso9283_figures(
         raise DataError(f"{len(names)} names for {x.shape[1]} poses", source="ISO 9283")
     bary = x.mean(axis=0)
     poses = tuple(
-        PoseFigures(name=names[i], commanded_mm=c[i], barycentre_mm=bary[i], AP_mm=float(ap[i]),
-                    AP_xyz_mm=bary[i] - c[i], RP_mm=float(rp[i]),
-                    AP_abc_rad=None if ap_abc is None else ap_abc[i], RP_abc_rad=None if rp_abc is None else rp_abc[i])
+        PoseFigures(
+            name=names[i],
+            commanded_mm=c[i],
+            barycentre_mm=bary[i],
+            AP_mm=float(ap[i]),
+            AP_xyz_mm=bary[i] - c[i],
+            RP_mm=float(rp[i]),
+            AP_abc_rad=None if ap_abc is None else ap_abc[i],
+            RP_abc_rad=None if rp_abc is None else rp_abc[i],
+        )
         for i in range(x.shape[1])
-    )  # fmt: skip
+    )
     return ISO9283Result(poses=poses, cycles=int(x.shape[0]))
 
 
@@ -322,13 +334,15 @@ def iso9283_test_configurations(
     return _place(model, tq, p, edge_mm, commanded, position_only)
 
 
-def _place(model: KinematicModel, tq: Array, p: Array, edge_mm: float | None, commanded: ArrayLike | CubeTest | None,
-           position_only: bool) -> CubeTest:  # fmt: skip
+def _place(
+    model: KinematicModel, tq: Array, p: Array, edge_mm: float | None, commanded: ArrayLike | CubeTest | None, position_only: bool
+) -> CubeTest:
     if commanded is None:
         edge = float(edge_mm)
         if not np.isfinite(edge) or edge <= 0:
-            raise DataError(f"cube edge must be > 0 mm, got {edge:g} (task TCP positions span no volume: give edge_mm)",
-                            source="ISO 9283")  # fmt: skip
+            raise DataError(
+                f"cube edge must be > 0 mm, got {edge:g} (task TCP positions span no volume: give edge_mm)", source="ISO 9283"
+            )
         P = cube_test_positions(p[np.argmin(np.linalg.norm(p - p.mean(axis=0), axis=1))], edge)
     else:
         T = np.array(commanded.T_world_tcp if isinstance(commanded, CubeTest) else commanded, dtype=float)
@@ -366,8 +380,15 @@ def _place(model: KinematicModel, tq: Array, p: Array, edge_mm: float | None, co
     return CubeTest(T_world_tcp=T, q=q, success=ok, centre_mm=P[0].copy(), edge_mm=edge)
 
 
-def iso9283_of_arm(visit, test: CubeTest, rng: np.random.Generator, *, cycles: int = STANDARD_CYCLES,
-                   orientation: bool = True, allow_unreached: bool = False) -> ISO9283Result:  # fmt: skip
+def iso9283_of_arm(
+    visit,
+    test: CubeTest,
+    rng: np.random.Generator,
+    *,
+    cycles: int = STANDARD_CYCLES,
+    orientation: bool = True,
+    allow_unreached: bool = False,
+) -> ISO9283Result:
     """ISO 9283 figures of a (simulated) arm that attains ``visit(q, rng) -> (N, 4, 4)`` at commanded ``q``.
 
     ``cycles`` visits of each of ``test``'s five configurations, in cycle order P1…P5; the
@@ -378,13 +399,20 @@ def iso9283_of_arm(visit, test: CubeTest, rng: np.random.Generator, *, cycles: i
         raise DataError(f"ISO 9283 needs at least 2 cycles, got {cycles}", source="ISO 9283")
     if not allow_unreached and not np.all(test.success):
         miss = [POSE_NAMES[i] for i in np.flatnonzero(~np.asarray(test.success))]
-        raise DataError(f"test pose(s) {', '.join(miss)} not reached by the model's IK (cube edge "
-                        f"{test.edge_mm:.0f} mm): give a smaller edge", source="ISO 9283")  # fmt: skip
+        raise DataError(
+            f"test pose(s) {', '.join(miss)} not reached by the model's IK (cube edge {test.edge_mm:.0f} mm): give a smaller edge",
+            source="ISO 9283",
+        )
     n = test.q.shape[0]
     T = np.asarray(visit(np.tile(test.q, (cycles, 1)), rng), dtype=float).reshape(cycles, n, 4, 4)
     Tc = test.T_world_tcp
-    return iso9283_figures(T[..., :3, 3], Tc[:, :3, 3], attained_R=T[..., :3, :3] if orientation else None,
-                           commanded_R=Tc[:, :3, :3] if orientation else None, names=POSE_NAMES[:n])  # fmt: skip
+    return iso9283_figures(
+        T[..., :3, 3],
+        Tc[:, :3, 3],
+        attained_R=T[..., :3, :3] if orientation else None,
+        commanded_R=Tc[:, :3, :3] if orientation else None,
+        names=POSE_NAMES[:n],
+    )
 
 
 COMMAND_TOL_DEG = 1e-3
@@ -436,8 +464,9 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
         raise DataError(f"pose(s) {', '.join(missing)} missing (ISO 9283 needs P1..P5 in every cycle)", source=src)
     cycles = np.unique(cyc)
     if cycles.size < 2:
-        raise DataError(f"ISO 9283 needs at least 2 cycles, got {cycles.size} (the standard asks for "
-                        f"{STANDARD_CYCLES})", source=src)  # fmt: skip
+        raise DataError(
+            f"ISO 9283 needs at least 2 cycles, got {cycles.size} (the standard asks for {STANDARD_CYCLES})", source=src
+        )
     k_pose = np.searchsorted(np.array(POSE_NAMES), pose)
     k_cyc = np.searchsorted(cycles, cyc)
     index = np.full((cycles.size, len(POSE_NAMES)), -1)
@@ -454,19 +483,26 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
     dev = np.abs(q - q[0]) / scale
     if (dev > COMMAND_TOL_DEG).any():
         c, p, j = np.argwhere(dev > COMMAND_TOL_DEG)[0]
-        raise DataError(f"commanded q{j + 1} of {POSE_NAMES[p]} differs by {dev[c, p, j]:.4g} from its first command "
-                        f"(line {rows[index[0, p]]}); a test pose is commanded identically in every cycle "
-                        f"(tolerance {COMMAND_TOL_DEG:g} deg or mm)", source=f"{src}:{rows[index[c, p]]}")  # fmt: skip
+        raise DataError(
+            f"commanded q{j + 1} of {POSE_NAMES[p]} differs by {dev[c, p, j]:.4g} from its first command "
+            f"(line {rows[index[0, p]]}); a test pose is commanded identically in every cycle "
+            f"(tolerance {COMMAND_TOL_DEG:g} deg or mm)",
+            source=f"{src}:{rows[index[c, p]]}",
+        )
     Tc = forward_kinematics(model, q[0])
     ap = np.linalg.norm(data.p_world[index].mean(axis=0) - Tc[:, :3, 3], axis=1)
     if not (ap <= MAX_AP_MM).all():
         p = int(np.argmax(np.where(np.isfinite(ap), ap, np.inf)))
-        raise DataError(f"{POSE_NAMES[p]}: the attained positions are on average {ap[p]:.6g} mm from the commanded TCP of "
-                        f"robot {model.name!r} (bound {MAX_AP_MM:g} mm): are x, y, z in mm and in the robot's world "
-                        "frame (its base)?", source=src)  # fmt: skip
+        raise DataError(
+            f"{POSE_NAMES[p]}: the attained positions are on average {ap[p]:.6g} mm from the commanded TCP of "
+            f"robot {model.name!r} (bound {MAX_AP_MM:g} mm): are x, y, z in mm and in the robot's world "
+            "frame (its base)?",
+            source=src,
+        )
     R = None if data.R_world is None else data.R_world[index]
-    return iso9283_figures(data.p_world[index], Tc[:, :3, 3], attained_R=R,
-                           commanded_R=None if R is None else Tc[:, :3, :3], names=POSE_NAMES)  # fmt: skip
+    return iso9283_figures(
+        data.p_world[index], Tc[:, :3, 3], attained_R=R, commanded_R=None if R is None else Tc[:, :3, :3], names=POSE_NAMES
+    )
 
 
 def _inside(model: KinematicModel, q: Array) -> Array:

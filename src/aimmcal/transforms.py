@@ -180,9 +180,12 @@ def check_transform(T: ArrayLike, name: str = "transform", *, tol: float = ORTHO
     flat = T.reshape(-1, 4, 4)
     R = flat[:, :3, :3]
     # the tests below, all at once without locating a failure: accepts exactly what they accept
-    if (np.isfinite(flat).all() and (np.abs(flat[:, 3, :] - _LAST_ROW) <= tol).all()
-            and (np.abs(np.einsum("...ji,...jk->...ik", R, R) - _EYE3) <= tol).all()
-            and (np.abs(np.linalg.det(R) - 1.0) <= tol).all()):  # fmt: skip
+    if (
+        np.isfinite(flat).all()
+        and (np.abs(flat[:, 3, :] - _LAST_ROW) <= tol).all()
+        and (np.abs(np.einsum("...ji,...jk->...ik", R, R) - _EYE3) <= tol).all()
+        and (np.abs(np.linalg.det(R) - 1.0) <= tol).all()
+    ):
         return T
     bad = ~np.isfinite(flat).all(axis=(1, 2))
     if bad.any():

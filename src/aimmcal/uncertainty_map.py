@@ -94,8 +94,7 @@ def workspace_grid(model: KinematicModel, task_q: ArrayLike, shape: tuple[int, i
     tq = model.check_joints(task_q, "task_q").reshape(-1, model.n_joints)
     p = tcp_position(model, tq)
     lo, hi = np.quantile(p, [QLO, 1 - QLO], axis=0)
-    axes = [np.linspace(lo[k], hi[k], shape[k]) if shape[k] > 1 else np.array([0.5 * (lo[k] + hi[k])])
-            for k in range(3)]  # fmt: skip
+    axes = [np.linspace(lo[k], hi[k], shape[k]) if shape[k] > 1 else np.array([0.5 * (lo[k] + hi[k])]) for k in range(3)]
     Z, Y, X = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
     P = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
     centre = 0.5 * (lo + hi)
@@ -201,13 +200,20 @@ class UncertaintyMap:
 
     def to_dict(self) -> dict:
         """The results-JSON object ``uncertainty_map``."""
-        return {"points": int(len(self.points_mm)), "grid": list(self.grid.shape),
-                "grid_points": int(self.grid.reached.size), "predicted_mean_mm": self.predicted_mean_mm,
-                "predicted_max_mm": self.predicted_max_mm, "parameter_only_mean_mm": float(self.parameter_mm.mean()),
-                "monte_carlo_mean_mm": self.monte_carlo_mean_mm, "monte_carlo_over_predicted": self.ratio,
-                "monte_carlo_draws": self.draws - self.failed_draws, "failed_draws": self.failed_draws,
-                "repeatability_urad": self.joint_sigma_rad * 1e6,
-                "box_mm": [self.grid.lower_mm.tolist(), self.grid.upper_mm.tolist()]}  # fmt: skip
+        return {
+            "points": int(len(self.points_mm)),
+            "grid": list(self.grid.shape),
+            "grid_points": int(self.grid.reached.size),
+            "predicted_mean_mm": self.predicted_mean_mm,
+            "predicted_max_mm": self.predicted_max_mm,
+            "parameter_only_mean_mm": float(self.parameter_mm.mean()),
+            "monte_carlo_mean_mm": self.monte_carlo_mean_mm,
+            "monte_carlo_over_predicted": self.ratio,
+            "monte_carlo_draws": self.draws - self.failed_draws,
+            "failed_draws": self.failed_draws,
+            "repeatability_urad": self.joint_sigma_rad * 1e6,
+            "box_mm": [self.grid.lower_mm.tolist(), self.grid.upper_mm.tolist()],
+        }
 
 
 def _noise_factor(result: CalibrationResult, data: Measurements, rng: np.random.Generator, draws: int) -> Array:
@@ -260,8 +266,7 @@ def uncertainty_map(
         raise DataError(f"draws must be >= 0, got {draws}", source="uncertainty map")
     grid = workspace_grid(result.model, task_q, shape)
     if not grid.reached.any():
-        raise DataError(f"no grid point of the {shape} grid is reachable by IK with the task orientation",
-                        source="uncertainty map")  # fmt: skip
+        raise DataError(f"no grid point of the {shape} grid is reachable by IK with the task orientation", source="uncertainty map")
     q = grid.q[grid.reached]
     pred = expected_norm_mm(predicted_covariance(result, q, joint_sigma_rad))
     par = expected_norm_mm(predicted_covariance(result, q, 0.0))
@@ -271,8 +276,14 @@ def uncertainty_map(
     noise = _noise_factor(result, data, rng, draws)
     errors, failed = [], 0
     for d in range(draws):  # one refit per draw: the fit itself is the batch
-        m = Measurements(q=data.q, p_world=p_true + noise[d], sigma_mm=data.sigma_mm, covariance_mm2=data.covariance_mm2,
-                         target=data.target, source=f"Monte Carlo draw {d}")  # fmt: skip
+        m = Measurements(
+            q=data.q,
+            p_world=p_true + noise[d],
+            sigma_mm=data.sigma_mm,
+            covariance_mm2=data.covariance_mm2,
+            target=data.target,
+            source=f"Monte Carlo draw {d}",
+        )
         fit = identify_joint(result.nominal, m, free=result.free, initial=result.model)
         dq = rng.normal(0.0, joint_sigma_rad, q.shape) if joint_sigma_rad > 0 else 0.0
         if not fit.success:
@@ -280,6 +291,15 @@ def uncertainty_map(
             continue
         errors.append(np.linalg.norm(tcp_position(fit.model, q) - tcp_position(result.model, q + dq), axis=1))
     mc = np.mean(errors, axis=0) if errors else np.full(len(q), np.nan)
-    return UncertaintyMap(grid=grid, points_mm=grid.T_world_tcp[grid.reached, :3, 3], q=q, predicted_mm=pred,
-                          parameter_mm=par, monte_carlo_mm=mc, draws=draws, failed_draws=failed,
-                          joint_sigma_rad=float(joint_sigma_rad), seconds=time.perf_counter() - t0)  # fmt: skip
+    return UncertaintyMap(
+        grid=grid,
+        points_mm=grid.T_world_tcp[grid.reached, :3, 3],
+        q=q,
+        predicted_mm=pred,
+        parameter_mm=par,
+        monte_carlo_mm=mc,
+        draws=draws,
+        failed_draws=failed,
+        joint_sigma_rad=float(joint_sigma_rad),
+        seconds=time.perf_counter() - t0,
+    )

@@ -22,8 +22,9 @@ def free_port() -> int:
 
 
 def env(**extra: str) -> dict:
-    e = dict(os.environ, PYTHONPATH=os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")]), OPENBLAS_NUM_THREADS="1",
-             MPLBACKEND="Agg")  # fmt: skip
+    e = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([SRC, os.environ.get("PYTHONPATH", "")]), OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg"
+    )
     e.update(extra)
     return e
 
@@ -72,8 +73,13 @@ class Served:
     def __init__(self, *args: str, port: int | None = None) -> None:
         self.port = free_port() if port is None else port
         self.url = f"opc.tcp://127.0.0.1:{self.port}"
-        self.proc = subprocess.Popen([sys.executable, "-c", _CLI, "cell", "serve", "--endpoint", self.url, *args],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env())  # fmt: skip
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _CLI, "cell", "serve", "--endpoint", self.url, *args],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env(),
+        )
         self.err = Lines(self.proc.stderr)
 
     def ready(self, timeout: float = 120.0) -> Served:

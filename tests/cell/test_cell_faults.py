@@ -27,8 +27,7 @@ def servers():
     """Started together (their start-up overlaps); each test waits for its own."""
     s = {
         "kill": Served("--seed", "0", "--latency-ms", "600"),  # every call slow: the client says what it waits for
-        "faults": Served("--seed", "2", "--latency-ms", "600", "--fault", "tracker_distances:1:2",
-                         "--fault", "drive_to:1:3"),  # fmt: skip
+        "faults": Served("--seed", "2", "--latency-ms", "600", "--fault", "tracker_distances:1:2", "--fault", "drive_to:1:3"),
         "broken": Served("--seed", "0", "--fault", f"tracker_distances:1:{DEVICE_ATTEMPTS}"),
         "plain": Served("--seed", "0"),
     }
@@ -44,10 +43,21 @@ def _runs(db):
 
 def test_a_server_killed_mid_run(servers, tmp_path):
     srv = servers["kill"].ready()
-    cmd = [sys.executable, "-c", "from aimmcal.cli import run; run()", "run", "--cell", srv.url, "--out",
-           str(tmp_path / "out"), "--db", str(tmp_path / "runs.sqlite")]  # fmt: skip
-    client = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                              env=env(AIMMCAL_CELL_TIMEOUT=str(TIMEOUT_S)))  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-c",
+        "from aimmcal.cli import run; run()",
+        "run",
+        "--cell",
+        srv.url,
+        "--out",
+        str(tmp_path / "out"),
+        "--db",
+        str(tmp_path / "runs.sqlite"),
+    ]
+    client = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env(AIMMCAL_CELL_TIMEOUT=str(TIMEOUT_S))
+    )
     try:
         err = Lines(client.stderr)
         # past the network's calibration, the client asks for the first IR camera's board images ...
@@ -64,7 +74,7 @@ def test_a_server_killed_mid_run(servers, tmp_path):
     line = next(x for x in text.splitlines() if x.startswith("aimmcal: error:"))
     assert f"IR array: BoardViews (call 3): no answer from {srv.url} within {TIMEOUT_S} s" in line, line
     assert elapsed > 0  # reported in the notes; the guard above is the client's own timeout
-    (status, message), = _runs(tmp_path / "runs.sqlite")
+    ((status, message),) = _runs(tmp_path / "runs.sqlite")
     assert status == "failed" and "IR array: BoardViews (call 3)" in message
     # no output folder, no staging folder beside it
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith("runs.sqlite")) == []
@@ -90,8 +100,11 @@ def test_a_device_error_is_retried_then_reported(servers):
         # latency: the progress names what the run waits for
         first = next(iter(ws.trackers))
         assert f"waiting for the tracker {first}: MeasureDistances (call 1)" in waits
-        with pytest.raises(CellError, match=rf"platform: DriveTo \(call 3\) failed {DEVICE_ATTEMPTS} times: "
-                                            r"BadDeviceFailure: device fault: injected fault drive_to:1"):  # fmt: skip
+        with pytest.raises(
+            CellError,
+            match=rf"platform: DriveTo \(call 3\) failed {DEVICE_ATTEMPTS} times: "
+            r"BadDeviceFailure: device fault: injected fault drive_to:1",
+        ):
             dev.drive_to(ws.workstations[0].name)
 
 
@@ -104,7 +117,7 @@ def test_the_run_reports_a_broken_beam(servers, tmp_path, capsys):
     line = next(x for x in err.splitlines() if x.startswith("aimmcal: error:"))
     assert f"MeasureDistances (call 1) failed {DEVICE_ATTEMPTS} times: BadDeviceFailure: beam broken" in line
     assert f"{DEVICE_ATTEMPTS - 1} repeated device calls" in err  # the call statistics
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and "beam broken" in message
     assert not (tmp_path / "out").exists()
 
@@ -163,8 +176,7 @@ def test_bad_options_are_refused(tmp_path, capsys, monkeypatch):
     assert "--fault: expected CALL:N:TIMES with CALL one of tracker_distances" in capsys.readouterr().err
     assert main(["cell", "serve", "--endpoint", "tcp://127.0.0.1:4840"]) == 2
     assert "endpoint: expected opc.tcp://HOST:PORT, got 'tcp://127.0.0.1:4840'" in capsys.readouterr().err
-    assert main(["run", "--cell", "opc.tcp://127.0.0.1:1", "--errors", "ideal", "--out", str(tmp_path / "o"),
-                 "--no-db"]) == 2  # fmt: skip
+    assert main(["run", "--cell", "opc.tcp://127.0.0.1:1", "--errors", "ideal", "--out", str(tmp_path / "o"), "--no-db"]) == 2
     assert "--errors: the simulated cell's errors are the server's" in capsys.readouterr().err
     monkeypatch.setenv("AIMMCAL_CELL_TIMEOUT", "soon")
     with pytest.raises(CellError, match=r"AIMMCAL_CELL_TIMEOUT: expected seconds in \(0, 3600\], got 'soon'"):

@@ -20,8 +20,25 @@ def test_a_real_cell_reports_held_out_measured_errors(tmp_path, capsys):
     try:
         srv.ready()
         db, out = tmp_path / "runs.sqlite", tmp_path / "out"
-        assert main(["run", *RUN, "--cell", srv.url, "--out", str(out), "--json", str(tmp_path / "r.json"),
-                     "--db", str(db), "--uncertainty-map", "3"]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "run",
+                    *RUN,
+                    "--cell",
+                    srv.url,
+                    "--out",
+                    str(out),
+                    "--json",
+                    str(tmp_path / "r.json"),
+                    "--db",
+                    str(db),
+                    "--uncertainty-map",
+                    "3",
+                ]
+            )
+            == 0
+        )
         text = capsys.readouterr()
     finally:
         srv.stop()
@@ -32,10 +49,16 @@ def test_a_real_cell_reports_held_out_measured_errors(tmp_path, capsys):
     # the calibration worked on configurations it did not use (measured errors include the measurement's)
     assert doc["before"]["mean_mm"] > 1.0 > 0.3 > doc["after"]["mean_mm"]
     assert all(r["truth"] is None for r in doc["parameters"])  # nobody knows the truth
-    figures = {"errors_per_pose.png", "error_histogram.png", "uncertainty_map.png", "designed_plan.png",
-               "workshop_layout.png"}
-    assert {p.name for p in out.iterdir()} >= {"calibrated_robot.yaml", "calibrated_robot.urdf", "calibrated_base.yaml",
-                                               "results.json", "devices", "report.html", *figures}  # fmt: skip
+    figures = {"errors_per_pose.png", "error_histogram.png", "uncertainty_map.png", "designed_plan.png", "workshop_layout.png"}
+    assert {p.name for p in out.iterdir()} >= {
+        "calibrated_robot.yaml",
+        "calibrated_robot.urdf",
+        "calibrated_base.yaml",
+        "results.json",
+        "devices",
+        "report.html",
+        *figures,
+    }
     for f in figures:
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     # the report: the held-out measured errors (not true ones), every figure embedded, the run's id

@@ -25,19 +25,36 @@ def runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("cellrun")
     plain, dropped = Served("--seed", str(SEED)), Served("--seed", str(SEED))
     try:
-        assert main(["run", *RUN, "--seed", str(SEED), "--out", str(d / "ip"), "--json", str(d / "ip.json"), "--no-db",
-                     "--record"]) == 0  # fmt: skip
+        assert (
+            main(["run", *RUN, "--seed", str(SEED), "--out", str(d / "ip"), "--json", str(d / "ip.json"), "--no-db", "--record"])
+            == 0
+        )
         plain.ready()
         # no --seed: the planning seed is the simulated cell's (Simulation.Seed). In a fresh interpreter
         # that reports the modules the client loaded
-        client = _child(["aimmcal.cell.client"], [["run", *RUN, "--cell", plain.url, "--out", str(d / "cell"), "--json",
-                                                   str(d / "cell.json"), "--db", str(d / "runs.sqlite"), "--record"]])  # fmt: skip
+        client = _child(
+            ["aimmcal.cell.client"],
+            [
+                [
+                    "run",
+                    *RUN,
+                    "--cell",
+                    plain.url,
+                    "--out",
+                    str(d / "cell"),
+                    "--json",
+                    str(d / "cell.json"),
+                    "--db",
+                    str(d / "runs.sqlite"),
+                    "--record",
+                ]
+            ],
+        )
         assert client["codes"] == [0]
         dropped.ready()
         link = Link(dropped.port, drop_after=120, down_s=2.0)  # of ~220: in the guided measurements
         try:
-            assert main(["run", *RUN, "--cell", link.url, "--out", str(d / "drop"), "--json", str(d / "drop.json"),
-                         "--no-db"]) == 0  # fmt: skip
+            assert main(["run", *RUN, "--cell", link.url, "--out", str(d / "drop"), "--json", str(d / "drop.json"), "--no-db"]) == 0
         finally:
             link.close()
         yield d, link, client
@@ -139,9 +156,15 @@ def test_the_score_request_carries_every_attribute_the_scorer_reads():
     import aimmcal.simulation.scoring as scoring
     from aimmcal.cell.scoring import REQUEST_KEYS, run_view
 
-    req = {k: None for k in REQUEST_KEYS} | {"approach_deg": 2.0, "T_world_station": {}, "rough_base": {},
-                                             "model": object(), "geometric_only": object(), "second_model": object(),
-                                             "compensation_q": np.zeros((0, 6))}  # fmt: skip
+    req = {k: None for k in REQUEST_KEYS} | {
+        "approach_deg": 2.0,
+        "T_world_station": {},
+        "rough_base": {},
+        "model": object(),
+        "geometric_only": object(),
+        "second_model": object(),
+        "compensation_q": np.zeros((0, 6)),
+    }
     view = run_view(object(), req)
     read = set(re.findall(r"\brun\.([a-z_]+)(?:\.([a-z_]+))?", inspect.getsource(scoring)))
     assert ("options", "approach_deg") in read  # the pattern finds what it must

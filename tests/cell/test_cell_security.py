@@ -24,22 +24,43 @@ def _certificate(folder, name: str, uri: str) -> tuple:
     key = rsa.generate_private_key(public_exponent=65537, key_size=2048)
     subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
     now = dt.datetime.now(dt.UTC)
-    cert = (x509.CertificateBuilder().subject_name(subject).issuer_name(subject).public_key(key.public_key())
-            .serial_number(x509.random_serial_number()).not_valid_before(now - dt.timedelta(days=1))
-            .not_valid_after(now + dt.timedelta(days=30))
-            .add_extension(x509.SubjectAlternativeName([x509.UniformResourceIdentifier(uri), x509.DNSName("localhost"),
-                                                        x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.KeyUsage(digital_signature=True, content_commitment=True, key_encipherment=True,
-                                         data_encipherment=True, key_agreement=False, key_cert_sign=False, crl_sign=False,
-                                         encipher_only=False, decipher_only=False), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                           critical=False)
-            .sign(key, hashes.SHA256()))  # fmt: skip
+    cert = (
+        x509.CertificateBuilder()
+        .subject_name(subject)
+        .issuer_name(subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(days=1))
+        .not_valid_after(now + dt.timedelta(days=30))
+        .add_extension(
+            x509.SubjectAlternativeName(
+                [x509.UniformResourceIdentifier(uri), x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]
+            ),
+            critical=False,
+        )
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(
+            x509.KeyUsage(
+                digital_signature=True,
+                content_commitment=True,
+                key_encipherment=True,
+                data_encipherment=True,
+                key_agreement=False,
+                key_cert_sign=False,
+                crl_sign=False,
+                encipher_only=False,
+                decipher_only=False,
+            ),
+            critical=True,
+        )
+        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+        .sign(key, hashes.SHA256())
+    )
     c, k = folder / f"{name}.der", folder / f"{name}.pem"
     c.write_bytes(cert.public_bytes(serialization.Encoding.DER))
-    k.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.TraditionalOpenSSL,
-                                    serialization.NoEncryption()))  # fmt: skip
+    k.write_bytes(
+        key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.TraditionalOpenSSL, serialization.NoEncryption())
+    )
     return c, k
 
 
@@ -49,8 +70,9 @@ def secure(tmp_path_factory):
     server = _certificate(d, "cell", "urn:aimmcal:cell")
     trusted = _certificate(d, "trusted", "urn:aimmcal:client")
     untrusted = _certificate(d, "untrusted", "urn:aimmcal:client")
-    srv = Served("--seed", "0", "--secure", "--certificate", str(server[0]), "--private-key", str(server[1]),
-                 "--trust", str(trusted[0]))  # fmt: skip
+    srv = Served(
+        "--seed", "0", "--secure", "--certificate", str(server[0]), "--private-key", str(server[1]), "--trust", str(trusted[0])
+    )
     try:
         yield srv.ready(), server, trusted, untrusted
     finally:
@@ -86,8 +108,13 @@ def test_an_anonymous_session_on_the_encrypted_channel_is_refused(secure):
     async def anonymous():
         c = Client(srv.url, timeout=10)
         c.application_uri = "urn:aimmcal:client"
-        await c.set_security(SecurityPolicyBasic256Sha256, str(trusted[0]), str(trusted[1]), server_certificate=str(server[0]),
-                             mode=ua.MessageSecurityMode.SignAndEncrypt)  # fmt: skip
+        await c.set_security(
+            SecurityPolicyBasic256Sha256,
+            str(trusted[0]),
+            str(trusted[1]),
+            server_certificate=str(server[0]),
+            mode=ua.MessageSecurityMode.SignAndEncrypt,
+        )
         try:
             await c.connect()
         finally:

@@ -31,10 +31,23 @@ def _same(a, b) -> None:
 
 
 def test_plain_values_round_trip_bit_exact(rng):
-    value = {"none": None, "flags": (True, False), "int": -(2**63), "floats": [0.1, -0.0, float("inf"), float("nan")],
-             "text": "Ø 5 µm", "bytes": b"\x00\xff", "arrays": [rng.normal(size=(3, 4)), np.arange(5, dtype=np.int32),
-             np.zeros((0, 3)), np.array([[True, False]]), rng.integers(0, 255, (4, 5), dtype=np.uint8)],
-             7: "int key", ("t", 1): "tuple key"}  # fmt: skip
+    value = {
+        "none": None,
+        "flags": (True, False),
+        "int": -(2**63),
+        "floats": [0.1, -0.0, float("inf"), float("nan")],
+        "text": "Ø 5 µm",
+        "bytes": b"\x00\xff",
+        "arrays": [
+            rng.normal(size=(3, 4)),
+            np.arange(5, dtype=np.int32),
+            np.zeros((0, 3)),
+            np.array([[True, False]]),
+            rng.integers(0, 255, (4, 5), dtype=np.uint8),
+        ],
+        7: "int key",
+        ("t", 1): "tuple key",
+    }
     _same(value, decode(encode(value)))
     nested = rng.normal(size=(2, 3))[:, ::2]  # not contiguous; big-endian input comes back native
     _same(np.ascontiguousarray(nested), decode(encode(nested)))

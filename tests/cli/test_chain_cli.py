@@ -33,8 +33,7 @@ def chain_files(tmp_path_factory):
     """A simulated UR pair: chain CSV (120 rows) and the nominal connector YAML."""
     d = tmp_path_factory.mktemp("chain")
     X, Y = ur_dual_fixture()
-    nominal = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X,
-                                    T_base1_base2=Y)
+    nominal = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
     rng = np.random.default_rng(3)
     truth = as_built_chain(nominal, ChainTolerances(), rng)
     q1, q2s = ur_pair_configurations(120, rng)
@@ -46,9 +45,27 @@ def chain_files(tmp_path_factory):
 
 def test_calibrate_chain_csv_outputs_load_back(chain_files, tmp_path, capsys):
     out, j = tmp_path / "out", tmp_path / "r.json"
-    code, text, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", chain_files / "chain.csv",
-                           "--connector", chain_files / "fixture.yaml", "--validation-fraction", "0.25", "--seed", "1",
-                           "--out", out, "--json", j], capsys)
+    code, text, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            "ur10e",
+            "ur10e",
+            "--data",
+            chain_files / "chain.csv",
+            "--connector",
+            chain_files / "fixture.yaml",
+            "--validation-fraction",
+            "0.25",
+            "--seed",
+            "1",
+            "--out",
+            out,
+            "--json",
+            j,
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     for key in ("before", "after", "calibration"):
@@ -77,8 +94,23 @@ def test_validation_rows_file(chain_files, tmp_path, capsys):
     rows = tmp_path / "rows.txt"
     rows.write_text("# held out\n" + ", ".join(str(i) for i in range(1, 121, 4)) + "\n")
     j = tmp_path / "r.json"
-    code, _, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", chain_files / "chain.csv",
-                        "--connector", chain_files / "fixture.yaml", "--validation-rows", rows, "--json", j], capsys)
+    code, _, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            "ur10e",
+            "ur10e",
+            "--data",
+            chain_files / "chain.csv",
+            "--connector",
+            chain_files / "fixture.yaml",
+            "--validation-rows",
+            rows,
+            "--json",
+            j,
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert json.loads(j.read_text())["validation_rows"] == list(range(1, 121, 4))
 
@@ -96,13 +128,16 @@ def test_ur_file_uses_urs_split_and_fixture(tmp_path, capsys):
     assert "UR's own result" in text
 
 
-@pytest.mark.parametrize(("extra", "match"), [
-    (["--connector", "FIX", "--validation-fraction", "1.5"], "--validation-fraction: must be <= 0.9, got 1.5"),
-    (["--connector", "FIX", "--validation-fraction", "0.2", "--validation-rows", "ROWS"], "not both"),
-    ([], "--connector: a chain CSV needs --connector"),
-    (["--connector", "FIX", "--compliance"], "--compliance needs joint torques"),
-    (["--connector", "FIX", "--validation-rows", "BADROWS"], "bad_rows.txt:2: expected a row number in 1..120, got '999'"),
-])
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--connector", "FIX", "--validation-fraction", "1.5"], "--validation-fraction: must be <= 0.9, got 1.5"),
+        (["--connector", "FIX", "--validation-fraction", "0.2", "--validation-rows", "ROWS"], "not both"),
+        ([], "--connector: a chain CSV needs --connector"),
+        (["--connector", "FIX", "--compliance"], "--compliance needs joint torques"),
+        (["--connector", "FIX", "--validation-rows", "BADROWS"], "bad_rows.txt:2: expected a row number in 1..120, got '999'"),
+    ],
+)
 def test_bad_options_exit_2(chain_files, tmp_path, capsys, extra, match):
     import re
 
@@ -110,8 +145,20 @@ def test_bad_options_exit_2(chain_files, tmp_path, capsys, extra, match):
     (tmp_path / "bad_rows.txt").write_text("1\n999\n")
     subst = {"FIX": chain_files / "fixture.yaml", "ROWS": tmp_path / "rows.txt", "BADROWS": tmp_path / "bad_rows.txt"}
     out = tmp_path / "out"
-    code, _, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", chain_files / "chain.csv",
-                        *[subst.get(e, e) for e in extra], "--out", out], capsys)
+    code, _, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            "ur10e",
+            "ur10e",
+            "--data",
+            chain_files / "chain.csv",
+            *[subst.get(e, e) for e in extra],
+            "--out",
+            out,
+        ],
+        capsys,
+    )
     assert code == 2
     assert re.search(match, err), err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
@@ -123,8 +170,21 @@ def test_bad_data_row_exit_2_names_file_and_row(chain_files, tmp_path, capsys):
     lines[3] = lines[3].replace(",", ",x", 1)
     bad = tmp_path / "bad.csv"
     bad.write_text("\n".join(lines) + "\n")
-    code, _, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", bad, "--connector",
-                        chain_files / "fixture.yaml", "--out", tmp_path / "out"], capsys)
+    code, _, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            "ur10e",
+            "ur10e",
+            "--data",
+            bad,
+            "--connector",
+            chain_files / "fixture.yaml",
+            "--out",
+            tmp_path / "out",
+        ],
+        capsys,
+    )
     assert code == 2 and "bad.csv:3:" in err and "not a number" in err
     assert not (tmp_path / "out").exists()
     ur = tmp_path / "chainMeasurement.dat"
@@ -157,9 +217,23 @@ def test_robot_files_and_a_rail_through_the_csv(tmp_path, capsys):
     write_chain_csv(tmp_path / "rail.csv", data, prismatic=((True,) + (False,) * 6, (False,) * 6))
     assert (tmp_path / "rail.csv").read_text().startswith("q1_1 [mm],")
     j = tmp_path / "r.json"
-    code, _, err = run(["calibrate-chain", "--robots", tmp_path / "rail_ur10e.yaml", tmp_path / "ur10e.yaml",
-                        "--data", tmp_path / "rail.csv", "--connector", tmp_path / "fixture.yaml", "--json", j,
-                        "--out", tmp_path / "out"], capsys)
+    code, _, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            tmp_path / "rail_ur10e.yaml",
+            tmp_path / "ur10e.yaml",
+            "--data",
+            tmp_path / "rail.csv",
+            "--connector",
+            tmp_path / "fixture.yaml",
+            "--json",
+            j,
+            "--out",
+            tmp_path / "out",
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     assert doc["rank"] == 50
@@ -171,9 +245,24 @@ def test_robot_files_and_a_rail_through_the_csv(tmp_path, capsys):
 
 def test_endless_or_binary_inputs_exit_2(chain_files, tmp_path, capsys):
     """/dev/zero as data or row file is refused with one line, without reading it whole."""
-    code, _, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", "/dev/zero", "--connector",
-                        chain_files / "fixture.yaml"], capsys)
+    code, _, err = run(
+        ["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", "/dev/zero", "--connector", chain_files / "fixture.yaml"],
+        capsys,
+    )
     assert code == 2 and "/dev/zero" in err and len(err.strip().splitlines()) == 1
-    code, _, err = run(["calibrate-chain", "--robots", "ur10e", "ur10e", "--data", chain_files / "chain.csv",
-                        "--connector", chain_files / "fixture.yaml", "--validation-rows", "/dev/zero"], capsys)
+    code, _, err = run(
+        [
+            "calibrate-chain",
+            "--robots",
+            "ur10e",
+            "ur10e",
+            "--data",
+            chain_files / "chain.csv",
+            "--connector",
+            chain_files / "fixture.yaml",
+            "--validation-rows",
+            "/dev/zero",
+        ],
+        capsys,
+    )
     assert code == 2 and "/dev/zero" in err

@@ -32,9 +32,30 @@ def _run(args, capsys):
 @pytest.fixture(scope="module")
 def shift(tmp_path_factory):
     d = tmp_path_factory.mktemp("monitor")
-    code = main(["monitor", str(_small_workshop(d)), "--hours", "1", "--checks-per-hour", "4", "--drift", "thermal",
-                 "--onset-h", "0.3", "--seed", "1", "--json", str(d / "m.json"), "--out", str(d / "out"),
-                 "--db", str(d / "runs.sqlite"), "--record-checks", str(d / "checks.csv")])  # fmt: skip
+    code = main(
+        [
+            "monitor",
+            str(_small_workshop(d)),
+            "--hours",
+            "1",
+            "--checks-per-hour",
+            "4",
+            "--drift",
+            "thermal",
+            "--onset-h",
+            "0.3",
+            "--seed",
+            "1",
+            "--json",
+            str(d / "m.json"),
+            "--out",
+            str(d / "out"),
+            "--db",
+            str(d / "runs.sqlite"),
+            "--record-checks",
+            str(d / "checks.csv"),
+        ]
+    )
     assert code == 0
     return d
 
@@ -57,8 +78,19 @@ def test_monitor_json_has_the_documented_keys(shift):
 def test_recorded_checks_of_the_shift_are_monitored(shift, capsys, tmp_path):
     rows = [r for r in (shift / "checks.csv").read_text().splitlines() if not r.startswith("#")]
     assert rows[0].startswith("time_h,station,q1") and len(rows) == 1 + 4 * MonitorOptions().per_check
-    code, out, err = _run(["monitor", "--checks", str(shift / "checks.csv"), "--robot", str(shift / "out" / "monitored_robot.yaml"),
-                           "--json", str(tmp_path / "r.json"), "--no-db"], capsys)  # fmt: skip
+    code, out, err = _run(
+        [
+            "monitor",
+            "--checks",
+            str(shift / "checks.csv"),
+            "--robot",
+            str(shift / "out" / "monitored_robot.yaml"),
+            "--json",
+            str(tmp_path / "r.json"),
+            "--no-db",
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["checks"] == 4 and doc["tracking"] is None and doc["drift"] is None
@@ -76,8 +108,9 @@ def test_monitor_errors_are_one_line(shift, capsys, tmp_path):
     bad.write_text("\n".join(lines) + "\n")
     code, _, err = _run(["monitor", "--checks", str(bad), "--robot", "kuka-kr500", "--no-db"], capsys)
     assert code == 2 and "bad.csv:4" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
-    code, _, err = _run(["monitor", "--checks", str(shift / "checks.csv"), "--robot", "kuka-kr500", "--drift", "thermal",
-                         "--no-db"], capsys)  # fmt: skip
+    code, _, err = _run(
+        ["monitor", "--checks", str(shift / "checks.csv"), "--robot", "kuka-kr500", "--drift", "thermal", "--no-db"], capsys
+    )
     assert code == 2 and "are for a simulated shift" in err
     code, _, err = _run(["monitor", "--budget", "10", "--no-db"], capsys)
     assert code == 2 and "--budget needs --plan designed" in err

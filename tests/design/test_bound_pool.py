@@ -55,8 +55,14 @@ def test_bound_matches_an_independent_solver():
     def f(w):
         return np.trace(prob.W @ np.linalg.inv(np.tensordot(w, G, 1)))
 
-    sol = minimize(f, np.full(40, n / 40), method="SLSQP", bounds=[(0, None)] * 40,
-                   constraints=[{"type": "eq", "fun": lambda w: w.sum() - n}], options={"maxiter": 500, "ftol": 1e-14})
+    sol = minimize(
+        f,
+        np.full(40, n / 40),
+        method="SLSQP",
+        bounds=[(0, None)] * 40,
+        constraints=[{"type": "eq", "fun": lambda w: w.sum() - n}],
+        options={"maxiter": 500, "ftol": 1e-14},
+    )
     b = relaxation_bound(prob, n, rtol=1e-4)
     assert b.lower_bound_ms_mm2 <= sol.fun * (1 + 1e-9)
     assert b.relaxed_ms_mm2 == pytest.approx(sol.fun, rel=2e-4)
@@ -94,8 +100,9 @@ def test_safe_pool_respects_every_limit(rng):
     assert np.all(singular_margin(model, q) >= 0.1)
     flags = pose_flags(model, q, limit_fraction=0.01)
     assert not flags.wrist.any() and not flags.near_limit.any()  # 10° is more than 1 % of every range here
-    np.testing.assert_array_equal(candidate_pool(model, 50, np.random.default_rng(3), lim),
-                                  candidate_pool(model, 50, np.random.default_rng(3), lim))
+    np.testing.assert_array_equal(
+        candidate_pool(model, 50, np.random.default_rng(3), lim), candidate_pool(model, 50, np.random.default_rng(3), lim)
+    )
 
 
 def test_pose_flags_against_independent_geometry(rng):

@@ -22,8 +22,7 @@ def run(args, capsys):
 
 def test_design_writes_poses_and_summary(tmp_path, capsys):
     csv, js = tmp_path / "poses.csv", tmp_path / "d.json"
-    code, out, err = run(["design", *SMALL, "--poses", "14", "--criterion", "i", "--out", str(csv), "--json", str(js)],
-                         capsys)
+    code, out, err = run(["design", *SMALL, "--poses", "14", "--criterion", "i", "--out", str(csv), "--json", str(js)], capsys)
     assert code == 0, err
     assert csv.read_text().splitlines()[2] == "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg"
     q = read_joint_csv(csv, kuka_kr500())
@@ -46,8 +45,26 @@ def test_design_with_task_file_and_safe_pool(tmp_path, capsys, rng):
     task = tmp_path / "task.csv"
     write_joint_csv(task, model, sample_configurations(model, 15, rng), comment="task")
     js = tmp_path / "d.json"
-    code, _, err = run(["design", *SMALL, "--poses", "12", "--criterion", "D", "--task", str(task), "--safe",
-                        "--margin-deg", "12", "--out", str(tmp_path / "p.csv"), "--json", str(js)], capsys)
+    code, _, err = run(
+        [
+            "design",
+            *SMALL,
+            "--poses",
+            "12",
+            "--criterion",
+            "D",
+            "--task",
+            str(task),
+            "--safe",
+            "--margin-deg",
+            "12",
+            "--out",
+            str(tmp_path / "p.csv"),
+            "--json",
+            str(js),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(js.read_text())
     assert doc["task_configurations"] == 15 and doc["pool"]["margin_deg"] == pytest.approx(12)
@@ -92,26 +109,60 @@ def test_design_bad_input_exits_2_with_one_line(tmp_path, capsys, args, message)
         ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,3,4,5\n", "t.csv:2: 5 cells, header has 6"),
         ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,x,4,5,6\n", "t.csv:2: q3_deg: expected a number, got 'x'"),
         ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,inf,4,5,6\n", "t.csv:2: q3_deg: expected a finite number"),
-        ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,3,4,5,6\n0,150,0,0,40,0\n",
-         "t.csv:3: q2_deg = 150 is outside the joint limits [-40, 110]"),
+        (
+            "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n1,2,3,4,5,6\n0,150,0,0,40,0\n",
+            "t.csv:3: q2_deg = 150 is outside the joint limits [-40, 110]",
+        ),
     ],
 )
 def test_design_task_file_errors(tmp_path, capsys, text, message):
-    code, _, err = run(["design", *SMALL, "--poses", "5", "--criterion", "I", "--task", _task(tmp_path, text),
-                        "--out", str(tmp_path / "p.csv")], capsys)
+    code, _, err = run(
+        ["design", *SMALL, "--poses", "5", "--criterion", "I", "--task", _task(tmp_path, text), "--out", str(tmp_path / "p.csv")],
+        capsys,
+    )
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
 
 
 def test_design_missing_task_file(tmp_path, capsys):
-    code, _, err = run(["design", *SMALL, "--poses", "5", "--criterion", "I", "--task", str(tmp_path / "none.csv"),
-                        "--out", str(tmp_path / "p.csv")], capsys)
+    code, _, err = run(
+        [
+            "design",
+            *SMALL,
+            "--poses",
+            "5",
+            "--criterion",
+            "I",
+            "--task",
+            str(tmp_path / "none.csv"),
+            "--out",
+            str(tmp_path / "p.csv"),
+        ],
+        capsys,
+    )
     assert code == 2 and "none.csv: file not found" in err
 
 
 def test_experiment_paper_with_designed_poses(tmp_path, capsys):
     js = tmp_path / "r.json"
-    code, out, err = run(["experiment", "paper", "--poses", "30", "--validation", "30", "--seed", "1", "--design", "I",
-                          "--candidates", "300", "--json", str(js)], capsys)
+    code, out, err = run(
+        [
+            "experiment",
+            "paper",
+            "--poses",
+            "30",
+            "--validation",
+            "30",
+            "--seed",
+            "1",
+            "--design",
+            "I",
+            "--candidates",
+            "300",
+            "--json",
+            str(js),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(js.read_text())
     d = doc["design"]
@@ -119,8 +170,9 @@ def test_experiment_paper_with_designed_poses(tmp_path, capsys):
     assert d["bound"]["rms_mm"] <= d["predicted_rms_mm"] < d["random"]["predicted_rms_mm"]
     assert doc["rank"] == 27 and doc["after"]["mean_mm"] < 0.2
     assert "design I: 30 of 300 candidates" in out
-    code, _, _ = run(["experiment", "paper", "--poses", "30", "--validation", "30", "--seed", "1",
-                      "--json", str(tmp_path / "r0.json")], capsys)
+    code, _, _ = run(
+        ["experiment", "paper", "--poses", "30", "--validation", "30", "--seed", "1", "--json", str(tmp_path / "r0.json")], capsys
+    )
     r0 = json.loads((tmp_path / "r0.json").read_text())
     assert r0["design"] == {"criterion": "random"}
     # same validation configurations, different calibration configurations
@@ -148,8 +200,28 @@ def test_design_on_a_calibrated_ur_and_a_controller_calibration(tmp_path, capsys
 
     conf, m = tmp_path / "calibration.conf", tmp_path / "m.csv"
     conf.write_text(CONF)
-    code, _, err = run(["simulate", "--robot", "ur10e", "--truth", "ur10e", "--truth-controller-calibration", str(conf),
-                        "--poses", "50", "--validation", "20", "--noise-mm", "0", "--seed", "3", "--out", str(m)], capsys)
+    code, _, err = run(
+        [
+            "simulate",
+            "--robot",
+            "ur10e",
+            "--truth",
+            "ur10e",
+            "--truth-controller-calibration",
+            str(conf),
+            "--poses",
+            "50",
+            "--validation",
+            "20",
+            "--noise-mm",
+            "0",
+            "--seed",
+            "3",
+            "--out",
+            str(m),
+        ],
+        capsys,
+    )
     assert code == 0, err
     code, _, err = run(["calibrate", "--robot", "ur10e", "--data", str(m), "--out", str(tmp_path / "cal")], capsys)
     assert code == 0, err
@@ -187,12 +259,39 @@ def test_calibrate_and_uncertainty_map_from_a_calibrated_ur(tmp_path, capsys):
     save_robot(load_robot("ur10e", conf).with_parameters(tool), tmp_path / "truth.yaml")
     save_robot(load_robot("ur10e").with_parameters(tool), tmp_path / "nominal.yaml")
     for s in (1, 2):
-        code, _, err = run(["simulate", "--robot", "ur10e", "--truth", str(tmp_path / "truth.yaml"), "--poses", "60",
-                            "--validation", "40", "--noise-mm", "0.02", "--seed", str(s), "--out",
-                            str(tmp_path / f"m{s}.csv")], capsys)  # fmt: skip
+        code, _, err = run(
+            [
+                "simulate",
+                "--robot",
+                "ur10e",
+                "--truth",
+                str(tmp_path / "truth.yaml"),
+                "--poses",
+                "60",
+                "--validation",
+                "40",
+                "--noise-mm",
+                "0.02",
+                "--seed",
+                str(s),
+                "--out",
+                str(tmp_path / f"m{s}.csv"),
+            ],
+            capsys,
+        )
         assert code == 0, err
-    code, _, err = run(["calibrate", "--robot", str(tmp_path / "nominal.yaml"), "--data", str(tmp_path / "m1.csv"),
-                        "--out", str(tmp_path / "cal")], capsys)
+    code, _, err = run(
+        [
+            "calibrate",
+            "--robot",
+            str(tmp_path / "nominal.yaml"),
+            "--data",
+            str(tmp_path / "m1.csv"),
+            "--out",
+            str(tmp_path / "cal"),
+        ],
+        capsys,
+    )
     assert code == 0, err
     robot = str(tmp_path / "cal" / "calibrated_robot.yaml")
     js = tmp_path / "c.json"
@@ -202,8 +301,9 @@ def test_calibrate_and_uncertainty_map_from_a_calibrated_ur(tmp_path, capsys):
     assert 1 < doc["condition_number"] < 100 and "joint2.beta takes its place" in doc["fixed_reasons"]["joint2.d"]
     assert 0.01 < doc["sigma_hat_mm"] < 0.03 and doc["after"]["mean_mm"] < 0.05  # noise 0.02 mm per axis
     js = tmp_path / "u.json"
-    code, _, err = run(["uncertainty-map", "--robot", robot, "--data", str(tmp_path / "m2.csv"), "--draws", "10",
-                        "--json", str(js)], capsys)
+    code, _, err = run(
+        ["uncertainty-map", "--robot", robot, "--data", str(tmp_path / "m2.csv"), "--draws", "10", "--json", str(js)], capsys
+    )
     assert code == 0, err
     u = json.loads(js.read_text())["uncertainty_map"]
     assert u["failed_draws"] == 0 and 0.5 < u["monte_carlo_over_predicted"] < 2

@@ -117,8 +117,7 @@ def test_woodbury_updates(setup, rng):
     M = prob.information(rng.choice(prob.n_candidates, 15, replace=False))
     x = prob.X[7]
     np.testing.assert_allclose(_woodbury_add(np.linalg.inv(M), x), np.linalg.inv(M + x.T @ x), rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(_woodbury_remove(np.linalg.inv(M + x.T @ x), x), np.linalg.inv(M), rtol=1e-7,
-                               atol=1e-12)
+    np.testing.assert_allclose(_woodbury_remove(np.linalg.inv(M + x.T @ x), x), np.linalg.inv(M), rtol=1e-7, atol=1e-12)
 
 
 def _better_or_equal(c, a, b):

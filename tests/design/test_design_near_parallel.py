@@ -16,8 +16,15 @@ from aimmcal.kinematics.presets import universal_robot
 def _calibrated_ur(tilt):
     """A UR10e whose axes 2-3-4 are tilted by ``tilt`` rad (as the six real factory files are, 1e-4 … 8e-3)."""
     m = universal_robot("ur10e")
-    return m.with_parameters({"joint2.alpha": 0.5 * tilt, "joint3.alpha": tilt, "joint2.beta": 0.2 * tilt,
-                              "joint3.beta": -0.4 * tilt, "joint2.a": m["joint2.a"] + 0.27})
+    return m.with_parameters(
+        {
+            "joint2.alpha": 0.5 * tilt,
+            "joint3.alpha": tilt,
+            "joint2.beta": 0.2 * tilt,
+            "joint3.beta": -0.4 * tilt,
+            "joint2.a": m["joint2.a"] + 0.27,
+        }
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +55,11 @@ def test_singular_information_is_a_data_error_not_nan(pools):
     free = design_problem(model, pool, task_q=task).free
     # designing for d as well as β on the tilted axes: barely separable (condition² > 1e12)
     prob = design_problem(model, pool, task_q=task, free=[*free, "joint2.d", "joint3.d"])
-    with pytest.raises(DataError, match=r"design: the information matrix of the 27 free parameters is numerically "
-                                        r"singular, condition .* > 1e\+12 \(weakest direction mostly joint\d\.(d|beta)\)"):
+    with pytest.raises(
+        DataError,
+        match=r"design: the information matrix of the 27 free parameters is numerically "
+        r"singular, condition .* > 1e\+12 \(weakest direction mostly joint\d\.(d|beta)\)",
+    ):
         relaxation_bound(prob, 10)
 
 
@@ -58,8 +68,11 @@ def test_information_inverse(rng):
     M = A.T @ A
     np.testing.assert_allclose(information_inverse(M), np.linalg.inv(M), rtol=1e-10, atol=1e-12)
     bad = np.diag([1.0, 1.0, 1.0 / (10 * MAX_INFORMATION_CONDITION)])
-    with pytest.raises(DataError, match=r"numerically singular, condition 1e\+13 > 1e\+12 \(weakest direction "
-                                        r"mostly c\)"):
+    with pytest.raises(
+        DataError,
+        match=r"numerically singular, condition 1e\+13 > 1e\+12 \(weakest direction "
+        r"mostly c\)",
+    ):
         information_inverse(bad, ("a", "b", "c"))
     with pytest.raises(DataError, match="condition inf"):
         information_inverse(np.diag([1.0, 0.0]))
@@ -68,6 +81,9 @@ def test_information_inverse(rng):
 
 
 def test_too_few_poses_for_the_free_parameters():
-    with pytest.raises(DataError, match=r"poses: 5 poses give 15 equations for the 25 free parameters; ask for at "
-                                        r"least 9"):
+    with pytest.raises(
+        DataError,
+        match=r"poses: 5 poses give 15 equations for the 25 free parameters; ask for at "
+        r"least 9",
+    ):
         design_poses(_calibrated_ur(6e-3), 5, np.random.default_rng(0), criterion="D", candidates=100, task_count=10)

@@ -154,8 +154,11 @@ def _relative_robot(c: Ctx) -> list[str]:
 
 
 def _numbers_1e(base: str) -> str:
-    return (base.replace("task_poses: 60", "task_poses: 6e1").replace("distance_noise_um: 5.0", "distance_noise_um: 5e0")
-            .replace("sensor_sigma_um: 2.0", "sensor_sigma_um: 2e-0"))  # fmt: skip
+    return (
+        base.replace("task_poses: 60", "task_poses: 6e1")
+        .replace("distance_noise_um: 5.0", "distance_noise_um: 5e0")
+        .replace("sensor_sigma_um: 2.0", "sensor_sigma_um: 2e-0")
+    )
 
 
 def _dup_stations(base: str) -> str:
@@ -166,16 +169,32 @@ WORKSHOP = [
     Case("workshop", "alias bomb (billion laughs)", "refuse", r"ws\.yaml:\d+: .*(alias|anchor)", _ws(text=_ws_bomb)),
     Case("workshop", "deeply nested list", "refuse", r"ws\.yaml:\d+: .*nest", _ws(text=lambda b: b + f"description: {_deep()}\n")),
     Case("workshop", "duplicate key, second 'stations: []'", "refuse", r"duplicate key 'stations'", _ws(text=_dup_stations)),
-    Case("workshop", "duplicate key in a workstation", "refuse", r"ws\.yaml:\d+: .*duplicate key 'task_poses'",
-         _ws(text=lambda b: re.sub(r"\n(\s*)task_poses: 60", r"\n\1task_poses: 60\n\1task_poses: 1", b, count=1))),
-    Case("workshop", "Latin-1 text", "refuse", r"ws\.yaml: not UTF-8",
-         lambda c: _ws(raw=_dump(_ws_dict()).replace("paper-default", "Werkstatt Müller").encode("latin-1"))(c)),
+    Case(
+        "workshop",
+        "duplicate key in a workstation",
+        "refuse",
+        r"ws\.yaml:\d+: .*duplicate key 'task_poses'",
+        _ws(text=lambda b: re.sub(r"\n(\s*)task_poses: 60", r"\n\1task_poses: 60\n\1task_poses: 1", b, count=1)),
+    ),
+    Case(
+        "workshop",
+        "Latin-1 text",
+        "refuse",
+        r"ws\.yaml: not UTF-8",
+        lambda c: _ws(raw=_dump(_ws_dict()).replace("paper-default", "Werkstatt Müller").encode("latin-1"))(c),
+    ),
     Case("workshop", "binary bytes", "refuse", r"ws\.yaml: binary", _ws(raw=bytes(range(256)) * 40)),
     Case("workshop", "empty file", "refuse", r"ws\.yaml", _ws(raw=b"")),
     Case("workshop", "UTF-8 BOM", "accept", "", lambda c: _ws(raw=b"\xef\xbb\xbf" + _dump(_ws_dict()).encode())(c)),
     Case("workshop", "numbers written 6e1, 5e0, 2e-0", "accept", "", _ws(text=_numbers_1e)),
     Case("workshop", "robot file relative to the workshop file", "accept", "", _relative_robot),
-    Case("workshop", "task_poses 1000000000", "refuse", r"workstations\[0\].*task_poses", _ws(_set("workstations[0].task_poses", 10**9))),
+    Case(
+        "workshop",
+        "task_poses 1000000000",
+        "refuse",
+        r"workstations\[0\].*task_poses",
+        _ws(_set("workstations[0].task_poses", 10**9)),
+    ),
     Case("workshop", "task_poses 0", "refuse", r"workstations\[0\].*task_poses", _ws(_set("workstations[0].task_poses", 0))),
     Case("workshop", "task_poses 2.5", "refuse", r"workstations\[0\].*task_poses", _ws(_set("workstations[0].task_poses", 2.5))),
     Case("workshop", "common_points 1000000000", "refuse", r"network.*common_points", _ws(_set("network.common_points", 10**9))),
@@ -183,35 +202,114 @@ WORKSHOP = [
     Case("workshop", "camera width 1000000000", "refuse", r"cameras\.ir\[0\].*width", _ws(_set("cameras.ir[0].width", 10**9))),
     Case("workshop", "camera height 0", "refuse", r"cameras\.ir\[0\].*height", _ws(_set("cameras.ir[0].height", 0))),
     Case("workshop", "CCD width 1e9", "refuse", r"cameras\.ccd.*width", _ws(_set("cameras.ccd.width", 10**9))),
-    Case("workshop", "max_corrections 1000000000", "refuse", r"procedure.*max_corrections", _ws(_set("procedure.max_corrections", 10**9))),
+    Case(
+        "workshop",
+        "max_corrections 1000000000",
+        "refuse",
+        r"procedure.*max_corrections",
+        _ws(_set("procedure.max_corrections", 10**9)),
+    ),
     Case("workshop", "branches 0", "refuse", r"procedure.*branches", _ws(_set("procedure.branches", 0))),
-    Case("workshop", "second_station_measurements -1", "refuse", r"procedure.*second_station_measurements",
-         _ws(_set("procedure.second_station_measurements", -1))),
+    Case(
+        "workshop",
+        "second_station_measurements -1",
+        "refuse",
+        r"procedure.*second_station_measurements",
+        _ws(_set("procedure.second_station_measurements", -1)),
+    ),
     Case("workshop", "workstation named ../../../EVIL2", "refuse", r"workstations\[0\]\.name", _ws(_rename_ws("../../../EVIL2"))),
     Case("workshop", "workstation named a/b", "refuse", r"workstations\[0\]\.name", _ws(_rename_ws("a/b"))),
     Case("workshop", "workstation name with a control character", "refuse", r"workstations\[0\]\.name", _ws(_rename_ws("WS\x07"))),
-    Case("workshop", "workstation name of 100 000 characters", "refuse", r"ws\.yaml(:\d+: line of|: larger than)", _ws(_rename_ws("W" * 100_000))),
+    Case(
+        "workshop",
+        "workstation name of 100 000 characters",
+        "refuse",
+        r"ws\.yaml(:\d+: line of|: larger than)",
+        _ws(_rename_ws("W" * 100_000)),
+    ),
     Case("workshop", "workstation name of 1000 characters", "refuse", r"workstations\[0\]\.name", _ws(_rename_ws("W" * 1000))),
     Case("workshop", "station named ../BS1", "refuse", r"stations\[0\]\.name", _ws(_set("stations[0].name", "../BS1"))),
     Case("workshop", "camera named ../../x", "refuse", r"cameras\.ir\[0\]\.name", _ws(_set("cameras.ir[0].name", "../../x"))),
-    Case("workshop", "observation station named ../A", "refuse", r"observation_stations",
-         _ws(lambda d: (d["network"]["observation_stations"].update({"../A": d["network"]["observation_stations"].pop("A")}),
-                        d["network"]["sees"].update({"../A": d["network"]["sees"].pop("A")}), d["network"].update(reference="../A")))),
-    Case("workshop", "sees names an undefined workstation", "refuse", r"network\.sees\.A", _ws(_set("network.sees.A", ["WS1", "WS9"]))),
+    Case(
+        "workshop",
+        "observation station named ../A",
+        "refuse",
+        r"observation_stations",
+        _ws(
+            lambda d: (
+                d["network"]["observation_stations"].update({"../A": d["network"]["observation_stations"].pop("A")}),
+                d["network"]["sees"].update({"../A": d["network"]["sees"].pop("A")}),
+                d["network"].update(reference="../A"),
+            )
+        ),
+    ),
+    Case(
+        "workshop",
+        "sees names an undefined workstation",
+        "refuse",
+        r"network\.sees\.A",
+        _ws(_set("network.sees.A", ["WS1", "WS9"])),
+    ),
     Case("workshop", "stations: []", "refuse", r"stations", _ws(_set("stations", []))),
-    Case("workshop", "300 stations", "refuse", r"stations",
-         _ws(lambda d: d.update(stations=[dict(d["stations"][0], name=f"S{i}") for i in range(300)]))),
+    Case(
+        "workshop",
+        "300 stations",
+        "refuse",
+        r"stations",
+        _ws(lambda d: d.update(stations=[dict(d["stations"][0], name=f"S{i}") for i in range(300)])),
+    ),
     Case("workshop", "hall size negative", "refuse", r"hall", _ws(_set("hall.size", [-1.0, 10000.0, 10000.0]))),
     Case("workshop", "distance_noise_um -5", "refuse", r"network.*distance_noise_um", _ws(_set("network.distance_noise_um", -5.0))),
-    Case("workshop", "sphere_radius -1", "refuse", r"base_station_design.*sphere_radius", _ws(_set("base_station_design.sphere_radius", -1.0))),
-    Case("workshop", "parking_error_mm 1e300", "refuse", r"simulation.*parking_error_mm", _ws(_set("simulation.parking_error_mm", 1e300))),
+    Case(
+        "workshop",
+        "sphere_radius -1",
+        "refuse",
+        r"base_station_design.*sphere_radius",
+        _ws(_set("base_station_design.sphere_radius", -1.0)),
+    ),
+    Case(
+        "workshop",
+        "parking_error_mm 1e300",
+        "refuse",
+        r"simulation.*parking_error_mm",
+        _ws(_set("simulation.parking_error_mm", 1e300)),
+    ),
     Case("workshop", "monuments of 2 coordinates", "refuse", r"network.*monuments", _ws(_set("network.monuments", [[1.0, 2.0]]))),
-    Case("workshop", "integer of 5000 digits", "refuse", r"ws\.yaml", _ws(text=lambda b: b.replace("common_points: 30", "common_points: " + "9" * 5000))),
-    Case("workshop", "python object tag", "refuse", r"ws\.yaml", _ws(text=lambda b: b + "x: !!python/object/apply:os.system ['true']\n")),
-    Case("workshop", "anchor without alias", "refuse", r"ws\.yaml:\d+: .*anchor", _ws(text=lambda b: b.replace("hall:", "hall: &h", 1))),
-    Case("workshop", "a 5 MB description", "refuse", r"ws\.yaml: larger than", _ws(text=lambda b: b + "description: " + "x" * 5_000_000 + "\n")),
-    Case("workshop", "a 0.9 MB description over many lines", "refuse", r"ws\.yaml: description",
-         _ws(text=lambda b: b.replace("\ndescription: ", "\ndescription: " + "x y\n  " * 150_000, 1))),
+    Case(
+        "workshop",
+        "integer of 5000 digits",
+        "refuse",
+        r"ws\.yaml",
+        _ws(text=lambda b: b.replace("common_points: 30", "common_points: " + "9" * 5000)),
+    ),
+    Case(
+        "workshop",
+        "python object tag",
+        "refuse",
+        r"ws\.yaml",
+        _ws(text=lambda b: b + "x: !!python/object/apply:os.system ['true']\n"),
+    ),
+    Case(
+        "workshop",
+        "anchor without alias",
+        "refuse",
+        r"ws\.yaml:\d+: .*anchor",
+        _ws(text=lambda b: b.replace("hall:", "hall: &h", 1)),
+    ),
+    Case(
+        "workshop",
+        "a 5 MB description",
+        "refuse",
+        r"ws\.yaml: larger than",
+        _ws(text=lambda b: b + "description: " + "x" * 5_000_000 + "\n"),
+    ),
+    Case(
+        "workshop",
+        "a 0.9 MB description over many lines",
+        "refuse",
+        r"ws\.yaml: description",
+        _ws(text=lambda b: b.replace("\ndescription: ", "\ndescription: " + "x y\n  " * 150_000, 1)),
+    ),
     Case("workshop", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["process", str(c.devices), "/dev/zero"]),
     Case("workshop", "a folder", "refuse", r"", lambda c: ["process", str(c.devices), str(c.tmp)]),
 ]
@@ -238,20 +336,54 @@ def _robot_bomb(base: str) -> str:
 ROBOT = [
     Case("robot", "alias bomb", "refuse", r"robot\.yaml:\d+: .*(alias|anchor)", _robot(_robot_bomb)),
     Case("robot", "deeply nested", "refuse", r"robot\.yaml:\d+: .*nest", _robot(lambda b: b + f"description: {_deep()}\n")),
-    Case("robot", "duplicate key in a joint", "refuse", r"robot\.yaml:\d+: .*duplicate key 'd'", _robot(lambda b: re.sub(r"\n(\s*)d: ", r"\n\1d: 1\n\1d: ", b, count=1))),
+    Case(
+        "robot",
+        "duplicate key in a joint",
+        "refuse",
+        r"robot\.yaml:\d+: .*duplicate key 'd'",
+        _robot(lambda b: re.sub(r"\n(\s*)d: ", r"\n\1d: 1\n\1d: ", b, count=1)),
+    ),
     Case("robot", "duplicate top-level key", "refuse", r"duplicate key 'name'", _robot(lambda b: b + "name: other\n")),
     Case("robot", "base without x", "refuse", r"robot\.yaml: base", _robot(lambda b: re.sub(r"base: \{x: [^,]+, ", "base: {", b))),
-    Case("robot", "tool without z", "refuse", r"robot\.yaml: tool", _robot(lambda b: re.sub(r", z: [^,}]+\}\njoints", "}\njoints", b))),
-    Case("robot", "3 MB name", "refuse", r"robot\.yaml(: larger than|:\d+: line of|: name)", _robot(lambda b: re.sub(r"name: \S+", "name: " + "R" * 3_000_000, b, count=1))),
+    Case(
+        "robot",
+        "tool without z",
+        "refuse",
+        r"robot\.yaml: tool",
+        _robot(lambda b: re.sub(r", z: [^,}]+\}\njoints", "}\njoints", b)),
+    ),
+    Case(
+        "robot",
+        "3 MB name",
+        "refuse",
+        r"robot\.yaml(: larger than|:\d+: line of|: name)",
+        _robot(lambda b: re.sub(r"name: \S+", "name: " + "R" * 3_000_000, b, count=1)),
+    ),
     Case("robot", "Latin-1 name", "refuse", r"robot\.yaml: not UTF-8", _robot(raw=b"name: Roboter-M\xfcller\njoints: []\n")),
     Case("robot", "binary", "refuse", r"robot\.yaml: binary", _robot(raw=bytes(range(256)) * 8)),
     Case("robot", "UTF-8 BOM", "accept", "", lambda c: _robot(lambda b: "\ufeff" + b)(c)),
     Case("robot", "numbers 1e-3 and 2.5e2 style", "accept", "", _robot(lambda b: b.replace("beta: 0.0", "beta: 0e0"))),
-    Case("robot", "1000 joints", "refuse", r"robot\.yaml: joints",
-         _robot(lambda b: b.split("joints:")[0] + "joints:\n" + "  - {theta: 0, d: 1, a: 1, alpha: 0, limits: [-1, 1]}\n" * 1000)),
-    Case("robot", "d 1e308", "refuse", r"robot\.yaml: joints\[0\]\.d", _robot(lambda b: re.sub(r"\bd: [-0-9.]+", "d: 1.0e+308", b, count=1))),
-    Case("robot", "limits +-1e308", "refuse", r"robot\.yaml: joints\[0\]\.limits",
-         _robot(lambda b: re.sub(r"limits: \[[^\]]+\]", "limits: [-1.0e+308, 1.0e+308]", b, count=1))),
+    Case(
+        "robot",
+        "1000 joints",
+        "refuse",
+        r"robot\.yaml: joints",
+        _robot(lambda b: b.split("joints:")[0] + "joints:\n" + "  - {theta: 0, d: 1, a: 1, alpha: 0, limits: [-1, 1]}\n" * 1000),
+    ),
+    Case(
+        "robot",
+        "d 1e308",
+        "refuse",
+        r"robot\.yaml: joints\[0\]\.d",
+        _robot(lambda b: re.sub(r"\bd: [-0-9.]+", "d: 1.0e+308", b, count=1)),
+    ),
+    Case(
+        "robot",
+        "limits +-1e308",
+        "refuse",
+        r"robot\.yaml: joints\[0\]\.limits",
+        _robot(lambda b: re.sub(r"limits: \[[^\]]+\]", "limits: [-1.0e+308, 1.0e+308]", b, count=1)),
+    ),
     Case("robot", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["calibrate", "--robot", "/dev/zero", "--data", str(c.data)]),
 ]
 
@@ -341,15 +473,37 @@ MEASUREMENTS = [
     Case("measurements", "sigma_mm 1e308", "refuse", r"m\.csv:\d+: column 'sigma_mm'", _csv(_add_sigma("1e308"))),
     Case("measurements", "sigma_mm 1e-300", "refuse", r"m\.csv:\d+: column 'sigma_mm'", _csv(_add_sigma("1e-300"))),
     Case("measurements", "a 2 MB cell", "refuse", r"m\.csv:\d+", _csv(_cell(0, 2, "1" * 2_000_000))),
-    Case("measurements", "a 2 MB quoted cell over many lines", "refuse", r"m\.csv", _csv(_cell(0, 2, '"' + "1\n" * 1_000_000 + '"'))),
+    Case(
+        "measurements", "a 2 MB quoted cell over many lines", "refuse", r"m\.csv", _csv(_cell(0, 2, '"' + "1\n" * 1_000_000 + '"'))
+    ),
     Case("measurements", "binary", "refuse", r"m\.csv: binary", _csv(raw=bytes(range(256)) * 100)),
-    Case("measurements", "Latin-1 comment", "refuse", r"m\.csv: not UTF-8", lambda c: _csv(raw=b"# Messung M\xfcller\n" + c.data.read_bytes())(c)),
+    Case(
+        "measurements",
+        "Latin-1 comment",
+        "refuse",
+        r"m\.csv: not UTF-8",
+        lambda c: _csv(raw=b"# Messung M\xfcller\n" + c.data.read_bytes())(c),
+    ),
     Case("measurements", "NUL in a row", "refuse", r"m\.csv", lambda c: _csv(raw=c.data.read_bytes().replace(b",", b"\0,", 1))(c)),
     Case("measurements", "header only", "refuse", r"m\.csv", _csv(lambda ls: ls[: _data_rows(ls)[0] + 1])),
     Case("measurements", "q1 and q1_deg both", "refuse", r"m\.csv:\d+: .*q1", _csv(_header(lambda h: h + ",q1_deg"))),
-    Case("measurements", "unit q1_furlong", "refuse", r"m\.csv:\d+: column 'q1_furlong'", _csv(_header(lambda h: h.replace("q1", "q1_furlong", 1)))),
-    Case("measurements", "a 70 MB file", "refuse", r"m\.csv: larger than", lambda c: _csv(raw=c.data.read_bytes() + b"#" * (70 << 20))(c)),
-    Case("measurements", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["calibrate", "--robot", "kuka-kr500", "--data", "/dev/zero"]),
+    Case(
+        "measurements",
+        "unit q1_furlong",
+        "refuse",
+        r"m\.csv:\d+: column 'q1_furlong'",
+        _csv(_header(lambda h: h.replace("q1", "q1_furlong", 1))),
+    ),
+    Case(
+        "measurements",
+        "a 70 MB file",
+        "refuse",
+        r"m\.csv: larger than",
+        lambda c: _csv(raw=c.data.read_bytes() + b"#" * (70 << 20))(c),
+    ),
+    Case(
+        "measurements", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["calibrate", "--robot", "kuka-kr500", "--data", "/dev/zero"]
+    ),
     Case("measurements", "duplicate column", "refuse", r"m\.csv:\d+: duplicate column 'x'", _csv(_header(lambda h: h + ",x"))),
 ]
 
@@ -414,31 +568,149 @@ def _reuse_set(text: str) -> str:
 
 
 DEVICES = [
-    Case("devices", "binary tracker_distances.csv", "refuse", r"tracker_distances\.csv: binary", _dev("tracker_distances.csv", raw=bytes(range(256)) * 50)),
-    Case("devices", "binary ir_cameras.yaml", "refuse", r"ir_cameras\.yaml: binary", _dev("ir_cameras.yaml", raw=bytes(range(256)) * 50)),
-    Case("devices", "binary ir_detections_WS1.csv", "refuse", r"ir_detections_WS1\.csv: binary", _dev("ir_detections_WS1.csv", raw=bytes(range(256)) * 9)),
-    Case("devices", "Latin-1 tracker_distances.csv", "refuse", r"tracker_distances\.csv: not UTF-8",
-         _dev("tracker_distances.csv", raw=b"# Tr\xe4ger\nstation,tracker_id,point_id,distance_mm,sigma_mm\n")),
-    Case("devices", "distance 1e308", "refuse", r"tracker_distances\.csv:3", _dev("tracker_distances.csv", _row_cell(1, 3, "1e308"))),
-    Case("devices", "distance sigma 1e-300", "refuse", r"tracker_distances\.csv:3", _dev("tracker_distances.csv", _row_cell(1, 4, "1e-300"))),
-    Case("devices", "distance sigma 1e308", "refuse", r"tracker_distances\.csv:3", _dev("tracker_distances.csv", _row_cell(1, 4, "1e308"))),
-    Case("devices", "a 2 MB cell in tracker_distances.csv", "refuse", r"tracker_distances\.csv:\d+", _dev("tracker_distances.csv", _row_cell(0, 2, "P" * 2_000_000))),
-    Case("devices", "unknown column in tracker_distances.csv", "refuse", r"tracker_distances\.csv:1: unknown column", _dev("tracker_distances.csv", _extra_column)),
-    Case("devices", "unknown column in station_readings.csv", "refuse", r"station_readings\.csv:1: unknown column", _dev("station_readings.csv", _extra_column)),
-    Case("devices", "joint angle 1e308 in station_poses.csv", "refuse", r"station_poses\.csv:3", _dev("station_poses.csv", _row_cell(1, 5, "1e308"))),
-    Case("devices", "duplicate set_id in station_poses.csv", "refuse", r"station_poses\.csv:3: duplicate set_id", _dev("station_poses.csv", _dup_set_id)),
-    Case("devices", "set_id reused in station_readings.csv", "refuse", r"station_readings\.csv:\d+: set_id", _dev("station_readings.csv", _reuse_set)),
-    Case("devices", "reading 1e308 in station_readings.csv", "refuse", r"station_readings\.csv:2", _dev("station_readings.csv", _row_cell(0, 3, "1e308"))),
-    Case("devices", "a 2 MB cell in station_readings.csv", "refuse", r"station_readings\.csv:\d+", _dev("station_readings.csv", _row_cell(0, 2, "U" * 2_000_000))),
-    Case("devices", "a 2 MB cell in ir_detections_WS1.csv", "refuse", r"ir_detections_WS1\.csv:\d+", _dev("ir_detections_WS1.csv", _row_cell(0, 1, "b" * 2_000_000))),
-    Case("devices", "duplicate key in ir_cameras.yaml", "refuse", r"ir_cameras\.yaml:\d+: .*duplicate key 'fx'",
-         _dev("ir_cameras.yaml", lambda t: t.replace("  fx:", "  fx: 1.0\n  fx:", 1))),
-    Case("devices", "alias in ir_cameras.yaml", "refuse", r"ir_cameras\.yaml:\d+: .*(alias|anchor)",
-         _dev("ir_cameras.yaml", lambda t: t.replace("units:", "units: &u", 1).replace("cameras:", "x: *u\ncameras:", 1))),
-    Case("devices", "ir_cameras.yaml nested 4000 deep", "refuse", r"ir_cameras\.yaml:\d+: .*nest", _dev("ir_cameras.yaml", lambda t: t + f"x: {_deep()}\n")),
-    Case("devices", "camera width 1e9 in ir_cameras.yaml", "refuse", r"ir_cameras\.yaml.*ir0.*image size",
-         _dev("ir_cameras.yaml", lambda t: t.replace("width: 1280", "width: 1000000000", 1))),
-    Case("devices", "tracker_distances.csv is /dev/zero", "refuse", r"tracker_distances\.csv", _dev("tracker_distances.csv", link="/dev/zero")),
+    Case(
+        "devices",
+        "binary tracker_distances.csv",
+        "refuse",
+        r"tracker_distances\.csv: binary",
+        _dev("tracker_distances.csv", raw=bytes(range(256)) * 50),
+    ),
+    Case(
+        "devices",
+        "binary ir_cameras.yaml",
+        "refuse",
+        r"ir_cameras\.yaml: binary",
+        _dev("ir_cameras.yaml", raw=bytes(range(256)) * 50),
+    ),
+    Case(
+        "devices",
+        "binary ir_detections_WS1.csv",
+        "refuse",
+        r"ir_detections_WS1\.csv: binary",
+        _dev("ir_detections_WS1.csv", raw=bytes(range(256)) * 9),
+    ),
+    Case(
+        "devices",
+        "Latin-1 tracker_distances.csv",
+        "refuse",
+        r"tracker_distances\.csv: not UTF-8",
+        _dev("tracker_distances.csv", raw=b"# Tr\xe4ger\nstation,tracker_id,point_id,distance_mm,sigma_mm\n"),
+    ),
+    Case(
+        "devices", "distance 1e308", "refuse", r"tracker_distances\.csv:3", _dev("tracker_distances.csv", _row_cell(1, 3, "1e308"))
+    ),
+    Case(
+        "devices",
+        "distance sigma 1e-300",
+        "refuse",
+        r"tracker_distances\.csv:3",
+        _dev("tracker_distances.csv", _row_cell(1, 4, "1e-300")),
+    ),
+    Case(
+        "devices",
+        "distance sigma 1e308",
+        "refuse",
+        r"tracker_distances\.csv:3",
+        _dev("tracker_distances.csv", _row_cell(1, 4, "1e308")),
+    ),
+    Case(
+        "devices",
+        "a 2 MB cell in tracker_distances.csv",
+        "refuse",
+        r"tracker_distances\.csv:\d+",
+        _dev("tracker_distances.csv", _row_cell(0, 2, "P" * 2_000_000)),
+    ),
+    Case(
+        "devices",
+        "unknown column in tracker_distances.csv",
+        "refuse",
+        r"tracker_distances\.csv:1: unknown column",
+        _dev("tracker_distances.csv", _extra_column),
+    ),
+    Case(
+        "devices",
+        "unknown column in station_readings.csv",
+        "refuse",
+        r"station_readings\.csv:1: unknown column",
+        _dev("station_readings.csv", _extra_column),
+    ),
+    Case(
+        "devices",
+        "joint angle 1e308 in station_poses.csv",
+        "refuse",
+        r"station_poses\.csv:3",
+        _dev("station_poses.csv", _row_cell(1, 5, "1e308")),
+    ),
+    Case(
+        "devices",
+        "duplicate set_id in station_poses.csv",
+        "refuse",
+        r"station_poses\.csv:3: duplicate set_id",
+        _dev("station_poses.csv", _dup_set_id),
+    ),
+    Case(
+        "devices",
+        "set_id reused in station_readings.csv",
+        "refuse",
+        r"station_readings\.csv:\d+: set_id",
+        _dev("station_readings.csv", _reuse_set),
+    ),
+    Case(
+        "devices",
+        "reading 1e308 in station_readings.csv",
+        "refuse",
+        r"station_readings\.csv:2",
+        _dev("station_readings.csv", _row_cell(0, 3, "1e308")),
+    ),
+    Case(
+        "devices",
+        "a 2 MB cell in station_readings.csv",
+        "refuse",
+        r"station_readings\.csv:\d+",
+        _dev("station_readings.csv", _row_cell(0, 2, "U" * 2_000_000)),
+    ),
+    Case(
+        "devices",
+        "a 2 MB cell in ir_detections_WS1.csv",
+        "refuse",
+        r"ir_detections_WS1\.csv:\d+",
+        _dev("ir_detections_WS1.csv", _row_cell(0, 1, "b" * 2_000_000)),
+    ),
+    Case(
+        "devices",
+        "duplicate key in ir_cameras.yaml",
+        "refuse",
+        r"ir_cameras\.yaml:\d+: .*duplicate key 'fx'",
+        _dev("ir_cameras.yaml", lambda t: t.replace("  fx:", "  fx: 1.0\n  fx:", 1)),
+    ),
+    Case(
+        "devices",
+        "alias in ir_cameras.yaml",
+        "refuse",
+        r"ir_cameras\.yaml:\d+: .*(alias|anchor)",
+        _dev("ir_cameras.yaml", lambda t: t.replace("units:", "units: &u", 1).replace("cameras:", "x: *u\ncameras:", 1)),
+    ),
+    Case(
+        "devices",
+        "ir_cameras.yaml nested 4000 deep",
+        "refuse",
+        r"ir_cameras\.yaml:\d+: .*nest",
+        _dev("ir_cameras.yaml", lambda t: t + f"x: {_deep()}\n"),
+    ),
+    Case(
+        "devices",
+        "camera width 1e9 in ir_cameras.yaml",
+        "refuse",
+        r"ir_cameras\.yaml.*ir0.*image size",
+        _dev("ir_cameras.yaml", lambda t: t.replace("width: 1280", "width: 1000000000", 1)),
+    ),
+    Case(
+        "devices",
+        "tracker_distances.csv is /dev/zero",
+        "refuse",
+        r"tracker_distances\.csv",
+        _dev("tracker_distances.csv", link="/dev/zero"),
+    ),
     Case("devices", "UTF-8 BOM on the CSVs", "accept", "", lambda c: _bom_all(c)),
 ]
 
@@ -465,17 +737,59 @@ def _afile(c: Ctx, *args: str) -> list[str]:
 
 OUTPUT = [
     Case("output", "run --out a folder with a user's notes.txt", "refuse", r"mine: holds files", _out_notes, slow_before=True),
-    Case("output", "run --out afile/sub", "refuse", r"afile/sub", lambda c: _afile(c, "run", "--out", "AFILE/sub", "--no-db"), slow_before=True),
-    Case("output", "run --json in an unwritable folder", "refuse", r"/proc/aimmcal/r\.json",
-         lambda c: ["run", "--out", str(c.tmp / "o"), "--no-db", "--json", "/proc/aimmcal/r.json"], slow_before=True),
-    Case("output", "calibrate --out afile/sub", "refuse", r"afile/sub",
-         lambda c: _afile(c, "calibrate", "--robot", "kuka-kr500", "--data", str(c.data), "--out", "AFILE/sub")),
-    Case("output", "calibrate --json afile/r.json", "refuse", r"afile/r\.json",
-         lambda c: _afile(c, "calibrate", "--robot", "kuka-kr500", "--data", str(c.data), "--json", "AFILE/r.json")),
+    Case(
+        "output",
+        "run --out afile/sub",
+        "refuse",
+        r"afile/sub",
+        lambda c: _afile(c, "run", "--out", "AFILE/sub", "--no-db"),
+        slow_before=True,
+    ),
+    Case(
+        "output",
+        "run --json in an unwritable folder",
+        "refuse",
+        r"/proc/aimmcal/r\.json",
+        lambda c: ["run", "--out", str(c.tmp / "o"), "--no-db", "--json", "/proc/aimmcal/r.json"],
+        slow_before=True,
+    ),
+    Case(
+        "output",
+        "calibrate --out afile/sub",
+        "refuse",
+        r"afile/sub",
+        lambda c: _afile(c, "calibrate", "--robot", "kuka-kr500", "--data", str(c.data), "--out", "AFILE/sub"),
+    ),
+    Case(
+        "output",
+        "calibrate --json afile/r.json",
+        "refuse",
+        r"afile/r\.json",
+        lambda c: _afile(c, "calibrate", "--robot", "kuka-kr500", "--data", str(c.data), "--json", "AFILE/r.json"),
+    ),
     Case("output", "process --out afile", "refuse", r"afile", lambda c: _afile(c, "process", str(c.devices), "--out", "AFILE")),
-    Case("output", "simulate --out afile/m.csv", "refuse", r"afile/m\.csv",
-         lambda c: _afile(c, "simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "5", "--noise-mm", "0.01",
-                          "--seed", "1", "--out", "AFILE/m.csv")),
+    Case(
+        "output",
+        "simulate --out afile/m.csv",
+        "refuse",
+        r"afile/m\.csv",
+        lambda c: _afile(
+            c,
+            "simulate",
+            "--robot",
+            "kuka-kr500",
+            "--truth",
+            "paper",
+            "--poses",
+            "5",
+            "--noise-mm",
+            "0.01",
+            "--seed",
+            "1",
+            "--out",
+            "AFILE/m.csv",
+        ),
+    ),
 ]
 
 # ------------------------------------------------------------------------------------ programs
@@ -490,8 +804,17 @@ def _program(text: str | None = None, raw: bytes | None = None, link: str | None
             p.symlink_to(link)
         else:
             _write(p, raw if raw is not None else (text if text is not None else _PROGRAM))
-        return ["compensate", "--robot", "kuka-kr500-paper-truth", "--controller", "kuka-kr500", "--targets", str(p),
-                "--out", str(c.tmp / out) if "AFILE" not in out else _afile(c, out)[0]]  # fmt: skip
+        return [
+            "compensate",
+            "--robot",
+            "kuka-kr500-paper-truth",
+            "--controller",
+            "kuka-kr500",
+            "--targets",
+            str(p),
+            "--out",
+            str(c.tmp / out) if "AFILE" not in out else _afile(c, out)[0],
+        ]
 
     return build
 
@@ -503,11 +826,18 @@ PROGRAMS = [
     Case("programs", "is /dev/zero", "refuse", r"prog\.csv", _program(link="/dev/zero")),
     Case("programs", "a 2 MB cell", "refuse", r"prog\.csv:\d+", _program(_PROGRAM.replace("95", "9" * 2_000_000, 1))),
     Case("programs", "a5 nan", "refuse", r"prog\.csv:2: a5_deg: expected a finite", _program(_PROGRAM.replace(",30,", ",nan,", 1))),
-    Case("programs", "x 1e308", "refuse", r"prog\.csv:2: x_mm: 1e308 is out of range", _program(_POSES.replace("5500", "1e308", 1))),
+    Case(
+        "programs", "x 1e308", "refuse", r"prog\.csv:2: x_mm: 1e308 is out of range", _program(_POSES.replace("5500", "1e308", 1))
+    ),
     Case("programs", "x 1e7: unreachable, reported", "accept", "", _program(_POSES.replace("5500", "1e7", 1))),
     Case("programs", "branch 9", "refuse", r"prog\.csv:2: branch", _program(_POSES.replace(",0\n", ",9\n", 1))),
-    Case("programs", "header of a measurement file", "refuse", r"prog\.csv:1: header must be",
-         _program("q1,q2,q3,q4,q5,q6,x,y,z\n1,2,3,4,5,6,7,8,9\n")),
+    Case(
+        "programs",
+        "header of a measurement file",
+        "refuse",
+        r"prog\.csv:1: header must be",
+        _program("q1,q2,q3,q4,q5,q6,x,y,z\n1,2,3,4,5,6,7,8,9\n"),
+    ),
     Case("programs", "--out afile/c.csv", "refuse", r"afile/c\.csv", _program(out="AFILE/c.csv")),
 ]
 
@@ -583,8 +913,28 @@ def make_context(root: Path, *, db: bool = False) -> Ctx:
     store = ["--db", str(root / "runs.sqlite")] if db else ["--no-db"]
     with contextlib.redirect_stderr(io.StringIO()), contextlib.redirect_stdout(io.StringIO()):
         assert main(["run", "--out", str(root / "recorded"), "--record", *store]) == 0
-        assert main(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", str(KR500_CSV_ROWS), "--validation", "10",
-                     "--noise-mm", "0.02", "--seed", "3", "--out", str(root / "m.csv")]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "simulate",
+                    "--robot",
+                    "kuka-kr500",
+                    "--truth",
+                    "paper",
+                    "--poses",
+                    str(KR500_CSV_ROWS),
+                    "--validation",
+                    "10",
+                    "--noise-mm",
+                    "0.02",
+                    "--seed",
+                    "3",
+                    "--out",
+                    str(root / "m.csv"),
+                ]
+            )
+            == 0
+        )
     return Ctx(root / "case", root / "recorded" / "devices", root / "m.csv")
 
 

@@ -95,10 +95,28 @@ def test_seed_bound_is_numpys():
 # The issue's finding 2 (and the negative seeds of finding 4), each as written: refused before any
 # work (the command body never runs: nothing is written), one line naming the option and its limit.
 FINDING_2 = [
-    (["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "10000000", "--noise-mm", "0.1", "--seed", "1",
-      "--out", "OUT/m.csv"], r"--poses: must be <= 1 000 000, got 10000000"),  # fmt: skip
-    (["design", "--robot", "kuka-kr500", "--poses", "30", "--criterion", "D", "--candidates", "100000000",
-      "--out", "OUT/p.csv"], r"--candidates: must be <= 200 000, got 100000000"),  # fmt: skip
+    (
+        [
+            "simulate",
+            "--robot",
+            "kuka-kr500",
+            "--truth",
+            "paper",
+            "--poses",
+            "10000000",
+            "--noise-mm",
+            "0.1",
+            "--seed",
+            "1",
+            "--out",
+            "OUT/m.csv",
+        ],
+        r"--poses: must be <= 1 000 000, got 10000000",
+    ),
+    (
+        ["design", "--robot", "kuka-kr500", "--poses", "30", "--criterion", "D", "--candidates", "100000000", "--out", "OUT/p.csv"],
+        r"--candidates: must be <= 200 000, got 100000000",
+    ),
     (["experiment", "network", "--points", "1000000000", "--out", "OUT"], r"--points: must be <= 2 000, got 1000000000"),
     (["study", "--preset", "paper-noise", "--runs", "1000000000", "--out", "OUT"], r"--runs: must be <= 1 000 000, got 1000000000"),
     (["monitor", "--hours", "1e9", "--out", "OUT"], r"--hours: must be <= 168 h, got 1e9"),
@@ -106,14 +124,29 @@ FINDING_2 = [
     (["monitor", "--hours", "inf", "--out", "OUT"], r"--hours: must be a finite number, got 'inf'"),
     (["experiment", "base-station", "--trials", "1000000000", "--out", "OUT"], r"--trials: must be <= 100 000, got 1000000000"),
     (["experiment", "guidance", "--trials", "1000000000", "--out", "OUT"], r"--trials: must be <= 20 000, got 1000000000"),
-    (["run", "--uncertainty-map", "1000000000", "--out", "OUT", "--no-db"],
-     r"--uncertainty-map: must be <= 10 000, got 1000000000"),
+    (
+        ["run", "--uncertainty-map", "1000000000", "--out", "OUT", "--no-db"],
+        r"--uncertainty-map: must be <= 10 000, got 1000000000",
+    ),
     (["show", "1000000000000000000000000000000"], r"RUN: must be <= 9 223 372 036 854 775 807"),
 ]
 NEGATIVE_SEED = [
     ["calibrate", "--robot", "kuka-kr500", "--data", "DATA", "--seed", "-1"],
-    ["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "5", "--noise-mm", "0.1", "--seed", "-1",
-     "--out", "OUT/m.csv"],  # fmt: skip
+    [
+        "simulate",
+        "--robot",
+        "kuka-kr500",
+        "--truth",
+        "paper",
+        "--poses",
+        "5",
+        "--noise-mm",
+        "0.1",
+        "--seed",
+        "-1",
+        "--out",
+        "OUT/m.csv",
+    ],
     ["run", "--out", "OUT", "--no-db", "--seed", "-1"],
     ["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "D", "--seed", "-1", "--out", "OUT/p.csv"],
     ["monitor", "--seed", "-1", "--out", "OUT"],
@@ -149,9 +182,15 @@ def test_finding4_negative_seed_refused(argv, tmp_path, capsys):
 
 
 @settings(max_examples=300, deadline=None)
-@given(key=st.sampled_from(sorted(BOUNDS)),
-       text=st.one_of(st.integers().map(str), st.floats(allow_nan=True, allow_infinity=True).map(repr),
-                      st.text(max_size=30), st.sampled_from(["1e309", "-0", "0x10", "1_000", " 5 ", "", "nan", "1e-400"])))
+@given(
+    key=st.sampled_from(sorted(BOUNDS)),
+    text=st.one_of(
+        st.integers().map(str),
+        st.floats(allow_nan=True, allow_infinity=True).map(repr),
+        st.text(max_size=30),
+        st.sampled_from(["1e309", "-0", "0x10", "1_000", " 5 ", "", "nan", "1e-400"]),
+    ),
+)
 def test_any_option_text_is_a_value_in_range_or_one_line_naming_the_option(key, text):
     """Property (the fuzz part of the counts rule): whatever the user types, the value is in range
     (finite, integer where asked) or the refusal is a DataError naming the option."""

@@ -27,8 +27,10 @@ from aimmcal.workflow.recorded import _read_poses
 from aimmcal.workflow.workshop import default_workshop_dict, load_workshop, workshop_yaml
 
 MODEL = kuka_kr500()
-CAMS = (Camera.from_intrinsics(fx=1000.0, width=640, height=480, name="ir0"),
-        Camera.from_intrinsics(fx=1000.0, width=640, height=480, name="ir1"))  # fmt: skip
+CAMS = (
+    Camera.from_intrinsics(fx=1000.0, width=640, height=480, name="ir0"),
+    Camera.from_intrinsics(fx=1000.0, width=640, height=480, name="ir1"),
+)
 
 
 def _measurements_text() -> bytes:
@@ -36,8 +38,12 @@ def _measurements_text() -> bytes:
     q = rng.uniform(-1, 1, (4, 6))
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "m.csv"
-        write_measurements(p, MODEL, Measurements(q=q, p_world=rng.uniform(0, 2000, (4, 3)), sigma_mm=np.full(4, 0.02)),
-                           split=np.array(["calibration", "validation"] * 2))  # fmt: skip
+        write_measurements(
+            p,
+            MODEL,
+            Measurements(q=q, p_world=rng.uniform(0, 2000, (4, 3)), sigma_mm=np.full(4, 0.02)),
+            split=np.array(["calibration", "validation"] * 2),
+        )
         return p.read_bytes()
 
 
@@ -72,8 +78,24 @@ READERS = {
     "poses": lambda p: _read_poses(Path(p), 6),
 }
 
-SPECIAL = list(",\n\r\"'#:-[]{}&*!|>%@`?\t ") + ["1e308", "-1e308", "nan", "inf", "\ufeff", "\x00", "\xff", "é", "0", "-", "e",
-                                                 "\n  - ", ": ", "\\x", "..", "/"]  # fmt: skip
+SPECIAL = list(",\n\r\"'#:-[]{}&*!|>%@`?\t ") + [
+    "1e308",
+    "-1e308",
+    "nan",
+    "inf",
+    "\ufeff",
+    "\x00",
+    "\xff",
+    "é",
+    "0",
+    "-",
+    "e",
+    "\n  - ",
+    ": ",
+    "\\x",
+    "..",
+    "/",
+]
 
 
 @st.composite

@@ -13,12 +13,25 @@ from pathlib import Path
 from hostile.cases import CASES
 
 MEMORY_CASES = [
-    "alias bomb (billion laughs)", "deeply nested list", "task_poses 1000000000", "common_points 1000000000",
-    "camera width 1000000000", "CCD width 1e9", "a 5 MB description", "/dev/zero", "3 MB name", "1000 joints",
-    "a 2 MB cell", "a 70 MB file", "tracker_distances.csv is /dev/zero", "camera width 1e9 in ir_cameras.yaml",
-    "300 stations", "workstation name of 100 000 characters", "integer of 5000 digits",
+    "alias bomb (billion laughs)",
+    "deeply nested list",
+    "task_poses 1000000000",
+    "common_points 1000000000",
+    "camera width 1000000000",
+    "CCD width 1e9",
+    "a 5 MB description",
+    "/dev/zero",
+    "3 MB name",
+    "1000 joints",
+    "a 2 MB cell",
+    "a 70 MB file",
+    "tracker_distances.csv is /dev/zero",
+    "camera width 1e9 in ir_cameras.yaml",
+    "300 stations",
+    "workstation name of 100 000 characters",
+    "integer of 5000 digits",
     "a 0.9 MB description over many lines",
-]  # fmt: skip
+]
 
 _SCRIPT = """
 import json, resource, sys
@@ -44,8 +57,13 @@ def test_memory_cases_fail_fast_under_2gb(hostile_ctx):
     tests_dir = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tests_dir), *sys.path]), OPENBLAS_NUM_THREADS="1")
     ctx = hostile_ctx
-    r = subprocess.run([sys.executable, "-c", _SCRIPT, str(ctx.tmp.parent / "mem"), str(ctx.devices), str(ctx.data),
-                        json.dumps(MEMORY_CASES)], capture_output=True, text=True, env=env, timeout=300)  # fmt: skip
+    r = subprocess.run(
+        [sys.executable, "-c", _SCRIPT, str(ctx.tmp.parent / "mem"), str(ctx.devices), str(ctx.data), json.dumps(MEMORY_CASES)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     rows = json.loads(r.stdout.splitlines()[-1])
     assert len(rows) >= len(MEMORY_CASES)

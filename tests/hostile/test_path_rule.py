@@ -35,8 +35,9 @@ def _commands():
 
 
 def _file_params(name, cmd):
-    return [p.name for p in cmd.params if (isinstance(p.type, click.Path) or p.name in FILE_NAMES)
-            and (name, p.name) not in NOT_PATHS]  # fmt: skip
+    return [
+        p.name for p in cmd.params if (isinstance(p.type, click.Path) or p.name in FILE_NAMES) and (name, p.name) not in NOT_PATHS
+    ]
 
 
 def _check_paths_names(fn) -> set[str] | None:

@@ -77,13 +77,33 @@ ONTO_INPUT = [
     (["show", "1", "--db", "runs.sqlite", "--html", "runs.sqlite"], r"runs\.sqlite: is also the run database"),
     (["run", "--db", "runs.sqlite", "--json", "runs.sqlite", "--out", "o"], r"runs\.sqlite: is also the run database"),
     (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "m.csv"], r"m\.csv: is also an input"),
-    (["simulate", "--robot", "r.yaml", "--truth", "paper", "--poses", "5", "--noise-mm", "0.1", "--seed", "1", "--out", "r.yaml"],
-     r"r\.yaml: is also an input"),  # fmt: skip
-    (["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t.csv", "--out", "t.csv"],
-     r"t\.csv: is also an input"),  # fmt: skip
+    (
+        [
+            "simulate",
+            "--robot",
+            "r.yaml",
+            "--truth",
+            "paper",
+            "--poses",
+            "5",
+            "--noise-mm",
+            "0.1",
+            "--seed",
+            "1",
+            "--out",
+            "r.yaml",
+        ],
+        r"r\.yaml: is also an input",
+    ),
+    (
+        ["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t.csv", "--out", "t.csv"],
+        r"t\.csv: is also an input",
+    ),
     # the same file by another name: a hard link and a symbolic link (identity, not name)
-    (["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t.csv", "--out", "HARD"],
-     r"t_hard\.csv: is also an input .*\(t\.csv\)"),  # fmt: skip
+    (
+        ["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t.csv", "--out", "HARD"],
+        r"t_hard\.csv: is also an input .*\(t\.csv\)",
+    ),
     (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "SOFT"], r"m_link\.csv: is also an input .*\(m\.csv\)"),
     (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "./sub/../m.csv"], r"is also an input"),
 ]
@@ -101,13 +121,32 @@ def test_f1_output_onto_an_input_or_the_store_is_refused(w, capsys, argv, match)
     assert _snapshot(w) == before
 
 
-@pytest.mark.parametrize("argv, dev", [
-    (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "/dev/null"], "/dev/null"),
-    (["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "5", "--noise-mm", "0.1", "--seed", "1",
-      "--out", "/dev/null"], "/dev/null"),
-    (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "/dev/full"], "/dev/full"),
-    (["study", "--preset", "paper-noise", "--runs", "1", "--workers", "1", "--db", "/dev/null"], "/dev/null"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, dev",
+    [
+        (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "/dev/null"], "/dev/null"),
+        (
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "5",
+                "--noise-mm",
+                "0.1",
+                "--seed",
+                "1",
+                "--out",
+                "/dev/null",
+            ],
+            "/dev/null",
+        ),
+        (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "/dev/full"], "/dev/full"),
+        (["study", "--preset", "paper-noise", "--runs", "1", "--workers", "1", "--db", "/dev/null"], "/dev/null"),
+    ],
+)
 def test_f1_device_targets_are_refused_and_stay_devices(w, capsys, argv, dev):
     # a private node of the same device where we may create one (root, as in CI): a regression then replaces
     # the test's own node, not the machine's /dev/null (which every later program would find a regular file)
@@ -191,15 +230,17 @@ def test_f1_sigterm_during_run_records_the_failure_and_leaves_no_staging(w, caps
 def test_f1_sigterm_in_a_child_process_is_like_ctrl_c(w):
     """The real signal from outside, to a real process (the CLI as a user runs it)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), OPENBLAS_NUM_THREADS="1")
-    code = ("import os, signal, sys\n"
-            "from aimmcal.simulation import twin\n"
-            "real = twin.DigitalTwin.__init__\n"
-            "def init(self, *a, **k):\n"
-            "    os.kill(os.getpid(), signal.SIGTERM)\n"
-            "    return real(self, *a, **k)\n"
-            "twin.DigitalTwin.__init__ = init\n"
-            "from aimmcal.cli import main\n"
-            "sys.exit(main(['run', '--out', 'o', '--db', 'runs.sqlite']))\n")  # fmt: skip
+    code = (
+        "import os, signal, sys\n"
+        "from aimmcal.simulation import twin\n"
+        "real = twin.DigitalTwin.__init__\n"
+        "def init(self, *a, **k):\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)\n"
+        "    return real(self, *a, **k)\n"
+        "twin.DigitalTwin.__init__ = init\n"
+        "from aimmcal.cli import main\n"
+        "sys.exit(main(['run', '--out', 'o', '--db', 'runs.sqlite']))\n"
+    )
     r = subprocess.run([sys.executable, "-c", code], cwd=w, env=env, capture_output=True, text=True, timeout=120)
     assert r.returncode == 1, r.stderr
     assert r.stderr.strip().splitlines()[-1] == "aimmcal: terminated (SIGTERM)" and "Traceback" not in r.stderr
@@ -241,8 +282,10 @@ def _loop(w: Path) -> str:
 FS_ERRORS = [
     (["calibrate", "--robot", "kuka-kr500", "--data", "LOOP"], r"loop1: cannot be used: Too many levels of symbolic links"),
     (["monitor", "--checks", "LOOP", "--robot", "kuka-kr500", "--no-db"], r"loop1: cannot be used: Too many levels"),
-    (["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "LOOP", "--out", "p.csv"],
-     r"loop1: cannot be used: Too many levels"),  # fmt: skip
+    (
+        ["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "LOOP", "--out", "p.csv"],
+        r"loop1: cannot be used: Too many levels",
+    ),
     (["study", "LOOP", "--workers", "1"], r"loop1: cannot be used: Too many levels"),
     (["calibrate", "--robot", "kuka-kr500", "--data", "a" * 300 + ".csv"], r"a{300}\.csv: cannot be used: File name too long"),
     (["calibrate", "--robot", "kuka-kr500", "--data", "afile/m.csv"], r"afile/m\.csv: cannot be used: Not a directory"),
@@ -289,12 +332,31 @@ def test_f4_workshop_write_into_a_read_only_folder(w, capsys):
     refused(code, err, r"ro/x\.yaml.*[Pp]ermission denied")
 
 
-@pytest.mark.parametrize("argv, named", [
-    (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "c.json"], "c.json"),
-    (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--out", "cal"], "cal"),
-    (["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "5", "--noise-mm", "0.1", "--seed", "1",
-      "--out", "s.csv"], "s.csv"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, named",
+    [
+        (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--json", "c.json"], "c.json"),
+        (["calibrate", "--robot", "kuka-kr500", "--data", "m.csv", "--out", "cal"], "cal"),
+        (
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "5",
+                "--noise-mm",
+                "0.1",
+                "--seed",
+                "1",
+                "--out",
+                "s.csv",
+            ],
+            "s.csv",
+        ),
+    ],
+)
 def test_f4_full_disk_is_one_line_naming_the_output_and_leaves_nothing(w, capsys, monkeypatch, argv, named):
     """ENOSPC when the data reach the disk (fsync): one line naming the user's output, no file."""
 
@@ -324,8 +386,9 @@ def test_f4_rich_markup_in_user_strings_is_printed_as_is(w, capsys):
 
 def test_f4_ascii_console_encoding(w):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path), PYTHONIOENCODING="ascii", OPENBLAS_NUM_THREADS="1")
-    r = subprocess.run([*A, "calibrate", "--robot", "kuka-kr500", "--data", "m.csv"], cwd=w, env=env, capture_output=True,
-                       timeout=120)  # fmt: skip
+    r = subprocess.run(
+        [*A, "calibrate", "--robot", "kuka-kr500", "--data", "m.csv"], cwd=w, env=env, capture_output=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr.decode(errors="replace")
     assert b"UnicodeEncodeError" not in r.stderr and b"parameter" in r.stdout
 
@@ -366,8 +429,10 @@ LATE = [
     (["monitor", "--drift", "thermal", "--onset-h", "-1", "--no-db"], r"--onset-h: must be >= 0"),
     (["monitor", "--drift", "thermal", "--onset-h", "nan", "--no-db"], r"--onset-h: must be a finite number"),
     (["monitor", "--drift", "thermal", "--hours", "2", "--onset-h", "5", "--no-db"], r"--onset-h: .*--hours"),
-    (["monitor", "--checks", "c.csv", "--robot", "kuka-kr500", "--repeatability-urad", "nan", "--no-db"],
-     r"--repeatability-urad: must be a finite number"),  # fmt: skip
+    (
+        ["monitor", "--checks", "c.csv", "--robot", "kuka-kr500", "--repeatability-urad", "nan", "--no-db"],
+        r"--repeatability-urad: must be a finite number",
+    ),
 ]
 
 
@@ -461,8 +526,12 @@ def test_f3_sixty_copies_of_one_configuration_are_no_calibration(w, capsys, rng)
     q[:, 0] = np.deg2rad(np.linspace(-60, 60, 40))
     _write_rows(w / "j1.csv", q, _truth_rows(q, rng))
     code, err, _ = cli(["calibrate", "--robot", "kuka-kr500", "--data", "j1.csv", "--out", "c3"], capsys)
-    refused(code, err, r"j1\.csv: degenerate design: the calibration configurations determine only \d of the 27 "
-                       r"structurally identifiable")  # fmt: skip
+    refused(
+        code,
+        err,
+        r"j1\.csv: degenerate design: the calibration configurations determine only \d of the 27 "
+        r"structurally identifiable",
+    )
     assert not [p for p in w.iterdir() if p.name.startswith("c")]
 
 
@@ -471,10 +540,32 @@ def test_f3_readme_step5_identifiability_of_a_calibrated_model(w, capsys):
     well conditioned (before: condition 2.6e6, ±5596 mm on joint2.d and joint3.d)."""
     import json
 
-    assert cli(["simulate", "--robot", "kuka-kr500", "--truth", "paper", "--poses", "60", "--validation", "40",
-                "--noise-mm", "0.05", "--seed", "1", "--out", "m5.csv"], capsys)[0] == 0  # fmt: skip
-    assert cli(["calibrate", "--robot", "kuka-kr500", "--data", "m5.csv", "--out", "cal", "--json", "cal/result.json"],
-               capsys)[0] == 0  # fmt: skip
+    assert (
+        cli(
+            [
+                "simulate",
+                "--robot",
+                "kuka-kr500",
+                "--truth",
+                "paper",
+                "--poses",
+                "60",
+                "--validation",
+                "40",
+                "--noise-mm",
+                "0.05",
+                "--seed",
+                "1",
+                "--out",
+                "m5.csv",
+            ],
+            capsys,
+        )[0]
+        == 0
+    )
+    assert (
+        cli(["calibrate", "--robot", "kuka-kr500", "--data", "m5.csv", "--out", "cal", "--json", "cal/result.json"], capsys)[0] == 0
+    )
     code, err, _ = cli(["calibrate", "--robot", "cal/calibrated_robot.yaml", "--data", "m5.csv", "--json", "r5.json"], capsys)
     assert code == 0, err
     first, again = json.loads((w / "cal" / "result.json").read_text()), json.loads((w / "r5.json").read_text())
@@ -494,13 +585,16 @@ def test_f3_uncertainty_map_task_outside_the_joint_limits(w, capsys):
     (w / "t170.csv").write_text("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg\n10,20,-30,5,30,0\n10,170,-30,5,30,0\n")
     code, err, _ = cli(["uncertainty-map", "--robot", "kuka-kr500", "--data", "m.csv", "--task", "t170.csv"], capsys)
     refused(code, err, r"t170\.csv:3: q2_deg = 170 is outside the joint limits \[-40, 110\] of robot 'kuka-kr500'")
-    code, err, _ = cli(["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t170.csv",
-                        "--out", "p.csv"], capsys)  # fmt: skip
+    code, err, _ = cli(
+        ["design", "--robot", "kuka-kr500", "--poses", "5", "--criterion", "I", "--task", "t170.csv", "--out", "p.csv"], capsys
+    )
     refused(code, err, r"t170\.csv:3: q2_deg = 170 is outside the joint limits")
 
 
-@pytest.mark.parametrize("tagged, shown", [("name: !!binary aGVsbG8=", "!!binary"), ("description: !!set {a, b}", "!!set"),
-                                           ("name: !custom x", "!custom")])  # fmt: skip
+@pytest.mark.parametrize(
+    "tagged, shown",
+    [("name: !!binary aGVsbG8=", "!!binary"), ("description: !!set {a, b}", "!!set"), ("name: !custom x", "!custom")],
+)
 def test_f3_yaml_tags_in_a_robot_file_refused(w, capsys, tagged, shown):
     text = (w / "r.yaml").read_text()
     key = tagged.split(":")[0]
@@ -522,8 +616,11 @@ def test_f3_duplicated_check_rows_refused(tmp_path):
     p.write_text(head + row + other)
     assert len(read_checks(p, kuka_kr500())) == 1
     p.write_text(head + row + other + row)
-    with pytest.raises(DataError, match=r"c\.csv:4: station 'BS3' at time_h 0\.25 in the same configuration is given "
-                                        r"twice \(first on line 2\)"):  # fmt: skip
+    with pytest.raises(
+        DataError,
+        match=r"c\.csv:4: station 'BS3' at time_h 0\.25 in the same configuration is given "
+        r"twice \(first on line 2\)",
+    ):
         read_checks(p, kuka_kr500())
 
 
@@ -539,8 +636,12 @@ def test_f3_a_1_mm_hall_with_every_device_outside_it(w, capsys, monkeypatch):
     assert "size: [10000.0, 10000.0, 10000.0]" in text
     (w / "ws1.yaml").write_text(text.replace("size: [10000.0, 10000.0, 10000.0]", "size: [1.0, 1.0, 1.0]"))
     code, err, _ = cli(["run", "ws1.yaml", "--out", "o", "--no-db"], capsys)
-    refused(code, err, r"ws1\.yaml: hall\.size: stations\[0\] BS1 at \[.*\] mm is outside the hall "
-                       r"\[0, 1\] × \[0, 1\] × \[0, 1\] mm")  # fmt: skip
+    refused(
+        code,
+        err,
+        r"ws1\.yaml: hall\.size: stations\[0\] BS1 at \[.*\] mm is outside the hall "
+        r"\[0, 1\] × \[0, 1\] × \[0, 1\] mm",
+    )
     assert not (w / "o").exists()
 
 
@@ -582,12 +683,17 @@ def test_f6_device_joints_in_radians_refused_up_front(w, hostile_ctx, capsys, mo
     d = w / "devices"
     shutil.copytree(hostile_ctx.devices, d)
     lines = (d / "station_poses.csv").read_text().splitlines()
-    rows = [lines[0]] + [",".join(c[:4] + [repr(math.radians(float(v))) for v in c[4:]])
-                         for c in (ln.split(",") for ln in lines[1:] if ln.strip())]  # fmt: skip
+    rows = [lines[0]] + [
+        ",".join(c[:4] + [repr(math.radians(float(v))) for v in c[4:]]) for c in (ln.split(",") for ln in lines[1:] if ln.strip())
+    ]
     (d / "station_poses.csv").write_text("\n".join(rows) + "\n")
     code, err, _ = cli(["process", str(d)], capsys)
-    refused(code, err, r"station_poses\.csv: every joint angle of the \d+ rows is within ±6\.28: the q\*_deg columns look "
-                       r"like radians")  # fmt: skip
+    refused(
+        code,
+        err,
+        r"station_poses\.csv: every joint angle of the \d+ rows is within ±6\.28: the q\*_deg columns look "
+        r"like radians",
+    )
 
 
 # ------------------------------------------------------------------ finding 7: smaller

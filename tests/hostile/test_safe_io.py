@@ -21,8 +21,21 @@ from aimmcal.kinematics.robot_file import robot_from_dict
 
 
 # ------------------------------------------------------------------------------------ YAML
-@pytest.mark.parametrize("text, value", [("1e3", 1000.0), ("1e-3", 0.001), ("-2.5E+2", -250.0), (".5", 0.5), ("1_000", 1000),
-                                         ("1.0", 1.0), ("1", 1), ("x1e3", "x1e3"), ("1e", "1e"), ("'1e3'", "1e3")])
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("1e3", 1000.0),
+        ("1e-3", 0.001),
+        ("-2.5E+2", -250.0),
+        (".5", 0.5),
+        ("1_000", 1000),
+        ("1.0", 1.0),
+        ("1", 1),
+        ("x1e3", "x1e3"),
+        ("1e", "1e"),
+        ("'1e3'", "1e3"),
+    ],
+)
 def test_yaml_numbers_follow_yaml_1_2(text, value):
     got = parse_yaml(f"v: {text}", "f")["v"]
     assert got == value and type(got) is type(value)
@@ -52,8 +65,9 @@ def test_yaml_refusals_name_the_line(loader, monkeypatch):
 
 
 def test_yaml_bomb_refused_before_expansion():
-    bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(f"{c}: &{c} [{', '.join(['*' + p] * 9)}]\n"
-                                                         for p, c in zip("abcdefgh", "bcdefghi", strict=True))
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi", strict=True)
+    )
     t0 = time.perf_counter()
     with pytest.raises(DataError, match="anchors"):
         parse_yaml(bomb, "bomb.yaml")
@@ -128,8 +142,14 @@ def test_unit_bearing_columns_convert(tmp_path, rng):
 
 
 def test_prismatic_joint_units(tmp_path):
-    model = robot_from_dict({"joints": [{"theta": 0, "d": 0, "a": 100, "alpha": 0, "limits": [-90, 90]},
-                                        {"type": "prismatic", "theta": 0, "d": 0, "a": 0, "alpha": 0, "limits": [0, 500]}]})
+    model = robot_from_dict(
+        {
+            "joints": [
+                {"theta": 0, "d": 0, "a": 100, "alpha": 0, "limits": [-90, 90]},
+                {"type": "prismatic", "theta": 0, "d": 0, "a": 0, "alpha": 0, "limits": [0, 500]},
+            ]
+        }
+    )
     p = tmp_path / "p.csv"
     p.write_text("q1_rad,q2_m,x,y,z\n0.5,0.25,1,2,3\n")
     q = read_measurements(p, model).measurements.q
@@ -252,10 +272,12 @@ def test_progress_off_a_terminal_is_one_flushed_line_per_stage():
 
 
 def test_plots_keep_the_callers_backend(tmp_path):
-    code = ("import matplotlib; matplotlib.use('pdf'); import numpy as np\n"
-            "from aimmcal.report.plots import plot_errors_per_pose\n"
-            f"plot_errors_per_pose(np.ones(3), {{'joint': np.ones(3) * 0.1}}, {str(tmp_path / 'e.png')!r})\n"
-            "print(matplotlib.get_backend())")  # fmt: skip
+    code = (
+        "import matplotlib; matplotlib.use('pdf'); import numpy as np\n"
+        "from aimmcal.report.plots import plot_errors_per_pose\n"
+        f"plot_errors_per_pose(np.ones(3), {{'joint': np.ones(3) * 0.1}}, {str(tmp_path / 'e.png')!r})\n"
+        "print(matplotlib.get_backend())"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ, MPLBACKEND=""))
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "pdf"

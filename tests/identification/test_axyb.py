@@ -244,10 +244,9 @@ def test_refinement_is_independent_of_the_start(rng):
     np.testing.assert_allclose(z.Y, s.Y, atol=1e-7)
     # and the refinement lowers the (jointly weighted) cost of the closed form
     c = solve_axyb(A, B, refine=False)
+
     def cost(r):
-        return np.sum(r.residual_rotation**2) / z.sigma_rotation**2 + np.sum(
-            r.residual_translation**2
-        ) / z.sigma_translation**2
+        return np.sum(r.residual_rotation**2) / z.sigma_rotation**2 + np.sum(r.residual_translation**2) / z.sigma_translation**2
 
     assert cost(z) <= cost(c)
 
@@ -305,9 +304,7 @@ def test_shah_equals_opencv_shah(rng):
     np.testing.assert_allclose(ours.Y[:3, 3], Yc[:3, 3], atol=1e-8)
 
 
-@pytest.mark.parametrize(
-    "cv_method", [cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI]
-)
+@pytest.mark.parametrize("cv_method", [cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI])
 def test_noise_free_agrees_with_opencv(rng, cv_method):
     A, B, X, Y = _scene(rng, 10)
     Xc, Yc = _opencv(A, B, cv_method)
@@ -409,6 +406,7 @@ def test_opencv_handeye_regression_vectors_as_axyb():
     """AX=XB data (eye-in-hand) as AX=YB: T_base_gripper · T_gripper_cam = T_base_target · T_target_cam."""
     doc = yaml.safe_load(dataset("opencv_handeye", "regression_24871_vectors.yaml").read_text())
     st = doc["stations"]
+
     def stack(key):
         return np.array([s[key] for s in st])
 

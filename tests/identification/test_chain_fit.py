@@ -31,8 +31,7 @@ from aimmcal.simulation.closed_chain import (
 @pytest.fixture(scope="module")
 def nominal() -> ClosedChain:
     X, Y = ur_dual_fixture()
-    return ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X,
-                                 T_base1_base2=Y)
+    return ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
 
 
 @pytest.fixture(scope="module")
@@ -176,8 +175,9 @@ def test_open_rows_would_make_the_reference_frame_look_identifiable(nominal, pos
 
     step = 1e-6
     Rz = from_xyz_euler(np.zeros(3), np.array([0.0, 0.0, step]), "XYZ")
-    gauge = ClosedChain.from_arms(nominal.arm1, nominal.arm2, T_flange1_flange2=nominal.X0,
-                                  T_base1_base2=Rz @ nominal.Y0).with_parameters({"arm1.joint1.theta": step})
+    gauge = ClosedChain.from_arms(
+        nominal.arm1, nominal.arm2, T_flange1_flange2=nominal.X0, T_base1_base2=Rz @ nominal.Y0
+    ).with_parameters({"arm1.joint1.theta": step})
     moved = {}
     for key, d in (("closed", closed), ("open", data)):
         r0 = loop_residuals(nominal, d.q1, d.q2)

@@ -93,8 +93,7 @@ def test_compliance_errors(rng):
         with pytest.raises(IdentificationError, match="compliance joints are 1-based joint numbers 1..6"):
             identify_joint(nominal, data, compliance=bad)
     slide = JointSpec("hayati", "prismatic", {"theta": 0.0, "d": 0.0, "alpha": 0.0, "a": 100.0}, (0.0, 500.0))
-    arm = KinematicModel.from_joints("slide-arm", [nominal.joint_spec(0), slide, nominal.joint_spec(1)],
-                                     tool=(0.0, 0.0, 100.0))
+    arm = KinematicModel.from_joints("slide-arm", [nominal.joint_spec(0), slide, nominal.joint_spec(1)], tool=(0.0, 0.0, 100.0))
     qa = np.random.default_rng(0).uniform(arm.joint_limits[:, 0], arm.joint_limits[:, 1], (30, 3))
     with pytest.raises(IdentificationError, match="joint 2 is prismatic: only revolute joints have a compliance"):
         identify_joint(arm, Measurements(qa, tcp_position(arm, qa)), compliance=(2,))
@@ -155,8 +154,12 @@ def test_unknown_target_in_data_names_the_row(rng):
 def test_calibrate_pipeline_with_targets_and_compliance(rng):
     """calibrate: base initialised from the most measured target, compliance freed, validation per target."""
     nominal = kuka_kr500().with_targets(TARGETS)
-    truth = kuka_kr500_paper_truth().with_targets(TARGETS).with_load(LoadModel(), reference=nominal).with_parameters(
-        {"joint2.c": 2e-5, "joint3.c": 4e-5})  # unit load (as fitted): 1 kg at the TCP
+    truth = (
+        kuka_kr500_paper_truth()
+        .with_targets(TARGETS)
+        .with_load(LoadModel(), reference=nominal)
+        .with_parameters({"joint2.c": 2e-5, "joint3.c": 4e-5})
+    )  # unit load (as fitted): 1 kg at the TCP
     data = targets_data(nominal, truth, 90, rng, noise=0.01)
     run = calibrate(nominal.with_base(np.eye(4)), data, rng=rng, compliance=(2, 3))
     assert run.before.mean > 100 and run.after.mean < 0.05  # the nominal base was the identity

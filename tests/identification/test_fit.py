@@ -84,8 +84,10 @@ def test_noise_free_paper_truth_validation_error(nominal, rng):
     q = sample_configurations(nominal, 50, rng)
     qv = sample_configurations(nominal, 200, rng)
     pv = tcp_position(truth, qv)
-    for result in (identify_joint(nominal, Measurements(q, tcp_position(truth, q))),
-                   identify_paper(nominal, Measurements(q, tcp_position(truth, q)))):
+    for result in (
+        identify_joint(nominal, Measurements(q, tcp_position(truth, q))),
+        identify_paper(nominal, Measurements(q, tcp_position(truth, q))),
+    ):
         ev = evaluate(nominal, result.model, qv, pv)
         assert ev.after.max < 1e-6, result.method
         assert ev.before.mean > 2.0
@@ -132,8 +134,10 @@ def test_robust_loss_reports_outlier(nominal, rng):
     assert plain.downweighted_rows == ()
     # the robust fit is not dragged by the outlier: against the truth on held-out poses
     qv = sample_configurations(nominal, 100, rng)
-    err = {name: np.linalg.norm(tcp_position(r.model, qv) - tcp_position(truth, qv), axis=1).mean()
-           for name, r in (("robust", res), ("plain", plain))}
+    err = {
+        name: np.linalg.norm(tcp_position(r.model, qv) - tcp_position(truth, qv), axis=1).mean()
+        for name, r in (("robust", res), ("plain", plain))
+    }
     assert err["robust"] < 0.1 < 0.5 < err["plain"]  # measured 0.041 and 1.27 mm
 
 
@@ -150,8 +154,9 @@ def test_too_few_poses(nominal, rng):
 def test_base_tool_initialiser(nominal, rng):
     truth = kuka_kr500_paper_truth()
     q = sample_configurations(nominal, 30, rng)
-    fit = fit_base_tool_positions(truth.with_parameters({"base.x": 0.0, "base.rz": 1.0, "tool.z": 0.0}),
-                                  Measurements(q, tcp_position(truth, q)))
+    fit = fit_base_tool_positions(
+        truth.with_parameters({"base.x": 0.0, "base.rz": 1.0, "tool.z": 0.0}), Measurements(q, tcp_position(truth, q))
+    )
     np.testing.assert_allclose(fit.model.T_world_base, truth.T_world_base, atol=1e-8)
     np.testing.assert_allclose(fit.tool_point, [149.5, 120.3, 201.1], atol=1e-8)
     assert fit.linear_rms_mm < 1e-6
@@ -186,10 +191,19 @@ def test_pipeline_duplicates_and_outliers(nominal, rng):
     p = data.p_world.copy()
     p[5, 2] += 40.0
     with pytest.raises(DataError, match=r"m.csv:105: gross outlier"):
-        calibrate(nominal, Measurements(q, p, rows=np.arange(100, 160), source="m.csv"), rng=np.random.default_rng(0),
-                  split=np.array(["calibration"] * 50 + ["validation"] * 10))
-    run = calibrate(nominal, Measurements(q, p, rows=np.arange(100, 160), source="m.csv"), rng=np.random.default_rng(0),
-                    split=np.array(["calibration"] * 50 + ["validation"] * 10), robust=True)
+        calibrate(
+            nominal,
+            Measurements(q, p, rows=np.arange(100, 160), source="m.csv"),
+            rng=np.random.default_rng(0),
+            split=np.array(["calibration"] * 50 + ["validation"] * 10),
+        )
+    run = calibrate(
+        nominal,
+        Measurements(q, p, rows=np.arange(100, 160), source="m.csv"),
+        rng=np.random.default_rng(0),
+        split=np.array(["calibration"] * 50 + ["validation"] * 10),
+        robust=True,
+    )
     assert run.result.downweighted_rows == (105,)
     assert run.after.mean < 0.1 < run.before.mean
 

@@ -26,8 +26,9 @@ def _cond(model, names, q):
 
 def _tilted(model, tilt, joints=(2, 3)):
     """Axes j+1 tilted by ``tilt`` (rad) about x and by -tilt/2 about y, as a factory-calibrated arm's are."""
-    return model.with_parameters({**{f"joint{j}.alpha": model[f"joint{j}.alpha"] + tilt for j in joints},
-                                  **{f"joint{j}.beta": -0.5 * tilt for j in joints}})
+    return model.with_parameters(
+        {**{f"joint{j}.alpha": model[f"joint{j}.alpha"] + tilt for j in joints}, **{f"joint{j}.beta": -0.5 * tilt for j in joints}}
+    )
 
 
 @pytest.fixture(scope="module")

@@ -81,8 +81,13 @@ def test_noise_free_recovery_of_the_payload_is_exact(seed):
     # start from the trial's compliances on the nominal placement (the load's reference geometry is then the
     # one the truth's moments were computed from, so the fit's model family holds the truth exactly)
     start = nominal.with_parameters({n: first.model[n] for n in nominal.compliance_parameter_names})
-    r = identify_joint(nominal, data, initial=start, compliance=(2, 3, 4, 5, 6),
-                       candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"])
+    r = identify_joint(
+        nominal,
+        data,
+        initial=start,
+        compliance=(2, 3, 4, 5, 6),
+        candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"],
+    )
     assert {"payload.x", "payload.y"} <= set(r.free)
     for name, v in COM_TRUE.items():
         assert r.model[name] == pytest.approx(v, abs=1e-6)
@@ -100,8 +105,13 @@ def test_noisy_centre_of_mass_is_within_its_predicted_std():
         q = sample_configurations(nominal, 80, rng)
         data = Measurements(q, tcp_position(truth, q) + rng.normal(0.0, 0.02, (80, 3)), sigma_mm=np.full(80, 0.02))
         first = identify_joint(nominal, data, compliance=(2, 3, 4, 5, 6))
-        r = identify_joint(nominal, data, initial=first.model, compliance=(2, 3, 4, 5, 6),
-                           candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"])
+        r = identify_joint(
+            nominal,
+            data,
+            initial=first.model,
+            compliance=(2, 3, 4, 5, 6),
+            candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"],
+        )
         z += [(r.model[n] - v) / r.std_of(n) for n, v in COM_TRUE.items()]
     z = np.array(z)
     assert np.all(np.abs(z) < 4.0)

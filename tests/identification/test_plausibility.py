@@ -63,12 +63,19 @@ def test_not_converged_is_an_error_even_when_large_changes_are_allowed(good):
         v.require(allow_large_changes=True, source="m.csv")
 
 
-@pytest.mark.parametrize(("name", "change", "ok"), [
-    ("joint2.a", 64.0, True), ("joint2.a", 66.0, False),  # 5 % of 1300 mm = 65 mm
-    ("joint2.d", 19.0, True), ("joint2.d", -21.0, False),  # nominal 0: 20 mm
-    ("joint3.alpha", np.deg2rad(4.9), True), ("joint3.alpha", np.deg2rad(-5.1), False),
-    ("tool.z", 499.0, True), ("tool.z", 501.0, False),
-])
+@pytest.mark.parametrize(
+    ("name", "change", "ok"),
+    [
+        ("joint2.a", 64.0, True),
+        ("joint2.a", 66.0, False),  # 5 % of 1300 mm = 65 mm
+        ("joint2.d", 19.0, True),
+        ("joint2.d", -21.0, False),  # nominal 0: 20 mm
+        ("joint3.alpha", np.deg2rad(4.9), True),
+        ("joint3.alpha", np.deg2rad(-5.1), False),
+        ("tool.z", 499.0, True),
+        ("tool.z", 501.0, False),
+    ],
+)
 def test_parameter_bounds_on_both_sides(good, name, change, ok):
     nominal, data, result = good
     model = result.model.with_parameters({name: nominal[name] + change})
@@ -119,7 +126,8 @@ def test_likely_causes(rng):
     q = data.q.copy()
     q[3, 0] = 1e300
     assert "q1 is outside its limits [-185, 185]° on 1 row(s) (first: row 3, 5.72958e+301°)" in likely_cause(
-        nominal, Measurements(q, data.p_world))
+        nominal, Measurements(q, data.p_world)
+    )
     assert likely_cause(nominal, data).startswith("check the units")
 
 
@@ -149,8 +157,12 @@ TARGETS = {"A": (150.0, 120.0, 200.0), "B": (-80.0, 60.0, 150.0)}
 
 
 def compliant_data(n, rng, nominal, noise=0.02):
-    truth = (kuka_kr500_paper_truth().with_targets(TARGETS).with_load(LOAD, reference=nominal)
-             .with_parameters({"joint2.c": 3e-7, "joint3.c": 5e-7}))  # fmt: skip
+    truth = (
+        kuka_kr500_paper_truth()
+        .with_targets(TARGETS)
+        .with_load(LOAD, reference=nominal)
+        .with_parameters({"joint2.c": 3e-7, "joint3.c": 5e-7})
+    )
     q = sample_configurations(nominal, n, rng)
     target = rng.choice(["", "A", "B"], n)
     p = tcp_position(truth, q, target=target) + rng.normal(0, noise, (n, 3))
@@ -197,8 +209,11 @@ def test_compliance_bounded_by_the_joint_deflection_it_causes(compliant, deflect
     if not ok:
         assert v.problems[0].kind == "compliance" and v.problems[0].name == "joint2.c"
         assert v.problems[0].value == pytest.approx(5.1, rel=1e-9)
-        with pytest.raises(IdentificationError, match=r"implausible calibration: joint2.c = .* rad/\(N·m\) changes "
-                                                      r"joint 2's deflection by up to 5.1°"):
+        with pytest.raises(
+            IdentificationError,
+            match=r"implausible calibration: joint2.c = .* rad/\(N·m\) changes "
+            r"joint 2's deflection by up to 5.1°",
+        ):
             v.require()
     elif deflection_deg < 0:  # a compliance that lifts the joint against gravity: a warning
         assert "joint2.c = " in v.warnings[0] and "is negative" in v.warnings[0]

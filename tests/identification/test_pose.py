@@ -16,8 +16,9 @@ def _six_dof(model, tool):
 def models():
     nominal = _six_dof(kuka_kr500(), (150.0, 120.0, 200.0, 0.0, 0.0, 0.0))
     rng = np.random.default_rng(3)
-    delta = {n: nominal[n] + (rng.normal(0, 0.002) if nominal.is_angular(n) else rng.normal(0, 0.5))
-             for n in nominal.parameter_names}
+    delta = {
+        n: nominal[n] + (rng.normal(0, 0.002) if nominal.is_angular(n) else rng.normal(0, 0.5)) for n in nominal.parameter_names
+    }
     return nominal, nominal.with_parameters(delta)
 
 

@@ -17,8 +17,9 @@ def _data(truth, n, rng, sigma=0.01):
 
 
 def _joined(a: Measurements, b: Measurements) -> Measurements:
-    return Measurements(q=np.vstack([a.q, b.q]), p_world=np.vstack([a.p_world, b.p_world]),
-                        sigma_mm=np.concatenate([a.sigma_mm, b.sigma_mm]))
+    return Measurements(
+        q=np.vstack([a.q, b.q]), p_world=np.vstack([a.p_world, b.p_world]), sigma_mm=np.concatenate([a.sigma_mm, b.sigma_mm])
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -44,8 +45,10 @@ def test_recursive_update_equals_the_batch_refit(seed):
     np.testing.assert_allclose(tr(one.covariance), tr(C_batch), rtol=1e-3)
     assert seq.updates == len(b) and one.updates == 1
     # the predicted TCP covariance shrinks with the new data
-    assert np.trace(one.predicted_tcp_covariance(q[:5]), axis1=1, axis2=2).sum() < np.trace(
-        RecursiveState.from_result(first).predicted_tcp_covariance(q[:5]), axis1=1, axis2=2).sum()
+    assert (
+        np.trace(one.predicted_tcp_covariance(q[:5]), axis1=1, axis2=2).sum()
+        < np.trace(RecursiveState.from_result(first).predicted_tcp_covariance(q[:5]), axis1=1, axis2=2).sum()
+    )
 
 
 def test_process_noise_lets_a_drifting_parameter_follow(rng):

@@ -50,8 +50,9 @@ def test_two_groups_with_sigma_ratio_5_are_recovered(seed):
     g = rng.random(m) < 0.5
     sig = np.where(g, 0.010, 0.050)
     r = J @ rng.normal(size=p) + rng.normal(size=m) * sig  # a linear problem: r at the start, not the solution
-    vc = estimate_variance_components(J, r, [BlockDiagonal.diagonal(g * 1.0), BlockDiagonal.diagonal(~g * 1.0)],
-                                      names=["fine", "coarse"], initial=[1.0, 1.0])  # fmt: skip
+    vc = estimate_variance_components(
+        J, r, [BlockDiagonal.diagonal(g * 1.0), BlockDiagonal.diagonal(~g * 1.0)], names=["fine", "coarse"], initial=[1.0, 1.0]
+    )
     assert vc.success and vc.status == "converged"
     truth = np.array([0.010, 0.050]) ** 2
     z = (vc.variances - truth) / vc.std
@@ -276,8 +277,9 @@ def test_missing_repeatability_is_detected_then_estimated(seed):
     stated = variance_factor_test(J, e, comps[:2])
     assert stated.status == "too_large" and not stated.success
     # the 2 um sensor term is invisible beside a 50 um repeatability: hold it at its figure
-    vc = estimate_variance_components(J, e, comps, names=["station", "sensor", "repeatability"], initial=[1.0, 1.0, 1e-4],
-                                      fixed=["sensor"])  # fmt: skip
+    vc = estimate_variance_components(
+        J, e, comps, names=["station", "sensor", "repeatability"], initial=[1.0, 1.0, 1e-4], fixed=["sensor"]
+    )
     assert vc.success and vc.fixed.tolist() == [False, True, False] and vc.variances[1] == 1.0 and vc.std[1] == 0
     assert abs(vc.variances[2] - rep**2) < 4 * vc.std[2]
     assert 0.04 < vc.sigmas[2] < 0.06

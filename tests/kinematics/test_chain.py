@@ -33,8 +33,10 @@ def random_model(rng: np.random.Generator, *, six_dof_tool: bool, targets: bool,
     for _ in range(n):
         conv = str(rng.choice(list(JOINT_CONVENTIONS)))
         kind = "prismatic" if rng.random() < 0.2 else "revolute"
-        values = {p: float(rng.uniform(-2, 2) if p in ("theta", "alpha", "beta") else rng.uniform(-800, 800))
-                  for _, p in JOINT_CONVENTIONS[conv]}
+        values = {
+            p: float(rng.uniform(-2, 2) if p in ("theta", "alpha", "beta") else rng.uniform(-800, 800))
+            for _, p in JOINT_CONVENTIONS[conv]
+        }
         joints.append(JointSpec(conv, kind, values, (-3.0, 3.0) if kind == "revolute" else (-300.0, 300.0)))
     base = [*rng.uniform(-3000, 3000, 3), *rng.uniform(-3, 3, 3)]
     tool = [*rng.uniform(-300, 300, 3), *(rng.uniform(-3, 3, 3) if six_dof_tool else ())]
@@ -42,9 +44,15 @@ def random_model(rng: np.random.Generator, *, six_dof_tool: bool, targets: bool,
     comp = None
     if load and any(j.type == "revolute" for j in joints):
         comp = {j + 1: float(rng.uniform(1e-7, 1e-6)) for j in range(n) if joints[j].type == "revolute"}
-    return KinematicModel.from_joints("random", joints, base=base, tool=tool, tools=tools,
-                                      load=LoadModel(payload_kg=float(rng.uniform(1, 500))) if comp else None,
-                                      compliance=comp)
+    return KinematicModel.from_joints(
+        "random",
+        joints,
+        base=base,
+        tool=tool,
+        tools=tools,
+        load=LoadModel(payload_kg=float(rng.uniform(1, 500))) if comp else None,
+        compliance=comp,
+    )
 
 
 def reference_chain(model, a, b, q, params, points):
@@ -127,16 +135,19 @@ def test_merged_chain_equals_element_product(seed, six_dof_tool, targets, load, 
         np.testing.assert_allclose(tcp_position(model, q, target=target), ref[:, :, 3], rtol=0, atol=1e-9)
         for start, end in (("world", "base"), ("base", "flange"), ("flange", "tcp"), ("base", "tcp")):
             a, b = fk._frame_position(model, start), fk._frame_position(model, end)
-            np.testing.assert_allclose(chain_transform(model, start, end, q)[:, :3],
-                                       reference_chain(model, a, b, qe, model.parameters, None), rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                chain_transform(model, start, end, q)[:, :3],
+                reference_chain(model, a, b, qe, model.parameters, None),
+                rtol=0,
+                atol=1e-9,
+            )
         for kind in ("position", "pose"):
             J = identification_jacobian(model, q, kind=kind, target=target)
             Jr = reference_jacobian(model, q, kind, target)
             scale = np.maximum(np.abs(Jr).max(axis=(0, 1)), 1.0)
             np.testing.assert_allclose(J / scale, Jr / scale, rtol=0, atol=1e-12)
             sel = rng.permutation(model.n_parameters)[: int(rng.integers(1, model.n_parameters + 1))]
-            np.testing.assert_array_equal(identification_jacobian(model, q, kind=kind, target=target, columns=sel),
-                                          J[..., sel])
+            np.testing.assert_array_equal(identification_jacobian(model, q, kind=kind, target=target, columns=sel), J[..., sel])
         if not load:
             T, Jq = joint_jacobian(model, q)
             M, Jqr = reference_joint_jacobian(model, q)
@@ -151,8 +162,9 @@ def test_chunks_cover_every_configuration(rng, monkeypatch):
     q = rng.uniform(-2, 2, size=(10, 6))
     whole = forward_kinematics(model, q), tcp_position(model, q), identification_jacobian(model, q, kind="pose")
     monkeypatch.setattr(fk, "CHUNK", 3)  # chunks of 3, 3, 3, 1
-    for a, b in zip(whole, (forward_kinematics(model, q), tcp_position(model, q),
-                            identification_jacobian(model, q, kind="pose")), strict=True):
+    for a, b in zip(
+        whole, (forward_kinematics(model, q), tcp_position(model, q), identification_jacobian(model, q, kind="pose")), strict=True
+    ):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
 
 
@@ -161,8 +173,7 @@ def test_constant_stretch_needs_no_joints():
     T = chain_transform(model, "world", "base")
     assert T.shape == (4, 4)
     np.testing.assert_array_equal(T[3], [0, 0, 0, 1])
-    np.testing.assert_allclose(T[:3], reference_chain(model, 0, 6, np.zeros((1, 6)), model.parameters, None)[0],
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T[:3], reference_chain(model, 0, 6, np.zeros((1, 6)), model.parameters, None)[0], rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("frame", ["flange", "tcp"])

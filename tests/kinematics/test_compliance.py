@@ -30,8 +30,7 @@ LINK_COM = [[0, 0, 300], [-600, 0, 50], [0, -20, 0], [0, 200, 0], [10, 0, 0], [0
 
 
 def heavy_load():
-    return LoadModel(payload_kg=300.0, payload_com_mm=(20.0, -10.0, 150.0), link_masses_kg=LINK_MASSES,
-                     link_com_mm=LINK_COM)
+    return LoadModel(payload_kg=300.0, payload_com_mm=(20.0, -10.0, 150.0), link_masses_kg=LINK_MASSES, link_com_mm=LINK_COM)
 
 
 def compliant(load=None, **c):
@@ -41,13 +40,13 @@ def compliant(load=None, **c):
 
 def test_unit_load_pendulum_closed_form():
     """1 kg, 1000 mm from a horizontal axis (base Rx 90°): τ = −g cos q (N·m)."""
-    m = KinematicModel.from_joints("pendulum", [JointSpec("hayati", "revolute", {"a": 1000.0}, (-3.0, 3.0))],
-                                   base=(0, 0, 0, np.pi / 2, 0, 0), load=LoadModel())
+    m = KinematicModel.from_joints(
+        "pendulum", [JointSpec("hayati", "revolute", {"a": 1000.0}, (-3.0, 3.0))], base=(0, 0, 0, np.pi / 2, 0, 0), load=LoadModel()
+    )
     q = np.linspace(-1.2, 1.2, 7)[:, None]
     np.testing.assert_allclose(gravity_torques(m, q)[:, 0], -GRAVITY * np.cos(q[:, 0]), rtol=1e-13, atol=1e-12)
     # vertical axis (no base rotation): gravity has no moment about it
-    flat = KinematicModel.from_joints("flat", [JointSpec("hayati", "revolute", {"a": 1000.0}, (-3.0, 3.0))],
-                                      load=LoadModel())
+    flat = KinematicModel.from_joints("flat", [JointSpec("hayati", "revolute", {"a": 1000.0}, (-3.0, 3.0))], load=LoadModel())
     assert np.abs(gravity_torques(flat, q)).max() < 1e-12
 
 
@@ -154,8 +153,11 @@ def test_identification_jacobian_equals_central_differences_with_c_and_targets(r
     # each row's tool-point columns are those of its own target only
     ta = m.index(["tool[A].x", "tool[A].y", "tool[A].z"])
     assert np.abs(J[target != "A"][:, :3][..., ta]).max() == 0.0
-    np.testing.assert_allclose(J[target == "A"][:, :3][..., ta], identification_jacobian(m, q[target == "A"])[:, :3][
-        ..., m.index(["tool.x", "tool.y", "tool.z"])], atol=1e-12)
+    np.testing.assert_allclose(
+        J[target == "A"][:, :3][..., ta],
+        identification_jacobian(m, q[target == "A"])[:, :3][..., m.index(["tool.x", "tool.y", "tool.z"])],
+        atol=1e-12,
+    )
 
 
 def test_targets_move_the_tcp_frame_to_their_point(rng):

@@ -129,7 +129,7 @@ def test_rapid_file_text_and_parse():
     T1 = transform_from_krl([100, -20, 5, 10, 20, 30])
     T2 = transform_from_rapid(rng.uniform(-500, 500, 3), Rotation.random(random_state=rng).as_quat()[[3, 0, 1, 2]])
     text = rapid_frames_text(wobjs={"wobj_cell1": T1}, tools={"tool_cal": T2})
-    assert "PERS wobjdata wobj_cell1 := [FALSE,TRUE,\"\",[[" in text
+    assert 'PERS wobjdata wobj_cell1 := [FALSE,TRUE,"",[[' in text
     assert "PERS tooldata tool_cal := [TRUE,[[" in text and "placeholder" in text
     back = parse_rapid_frames(text)
     np.testing.assert_allclose(back["wobjdata"]["wobj_cell1"], T1, atol=1e-6)
@@ -139,13 +139,16 @@ def test_rapid_file_text_and_parse():
 
 
 # ------------------------------------------------------------------------------------ errors
-@pytest.mark.parametrize(("text", "match"), [
-    ("X 1, Y 2", "expected a FRAME"),
-    ("{X 1,Y 2,Z 3,A 0,B 0}", r"component\(s\) C missing"),
-    ("{X 1,Y 2,Z 3,A 0,B 0,C 0,X 4}", "component X given twice"),
-    ("{X 1,Y 2,Z 3,A 0,B zero,C 0}", "expected '<X|Y|Z|A|B|C> <number>'"),
-    ("{X 1,Y 2,Z 3,A 0,B 0,S 6}", "expected '<X|Y|Z|A|B|C> <number>'"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("X 1, Y 2", "expected a FRAME"),
+        ("{X 1,Y 2,Z 3,A 0,B 0}", r"component\(s\) C missing"),
+        ("{X 1,Y 2,Z 3,A 0,B 0,C 0,X 4}", "component X given twice"),
+        ("{X 1,Y 2,Z 3,A 0,B zero,C 0}", "expected '<X|Y|Z|A|B|C> <number>'"),
+        ("{X 1,Y 2,Z 3,A 0,B 0,S 6}", "expected '<X|Y|Z|A|B|C> <number>'"),
+    ],
+)
 def test_krl_parse_errors(text, match):
     with pytest.raises(DataError, match=match):
         parse_krl_frame(text, "base.dat")
@@ -180,7 +183,10 @@ def test_rapid_errors():
     with pytest.raises(DataError, match="r.mod:1: w: the object frame"):
         parse_rapid_frames('PERS wobjdata w := [FALSE,TRUE,"",[[0,0,0],[1,0,0,0]],[[5,0,0],[1,0,0,0]]];', "r.mod")
     with pytest.raises(DataError, match="r.mod:2: tooldata t given twice"):
-        parse_rapid_frames("PERS tooldata t := [TRUE,[[0,0,1],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];\n"
-                           "PERS tooldata t := [TRUE,[[0,0,1],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];", "r.mod")
+        parse_rapid_frames(
+            "PERS tooldata t := [TRUE,[[0,0,1],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];\n"
+            "PERS tooldata t := [TRUE,[[0,0,1],[1,0,0,0]],[1,[0,0,1],[1,0,0,0],0,0,0]];",
+            "r.mod",
+        )
     with pytest.raises(DataError, match="r.mod:1: t: expected a pose"):
         parse_rapid_frames("PERS tooldata t := [TRUE,[[0,0,1]]];", "r.mod")

@@ -139,8 +139,7 @@ def test_pybotics_ur10_mdh_reference():
     table = np.genfromtxt(dataset("pybotics", "pybotics_mdh_models.csv"), delimiter=",", comments="#", dtype=str)
     rows = table[table[:, 0] == "ur10"][:, 2:].astype(float)
     joints = [
-        JointSpec("mdh", "revolute", {"alpha": al, "a": a, "theta": th, "d": d}, (-2 * np.pi, 2 * np.pi))
-        for al, a, th, d in rows
+        JointSpec("mdh", "revolute", {"alpha": al, "a": a, "theta": th, "d": d}, (-2 * np.pi, 2 * np.pi)) for al, a, th, d in rows
     ]
     model = KinematicModel.from_joints("ur10", joints)
     T = chain_transform(model, "base", "flange", np.deg2rad(data[:, :6]))

@@ -27,8 +27,7 @@ def test_batch_equals_loop_over_goals(rng, compliant):
     T = _goals(m, rng, 3)
     lim = m.joint_limits
     q0 = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, size=(3, 10, m.n_joints))
-    batch = inverse_kinematics(m, np.broadcast_to(T[:, None], (3, 10, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6,
-                               max_iterations=40)  # fmt: skip
+    batch = inverse_kinematics(m, np.broadcast_to(T[:, None], (3, 10, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6, max_iterations=40)
     assert 0 < batch.success.sum() < batch.success.size  # both kinds of rows are in the batch
     for g in range(3):
         for i in range(10):

@@ -25,16 +25,18 @@ from aimmcal.transforms import from_xyz_euler
 
 def ur_chain() -> ClosedChain:
     X, Y = ur_dual_fixture()
-    return ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X,
-                                 T_base1_base2=Y)
+    return ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
 
 
 def rail_chain() -> ClosedChain:
     """Arm 1 on a linear rail (prismatic joint 1, mm) in front of a UR10e; arm 2 a plain UR10e."""
     ur = universal_robot("ur10e")
-    rail = JointSpec(convention="hayati", type="prismatic", values={"theta": 0.0, "d": 0.0, "a": 0.0,
-                                                                     "alpha": -np.pi / 2, "beta": 0.0},
-                     limits=(-2000.0, 2000.0))
+    rail = JointSpec(
+        convention="hayati",
+        type="prismatic",
+        values={"theta": 0.0, "d": 0.0, "a": 0.0, "alpha": -np.pi / 2, "beta": 0.0},
+        limits=(-2000.0, 2000.0),
+    )
     arm1 = KinematicModel.from_joints("rail-ur10e", [rail] + [ur.joint_spec(j) for j in range(6)], tool=(0.0,) * 6)
     X, Y = ur_dual_fixture()
     return ClosedChain.from_arms(arm1, universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
@@ -63,8 +65,9 @@ def test_analytic_jacobian_equals_central_differences(make, rng):
     t1 = rng.uniform(-50, 50, (4, n1))
     t2 = rng.uniform(-50, 50, (4, n2))
     # away from nominal, compliances included, loop far from closed (large orientation gap)
-    p = chain.parameters + np.where([chain.is_compliance(n) for n in chain.parameter_names], 1e-5, 1e-3) \
-        * rng.standard_normal(chain.n_parameters)
+    p = chain.parameters + np.where([chain.is_compliance(n) for n in chain.parameter_names], 1e-5, 1e-3) * rng.standard_normal(
+        chain.n_parameters
+    )
     r, J = loop_jacobian(chain, q1, q2, t1, t2, parameters=p)
     np.testing.assert_allclose(r, loop_residuals(chain, q1, q2, t1, t2, parameters=p), atol=1e-12)
     Jn = numeric_jacobian(chain, q1, q2, t1, t2, p)

@@ -72,8 +72,9 @@ def test_rotation_error_matches_scipy(rng):
     want = (R1 * R2.inv()).as_rotvec()
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
     small = Rotation.from_rotvec(rng.normal(0, 1e-7, (50, 3)))
-    np.testing.assert_allclose(rotation_error((small * R2[:50]).as_matrix(), R2[:50].as_matrix()),
-                               small.as_rotvec(), rtol=0, atol=1e-15)  # fmt: skip
+    np.testing.assert_allclose(
+        rotation_error((small * R2[:50]).as_matrix(), R2[:50].as_matrix()), small.as_rotvec(), rtol=0, atol=1e-15
+    )
 
 
 @pytest.mark.parametrize("name", ["kr500", "ur10e"])

@@ -25,8 +25,10 @@ ZERO = {k: [0.0] * 6 for k in ("delta_theta", "delta_a", "delta_d", "delta_alpha
 
 
 def test_parse_keeps_comments_unknown_keys_and_sections():
-    text = ("# header\n[mounting]\ndelta_theta = [0, 0, 0, 0, 0, 0]  # inline\ndelta_a = [0,0,0,0,0,0]\n"
-            "delta_d = [ 1e-3, 0, 0, 0, 0, 0]\ndelta_alpha = [0, 0, 0, 0, 0, 0]\nmystery = 4\n\n[other]\nx = [1]\n")
+    text = (
+        "# header\n[mounting]\ndelta_theta = [0, 0, 0, 0, 0, 0]  # inline\ndelta_a = [0,0,0,0,0,0]\n"
+        "delta_d = [ 1e-3, 0, 0, 0, 0, 0]\ndelta_alpha = [0, 0, 0, 0, 0, 0]\nmystery = 4\n\n[other]\nx = [1]\n"
+    )
     conf = parse_calibration_conf(text, "c.conf")
     assert conf.deltas["delta_d"][0] == 1e-3 and conf.calibration_status is None
     assert calibration_conf_text(conf) == text  # unchanged deltas: byte for byte
@@ -96,20 +98,24 @@ def test_closest_ur_model_two_sided():
     rng = np.random.default_rng(2)
     arm = universal_robot("ur16e")
     p = arm.parameters.copy()
-    p[6:-6] += rng.normal(0, 1e-3, p.size - 12) * np.where(np.char.endswith(arm.parameter_names[6:-6], ".d")
-                                                           | np.char.endswith(arm.parameter_names[6:-6], ".a"), 1000, 1)
+    p[6:-6] += rng.normal(0, 1e-3, p.size - 12) * np.where(
+        np.char.endswith(arm.parameter_names[6:-6], ".d") | np.char.endswith(arm.parameter_names[6:-6], ".a"), 1000, 1
+    )
     name, err = closest_ur_model(arm.with_parameters(p))
     assert name == "ur16e" and 0.5 < err < 10
 
 
 # ------------------------------------------------------------------------------------ errors
-@pytest.mark.parametrize(("text", "match"), [
-    ("", "c.conf: no \\[mounting\\] section"),
-    ("[mounting]\ndelta_theta = [0,0,0,0,0,0]\n", "c.conf: \\[mounting\\] has no delta_a, delta_d, delta_alpha"),
-    ("[mounting]\ndelta_theta = 0\n", "c.conf:2: delta_theta: expected a list"),
-    ("[mounting]\ndelta_theta = [0,0,0,0,0,inf]\n", "c.conf:2: delta_theta: value 6 is not finite"),
-    ("[mounting]\ndelta_theta = [0,0,0,0,0,0,0]\n", "c.conf:2: delta_theta: 7 values, expected 6"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "c.conf: no \\[mounting\\] section"),
+        ("[mounting]\ndelta_theta = [0,0,0,0,0,0]\n", "c.conf: \\[mounting\\] has no delta_a, delta_d, delta_alpha"),
+        ("[mounting]\ndelta_theta = 0\n", "c.conf:2: delta_theta: expected a list"),
+        ("[mounting]\ndelta_theta = [0,0,0,0,0,inf]\n", "c.conf:2: delta_theta: value 6 is not finite"),
+        ("[mounting]\ndelta_theta = [0,0,0,0,0,0,0]\n", "c.conf:2: delta_theta: 7 values, expected 6"),
+    ],
+)
 def test_parse_errors(text, match):
     with pytest.raises(DataError, match=match):
         parse_calibration_conf(text, "c.conf")

@@ -72,9 +72,17 @@ def test_reading_jacobian_equals_central_differences(bs, rng):
     hit = station.origins + s0[:, None] * station.directions
     n = (hit - c) / target.radii[0]
     J = n / np.einsum("ij,ij->i", station.directions, n)[:, None]
-    Jn = np.stack([(predict_readings(station, target, translation(h * e) @ T)[0]
-                    - predict_readings(station, target, translation(-h * e) @ T)[0]) / (2 * h) for e in np.eye(3)],
-                  axis=1)  # fmt: skip
+    Jn = np.stack(
+        [
+            (
+                predict_readings(station, target, translation(h * e) @ T)[0]
+                - predict_readings(station, target, translation(-h * e) @ T)[0]
+            )
+            / (2 * h)
+            for e in np.eye(3)
+        ],
+        axis=1,
+    )
     np.testing.assert_allclose(J, Jn, atol=1e-7)
 
 

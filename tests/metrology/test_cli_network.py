@@ -7,8 +7,14 @@ from aimmcal.experiments.network import run_network_experiment
 from aimmcal.metrology.files import load_distance_readings, load_point_set
 from aimmcal.metrology.multilateration import self_calibrate
 
-KEYS = ("validation_mean_mm_ref_a", "validation_mean_mm_ref_b", "transform_error_mm", "transform_error_deg",
-        "single_tracker_mean_mm", "igps_mean_mm")  # fmt: skip
+KEYS = (
+    "validation_mean_mm_ref_a",
+    "validation_mean_mm_ref_b",
+    "transform_error_mm",
+    "transform_error_deg",
+    "single_tracker_mean_mm",
+    "igps_mean_mm",
+)
 
 
 def test_experiment_network_json_and_out(tmp_path, capsys):
@@ -55,8 +61,7 @@ def test_experiment_network_bad_input(capsys):
 
 def test_experiment_base_station(tmp_path, capsys):
     p = tmp_path / "b.json"
-    assert main(["experiment", "base-station", "--seed", "2", "--trials", "6", "--json", str(p),
-                 "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert main(["experiment", "base-station", "--seed", "2", "--trials", "6", "--json", str(p), "--out", str(tmp_path)]) == 0
     doc = json.loads(p.read_text())
     assert doc["tcp_error_max_mm"] < 0.1 and doc["tcp_predicted_sigma3d_mm"] < 0.1
     assert doc["dominant_term"] in ("station_pose", "sensor_readings")

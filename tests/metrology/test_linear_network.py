@@ -76,8 +76,9 @@ def test_structured_covariance_equals_dense(seed, k, r, d):
     ix = (3 * idx[:, None] + np.arange(3)).ravel()
     np.testing.assert_allclose(jc.select(idx).to_dense(), C[np.ix_(ix, ix)], atol=RTOL * np.abs(C).max())
     F2 = rng.normal(size=(k, 3, 2))
-    np.testing.assert_allclose(jc.plus_low_rank(F2, np.eye(2)).to_dense(), C + F2.reshape(3 * k, 2) @ F2.reshape(3 * k, 2).T,
-                               atol=RTOL * np.abs(C).max())  # fmt: skip
+    np.testing.assert_allclose(
+        jc.plus_low_rank(F2, np.eye(2)).to_dense(), C + F2.reshape(3 * k, 2) @ F2.reshape(3 * k, 2).T, atol=RTOL * np.abs(C).max()
+    )
 
 
 def test_structured_covariance_errors(rng):
@@ -243,8 +244,9 @@ def test_adjust_stations_equals_dense_normal_matrix(seed, n):
     assert rel(adj.covariance, cov) < RTOL
     np.testing.assert_allclose(adj.station_covariance, cov[:12, :12], atol=RTOL * np.abs(cov[:12, :12]).max())
     ix = 12 + 3 * np.arange(len(adj.point_ids))[:, None] + np.arange(3)
-    np.testing.assert_allclose(adj.point_covariances, cov[ix[:, :, None], ix[:, None, :]],
-                               atol=RTOL * np.abs(adj.point_covariances).max())  # fmt: skip
+    np.testing.assert_allclose(
+        adj.point_covariances, cov[ix[:, :, None], ix[:, None, :]], atol=RTOL * np.abs(adj.point_covariances).max()
+    )
     C = adj.point_joint_covariance.to_dense()
     np.testing.assert_allclose(C, C.T, rtol=0, atol=1e-15 * np.abs(C).max())
     assert np.linalg.eigvalsh(C)[0] > 0

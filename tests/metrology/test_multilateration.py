@@ -48,8 +48,9 @@ def test_analytic_jacobian_equals_central_differences(rng):
     r = simulate_distance_readings(S, P, 0.005, rng)
     for offsets in (False, True):
         fun, jac, _ = _adjustment(r, offsets)
-        x = np.concatenate([[3100, 2800, 8600, 2500, 2600, 2600.0], rng.normal(0, 1, 4 if offsets else 0),
-                            (P + rng.normal(0, 5, P.shape)).ravel()])  # fmt: skip
+        x = np.concatenate(
+            [[3100, 2800, 8600, 2500, 2600, 2600.0], rng.normal(0, 1, 4 if offsets else 0), (P + rng.normal(0, 5, P.shape)).ravel()]
+        )
         J = jac(x).toarray()
         h = 1e-3
         Jn = np.stack([(fun(x + h * e) - fun(x - h * e)) / (2 * h) for e in np.eye(x.size)], axis=1)
@@ -130,8 +131,7 @@ def test_coplanar_trackers_refused(rng):
         self_calibrate(simulate_distance_readings(S, P, 0.005, rng))
     S[3, 2] = 0.001  # exactly singular geometry, checks disabled: the normal matrix says so
     with pytest.raises(IdentificationError, match="singular"):
-        self_calibrate(simulate_distance_readings(S, P, 0.005, rng), initial_trackers=S, initial_points=P,
-                       min_planarity=0.0)  # fmt: skip
+        self_calibrate(simulate_distance_readings(S, P, 0.005, rng), initial_trackers=S, initial_points=P, min_planarity=0.0)
 
 
 def test_bad_readings(rng):

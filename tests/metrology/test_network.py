@@ -60,7 +60,6 @@ def test_single_station_and_errors(rng):
     other, _ = design_base_station(name="BS2")
     with pytest.raises(DataError, match=r"base station BS2: SMRs \['BS2.SMR1', 'BS2.SMR2', 'BS2.SMR3'\] are not all read"):
         calibrate_network(obs, [station, other])
-    sub = {"A": obs["A"].subset_points([f"P{i}" for i in range(20)]),
-           "B": obs["B"].subset_points([f"P{i}" for i in range(18, 40)])}  # fmt: skip
+    sub = {"A": obs["A"].subset_points([f"P{i}" for i in range(20)]), "B": obs["B"].subset_points([f"P{i}" for i in range(18, 40)])}
     with pytest.raises(DataError, match="stations A and B share 2 points, need >= 3"):
         calibrate_network(sub, [])

@@ -193,8 +193,13 @@ def test_the_whole_chain_with_the_sensor_budget_has_an_honest_covariance():
     from aimmcal.experiments.base_station import run_base_station_experiment
     from aimmcal.metrology.tracker import TrackerErrors
 
-    budget = dict(sensor_noise_um=5.0, station_tolerance_mm=0.010, target_tolerance_mm=0.005, radius_tolerance_mm=0.001,
-                  tracker_errors=TrackerErrors(air_temperature_sigma_K=0.0, air_pressure_sigma_hPa=0.0))  # fmt: skip
+    budget = dict(
+        sensor_noise_um=5.0,
+        station_tolerance_mm=0.010,
+        target_tolerance_mm=0.005,
+        radius_tolerance_mm=0.001,
+        tracker_errors=TrackerErrors(air_temperature_sigma_K=0.0, air_pressure_sigma_hPa=0.0),
+    )
     s = run_base_station_experiment(seed=3, trials=40, **budget).summary()
     # chi2(3) mean of 40 draws: 3 +- 0.39
     assert 1.9 < s["normalized_error_mean"] < 4.3, s["normalized_error_mean"]

@@ -75,8 +75,9 @@ def test_refractive_index_and_its_published_sensitivities():
     assert 0.26 < refractive_scale_sigma_ppm(0.0, 1.0) < 0.28
     assert refractive_scale_sigma_ppm(0.0, 0.0, 10.0) == pytest.approx(0.084, rel=0.05)
     # independent: the two combine in quadrature
-    assert refractive_scale_sigma_ppm(1.0, 1.0) == pytest.approx(np.hypot(refractive_scale_sigma_ppm(1.0, 0.0),
-                                                                         refractive_scale_sigma_ppm(0.0, 1.0)))  # fmt: skip
+    assert refractive_scale_sigma_ppm(1.0, 1.0) == pytest.approx(
+        np.hypot(refractive_scale_sigma_ppm(1.0, 0.0), refractive_scale_sigma_ppm(0.0, 1.0))
+    )
 
 
 def test_scale_draws_have_the_weather_station_sigma(rng):

@@ -114,8 +114,7 @@ def test_chaining_three_stations_and_joint_adjustment(rng):
     C = np.broadcast_to(np.eye(3) * s**2, (n, 3, 3))
 
     def obs(T, sel):
-        return PointSet(tuple(ids[i] for i in sel), apply(invert(T), X[sel]) + rng.normal(0, s, (len(sel), 3)),
-                        C[: len(sel)])  # fmt: skip
+        return PointSet(tuple(ids[i] for i in sel), apply(invert(T), X[sel]) + rng.normal(0, s, (len(sel), 3)), C[: len(sel)])
 
     st = {"A": obs(np.eye(4), range(0, 20)), "B": obs(T_ab, range(5, 30)), "C": obs(T_ac, range(10, 30))}
     adj = adjust_stations(st, "A")

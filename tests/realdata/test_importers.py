@@ -158,8 +158,10 @@ def test_check_joint_origins_flags_a_pi_flip():
 
 def test_rokae_readers(tmp_path):
     j = tmp_path / "joints.csv"
-    j.write_text("LOCAL VAR jointtarget j1 = j:{1,2,3,4,5,6\t\t ,0\t}\t{EJ 0,0,0,0,0,0}\n"
-                 "LOCAL VAR jointtarget j2 = j:{-1,-2,-3,-4,-5,-6,0}\n")
+    j.write_text(
+        "LOCAL VAR jointtarget j1 = j:{1,2,3,4,5,6\t\t ,0\t}\t{EJ 0,0,0,0,0,0}\n"
+        "LOCAL VAR jointtarget j2 = j:{-1,-2,-3,-4,-5,-6,0}\n"
+    )
     names, q = read_rokae_joint_targets(j)
     assert names == ["j1", "j2"]
     np.testing.assert_allclose(np.degrees(q[0]), [1, 2, 3, 4, 5, 6])
@@ -168,8 +170,11 @@ def test_rokae_readers(tmp_path):
     t.write_text(f"Motion1{row}\nMotion2{row}\n")
     data = rokae_measurements(j, t, orientation=True)
     np.testing.assert_allclose(data.p_world[1], [1.1, 2.1, 3.1])
-    R = Rotation.from_euler("z", 30, degrees=True) * Rotation.from_euler("y", 20, degrees=True) * \
-        Rotation.from_euler("x", 10, degrees=True)
+    R = (
+        Rotation.from_euler("z", 30, degrees=True)
+        * Rotation.from_euler("y", 20, degrees=True)
+        * Rotation.from_euler("x", 10, degrees=True)
+    )
     np.testing.assert_allclose(data.R_world[0], R.as_matrix(), atol=1e-15)
     t.write_text(f"Motion1{row}\nMotion3{row}\n")
     with pytest.raises(DataError, match=r"laser.csv:2: row Motion3 is paired with joint target j2"):

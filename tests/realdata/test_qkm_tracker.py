@@ -27,8 +27,9 @@ QKM = DATASETS / "qkm_hl6_laser_tracker" / "data_points_cali"
 OFFSET_DEG = (0.0, 0.0, -90.0, 0.0, 0.0, 0.0)  # model angle = controller reading + offset
 
 #: Nominal POE axes in the user frame (ACS_on_two_dataset.m): links 491/350/350 mm, user offset (-590, 410).
-AXIS_POINTS = np.array([[-590, 410, 300], [-590, 410, 491], [-590, 410, 841],
-                        [-240, 410, 841], [-240, 410, 841], [-240, 410, 841]], dtype=float)
+AXIS_POINTS = np.array(
+    [[-590, 410, 300], [-590, 410, 491], [-590, 410, 841], [-240, 410, 841], [-240, 410, 841], [-240, 410, 841]], dtype=float
+)
 AXIS_DIRECTIONS = np.array([[0, 0, 1], [0, 1, 0], [0, 1, 0], [1, 0, 0], [0, 1, 0], [1, 0, 0]], dtype=float)
 
 
@@ -42,8 +43,10 @@ def _path(name: str) -> Path:
 @pytest.fixture(scope="module")
 def setup():
     cal, target = read_smr_point_measurements(_path("c_angles.txt"), _path("c_poses.txt"), joint_offset_deg=OFFSET_DEG)
-    tests = [read_smr_point_measurements(_path("test_points.txt"), _path(f), joint_offset_deg=OFFSET_DEG)
-             for f in ("re_test.txt", "test_poses.txt")]
+    tests = [
+        read_smr_point_measurements(_path("test_points.txt"), _path(f), joint_offset_deg=OFFSET_DEG)
+        for f in ("re_test.txt", "test_poses.txt")
+    ]
     T_tracker_user = frame_from_three_points(*np.loadtxt(_path("re_ref.txt")))
     arm = model_from_joint_axes(AXIS_POINTS, AXIS_DIRECTIONS, name="qkm_hl6")
     arm = arm.with_base(T_tracker_user @ arm.T_world_base)  # world = tracker
@@ -108,8 +111,16 @@ def fit_several_tool_points(arm, data, target, tools, *, rank_tol=1e-7):
         x[idx] = y
         return x
 
-    sol = least_squares(lambda y: residuals(full(y)), x0[idx], jac=lambda y: jacobian(full(y))[:, idx],
-                        x_scale="jac", method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    sol = least_squares(
+        lambda y: residuals(full(y)),
+        x0[idx],
+        jac=lambda y: jacobian(full(y))[:, idx],
+        x_scale="jac",
+        method="trf",
+        xtol=1e-12,
+        ftol=1e-12,
+        gtol=1e-12,
+    )
     p, tp = unpack(full(sol.x))
     return arm.with_parameters(p), tp, sol.fun.reshape(-1, 3), kept
 
@@ -162,8 +173,9 @@ def test_one_smr_with_the_package(setup):
     joined_q = np.concatenate([data.q, test.q[k == 2]])
     joined_p = np.concatenate([data.p_world, test.p_world[k == 2]])
     split = np.concatenate([split, ["validation"] * int((k == 2).sum())])
-    run = calibrate(arm.with_tool(tools[2]), Measurements(joined_q, joined_p, source="qkm smr3"),
-                    rng=np.random.default_rng(0), split=split)
+    run = calibrate(
+        arm.with_tool(tools[2]), Measurements(joined_q, joined_p, source="qkm smr3"), rng=np.random.default_rng(0), split=split
+    )
     assert len(run.result.free) == 27
     assert run.before_aligned.mean > 2.0  # nominal arm, base/SMR fitted: measured 2.75 mm
     assert run.after.mean < 0.9  # measured 0.66 mm: worse than 0.37 mm with all three SMRs
@@ -220,8 +232,12 @@ def test_three_targets_through_calibrate(setup):
     cal, target, tests, arm, tools, _ = setup
     (test, k), _ = tests
     nominal = arm.with_targets({sid: tools[i] for i, sid in enumerate(SMR_IDS)})
-    data = Measurements(np.concatenate([cal.q, test.q]), np.concatenate([cal.p_world, test.p_world]),
-                        target=SMR_IDS[np.concatenate([target, k])], source="qkm")
+    data = Measurements(
+        np.concatenate([cal.q, test.q]),
+        np.concatenate([cal.p_world, test.p_world]),
+        target=SMR_IDS[np.concatenate([target, k])],
+        source="qkm",
+    )
     split = np.array(["calibration"] * len(cal) + ["validation"] * len(test))
     runs = {c: calibrate(nominal, data, rng=np.random.default_rng(0), split=split, compliance=c) for c in (None, (2, 3))}
     assert 0.33 < runs[None].after.mean < 0.41  # measured 0.370 mm

@@ -28,16 +28,20 @@ def _path(name: str) -> Path:
 
 def test_pose_identification_on_real_tracker_poses():
     data = rokae_measurements(_path("data_joint_angle.csv"), _path("data_laser_pos.csv"), orientation=True)
-    mdh = model_from_dh_table(read_dh_csv(_path("data_dh.csv")), convention="mdh", degrees=True, name="rokae",
-                              tool=(0.0, 0.0, 240.0))
+    mdh = model_from_dh_table(
+        read_dh_csv(_path("data_dh.csv")), convention="mdh", degrees=True, name="rokae", tool=(0.0, 0.0, 240.0)
+    )
     init = fit_base_tool_positions(convert_convention(mdh, "hayati"), data).model
     R_flange = Rotation.from_matrix(forward_kinematics(init, data.q, frame="flange")[:, :3, :3])
     rel = R_flange.inv() * Rotation.from_matrix(data.R_world)
     tool_rot = rel.mean()
     spread = np.degrees((rel * tool_rot.inv()).magnitude()).mean()
-    six = KinematicModel.from_joints("rokae-6dof-tool", [init.joint_spec(j) for j in range(6)],
-                                     base=[init[n] for n in init.base_parameter_names],
-                                     tool=[init["tool.x"], init["tool.y"], init["tool.z"], *tool_rot.as_euler("XYZ")])
+    six = KinematicModel.from_joints(
+        "rokae-6dof-tool",
+        [init.joint_spec(j) for j in range(6)],
+        base=[init[n] for n in init.base_parameter_names],
+        tool=[init["tool.x"], init["tool.y"], init["tool.z"], *tool_rot.as_euler("XYZ")],
+    )
     cal, val = data.subset(np.arange(10, 30)), data.subset(np.arange(10))
     res = identify_pose(six, cal, orientation_sigma_rad=np.radians(0.05), sigma_mm=0.05)
     assert res.rank == 30

@@ -43,8 +43,9 @@ def data():
 
 @pytest.fixture(scope="module")
 def nominal_mdh():
-    return model_from_dh_table(read_dh_csv(_path("data_dh.csv")), convention="mdh", degrees=True, name="rokae",
-                               tool=(0.0, 0.0, 240.0))
+    return model_from_dh_table(
+        read_dh_csv(_path("data_dh.csv")), convention="mdh", degrees=True, name="rokae", tool=(0.0, 0.0, 240.0)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -87,8 +88,11 @@ def test_author_results_reproduced(data, nominal_mdh):
     T_tracker_base, tcp = _author_frames()
     e_nom = position_errors(nominal_mdh.with_base(T_tracker_base).with_tool(tcp), data.q, data.p_world)
     assert e_nom.mean() == pytest.approx(3.132, abs=0.005) and e_nom.max() == pytest.approx(6.344, abs=0.005)
-    optimised = model_from_dh_table(read_dh_csv(_path("results_optimized_dh_parameters.csv")), convention="mdh",
-                                    degrees=True).with_base(T_tracker_base).with_tool(tcp)
+    optimised = (
+        model_from_dh_table(read_dh_csv(_path("results_optimized_dh_parameters.csv")), convention="mdh", degrees=True)
+        .with_base(T_tracker_base)
+        .with_tool(tcp)
+    )
     e = position_errors(optimised, data.q, data.p_world)
     assert e.mean() == pytest.approx(0.837, abs=0.005)
     # ... fitted on rows 1-10 only: in-sample 0.17 mm there, 1.17 mm on the other 20 rows

@@ -30,16 +30,27 @@ def ur_model_loop_errors(result, q1, q2):
         T = np.broadcast_to(np.eye(4), (len(q), 4, 4))
         for i, j in enumerate(J):
             if "Dtheta" in j:
-                M = rot_z(q[:, i] + j["Dtheta"]) @ rot_y(j["beta"]) @ trans_axis(0, j["a"]) @ trans_axis(1, j["b"]) \
+                M = (
+                    rot_z(q[:, i] + j["Dtheta"])
+                    @ rot_y(j["beta"])
+                    @ trans_axis(0, j["a"])
+                    @ trans_axis(1, j["b"])
                     @ rot_x(j["alpha"])
+                )
             else:
                 M = rot_z(q[:, i] + j["theta"]) @ trans_axis(2, j["d"]) @ trans_axis(0, j["a"]) @ rot_x(j["alpha"])
             T = T @ M
         return T
 
     def six(P):
-        return (rot_z(P["theta1"]) @ trans_axis(2, P["d1"]) @ trans_axis(0, P["a"]) @ rot_x(P["alpha"])
-                @ trans_axis(2, P["d2"]) @ rot_z(P["theta2"]))
+        return (
+            rot_z(P["theta1"])
+            @ trans_axis(2, P["d1"])
+            @ trans_axis(0, P["a"])
+            @ rot_x(P["alpha"])
+            @ trans_axis(2, P["d2"])
+            @ rot_z(P["theta2"])
+        )
 
     TA = arm(result.robot1, q1) @ six(result.tcp)
     TB = six(result.base) @ arm(result.robot2, q2)
@@ -62,8 +73,14 @@ def test_reader_and_urs_split_reproduce_urs_own_figures(pair):
     p, o = ur_model_loop_errors(ur, data.q1, data.q2)
     for mask, stats in ((~ver, ur.calibration), (ver, ur.verification)):
         got = (p[mask].mean(), p[mask].std(), p[mask].max(), o[mask].mean(), o[mask].std(), o[mask].max())
-        want = (stats.position_mean_mm, stats.position_std_mm, stats.position_max_mm, stats.orientation_mean_mrad,
-                stats.orientation_std_mrad, stats.orientation_max_mrad)
+        want = (
+            stats.position_mean_mm,
+            stats.position_std_mm,
+            stats.position_max_mm,
+            stats.orientation_mean_mrad,
+            stats.orientation_std_mrad,
+            stats.orientation_max_mrad,
+        )
         np.testing.assert_allclose(got, want, rtol=2e-5)
 
 
@@ -74,8 +91,7 @@ def test_calibrating_on_urs_rows_beats_urs_verification(pair):
     held-out error agrees with it."""
     data, ur = read_ur_chain_measurement(chain_file(pair))
     X, Y = ur_dual_fixture()
-    chain = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X,
-                                  T_base1_base2=Y)
+    chain = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
     ver = ur_verification_rows(len(data))
     cal, held = data.subset(~ver), data.subset(ver)
     before = loop_errors(chain, held)
@@ -113,11 +129,14 @@ def ur_conf_angles(robot: str):
     from aimmcal.kinematics.presets import ur_dh_table
 
     text = dataset("ur_dual_robot_factory_calibration_match", f"robot_{robot}", "calibration.conf").read_text()
-    delta = {k: np.array([float(x) for x in re.search(k + r"\s*=\s*\[([^\]]*)\]", text).group(1).split(",")])
-             for k in ("delta_theta", "delta_a", "delta_d", "delta_alpha")}
+    delta = {
+        k: np.array([float(x) for x in re.search(k + r"\s*=\s*\[([^\]]*)\]", text).group(1).split(",")])
+        for k in ("delta_theta", "delta_a", "delta_d", "delta_alpha")
+    }
     t = {k: np.array(v, dtype=float) for k, v in ur_dh_table("ur10e").items()}
-    return dh_axis_angles(t["a"] + delta["delta_a"], t["d"] + delta["delta_d"], t["alpha"] + delta["delta_alpha"],
-                          t["theta"] + delta["delta_theta"])
+    return dh_axis_angles(
+        t["a"] + delta["delta_a"], t["d"] + delta["delta_d"], t["alpha"] + delta["delta_alpha"], t["theta"] + delta["delta_theta"]
+    )
 
 
 @pytest.mark.parametrize(("pair", "partner"), [("119", "118"), ("125", "124")])
@@ -129,10 +148,12 @@ def test_calibrated_arms_agree_with_urs_calibration_conf(pair, partner):
 
     data, _ = read_ur_chain_measurement(chain_file(pair))
     X, Y = ur_dual_fixture()
-    chain = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X,
-                                  T_base1_base2=Y)
-    res = identify_chain(chain, data.subset(~ur_verification_rows(len(data))),
-                         candidates=[n for n in chain.parameter_names if not chain.is_compliance(n)])
+    chain = ClosedChain.from_arms(universal_robot("ur10e"), universal_robot("ur10e"), T_flange1_flange2=X, T_base1_base2=Y)
+    res = identify_chain(
+        chain,
+        data.subset(~ur_verification_rows(len(data))),
+        candidates=[n for n in chain.parameter_names if not chain.is_compliance(n)],
+    )
     ours = axis_angles(res.chain)[0]
     nominal = axis_angles(chain)[0]
     sigma = predicted_angle_std(res)

@@ -30,8 +30,7 @@ FACTORY_DIR = DATASETS / "ur_factory_calibration"
 UR_MODELS = ("ur3", "ur3e", "ur5", "ur5e", "ur10", "ur10e", "ur16e", "ur20", "ur30")
 URDF_FILES = sorted(p.name for p in (FACTORY_DIR / "urdf_form").glob("*.yaml")) if FACTORY_DIR.exists() else []
 FLIPPED = "ur5e_brenhertel_pearl.yaml"  # PROVENANCE: forearm / wrist_1 carry a pi flip
-SET_IDS = ("ur10_A_ur_calibration_test", "urX_B_ur_calibration_test", "ur10e_C_real_robot_algorithm_rst",
-           "ur3_sn2017332424")
+SET_IDS = ("ur10_A_ur_calibration_test", "urX_B_ur_calibration_test", "ur10e_C_real_robot_algorithm_rst", "ur3_sn2017332424")
 
 #: UR's published DH (universal-robots.com DH page, quoted in PROVENANCE): d1, a2, a3, d4, d5, d6 in m.
 PUBLISHED = {
@@ -107,13 +106,17 @@ def test_default_kinematics_convert_exactly_and_match_published_dh(name, rng):
     np.testing.assert_allclose([model[f"joint{j}.alpha"] for j in range(1, 7)], ALPHA, atol=1e-9)
     if name in PUBLISHED:
         d1, a2, a3, d4, d5, d6 = PUBLISHED[name]
-        got = [model["joint1.d"], model["joint2.a"], model["joint3.a"], model["joint4.d"], model["joint5.d"],
-               model["joint6.d"]]
+        got = [model["joint1.d"], model["joint2.a"], model["joint3.a"], model["joint4.d"], model["joint5.d"], model["joint6.d"]]
         np.testing.assert_allclose(got, np.array([d1, a2, a3, d4, d5, d6]) * 1000, atol=1e-6)
         dh = model_from_dh_table(
-            [{"theta": 0, "d": d, "a": a, "alpha": al} for d, a, al in
-             zip((d1, 0, 0, d4, d5, d6), (0, a2, a3, 0, 0, 0), ALPHA, strict=True)],
-            convention="dh", length_scale=1000.0, tool=(0.0,) * 6)
+            [
+                {"theta": 0, "d": d, "a": a, "alpha": al}
+                for d, a, al in zip((d1, 0, 0, d4, d5, d6), (0, a2, a3, 0, 0, 0), ALPHA, strict=True)
+            ],
+            convention="dh",
+            length_scale=1000.0,
+            tool=(0.0,) * 6,
+        )
         assert np.abs(forward_kinematics(dh, q)[..., :3, 3] - T_urdf[..., :3, 3]).max() < 1e-9  # 1e-12 m
 
 

@@ -41,8 +41,13 @@ def test_gravity_moment_of_a_planar_arm_matches_the_lever_rule():
 def test_payload_deflection_lowers_the_tcp_by_reach_times_moment_over_stiffness():
     arm = _planar_arm((1500.0, 1000.0))
     k2 = 4e6
-    e = ArmErrors(link_masses_kg=(0.0, 0.0), payload_kg=200.0, payload_com_mm=(0.0, 0.0, 0.0), stiffness_nonlinearity=0.0,
-                  joint_stiffness_Nm_per_rad=(RIGID, k2))  # fmt: skip
+    e = ArmErrors(
+        link_masses_kg=(0.0, 0.0),
+        payload_kg=200.0,
+        payload_com_mm=(0.0, 0.0, 0.0),
+        stiffness_nonlinearity=0.0,
+        joint_stiffness_Nm_per_rad=(RIGID, k2),
+    )
     q = np.array([[0.0, 0.0]])  # stretched horizontally
     bent = forward_kinematics(arm, q + gravity_deflection(arm, q, e))[0, :3, 3]
     rigid = forward_kinematics(arm, q)[0, :3, 3]
@@ -53,8 +58,13 @@ def test_payload_deflection_lowers_the_tcp_by_reach_times_moment_over_stiffness(
 
 def test_stiffness_nonlinearity_softens_with_load():
     arm = _planar_arm()
-    base = ArmErrors(link_masses_kg=(0.0, 0.0), payload_kg=500.0, payload_com_mm=(0.0, 0.0, 0.0), stiffness_nonlinearity=0.0,
-                     joint_stiffness_Nm_per_rad=(3e6, 3e6))  # fmt: skip
+    base = ArmErrors(
+        link_masses_kg=(0.0, 0.0),
+        payload_kg=500.0,
+        payload_com_mm=(0.0, 0.0, 0.0),
+        stiffness_nonlinearity=0.0,
+        joint_stiffness_Nm_per_rad=(3e6, 3e6),
+    )
     soft = replace(base, stiffness_nonlinearity=0.2)
     q = np.zeros((1, 2))
     tau = gravity_moments(arm, q, base)[0]

@@ -66,8 +66,7 @@ def test_simulated_rows_close_the_true_loop_to_the_joint_noise():
 
 def test_as_built_draw_and_hold():
     chain = ur_pair_chain()
-    t = as_built_chain(chain, ChainTolerances(), np.random.default_rng(0), only=["arm2.joint3.a"],
-                       hold={"base2.x": 1.0})
+    t = as_built_chain(chain, ChainTolerances(), np.random.default_rng(0), only=["arm2.joint3.a"], hold={"base2.x": 1.0})
     moved = np.flatnonzero(t.parameters != chain.parameters)
     assert [chain.parameter_names[i] for i in moved] == ["base2.x", "arm2.joint3.a"]
     assert np.allclose(axis_angles(chain)[0][:1], np.pi / 2)  # UR joint 1 ⟂ joint 2
@@ -77,14 +76,14 @@ def test_errors():
     with pytest.raises(DataError, match="need rows >= 10"):
         run_seed(0, rows=3)
     with pytest.raises(DataError, match="joint_noise_urad must be >= 0"):
-        simulate_chain_measurements(ur_pair_chain(), np.zeros((1, 6)), np.zeros((1, 6)), np.random.default_rng(0),
-                                    joint_noise_urad=-1.0)
+        simulate_chain_measurements(
+            ur_pair_chain(), np.zeros((1, 6)), np.zeros((1, 6)), np.random.default_rng(0), joint_noise_urad=-1.0
+        )
 
 
 def test_experiment_cli(tmp_path, capsys):
     j = tmp_path / "e.json"
-    assert main(["experiment", "closed-chain", "--seeds", "2", "--rows", "60", "--held-out", "20", "--json",
-                 str(j)]) == 0
+    assert main(["experiment", "closed-chain", "--seeds", "2", "--rows", "60", "--held-out", "20", "--json", str(j)]) == 0
     doc = json.loads(j.read_text())
     assert len(doc["seeds"]) == 2 and doc["summary"]["n_free"] == 47
     assert "joint-axis angles against truth" in capsys.readouterr().out

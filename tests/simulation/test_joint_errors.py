@@ -19,8 +19,15 @@ from aimmcal.simulation.joint_errors import (
 )
 
 Q0 = np.deg2rad([10.0, 30.0, -20.0, 40.0, 50.0, 20.0])
-NEW_OFF = {"lost_motion_urad": (0.0,) * 6, "visit_correlation": 0.0, "gear_error_urad": (0.0,) * 6,
-           "link_bending": False, "joint_heating": False, "thermal_gradient_K_per_m": 0.0, "hall_drift_K_per_h": 0.0}  # fmt: skip
+NEW_OFF = {
+    "lost_motion_urad": (0.0,) * 6,
+    "visit_correlation": 0.0,
+    "gear_error_urad": (0.0,) * 6,
+    "link_bending": False,
+    "joint_heating": False,
+    "thermal_gradient_K_per_m": 0.0,
+    "hall_drift_K_per_h": 0.0,
+}
 
 
 def test_approach_sides_follow_the_motion_and_keep_the_side_of_a_joint_at_rest():
@@ -63,10 +70,8 @@ def test_lost_motion_flips_sign_with_the_approach_direction_and_spans_the_full_w
 
 
 def test_backlash_visibility_and_lost_motion_formulas():
-    np.testing.assert_allclose(backlash_visibility([0.0, 50.0, 150.0, -75.0], [100.0, 100.0, 100.0, 0.0]),
-                               [1.0, 0.5, 0.0, 1.0])  # fmt: skip
-    np.testing.assert_allclose(lost_motion([[1.0, -1.0, 1.0]], [2e-4, 2e-4, 4e-4], [1.0, 1.0, 0.25]),
-                               [[-1e-4, 1e-4, -0.5e-4]])  # fmt: skip
+    np.testing.assert_allclose(backlash_visibility([0.0, 50.0, 150.0, -75.0], [100.0, 100.0, 100.0, 0.0]), [1.0, 0.5, 0.0, 1.0])
+    np.testing.assert_allclose(lost_motion([[1.0, -1.0, 1.0]], [2e-4, 2e-4, 4e-4], [1.0, 1.0, 0.25]), [[-1e-4, 1e-4, -0.5e-4]])
 
 
 def test_history_is_shared_by_every_placement_of_one_arm():
@@ -156,8 +161,15 @@ def test_correlated_visits_keep_the_repeatability_and_correlate_consecutive_visi
 
 def test_budget_profiles_and_the_sources_map():
     spec, mx, ideal = ErrorBudget(), ErrorBudget.named("paper-max"), ErrorBudget.named("ideal")
-    need = {"lost_motion", "correlated_joint_error", "link_bending", "joint_heating", "thermal_gradient", "stand_growth",
-            "tracker_air_drift"}  # fmt: skip
+    need = {
+        "lost_motion",
+        "correlated_joint_error",
+        "link_bending",
+        "joint_heating",
+        "thermal_gradient",
+        "stand_growth",
+        "tracker_air_drift",
+    }
     figs = spec.source_figures()
     assert need <= set(figs)
     assert all({"figure", "unit", "reference"} <= set(v) for v in figs.values())
@@ -169,8 +181,12 @@ def test_budget_profiles_and_the_sources_map():
     assert mx.arm.lost_motion_urad == (291.0,) * 6 and mx.arm.gear_error_urad == (291.0,) * 6
     assert budget_from_dict(mx.to_dict()) == mx and budget_from_dict("paper-max") == mx
     alone = spec.only("arm.visit_correlation")
-    assert alone.sources() == ["arm.repeatability_urad", "arm.visit_correlation", "trackers.distance_sigma_um",
-                               "stations.lds_sigma_um"]  # fmt: skip
+    assert alone.sources() == [
+        "arm.repeatability_urad",
+        "arm.visit_correlation",
+        "trackers.distance_sigma_um",
+        "stations.lds_sigma_um",
+    ]
     assert spec.only("arm.lost_motion_urad").arm.lost_motion_preload_Nm == spec.arm.lost_motion_preload_Nm
     with pytest.raises(DataError, match=r"errors.arm.visit_correlation: expected a number in \[0, 1\)"):
         budget_from_dict({"arm": {"visit_correlation": 1.0}})

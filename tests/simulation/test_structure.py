@@ -56,8 +56,9 @@ def test_axial_load_does_not_bend_a_vertical_link():
 def test_horizontal_two_link_arm_sags_as_the_superposed_cantilevers():
     L1, L2, EI1, EI2, m1, m2, mp = 1000.0, 800.0, 6e13, 2e13, 200.0, 80.0, 150.0
     arm = _planar_arm((L1, L2))
-    e = replace(IDEAL, link_bending=True, link_EI_Nmm2=(EI1, EI2), link_masses_kg=(m1, m2), payload_kg=mp,
-                payload_com_mm=(0.0, 0.0, 0.0))  # fmt: skip
+    e = replace(
+        IDEAL, link_bending=True, link_EI_Nmm2=(EI1, EI2), link_masses_kg=(m1, m2), payload_kg=mp, payload_com_mm=(0.0, 0.0, 0.0)
+    )
     q = np.zeros((1, 2))
     dz = (AsBuiltArm(arm, e).T_world_tcp(q, 0.0, None) - forward_kinematics(arm, q))[0, 2, 3]
     # independent: link 2 a cantilever under the payload and its weight; link 1 under link 2 + payload
@@ -89,15 +90,23 @@ def test_bending_batch_equals_loop_and_off_is_zero(rng):
     _, _, ends = joint_axes_and_points(m, q)
     Tf = forward_kinematics(m, q, "flange")
     payload = Tf[:, :3, :3] @ np.asarray(only.payload_com_mm) + Tf[:, :3, 3]
-    direct = link_bending(ends, forward_kinematics(m, q)[:, :3, 3], only.link_EI_Nmm2, only.link_masses_kg, payload,
-                          only.payload_kg)  # fmt: skip
+    direct = link_bending(
+        ends, forward_kinematics(m, q)[:, :3, 3], only.link_EI_Nmm2, only.link_masses_kg, payload, only.payload_kg
+    )
     np.testing.assert_allclose(direct[0], structure_motion(m, q, only, 0.0)[0], rtol=1e-12, atol=1e-12)
 
 
 def test_motor_heating_stretches_a_straight_arm_by_alpha_dt_h():
     arm = _planar_arm((1000.0, 200.0))
-    e = replace(IDEAL, joint_heating=True, motor_heating_K=(10.0, 6.0), duty_cycle=0.5, motor_heating_minutes=60.0,
-                heated_length_mm=300.0, expansion_per_K=11.5e-6)  # fmt: skip
+    e = replace(
+        IDEAL,
+        joint_heating=True,
+        motor_heating_K=(10.0, 6.0),
+        duty_cycle=0.5,
+        motor_heating_minutes=60.0,
+        heated_length_mm=300.0,
+        expansion_per_K=11.5e-6,
+    )
     assert motor_temperature_rise((10.0, 6.0), 0.5, 60.0, 60.0) == pytest.approx(np.array([5.0, 3.0]) * (1 - np.exp(-1)))
     q = np.zeros((1, 2))
     dx = (AsBuiltArm(arm, e).T_world_tcp(q, 1e9, None) - forward_kinematics(arm, q))[0, 0, 3]

@@ -25,9 +25,16 @@ def workshop():
 
 def _noise_only_twin(ws, sim, seed):
     """paper-spec with every tracker error but the reading noise (and the hall) switched off."""
-    b = sim.budget.replace(trackers={"smr_centring_um": 0.0, "nest_repeatability_um": 0.0, "air_temperature_K": 0.0,
-                                     "air_pressure_hPa": 0.0, "air_drift_K_per_h": 0.0},
-                           stations={"stand_drift_K_per_h": 0.0})  # fmt: skip
+    b = sim.budget.replace(
+        trackers={
+            "smr_centring_um": 0.0,
+            "nest_repeatability_um": 0.0,
+            "air_temperature_K": 0.0,
+            "air_pressure_hPa": 0.0,
+            "air_drift_K_per_h": 0.0,
+        },
+        stations={"stand_drift_K_per_h": 0.0},
+    )
     return DigitalTwin(ws, dataclasses.replace(sim, budget=b), seed)
 
 

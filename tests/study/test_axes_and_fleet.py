@@ -17,12 +17,22 @@ axis = st.lists(st.sampled_from([0.01, 0.02, 0.05, 0.1, 0.2]), min_size=1, max_s
 
 
 @settings(max_examples=40, deadline=None)
-@given(noise=axis, poses=st.lists(st.integers(10, 200), min_size=1, max_size=3, unique=True),
-       design=st.lists(st.sampled_from(["random", "D", "I"]), min_size=1, max_size=2, unique=True),
-       fleet=st.integers(0, 3), replicates=st.integers(1, 4), seed=st.integers(0, 2**40), cut=st.integers(1, 200))  # fmt: skip
+@given(
+    noise=axis,
+    poses=st.lists(st.integers(10, 200), min_size=1, max_size=3, unique=True),
+    design=st.lists(st.sampled_from(["random", "D", "I"]), min_size=1, max_size=2, unique=True),
+    fleet=st.integers(0, 3),
+    replicates=st.integers(1, 4),
+    seed=st.integers(0, 2**40),
+    cut=st.integers(1, 200),
+)
 def test_expansion_properties(noise, poses, design, fleet, replicates, seed, cut):
-    doc = {"seed": seed, "replicates": replicates, "grid": {"noise_mm": noise, "poses": poses, "design": design},
-           "fixed": {"candidates": 500}}  # fmt: skip
+    doc = {
+        "seed": seed,
+        "replicates": replicates,
+        "grid": {"noise_mm": noise, "poses": poses, "design": design},
+        "fixed": {"candidates": 500},
+    }
     if fleet:
         doc["grid"]["robot"] = ["paper", "fleet"]
         doc["fleet"] = {"size": fleet}
@@ -34,8 +44,7 @@ def test_expansion_properties(noise, poses, design, fleet, replicates, seed, cut
     # every replicate holds every cell exactly once, noise_mm varying fastest
     for rep in range(replicates):
         block = [r for r in runs if r.replicate == rep]
-        assert [tuple(r.params[a] for a in AXES) for r in block] == list(
-            itertools.product(*(spec.axis_values(a) for a in AXES)))
+        assert [tuple(r.params[a] for a in AXES) for r in block] == list(itertools.product(*(spec.axis_values(a) for a in AXES)))
         assert block[0].index == rep * cells
     # seeds: a function of (study seed, index) alone, all different
     assert [r.seed for r in runs] == [run_seed(seed, i) for i in range(len(runs))]
@@ -79,8 +88,14 @@ def test_fleet_spread_matches_half_the_tolerance():
     moved = np.abs(kuka_kr500_paper_truth().parameters - nominal.parameters) > 0
     assert np.array_equal(sigma > 0, moved)  # the Table-3 parameters, and only those
     assert np.all(dx[:, ~moved] == 0)
-    expect = {"base.x": 2.0, "base.rz": np.deg2rad(0.1), "joint2.a": 0.2, "joint3.alpha": np.deg2rad(0.05),
-              "joint2.beta": np.deg2rad(0.05), "tool.z": 0.5}  # fmt: skip
+    expect = {
+        "base.x": 2.0,
+        "base.rz": np.deg2rad(0.1),
+        "joint2.a": 0.2,
+        "joint3.alpha": np.deg2rad(0.05),
+        "joint2.beta": np.deg2rad(0.05),
+        "tool.z": 0.5,
+    }
     for name, s in expect.items():
         i = names.index(name)
         assert sigma[i] == pytest.approx(s)

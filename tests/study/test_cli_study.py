@@ -30,8 +30,24 @@ def run(args, capsys):
 
 def test_preset_in_process_writes_json_folder_and_store(tmp_path, capsys):
     j, out_dir, db = tmp_path / "s.json", tmp_path / "out", tmp_path / "runs.sqlite"
-    code, out, err = run(["study", "--preset", "paper-noise", "--runs", "3", "--workers", "1", "--json", str(j),
-                          "--out", str(out_dir), "--db", str(db)], capsys)  # fmt: skip
+    code, out, err = run(
+        [
+            "study",
+            "--preset",
+            "paper-noise",
+            "--runs",
+            "3",
+            "--workers",
+            "1",
+            "--json",
+            str(j),
+            "--out",
+            str(out_dir),
+            "--db",
+            str(db),
+        ],
+        capsys,
+    )
     assert code == 0, err
     doc = json.loads(j.read_text())
     assert doc["command"] == "study" and doc["preset"] == "paper-noise" and doc["engine"] == "in-process"
@@ -67,12 +83,15 @@ def test_study_file_on_a_scheduler_matches_in_process(tmp_path, capsys, dask_clu
     assert docs["one"]["grid"]["poses"] == [20, 30]
 
 
-@pytest.mark.parametrize(("args", "match"), [
-    (["study"], "study: give either a study file or --preset NAME (not both)"),
-    (["study", "x.yaml", "--preset", "paper-noise"], "study: give either a study file or --preset NAME (not both)"),
-    (["study", "--preset", "nope"], "--preset: unknown preset 'nope'"),
-    (["study", "missing.yaml"], "missing.yaml: file not found"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["study"], "study: give either a study file or --preset NAME (not both)"),
+        (["study", "x.yaml", "--preset", "paper-noise"], "study: give either a study file or --preset NAME (not both)"),
+        (["study", "--preset", "nope"], "--preset: unknown preset 'nope'"),
+        (["study", "missing.yaml"], "missing.yaml: file not found"),
+    ],
+)
 def test_errors_are_one_line_exit_2(args, match, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     code, out, err = run([*args, "--no-db"], capsys)
@@ -91,8 +110,9 @@ def test_unreachable_scheduler_is_recorded_as_failed(tmp_path, capsys, monkeypat
 
     monkeypatch.setattr(engine, "CONNECT_TIMEOUT_S", 0.5)
     db = tmp_path / "runs.sqlite"
-    code, out, err = run(["study", "--preset", "paper-noise", "--runs", "1", "--scheduler", "tcp://127.0.0.1:9",
-                          "--db", str(db)], capsys)  # fmt: skip
+    code, out, err = run(
+        ["study", "--preset", "paper-noise", "--runs", "1", "--scheduler", "tcp://127.0.0.1:9", "--db", str(db)], capsys
+    )
     assert code == 2 and "--scheduler: cannot reach a Dask scheduler" in err
     with RunStore(db, create=False) as store:
         (summary,) = store.list_runs()

@@ -58,8 +58,7 @@ def test_local_process_cluster_gives_identical_runs(in_process):
 def test_a_run_is_the_paper_experiment_with_its_seed(in_process):
     runs, outcome = in_process
     run, res = runs[5], outcome.runs[5]
-    exp = run_paper_experiment(poses=run.poses, validation=run.validation, noise_mm=run.noise_mm, seed=run.seed,
-                               methods=("joint",))  # fmt: skip
+    exp = run_paper_experiment(poses=run.poses, validation=run.validation, noise_mm=run.noise_mm, seed=run.seed, methods=("joint",))
     o = exp.outcomes["joint"]
     assert res.values["after_mean_mm"] == o.evaluation.after.mean
     assert res.values["before_max_mm"] == o.evaluation.before.max
@@ -68,8 +67,9 @@ def test_a_run_is_the_paper_experiment_with_its_seed(in_process):
 
 
 def test_error_tracks_noise_and_its_prediction_over_seeds():
-    spec = study_from_mapping({"seed": 1, "replicates": 4, "grid": {"noise_mm": [0.02, 0.2], "poses": [40]},
-                               "fixed": {"validation": 50}})  # fmt: skip
+    spec = study_from_mapping(
+        {"seed": 1, "replicates": 4, "grid": {"noise_mm": [0.02, 0.2], "poses": [40]}, "fixed": {"validation": 50}}
+    )
     out = run_study(expand(spec), workers=1).runs
     for noise in (0.02, 0.2):
         rs = [r for r in out if r.params["noise_mm"] == noise]
@@ -83,13 +83,15 @@ def test_error_tracks_noise_and_its_prediction_over_seeds():
 
 
 def test_fleet_run_uses_the_member_as_truth():
-    spec = study_from_mapping({"seed": 4, "grid": {"robot": ["fleet"], "poses": [30]}, "fleet": {"size": 2},
-                               "fixed": {"validation": 20}})  # fmt: skip
+    spec = study_from_mapping(
+        {"seed": 4, "grid": {"robot": ["fleet"], "poses": [30]}, "fleet": {"size": 2}, "fixed": {"validation": 20}}
+    )
     runs = expand(spec)
     assert [r.robot for r in runs] == ["fleet-0", "fleet-1"]
     res = run_one(runs[1])
-    exp = run_paper_experiment(poses=30, validation=20, noise_mm=0.1, seed=runs[1].seed, methods=("joint",),
-                               truth=fleet_robot(spec.fleet, 4, 1))  # fmt: skip
+    exp = run_paper_experiment(
+        poses=30, validation=20, noise_mm=0.1, seed=runs[1].seed, methods=("joint",), truth=fleet_robot(spec.fleet, 4, 1)
+    )
     assert res.values["after_mean_mm"] == exp.outcomes["joint"].evaluation.after.mean
 
 

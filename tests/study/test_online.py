@@ -75,16 +75,28 @@ def test_defaults_and_the_all_plan_takes_no_budget():
     grid = {"errors": ["ideal", "paper-spec"], "plan": ["all", "designed"], "budget": [10, 20]}
     spec = study_from_mapping({"experiment": "online", "replicates": 2, "grid": grid})
     cells = [(c["errors"], c["plan"], c["budget"]) for c in spec.cell_list()]
-    assert cells == [("ideal", "all", None), ("ideal", "designed", 10), ("ideal", "designed", 20),
-                     ("paper-spec", "all", None), ("paper-spec", "designed", 10), ("paper-spec", "designed", 20)]  # fmt: skip
+    assert cells == [
+        ("ideal", "all", None),
+        ("ideal", "designed", 10),
+        ("ideal", "designed", 20),
+        ("paper-spec", "all", None),
+        ("paper-spec", "designed", 10),
+        ("paper-spec", "designed", 20),
+    ]
     assert spec.cells == 6 and spec.n_runs == 12
     again = parse_study(dump_yaml(spec.to_dict(), sort_keys=False), "again")
     assert again.grid == spec.grid and again.replicates == 2 and again.experiment == "online"
 
 
 def test_runs_replicates_outer_seeds_from_study_seed_and_index(folder):
-    spec = study_from_mapping({"experiment": "online", "seed": 9, "replicates": 3,
-                               "grid": {"errors": ["ideal", "paper-spec"], "plan": ["designed"], "budget": [8]}})  # fmt: skip
+    spec = study_from_mapping(
+        {
+            "experiment": "online",
+            "seed": 9,
+            "replicates": 3,
+            "grid": {"errors": ["ideal", "paper-spec"], "plan": ["designed"], "budget": [8]},
+        }
+    )
     runs = expand(spec)
     assert [r.seed for r in runs] == [run_seed(9, i) for i in range(6)]
     assert [(r.replicate, r.errors) for r in runs[:3]] == [(0, "ideal"), (0, "paper-spec"), (1, "ideal")]
@@ -103,8 +115,10 @@ def test_preset_layouts_writes_its_workshops(tmp_path):
     assert [s.name for s in fewer.stations] == list(FEWER_STATIONS) and fewer.name == "paper-default-6-stations"
     assert spec.workshops["workshops/fewer-stations.yaml"].stations == 9 and spec.workshops["builtin"].stations == 15
     (tmp_path / "study.yaml").write_text(spec.text)  # what --out holds: it reads back beside its workshops
-    assert load_study(tmp_path / "study.yaml").workshops["workshops/fewer-stations.yaml"].sha256 == \
-        spec.workshops["workshops/fewer-stations.yaml"].sha256  # fmt: skip
+    assert (
+        load_study(tmp_path / "study.yaml").workshops["workshops/fewer-stations.yaml"].sha256
+        == spec.workshops["workshops/fewer-stations.yaml"].sha256
+    )
     with pytest.raises(DataError, match=r"^keep: no station\(s\) \['BS99'\] in the built-in workshop"):
         fewer_stations_workshop(["BS1", "BS99"], name="x")
 
@@ -119,15 +133,17 @@ BAD = [
     ("grid: {workshop: [nope.yaml]}", r"^s\.yaml: grid\.workshop\[0\]: no such workshop file 'nope\.yaml' \(relative to "),
     ("grid: {workshop: [builtin, builtin]}", r"^s\.yaml: grid\.workshop\[1\]: value 'builtin' given twice$"),
     ("grid: {workshop: [3]}", r"^s\.yaml: grid\.workshop\[0\]: expected 'builtin' or a workshop file path, got 3$"),
-    ("grid: {workshop: [no-truth.yaml]}",
-     r"^s\.yaml: grid\.workshop\[0\]: no-truth\.yaml: no 'simulation\.truth' \(a study simulates the workshop"),
+    (
+        "grid: {workshop: [no-truth.yaml]}",
+        r"^s\.yaml: grid\.workshop\[0\]: no-truth\.yaml: no 'simulation\.truth' \(a study simulates the workshop",
+    ),
     ("grid: {workshop: [bad.yaml]}", r"^s\.yaml: grid\.workshop\[0\]: .*bad\.yaml: .*stations"),
     ("fixed: {weighting: heavy}", r"^s\.yaml: fixed\.weighting: expected one of full, station, diagonal, got 'heavy'$"),
     ("fixed: {vce: 1}", r"^s\.yaml: fixed\.vce: expected true or false, got 1$"),
     ("fixed: {validation: 10}", r"^s\.yaml: fixed: unknown key 'validation' \(expected one of weighting, vce\)$"),
     ("fleet: {size: 2}", r"^s\.yaml: unknown key 'fleet' \(expected one of format, name"),
     ("replicates: 0", r"^s\.yaml: replicates: expected an integer from 1 to 10000, got 0$"),
-]  # fmt: skip
+]
 
 
 @pytest.mark.parametrize(("text", "match"), BAD, ids=[t[:40] for t, _ in BAD])
@@ -144,21 +160,48 @@ def test_unknown_experiment_is_refused():
 
 
 def _result(i: int, workshop: str, after: float | None, *, plausible: bool = True) -> RunResult:
-    values = dict.fromkeys(("before_mean_mm", "after_max_mm", "compensated_mean_mm", "predicted_after_mean_mm",
-                            "variance_factor", "measurements", "second_station_mean_mm", "run_minutes", "rank"), 1.0)  # fmt: skip
+    values = dict.fromkeys(
+        (
+            "before_mean_mm",
+            "after_max_mm",
+            "compensated_mean_mm",
+            "predicted_after_mean_mm",
+            "variance_factor",
+            "measurements",
+            "second_station_mean_mm",
+            "run_minutes",
+            "rank",
+        ),
+        1.0,
+    )
     values.update(after_mean_mm=after, plausible=plausible)
-    return RunResult(index=i, seed=i, params={"workshop": workshop, "errors": "ideal", "plan": "all", "budget": None,
-                                              "replicate": i // 2}, success=after is not None,
-                     status="ok" if after is not None else "failed", message="", values=values, experiment="online")  # fmt: skip
+    return RunResult(
+        index=i,
+        seed=i,
+        params={"workshop": workshop, "errors": "ideal", "plan": "all", "budget": None, "replicate": i // 2},
+        success=after is not None,
+        status="ok" if after is not None else "failed",
+        message="",
+        values=values,
+        experiment="online",
+    )
 
 
 def test_summary_per_layout_and_csv():
-    rs = [_result(0, "a.yaml", 0.1), _result(1, "b.yaml", 0.3), _result(2, "a.yaml", 0.2, plausible=False),
-          _result(3, "b.yaml", None)]  # fmt: skip
+    rs = [
+        _result(0, "a.yaml", 0.1),
+        _result(1, "b.yaml", 0.3),
+        _result(2, "a.yaml", 0.2, plausible=False),
+        _result(3, "b.yaml", None),
+    ]
     rows = summarise(rs)
     assert [(r["workshop"], r["runs"], r["succeeded"], r["plausible"]) for r in rows] == [("a.yaml", 2, 2, 1), ("b.yaml", 2, 1, 1)]
-    assert rows[0]["after_mean_mm"] == {"mean": pytest.approx(0.15), "std": pytest.approx(np.std([0.1, 0.2], ddof=1)),
-                                        "min": 0.1, "max": 0.2}  # fmt: skip
+    assert rows[0]["after_mean_mm"] == {
+        "mean": pytest.approx(0.15),
+        "std": pytest.approx(np.std([0.1, 0.2], ddof=1)),
+        "min": 0.1,
+        "max": 0.2,
+    }
     assert rows[1]["after_mean_mm"]["std"] == 0.0 and rows[0]["run_minutes"] == 1.0
     lines = runs_csv(rs).splitlines()
     assert lines[0].startswith("index,seed,workshop,errors,plan,budget,replicate,status,before_mean_mm,after_mean_mm")
@@ -183,12 +226,13 @@ def test_changed_workshop_file_is_a_failed_run_not_a_failed_study(tmp_path):
     assert all(v is None for v in res.values.values())
 
 
-def test_cli_in_process_and_on_a_cluster_give_identical_runs_that_aimmcal_run_reproduces(folder, tmp_path, capsys,
-                                                                                           dask_cluster):  # fmt: skip
+def test_cli_in_process_and_on_a_cluster_give_identical_runs_that_aimmcal_run_reproduces(folder, tmp_path, capsys, dask_cluster):
     docs = {}
     out_dir, db = tmp_path / "out", tmp_path / "runs.sqlite"
-    for name, extra in (("one", ["--workers", "1", "--out", str(out_dir), "--db", str(db)]),
-                        ("dask", ["--scheduler", dask_cluster.scheduler_address, "--no-db"])):  # fmt: skip
+    for name, extra in (
+        ("one", ["--workers", "1", "--out", str(out_dir), "--db", str(db)]),
+        ("dask", ["--scheduler", dask_cluster.scheduler_address, "--no-db"]),
+    ):
         j = tmp_path / f"{name}.json"
         code = main(["study", str(folder / "tiny-online.yaml"), "--json", str(j), *extra])
         out, err = capsys.readouterr()
@@ -199,8 +243,13 @@ def test_cli_in_process_and_on_a_cluster_give_identical_runs_that_aimmcal_run_re
     assert comparable(dask["runs"]) == comparable(one["runs"])
     assert [r["seed"] for r in one["runs"]] == [run_seed(2, 0), run_seed(2, 1)]
     r0 = one["runs"][0]
-    assert r0["success"] and r0["params"] == {"workshop": "layouts/tiny.yaml", "errors": "ideal", "plan": "designed",
-                                              "budget": 12, "replicate": 0}  # fmt: skip
+    assert r0["success"] and r0["params"] == {
+        "workshop": "layouts/tiny.yaml",
+        "errors": "ideal",
+        "plan": "designed",
+        "budget": 12,
+        "replicate": 0,
+    }
     assert "methods" not in r0 and r0["measurements"] == 36 and r0["run_minutes"] > 0
     assert 0.0 < r0["after_mean_mm"] < 0.3 < 2.0 < r0["before_mean_mm"]  # the ideal twin: tens of µm after, mm before
     assert one["runs"][0]["after_mean_mm"] != one["runs"][1]["after_mean_mm"]  # two seeds, two workshops as built
@@ -214,9 +263,25 @@ def test_cli_in_process_and_on_a_cluster_give_identical_runs_that_aimmcal_run_re
     assert rec.measurements["predicted_mean_mm"].tolist() == [r["predicted_after_mean_mm"] for r in one["runs"]]
     # run 1 alone, by the command the docs give
     j = tmp_path / "run.json"
-    code = main(["run", str(folder / "layouts" / "tiny.yaml"), "--seed", str(one["runs"][1]["seed"]),
-                 "--errors", "ideal", "--plan", "designed", "--budget", "12", "--no-db", "--out", str(tmp_path / "run"),
-                 "--json", str(j)])  # fmt: skip
+    code = main(
+        [
+            "run",
+            str(folder / "layouts" / "tiny.yaml"),
+            "--seed",
+            str(one["runs"][1]["seed"]),
+            "--errors",
+            "ideal",
+            "--plan",
+            "designed",
+            "--budget",
+            "12",
+            "--no-db",
+            "--out",
+            str(tmp_path / "run"),
+            "--json",
+            str(j),
+        ]
+    )
     capsys.readouterr()
     assert code == 0
     doc, r1 = json.loads(j.read_text()), one["runs"][1]
@@ -244,8 +309,15 @@ def test_cli_preset_layouts_writes_its_workshops_into_out(tmp_path, capsys, monk
 
     def fake_run_study(runs, **kwargs):
         seen.append([(r.workshop, r.workshop_path) for r in runs])
-        return StudyOutcome(runs=tuple(_result(r.index, r.workshop, 0.1 + 0.01 * r.index) for r in runs), engine="in-process",
-                            workers=1, scheduler=None, wall_seconds=0.0, startup_seconds=0.0, compute_seconds=0.0)  # fmt: skip
+        return StudyOutcome(
+            runs=tuple(_result(r.index, r.workshop, 0.1 + 0.01 * r.index) for r in runs),
+            engine="in-process",
+            workers=1,
+            scheduler=None,
+            wall_seconds=0.0,
+            startup_seconds=0.0,
+            compute_seconds=0.0,
+        )
 
     monkeypatch.setattr(aimmcal.study, "run_study", fake_run_study)
     out_dir = tmp_path / "out"

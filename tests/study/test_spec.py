@@ -46,15 +46,13 @@ def test_defaults_and_name_from_file(tmp_path):
     p.write_text("seed: 1\n")
     spec = load_study(p)
     assert spec.name == "minimal" and spec.n_runs == 1
-    assert {a: spec.grid[a] for a in spec.grid} == {"robot": ("paper",), "design": ("random",), "poses": (50,),
-                                                     "noise_mm": (0.1,)}  # fmt: skip
+    assert {a: spec.grid[a] for a in spec.grid} == {"robot": ("paper",), "design": ("random",), "poses": (50,), "noise_mm": (0.1,)}
 
 
 def test_written_form_reads_back_to_the_same_study():
     spec = parse_study(GOOD, "s.yaml")
     again = parse_study(dump_yaml(spec.to_dict(), sort_keys=False), "again")
-    for field in ("name", "seed", "replicates", "grid", "validation", "candidates", "orientation_noise_deg", "methods",
-                  "fleet"):  # fmt: skip
+    for field in ("name", "seed", "replicates", "grid", "validation", "candidates", "orientation_noise_deg", "methods", "fleet"):
         assert getattr(again, field) == getattr(spec, field)
 
 
@@ -97,15 +95,19 @@ BAD = [
     ("fixed: {methods: [joint, pose]}", r"^s\.yaml: fixed\.methods\[1\]: expected one of joint, paper, got 'pose'$"),
     ("fixed: {methods: [joint, joint]}", r"^s\.yaml: fixed\.methods\[1\]: value 'joint' given twice$"),
     ("fixed: {orientation_noise_deg: 11}", r"^s\.yaml: fixed\.orientation_noise_deg: expected a number from 0 to 10, got 11$"),
-    ("grid: {design: [D], poses: [60]}\nfixed: {candidates: 50}",
-     r"^s\.yaml: fixed\.candidates: a designed run picks its poses from the pool: "
-     r"expected >= the largest grid\.poses \(60\), got 50$"),
+    (
+        "grid: {design: [D], poses: [60]}\nfixed: {candidates: 50}",
+        r"^s\.yaml: fixed\.candidates: a designed run picks its poses from the pool: "
+        r"expected >= the largest grid\.poses \(60\), got 50$",
+    ),
     ("fleet: {size: 0}", r"^s\.yaml: fleet\.size: expected an integer from 1 to 10000, got 0$"),
     ("fleet: {count: 2}", r"^s\.yaml: fleet: unknown key 'count' \(expected one of size, tolerance\)$"),
     ("fleet: {tolerance: {length: 1}}", r"^s\.yaml: fleet\.tolerance: unknown key 'length' \(expected one of base_mm"),
     ("fleet: {tolerance: {tool_mm: -1}}", r"^s\.yaml: fleet\.tolerance\.tool_mm: expected a number from 0 to 1000, got -1$"),
-    ("replicates: 10000\ngrid: {noise_mm: [" + ", ".join(str(k) for k in range(101)) + "]}",
-     r"^s\.yaml: grid: 1010000 runs, more than the limit of 1e\+06$"),
+    (
+        "replicates: 10000\ngrid: {noise_mm: [" + ", ".join(str(k) for k in range(101)) + "]}",
+        r"^s\.yaml: grid: 1010000 runs, more than the limit of 1e\+06$",
+    ),
     ("a: 1\na: 2", r"^s\.yaml:2: malformed YAML \(duplicate key 'a'"),
 ]
 

@@ -25,8 +25,9 @@ def _reference_project(K, dist, T_camera_world, p):
 @pytest.fixture
 def cam() -> Camera:
     T = from_xyz_euler([100.0, -50.0, 2000.0], [np.pi + 0.1, -0.05, 0.3])
-    return Camera.from_intrinsics(fx=1200, fy=1190, cx=650, cy=500, width=1280, height=1024,
-                                  dist=[-0.08, 0.02, 0.001, -0.0007, 0.003], T_world_camera=T)
+    return Camera.from_intrinsics(
+        fx=1200, fy=1190, cx=650, cy=500, width=1280, height=1024, dist=[-0.08, 0.02, 0.001, -0.0007, 0.003], T_world_camera=T
+    )
 
 
 def test_projection_matches_reference_formula(cam, rng):

@@ -10,8 +10,12 @@ from aimmcal.cli import main
 def test_guidance_command(tmp_path):
     p = tmp_path / "g.json"
     out = tmp_path / "out"
-    assert main(["experiment", "guidance", "--trials", "50", "--seed", "1", "--render-trials", "1",
-                 "--json", str(p), "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(
+            ["experiment", "guidance", "--trials", "50", "--seed", "1", "--render-trials", "1", "--json", str(p), "--out", str(out)]
+        )
+        == 0
+    )
     s = json.loads(p.read_text())
     for key in ("platform_error_mm", "marker_error_mm", "iterations"):
         assert {"mean", "max"} <= set(s[key])

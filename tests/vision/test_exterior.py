@@ -18,14 +18,18 @@ T_STATION_BOARD = from_xyz_euler([0.0, -240.0, 1200.0], [np.pi / 2, 0.0, -np.pi 
 
 
 def _camera(T_world_camera):
-    return Camera.from_intrinsics(fx=1400, width=1280, height=1024, dist=[-0.06, 0.02, 0, 0, 0],
-                                  T_world_camera=T_world_camera, name="cam")
+    return Camera.from_intrinsics(
+        fx=1400, width=1280, height=1024, dist=[-0.06, 0.02, 0, 0, 0], T_world_camera=T_world_camera, name="cam"
+    )
 
 
 def _view(cam, rng, T_station_board=T_STATION_BOARD):
     T_wb = T_WORLD_STATION @ T_station_board
-    img = finish_image(render_planar(cam, cam.T_camera_world @ T_wb, BOARD.target(), background=0.1),
-                       ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01), rng)
+    img = finish_image(
+        render_planar(cam, cam.T_camera_world @ T_wb, BOARD.target(), background=0.1),
+        ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01),
+        rng,
+    )
     return BoardView(img, BOARD, T_WORLD_STATION, T_station_board)
 
 
@@ -86,4 +90,3 @@ def test_symmetric_or_tiny_boards_rejected(cols, rows):
 def test_detect_rejects_colour_images():
     with pytest.raises(DataError, match="2-D uint8 image"):
         detect_chessboard(np.zeros((10, 10, 3), np.uint8), BOARD)
-

@@ -90,4 +90,3 @@ def test_small_squares_fall_back_to_full_resolution(rng):
 def test_bad_downscale_rejected(downscale):
     with pytest.raises(DataError, match="downscale must be an integer >= 1"):
         detect_chessboard(np.zeros((600, 800), np.uint8), BOARD, downscale=downscale)
-

@@ -13,11 +13,25 @@ from aimmcal.vision.files import Detections, load_cameras, load_detections, save
 @pytest.fixture
 def cams():
     return (
-        Camera.from_intrinsics(fx=1000, width=1280, height=1024, dist=[-0.05, 0.01, 0, 0, 0.001],
-                               T_world_camera=look_at([0, 0, 4000], [3000, 3000, 0]), name="ir0"),
-        Camera.from_intrinsics(fx=1010, fy=1005, cx=640, cy=510, width=1280, height=1024,
-                               T_world_camera=look_at([6000, 0, 4000], [3000, 3000, 0]), name="ir1"),
-    )  # fmt: skip
+        Camera.from_intrinsics(
+            fx=1000,
+            width=1280,
+            height=1024,
+            dist=[-0.05, 0.01, 0, 0, 0.001],
+            T_world_camera=look_at([0, 0, 4000], [3000, 3000, 0]),
+            name="ir0",
+        ),
+        Camera.from_intrinsics(
+            fx=1010,
+            fy=1005,
+            cx=640,
+            cy=510,
+            width=1280,
+            height=1024,
+            T_world_camera=look_at([6000, 0, 4000], [3000, 3000, 0]),
+            name="ir1",
+        ),
+    )
 
 
 def test_camera_round_trip(tmp_path, cams):
@@ -47,12 +61,21 @@ def test_detections_round_trip(tmp_path, cams, rng):
     [
         ("cameras: []\n", "non-empty list 'cameras'"),
         ("cameras: [{name: a}]\n", r"cams.yaml: cameras\[0\]: missing key\(s\) width"),
-        ("cameras: [{name: a, width: 10, height: 10, fx: 1, fy: 1, cx: 5, cy: 5, distortion: [0, 0],"
-         " T_world_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n", "camera a: distortion must be a list of 5"),
-        ("cameras: [{name: a, width: 10, height: 10, fx: -1, fy: 1, cx: 5, cy: 5, distortion: [0, 0, 0, 0, 0],"
-         " T_world_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n", "cams.yaml: a: K must be"),
-        ("cameras: [{name: a, width: 10, height: 10, fx: 1, fy: 1, cx: 5, cy: 5, distortion: [0, 0, 0, 0, 0],"
-         " T_world_camera: [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n", "not orthonormal"),
+        (
+            "cameras: [{name: a, width: 10, height: 10, fx: 1, fy: 1, cx: 5, cy: 5, distortion: [0, 0],"
+            " T_world_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n",
+            "camera a: distortion must be a list of 5",
+        ),
+        (
+            "cameras: [{name: a, width: 10, height: 10, fx: -1, fy: 1, cx: 5, cy: 5, distortion: [0, 0, 0, 0, 0],"
+            " T_world_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n",
+            "cams.yaml: a: K must be",
+        ),
+        (
+            "cameras: [{name: a, width: 10, height: 10, fx: 1, fy: 1, cx: 5, cy: 5, distortion: [0, 0, 0, 0, 0],"
+            " T_world_camera: [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n",
+            "not orthonormal",
+        ),
         ("units: {length: m}\ncameras: [{name: a}]\n", "units.length must be 'mm'"),
         ("cameras: [\n", "malformed YAML"),
     ],

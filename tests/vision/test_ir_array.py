@@ -12,8 +12,16 @@ from aimmcal.transforms import apply, from_xyz_euler, rotation_angle, translatio
 from aimmcal.vision.camera import Camera, look_at, normalized_rays
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform, triangulate, view_counts
 
-BALLS = np.array([[-700.0, -450.0, 900.0], [650.0, -480.0, 1100.0], [700.0, 420.0, 950.0],
-                  [-600.0, 500.0, 1250.0], [50.0, -520.0, 1400.0], [-250.0, 300.0, 800.0]])  # fmt: skip
+BALLS = np.array(
+    [
+        [-700.0, -450.0, 900.0],
+        [650.0, -480.0, 1100.0],
+        [700.0, 420.0, 950.0],
+        [-600.0, 500.0, 1250.0],
+        [50.0, -520.0, 1400.0],
+        [-250.0, 300.0, 800.0],
+    ]
+)
 MARKERS = PlatformMarkers(BALLS, translation([400.0, 0.0, 520.0]))
 
 
@@ -21,10 +29,16 @@ MARKERS = PlatformMarkers(BALLS, translation([400.0, 0.0, 520.0]))
 def cameras() -> tuple[Camera, ...]:
     eyes = [(0, 0), (6000, 0), (6000, 6000), (0, 6000)]
     return tuple(
-        Camera.from_intrinsics(fx=1000, width=1280, height=1024, dist=[-0.05, 0.01, 0, 0, 0],
-                               T_world_camera=look_at([x, y, 4000.0], [3000.0, 3000.0, 800.0]), name=f"ir{k}")
+        Camera.from_intrinsics(
+            fx=1000,
+            width=1280,
+            height=1024,
+            dist=[-0.05, 0.01, 0, 0, 0],
+            T_world_camera=look_at([x, y, 4000.0], [3000.0, 3000.0, 800.0]),
+            name=f"ir{k}",
+        )
         for k, (x, y) in enumerate(eyes)
-    )  # fmt: skip
+    )
 
 
 def test_two_view_dlt_matches_opencv(cameras, rng):
@@ -56,8 +70,7 @@ def test_nview_refinement_recovers_points(cameras, rng):
     err = np.linalg.norm(noisy.points - pts, axis=1)
     assert err.max() < 5.0
     # refinement does not do worse than the linear solution in reprojection
-    lin = triangulate(cameras, observe_points(cameras, pts, pixel_sigma=0.3, rng=np.random.default_rng(5)),
-                      iterations=0)  # fmt: skip
+    lin = triangulate(cameras, observe_points(cameras, pts, pixel_sigma=0.3, rng=np.random.default_rng(5)), iterations=0)
     ref = triangulate(cameras, observe_points(cameras, pts, pixel_sigma=0.3, rng=np.random.default_rng(5)))
     assert np.nanmean(ref.rms_px) <= np.nanmean(lin.rms_px) + 1e-9
 

@@ -44,8 +44,11 @@ def test_ray_field_keeps_few_cameras():
 def test_bands_give_the_one_pass_image(monkeypatch, rng, supersample):
     T_marker = from_xyz_euler([15.0, -8.0, 220.0], [0.3, -0.2, 0.7])
     T_board = from_xyz_euler([-300.0, -200.0, 2500.0], [np.pi + 0.2, 0.1, 0.3])
-    cases = [(SMALL, T_marker, RingMarker().target(), None), (SMALL, T_board, BOARD.target(), None),
-             (SMALL, T_board, BOARD.target(), rng.uniform(0, 1, (200, 300)))]  # fmt: skip
+    cases = [
+        (SMALL, T_marker, RingMarker().target(), None),
+        (SMALL, T_board, BOARD.target(), None),
+        (SMALL, T_board, BOARD.target(), rng.uniform(0, 1, (200, 300))),
+    ]
     for cam, T, target, under in cases:
         banded = render_planar(cam, T, target, supersample=supersample, image=under)
         monkeypatch.setattr(render, "RENDER_BAND_SAMPLES", 1 << 40)  # one band: the whole region at once
@@ -121,8 +124,9 @@ def test_finish_image_blurs_only_rows_off_the_background(rng):
         img[r : r + bh, c : c + bw] = rng.choice([0.0, 1.0, rng.uniform()], size=(bh, bw))
         if rng.uniform() < 0.3:  # something in the first row, away from its first pixel
             img[0, int(rng.integers(1, w)) :] = 0.9
-        eff = ImageEffects(gain=float(rng.uniform(0.5, 1.0)), offset=0.05, blur_sigma_px=float(rng.uniform(0.3, 4.0)),
-                           noise_sigma=0.02)  # fmt: skip
+        eff = ImageEffects(
+            gain=float(rng.uniform(0.5, 1.0)), offset=0.05, blur_sigma_px=float(rng.uniform(0.3, 4.0)), noise_sigma=0.02
+        )
         box = render._blur_box(img, eff.blur_sigma_px)
         whole = cv2.GaussianBlur(eff.gain * img + eff.offset, (0, 0), eff.blur_sigma_px)
         if box is not None:
@@ -139,8 +143,19 @@ def test_finish_image_blurs_only_rows_off_the_background(rng):
 def test_max_normalized_radius_is_cached_and_right():
     cam = SMALL.with_pose(translation([1.0, 2.0, 3.0]))
     w, h = cam.width, cam.height
-    edge = np.array([[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [(w - 1) / 2, 0], [0, (h - 1) / 2],
-                     [w - 1, (h - 1) / 2], [(w - 1) / 2, h - 1]], dtype=float)  # fmt: skip
+    edge = np.array(
+        [
+            [0, 0],
+            [w - 1, 0],
+            [0, h - 1],
+            [w - 1, h - 1],
+            [(w - 1) / 2, 0],
+            [0, (h - 1) / 2],
+            [w - 1, (h - 1) / 2],
+            [(w - 1) / 2, h - 1],
+        ],
+        dtype=float,
+    )
     ref = np.hypot(*normalized_rays(cam, edge)[:, :2].T).max()
     assert cam.max_normalized_radius() == pytest.approx(ref, rel=1e-9)
     hits = _max_normalized_radius.cache_info().hits
@@ -150,9 +165,17 @@ def test_max_normalized_radius_is_cached_and_right():
 
 def test_render_cache_gives_the_same_images():
     T_tcp = from_xyz_euler([0.0, 0.0, 250.0], [0.1, 0.05, 0.2])
-    base = dict(true_tcp=lambda q: translation([q[0], 0.0, 0.0]) @ T_tcp, T_world_station=np.eye(4),
-                T_station_camera=np.eye(4), T_tcp_target=np.eye(4), T_target_marker=np.eye(4), camera=SMALL,
-                marker=RingMarker(), in_range=lambda T: False, render=True)  # fmt: skip
+    base = dict(
+        true_tcp=lambda q: translation([q[0], 0.0, 0.0]) @ T_tcp,
+        T_world_station=np.eye(4),
+        T_station_camera=np.eye(4),
+        T_tcp_target=np.eye(4),
+        T_target_marker=np.eye(4),
+        camera=SMALL,
+        marker=RingMarker(),
+        in_range=lambda T: False,
+        render=True,
+    )
     plain, cached = SimulatedCell(**base), SimulatedCell(**base, render_cache={})
     r1, r2 = np.random.default_rng(3), np.random.default_rng(3)
     for q in ([0.0], [5.0], [0.0], [5.0]):  # the second image of each view comes from the cache
@@ -166,10 +189,14 @@ def test_rays_near_the_outline_only_give_the_image(monkeypatch, rng):
     wide = Camera.from_intrinsics(fx=260.0, cx=149.0, cy=101.0, width=300, height=200, dist=[-0.3, 0.1, 0.002, -0.001, 0.0])
     cases = []
     for _ in range(12):
-        T_board = from_xyz_euler([rng.uniform(-600, 300), rng.uniform(-400, 200), rng.uniform(1500, 3500)],
-                                 [np.pi + rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)])  # fmt: skip
-        T_marker = from_xyz_euler([rng.uniform(-60, 60), rng.uniform(-40, 40), rng.uniform(120, 400)],
-                                  [rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)])  # fmt: skip
+        T_board = from_xyz_euler(
+            [rng.uniform(-600, 300), rng.uniform(-400, 200), rng.uniform(1500, 3500)],
+            [np.pi + rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)],
+        )
+        T_marker = from_xyz_euler(
+            [rng.uniform(-60, 60), rng.uniform(-40, 40), rng.uniform(120, 400)],
+            [rng.uniform(-1.2, 1.2), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)],
+        )
         cases += [(BOARD.target(), T_board), (RingMarker().target(), T_marker)]
     seen = 0
     for cam in (SMALL, wide):

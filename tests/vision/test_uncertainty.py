@@ -73,8 +73,12 @@ def test_ir_platform_error_from_intrinsics_uncertainty():
     mk = PlatformMarkers(BALLS_PLATFORM, T_PLATFORM_BASE)
     P = calibration_points()
     rng = np.random.default_rng(3)
-    Tp = np.stack([from_xyz_euler([x, y, 0.0], [0.0, 0.0, a]) for x, y, a in
-                   zip(rng.uniform(3500, 6500, 4), rng.uniform(3500, 6500, 4), rng.uniform(-3, 3, 4), strict=True)])  # fmt: skip
+    Tp = np.stack(
+        [
+            from_xyz_euler([x, y, 0.0], [0.0, 0.0, a])
+            for x, y, a in zip(rng.uniform(3500, 6500, 4), rng.uniform(3500, 6500, 4), rng.uniform(-3, 3, 4), strict=True)
+        ]
+    )
     exact = ir_platform_error(cams, mk, Tp, P, np.random.default_rng(1), intrinsics=EXACT, trials=8)
     real = ir_platform_error(cams, mk, Tp, P, np.random.default_rng(1), trials=8)
     assert exact.success.all() and real.success.all()

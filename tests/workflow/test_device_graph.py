@@ -71,13 +71,22 @@ def twin(tmp_path_factory):
 
 def test_the_walk_finds_a_twin_behind_bound_methods_and_closures(twin):
     """The old design (the twin's bound methods as device calls) and a closure over the twin are found."""
-    bound = device_interface(tracker_distances=twin._tracker_distances, ir_board_views=twin._ir_board_views,
-                             drive_to=twin._drive_to, ir_detections=twin._ir_detections,
-                             station_readings=twin._station_readings)  # fmt: skip
+    bound = device_interface(
+        tracker_distances=twin._tracker_distances,
+        ir_board_views=twin._ir_board_views,
+        drive_to=twin._drive_to,
+        ir_detections=twin._ir_detections,
+        station_readings=twin._station_readings,
+    )
     assert truth_in(bound) == ["AsBuiltArm", "AsBuiltWorld", "DigitalTwin", "ErrorBudget", "Simulation"]
     hidden = twin.world.arm
-    closure = device_interface(tracker_distances=lambda: None, ir_cameras=lambda: (), drive_to=lambda w: None,
-                               ir_detections=lambda: hidden.errors, station_readings=lambda s, k: None)  # fmt: skip
+    closure = device_interface(
+        tracker_distances=lambda: None,
+        ir_cameras=lambda: (),
+        drive_to=lambda w: None,
+        ir_detections=lambda: hidden.errors,
+        station_readings=lambda s, k: None,
+    )
     assert truth_in(closure) == ["AsBuiltArm"]
 
 

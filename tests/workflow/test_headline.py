@@ -24,8 +24,12 @@ MARGIN = (0.0055, 0.0061, 0.16, 0.010)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_after_predicted_and_variance_factor_per_seed(paper_spec_seeds, seed):
     run, _, scores, _ = paper_spec_seeds[seed]
-    got = (scores.after.mean, float(run.predicted_after_mm.mean()), run.variance.initial_variance_factor,
-           run.variance.variance_factor)  # fmt: skip
+    got = (
+        scores.after.mean,
+        float(run.predicted_after_mm.mean()),
+        run.variance.initial_variance_factor,
+        run.variance.variance_factor,
+    )
     for name, g, m, d in zip(("after", "predicted", "stated VF", "VF after VCE"), got, MEASURED[seed], MARGIN, strict=True):
         assert m - d <= g <= m + d, f"seed {seed} {name}: {g:.4f} not in {m} ± {d}"
     assert run.variance.reweighted and run.variance.passed

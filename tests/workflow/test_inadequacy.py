@@ -26,7 +26,7 @@ def test_marginal_blocks_are_the_diagonal_blocks():
     d = Measurements(q=np.zeros((3, 6)), p_world=np.zeros((3, 3)), sigma_mm=np.ones(3), covariance_mm2=C)
     B = marginal_blocks(d)
     for i in range(3):
-        np.testing.assert_array_equal(B[i], C[3 * i:3 * i + 3, 3 * i:3 * i + 3])
+        np.testing.assert_array_equal(B[i], C[3 * i : 3 * i + 3, 3 * i : 3 * i + 3])
     d2 = Measurements(q=np.zeros((2, 6)), p_world=np.zeros((2, 3)), sigma_mm=np.array([0.1, 0.2]))
     np.testing.assert_allclose(marginal_blocks(d2), [np.eye(3) * 0.01, np.eye(3) * 0.04])
 

@@ -101,15 +101,20 @@ def test_drift_test_rejects_bad_settings():
 def _calibrated(truth, rng, n=80, sigma=0.02):
     q = sample_configurations(truth, n, rng)
     C = np.eye(3 * n) * sigma**2
-    data = Measurements(q=q, p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)), sigma_mm=np.full(n, sigma),
-                        covariance_mm2=C)
+    data = Measurements(
+        q=q, p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)), sigma_mm=np.full(n, sigma), covariance_mm2=C
+    )
     return identify_joint(kuka_kr500(), data), data
 
 
 def _check(truth, q, rng, sigma=0.02):
     n = len(q)
-    return Measurements(q=q, p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)), sigma_mm=np.full(n, sigma),
-                        covariance_mm2=np.eye(3 * n) * sigma**2)
+    return Measurements(
+        q=q,
+        p_world=tcp_position(truth, q) + rng.normal(0, sigma, (n, 3)),
+        sigma_mm=np.full(n, sigma),
+        covariance_mm2=np.eye(3 * n) * sigma**2,
+    )
 
 
 @pytest.mark.parametrize("kelvin", [4.0, -4.0])  # a warming and a cooling
@@ -197,22 +202,27 @@ HEADER = "time_h,station,q1,q2,q3,q4,q5,q6,x,y,z,sigma_mm"
 ROW = "0.25,S1,10,20,-30,40,50,60,3500,4300,1500,0.02"
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    ("", "no header line"),
-    (HEADER.replace(",q6", "") + "\n", r"missing column\(s\) \['q6'\]"),
-    (HEADER + ",colour\n", r"unknown column\(s\) \['colour'\]"),
-    (HEADER + ",cxx,cxy,cxz,cyy,cyz,czz\n", "either sigma_mm or all six"),
-    (HEADER.replace(",sigma_mm", "") + "\n", "either sigma_mm or all six"),
-    (HEADER + "\n", "no data rows"),
-    (HEADER + "\n" + ROW.replace(",3500,", ",abc,") + "\n", r"checks.csv:2: column 'x': not a number"),
-    (HEADER + "\n" + ROW.replace(",3500,", ",nan,") + "\n", r"checks.csv:2: column 'x': not finite: 'nan'"),
-    (HEADER + "\n" + ROW + "\n" + ROW.replace("0.25,", "0.1,", 1) + "\n", r"checks.csv:3: time_h must be >= 0 and never"),
-    (HEADER + "\n" + ROW.replace(",0.02", ",0") + "\n", r"checks.csv:2: column 'sigma_mm' must be >="),
-    (HEADER + "\n" + ROW.replace(",S1,", ",,") + "\n", r"checks.csv:2: column 'station': empty"),
-    (HEADER + "\n" + ROW + ",1\n", r"checks.csv:2: 13 cells, header has 12"),
-    (HEADER.replace(",sigma_mm", ",cxx,cxy,cxz,cyy,cyz,czz") + "\n" + ROW.replace(",0.02", ",1,2,0,1,0,1") + "\n",
-     r"checks.csv:2: covariance cxx..czz is not positive definite"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "no header line"),
+        (HEADER.replace(",q6", "") + "\n", r"missing column\(s\) \['q6'\]"),
+        (HEADER + ",colour\n", r"unknown column\(s\) \['colour'\]"),
+        (HEADER + ",cxx,cxy,cxz,cyy,cyz,czz\n", "either sigma_mm or all six"),
+        (HEADER.replace(",sigma_mm", "") + "\n", "either sigma_mm or all six"),
+        (HEADER + "\n", "no data rows"),
+        (HEADER + "\n" + ROW.replace(",3500,", ",abc,") + "\n", r"checks.csv:2: column 'x': not a number"),
+        (HEADER + "\n" + ROW.replace(",3500,", ",nan,") + "\n", r"checks.csv:2: column 'x': not finite: 'nan'"),
+        (HEADER + "\n" + ROW + "\n" + ROW.replace("0.25,", "0.1,", 1) + "\n", r"checks.csv:3: time_h must be >= 0 and never"),
+        (HEADER + "\n" + ROW.replace(",0.02", ",0") + "\n", r"checks.csv:2: column 'sigma_mm' must be >="),
+        (HEADER + "\n" + ROW.replace(",S1,", ",,") + "\n", r"checks.csv:2: column 'station': empty"),
+        (HEADER + "\n" + ROW + ",1\n", r"checks.csv:2: 13 cells, header has 12"),
+        (
+            HEADER.replace(",sigma_mm", ",cxx,cxy,cxz,cyy,cyz,czz") + "\n" + ROW.replace(",0.02", ",1,2,0,1,0,1") + "\n",
+            r"checks.csv:2: covariance cxx..czz is not positive definite",
+        ),
+    ],
+)
 def test_check_file_errors_name_file_and_line(tmp_path, text, match):
     p = tmp_path / "checks.csv"
     p.write_text(text)
@@ -228,5 +238,6 @@ def test_thermal_direction_is_the_derivative_of_uniform_growth(rng):
     errors = ArmErrors()
     dT = 1e-3  # K: central differences of the growth by 1 ± α dT
     fd = (tcp_position(expanded(model, errors, dT), q) - tcp_position(expanded(model, errors, -dT), q)) / (
-        2 * dT * errors.expansion_per_K)
+        2 * dT * errors.expansion_per_K
+    )
     np.testing.assert_allclose(thermal_direction(model, q), fd, rtol=1e-6, atol=1e-6)

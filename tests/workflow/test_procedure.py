@@ -120,8 +120,11 @@ def test_scorer_compares_with_the_truth(procedure, rng):
     # inadequacy is estimated from held-out stations, i.e. where the stations are (measured: 2.3× here,
     # 1.08–2.81× over seeds 0–9 of the built-in workshop; docs/error-budget.md)
     assert 0.8 <= js["after"].mean / run.predicted_joint_space_mm.mean() <= 3.2
-    assert in_task_box(tcp_position(run.controller, run.task_q), run.workshop.workstations[0].T_world_platform,
-                       run.workshop.workstations[0].task_box_platform).all()
+    assert in_task_box(
+        tcp_position(run.controller, run.task_q),
+        run.workshop.workstations[0].T_world_platform,
+        run.workshop.workstations[0].task_box_platform,
+    ).all()
     assert any(n.endswith(".c") for n in run.result.free)
     assert 0.5 <= run.variance.variance_factor <= 2.0 and run.variance.passed
     assert s.errors["compliance_max_mm"] >= 0.3 and 0.03 <= s.errors["robot_repeatability_mm"] <= 0.15
@@ -163,7 +166,8 @@ def test_orientation_enters_as_frame_points(tmp_path, rng):
     assert abs((pts[1] - pts[0]) @ (pts[2] - pts[0])) < 1e-6 * FRAME_LEG_MM**2  # orthogonal legs
     assert parts["sensor"].shape == (9, 9) and parts["station_J"].shape == (9, 6)
     assert set(FRAME_TARGETS) <= set(run.result.model.targets) and len(run.data) == 3 * sum(
-        x.p_world is not None for x in run.measurements)
+        x.p_world is not None for x in run.measurements
+    )
     # the true flange axes: the frame legs follow the true TCP orientation within the measurement error
     T = twin.arm().T_world_tcp(m.q[None], twin.minutes, None)[0]
     assert np.linalg.norm((pts[1] - pts[0]) / FRAME_LEG_MM - T[:3, 0]) < 5e-3
@@ -178,8 +182,9 @@ def test_designed_plan_measures_the_i_optimal_order_within_its_budget(tmp_path):
 
     ws, sim = load_workshop_and_simulation(_one_workstation(tmp_path))
     twin = DigitalTwin(ws, sim, seed=6)
-    run = run_procedure(ws, twin.devices(), np.random.default_rng(9),
-                        options=ProcedureOptions(plan="designed", budget=30, visits=1))
+    run = run_procedure(
+        ws, twin.devices(), np.random.default_rng(9), options=ProcedureOptions(plan="designed", budget=30, visits=1)
+    )
     log = run.summary
     assert log["plan"] == "designed" and log["chosen"] == 30 < log["candidates"]
     assert sum(m.repeat_of is None for m in run.measurements) == 30
@@ -223,8 +228,9 @@ def test_a_compliance_is_kept_only_when_identified_and_significant():
 
     from aimmcal.workflow.online import _significant
 
-    r = SimpleNamespace(free=("joint2.c", "joint4.c"), estimate=np.array([0.06, 1.4]),
-                        std_of=lambda n: {"joint2.c": 0.007, "joint4.c": 0.49}[n])
+    r = SimpleNamespace(
+        free=("joint2.c", "joint4.c"), estimate=np.array([0.06, 1.4]), std_of=lambda n: {"joint2.c": 0.007, "joint4.c": 0.49}[n]
+    )
     assert _significant(r, "joint2.c", 3.0)  # 8.6 σ
     assert not _significant(r, "joint4.c", 3.0)  # 2.9 σ: dropped (designed seed 9, docs/workshop.md)
     assert _significant(r, "joint4.c", 2.5)

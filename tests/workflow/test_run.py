@@ -39,9 +39,19 @@ def test_run_meets_the_accuracy_targets(run_dir):
 
 def test_run_outputs_load_back(run_dir):
     out = run_dir / "out"
-    for name in ("report.html", "results.json", "calibrated_robot.yaml", "calibrated_robot.urdf", "measurements.csv",
-                 "station_measurements.csv", "task_poses.csv", "errors_per_pose.png", "error_histogram.png",
-                 "workshop_layout.png", "uncertainty_map.png"):
+    for name in (
+        "report.html",
+        "results.json",
+        "calibrated_robot.yaml",
+        "calibrated_robot.urdf",
+        "measurements.csv",
+        "station_measurements.csv",
+        "task_poses.csv",
+        "errors_per_pose.png",
+        "error_histogram.png",
+        "workshop_layout.png",
+        "uncertainty_map.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     import csv
 
@@ -54,14 +64,19 @@ def test_run_outputs_load_back(run_dir):
     assert umap["points"] > 0 and umap["predicted_mean_mm"] > 0 and np.isfinite(umap["monte_carlo_mean_mm"])
     model = load_robot(out / "calibrated_robot.yaml")
     q = np.deg2rad([[10, 20, -30, 40, 50, 60], [-50, 60, 10, -90, 30, 0]])
-    np.testing.assert_allclose(model.T_world_base @ urdf_chain_pose((out / "calibrated_robot.urdf").read_text(), q),
-                               forward_kinematics(model, q), atol=1e-6)
+    np.testing.assert_allclose(
+        model.T_world_base @ urdf_chain_pose((out / "calibrated_robot.urdf").read_text(), q),
+        forward_kinematics(model, q),
+        atol=1e-6,
+    )
     html = (out / "report.html").read_text()
     assert "data:image/png;base64," in html and "http://" not in html and "https://" not in html
     assert not [p for p in run_dir.iterdir() if ".partial-" in p.name]
     # the measurements file is the calibrate format: the same data calibrate on their own
-    assert main(["calibrate", "--robot", "kuka-kr500", "--data", str(out / "measurements.csv"), "--json",
-                 str(run_dir / "c.json")]) == 0
+    assert (
+        main(["calibrate", "--robot", "kuka-kr500", "--data", str(out / "measurements.csv"), "--json", str(run_dir / "c.json")])
+        == 0
+    )
 
 
 def test_report_and_results_name_the_recorded_run(run_dir):
@@ -82,7 +97,7 @@ def test_a_folder_that_cannot_be_published_leaves_no_ok_record(tmp_path, monkeyp
     db = tmp_path / "runs.sqlite"
     assert main(["run", "--out", str(tmp_path / "out"), "--db", str(db), "--errors", "ideal", "--visits", "1"]) == 2
     assert "cannot publish (test)" in capsys.readouterr().err
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and "cannot publish (test)" in message
     assert not (tmp_path / "out").exists() and not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
 
@@ -108,7 +123,7 @@ def test_corrupt_workshop_recorded_as_failure(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "malformed YAML" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and "malformed YAML" in message
 
 
@@ -124,7 +139,7 @@ def test_unmeasurable_stations_recorded_as_failure(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "no station became measurable" in err
     assert not (tmp_path / "out").exists()
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and "no station became measurable" in message
 
 
@@ -137,24 +152,45 @@ def test_killed_run_recorded(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(online, "run_procedure", killed)
     db = tmp_path / "runs.sqlite"
     assert main(["run", "--out", str(tmp_path / "out"), "--db", str(db)]) == 1
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and "interrupted" in message
     assert not (tmp_path / "out").exists()
 
 
 def test_recorded_device_files_give_the_same_calibration(run_dir, tmp_path):
     devices = run_dir / "out" / "devices"
-    assert {p.name for p in devices.iterdir()} >= {"tracker_distances.csv", "ir_cameras.yaml", "ir_detections_WS1.csv",
-                                                     "station_readings.csv", "station_poses.csv"}
-    assert main(["process", str(devices), "--validation-fraction", "0", "--json", str(tmp_path / "p.json"),
-                 "--out", str(tmp_path / "o")]) == 0
+    assert {p.name for p in devices.iterdir()} >= {
+        "tracker_distances.csv",
+        "ir_cameras.yaml",
+        "ir_detections_WS1.csv",
+        "station_readings.csv",
+        "station_poses.csv",
+    }
+    assert (
+        main(
+            [
+                "process",
+                str(devices),
+                "--validation-fraction",
+                "0",
+                "--json",
+                str(tmp_path / "p.json"),
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 0
+    )
     live = {r["name"]: r["estimate"] for r in json.loads((run_dir / "r.json").read_text())["parameters"]}
     files = {r["name"]: r["estimate"] for r in json.loads((tmp_path / "p.json").read_text())["parameters"]}
     # the files round readings to 1 nm and pixels to 1e-4 px: the same calibration to ~1e-4
     assert max(abs(live[k] - files[k]) for k in live) < 1e-3
     # the geometry (base, 6 Hayati joints, tool point) and the procedure's six joint compliances (load: in the workshop)
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == ["calibrated_base.yaml", "calibrated_robot.urdf",
-                                                                  "calibrated_robot.yaml"]  # no staging left
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "calibrated_base.yaml",
+        "calibrated_robot.urdf",
+        "calibrated_robot.yaml",
+    ]  # no staging left
     calibrated = load_robot(tmp_path / "o" / "calibrated_robot.yaml")
     assert len(calibrated.geometric_parameter_names) == 39 and len(calibrated.compliance_parameter_names) == 6
     assert main(["process", str(devices), "--json", str(tmp_path / "h.json")]) == 0
@@ -186,7 +222,7 @@ def test_unexpected_crash_recorded(tmp_path, monkeypatch):
     db = tmp_path / "runs.sqlite"
     with pytest.raises(RuntimeError, match="solver exploded"):
         main(["run", "--out", str(tmp_path / "out"), "--db", str(db)])
-    (status, message), = _runs(db)
+    ((status, message),) = _runs(db)
     assert status == "failed" and message == "RuntimeError: solver exploded"
     assert not (tmp_path / "out").exists()
 

@@ -23,8 +23,17 @@ def test_cases_cover_every_source_alone_and_the_estimator_choices():
 
 
 def test_summary_and_table():
-    rows = [{"case": "a", "seed": s, "after_mean_mm": m, "predicted_mm": 0.1, "variance_factor": 1.0,
-             "initial_variance_factor": float("nan")} for s, m in ((0, 0.1), (1, 0.3))]
+    rows = [
+        {
+            "case": "a",
+            "seed": s,
+            "after_mean_mm": m,
+            "predicted_mm": 0.1,
+            "variance_factor": 1.0,
+            "initial_variance_factor": float("nan"),
+        }
+        for s, m in ((0, 0.1), (1, 0.3))
+    ]
     (s,) = summarise(rows)
     assert s["seeds"] == 2 and np.isclose(s["after_mean_mm"], 0.2) and np.isclose(s["after_worst_seed_mm"], 0.3)
     table = markdown_table([s])

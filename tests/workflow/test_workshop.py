@@ -54,12 +54,18 @@ def _write(tmp_path, mutate):
         (lambda d: d["cameras"].update(ir=d["cameras"]["ir"][:1]), r"cameras.ir: the IR array needs at least 2 cameras"),
         (lambda d: d["cameras"]["ir"][3].update(zoom=2), r"cameras.ir\[3\]: unknown key\(s\) \['zoom'\]"),
         (lambda d: d["cameras"]["ccd"].update(dist=[0.1]), r"cameras.ccd: dist: expected 4, 5 or 8 numbers"),
-        (lambda d: d["workstations"][1]["task_volume"].update(max=[1000.0, 1500.0, 1500.0]),
-         r"workstations\[1\].task_volume: max must exceed min on every axis"),
-        (lambda d: d["workstations"][0]["task_volume"].update(min=[1, 2]),
-         r"workstations\[0\].task_volume.min: expected a list of 3"),
-        (lambda d: d["workstations"][0]["task_volume"].update(frame="world"),
-         r"workstations\[0\].task_volume: unknown key\(s\) \['frame'\]"),
+        (
+            lambda d: d["workstations"][1]["task_volume"].update(max=[1000.0, 1500.0, 1500.0]),
+            r"workstations\[1\].task_volume: max must exceed min on every axis",
+        ),
+        (
+            lambda d: d["workstations"][0]["task_volume"].update(min=[1, 2]),
+            r"workstations\[0\].task_volume.min: expected a list of 3",
+        ),
+        (
+            lambda d: d["workstations"][0]["task_volume"].update(frame="world"),
+            r"workstations\[0\].task_volume: unknown key\(s\) \['frame'\]",
+        ),
         (lambda d: d["workstations"][0]["task_volume"].pop("max"), r"workstations\[0\].task_volume: missing key 'max'"),
         (lambda d: d["workstations"][0].update(task_volume={"min": [0, 0, 0], "max": [1e6, 1, 1]}), r"within ±100 m"),
         (lambda d: d["procedure"].update(visits=0), r"procedure: visits: expected an integer from 1 to 100, got 0"),
@@ -112,8 +118,10 @@ def test_robot_file_declares_the_repeatability_prior(tmp_path):
     assert resolved_options(default_workshop(), None).arm_repeatability_urad == DEFAULT_ARM_REPEATABILITY_URAD
 
 
-@pytest.mark.parametrize("value, match", [(-3, r"repeatability_urad: expected a joint σ in \(0, 10000\]"),
-                                          ("ten", r"repeatability_urad"), (1e9, r"expected a joint σ")])
+@pytest.mark.parametrize(
+    "value, match",
+    [(-3, r"repeatability_urad: expected a joint σ in \(0, 10000\]"), ("ten", r"repeatability_urad"), (1e9, r"expected a joint σ")],
+)
 def test_robot_file_repeatability_errors(tmp_path, value, match):
     from aimmcal.kinematics.robot_info import load_robot_info
 

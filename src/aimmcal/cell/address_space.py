@@ -49,16 +49,19 @@ class CallSpec:
     args: tuple[tuple[str, str, str], ...] = ()
 
 
-CALLS: dict[str, CallSpec] = {c.call: c for c in (
-    CallSpec("tracker_distances", "tracker", "Trackers.{name}", "MeasureDistances"),
-    CallSpec("ir_board_views", "IR array", "IRArray", "BoardViews", (("Camera", "Int32", ""),)),
-    CallSpec("ir_detections", "IR array", "IRArray", "Detections"),
-    CallSpec("drive_to", "platform", "Platform", "DriveTo", (("Workstation", "String", ""),)),
-    CallSpec("move_to", "arm", "Arm", "MoveTo", (("JointPositions", "DoubleArray", "rad"),)),
-    CallSpec("ccd_reading", "CCD", "CCD", "MarkerReading", (("Station", "String", ""), ("Turn", "Int32", ""))),
-    CallSpec("station_readings", "base station", "BaseStations.{name}", "Readings", (("Turn", "Int32", ""),)),
-    CallSpec("score", "simulation", "Simulation", "Score", (("Request", "ByteString", ""),)),
-)}  # fmt: skip
+CALLS: dict[str, CallSpec] = {
+    c.call: c
+    for c in (
+        CallSpec("tracker_distances", "tracker", "Trackers.{name}", "MeasureDistances"),
+        CallSpec("ir_board_views", "IR array", "IRArray", "BoardViews", (("Camera", "Int32", ""),)),
+        CallSpec("ir_detections", "IR array", "IRArray", "Detections"),
+        CallSpec("drive_to", "platform", "Platform", "DriveTo", (("Workstation", "String", ""),)),
+        CallSpec("move_to", "arm", "Arm", "MoveTo", (("JointPositions", "DoubleArray", "rad"),)),
+        CallSpec("ccd_reading", "CCD", "CCD", "MarkerReading", (("Station", "String", ""), ("Turn", "Int32", ""))),
+        CallSpec("station_readings", "base station", "BaseStations.{name}", "Readings", (("Turn", "Int32", ""),)),
+        CallSpec("score", "simulation", "Simulation", "Score", (("Request", "ByteString", ""),)),
+    )
+}
 
 
 def node_id(path: str, *parts: str) -> str:

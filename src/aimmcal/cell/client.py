@@ -44,9 +44,20 @@ _RETRY_CONNECT_S = 0.25
 CONNECT_TIMEOUT_S = 2.0
 
 #: Status codes that mean "the session or its connection is gone": reconnect and repeat the call.
-_CONNECTION_CODES = ("BadConnectionClosed", "BadSessionIdInvalid", "BadSessionClosed", "BadSecureChannelClosed",
-                     "BadSecureChannelIdInvalid", "BadCommunicationError", "BadNotConnected", "BadServerNotConnected",
-                     "BadTimeout", "BadRequestTimeout", "BadTcpInternalError", "BadSessionNotActivated")  # fmt: skip
+_CONNECTION_CODES = (
+    "BadConnectionClosed",
+    "BadSessionIdInvalid",
+    "BadSessionClosed",
+    "BadSecureChannelClosed",
+    "BadSecureChannelIdInvalid",
+    "BadCommunicationError",
+    "BadNotConnected",
+    "BadServerNotConnected",
+    "BadTimeout",
+    "BadRequestTimeout",
+    "BadTcpInternalError",
+    "BadSessionNotActivated",
+)
 
 
 class CellError(AimmcalError):
@@ -74,8 +85,12 @@ class ClientSecurity:
             if not Path(p).is_file():
                 raise CellError(f"{p}: no such certificate or key file")
         server = os.environ.get("AIMMCAL_CELL_SERVER_CERTIFICATE")
-        return cls(Path(cert), Path(key), Path(server) if server else None,
-                   os.environ.get("AIMMCAL_CELL_APPLICATION_URI", "urn:aimmcal:client"))  # fmt: skip
+        return cls(
+            Path(cert),
+            Path(key),
+            Path(server) if server else None,
+            os.environ.get("AIMMCAL_CELL_APPLICATION_URI", "urn:aimmcal:client"),
+        )
 
 
 def timeout_from_environment() -> float:
@@ -105,8 +120,9 @@ class CallStats:
 class CellConnection:
     """A session to a cell (module docs). Use :func:`connect`."""
 
-    def __init__(self, url: str, workshop: Any, *, timeout_s: float, security: ClientSecurity | None,
-                 on_wait: Callable[[str], None] | None) -> None:  # fmt: skip
+    def __init__(
+        self, url: str, workshop: Any, *, timeout_s: float, security: ClientSecurity | None, on_wait: Callable[[str], None] | None
+    ) -> None:
         from aimmcal.cell.server import check_endpoint
 
         check_endpoint(url)
@@ -153,9 +169,13 @@ class CellConnection:
             await c.load_client_certificate(str(self.security.certificate))
             await c.load_private_key(str(self.security.private_key))
             server_cert = self.security.server_certificate
-            await c.set_security(SecurityPolicyBasic256Sha256, str(self.security.certificate), str(self.security.private_key),
-                                 server_certificate=None if server_cert is None else str(server_cert),
-                                 mode=ua.MessageSecurityMode.SignAndEncrypt)  # fmt: skip
+            await c.set_security(
+                SecurityPolicyBasic256Sha256,
+                str(self.security.certificate),
+                str(self.security.private_key),
+                server_certificate=None if server_cert is None else str(server_cert),
+                mode=ua.MessageSecurityMode.SignAndEncrypt,
+            )
         try:  # a link that accepts and closes at once makes a bare connect wait for the whole request timeout
             await asyncio.wait_for(c.connect(), min(CONNECT_TIMEOUT_S, self.timeout_s))
         except BaseException:
@@ -184,8 +204,10 @@ class CellConnection:
         digest = self._run(self._open())
         mine = workshop_digest(self.workshop.text)
         if digest != mine:
-            raise CellError(f"{self.url}: the cell serves another workshop (digest {digest[:12]}…, this run's "
-                            f"{self.workshop.name} is {mine[:12]}…): start the server with the same workshop file")  # fmt: skip
+            raise CellError(
+                f"{self.url}: the cell serves another workshop (digest {digest[:12]}…, this run's "
+                f"{self.workshop.name} is {mine[:12]}…): start the server with the same workshop file"
+            )
 
     async def _open(self) -> str:
         from asyncua import ua
@@ -266,8 +288,10 @@ class CellConnection:
         request = ua.CallMethodRequest()
         request.ObjectId = ua.NodeId(node_id(path), self._idx or 0)
         request.MethodId = ua.NodeId(node_id(path, spec.method), self._idx or 0)
-        request.InputArguments = [ua.Variant(seq, ua.VariantType.UInt64), *(_variant(kind, v) for (_, kind, _), v in
-                                                                           zip(spec.args, args, strict=True))]  # fmt: skip
+        request.InputArguments = [
+            ua.Variant(seq, ua.VariantType.UInt64),
+            *(_variant(kind, v) for (_, kind, _), v in zip(spec.args, args, strict=True)),
+        ]
         deadline = time.monotonic() + self.timeout_s
         attempts = 0
         last = "no answer"
@@ -302,8 +326,9 @@ class CellConnection:
                 raise CellError(f"{label}: {spec.method} (call {seq}): {detail or cname}")
             await self._drop()
             if time.monotonic() >= deadline:
-                raise CellError(f"{label}: {spec.method} (call {seq}): no answer from {self.url} within "
-                                f"{self.timeout_s:g} s ({last})")  # fmt: skip
+                raise CellError(
+                    f"{label}: {spec.method} (call {seq}): no answer from {self.url} within {self.timeout_s:g} s ({last})"
+                )
             await asyncio.sleep(_RETRY_CONNECT_S)
 
     async def _last_error(self, path: str) -> str:
@@ -352,9 +377,15 @@ class CellConnection:
         def ir_board_views(camera: int):
             return self.call("ir_board_views", None, int(camera))
 
-        return device_interface(tracker_distances=tracker_distances, ir_board_views=ir_board_views,
-                                drive_to=drive_to, ir_detections=ir_detections, move_to=move_to, ccd_reading=ccd_reading,
-                                station_readings=station_readings)  # fmt: skip
+        return device_interface(
+            tracker_distances=tracker_distances,
+            ir_board_views=ir_board_views,
+            drive_to=drive_to,
+            ir_detections=ir_detections,
+            move_to=move_to,
+            ccd_reading=ccd_reading,
+            station_readings=station_readings,
+        )
 
     def score(self, run: Any) -> Any:
         """``Simulation.Score`` of a finished run: the scores by the simulated cell's truth."""
@@ -373,8 +404,10 @@ class CellConnection:
         worst = max(self.stats.items(), key=lambda kv: kv[1].max_s, default=("-", CallStats()))
         rec = sum(s.reconnects for s in self.stats.values())
         ret = sum(s.retries for s in self.stats.values())
-        return (f"cell {self.url}: {n} calls, {1000 * tot / max(n, 1):.2f} ms mean, slowest {worst[0]} "
-                f"{1000 * worst[1].max_s:.0f} ms; {rec} reconnections, {ret} repeated device calls")
+        return (
+            f"cell {self.url}: {n} calls, {1000 * tot / max(n, 1):.2f} ms mean, slowest {worst[0]} "
+            f"{1000 * worst[1].max_s:.0f} ms; {rec} reconnections, {ret} repeated device calls"
+        )
 
 
 def _variant(kind: str, v: Any):
@@ -390,11 +423,18 @@ def _why(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
-def connect(url: str, workshop: Any, *, timeout_s: float | None = None, security: ClientSecurity | None = None,
-            on_wait: Callable[[str], None] | None = None) -> CellConnection:  # fmt: skip
+def connect(
+    url: str,
+    workshop: Any,
+    *,
+    timeout_s: float | None = None,
+    security: ClientSecurity | None = None,
+    on_wait: Callable[[str], None] | None = None,
+) -> CellConnection:
     """A checked session to the cell at ``url`` for ``workshop`` (module docs); close it when done."""
-    conn = CellConnection(url, workshop, timeout_s=timeout_from_environment() if timeout_s is None else timeout_s,
-                          security=security, on_wait=on_wait)  # fmt: skip
+    conn = CellConnection(
+        url, workshop, timeout_s=timeout_from_environment() if timeout_s is None else timeout_s, security=security, on_wait=on_wait
+    )
     try:
         conn.open()
     except BaseException:

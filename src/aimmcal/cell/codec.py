@@ -54,19 +54,21 @@ MAX_MESSAGE_BYTES = 16 * 1024 * 1024
 MAX_DEPTH = 32
 
 #: The types that travel as objects, by wire name. One line per reply type.
-REGISTRY: Mapping[str, type] = MappingProxyType({
-    "TrackerDistances": TrackerDistances,  # tracker_distances (per observation station; no sigma)
-    "BoardView": BoardView,  # ir_board_views (an IR camera's image of a calibration board)
-    "Chessboard": Chessboard,  # inside BoardView
-    "Camera": Camera,  # (a recorded cell's ir_cameras)
-    "CellReading": CellReading,  # ccd_reading
-    "MarkerObservation": MarkerObservation,  # inside CellReading
-    "SensorReadings": SensorReadings,  # station_readings
-    "ErrorStats": ErrorStats,  # Simulation.Score
-    "KinematicModel": KinematicModel,  # Simulation.Score arguments and truth_at_first
-    "Element": Element,  # inside KinematicModel
-    "LoadModel": LoadModel,  # inside KinematicModel
-})  # fmt: skip
+REGISTRY: Mapping[str, type] = MappingProxyType(
+    {
+        "TrackerDistances": TrackerDistances,  # tracker_distances (per observation station; no sigma)
+        "BoardView": BoardView,  # ir_board_views (an IR camera's image of a calibration board)
+        "Chessboard": Chessboard,  # inside BoardView
+        "Camera": Camera,  # (a recorded cell's ir_cameras)
+        "CellReading": CellReading,  # ccd_reading
+        "MarkerObservation": MarkerObservation,  # inside CellReading
+        "SensorReadings": SensorReadings,  # station_readings
+        "ErrorStats": ErrorStats,  # Simulation.Score
+        "KinematicModel": KinematicModel,  # Simulation.Score arguments and truth_at_first
+        "Element": Element,  # inside KinematicModel
+        "LoadModel": LoadModel,  # inside KinematicModel
+    }
+)
 
 DTYPES = ("<f8", "<f4", "<i8", "<i4", "<i2", "|i1", "<u8", "<u4", "<u2", "|u1", "|b1")
 

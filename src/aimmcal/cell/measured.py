@@ -35,7 +35,7 @@ def measured_results_document(run: Any, *, seed: int, cell: str, plausibility: d
         "cell": cell,
         "units": {"length": "mm", "angle": "deg"},
         "scoring_note": "measured TCP errors on held-out configurations (they include the measurement error): "
-                        "the cell has no Simulation object, so no true error",
+        "the cell has no Simulation object, so no true error",
         "before": before.to_dict(per_pose=True),
         "after": after.to_dict(per_pose=True),
         "measurements": {"calibration": len(run.data), "held_out": len(run.validation)},
@@ -45,7 +45,7 @@ def measured_results_document(run: Any, *, seed: int, cell: str, plausibility: d
         "parameters": parameter_rows(r),
         "stages": [{"name": s.name, "seconds": s.seconds, "summary": s.summary} for s in run.stages],
         "plausibility": plausibility,
-    }  # fmt: skip
+    }
 
 
 def write_measured_outputs(run: Any, staging: Path) -> dict[str, str]:
@@ -55,8 +55,11 @@ def write_measured_outputs(run: Any, staging: Path) -> dict[str, str]:
 
     ws = run.workshop
     model = run.result.model.with_parameters(run.result.model.parameters, name=f"{ws.robot.name}-calibrated")
-    files = {"calibrated robot": staging / "calibrated_robot.yaml", "URDF": staging / "calibrated_robot.urdf",
-             "calibrated base": staging / "calibrated_base.yaml"}  # fmt: skip
+    files = {
+        "calibrated robot": staging / "calibrated_robot.yaml",
+        "URDF": staging / "calibrated_robot.urdf",
+        "calibrated base": staging / "calibrated_base.yaml",
+    }
     save_robot(model, files["calibrated robot"], description="calibrated by aimmcal run --cell (a real cell)")
     save_urdf(model, files["URDF"])
     save_base_pose(model, files["calibrated base"], parent=ws.workstations[0].name)
@@ -76,12 +79,24 @@ def submit_measured_figures(run: Any, staging: Path, figures: Any, uncertainty: 
 
     before, after = np.asarray(run.validation_before_mm, float), np.asarray(run.validation_after_mm, float)
     images: dict[str, Path] = {}
-    figures.submit(plot_errors_per_pose, before, {"after": after}, staging / "errors_per_pose.png",
-                   title="Measured TCP error on held-out configurations before/after on-site calibration")  # fmt: skip
+    figures.submit(
+        plot_errors_per_pose,
+        before,
+        {"after": after},
+        staging / "errors_per_pose.png",
+        title="Measured TCP error on held-out configurations before/after on-site calibration",
+    )
     images["Held-out measured configurations: TCP errors before / after calibration (include the measurement error)"] = (
-        staging / "errors_per_pose.png")
-    figures.submit(plot_error_histogram, before, after, None, staging / "error_histogram.png",
-                   title="Measured TCP error per held-out configuration")  # fmt: skip
+        staging / "errors_per_pose.png"
+    )
+    figures.submit(
+        plot_error_histogram,
+        before,
+        after,
+        None,
+        staging / "error_histogram.png",
+        title="Measured TCP error per held-out configuration",
+    )
     images["Error histogram (held-out measured configurations)"] = staging / "error_histogram.png"
     submit_estimate_figures(run, staging, figures, images, uncertainty)
     return images
@@ -95,12 +110,25 @@ def write_measured_report(run: Any, doc: dict, staging: Path, images: dict[str, 
 
     ws = run.workshop
     m = doc["measurements"]
-    tables = {"Measured TCP errors on held-out configurations (no truth: they include the measurement error)": (
-        ["", "mean / mm", "max / mm", "configurations"],
-        [[k, f"{doc[k]['mean_mm']:.4f}", f"{doc[k]['max_mm']:.4f}", str(m["held_out"])] for k in ("before", "after")])}
-    return write_html_report(staging / "report.html", title=f"aimmcal on-line calibration (real cell) — {ws.name}",
-                             results=doc, images=images, workshop_yaml=ws.text, tables=tables,
-                             meta={"workshop": ws.name, "robot": ws.robot.name, "cell": doc["cell"],
-                                   **({"run": doc["run_id"]} if "run_id" in doc else {}),
-                                   "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
-                                   "status": "ok"})  # fmt: skip
+    tables = {
+        "Measured TCP errors on held-out configurations (no truth: they include the measurement error)": (
+            ["", "mean / mm", "max / mm", "configurations"],
+            [[k, f"{doc[k]['mean_mm']:.4f}", f"{doc[k]['max_mm']:.4f}", str(m["held_out"])] for k in ("before", "after")],
+        )
+    }
+    return write_html_report(
+        staging / "report.html",
+        title=f"aimmcal on-line calibration (real cell) — {ws.name}",
+        results=doc,
+        images=images,
+        workshop_yaml=ws.text,
+        tables=tables,
+        meta={
+            "workshop": ws.name,
+            "robot": ws.robot.name,
+            "cell": doc["cell"],
+            **({"run": doc["run_id"]} if "run_id" in doc else {}),
+            "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
+            "status": "ok",
+        },
+    )

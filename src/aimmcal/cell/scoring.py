@@ -42,10 +42,25 @@ def score_request(run: Any) -> dict:
     }
 
 
-REQUEST_KEYS = frozenset({
-    "task_q", "controller", "model", "geometric_only", "compensation_q", "compensation_success", "desired",
-    "second_task_q", "second_controller", "second_model", "rough_base", "T_world_station", "joint_space_q",
-    "ir_cameras", "approach_deg"})  # fmt: skip
+REQUEST_KEYS = frozenset(
+    {
+        "task_q",
+        "controller",
+        "model",
+        "geometric_only",
+        "compensation_q",
+        "compensation_success",
+        "desired",
+        "second_task_q",
+        "second_controller",
+        "second_model",
+        "rough_base",
+        "T_world_station",
+        "joint_space_q",
+        "ir_cameras",
+        "approach_deg",
+    }
+)
 
 
 def run_view(workshop: Any, req: dict) -> SimpleNamespace:
@@ -55,15 +70,22 @@ def run_view(workshop: Any, req: dict) -> SimpleNamespace:
         raise ValueError(f"a score request has the keys {sorted(REQUEST_KEYS)}, got {got}")
     wrap = lambda m: None if m is None else SimpleNamespace(model=m)  # noqa: E731
     return SimpleNamespace(
-        workshop=workshop, task_q=req["task_q"], controller=req["controller"], result=SimpleNamespace(model=req["model"]),
+        workshop=workshop,
+        task_q=req["task_q"],
+        controller=req["controller"],
+        result=SimpleNamespace(model=req["model"]),
         geometric_only=wrap(req["geometric_only"]),
         compensation=SimpleNamespace(q=req["compensation_q"], success=req["compensation_success"]),
-        desired=req["desired"], second_task_q=req["second_task_q"], second_controller=req["second_controller"],
-        second_result=wrap(req["second_model"]), rough_base=req["rough_base"],
+        desired=req["desired"],
+        second_task_q=req["second_task_q"],
+        second_controller=req["second_controller"],
+        second_result=wrap(req["second_model"]),
+        rough_base=req["rough_base"],
         network=SimpleNamespace(T_world_station={k: SimpleNamespace(T=T) for k, T in req["T_world_station"].items()}),
-        joint_space_q=req["joint_space_q"], ir_cameras=req["ir_cameras"],
+        joint_space_q=req["joint_space_q"],
+        ir_cameras=req["ir_cameras"],
         options=SimpleNamespace(approach_deg=float(req["approach_deg"])),  # the task program's approach (scoring.task_visits)
-    )  # fmt: skip
+    )
 
 
 def scores_fields(scores: Any) -> dict:
@@ -72,9 +94,22 @@ def scores_fields(scores: Any) -> dict:
 
 
 #: The fields of :class:`aimmcal.simulation.scoring.Scores`, in order.
-SCORE_FIELDS = ("before", "after", "compensated", "geometric_only", "second_before", "second_after", "platform_error_mm",
-                "base_error_mm", "station_error_mm", "ir_camera_position_error_mm_max", "truth_at_first", "errors",
-                "iso9283", "joint_space")  # fmt: skip
+SCORE_FIELDS = (
+    "before",
+    "after",
+    "compensated",
+    "geometric_only",
+    "second_before",
+    "second_after",
+    "platform_error_mm",
+    "base_error_mm",
+    "station_error_mm",
+    "ir_camera_position_error_mm_max",
+    "truth_at_first",
+    "errors",
+    "iso9283",
+    "joint_space",
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

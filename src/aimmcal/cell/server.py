@@ -99,8 +99,12 @@ def transport_limits():
     from asyncua.common.connection import TransportLimits
 
     max_msg = 100 * 1024 * 1024
-    return TransportLimits(max_recv_buffer=TRANSPORT_BUFFER_BYTES, max_send_buffer=TRANSPORT_BUFFER_BYTES,
-                           max_chunk_count=-(-max_msg // TRANSPORT_BUFFER_BYTES), max_message_size=max_msg)  # fmt: skip
+    return TransportLimits(
+        max_recv_buffer=TRANSPORT_BUFFER_BYTES,
+        max_send_buffer=TRANSPORT_BUFFER_BYTES,
+        max_chunk_count=-(-max_msg // TRANSPORT_BUFFER_BYTES),
+        max_message_size=max_msg,
+    )
 
 
 class _BadStatus(Exception):
@@ -134,10 +138,22 @@ class CellServer:
         worker thread (saves two thread hand-overs per call); the others run in the worker.
     """
 
-    def __init__(self, *, workshop_name: str, workshop_text: str, observation_stations, base_stations, devices,
-                 scorer: Callable[[dict], dict] | None, endpoint: str, latency_s: float = 0.0, faults=(),
-                 security: ServerSecurity | None = None, seed: int | None = None,
-                 inline_calls: frozenset[str] = frozenset()) -> None:  # fmt: skip
+    def __init__(
+        self,
+        *,
+        workshop_name: str,
+        workshop_text: str,
+        observation_stations,
+        base_stations,
+        devices,
+        scorer: Callable[[dict], dict] | None,
+        endpoint: str,
+        latency_s: float = 0.0,
+        faults=(),
+        security: ServerSecurity | None = None,
+        seed: int | None = None,
+        inline_calls: frozenset[str] = frozenset(),
+    ) -> None:
         check_endpoint(endpoint)
         self.seed = seed
         self.inline_calls = frozenset(inline_calls)
@@ -198,8 +214,13 @@ class CellServer:
         await self._var(root, "", "LastCallId", 0, ua.VariantType.UInt64)
         await self._var(root, "", "Simulated", self.scorer is not None)
         await self._var(root, "", "RunId", "")
-        await root.add_method(ua.NodeId(node_id("", "BeginRun"), idx), ua.QualifiedName("BeginRun", idx), self._begin_run,
-                              [_argument("RunId", "String", "")], [_argument("LastCallId", "UInt64", "")])  # fmt: skip
+        await root.add_method(
+            ua.NodeId(node_id("", "BeginRun"), idx),
+            ua.QualifiedName("BeginRun", idx),
+            self._begin_run,
+            [_argument("RunId", "String", "")],
+            [_argument("LastCallId", "UInt64", "")],
+        )
 
         objects: dict[str, Any] = {}
 
@@ -220,14 +241,23 @@ class CellServer:
         for spec in CALLS.values():
             if spec.call == "score" and self.scorer is None:  # a real cell: no Simulation object
                 continue
-            names = ((None,) if "{name}" not in spec.path else
-                     self.observation_stations if spec.call == "tracker_distances" else self.base_stations)  # fmt: skip
+            names = (
+                (None,)
+                if "{name}" not in spec.path
+                else self.observation_stations
+                if spec.call == "tracker_distances"
+                else self.base_stations
+            )
             for name in names:
                 path = spec.path.format(name=name)
                 o = await obj(path)
-                await o.add_method(ua.NodeId(node_id(path, spec.method), idx), ua.QualifiedName(spec.method, idx),
-                                   self._handler(spec, name, path), self._arguments(spec),
-                                   [_argument("Reply", "ByteString", "")])  # fmt: skip
+                await o.add_method(
+                    ua.NodeId(node_id(path, spec.method), idx),
+                    ua.QualifiedName(spec.method, idx),
+                    self._handler(spec, name, path),
+                    self._arguments(spec),
+                    [_argument("Reply", "ByteString", "")],
+                )
         if self.scorer is not None and self.seed is not None:
             await self._var(objects["Simulation"], "Simulation", "Seed", int(self.seed), ua.VariantType.Int64)
         await self._var(objects["Arm"], "Arm", "AtRest", True)
@@ -251,8 +281,9 @@ class CellServer:
         v = await parent.add_variable(nid, ua.QualifiedName(name, self._idx), ua.Variant(value, vtype) if vtype else value)
         if unit:
             code, short, long = _UNITS[unit]
-            eu = ua.EUInformation(NamespaceUri=_UNITS_NS, UnitId=code, DisplayName=ua.LocalizedText(short),
-                                  Description=ua.LocalizedText(long))  # fmt: skip
+            eu = ua.EUInformation(
+                NamespaceUri=_UNITS_NS, UnitId=code, DisplayName=ua.LocalizedText(short), Description=ua.LocalizedText(long)
+            )
             await v.add_property(self._idx, "EngineeringUnits", eu)
         self._nodes[node_id(path, name)] = v
         self._written[node_id(path, name)] = value
@@ -294,13 +325,14 @@ class CellServer:
     def _handler(self, spec: CallSpec, name: str | None, path: str):
         from asyncua import ua
 
-
         async def handle(_parent, *variants):
             try:
                 values = [v.Value for v in variants]
                 if len(values) != 1 + len(spec.args) or not isinstance(values[0], int) or values[0] < 1:
-                    raise _BadStatus("BadInvalidArgument", f"{spec.method} takes CallId (UInt64 >= 1) and "
-                                                           f"{', '.join(a[0] for a in spec.args) or 'nothing else'}")  # fmt: skip
+                    raise _BadStatus(
+                        "BadInvalidArgument",
+                        f"{spec.method} takes CallId (UInt64 >= 1) and {', '.join(a[0] for a in spec.args) or 'nothing else'}",
+                    )
                 seq, args = values[0], _check_args(spec, values[1:])
                 if not self._run_id:
                     raise _BadStatus("BadInvalidState", "no run: call Cell.BeginRun(RunId) first")
@@ -312,8 +344,9 @@ class CellServer:
                             raise _BadStatus("BadSequenceNumberInvalid", f"call {seq} was another call")
                         return [ua.Variant(kept[1], ua.VariantType.ByteString)]
                     if seq != self._last + 1:
-                        raise _BadStatus("BadSequenceNumberInvalid",
-                                         f"call {seq} out of sequence: the next call is {self._last + 1}")
+                        raise _BadStatus(
+                            "BadSequenceNumberInvalid", f"call {seq} out of sequence: the next call is {self._last + 1}"
+                        )
                     if self.latency_s > 0:
                         await asyncio.sleep(self.latency_s)
                     nth = self._executions.get(spec.call, 0) + 1
@@ -330,8 +363,7 @@ class CellServer:
                         if spec.call == "move_to":
                             await self._set("Arm", "AtRest", False)
                         try:
-                            reply = await asyncio.get_running_loop().run_in_executor(self._pool, self._execute, spec, name,
-                                                                                     args)  # fmt: skip
+                            reply = await asyncio.get_running_loop().run_in_executor(self._pool, self._execute, spec, name, args)
                         finally:
                             await self._set(path, "Busy", False)
                     data = codec.encode(reply)
@@ -436,8 +468,7 @@ def _argument(name: str, kind: str, unit: str):
     return a
 
 
-def serve_forever(server: CellServer, *, ready: Callable[[str], None] | None = None,
-                  stop: threading.Event | None = None) -> None:  # fmt: skip
+def serve_forever(server: CellServer, *, ready: Callable[[str], None] | None = None, stop: threading.Event | None = None) -> None:
     """Run ``server`` until ``stop`` is set (or the process is interrupted); ``ready(endpoint)`` once listening."""
 
     async def main() -> None:

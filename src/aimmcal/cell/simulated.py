@@ -18,8 +18,9 @@ from aimmcal.cell.server import CellServer
 INLINE_CALLS = frozenset({"tracker_distances", "drive_to", "ir_detections", "move_to", "ccd_reading", "station_readings"})
 
 
-def simulated_cell(ws, sim, seed: int, *, endpoint: str, latency_s: float = 0.0, faults=(), security=None,
-                   simulation: bool = True) -> CellServer:  # fmt: skip
+def simulated_cell(
+    ws, sim, seed: int, *, endpoint: str, latency_s: float = 0.0, faults=(), security=None, simulation: bool = True
+) -> CellServer:
     """A :class:`CellServer` in front of ``DigitalTwin(ws, sim, seed)``; ``simulation=False``: without the
     ``Simulation`` object, as a real cell (no scorer, no seed)."""
     from aimmcal.simulation.scoring import score
@@ -30,8 +31,17 @@ def simulated_cell(ws, sim, seed: int, *, endpoint: str, latency_s: float = 0.0,
     def scorer(request: dict) -> dict:
         return scores_fields(score(run_view(ws, request), twin, np.random.default_rng([seed, 4])))
 
-    return CellServer(workshop_name=ws.name, workshop_text=ws.text, observation_stations=tuple(ws.trackers),
-                      base_stations=tuple(s.name for s in ws.stations), devices=twin.devices(),
-                      scorer=scorer if simulation else None, endpoint=endpoint, latency_s=latency_s, faults=faults,
-                      security=security, seed=seed if simulation else None,
-                      inline_calls=INLINE_CALLS)  # fmt: skip
+    return CellServer(
+        workshop_name=ws.name,
+        workshop_text=ws.text,
+        observation_stations=tuple(ws.trackers),
+        base_stations=tuple(s.name for s in ws.stations),
+        devices=twin.devices(),
+        scorer=scorer if simulation else None,
+        endpoint=endpoint,
+        latency_s=latency_s,
+        faults=faults,
+        security=security,
+        seed=seed if simulation else None,
+        inline_calls=INLINE_CALLS,
+    )

@@ -107,8 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         exc.show()
         return int(exc.exit_code)
     except click.Abort as exc:
-        click.echo("aimmcal: terminated (SIGTERM)" if isinstance(exc.__cause__, Terminated) else "aimmcal: aborted",
-                   err=True)  # fmt: skip
+        click.echo("aimmcal: terminated (SIGTERM)" if isinstance(exc.__cause__, Terminated) else "aimmcal: aborted", err=True)
         return 1
     except AimmcalError as exc:
         click.echo(f"aimmcal: error: {exc}", err=True)

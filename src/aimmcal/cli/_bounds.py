@@ -51,11 +51,13 @@ BOUNDS: dict[str, Bound] = {
     "simulate --poses": Bound(1, 1_000_000, why="≈2.4 kB and ≈20 µs per pose; the CSV readers take 2 000 000 rows"),
     "simulate --validation": Bound(0, 1_000_000, why="as --poses"),
     "simulate --noise-mm": Bound(0, 100, integer=False, unit="mm", why="σ beyond 100 mm is no measurement"),
-    "simulate --orientation-noise-deg": Bound(0, 10, integer=False, unit="deg", low_open=True,
-                                              why="σ of a rotation component; 10° is no measurement"),
+    "simulate --orientation-noise-deg": Bound(
+        0, 10, integer=False, unit="deg", low_open=True, why="σ of a rotation component; 10° is no measurement"
+    ),
     "calibrate --validation-fraction": Bound(0, 0.9, integer=False, why="share of the rows held out; 0.9 keeps 10 %"),
-    "calibrate --orientation-sigma-deg": Bound(0, 10, integer=False, unit="deg", low_open=True,
-                                               why="σ of a rotation component; 10° is no measurement"),
+    "calibrate --orientation-sigma-deg": Bound(
+        0, 10, integer=False, unit="deg", low_open=True, why="σ of a rotation component; 10° is no measurement"
+    ),
     "design --poses": Bound(1, 10_000, why="the exchange step is quadratic in the poses (≈5 ms per pose at 30)"),
     "design --candidates": Bound(1, 200_000, why="≈1 kB (one 3×39 Jacobian) and ≈50 µs per candidate"),
     "design --task-count": Bound(1, 100_000, why="≈1 kB per task configuration (its Jacobian)"),
@@ -68,19 +70,23 @@ BOUNDS: dict[str, Bound] = {
     "experiment paper --candidates": Bound(1, 200_000, why="as design --candidates"),
     "experiment paper --noise-mm": Bound(0, 100, integer=False, unit="mm", why="σ beyond 100 mm is no measurement"),
     "experiment network --points": Bound(10, 2_000, why="the network adjustment is dense: memory ∝ points²"),
-    "experiment network --distance-noise-um": Bound(0, 10_000, integer=False, unit="µm", low_open=True,
-                                                    why="σ beyond 10 mm is no interferometer"),
+    "experiment network --distance-noise-um": Bound(
+        0, 10_000, integer=False, unit="µm", low_open=True, why="σ beyond 10 mm is no interferometer"
+    ),
     "experiment base-station --trials": Bound(2, 100_000, why="≈1 ms per trial: 100 000 trials ≈ 2 min"),
-    "experiment base-station --distance-noise-um": Bound(0, 10_000, integer=False, unit="µm", low_open=True,
-                                                         why="σ beyond 10 mm is no interferometer"),
-    "experiment base-station --sensor-noise-um": Bound(0, 10_000, integer=False, unit="µm", low_open=True,
-                                                       why="σ beyond 10 mm is no displacement sensor"),
+    "experiment base-station --distance-noise-um": Bound(
+        0, 10_000, integer=False, unit="µm", low_open=True, why="σ beyond 10 mm is no interferometer"
+    ),
+    "experiment base-station --sensor-noise-um": Bound(
+        0, 10_000, integer=False, unit="µm", low_open=True, why="σ beyond 10 mm is no displacement sensor"
+    ),
     "experiment guidance --trials": Bound(1, 20_000, why="≈10 ms per trial: 20 000 trials ≈ 3 min"),
     "experiment guidance --render-trials": Bound(0, 1_000, why="a rendered CCD image ≈ 0.3 s and 5 MB each"),
     "study --runs": Bound(1, 1_000_000, why="the study file's own limit (a paper run ≈ 0.2 s and 10 kB of results)"),
     "study --workers": Bound(1, 256, why="local processes: each ≈ 150 MB"),
-    "monitor --hours": Bound(0, 168, integer=False, unit="h", low_open=True,
-                             why="one week; hours × checks per hour ≤ 10 080 checks of ≈ 20 ms each"),
+    "monitor --hours": Bound(
+        0, 168, integer=False, unit="h", low_open=True, why="one week; hours × checks per hour ≤ 10 080 checks of ≈ 20 ms each"
+    ),
     "monitor --checks-per-hour": Bound(1, 60, why="one check a minute at most"),
     "monitor --per-check": Bound(1, 100, why="station configurations per check; a check ≈ 4 ms per configuration"),
     "monitor --onset-h": Bound(0, 168, integer=False, unit="h", why="within the longest shift (and ≤ --hours)"),
@@ -93,14 +99,17 @@ BOUNDS: dict[str, Bound] = {
     "run --budget": Bound(1, 100_000, why="configurations measured; each ≈ 50 ms in the twin"),
     "run --target-mm": Bound(0, 1_000, integer=False, unit="mm", low_open=True, why="a predicted RMS task error"),
     "uncertainty-map --draws": Bound(0, 10_000, why="each Monte Carlo refit costs a fit (≈0.1 s)"),
-    "uncertainty-map --repeatability-urad": Bound(0, 10_000, integer=False, unit="µrad",
-                                                  why="10 mrad per joint is no industrial arm"),
-    "process --validation-fraction": Bound(0, 0.9, integer=False,
-                                           why="share of the first workstation's measurements held out; 0.9 keeps 10 %"),
+    "uncertainty-map --repeatability-urad": Bound(
+        0, 10_000, integer=False, unit="µrad", why="10 mrad per joint is no industrial arm"
+    ),
+    "process --validation-fraction": Bound(
+        0, 0.9, integer=False, why="share of the first workstation's measurements held out; 0.9 keeps 10 %"
+    ),
     "history --limit": Bound(0, SEED_MAX, why="a 64-bit run count"),
     "show RUN": Bound(1, SEED_MAX, why="run ids are 64-bit integers"),
-    "calibrate-chain --validation-fraction": Bound(0, 0.9, integer=False, low_open=True,
-                                                   why="share of the rows held out; 0.9 keeps 10 %"),
+    "calibrate-chain --validation-fraction": Bound(
+        0, 0.9, integer=False, low_open=True, why="share of the rows held out; 0.9 keeps 10 %"
+    ),
     "experiment closed-chain --seeds": Bound(1, 1_000, why="one closed-chain calibration per seed (≈2 s each)"),
     "experiment closed-chain --rows": Bound(10, 100_000, why="≈0.5 kB of loop Jacobian per row and iteration"),
     "experiment closed-chain --held-out": Bound(1, 1_000_000, why="≈0.2 kB and ≈10 µs per held-out row"),

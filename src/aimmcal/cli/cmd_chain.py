@@ -48,9 +48,15 @@ def read_validation_rows(path: str | Path, n: int) -> np.ndarray:
 
 
 def _stats(e) -> dict:
-    return {"n_rows": e.n_rows, "position_mean_mm": e.position_mean_mm, "position_std_mm": e.position_std_mm,
-            "position_max_mm": e.position_max_mm, "orientation_mean_mrad": e.orientation_mean_mrad,
-            "orientation_std_mrad": e.orientation_std_mrad, "orientation_max_mrad": e.orientation_max_mrad}
+    return {
+        "n_rows": e.n_rows,
+        "position_mean_mm": e.position_mean_mm,
+        "position_std_mm": e.position_std_mm,
+        "position_max_mm": e.position_max_mm,
+        "orientation_mean_mrad": e.orientation_mean_mrad,
+        "orientation_std_mrad": e.orientation_std_mrad,
+        "orientation_max_mrad": e.orientation_max_mrad,
+    }
 
 
 def _ur_stats(s) -> dict | None:
@@ -58,27 +64,55 @@ def _ur_stats(s) -> dict | None:
 
 
 @cli.command("calibrate-chain")
-@click.option("--robots", nargs=2, required=True, metavar="A B",
-              help="The two arms: robot files (YAML) or presets (e.g. ur10e ur10e); the fit starts from them.")
-@click.option("--data", "data_path", required=True, type=click.Path(dir_okay=False),
-              help="Chain CSV (q1_1 [rad] … q2_n [rad], optional tau columns) or UR's chainMeasurement.dat.")
-@click.option("--connector", default=None,
-              help=f"Connector YAML (connector: T_flange1_flange2, base_to_base: T_base1_base2) or {UR_FIXTURE!r} "
-                   "(the default for a UR chainMeasurement.dat; required for a CSV).")
-@click.option("--validation-fraction", type=bounded("calibrate-chain --validation-fraction"), default=None,
-              help="Hold out this fraction of the rows at random (--seed); default: UR's split (every 6th row) "
-                   "for a UR file, 0.25 for a CSV.")
-@click.option("--validation-rows", "validation_rows", type=click.Path(dir_okay=False), default=None,
-              help="File of 1-based row numbers to hold out.")
+@click.option(
+    "--robots",
+    nargs=2,
+    required=True,
+    metavar="A B",
+    help="The two arms: robot files (YAML) or presets (e.g. ur10e ur10e); the fit starts from them.",
+)
+@click.option(
+    "--data",
+    "data_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Chain CSV (q1_1 [rad] … q2_n [rad], optional tau columns) or UR's chainMeasurement.dat.",
+)
+@click.option(
+    "--connector",
+    default=None,
+    help=f"Connector YAML (connector: T_flange1_flange2, base_to_base: T_base1_base2) or {UR_FIXTURE!r} "
+    "(the default for a UR chainMeasurement.dat; required for a CSV).",
+)
+@click.option(
+    "--validation-fraction",
+    type=bounded("calibrate-chain --validation-fraction"),
+    default=None,
+    help="Hold out this fraction of the rows at random (--seed); default: UR's split (every 6th row) "
+    "for a UR file, 0.25 for a CSV.",
+)
+@click.option(
+    "--validation-rows",
+    "validation_rows",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="File of 1-based row numbers to hold out.",
+)
 @click.option("--seed", default=0, show_default=True, type=bounded("--seed"), help="Seed of the random hold-out.")
-@click.option("--compliance", is_flag=True,
-              help="Also fit one compliance per joint under the measured joint torques (rows must carry them).")
+@click.option(
+    "--compliance", is_flag=True, help="Also fit one compliance per joint under the measured joint torques (rows must carry them)."
+)
 @click.option("--robust", is_flag=True, help="Soft-L1 loss: rows with outlying loop errors are left out and reported.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
-              help="Folder for arm1_calibrated.yaml/.urdf, arm2_calibrated.yaml/.urdf and connector_calibrated.yaml.")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for arm1_calibrated.yaml/.urdf, arm2_calibrated.yaml/.urdf and connector_calibrated.yaml.",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
-def calibrate_chain_command(robots, data_path, connector, validation_fraction, validation_rows, seed, compliance,
-                            robust, out_dir, json_path) -> None:
+def calibrate_chain_command(
+    robots, data_path, connector, validation_fraction, validation_rows, seed, compliance, robust, out_dir, json_path
+) -> None:
     """Calibrate two arms joined flange to flange from their joint readings (no external measurement)."""
     from aimmcal.identification.chain import identify_chain, loop_errors
     from aimmcal.io.chain_files import (
@@ -94,9 +128,21 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
     from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.report.tables import console
 
-    check_paths(inputs=[data_path, connector, validation_rows, *robots], folders=[out_dir], outputs=[json_path, *into(
-        out_dir, "arm1_calibrated.yaml", "arm1_calibrated.urdf", "arm2_calibrated.yaml", "arm2_calibrated.urdf",
-        "connector_calibrated.yaml")])
+    check_paths(
+        inputs=[data_path, connector, validation_rows, *robots],
+        folders=[out_dir],
+        outputs=[
+            json_path,
+            *into(
+                out_dir,
+                "arm1_calibrated.yaml",
+                "arm1_calibrated.urdf",
+                "arm2_calibrated.yaml",
+                "arm2_calibrated.urdf",
+                "connector_calibrated.yaml",
+            ),
+        ],
+    )
     check_outputs(out_dir, json_path)
     if validation_fraction is not None and validation_rows is not None:
         raise DataError("give --validation-fraction or --validation-rows, not both", source="--validation-rows")
@@ -116,8 +162,7 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
     X, Y = ur_dual_fixture() if (connector or UR_FIXTURE) == UR_FIXTURE else load_connector(connector)
     chain = ClosedChain.from_arms(arm1, arm2, T_flange1_flange2=X, T_base1_base2=Y)
     if compliance and not data.has_torques:
-        raise DataError("--compliance needs joint torques (tau columns / f[...] values); the rows have none",
-                        source=str(data_path))
+        raise DataError("--compliance needs joint torques (tau columns / f[...] values); the rows have none", source=str(data_path))
     if validation_rows is not None:
         held = read_validation_rows(validation_rows, len(data))
         split = f"rows of {validation_rows}"
@@ -142,29 +187,43 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
     predicted = float(res.predicted_loop_error_mm(val).mean())
     out = console()
     out.print(f"loop of {arm1.name} + {arm2.name}: {len(cal)} calibration rows, {len(val)} held out ({split})")
-    out.print(f"held-out loop error before: {before.position_mean_mm:.4f} mm mean (max {before.position_max_mm:.4f}), "
-              f"{before.orientation_mean_mrad:.4f} mrad")
-    out.print(f"held-out loop error after:  {after.position_mean_mm:.4f} mm mean (max {after.position_max_mm:.4f}), "
-              f"{after.orientation_mean_mrad:.4f} mrad; predicted {predicted:.4f} mm")
-    out.print(f"fitted rows after: {fitted.position_mean_mm:.4f} mm, {fitted.orientation_mean_mrad:.4f} mrad; rank "
-              f"{res.rank}, σ = {res.sigma_position_mm:.4f} mm / {1e3 * res.sigma_orientation_rad:.4f} mrad, "
-              f"{res.status}")
+    out.print(
+        f"held-out loop error before: {before.position_mean_mm:.4f} mm mean (max {before.position_max_mm:.4f}), "
+        f"{before.orientation_mean_mrad:.4f} mrad"
+    )
+    out.print(
+        f"held-out loop error after:  {after.position_mean_mm:.4f} mm mean (max {after.position_max_mm:.4f}), "
+        f"{after.orientation_mean_mrad:.4f} mrad; predicted {predicted:.4f} mm"
+    )
+    out.print(
+        f"fitted rows after: {fitted.position_mean_mm:.4f} mm, {fitted.orientation_mean_mrad:.4f} mrad; rank "
+        f"{res.rank}, σ = {res.sigma_position_mm:.4f} mm / {1e3 * res.sigma_orientation_rad:.4f} mrad, "
+        f"{res.status}"
+    )
     scale = next((f.name for f in res.identifiability.fixed if f.reason.startswith("common scale")), None)
     if scale is not None:
         out.print(f"held for the common scale (a loop measures no length): {scale} = {chain[scale]:.4f} mm")
     if ur is not None and ur.verification is not None:
-        out.print(f"UR's own result (file): calibration {ur.calibration.position_mean_mm:.4f} mm / "
-                  f"{ur.calibration.orientation_mean_mrad:.4f} mrad, verification {ur.verification.position_mean_mm:.4f}"
-                  f" mm / {ur.verification.orientation_mean_mrad:.4f} mrad")
+        out.print(
+            f"UR's own result (file): calibration {ur.calibration.position_mean_mm:.4f} mm / "
+            f"{ur.calibration.orientation_mean_mrad:.4f} mrad, verification {ur.verification.position_mean_mm:.4f}"
+            f" mm / {ur.verification.orientation_mean_mrad:.4f} mrad"
+        )
     if res.downweighted_rows:
         out.print(f"rows left out by the robust loss: {', '.join(str(int(cal.rows[i])) for i in res.downweighted_rows)}")
     params = []
     for i, n in enumerate(chain.parameter_names):
         free = n in res.free
-        params.append({"name": n, "unit": "rad/(N*m)" if chain.is_compliance(n) else ("rad" if chain.is_angular(n)
-                       else "mm"), "nominal": float(chain.parameters[i]), "estimate": float(res.chain.parameters[i]),
-                       "std": res.std_of(n) if free else None,
-                       "fixed": None if free else res.identifiability.reason(n)})
+        params.append(
+            {
+                "name": n,
+                "unit": "rad/(N*m)" if chain.is_compliance(n) else ("rad" if chain.is_angular(n) else "mm"),
+                "nominal": float(chain.parameters[i]),
+                "estimate": float(res.chain.parameters[i]),
+                "std": res.std_of(n) if free else None,
+                "fixed": None if free else res.identifiability.reason(n),
+            }
+        )
     doc = {
         "command": "calibrate-chain",
         "robots": list(robots),
@@ -188,9 +247,9 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
         "parameters": params,
         "T_flange1_flange2": res.chain.T_flange1_flange2().tolist(),
         "T_base1_base2": res.chain.T_base1_base2().tolist(),
-        "ur_result": None if ur is None else {"calibration": _ur_stats(ur.calibration),
-                                               "verification": _ur_stats(ur.verification),
-                                               "n_selected": ur.n_selected},
+        "ur_result": None
+        if ur is None
+        else {"calibration": _ur_stats(ur.calibration), "verification": _ur_stats(ur.verification), "n_selected": ur.n_selected},
     }
     if out_dir:
         d = Path(out_dir)
@@ -199,11 +258,13 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
         with files_into(d) as stage:
             for k, (arm, info) in enumerate(((a1, infos[0]), (a2, infos[1])), start=1):
                 named = arm.with_parameters(arm.parameters, name=f"{arm.name}-arm{k}-calibrated")
-                save_robot_with_info(named, info, stage / f"arm{k}_calibrated.yaml",
-                                     description=f"{note} (arm {k}; base in arm 1's base frame)")
+                save_robot_with_info(
+                    named, info, stage / f"arm{k}_calibrated.yaml", description=f"{note} (arm {k}; base in arm 1's base frame)"
+                )
                 save_urdf(named, stage / f"arm{k}_calibrated.urdf", motion=info.motion)
-            save_connector(stage / "connector_calibrated.yaml", res.chain.T_flange1_flange2(),
-                           res.chain.T_base1_base2(), description=note)
+            save_connector(
+                stage / "connector_calibrated.yaml", res.chain.T_flange1_flange2(), res.chain.T_base1_base2(), description=note
+            )
         out.print(f"wrote arm1_calibrated.yaml/.urdf, arm2_calibrated.yaml/.urdf and connector_calibrated.yaml in {d}")
     if json_path:
         atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
@@ -212,10 +273,12 @@ def calibrate_chain_command(robots, data_path, connector, validation_fraction, v
 
 @experiment.command("closed-chain")
 @click.option("--seeds", default=10, show_default=True, type=bounded("experiment closed-chain --seeds"), help="Seeds 0 … N-1.")
-@click.option("--rows", default=120, show_default=True, type=bounded("experiment closed-chain --rows"),
-              help="Calibration rows per seed.")
-@click.option("--held-out", default=60, show_default=True, type=bounded("experiment closed-chain --held-out"),
-              help="Held-out rows per seed.")
+@click.option(
+    "--rows", default=120, show_default=True, type=bounded("experiment closed-chain --rows"), help="Calibration rows per seed."
+)
+@click.option(
+    "--held-out", default=60, show_default=True, type=bounded("experiment closed-chain --held-out"), help="Held-out rows per seed."
+)
 @click.option("--rail", is_flag=True, help="Arm 1 on a vertical rail (a prismatic first joint, ±100 mm).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write every seed and the summary as JSON.")
 def closed_chain_experiment_command(seeds, rows, held_out, rail, json_path) -> None:
@@ -230,14 +293,18 @@ def closed_chain_experiment_command(seeds, rows, held_out, rail, json_path) -> N
         doc = run_closed_chain_experiment(range(seeds), rows=rows, held_out=held_out, rail=rail)
     s = doc["summary"]
     out = console()
-    out.print(f"{'rail + ' if rail else ''}UR10e pair, {seeds} seeds, {rows} rows, {held_out} held out: "
-              f"{s['n_free']} parameters")
-    out.print(f"held-out loop error: before {s['before_mm']:.3f} mm, after {s['after_mm']:.4f} mm "
-              f"({s['after_mrad']:.4f} mrad), predicted {s['predicted_mm']:.4f} mm")
-    out.print(f"model error (noise-free held-out rows): {s['model_error_mm']:.4f} mm, predicted "
-              f"{s['predicted_model_error_mm']:.4f} mm")
-    out.print(f"joint-axis angles against truth: RMS {s['angle_error_rms_urad']:.1f} µrad (nominal "
-              f"{s['angle_nominal_error_rms_urad']:.0f} µrad), z RMS {s['angle_z_rms']:.3f}")
+    out.print(f"{'rail + ' if rail else ''}UR10e pair, {seeds} seeds, {rows} rows, {held_out} held out: {s['n_free']} parameters")
+    out.print(
+        f"held-out loop error: before {s['before_mm']:.3f} mm, after {s['after_mm']:.4f} mm "
+        f"({s['after_mrad']:.4f} mrad), predicted {s['predicted_mm']:.4f} mm"
+    )
+    out.print(
+        f"model error (noise-free held-out rows): {s['model_error_mm']:.4f} mm, predicted {s['predicted_model_error_mm']:.4f} mm"
+    )
+    out.print(
+        f"joint-axis angles against truth: RMS {s['angle_error_rms_urad']:.1f} µrad (nominal "
+        f"{s['angle_nominal_error_rms_urad']:.0f} µrad), z RMS {s['angle_z_rms']:.3f}"
+    )
     doc["command"] = "experiment closed-chain"
     doc["units"] = {"loop_error": "mm", "orientation": "mrad", "angles": "µrad"}
     if json_path:

@@ -45,11 +45,20 @@ def summary(comp, program) -> dict:
 @cli.command("compensate")
 @click.option("--robot", required=True, help="The calibrated robot (file or preset): how the arm really moves.")
 @controller_calibration_option()
-@click.option("--controller", "controller", required=True,
-              help="The controller's nominal robot (file or preset): its model, base, tool and axis mapping.")
-@click.option("--targets", "targets_path", required=True, type=click.Path(dir_okay=False),
-              help="Program CSV: x_mm,y_mm,z_mm,a_deg,b_deg,c_deg[,branch] (world frame, KUKA A-B-C) or the "
-                   "controller's axes a1_deg… (docs/compensation.md).")
+@click.option(
+    "--controller",
+    "controller",
+    required=True,
+    help="The controller's nominal robot (file or preset): its model, base, tool and axis mapping.",
+)
+@click.option(
+    "--targets",
+    "targets_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Program CSV: x_mm,y_mm,z_mm,a_deg,b_deg,c_deg[,branch] (world frame, KUKA A-B-C) or the "
+    "controller's axes a1_deg… (docs/compensation.md).",
+)
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="Compensated program CSV.")
 @click.option("--branch", type=click.IntRange(0, 7), help="Branch 0…7 of Cartesian rows without a branch column.")
 @click.option("--krl", "krl_path", type=click.Path(dir_okay=False), help="Also write a KRL .src (PTP E6AXIS lines).")
@@ -70,12 +79,17 @@ def compensate_command(robot, controller_calibration, controller, targets_path, 
     info = load_robot_info(controller)
     nominal = info.model
     program = read_program(targets_path, nominal, info.controller, branch=branch)
-    comp = (compensate(calibrated, nominal, q_nominal=program.q_nominal) if program.kind == "axes"
-            else compensate(calibrated, nominal, T_desired=program.T_world_tcp, branch=program.branch))  # fmt: skip
-    comment = (f"aimmcal compensate: robot {calibrated.name}, controller {nominal.name}, targets {targets_path}\n"
-               "lengths mm, angles deg; x,y,z,a,b,c: the controller's Cartesian target in the world frame, "
-               "KUKA A-B-C (R = Rz(A)*Ry(B)*Rx(C))\n"
-               f"{comp.message}")  # fmt: skip
+    comp = (
+        compensate(calibrated, nominal, q_nominal=program.q_nominal)
+        if program.kind == "axes"
+        else compensate(calibrated, nominal, T_desired=program.T_world_tcp, branch=program.branch)
+    )
+    comment = (
+        f"aimmcal compensate: robot {calibrated.name}, controller {nominal.name}, targets {targets_path}\n"
+        "lengths mm, angles deg; x,y,z,a,b,c: the controller's Cartesian target in the world frame, "
+        "KUKA A-B-C (R = Rz(A)*Ry(B)*Rx(C))\n"
+        f"{comp.message}"
+    )
     files = {out_path: compensated_csv_text(program, comp, nominal, info.controller, comment=comment)}
     if krl_path:
         files[krl_path] = krl_text(program, comp, nominal, info.controller, name=Path(krl_path).stem, comment=comment)

@@ -27,21 +27,44 @@ def _check_positive(value: float, name: str) -> None:
 
 
 @experiment.command("paper")
-@click.option("--poses", default=50, show_default=True, type=bounded("experiment paper --poses"),
-              help="Calibration configurations.")
-@click.option("--validation", default=200, show_default=True, type=bounded("experiment paper --validation"),
-              help="Held-out configurations.")
-@click.option("--noise-mm", default=0.1, show_default=True, type=bounded("experiment paper --noise-mm"),
-              help="Measurement noise σ per world axis (mm); the paper's noise 'amplitude' read as σ.")
+@click.option(
+    "--poses", default=50, show_default=True, type=bounded("experiment paper --poses"), help="Calibration configurations."
+)
+@click.option(
+    "--validation", default=200, show_default=True, type=bounded("experiment paper --validation"), help="Held-out configurations."
+)
+@click.option(
+    "--noise-mm",
+    default=0.1,
+    show_default=True,
+    type=bounded("experiment paper --noise-mm"),
+    help="Measurement noise σ per world axis (mm); the paper's noise 'amplitude' read as σ.",
+)
 @click.option("--seed", default=0, show_default=True, type=bounded("--seed"), help="Seed of the simulation.")
-@click.option("--method", type=click.Choice(["joint", "paper"]), default="joint", show_default=True,
-              help="Method whose results fill the top level of the JSON (both are always run).")
-@click.option("--design", "design", default="random", show_default=True,
-              help="Calibration configurations: random, or designed by criterion D, A, E, O1 or I (see docs/design.md).")
-@click.option("--candidates", default=5000, show_default=True, type=bounded("experiment paper --candidates"),
-              help="With --design: candidate pool size.")
-@click.option("--safe", is_flag=True,
-              help="With --design: safe pool (10 deg from limits, TCP 100 mm above the floor, |q5| >= 15 deg).")
+@click.option(
+    "--method",
+    type=click.Choice(["joint", "paper"]),
+    default="joint",
+    show_default=True,
+    help="Method whose results fill the top level of the JSON (both are always run).",
+)
+@click.option(
+    "--design",
+    "design",
+    default="random",
+    show_default=True,
+    help="Calibration configurations: random, or designed by criterion D, A, E, O1 or I (see docs/design.md).",
+)
+@click.option(
+    "--candidates",
+    default=5000,
+    show_default=True,
+    type=bounded("experiment paper --candidates"),
+    help="With --design: candidate pool size.",
+)
+@click.option(
+    "--safe", is_flag=True, help="With --design: safe pool (10 deg from limits, TCP 100 mm above the floor, |q5| >= 15 deg)."
+)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Folder for the plot and calibrated robot.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
 def paper_command(poses, validation, noise_mm, seed, method, design, candidates, safe, out_dir, json_path) -> None:
@@ -53,17 +76,25 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
     from aimmcal.report.plots import plot_errors_per_pose
     from aimmcal.report.tables import console, error_table, parameter_table
 
-    check_paths(outputs=[json_path, *into(out_dir, "fig15_errors.png", "calibrated_joint.yaml", "calibrated_paper.yaml")],
-                folders=[out_dir])
+    check_paths(
+        outputs=[json_path, *into(out_dir, "fig15_errors.png", "calibrated_joint.yaml", "calibrated_paper.yaml")], folders=[out_dir]
+    )
     _check_positive(noise_mm, "--noise-mm")
     check_outputs(out_dir, json_path)
     if design != "random" and candidates < poses:
         raise DataError(f"must be >= --poses ({poses}), got {candidates}", source="--candidates")
     err = console(stderr=True)
     with err.status("simulating and identifying …") as status:
-        exp = run_paper_experiment(poses=poses, validation=validation, noise_mm=noise_mm, seed=seed,
-                                   progress=lambda s: status.update(s), design=design, candidates=candidates,
-                                   pool_limits=PoolLimits.safe(kuka_kr500()) if safe else None)
+        exp = run_paper_experiment(
+            poses=poses,
+            validation=validation,
+            noise_mm=noise_mm,
+            seed=seed,
+            progress=lambda s: status.update(s),
+            design=design,
+            candidates=candidates,
+            pool_limits=PoolLimits.safe(kuka_kr500()) if safe else None,
+        )
     out = console()
     rows = {m: parameter_rows(o.result, exp.truth) for m, o in exp.outcomes.items()}
     out.print(parameter_table(rows, title=f"Parameters (cf. Table 3) — {poses} poses, σ = {noise_mm} mm, seed {seed}"))
@@ -82,19 +113,26 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
     if exp.design is not None:
         dd = exp.design
         b = f", bound {dd.bound.lower_bound_rms_mm:.4f} mm RMS" if dd.bound is not None else ""
-        out.print(f"design {dd.design.criterion}: {dd.design.n} of {dd.q_pool.shape[0]} candidates, predicted mean "
-                  f"{dd.design_errors.mean():.4f} mm (random {dd.random_errors.mean():.4f}), RMS "
-                  f"{dd.design_rms_mm:.4f} mm{b}, {dd.design.seconds:.2f} s")
+        out.print(
+            f"design {dd.design.criterion}: {dd.design.n} of {dd.q_pool.shape[0]} candidates, predicted mean "
+            f"{dd.design_errors.mean():.4f} mm (random {dd.random_errors.mean():.4f}), RMS "
+            f"{dd.design_rms_mm:.4f} mm{b}, {dd.design.seconds:.2f} s"
+        )
     doc = experiment_summary(exp, method)
     if out_dir:
         d = Path(out_dir)
         with files_into(d) as stage:
-            plot_errors_per_pose(first.evaluation.before.per_pose,
-                                 {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()}, stage / "fig15_errors.png")
+            plot_errors_per_pose(
+                first.evaluation.before.per_pose,
+                {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()},
+                stage / "fig15_errors.png",
+            )
             for m, o in exp.outcomes.items():
-                save_robot(o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
-                           stage / f"calibrated_{m}.yaml",
-                           description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}")
+                save_robot(
+                    o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
+                    stage / f"calibrated_{m}.yaml",
+                    description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}",
+                )
         out.print(f"wrote {d / 'fig15_errors.png'} and calibrated robot files in {d}")
     if json_path:
         _write_json(json_path, doc)
@@ -109,8 +147,9 @@ def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
     joints = tuple(int(p) for p in parts)
     bad = [j for j in joints if not 1 <= j <= model.n_joints]
     if bad:
-        raise DataError(f"joint {bad[0]} does not exist (robot {model.name!r} has joints 1..{model.n_joints})",
-                        source="--compliance")
+        raise DataError(
+            f"joint {bad[0]} does not exist (robot {model.name!r} has joints 1..{model.n_joints})", source="--compliance"
+        )
     if len(set(joints)) != len(joints):
         raise DataError(f"joint {next(j for j in joints if joints.count(j) > 1)} given twice", source="--compliance")
     prismatic = [j for j in joints if model.joint_types[j - 1] != "revolute"]
@@ -122,32 +161,86 @@ def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
 @cli.command("calibrate")
 @click.option("--robot", required=True, help="Robot file (YAML) or preset name, e.g. kuka-kr500.")
 @controller_calibration_option()
-@click.option("--data", "data_path", required=True, type=click.Path(dir_okay=False),
-              help="Measurement CSV: q1..qn (deg), x, y, z (mm, world), optional split, sigma_mm.")
-@click.option("--method", type=click.Choice(["joint", "paper", "pose"]), default="joint", show_default=True,
-              help="joint: all parameters from positions; paper: the two-stage method; pose: positions and orientations.")
-@click.option("--orientation-sigma-deg", type=bounded("calibrate --orientation-sigma-deg"), default=0.01, show_default=True,
-              help="With --method pose: σ of each measured rotation component (deg).")
-@click.option("--seed", default=0, show_default=True, type=bounded("--seed"),
-              help="Seed of the hold-out when there is no split column.")
-@click.option("--validation-fraction", default=0.25, show_default=True, type=bounded("calibrate --validation-fraction"),
-              help="Share of the rows held out for validation when the file has no split column (0: none).")
+@click.option(
+    "--data",
+    "data_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Measurement CSV: q1..qn (deg), x, y, z (mm, world), optional split, sigma_mm.",
+)
+@click.option(
+    "--method",
+    type=click.Choice(["joint", "paper", "pose"]),
+    default="joint",
+    show_default=True,
+    help="joint: all parameters from positions; paper: the two-stage method; pose: positions and orientations.",
+)
+@click.option(
+    "--orientation-sigma-deg",
+    type=bounded("calibrate --orientation-sigma-deg"),
+    default=0.01,
+    show_default=True,
+    help="With --method pose: σ of each measured rotation component (deg).",
+)
+@click.option(
+    "--seed", default=0, show_default=True, type=bounded("--seed"), help="Seed of the hold-out when there is no split column."
+)
+@click.option(
+    "--validation-fraction",
+    default=0.25,
+    show_default=True,
+    type=bounded("calibrate --validation-fraction"),
+    help="Share of the rows held out for validation when the file has no split column (0: none).",
+)
 @click.option("--robust", is_flag=True, help="Soft-L1 loss: down-weight outlier rows and report them instead of refusing.")
-@click.option("--compliance", "compliance_text", default=None,
-              help="Also identify the gravity compliance of these joints (1-based, comma-separated, e.g. 2,3).")
-@click.option("--payload", is_flag=True,
-              help="With --compliance: also identify the payload's centre of mass across the flange axis (payload.x/y; "
-                   "the robot file's load: needs a payload mass).")
-@click.option("--allow-large-changes", is_flag=True,
-              help="Accept a fit the plausibility gate finds implausible (docs/identification.md); never a non-converged one.")
-@click.option("--joint-values", type=click.Choice(["model", "controller"]), default="model", show_default=True,
-              help="controller: the q columns hold the controller's axis values (A1…, the robot file's 'controller' "
-                   "mapping, docs/robots.md).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
-              help="Folder for calibrated_robot.yaml, calibrated_robot.urdf (metres), calibrated_base.yaml and a plot.")
+@click.option(
+    "--compliance",
+    "compliance_text",
+    default=None,
+    help="Also identify the gravity compliance of these joints (1-based, comma-separated, e.g. 2,3).",
+)
+@click.option(
+    "--payload",
+    is_flag=True,
+    help="With --compliance: also identify the payload's centre of mass across the flange axis (payload.x/y; "
+    "the robot file's load: needs a payload mass).",
+)
+@click.option(
+    "--allow-large-changes",
+    is_flag=True,
+    help="Accept a fit the plausibility gate finds implausible (docs/identification.md); never a non-converged one.",
+)
+@click.option(
+    "--joint-values",
+    type=click.Choice(["model", "controller"]),
+    default="model",
+    show_default=True,
+    help="controller: the q columns hold the controller's axis values (A1…, the robot file's 'controller' "
+    "mapping, docs/robots.md).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for calibrated_robot.yaml, calibrated_robot.urdf (metres), calibrated_base.yaml and a plot.",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
-def calibrate_command(robot, controller_calibration, data_path, method, orientation_sigma_deg, seed, validation_fraction,
-                      robust, compliance_text, payload, allow_large_changes, joint_values, out_dir, json_path) -> None:
+def calibrate_command(
+    robot,
+    controller_calibration,
+    data_path,
+    method,
+    orientation_sigma_deg,
+    seed,
+    validation_fraction,
+    robust,
+    compliance_text,
+    payload,
+    allow_large_changes,
+    joint_values,
+    out_dir,
+    json_path,
+) -> None:
     """Calibrate a robot from a measurement file; write the calibrated robot file."""
     from aimmcal.experiments.paper import parameter_rows
     from aimmcal.identification.pipeline import calibrate
@@ -158,8 +251,11 @@ def calibrate_command(robot, controller_calibration, data_path, method, orientat
     from aimmcal.report.plots import plot_errors_per_pose
     from aimmcal.report.tables import console, error_table, parameter_table
 
-    check_paths(inputs=[robot, controller_calibration, data_path], folders=[out_dir], outputs=[json_path, *into(
-        out_dir, "calibrated_robot.yaml", "calibrated_robot.urdf", "calibrated_base.yaml", "errors.png")])
+    check_paths(
+        inputs=[robot, controller_calibration, data_path],
+        folders=[out_dir],
+        outputs=[json_path, *into(out_dir, "calibrated_robot.yaml", "calibrated_robot.urdf", "calibrated_base.yaml", "errors.png")],
+    )
     check_outputs(out_dir, json_path)
     info = load_robot_info(robot, controller_calibration)
     nominal = info.model
@@ -168,16 +264,26 @@ def calibrate_command(robot, controller_calibration, data_path, method, orientat
     if joint_values == "controller":
         import dataclasses
 
-        mf = dataclasses.replace(mf, measurements=dataclasses.replace(
-            mf.measurements, q=to_model(info.controller, mf.measurements.q)))  # fmt: skip
+        mf = dataclasses.replace(
+            mf, measurements=dataclasses.replace(mf.measurements, q=to_model(info.controller, mf.measurements.q))
+        )
     err = console(stderr=True)
     with err.status(f"identifying {nominal.name} from {len(mf.measurements)} poses …"):
         if not (np.isfinite(orientation_sigma_deg) and orientation_sigma_deg > 0):
             raise DataError(f"must be finite and > 0, got {orientation_sigma_deg}", source="--orientation-sigma-deg")
-        run = calibrate(nominal, mf.measurements, rng=np.random.default_rng(seed), split=mf.split,
-                        validation_fraction=validation_fraction, method=method, robust=robust,
-                        orientation_sigma_rad=float(np.deg2rad(orientation_sigma_deg)), compliance=compliance,
-                        payload=payload, allow_large_changes=allow_large_changes)
+        run = calibrate(
+            nominal,
+            mf.measurements,
+            rng=np.random.default_rng(seed),
+            split=mf.split,
+            validation_fraction=validation_fraction,
+            method=method,
+            robust=robust,
+            orientation_sigma_rad=float(np.deg2rad(orientation_sigma_deg)),
+            compliance=compliance,
+            payload=payload,
+            allow_large_changes=allow_large_changes,
+        )
     for note in run.warnings:
         err.print(f"warning: {note}", markup=False, highlight=False)
     r = run.result
@@ -188,8 +294,10 @@ def calibrate_command(robot, controller_calibration, data_path, method, orientat
         rows_["before (nominal, base/tool fitted)"] = run.before_aligned.to_dict()
     rows_["after"] = run.after.to_dict()
     out.print(error_table(rows_, title=f"Position error on {len(run.validation)} validation poses"))
-    out.print(f"rank {r.rank} of {r.nominal.n_parameters}, condition {r.condition_number:.3g}, σ̂ = {r.sigma_hat:.4f} mm, "
-              f"predicted mean after = {run.predicted_after_mm.mean():.4f} mm")
+    out.print(
+        f"rank {r.rank} of {r.nominal.n_parameters}, condition {r.condition_number:.3g}, σ̂ = {r.sigma_hat:.4f} mm, "
+        f"predicted mean after = {run.predicted_after_mm.mean():.4f} mm"
+    )
     if r.downweighted_rows:
         out.print(f"down-weighted rows (robust loss): {', '.join(map(str, r.downweighted_rows))}")
     doc = {
@@ -239,16 +347,23 @@ def calibrate_command(robot, controller_calibration, data_path, method, orientat
         calibrated = r.model.with_parameters(r.model.parameters, name=f"{nominal.name}-calibrated")
         before_label = "nominal arm, base/tool fitted" if run.base_tool_fitted else "nominal as given"
         with files_into(d) as stage:  # all four files, or none
-            save_robot_with_info(calibrated, info, stage / "calibrated_robot.yaml",
-                                 description=f"calibrated by aimmcal from {data_path}")  # fmt: skip
+            save_robot_with_info(
+                calibrated, info, stage / "calibrated_robot.yaml", description=f"calibrated by aimmcal from {data_path}"
+            )
             save_urdf(calibrated, stage / "calibrated_robot.urdf", motion=info.motion)
             save_base_pose(calibrated, stage / "calibrated_base.yaml", parent=f"frame of {Path(data_path).name}")
-            plot_errors_per_pose(run.before_aligned.per_pose, {method: run.after.per_pose}, stage / "errors.png",
-                                 title=f"Validation error of {nominal.name} (before: {before_label})")
+            plot_errors_per_pose(
+                run.before_aligned.per_pose,
+                {method: run.after.per_pose},
+                stage / "errors.png",
+                title=f"Validation error of {nominal.name} (before: {before_label})",
+            )
         for line in urdf_omissions(calibrated):
             out.print(f"note: calibrated_robot.urdf cannot carry the {line}; calibrated_robot.yaml has it")
-        out.print(f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} (arm from base_link), "
-                  f"{d / 'calibrated_base.yaml'} (its base pose) and {d / 'errors.png'}")
+        out.print(
+            f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} (arm from base_link), "
+            f"{d / 'calibrated_base.yaml'} (its base pose) and {d / 'errors.png'}"
+        )
     if json_path:
         _write_json(json_path, doc)
         out.print(f"wrote {json_path}")
@@ -257,22 +372,49 @@ def calibrate_command(robot, controller_calibration, data_path, method, orientat
 @cli.command("simulate")
 @click.option("--robot", required=True, help="Nominal robot (file or preset): gives the joint count and limits.")
 @controller_calibration_option()
-@click.option("--truth", required=True,
-              help="Robot file with the actual parameters (may add a load and compliances), or 'paper' (Table 3, KR500).")
+@click.option(
+    "--truth",
+    required=True,
+    help="Robot file with the actual parameters (may add a load and compliances), or 'paper' (Table 3, KR500).",
+)
 @controller_calibration_option("--truth-controller-calibration", "truth_controller_calibration", "--truth")
 @click.option("--poses", required=True, type=bounded("simulate --poses"), help="Calibration poses.")
-@click.option("--validation", default=0, show_default=True, type=bounded("simulate --validation"),
-              help="Extra validation poses (adds a split column).")
+@click.option(
+    "--validation",
+    default=0,
+    show_default=True,
+    type=bounded("simulate --validation"),
+    help="Extra validation poses (adds a split column).",
+)
 @click.option("--noise-mm", required=True, type=bounded("simulate --noise-mm"), help="Position noise σ per axis (mm).")
-@click.option("--orientation-noise-deg", type=bounded("simulate --orientation-noise-deg"), default=None,
-              help="Also report the TCP orientation (r11..r33 columns) with this σ per axis (deg).")
+@click.option(
+    "--orientation-noise-deg",
+    type=bounded("simulate --orientation-noise-deg"),
+    default=None,
+    help="Also report the TCP orientation (r11..r33 columns) with this σ per axis (deg).",
+)
 @click.option("--seed", required=True, type=bounded("--seed"), help="Seed of the poses and the noise.")
-@click.option("--joint-values", type=click.Choice(["model", "controller"]), default="model", show_default=True,
-              help="controller: write the controller's axis values (the robot file's 'controller' mapping) in q1…qn.")
+@click.option(
+    "--joint-values",
+    type=click.Choice(["model", "controller"]),
+    default="model",
+    show_default=True,
+    help="controller: write the controller's axis values (the robot file's 'controller' mapping) in q1…qn.",
+)
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="CSV to write.")
-def simulate_command(robot, controller_calibration, truth, truth_controller_calibration, poses, validation, noise_mm,
-                     orientation_noise_deg, seed, joint_values,
-                     out_path) -> None:
+def simulate_command(
+    robot,
+    controller_calibration,
+    truth,
+    truth_controller_calibration,
+    poses,
+    validation,
+    noise_mm,
+    orientation_noise_deg,
+    seed,
+    joint_values,
+    out_path,
+) -> None:
     """Write a measurement CSV of a simulated robot (what a TCP measuring device would report)."""
     from aimmcal.identification.data import Measurements
     from aimmcal.io.measurements import write_measurements
@@ -294,8 +436,13 @@ def simulate_command(robot, controller_calibration, truth, truth_controller_cali
     q = sample_configurations(nominal, poses + validation, rng)
     if orientation_noise_deg is not None:
         _check_positive(orientation_noise_deg, "--orientation-noise-deg")
-    m = measure_tcp(actual, q, rng, noise_mm=noise_mm,
-                    orientation_noise_rad=None if orientation_noise_deg is None else np.deg2rad(orientation_noise_deg))
+    m = measure_tcp(
+        actual,
+        q,
+        rng,
+        noise_mm=noise_mm,
+        orientation_noise_rad=None if orientation_noise_deg is None else np.deg2rad(orientation_noise_deg),
+    )
     q_out = m.q
     if joint_values == "controller":
         from aimmcal.kinematics.controller import to_controller
@@ -304,7 +451,12 @@ def simulate_command(robot, controller_calibration, truth, truth_controller_cali
         q_out = to_controller(load_robot_info(robot, controller_calibration).controller, m.q)
     m = Measurements(q=q_out, p_world=m.p_world, R_world=m.R_world, source=out_path)
     split = np.array(["calibration"] * poses + ["validation"] * validation) if validation else None
-    write_measurements(out_path, nominal, m, split=split,
-                       comment=f"simulated: robot {nominal.name}, truth {actual.name}, noise {noise_mm} mm, seed {seed}"
-                               + ("; joint columns hold the controller's axis values" if joint_values == "controller" else ""))
+    write_measurements(
+        out_path,
+        nominal,
+        m,
+        split=split,
+        comment=f"simulated: robot {nominal.name}, truth {actual.name}, noise {noise_mm} mm, seed {seed}"
+        + ("; joint columns hold the controller's axis values" if joint_values == "controller" else ""),
+    )
     click.echo(f"wrote {poses + validation} poses to {out_path}")

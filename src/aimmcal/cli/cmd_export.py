@@ -20,28 +20,60 @@ def _matrix(T) -> list[list[float]]:
 
 
 @cli.command("export")
-@click.option("--robot", required=True,
-              help="Robot file (YAML), preset name or calibrated robot file (calibrated_robot.yaml).")
+@click.option("--robot", required=True, help="Robot file (YAML), preset name or calibrated robot file (calibrated_robot.yaml).")
 @controller_calibration_option()
 @click.option("--to", "fmt", required=True, type=click.Choice(FORMATS), help="What to write (docs/controllers.md).")
 @click.option("--out", "out_path", required=True, type=click.Path(dir_okay=False), help="File to write.")
-@click.option("--ur-model", default=None,
-              help="UR formats: the preset whose nominal DH the deltas are relative to (default: the nearest UR arm).")
-@click.option("--template", type=click.Path(dir_okay=False),
-              help="ur-calibration-conf: the robot's own calibration.conf; its other keys (joint_raw_offset, "
-                   "checksums) are kept, only the delta lines change.")
-@click.option("--base-index", default=1, show_default=True, type=click.IntRange(1, 128),
-              help="krl-frames: BASE_DATA index of the workshop (part) frame.")
-@click.option("--tool-index", default=1, show_default=True, type=click.IntRange(1, 128),
-              help="krl-frames: TOOL_DATA index of the tool (targets: consecutive indices from here).")
-@click.option("--base-pose", "base_poses", multiple=True, metavar="KEY=FILE",
-              help="krl-frames / rapid-frames: one more workstation's base, from a base-pose file (calibrated_base.yaml, "
-                   "T_world_base): KEY is its BASE_DATA index (KRL) or wobjdata name (RAPID). Repeatable.")
+@click.option(
+    "--ur-model",
+    default=None,
+    help="UR formats: the preset whose nominal DH the deltas are relative to (default: the nearest UR arm).",
+)
+@click.option(
+    "--template",
+    type=click.Path(dir_okay=False),
+    help="ur-calibration-conf: the robot's own calibration.conf; its other keys (joint_raw_offset, "
+    "checksums) are kept, only the delta lines change.",
+)
+@click.option(
+    "--base-index",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1, 128),
+    help="krl-frames: BASE_DATA index of the workshop (part) frame.",
+)
+@click.option(
+    "--tool-index",
+    default=1,
+    show_default=True,
+    type=click.IntRange(1, 128),
+    help="krl-frames: TOOL_DATA index of the tool (targets: consecutive indices from here).",
+)
+@click.option(
+    "--base-pose",
+    "base_poses",
+    multiple=True,
+    metavar="KEY=FILE",
+    help="krl-frames / rapid-frames: one more workstation's base, from a base-pose file (calibrated_base.yaml, "
+    "T_world_base): KEY is its BASE_DATA index (KRL) or wobjdata name (RAPID). Repeatable.",
+)
 @click.option("--wobj-name", default="wobj_aimmcal", show_default=True, help="rapid-frames: wobjdata name.")
 @click.option("--tool-name", default="tool_aimmcal", show_default=True, help="rapid-frames: tooldata name.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write what was exported as JSON.")
-def export_command(robot, controller_calibration, fmt, out_path, ur_model, template, base_index, tool_index, base_poses,
-                   wobj_name, tool_name, json_path) -> None:
+def export_command(
+    robot,
+    controller_calibration,
+    fmt,
+    out_path,
+    ur_model,
+    template,
+    base_index,
+    tool_index,
+    base_poses,
+    wobj_name,
+    tool_name,
+    json_path,
+) -> None:
     """Export a (calibrated) robot to UR's calibration.conf or ROS kinematics YAML, URDF, KRL or RAPID frames."""
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_outputs
@@ -60,8 +92,13 @@ def export_command(robot, controller_calibration, fmt, out_path, ur_model, templ
     extra = _base_poses(base_poses, fmt)
     info = load_robot_info(robot, controller_calibration)
     model = info.model
-    doc: dict = {"command": "export", "robot": model.name, "to": fmt, "out": str(out_path),
-                 "units": {"length": "mm", "angle": "deg"}}
+    doc: dict = {
+        "command": "export",
+        "robot": model.name,
+        "to": fmt,
+        "out": str(out_path),
+        "units": {"length": "mm", "angle": "deg"},
+    }
     lines: list[str] = []
     if fmt in ("ur-calibration-conf", "ur-ros-kinematics"):
         text = _export_ur(model, fmt, ur_model, template, doc, lines, robot)
@@ -122,16 +159,23 @@ def _export_ur(model, fmt, ur_model, template, doc, lines, robot) -> str:
         text = ur_ros_kinematics_text(kin, comment=f"exported by aimmcal from {robot} ({exp.ur_model} nominal DH)")
         doc["hash"] = kin["kinematics"]["hash"]
     tcp = polyscope_tcp(exp.T_urflange_tcp)
-    doc.update({"ur_model": exp.ur_model, "deltas_m_rad": {k: list(v) for k, v in exp.deltas.items()},
-                "max_fk_error_mm": exp.max_fk_error_mm, "T_world_urbase": _matrix(exp.T_world_urbase),
-                "T_urflange_tcp": _matrix(exp.T_urflange_tcp), "polyscope_tcp_m_rotvec": list(tcp)})
-    lines.append(f"{exp.ur_model}: deltas relative to UR's nominal DH; FK of the export equals the model to "
-                 f"{exp.max_fk_error_mm:.2g} mm (1000 configurations)")
-    lines.append("PolyScope TCP [x, y, z (m), rx, ry, rz (rotation vector, rad)]: ["
-                 + ", ".join(f"{v:.9f}" for v in tcp) + "]")
+    doc.update(
+        {
+            "ur_model": exp.ur_model,
+            "deltas_m_rad": {k: list(v) for k, v in exp.deltas.items()},
+            "max_fk_error_mm": exp.max_fk_error_mm,
+            "T_world_urbase": _matrix(exp.T_world_urbase),
+            "T_urflange_tcp": _matrix(exp.T_urflange_tcp),
+            "polyscope_tcp_m_rotvec": list(tcp),
+        }
+    )
+    lines.append(
+        f"{exp.ur_model}: deltas relative to UR's nominal DH; FK of the export equals the model to "
+        f"{exp.max_fk_error_mm:.2g} mm (1000 configurations)"
+    )
+    lines.append("PolyScope TCP [x, y, z (m), rx, ry, rz (rotation vector, rad)]: [" + ", ".join(f"{v:.9f}" for v in tcp) + "]")
     if np.abs(exp.T_world_urbase - np.eye(4)).max() > 1e-9:
-        lines.append("the model's world -> UR base (the mounting; not part of the file), mm: "
-                     f"{_matrix(exp.T_world_urbase)}")
+        lines.append(f"the model's world -> UR base (the mounting; not part of the file), mm: {_matrix(exp.T_world_urbase)}")
     return text
 
 
@@ -146,9 +190,11 @@ def _export_krl(model, base_index, tool_index, extra, doc) -> str:
     if tool_index + len(tools) - 1 > 128:
         raise DataError(f"{len(tools)} tools from index {tool_index} go beyond TOOL_DATA[128]", source="--tool-index")
     indexed = {tool_index + k: T for k, T in enumerate(tools.values())}
-    comment = (f"aimmcal export of {model.name}: BASE_DATA[{base_index}] = the world (workshop/part) frame in the "
-               f"robot's base frame (T_base_world); TOOL_DATA = T_flange_tcp"
-               + "".join(f"\nTOOL_DATA[{tool_index + k}]: target {t}" for k, t in enumerate(tools) if model.targets))
+    comment = (
+        f"aimmcal export of {model.name}: BASE_DATA[{base_index}] = the world (workshop/part) frame in the "
+        f"robot's base frame (T_base_world); TOOL_DATA = T_flange_tcp"
+        + "".join(f"\nTOOL_DATA[{tool_index + k}]: target {t}" for k, t in enumerate(tools) if model.targets)
+    )
     doc["BASE_DATA"] = {str(i): [float(v) for v in krl_frame(T)] for i, T in sorted(bases.items())}
     doc["TOOL_DATA"] = {str(i): [float(v) for v in krl_frame(T)] for i, T in indexed.items()}
     return krl_frames_text(bases=bases, tools=indexed, comment=comment)
@@ -177,6 +223,8 @@ def _export_rapid(model, wobj_name, tool_name, extra, doc) -> str:
             loads[name] = RapidLoad(model.load.payload_kg, tuple(float(v) for v in model.load.payload_com_mm))
     doc["wobjdata"] = {n: {"trans": rapid_pose(T)[0].tolist(), "rot": rapid_pose(T)[1].tolist()} for n, T in wobjs.items()}
     doc["tooldata"] = {n: {"trans": rapid_pose(T)[0].tolist(), "rot": rapid_pose(T)[1].tolist()} for n, T in tools.items()}
-    comment = (f"aimmcal export of {model.name}: {wobj_name}.uframe = the world (workshop/part) frame in the robot's "
-               "base frame (T_base_world); tframe = T_flange_tcp")
+    comment = (
+        f"aimmcal export of {model.name}: {wobj_name}.uframe = the world (workshop/part) frame in the robot's "
+        "base frame (T_base_world); tframe = T_flange_tcp"
+    )
     return rapid_frames_text(wobjs=wobjs, tools=tools, loads=loads, comment=comment)

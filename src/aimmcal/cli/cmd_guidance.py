@@ -14,19 +14,53 @@ from aimmcal.cli._bounds import bounded
 @experiment.command("guidance")
 @click.option("--trials", default=1000, show_default=True, type=bounded("experiment guidance --trials"), help="Monte Carlo trials.")
 @click.option("--seed", default=1, show_default=True, type=bounded("--seed"), help="Seed of the parking errors and the noise.")
-@click.option("--max-parking-error", "max_parking_mm", default=50.0, show_default=True,
-              type=click.FloatRange(0.0, 500.0), help="Platform parking error bound in the floor plane (mm).")
-@click.option("--max-parking-yaw", "max_yaw_deg", default=0.5, show_default=True,
-              type=click.FloatRange(0.0, 10.0), help="Platform parking yaw error bound (degrees).")
-@click.option("--render-trials", default=3, show_default=True, type=bounded("experiment guidance --render-trials"),
-              help="First trials whose CCD images are rendered and detected (the rest: projected edges).")
-@click.option("--rough-base", type=click.Choice(["ir", "planned"]), default="ir", show_default=True,
-              help="Controller's base: the IR estimate, or the planned parking pose (stress test of the CCD loop).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
-              help="Folder for the example CCD image with the detected rings drawn (PNG).")
+@click.option(
+    "--max-parking-error",
+    "max_parking_mm",
+    default=50.0,
+    show_default=True,
+    type=click.FloatRange(0.0, 500.0),
+    help="Platform parking error bound in the floor plane (mm).",
+)
+@click.option(
+    "--max-parking-yaw",
+    "max_yaw_deg",
+    default=0.5,
+    show_default=True,
+    type=click.FloatRange(0.0, 10.0),
+    help="Platform parking yaw error bound (degrees).",
+)
+@click.option(
+    "--render-trials",
+    default=3,
+    show_default=True,
+    type=bounded("experiment guidance --render-trials"),
+    help="First trials whose CCD images are rendered and detected (the rest: projected edges).",
+)
+@click.option(
+    "--rough-base",
+    type=click.Choice(["ir", "planned"]),
+    default="ir",
+    show_default=True,
+    help="Controller's base: the IR estimate, or the planned parking pose (stress test of the CCD loop).",
+)
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for the example CCD image with the detected rings drawn (PNG).",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the summary as JSON.")
-def guidance_command(trials: int, seed: int, max_parking_mm: float, max_yaw_deg: float, render_trials: int,
-                     rough_base: str, out_dir: str | None, json_path: str | None) -> None:  # fmt: skip
+def guidance_command(
+    trials: int,
+    seed: int,
+    max_parking_mm: float,
+    max_yaw_deg: float,
+    render_trials: int,
+    rough_base: str,
+    out_dir: str | None,
+    json_path: str | None,
+) -> None:
     """Platform (IR array, cm) → marker (CCD, mm) → station (sensors, µm) over parking errors."""
     import cv2
     from rich.console import Console
@@ -44,12 +78,18 @@ def guidance_command(trials: int, seed: int, max_parking_mm: float, max_yaw_deg:
     if not err.is_terminal:  # a bar shows nothing off a terminal: say what runs (it takes seconds)
         err.file.write(f"guidance: {trials} trials ({render_trials} rendered) …\n")
         err.file.flush()
-    with Progress(TextColumn("guidance trials"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=err, transient=True) as bar:  # fmt: skip
+    with Progress(
+        TextColumn("guidance trials"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err, transient=True
+    ) as bar:
         task = bar.add_task("trials", total=trials)
         exp = run_guidance_experiment(
-            trials=trials, seed=seed, max_parking_error_mm=max_parking_mm, max_parking_yaw_deg=max_yaw_deg,
-            render_trials=render_trials, rough_base=rough_base, progress=lambda done, total: bar.update(task, completed=done),
+            trials=trials,
+            seed=seed,
+            max_parking_error_mm=max_parking_mm,
+            max_parking_yaw_deg=max_yaw_deg,
+            render_trials=render_trials,
+            rough_base=rough_base,
+            progress=lambda done, total: bar.update(task, completed=done),
         )
     s = exp.summary
     out = Console(markup=False)
@@ -57,8 +97,10 @@ def guidance_command(trials: int, seed: int, max_parking_mm: float, max_yaw_deg:
     def mm(d: dict, fmt: str = ".3f") -> str:
         return "n/a" if d["mean"] is None else f"{d['mean']:{fmt}} / {d['max']:{fmt}}"
 
-    t = Table(title=f"Vision guidance, {trials} trials, parking error ≤ {max_parking_mm:g} mm / "
-                    f"{max_yaw_deg:g}°, rough base: {rough_base}, seed {seed}")  # fmt: skip
+    t = Table(
+        title=f"Vision guidance, {trials} trials, parking error ≤ {max_parking_mm:g} mm / "
+        f"{max_yaw_deg:g}°, rough base: {rough_base}, seed {seed}"
+    )
     t.add_column("level")
     t.add_column("mean / max", justify="right")
     t.add_row("IR array: platform position error (mm)", mm(s["platform_error_mm"], ".2f"))

@@ -42,13 +42,28 @@ def history_command(db_path, limit) -> None:
         out.print(f"no runs recorded in {where}")
         return
     t = Table(title=f"Runs in {where}", header_style="bold")
-    for c, just in (("run", "right"), ("time (UTC)", "left"), ("status", "left"), ("seed", "right"),
-                    ("before / mm", "right"), ("after / mm", "right"), ("compensated / mm", "right"),
-                    ("message", "left")):
+    for c, just in (
+        ("run", "right"),
+        ("time (UTC)", "left"),
+        ("status", "left"),
+        ("seed", "right"),
+        ("before / mm", "right"),
+        ("after / mm", "right"),
+        ("compensated / mm", "right"),
+        ("message", "left"),
+    ):
         t.add_column(c, justify=just)
     for r in runs:
-        t.add_row(str(r.id), r.created_utc, r.status, "—" if r.seed is None else str(r.seed),
-                  _mm(r.before_mean_mm), _mm(r.after_mean_mm), _mm(r.compensated_mean_mm), _one_line(r.message))
+        t.add_row(
+            str(r.id),
+            r.created_utc,
+            r.status,
+            "—" if r.seed is None else str(r.seed),
+            _mm(r.before_mean_mm),
+            _mm(r.after_mean_mm),
+            _mm(r.compensated_mean_mm),
+            _one_line(r.message),
+        )
     out.print(t)
 
 
@@ -62,9 +77,18 @@ def _normalised_parameter_rows(results: Mapping) -> list[dict]:
             fixed = reasons.get(p.get("name"), "fixed")
         elif fixed is False:
             fixed = None
-        rows.append({"name": p.get("name", ""), "unit": p.get("unit", ""), "nominal": p.get("nominal"),
-                     "estimate": p.get("estimate"), "std": p.get("std"), "truth": p.get("truth"),
-                     "fixed": fixed, "moved": bool(p.get("moved", False))})
+        rows.append(
+            {
+                "name": p.get("name", ""),
+                "unit": p.get("unit", ""),
+                "nominal": p.get("nominal"),
+                "estimate": p.get("estimate"),
+                "std": p.get("std"),
+                "truth": p.get("truth"),
+                "fixed": fixed,
+                "moved": bool(p.get("moved", False)),
+            }
+        )
     return rows
 
 
@@ -82,8 +106,7 @@ def _print_run(out, rec) -> None:
         out.print("no results recorded")
         return
     stats = {}
-    for key, label in (("before", "before (nominal)"), ("after", "after (identified)"),
-                       ("compensated", "compensated")):
+    for key, label in (("before", "before (nominal)"), ("after", "after (identified)"), ("compensated", "compensated")):
         s = res.get(key)
         if isinstance(s, Mapping) and all(k in s for k in ("max_mm", "mean_mm", "std_mm")):
             stats[label] = s
@@ -97,13 +120,14 @@ def _print_run(out, rec) -> None:
             t.add_column(c, justify="right" if c else "left")
         m = second.get("measurements")
         count = len(m) if isinstance(m, list) else m
-        t.add_row("second station", _mm(second.get("mean_mm")), _mm(second.get("max_mm")),
-                  "—" if count is None else str(count))
+        t.add_row("second station", _mm(second.get("mean_mm")), _mm(second.get("max_mm")), "—" if count is None else str(count))
         out.print(t)
     ident = res.get("identifiability")
     if isinstance(ident, Mapping):
-        out.print(f"identifiability: rank {ident.get('rank', '—')} of {ident.get('n_parameters', '—')} parameters, "
-                  f"structural rank {ident.get('structural_rank', '—')}, {len(ident.get('fixed') or {})} fixed")
+        out.print(
+            f"identifiability: rank {ident.get('rank', '—')} of {ident.get('n_parameters', '—')} parameters, "
+            f"structural rank {ident.get('structural_rank', '—')}, {len(ident.get('fixed') or {})} fixed"
+        )
         fixed = ident.get("fixed") or {}
         if fixed:
             t = Table(title="Fixed parameters", header_style="bold")
@@ -134,10 +158,15 @@ def _print_run(out, rec) -> None:
 @cli.command("show")
 @click.argument("run_id", metavar="RUN", type=bounded("show RUN"))
 @click.option("--db", "db_path", type=click.Path(dir_okay=False), help=_DB_HELP)
-@click.option("--json", "as_json", is_flag=True,
-              help="Print the run as JSON (results, outputs, measurement shapes, workshop YAML).")
-@click.option("--html", "html_path", type=click.Path(dir_okay=False),
-              help="Also write a self-contained HTML report, embedding the run's PNG outputs that still exist.")
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print the run as JSON (results, outputs, measurement shapes, workshop YAML)."
+)
+@click.option(
+    "--html",
+    "html_path",
+    type=click.Path(dir_okay=False),
+    help="Also write a self-contained HTML report, embedding the run's PNG outputs that still exist.",
+)
 def show_command(run_id, db_path, as_json, html_path) -> None:
     """Reprint one recorded run: errors, second station, identifiability, parameters, stages."""
 
@@ -158,12 +187,23 @@ def show_command(run_id, db_path, as_json, html_path) -> None:
         same = rec.unchanged_outputs()  # a later run into the same folder replaced them: not this run's
         images = {name: p for name, p in pngs.items() if name in same}
         res = rec.results or {}
-        meta = {"run": rec.id, **({"robot": res["robot"]} if "robot" in res else {}),
-                **({"workshop": res["workshop"]} if "workshop" in res else {}),
-                "time (UTC)": rec.created_utc, "status": rec.status,
-                "seed": "—" if rec.seed is None else rec.seed, "message": rec.message}
-        write_html_report(html_path, title=f"aimmcal run {rec.id}", results=rec.results or {}, images=images,
-                          meta=meta, workshop_yaml=rec.workshop_yaml)
+        meta = {
+            "run": rec.id,
+            **({"robot": res["robot"]} if "robot" in res else {}),
+            **({"workshop": res["workshop"]} if "workshop" in res else {}),
+            "time (UTC)": rec.created_utc,
+            "status": rec.status,
+            "seed": "—" if rec.seed is None else rec.seed,
+            "message": rec.message,
+        }
+        write_html_report(
+            html_path,
+            title=f"aimmcal run {rec.id}",
+            results=rec.results or {},
+            images=images,
+            meta=meta,
+            workshop_yaml=rec.workshop_yaml,
+        )
         gone = sorted(set(pngs) - set(images))
         note = f" (plots no longer on disk or replaced by a later run: {', '.join(gone)})" if gone else ""
         click.echo(f"wrote {html_path}{note}", err=as_json)

@@ -37,8 +37,13 @@ def iso9283_table(result, *, title: str):
 
 @cli.command("iso9283")
 @click.option("--robot", required=True, help="Robot file (YAML) or preset the controller commands with (nominal or calibrated).")
-@click.option("--data", "data_path", required=True, type=click.Path(dir_okay=False),
-              help="Measurement CSV with pose (P1..P5) and cycle columns: commanded q1..qn (deg), attained x, y, z (mm).")
+@click.option(
+    "--data",
+    "data_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Measurement CSV with pose (P1..P5) and cycle columns: commanded q1..qn (deg), attained x, y, z (mm).",
+)
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the figures as JSON.")
 def iso9283_command(robot, data_path, json_path) -> None:
     """ISO 9283 pose accuracy AP and repeatability RP (positions; orientations with r11..r33)."""
@@ -58,8 +63,7 @@ def iso9283_command(robot, data_path, json_path) -> None:
     if res.cycles < STANDARD_CYCLES:
         console(stderr=True).print(f"warning: {res.cycles} cycles; the standard asks for {STANDARD_CYCLES}")
     if json_path:
-        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": model.name, "data": str(data_path),
-               "iso9283": res.to_dict()}  # fmt: skip
+        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": model.name, "data": str(data_path), "iso9283": res.to_dict()}
         atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
         out.print(f"wrote {json_path}")
 
@@ -76,21 +80,39 @@ def parse_grid(text: str) -> tuple[int, int, int]:
 
 @cli.command("uncertainty-map")
 @click.option("--robot", required=True, help="Nominal robot file (YAML) or preset.")
-@click.option("--data", "data_path", required=True, type=click.Path(dir_okay=False),
-              help="Measurement CSV (docs/formats.md): calibrated with --method joint, then mapped.")
-@click.option("--task", "task_path", type=click.Path(dir_okay=False),
-              help="Task configurations (joint CSV, q1_deg..): the grid spans their TCP box (10-90 % quantiles). "
-                   "Default: the calibration poses.")
+@click.option(
+    "--data",
+    "data_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Measurement CSV (docs/formats.md): calibrated with --method joint, then mapped.",
+)
+@click.option(
+    "--task",
+    "task_path",
+    type=click.Path(dir_okay=False),
+    help="Task configurations (joint CSV, q1_deg..): the grid spans their TCP box (10-90 % quantiles). "
+    "Default: the calibration poses.",
+)
 @click.option("--grid", "grid_text", default="5,5,3", show_default=True, help="Grid points along world x, y, z.")
 @click.option("--draws", default=50, show_default=True, type=bounded("uncertainty-map --draws"), help="Monte Carlo refits.")
-@click.option("--repeatability-urad", default=0.0, show_default=True, type=bounded("uncertainty-map --repeatability-urad"),
-              help="The arm's repeatability per joint (µrad, standard deviation), added to the prediction and the Monte Carlo.")
-@click.option("--seed", default=0, show_default=True, type=bounded("--seed"),
-              help="Seed of the hold-out (no split column) and the Monte Carlo.")
+@click.option(
+    "--repeatability-urad",
+    default=0.0,
+    show_default=True,
+    type=bounded("uncertainty-map --repeatability-urad"),
+    help="The arm's repeatability per joint (µrad, standard deviation), added to the prediction and the Monte Carlo.",
+)
+@click.option(
+    "--seed",
+    default=0,
+    show_default=True,
+    type=bounded("--seed"),
+    help="Seed of the hold-out (no split column) and the Monte Carlo.",
+)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), help="Folder for uncertainty_map.png.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the map's summary as JSON.")
-def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repeatability_urad, seed, out_dir,
-                            json_path) -> None:  # fmt: skip
+def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repeatability_urad, seed, out_dir, json_path) -> None:
     """Predicted TCP error over the task workspace, checked by a Monte Carlo of the whole fit."""
     from aimmcal.errors import DataError
     from aimmcal.identification.pipeline import calibrate
@@ -102,8 +124,7 @@ def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repea
     from aimmcal.report.tables import console
     from aimmcal.uncertainty_map import uncertainty_map
 
-    check_paths(inputs=[robot, data_path, task_path], folders=[out_dir],
-                outputs=[json_path, *into(out_dir, "uncertainty_map.png")])
+    check_paths(inputs=[robot, data_path, task_path], folders=[out_dir], outputs=[json_path, *into(out_dir, "uncertainty_map.png")])
     shape = parse_grid(grid_text)
     if not np.isfinite(repeatability_urad) or repeatability_urad < 0:
         raise DataError(f"must be a finite number >= 0, got {repeatability_urad}", source="--repeatability-urad")
@@ -115,20 +136,28 @@ def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repea
     err = console(stderr=True)
     with err.status(f"calibrating and mapping ({draws} Monte Carlo refits) …"):
         run = calibrate(nominal, mf.measurements, rng=rng, split=mf.split)
-        umap = uncertainty_map(run.result, run.calibration, run.calibration.q if task_q is None else task_q, rng,
-                               shape=shape, joint_sigma_rad=repeatability_urad * 1e-6, draws=draws)  # fmt: skip
+        umap = uncertainty_map(
+            run.result,
+            run.calibration,
+            run.calibration.q if task_q is None else task_q,
+            rng,
+            shape=shape,
+            joint_sigma_rad=repeatability_urad * 1e-6,
+            draws=draws,
+        )
     out = console()
     d = umap.to_dict()
-    out.print(f"uncertainty map: {d['points']} of {d['grid_points']} grid points reached; predicted mean "
-              f"{d['predicted_mean_mm']:.4f} mm, max {d['predicted_max_mm']:.4f} mm (parameters alone "
-              f"{d['parameter_only_mean_mm']:.4f} mm); Monte Carlo mean {d['monte_carlo_mean_mm']:.4f} mm over "
-              f"{d['monte_carlo_draws']} refits (ratio {d['monte_carlo_over_predicted']:.3f}), {umap.seconds:.1f} s")  # fmt: skip
+    out.print(
+        f"uncertainty map: {d['points']} of {d['grid_points']} grid points reached; predicted mean "
+        f"{d['predicted_mean_mm']:.4f} mm, max {d['predicted_max_mm']:.4f} mm (parameters alone "
+        f"{d['parameter_only_mean_mm']:.4f} mm); Monte Carlo mean {d['monte_carlo_mean_mm']:.4f} mm over "
+        f"{d['monte_carlo_draws']} refits (ratio {d['monte_carlo_over_predicted']:.3f}), {umap.seconds:.1f} s"
+    )
     if out_dir:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
         plot_uncertainty_map(umap, Path(out_dir) / "uncertainty_map.png")
         out.print(f"wrote {Path(out_dir) / 'uncertainty_map.png'}")
     if json_path:
-        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": nominal.name, "data": str(data_path),
-               "uncertainty_map": d}  # fmt: skip
+        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": nominal.name, "data": str(data_path), "uncertainty_map": d}
         atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
         out.print(f"wrote {json_path}")

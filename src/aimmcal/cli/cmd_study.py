@@ -36,16 +36,37 @@ def _table(summary: list[dict], title: str):
     if summary and "workshop" in summary[0]:
         return _online_table(summary, title)
     t = Table(title=title, header_style="bold")
-    for c in ("noise σ / mm", "poses", "design", "robot", "runs", "after mean / mm", "± std", "min … max / mm",
-              "predicted / mm", "before / mm", "variance factor"):  # fmt: skip
+    for c in (
+        "noise σ / mm",
+        "poses",
+        "design",
+        "robot",
+        "runs",
+        "after mean / mm",
+        "± std",
+        "min … max / mm",
+        "predicted / mm",
+        "before / mm",
+        "variance factor",
+    ):
         t.add_column(c, justify="left" if c in ("design", "robot") else "right")
     for row in summary:
         a = row["after_mean_mm"]
         runs = f"{row['succeeded']}" if row["succeeded"] == row["runs"] else f"{row['succeeded']} of {row['runs']}"
         std = f(a["std"]) if row["succeeded"] >= 2 else "—"  # one run has no spread
-        t.add_row(f"{row['noise_mm']:g}", str(row["poses"]), row["design"], row["robot"], runs, f(a["mean"]), std,
-                  f"{f(a['min'])} … {f(a['max'])}", f(row["predicted_mean_mm"]), f(row["before_mean_mm"], 3),
-                  f(row["variance_factor"], 3))  # fmt: skip
+        t.add_row(
+            f"{row['noise_mm']:g}",
+            str(row["poses"]),
+            row["design"],
+            row["robot"],
+            runs,
+            f(a["mean"]),
+            std,
+            f"{f(a['min'])} … {f(a['max'])}",
+            f(row["predicted_mean_mm"]),
+            f(row["before_mean_mm"], 3),
+            f(row["variance_factor"], 3),
+        )
     return t
 
 
@@ -65,12 +86,23 @@ def _online_table(summary: list[dict], title: str):
             runs += f" ({row['succeeded'] - row['plausible']} implausible)"
         setting = f"{row['errors']}, {row['plan']}" + ("" if row["budget"] is None else f" {row['budget']}")
         spread = f"{f(a['mean'])} ± {f(a['std'])}" if row["succeeded"] >= 2 else f(a["mean"])  # one run has no spread
-        rows.append((row["workshop"], setting, runs, spread, f(row["predicted_after_mean_mm"]),
-                     f(row["second_station_mean_mm"]), f(row["measurements"], 0), f(row["run_minutes"], 0),
-                     f(row["variance_factor"], 2)))  # fmt: skip
+        rows.append(
+            (
+                row["workshop"],
+                setting,
+                runs,
+                spread,
+                f(row["predicted_after_mean_mm"]),
+                f(row["second_station_mean_mm"]),
+                f(row["measurements"], 0),
+                f(row["run_minutes"], 0),
+                f(row["variance_factor"], 2),
+            )
+        )
     t = Table(title=title + " (mm)", header_style="bold")
-    for k, c in enumerate(("workshop", "errors, plan", "runs", "after ± std", "predicted", "2nd WS", "meas.", "minutes",
-                           "var. factor")):  # fmt: skip
+    for k, c in enumerate(
+        ("workshop", "errors, plan", "runs", "after ± std", "predicted", "2nd WS", "meas.", "minutes", "var. factor")
+    ):
         width = max(len(r[k]) for r in rows)  # headers wrap, values do not (the workshop folds beyond 20 characters)
         t.add_column(c, justify="left" if k < 2 else "right", overflow="fold", min_width=min(width, 20) if k == 0 else width)
     for r in rows:
@@ -80,29 +112,57 @@ def _online_table(summary: list[dict], title: str):
 
 @cli.command("study")
 @click.argument("study_file", required=False, type=click.Path(dir_okay=False))
-@click.option("--preset", "preset_name", default=None, metavar="NAME",
-              help="A built-in study instead of a file: paper-noise (the paper experiment over noise levels and "
-                   "seeds), fleet-poses (as-built fleet over pose counts) or layouts (aimmcal run in two workshop "
-                   "layouts; its workshop files are written into --out).")
-@click.option("--runs", type=bounded("study --runs"), default=None,
-              help="Run only the first N runs (replicates added or cut as needed; every grid cell covered as evenly "
-                   "as N allows).")
-@click.option("--workers", type=bounded("study --workers"), default=None,
-              help="1: in this process (no Dask); N: a local Dask cluster of N processes, one BLAS thread each "
-                   "[default: the usable CPUs].")
-@click.option("--scheduler", default=None, metavar="ADDRESS",
-              help="Run on an existing Dask distributed cluster, e.g. tcp://127.0.0.1:8786 (its workers must import aimmcal).")
-@click.option("--start-method", type=click.Choice(["fork", "spawn"]), default=None,
-              help="How the local cluster starts its worker processes [default: fork on Linux, else spawn].")
+@click.option(
+    "--preset",
+    "preset_name",
+    default=None,
+    metavar="NAME",
+    help="A built-in study instead of a file: paper-noise (the paper experiment over noise levels and "
+    "seeds), fleet-poses (as-built fleet over pose counts) or layouts (aimmcal run in two workshop "
+    "layouts; its workshop files are written into --out).",
+)
+@click.option(
+    "--runs",
+    type=bounded("study --runs"),
+    default=None,
+    help="Run only the first N runs (replicates added or cut as needed; every grid cell covered as evenly as N allows).",
+)
+@click.option(
+    "--workers",
+    type=bounded("study --workers"),
+    default=None,
+    help="1: in this process (no Dask); N: a local Dask cluster of N processes, one BLAS thread each [default: the usable CPUs].",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="Run on an existing Dask distributed cluster, e.g. tcp://127.0.0.1:8786 (its workers must import aimmcal).",
+)
+@click.option(
+    "--start-method",
+    type=click.Choice(["fork", "spawn"]),
+    default=None,
+    help="How the local cluster starts its worker processes [default: fork on Linux, else spawn].",
+)
 @click.option("--seed", type=bounded("--seed"), default=None, help="Study seed (overrides the file's seed).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results JSON here.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False),
-              help="Folder for results.json, runs.csv (the results table), study.yaml and the summary plots.")
-@click.option("--db", "db_path", type=click.Path(dir_okay=False),
-              help="Run database (SQLite); default under the user's data directory (AIMMCAL_DB overrides).")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False),
+    help="Folder for results.json, runs.csv (the results table), study.yaml and the summary plots.",
+)
+@click.option(
+    "--db",
+    "db_path",
+    type=click.Path(dir_okay=False),
+    help="Run database (SQLite); default under the user's data directory (AIMMCAL_DB overrides).",
+)
 @click.option("--no-db", is_flag=True, help="Do not record the study.")
-def study_command(study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path,
-                  no_db) -> None:
+def study_command(
+    study_file, preset_name, runs, workers, scheduler, start_method, seed, json_path, out_dir, db_path, no_db
+) -> None:
     """Many simulated calibrations (noise × poses × design × robot × seeds, or aimmcal run over workshop
     layouts × errors × plan × seeds) from STUDY_FILE or --preset."""
     import contextlib
@@ -113,8 +173,13 @@ def study_command(study_file, preset_name, runs, workers, scheduler, start_metho
     from aimmcal.io.paths import check_paths, into
     from aimmcal.study import PRESETS, load_study, preset
 
-    check_paths(inputs=[study_file], folders=[out_dir], db=db_path, no_db=no_db, outputs=[json_path, *into(
-        out_dir, "results.json", "runs.csv", "study.yaml")])
+    check_paths(
+        inputs=[study_file],
+        folders=[out_dir],
+        db=db_path,
+        no_db=no_db,
+        outputs=[json_path, *into(out_dir, "results.json", "runs.csv", "study.yaml")],
+    )
     if (study_file is None) == (preset_name is None):
         raise DataError("give either a study file or --preset NAME (not both)", source="study")
     check_outputs(out_dir, json_path)
@@ -150,19 +215,29 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
     try:
         if err.is_terminal:
             # no refresh thread (auto_refresh=False): the local cluster may fork its workers from this process
-            with Progress(TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                          console=err, auto_refresh=False) as bar:  # fmt: skip
+            with Progress(
+                TextColumn("{task.description}", markup=False),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                console=err,
+                auto_refresh=False,
+            ) as bar:
                 task = bar.add_task("runs", total=len(run_specs))
 
                 def advance(done: int, total: int) -> None:
                     bar.update(task, completed=done)
                     bar.refresh()
 
-                outcome = run_study(run_specs, workers=workers, scheduler=scheduler, progress=advance,
-                                    start_method=start_method)  # fmt: skip
+                outcome = run_study(run_specs, workers=workers, scheduler=scheduler, progress=advance, start_method=start_method)
         else:
-            outcome = run_study(run_specs, workers=workers, scheduler=scheduler, start_method=start_method,
-                                progress=_LineProgress(err.file, len(run_specs)))  # fmt: skip
+            outcome = run_study(
+                run_specs,
+                workers=workers,
+                scheduler=scheduler,
+                start_method=start_method,
+                progress=_LineProgress(err.file, len(run_specs)),
+            )
         doc = study_document(spec, outcome, preset=preset_name)
         text = json.dumps(doc, indent=2, allow_nan=True) + "\n"
         files: dict[str, str] = {}
@@ -180,8 +255,7 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
                 if online:
                     from aimmcal.report.study_plots import plot_layouts
 
-                    plot_layouts(doc["runs"], stage / "error_per_layout.png",
-                                 title=f"Study {spec.name}: {len(outcome.runs)} runs")
+                    plot_layouts(doc["runs"], stage / "error_per_layout.png", title=f"Study {spec.name}: {len(outcome.runs)} runs")
                     files["error_per_layout"] = str(d / "error_per_layout.png")
                 for a in axes:
                     name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
@@ -191,17 +265,26 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
             atomic_write_text(json_path, text)
         run_id = None
         if store is not None:
+
             def column(key: str) -> np.ndarray:
                 return np.array([np.nan if r.values[key] is None else r.values[key] for r in outcome.runs], dtype=float)
 
-            measurements = {"index": np.array([r.index for r in outcome.runs], dtype=np.int64),
-                            "seed": np.array([r.seed for r in outcome.runs], dtype=np.int64),
-                            "before_mean_mm": column("before_mean_mm"), "after_mean_mm": column("after_mean_mm"),
-                            "predicted_mean_mm": column("predicted_after_mean_mm" if online else "predicted_mean_mm")}  # fmt: skip
-            run_id = store.record_run(workshop_yaml=spec.text, seed=spec.seed, measurements=measurements, results=doc,
-                                      outputs={k: str(Path(v).resolve()) for k, v in files.items()},
-                                      message=f"study {spec.name}: {len(outcome.runs)} runs, {outcome.engine}, "
-                                              f"{outcome.workers} worker{'s' if outcome.workers != 1 else ''}")  # fmt: skip
+            measurements = {
+                "index": np.array([r.index for r in outcome.runs], dtype=np.int64),
+                "seed": np.array([r.seed for r in outcome.runs], dtype=np.int64),
+                "before_mean_mm": column("before_mean_mm"),
+                "after_mean_mm": column("after_mean_mm"),
+                "predicted_mean_mm": column("predicted_after_mean_mm" if online else "predicted_mean_mm"),
+            }
+            run_id = store.record_run(
+                workshop_yaml=spec.text,
+                seed=spec.seed,
+                measurements=measurements,
+                results=doc,
+                outputs={k: str(Path(v).resolve()) for k, v in files.items()},
+                message=f"study {spec.name}: {len(outcome.runs)} runs, {outcome.engine}, "
+                f"{outcome.workers} worker{'s' if outcome.workers != 1 else ''}",
+            )
     except BaseException as exc:
         if store is not None:
             store.record_failure(spec.text, spec.seed, "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc)
@@ -210,14 +293,21 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
         if store is not None:
             store.close()
     out = console()
-    what = "held-out task poses after the on-line calibration" if online else \
-        f"validation error after calibration ({spec.methods[0]} method)"
+    what = (
+        "held-out task poses after the on-line calibration"
+        if online
+        else f"validation error after calibration ({spec.methods[0]} method)"
+    )
     out.print(_table(doc["summary"], f"Study {spec.name}: {what}"))
     failed = f", {len(doc['failed'])} failed (indices {doc['failed'][:10]})" if doc["failed"] else ""
     workers_text = f"{outcome.workers} worker{'s' if outcome.workers != 1 else ''}"
-    out.print(f"{doc['n_runs']} runs{failed}; engine {outcome.engine}, {workers_text}; "
-              f"{outcome.wall_seconds:.1f} s wall ({outcome.startup_seconds:.1f} s start-up, "
-              f"{outcome.compute_seconds:.1f} s computing)", markup=False, highlight=False)  # fmt: skip
+    out.print(
+        f"{doc['n_runs']} runs{failed}; engine {outcome.engine}, {workers_text}; "
+        f"{outcome.wall_seconds:.1f} s wall ({outcome.startup_seconds:.1f} s start-up, "
+        f"{outcome.compute_seconds:.1f} s computing)",
+        markup=False,
+        highlight=False,
+    )
     for where in ([out_dir] if out_dir else []) + ([json_path] if json_path else []):
         out.print(f"wrote {where}", markup=False, highlight=False)
     if run_id is not None:

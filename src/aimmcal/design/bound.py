@@ -110,9 +110,12 @@ def relaxation_bound(problem: DesignProblem, n: int, *, rtol: float = 2e-3, max_
         dmax = float(d.max())
         wd = float(w @ d)
         if not (np.isfinite(d).all() and np.isfinite(f) and wd > 0):
-            raise DataError(f"the relaxed design's directional derivatives are not finite and positive at iteration "
-                            f"{it} (tr W M⁻¹ = {f:.3g}, Σ w d = {wd:.3g}): the information of the free parameters is "
-                            f"numerically singular", source="design bound")  # fmt: skip
+            raise DataError(
+                f"the relaxed design's directional derivatives are not finite and positive at iteration "
+                f"{it} (tr W M⁻¹ = {f:.3g}, Σ w d = {wd:.3g}): the information of the free parameters is "
+                f"numerically singular",
+                source="design bound",
+            )
         lb = f - n * dmax + wd
         if homogeneous:
             lb = max(lb, f * f / (n * dmax))
@@ -128,7 +131,14 @@ def relaxation_bound(problem: DesignProblem, n: int, *, rtol: float = 2e-3, max_
     mean = float(expected_norm_mm(problem.task_covariance(M)).mean())
     gap = (f - best_lb) / f
     return RelaxationBound(
-        n=int(n), weights=w, lower_bound_ms_mm2=float(best_lb), relaxed_ms_mm2=f, relaxed_mean_mm=mean,
-        iterations=it, gap=float(gap), success=status == "converged", status=status,
+        n=int(n),
+        weights=w,
+        lower_bound_ms_mm2=float(best_lb),
+        relaxed_ms_mm2=f,
+        relaxed_mean_mm=mean,
+        iterations=it,
+        gap=float(gap),
+        success=status == "converged",
+        status=status,
         message=f"relative gap {gap:.2e} after {it} iterations",
     )

@@ -133,9 +133,12 @@ def information_inverse(M: Array, free: tuple[str, ...] = ()) -> Array:
     cond = lam[-1] / lam[0] if lam[0] > 0 else np.inf
     if not cond <= MAX_INFORMATION_CONDITION:
         weak = f" (weakest direction mostly {free[int(np.argmax(np.abs(V[:, 0])))]})" if len(free) == M.shape[0] else ""
-        raise DataError(f"the information matrix of the {M.shape[0]} free parameters is numerically singular, "
-                        f"condition {cond:.3g} > {MAX_INFORMATION_CONDITION:.0e}{weak}: these configurations cannot "
-                        f"separate them", source="design")  # fmt: skip
+        raise DataError(
+            f"the information matrix of the {M.shape[0]} free parameters is numerically singular, "
+            f"condition {cond:.3g} > {MAX_INFORMATION_CONDITION:.0e}{weak}: these configurations cannot "
+            f"separate them",
+            source="design",
+        )
     return (V / lam) @ V.T
 
 
@@ -223,8 +226,12 @@ def design_problem(
     M0 = np.zeros((p, p))
     if qm is not None:
         Jm = identification_jacobian(model, qm)[:, :, idx] / scale
-        Lm = _whiteners(qm.shape[0], sigma_mm if measured_sigma_mm is None else measured_sigma_mm,
-                        measured_covariance_mm2, "measured covariance")
+        Lm = _whiteners(
+            qm.shape[0],
+            sigma_mm if measured_sigma_mm is None else measured_sigma_mm,
+            measured_covariance_mm2,
+            "measured covariance",
+        )
         Xm = np.einsum("kab,kbp->kap", Lm, Jm).reshape(-1, p)
         M0 = Xm.T @ Xm
     task_J = W = None

@@ -66,11 +66,20 @@ def plan_measurements(
     """
     if n is None and target_rms_mm is None:
         raise DataError("give the number of measurements or a target error", source="plan_measurements")
-    problem = design_problem(model, q_pool, task_q=task_q, sigma_mm=sigma_mm, covariance_mm2=covariance_mm2,
-                             measured_q=measured_q, measured_sigma_mm=measured_sigma_mm,
-                             measured_covariance_mm2=measured_covariance_mm2, free=free)
-    return select_design(problem, problem.n_candidates if n is None else n, criterion=criterion,
-                         target_rms_mm=target_rms_mm, exchange=exchange)
+    problem = design_problem(
+        model,
+        q_pool,
+        task_q=task_q,
+        sigma_mm=sigma_mm,
+        covariance_mm2=covariance_mm2,
+        measured_q=measured_q,
+        measured_sigma_mm=measured_sigma_mm,
+        measured_covariance_mm2=measured_covariance_mm2,
+        free=free,
+    )
+    return select_design(
+        problem, problem.n_candidates if n is None else n, criterion=criterion, target_rms_mm=target_rms_mm, exchange=exchange
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,7 +151,9 @@ class DesignSummary:
             "predicted_max_mm": float(self.design_errors.max()),
             "predicted_rms_mm": self.design_rms_mm,
             "predicted_rms_after_each_mm": [finite(v) for v in d.predicted_rms_mm],
-            "bound": None if b is None else {
+            "bound": None
+            if b is None
+            else {
                 "rms_mm": b.lower_bound_rms_mm,
                 "relaxed_rms_mm": float(np.sqrt(b.relaxed_ms_mm2)),
                 "relaxed_mean_mm": b.relaxed_mean_mm,
@@ -206,8 +217,11 @@ def design_poses(
     problem = design_problem(model, pool, task_q=task, sigma_mm=sigma_mm)
     rows = problem.X.shape[1]
     if int(n) * rows < problem.n_free:
-        raise DataError(f"{int(n)} poses give {int(n) * rows} equations for the {problem.n_free} free parameters; "
-                        f"ask for at least {-(-problem.n_free // rows)}", source="poses")  # fmt: skip
+        raise DataError(
+            f"{int(n)} poses give {int(n) * rows} equations for the {problem.n_free} free parameters; "
+            f"ask for at least {-(-problem.n_free // rows)}",
+            source="poses",
+        )
     design = select_design(problem, int(n), criterion=c)
     rb = relaxation_bound(problem, int(n)) if bound else None
     seconds = time.perf_counter() - t0
@@ -215,9 +229,19 @@ def design_poses(
     de, drms = predicted_errors(problem, design.indices)
     re_, rrms = predicted_errors(problem, rnd)
     return DesignSummary(
-        design=design, bound=rb, q_pool=pool, q_task=task, limits=lim, random_indices=rnd,
-        design_errors=de, random_errors=re_, design_rms_mm=drms, random_rms_mm=rrms,
+        design=design,
+        bound=rb,
+        q_pool=pool,
+        q_task=task,
+        limits=lim,
+        random_indices=rnd,
+        design_errors=de,
+        random_errors=re_,
+        design_rms_mm=drms,
+        random_rms_mm=rrms,
         random_value=criterion_value(problem, c, problem.information(rnd), n=rnd.size),
-        design_flags=pose_flags(model, design.q), random_flags=pose_flags(model, pool[rnd]),
-        sigma_mm=float(sigma_mm), seconds=seconds,
+        design_flags=pose_flags(model, design.q),
+        random_flags=pose_flags(model, pool[rnd]),
+        sigma_mm=float(sigma_mm),
+        seconds=seconds,
     )

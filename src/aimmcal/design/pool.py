@@ -69,8 +69,9 @@ class PoolLimits:
         return cls(margin_rad=float(np.deg2rad(10.0)), min_singular=0.1, min_tcp_height_mm=100.0, min_abs_q=wrist)
 
 
-def candidate_pool(model: KinematicModel, n: int, rng: np.random.Generator, limits: PoolLimits | None = None,
-                   *, max_draws: int = 200) -> Array:
+def candidate_pool(
+    model: KinematicModel, n: int, rng: np.random.Generator, limits: PoolLimits | None = None, *, max_draws: int = 200
+) -> Array:
     """``n`` configurations ``(n, n_joints)`` (rad) drawn uniformly and passing ``limits``.
 
     Raises
@@ -137,8 +138,9 @@ class PoseFlags:
         }
 
 
-def pose_flags(model: KinematicModel, q: ArrayLike, *, limit_fraction: float = 0.05, wrist_deg: float = 15.0,
-               elbow_deg: float = 10.0) -> PoseFlags:
+def pose_flags(
+    model: KinematicModel, q: ArrayLike, *, limit_fraction: float = 0.05, wrist_deg: float = 15.0, elbow_deg: float = 10.0
+) -> PoseFlags:
     """Which configurations of ``q`` (N, n_joints) are near limits or singularities (see module docs)."""
     q = np.atleast_2d(np.asarray(q, dtype=float))
     lim = model.joint_limits

@@ -369,7 +369,7 @@ def select_design(
         "converged": f"{c}-optimal design of {order.size} configurations after {swaps} swaps in {sweeps} sweeps",
         "max_sweeps": f"exchange stopped after {max_sweeps} sweeps ({swaps} swaps) while still improving",
         "target_not_reached": f"the predicted task error {curve[-1]:.4g} mm after {order.size} configurations "
-                              f"is above the target {target_rms_mm} mm",
+        f"is above the target {target_rms_mm} mm",
         "greedy_only": f"greedy {c} design of {order.size} configurations (no exchange)",
     }
     return Design(

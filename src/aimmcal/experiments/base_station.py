@@ -51,6 +51,7 @@ def _centre_stats(name: str, errors: Array, predicted: Array) -> dict[str, float
         f"{name}_predicted_sigma3d_mm": float(predicted.mean()),
     }
 
+
 #: True pose of the base station in the world (A's gauge frame): on a pedestal in the hall.
 T_WORLD_STATION_TRUE = from_xyz_euler([3500.0, 4500.0, -1200.0], np.deg2rad([0.0, 0.0, 30.0]))
 
@@ -159,19 +160,21 @@ def run_base_station_experiment(
     tcp_err, pred, st_err, rd_err, sc_err, sc_pred, ac_err, ac_pred = [], [], [], [], [], [], [], []
     var_st = var_rd = 0.0
     for _ in range(trials):
-        dT = from_xyz_euler(
-            rng.uniform(-guidance_mm, guidance_mm, 3), np.deg2rad(rng.uniform(-guidance_deg, guidance_deg, 3))
-        )
+        dT = from_xyz_euler(rng.uniform(-guidance_mm, guidance_mm, 3), np.deg2rad(rng.uniform(-guidance_deg, guidance_deg, 3)))
         T_st = dT @ station.T_station_target_nominal
         if not measurable(station, target, T_st):  # pragma: no cover - tolerance chosen inside the volume
             raise DataError("guidance tolerance exceeds the measurable volume", source="guidance_mm")
         true_station = station if station_tolerance_mm == 0 else as_built_station(station, station_tolerance_mm, rng)
-        true_target = target if target_tolerance_mm == radius_tolerance_mm == 0 else as_built_target(
-            target, target_tolerance_mm, rng, radius_tolerance_mm=radius_tolerance_mm)  # fmt: skip
+        true_target = (
+            target
+            if target_tolerance_mm == radius_tolerance_mm == 0
+            else as_built_target(target, target_tolerance_mm, rng, radius_tolerance_mm=radius_tolerance_mm)
+        )
         smr_world = apply(T_WORLD_STATION_TRUE, true_station.smr_positions)
         allp = np.vstack([paper_layout(rng, n_points)[2], smr_world])
-        obs = {"A": simulate_distance_readings(TRACKERS_A, allp, distance_noise_um * 1e-3, rng, point_ids=ids,
-                                               errors=tracker_errors)}  # fmt: skip
+        obs = {
+            "A": simulate_distance_readings(TRACKERS_A, allp, distance_noise_um * 1e-3, rng, point_ids=ids, errors=tracker_errors)
+        }
         cal = calibrate_network(obs, [est_station], smr_point_covariance=smr_cov)
         T_ws = cal.T_world_station[station.name]
         readings = simulate_sensor_readings(true_station, true_target, T_st, rng)

@@ -50,8 +50,12 @@ def ur_pair_chain(*, rail: bool = False) -> ClosedChain:
     ur = universal_robot("ur10e")
     arm1 = ur
     if rail:
-        spec = JointSpec(convention="hayati", type="prismatic",
-                         values={"theta": 0.0, "d": 0.0, "a": 0.0, "alpha": 0.0, "beta": 0.0}, limits=(-2000.0, 2000.0))
+        spec = JointSpec(
+            convention="hayati",
+            type="prismatic",
+            values={"theta": 0.0, "d": 0.0, "a": 0.0, "alpha": 0.0, "beta": 0.0},
+            limits=(-2000.0, 2000.0),
+        )
         arm1 = KinematicModel.from_joints("rail+ur10e", [spec] + [ur.joint_spec(j) for j in range(6)], tool=(0.0,) * 6)
     X, Y = ur_dual_fixture()
     return ClosedChain.from_arms(arm1, ur, T_flange1_flange2=X, T_base1_base2=Y)
@@ -109,9 +113,15 @@ class SeedOutcome:
         return d
 
 
-def run_seed(seed: int, *, rows: int = 120, held_out: int = 60, rail: bool = False,
-             tolerances: ChainTolerances | None = None,
-             joint_noise_urad: float = UR10E_JOINT_NOISE_URAD) -> SeedOutcome:
+def run_seed(
+    seed: int,
+    *,
+    rows: int = 120,
+    held_out: int = 60,
+    rail: bool = False,
+    tolerances: ChainTolerances | None = None,
+    joint_noise_urad: float = UR10E_JOINT_NOISE_URAD,
+) -> SeedOutcome:
     """One seed of the experiment (see module docs)."""
     if rows < 10 or held_out < 1:
         raise DataError(f"need rows >= 10 and held_out >= 1, got {rows}, {held_out}", source="closed-chain experiment")
@@ -127,14 +137,16 @@ def run_seed(seed: int, *, rows: int = 120, held_out: int = 60, rail: bool = Fal
     e, _ = axis_angles(res.chain)
     s = predicted_angle_std(res)
     return SeedOutcome(
-        seed=seed, n_free=len(res.free),
+        seed=seed,
+        n_free=len(res.free),
         before_mm=loop_errors(nominal, held).position_mean_mm,
         after_mm=loop_errors(res.chain, held).position_mean_mm,
         after_mrad=loop_errors(res.chain, held).orientation_mean_mrad,
         predicted_mm=float(res.predicted_loop_error_mm(held).mean()),
         model_error_mm=loop_errors(res.chain, exact).position_mean_mm,
         predicted_model_error_mm=float(res.predicted_loop_error_mm(exact, include_noise=False).mean()),
-        angle_error_urad=1e6 * (e - t), angle_nominal_error_urad=1e6 * (axis_angles(nominal)[0] - t),
+        angle_error_urad=1e6 * (e - t),
+        angle_nominal_error_urad=1e6 * (axis_angles(nominal)[0] - t),
         angle_z=(e - t) / s,
     )
 
@@ -155,12 +167,20 @@ def run_closed_chain_experiment(seeds: Sequence[int] = tuple(range(10)), **kw) -
             "model_error_mm": float(np.mean([o.model_error_mm for o in outs])),
             "predicted_model_error_mm": float(np.mean([o.predicted_model_error_mm for o in outs])),
             "angle_error_rms_urad": float(np.sqrt(np.mean(np.concatenate([o.angle_error_urad for o in outs]) ** 2))),
-            "angle_nominal_error_rms_urad": float(np.sqrt(np.mean(
-                np.concatenate([o.angle_nominal_error_urad for o in outs]) ** 2))),
+            "angle_nominal_error_rms_urad": float(
+                np.sqrt(np.mean(np.concatenate([o.angle_nominal_error_urad for o in outs]) ** 2))
+            ),
             "angle_z_rms": float(np.sqrt(np.mean(z**2))),
         },
     }
 
 
-__all__ = ["RAIL_STROKE_MM", "SeedOutcome", "axis_angles", "predicted_angle_std", "run_closed_chain_experiment",
-           "run_seed", "ur_pair_chain"]
+__all__ = [
+    "RAIL_STROKE_MM",
+    "SeedOutcome",
+    "axis_angles",
+    "predicted_angle_std",
+    "run_closed_chain_experiment",
+    "run_seed",
+    "ur_pair_chain",
+]

@@ -63,9 +63,15 @@ __all__ = [
 Q_MEASURE = np.array([0.35, 0.25, -0.35, 0.3, 0.9, 0.2])
 HALL = 10_000.0
 BALLS_PLATFORM = np.array(
-    [[-700.0, -450.0, 900.0], [650.0, -480.0, 1100.0], [700.0, 420.0, 950.0],
-     [-600.0, 500.0, 1250.0], [50.0, -520.0, 1400.0], [-250.0, 300.0, 800.0]]
-)  # fmt: skip
+    [
+        [-700.0, -450.0, 900.0],
+        [650.0, -480.0, 1100.0],
+        [700.0, 420.0, 950.0],
+        [-600.0, 500.0, 1250.0],
+        [50.0, -520.0, 1400.0],
+        [-250.0, 300.0, 800.0],
+    ]
+)
 T_PLATFORM_BASE = translation([400.0, 0.0, 520.342])
 BOARD = Chessboard(cols=9, rows=6, square_mm=150.0, margin_mm=75.0)
 CCD = Camera.from_intrinsics(fx=2400.0, width=1920, height=1200, dist=[-0.08, 0.05, 0.0005, -0.0003, 0.0], name="ccd")
@@ -85,9 +91,10 @@ def ir_cameras() -> tuple[Camera, ...]:
     for k, (x, y) in enumerate(xy):
         T = look_at([x, y, 4500.0], [5000.0, 5000.0, 600.0])
         cams.append(
-            Camera.from_intrinsics(fx=1000.0, width=1280, height=1024, dist=[-0.05, 0.01, 0.0, 0.0, 0.0],
-                                   T_world_camera=T, name=f"ir{k}")
-        )  # fmt: skip
+            Camera.from_intrinsics(
+                fx=1000.0, width=1280, height=1024, dist=[-0.05, 0.01, 0.0, 0.0, 0.0], T_world_camera=T, name=f"ir{k}"
+            )
+        )
     return tuple(cams)
 
 
@@ -158,7 +165,10 @@ BOARD_EFFECTS = ImageEffects(blur_sigma_px=0.8, noise_sigma=0.01)
 
 
 def board_views(
-    camera: Camera, rng: np.random.Generator, *, effects: ImageEffects | None = None,
+    camera: Camera,
+    rng: np.random.Generator,
+    *,
+    effects: ImageEffects | None = None,
     max_view_angle: float = np.radians(50.0),
 ) -> list[BoardView]:
     """The hall's boards rendered in ``camera`` (true pose), skipping those seen from behind or too obliquely.
@@ -195,8 +205,7 @@ def calibrate_ir_array(
 
     def solve(solver: Camera, views: list[BoardView]):
         # one board on a uniform background per image: search its region only (see detect_chessboard)
-        return calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False,
-                                  downscale=downscale)
+        return calibrate_exterior(solver.with_pose(np.eye(4)), views, exhaustive=False, fallback=False, downscale=downscale)
 
     # three steps per camera in a pipeline: the ideal images (no randomness) in one thread, ahead; the
     # noise here, camera by camera, so ``rng`` is drawn in the same order as without threads and the
@@ -209,8 +218,10 @@ def calibrate_ir_array(
 
     eff = effects or BOARD_EFFECTS
     n = len(true_cameras)
-    with ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-render") as render, \
-            ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-solve") as solving:  # fmt: skip
+    with (
+        ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-render") as render,
+        ThreadPoolExecutor(1, thread_name_prefix="aimmcal-ir-solve") as solving,
+    ):
         to_render, to_solve = (render.submit, solving.submit) if cpu_count() > 1 else (now, now)
         # at most two cameras' ideal images (~10 MB each) wait
         renders = [to_render(_board_renders, true_cameras[i], max_view_angle) for i in range(min(2, n))]
@@ -242,8 +253,13 @@ def calibrate_ir_array(
 
 
 def marker_accuracy(
-    rng: np.random.Generator, *, n: int = 10, distance_mm: float = 1000.0, camera: Camera = CCD,
-    marker: RingMarker | None = None, effects: ImageEffects | None = None,
+    rng: np.random.Generator,
+    *,
+    n: int = 10,
+    distance_mm: float = 1000.0,
+    camera: Camera = CCD,
+    marker: RingMarker | None = None,
+    effects: ImageEffects | None = None,
 ) -> tuple[Array, int]:
     """3-D centre errors (mm) of the rendered-image path at ``distance_mm``; and the count not found.
 
@@ -260,8 +276,11 @@ def marker_accuracy(
         pos = [rng.uniform(-half_w, half_w), rng.uniform(-half_h, half_h), distance_mm]
         T = from_xyz_euler(pos, ang)
         eff = effects or ImageEffects(
-            gain=float(rng.uniform(0.5, 1.0)), offset=0.05, gradient=tuple(rng.uniform(-4e-4, 4e-4, 2)),
-            blur_sigma_px=1.5, noise_sigma=0.02,
+            gain=float(rng.uniform(0.5, 1.0)),
+            offset=0.05,
+            gradient=tuple(rng.uniform(-4e-4, 4e-4, 2)),
+            blur_sigma_px=1.5,
+            noise_sigma=0.02,
         )
         img = finish_image(render_planar(camera, T, mk.target(), background=0.2), eff, rng)
         obs = detect_marker(img, camera, mk)
@@ -300,8 +319,9 @@ def _station() -> _Station:
             return float("nan")
         return float(np.linalg.norm(tp.pose.T[:3, 3] - T[:3, 3]) * 1000.0)
 
-    return _Station(station.T_station_target_nominal, invert(target.T_target_tcp), in_range, measure_um,
-                    "aimmcal.metrology.base_station")  # fmt: skip
+    return _Station(
+        station.T_station_target_nominal, invert(target.T_target_tcp), in_range, measure_um, "aimmcal.metrology.base_station"
+    )
 
 
 def _perturb(T: Array, rng: np.random.Generator, pos_mm: float, rot_rad: float) -> Array:
@@ -510,8 +530,10 @@ def run_guidance_experiment(
         "max_parking_yaw_deg": max_parking_yaw_deg,
         "rough_base": rough_base,
         "success_rate": float(success.mean()),
-        "iterations": {"mean": float(corrections[success].mean()) if success.any() else None,
-                       "max": int(corrections[success].max()) if success.any() else None},  # fmt: skip
+        "iterations": {
+            "mean": float(corrections[success].mean()) if success.any() else None,
+            "max": int(corrections[success].max()) if success.any() else None,
+        },
         "platform_error_mm": _stats(plat_err),
         "base_error_mm": _stats(base_err),
         "marker_error_mm": _stats(np.array(marker_errs)),

@@ -96,18 +96,61 @@ TRACKERS_A = np.array([[0.0, 0.0, 0.0], [6510.0, 0.0, 0.0], [1940.0, 8510.0, 0.0
 #: gauge in the hall, so T1 stands where eq. (14) puts B's origin (0.48 m above the floor).
 TRACKERS_B_LOCAL = np.array([[0.0, 0.0, 0.0], [7060.0, 0.0, 0.0], [5160.0, 3250.0, 0.0], [3890.0, 230.0, 2760.0]])
 #: The 50 planned common points (A frame, mm): chosen by :func:`design_layout` on a 0.5 m grid.
-PLANNED_POINTS = np.array([
-    [1500, 2000, -1500], [1500, 2000, 500], [1500, 2000, 1000], [1500, 2000, 2500], [1500, 2500, 1000],
-    [1500, 3000, 2500], [1500, 3500, 2500], [1500, 4000, 2500], [1500, 4500, 2500], [1500, 5000, -1500],
-    [1500, 5000, 2500], [1500, 5500, -1500], [1500, 5500, 2500], [1500, 6000, -1500], [1500, 6000, 2500],
-    [1500, 6500, -1500], [1500, 6500, 500], [1500, 7000, -1500], [1500, 7000, -1000], [1500, 7000, -500],
-    [1500, 7000, 0], [1500, 7000, 500], [1500, 7000, 2500], [2000, 2000, -1500], [2000, 2000, 500],
-    [2000, 5000, 2500], [2000, 5500, 2500], [2000, 6000, 2500], [2500, 2000, -1500], [2500, 2000, 500],
-    [2500, 6500, 2500], [3500, 2000, -1500], [4000, 2000, -1500], [4000, 2000, -500], [4500, 2000, -1500],
-    [4500, 2000, -1000], [5000, 2000, -1500], [5000, 7000, -1500], [5500, 2000, 1000], [5500, 2000, 1500],
-    [5500, 2000, 2500], [5500, 2500, 500], [5500, 2500, 1500], [5500, 6000, 500], [5500, 7000, -1500],
-    [5500, 7000, -500], [5500, 7000, 0], [5500, 7000, 500], [5500, 7000, 1000], [5500, 7000, 1500],
-], dtype=float)  # fmt: skip
+PLANNED_POINTS = np.array(
+    [
+        [1500, 2000, -1500],
+        [1500, 2000, 500],
+        [1500, 2000, 1000],
+        [1500, 2000, 2500],
+        [1500, 2500, 1000],
+        [1500, 3000, 2500],
+        [1500, 3500, 2500],
+        [1500, 4000, 2500],
+        [1500, 4500, 2500],
+        [1500, 5000, -1500],
+        [1500, 5000, 2500],
+        [1500, 5500, -1500],
+        [1500, 5500, 2500],
+        [1500, 6000, -1500],
+        [1500, 6000, 2500],
+        [1500, 6500, -1500],
+        [1500, 6500, 500],
+        [1500, 7000, -1500],
+        [1500, 7000, -1000],
+        [1500, 7000, -500],
+        [1500, 7000, 0],
+        [1500, 7000, 500],
+        [1500, 7000, 2500],
+        [2000, 2000, -1500],
+        [2000, 2000, 500],
+        [2000, 5000, 2500],
+        [2000, 5500, 2500],
+        [2000, 6000, 2500],
+        [2500, 2000, -1500],
+        [2500, 2000, 500],
+        [2500, 6500, 2500],
+        [3500, 2000, -1500],
+        [4000, 2000, -1500],
+        [4000, 2000, -500],
+        [4500, 2000, -1500],
+        [4500, 2000, -1000],
+        [5000, 2000, -1500],
+        [5000, 7000, -1500],
+        [5500, 2000, 1000],
+        [5500, 2000, 1500],
+        [5500, 2000, 2500],
+        [5500, 2500, 500],
+        [5500, 2500, 1500],
+        [5500, 6000, 500],
+        [5500, 7000, -1500],
+        [5500, 7000, -500],
+        [5500, 7000, 0],
+        [5500, 7000, 500],
+        [5500, 7000, 1000],
+        [5500, 7000, 1500],
+    ],
+    dtype=float,
+)
 
 
 def paper_T_a_b() -> Array:
@@ -154,11 +197,13 @@ def layout_problems(trackers_a: ArrayLike, trackers_b_local: ArrayLike) -> list[
         v = _rule_violations(world, height_exempt=exempt)
         for t in range(len(S)):
             if v[t, 0] > 0:
-                problems.append(f"station {name} T{t + 1} at {np.round(world[t])} mm: outside the hall/stand-height rules "
-                                f"by {v[t, 0]:.0f} mm")
+                problems.append(
+                    f"station {name} T{t + 1} at {np.round(world[t])} mm: outside the hall/stand-height rules by {v[t, 0]:.0f} mm"
+                )
             if v[t, 1] > 0:
-                problems.append(f"station {name} T{t + 1}: {CLEARANCE_MM - v[t, 1]:.0f} mm from the common volume, "
-                                f"need {CLEARANCE_MM:.0f}")
+                problems.append(
+                    f"station {name} T{t + 1}: {CLEARANCE_MM - v[t, 1]:.0f} mm from the common volume, need {CLEARANCE_MM:.0f}"
+                )
         if _planarity(S) < MIN_PLANARITY:
             problems.append(f"station {name}: trackers nearly coplanar (planarity {_planarity(S):.3f} < {MIN_PLANARITY})")
     return problems
@@ -231,8 +276,7 @@ def design_layout(
         raise DataError(f"grid of {cand.shape[0]} nodes cannot hold {n_points} points", source="design_layout")
     sel = rng.choice(cand.shape[0], n_points, replace=False)
     sig = sigma_mm
-    bounds = [(100.0, 12000.0), (-12000.0, 12000.0), (100.0, 12000.0), (-12000.0, 12000.0), (-12000.0, 12000.0),
-              (100.0, 12000.0)]  # fmt: skip
+    bounds = [(100.0, 12000.0), (-12000.0, 12000.0), (100.0, 12000.0), (-12000.0, 12000.0), (-12000.0, 12000.0), (100.0, 12000.0)]
     margin = 0.5 * np.sqrt(3.0) * round_to_mm
 
     def objective(v: Array, T: Array, P_local: Array, exempt: int | None) -> float:
@@ -251,11 +295,21 @@ def design_layout(
 
     def trackers(T: Array, P_world: Array, exempt: int | None, x0: Array | None) -> Array:
         P_local = apply(invert(T), P_world)
-        res = differential_evolution(objective, bounds, args=(T, P_local, exempt), seed=int(rng.integers(2**31)),
-                                     maxiter=maxiter, popsize=popsize, tol=1e-9, polish=True, x0=x0)  # fmt: skip
+        res = differential_evolution(
+            objective,
+            bounds,
+            args=(T, P_local, exempt),
+            seed=int(rng.integers(2**31)),
+            maxiter=maxiter,
+            popsize=popsize,
+            tol=1e-9,
+            polish=True,
+            x0=x0,
+        )
         if res.fun >= 1.0:  # every member broke a rule (cannot happen from a feasible x0; kept as a guard)
-            raise IdentificationError(f"design_layout: no tracker layout obeying the rules after {maxiter} "
-                                      "generations; raise maxiter or popsize")  # fmt: skip
+            raise IdentificationError(
+                f"design_layout: no tracker layout obeying the rules after {maxiter} generations; raise maxiter or popsize"
+            )
         return res.x
 
     def exchange(SA: Array, SB: Array, sel: Array) -> Array:
@@ -502,9 +556,7 @@ def plot_network_experiment(exp: NetworkExperiment, path: str) -> None:
     ax1.plot(x, exp.errors_ref_a * 1e3, "o-", label=f"B in A (mean {exp.errors_ref_a.mean() * 1e3:.1f} µm)")
     ax1.plot(x, exp.errors_ref_b * 1e3, "s-", label=f"A in B (mean {exp.errors_ref_b.mean() * 1e3:.1f} µm)")
     ax1.set_ylabel("absolute position error (µm)")
-    ax1.set_title(
-        f"Common points, station transfer validation (σ_d = {exp.distance_noise_um:g} µm, seed {exp.seed})"
-    )
+    ax1.set_title(f"Common points, station transfer validation (σ_d = {exp.distance_noise_um:g} µm, seed {exp.seed})")
     ax1.legend()
     ax1.grid(alpha=0.3)
     ax2.semilogy(x, exp.errors_ref_a * 1e3, "o-", label="multilateration network (B in A)")

@@ -102,8 +102,15 @@ def run_paper_experiment(
     if crit != "random":
         if progress:
             progress(f"designing {poses} poses ({crit}) from {candidates} candidates")
-        summary = design_poses(nominal, poses, np.random.default_rng([seed, 1]), criterion=crit,
-                               candidates=candidates, limits=pool_limits, sigma_mm=max(noise_mm, 1e-3))
+        summary = design_poses(
+            nominal,
+            poses,
+            np.random.default_rng([seed, 1]),
+            criterion=crit,
+            candidates=candidates,
+            limits=pool_limits,
+            sigma_mm=max(noise_mm, 1e-3),
+        )
         q_cal = summary.design.q
     data = measure_tcp(truth, q_cal, rng, noise_mm=noise_mm, orientation_noise_rad=np.deg2rad(orientation_noise_deg))
     p_val = measure_tcp(truth, q_val, rng, noise_mm=0.0).p_world
@@ -175,7 +182,24 @@ def design_record(exp: PaperExperiment) -> dict:
     if exp.design is None:
         return {"criterion": "random"}
     full = exp.design.to_dict()
-    keep = ("criterion", "candidates", "task_configurations", "sigma_mm", "pool", "criterion_value",
-            "predicted_mean_mm", "predicted_max_mm", "predicted_rms_mm", "bound", "random", "near", "swaps",
-            "sweeps", "design_seconds", "seconds", "status", "message")
+    keep = (
+        "criterion",
+        "candidates",
+        "task_configurations",
+        "sigma_mm",
+        "pool",
+        "criterion_value",
+        "predicted_mean_mm",
+        "predicted_max_mm",
+        "predicted_rms_mm",
+        "bound",
+        "random",
+        "near",
+        "swaps",
+        "sweeps",
+        "design_seconds",
+        "seconds",
+        "status",
+        "message",
+    )
     return {k: full[k] for k in keep}

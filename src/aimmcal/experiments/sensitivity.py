@@ -54,9 +54,16 @@ def run_case(ws: Workshop, sim: Simulation, case: Case, seed: int) -> dict:
     twin = DigitalTwin(ws, replace(sim, budget=case.budget), seed)
     run = run_procedure(ws, twin.devices(), np.random.default_rng([seed, 0]), options=case.options)
     s = score(run, twin, np.random.default_rng([seed, 4]))
-    out = {"case": case.label, "seed": seed, "after_mean_mm": s.after.mean, "after_max_mm": s.after.max,
-           "predicted_mm": float(run.predicted_after_mm.mean()), "variance_factor": run.result.variance_factor,
-           "initial_variance_factor": run.variance.initial_variance_factor, "chi2_passed": run.variance.passed}  # fmt: skip
+    out = {
+        "case": case.label,
+        "seed": seed,
+        "after_mean_mm": s.after.mean,
+        "after_max_mm": s.after.max,
+        "predicted_mm": float(run.predicted_after_mm.mean()),
+        "variance_factor": run.result.variance_factor,
+        "initial_variance_factor": run.variance.initial_variance_factor,
+        "chi2_passed": run.variance.passed,
+    }
     if s.geometric_only is not None:
         out["geometric_only_mean_mm"] = s.geometric_only.mean
     if s.second_after is not None:
@@ -72,16 +79,22 @@ def summarise(rows: list[dict]) -> list[dict]:
     out = []
     for label in dict.fromkeys(r["case"] for r in rows):
         rs = [r for r in rows if r["case"] == label]
-        out.append({
-            "case": label, "seeds": len(rs),
-            "after_mean_mm": float(np.mean([r["after_mean_mm"] for r in rs])),
-            "after_worst_seed_mm": float(np.max([r["after_mean_mm"] for r in rs])),
-            "predicted_mm": float(np.mean([r["predicted_mm"] for r in rs])),
-            "initial_variance_factor": float(np.mean([r["initial_variance_factor"] for r in rs])),
-            "variance_factor": float(np.mean([r["variance_factor"] for r in rs])),
-            **({k: float(np.mean([r[k] for r in rs])) for k in ("joint_space_mean_mm", "joint_space_predicted_mm")}
-               if all("joint_space_mean_mm" in r for r in rs) else {}),
-        })  # fmt: skip
+        out.append(
+            {
+                "case": label,
+                "seeds": len(rs),
+                "after_mean_mm": float(np.mean([r["after_mean_mm"] for r in rs])),
+                "after_worst_seed_mm": float(np.max([r["after_mean_mm"] for r in rs])),
+                "predicted_mm": float(np.mean([r["predicted_mm"] for r in rs])),
+                "initial_variance_factor": float(np.mean([r["initial_variance_factor"] for r in rs])),
+                "variance_factor": float(np.mean([r["variance_factor"] for r in rs])),
+                **(
+                    {k: float(np.mean([r[k] for r in rs])) for k in ("joint_space_mean_mm", "joint_space_predicted_mm")}
+                    if all("joint_space_mean_mm" in r for r in rs)
+                    else {}
+                ),
+            }
+        )
     return out
 
 
@@ -92,17 +105,25 @@ def _vf(v: float) -> str:
 def markdown_table(summary: list[dict]) -> str:
     """The summary as a Markdown table; with a task volume, the whole joint space's columns too."""
     joint = all("joint_space_mean_mm" in s for s in summary)
-    head = ("| case | after mean / mm | worst seed / mm | predicted / mm | variance factor (stated → final) |"
-            + (" whole joint space / mm | predicted there / mm |" if joint else "")
-            + "\n|---|---|---|---|---|" + ("---|---|" if joint else "") + "\n")  # fmt: skip
-    return head + "".join(f"| {s['case']} | {s['after_mean_mm']:.4f} | {s['after_worst_seed_mm']:.4f} | "
-                          f"{s['predicted_mm']:.4f} | {_vf(s['initial_variance_factor'])} → {_vf(s['variance_factor'])} |"
-                          + (f" {s['joint_space_mean_mm']:.4f} | {s['joint_space_predicted_mm']:.4f} |" if joint else "")
-                          + "\n" for s in summary)  # fmt: skip
+    head = (
+        "| case | after mean / mm | worst seed / mm | predicted / mm | variance factor (stated → final) |"
+        + (" whole joint space / mm | predicted there / mm |" if joint else "")
+        + "\n|---|---|---|---|---|"
+        + ("---|---|" if joint else "")
+        + "\n"
+    )
+    return head + "".join(
+        f"| {s['case']} | {s['after_mean_mm']:.4f} | {s['after_worst_seed_mm']:.4f} | "
+        f"{s['predicted_mm']:.4f} | {_vf(s['initial_variance_factor'])} → {_vf(s['variance_factor'])} |"
+        + (f" {s['joint_space_mean_mm']:.4f} | {s['joint_space_predicted_mm']:.4f} |" if joint else "")
+        + "\n"
+        for s in summary
+    )
 
 
-def run_study(ws: Workshop, sim: Simulation, seeds: list[int], cases: list[Case] | None = None,
-              progress: Callable[[str], None] | None = None) -> list[dict]:  # fmt: skip
+def run_study(
+    ws: Workshop, sim: Simulation, seeds: list[int], cases: list[Case] | None = None, progress: Callable[[str], None] | None = None
+) -> list[dict]:
     rows = []
     for case in cases or sensitivity_cases():
         for seed in seeds:

@@ -53,9 +53,7 @@ from aimmcal.transforms import Array, check_transform, homogeneous, orthonormali
 #: Names of the 12 refined parameters, in the order of :attr:`AXYBResult.covariance`.
 #: ``*.rx, *.ry, *.rz`` (rad) are a left rotation perturbation ``R = Exp(r) R̂`` (so ``r`` is
 #: expressed in the output frame of the transform); ``*.x, *.y, *.z`` (mm) its translation.
-PARAMETER_NAMES: tuple[str, ...] = tuple(
-    f"{T}.{c}" for T in ("X", "Y") for c in ("rx", "ry", "rz", "x", "y", "z")
-)
+PARAMETER_NAMES: tuple[str, ...] = tuple(f"{T}.{c}" for T in ("X", "Y") for c in ("rx", "ry", "rz", "x", "y", "z"))
 
 #: Closed-form methods accepted by :func:`solve_axyb`.
 METHODS: tuple[str, ...] = ("zhuang", "shah")
@@ -296,9 +294,7 @@ def solve_axyb(
         raise DataError(f"unknown method {method!r}, expected one of {METHODS}", source="solve_axyb")
     A, B = _check_pair(A, B, min_poses=3)
     if not (np.isfinite(degeneracy_ratio) and degeneracy_ratio > 0):
-        raise DataError(
-            f"expected a finite positive number, got {degeneracy_ratio!r}", source="degeneracy_ratio"
-        )
+        raise DataError(f"expected a finite positive number, got {degeneracy_ratio!r}", source="degeneracy_ratio")
     RA, tA = A[:, :3, :3], A[:, :3, 3]
     RB, tB = B[:, :3, :3], B[:, :3, 3]
     with single_blas_thread():
@@ -314,7 +310,10 @@ def solve_axyb(
         res = refine_axyb(A, B, X0, Y0, sigma_rotation=sigma_rotation, sigma_translation=sigma_translation)
     else:
         sr, st = _sigmas(
-            A, B, X0, Y0,
+            A,
+            B,
+            X0,
+            Y0,
             _check_sigma(sigma_rotation, "sigma_rotation"),
             _check_sigma(sigma_translation, "sigma_translation"),
         )
@@ -530,9 +529,7 @@ def _translations(RA: Array, tA: Array, RB: Array, tB: Array, RY: Array) -> tupl
     rhs = (tB @ RY.T - tA).reshape(3 * n)
     sol, _, rank, _ = np.linalg.lstsq(G, rhs, rcond=None)
     if rank < 6:
-        raise IdentificationError(
-            f"translation system has rank {rank} < 6: the rotations of A are too similar"
-        )
+        raise IdentificationError(f"translation system has rank {rank} < 6: the rotations of A are too similar")
     return sol[:3], sol[3:]
 
 
@@ -611,9 +608,7 @@ def _whitened_jacobian(p: Array, A: Array, B: Array, X0: Array, Y0: Array, sr: f
     return J.reshape(6 * n, 12)
 
 
-def _sigmas(
-    A: Array, B: Array, X: Array, Y: Array, given_r: float | None, given_t: float | None
-) -> tuple[float, float]:
+def _sigmas(A: Array, B: Array, X: Array, Y: Array, given_r: float | None, given_t: float | None) -> tuple[float, float]:
     """Residual scales: given values, else rms residual component, floored (see refine_axyb)."""
     rot, trans = _residuals(A, B, X, Y)
     length = float(np.sqrt(np.mean(np.sum(B[:, :3, 3] ** 2, axis=1)))) or 1.0
@@ -666,5 +661,3 @@ def _evaluate(
         status=0,
         message="closed form, not refined" if not refined else "",
     )
-
-

@@ -83,9 +83,7 @@ def fit_base_tool_positions(model: KinematicModel, data: Measurements, *, refine
     Phi = np.concatenate([T_bf[:, :3, :3].reshape(n, 9), T_bf[:, :3, 3], np.ones((n, 1))], axis=1)
     s = np.linalg.svd(Phi, compute_uv=False)
     if s[-1] <= 1e-9 * s[0]:
-        raise IdentificationError(
-            f"{data.source}: flange orientations do not vary enough to separate base rotation and tool point"
-        )
+        raise IdentificationError(f"{data.source}: flange orientations do not vary enough to separate base rotation and tool point")
     with single_blas_thread():
         theta, *_ = np.linalg.lstsq(Phi, data.p_world, rcond=None)  # (13, 3)
     W = theta[:9].T.reshape(3, 3, 3)  # W[a, j, k]
@@ -98,6 +96,7 @@ def fit_base_tool_positions(model: KinematicModel, data: Measurements, *, refine
 
     lin_res = data.p_world - predict(R, t, x)
     if refine:
+
         def fun(v: Array) -> Array:
             return (data.p_world - predict(Rotation.from_rotvec(v[3:6]).as_matrix(), v[:3], v[6:])).ravel()
 

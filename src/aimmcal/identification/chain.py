@@ -65,9 +65,11 @@ ORIENTATION_LEVER_MM = 1000.0
 START_RATIO_MM_PER_RAD = 400.0
 VARIANCE_PASSES = 3
 
-SCALE_REASON = ("common scale: a loop of joint readings measures no length — every length of both arms, the "
-                "connector and the fixture multiplied by (1 + ε) multiplies the position gap by (1 + ε) and "
-                "changes no angle; this length is held to fix the scale")
+SCALE_REASON = (
+    "common scale: a loop of joint readings measures no length — every length of both arms, the "
+    "connector and the fixture multiplied by (1 + ε) multiplies the position gap by (1 + ε) and "
+    "changes no angle; this length is held to fix the scale"
+)
 
 
 def _ro(a: ArrayLike | None) -> Array | None:
@@ -106,8 +108,7 @@ class ChainMeasurements:
         q1 = np.asarray(self.q1, dtype=float)
         q2 = np.asarray(self.q2, dtype=float)
         if q1.ndim != 2 or q2.ndim != 2 or q1.shape[0] != q2.shape[0]:
-            raise DataError(f"q1 {q1.shape} and q2 {q2.shape} must be (N, n1) and (N, n2) with the same N",
-                            source=self.source)
+            raise DataError(f"q1 {q1.shape} and q2 {q2.shape} must be (N, n1) and (N, n2) with the same N", source=self.source)
         for name, a, ref in (("tau1", self.tau1, q1), ("tau2", self.tau2, q2)):
             if a is not None and np.shape(a) != ref.shape:
                 raise DataError(f"{name} has shape {np.shape(a)}, expected {ref.shape}", source=self.source)
@@ -137,14 +138,19 @@ class ChainMeasurements:
     def subset(self, index: ArrayLike) -> ChainMeasurements:
         """The rows ``index`` (integer indices or a boolean mask)."""
         i = np.asarray(index)
-        return ChainMeasurements(self.q1[i], self.q2[i], None if self.tau1 is None else self.tau1[i],
-                                 None if self.tau2 is None else self.tau2[i], self.rows[i], self.source)
+        return ChainMeasurements(
+            self.q1[i],
+            self.q2[i],
+            None if self.tau1 is None else self.tau1[i],
+            None if self.tau2 is None else self.tau2[i],
+            self.rows[i],
+            self.source,
+        )
 
     def check_for(self, chain: ClosedChain) -> None:
         n1, n2 = chain.n_joints
         if self.q1.shape[1] != n1 or self.q2.shape[1] != n2:
-            raise DataError(f"rows have {self.q1.shape[1]} + {self.q2.shape[1]} joints, the arms {n1} + {n2}",
-                            source=self.source)
+            raise DataError(f"rows have {self.q1.shape[1]} + {self.q2.shape[1]} joints, the arms {n1} + {n2}", source=self.source)
 
 
 def residuals_of(chain: ClosedChain, data: ChainMeasurements, parameters: ArrayLike | None = None) -> Array:
@@ -177,8 +183,9 @@ def loop_error_statistics(residuals: ArrayLike) -> LoopErrors:
         raise DataError("no rows to evaluate", source="loop errors")
     p = np.linalg.norm(r[:, :3], axis=1)
     o = 1e3 * np.linalg.norm(r[:, 3:], axis=1)
-    return LoopErrors(int(r.shape[0]), float(p.mean()), float(p.std()), float(p.max()),
-                      float(o.mean()), float(o.std()), float(o.max()))
+    return LoopErrors(
+        int(r.shape[0]), float(p.mean()), float(p.std()), float(p.max()), float(o.mean()), float(o.std()), float(o.max())
+    )
 
 
 def loop_errors(chain: ClosedChain, data: ChainMeasurements) -> LoopErrors:
@@ -285,7 +292,8 @@ def analyze_loop_identifiability(
     target = rs.copy()
     target[np.tile(np.arange(6) >= 3, len(closed))] = 0.0
     scale_free = np.abs(v[idx]).max(initial=0.0) > 0 and (
-        np.linalg.norm(Jv - target) <= 1e-6 * max(np.linalg.norm(A, axis=0).max() * np.linalg.norm(v), 1e-300))
+        np.linalg.norm(Jv - target) <= 1e-6 * max(np.linalg.norm(A, axis=0).max() * np.linalg.norm(v), 1e-300)
+    )
     scale_fixed: str | None = None
     if scale_free:
         if scale_reference is not None:
@@ -293,8 +301,7 @@ def analyze_loop_identifiability(
             if scale_fixed not in pos:
                 raise DataError(f"scale reference {scale_fixed!r} is not a candidate", source="chain")
         else:
-            options = [n for n in cand if n.startswith("arm1.joint") and not chain.is_angular(n)
-                       and not chain.is_compliance(n)]
+            options = [n for n in cand if n.startswith("arm1.joint") and not chain.is_angular(n) and not chain.is_compliance(n)]
             if not options:
                 options = [n for n in cand if not chain.is_angular(n) and not chain.is_compliance(n)]
             if options:
@@ -348,8 +355,11 @@ def analyze_loop_identifiability(
             groups.append((name, *(n for n, _ in dep)))
     for name in chain.parameter_names:
         if name not in pos:
-            why = ("joint compliance: the data carry no joint torques" if chain.is_compliance(name)
-                   and not data.has_torques else "not a candidate (fixed by the user)")
+            why = (
+                "joint compliance: the data carry no joint torques"
+                if chain.is_compliance(name) and not data.has_torques
+                else "not a candidate (fixed by the user)"
+            )
             fixed.append(FixedParameter(name, why))
     free = tuple(n for n in chain.parameter_names if n in set(kept))
     sf = np.linalg.svd(R[:, [cpos[n] for n in free]], compute_uv=False) if free else np.array([1.0])
@@ -379,16 +389,19 @@ def closed_rows(chain: ClosedChain, data: ChainMeasurements) -> ChainMeasurement
     """
     q2, ok = close_loop_joints(chain, data.q1, data.q2, data.tau1, data.tau2)
     if not ok.any():
-        raise DataError("the nominal chain cannot close the loop at any row (check the arms, the connector and "
-                        "the fixture)", source=data.source)
+        raise DataError(
+            "the nominal chain cannot close the loop at any row (check the arms, the connector and the fixture)", source=data.source
+        )
     closed = ChainMeasurements(data.q1, q2, data.tau1, data.tau2, data.rows, data.source)
     return closed if ok.all() else closed.subset(ok)
 
 
 def _reference_reason(name: str) -> str:
     if name in ("arm1.joint1.theta", "arm1.joint1.d", "base2.z", "base2.rz"):
-        return ("reference frame: arm 1's base is the loop's reference; a turn about arm 1's joint-1 axis or a "
-                "shift along it moves the whole loop and the fixture follows it; ")
+        return (
+            "reference frame: arm 1's base is the loop's reference; a turn about arm 1's joint-1 axis or a "
+            "shift along it moves the whole loop and the fixture follows it; "
+        )
     if name.startswith("connector."):
         return "connector: the flange frames are each arm's last-joint frames, the connector absorbs their moves; "
     return ""
@@ -459,8 +472,9 @@ class ChainCalibrationResult:
         Jp = J[:, :3, self.chain.index(list(self.free))]
         return Jp @ self.covariance @ np.swapaxes(Jp, -1, -2)
 
-    def predicted_loop_error_mm(self, data: ChainMeasurements, *, samples: int = 4000, seed: int = 0,
-                                include_noise: bool = True) -> Array:
+    def predicted_loop_error_mm(
+        self, data: ChainMeasurements, *, samples: int = 4000, seed: int = 0, include_noise: bool = True
+    ) -> Array:
         """Expected position gap ``E‖δp‖`` (mm) per row of ``data``: ``δp ~ N(0, J_p Σ J_pᵀ + σ_p² I)``
         (without ``σ_p² I`` when ``include_noise`` is False). Fixed draws (local generator ``seed``)."""
         C = self.predicted_position_covariance(data)
@@ -528,17 +542,22 @@ def identify_chain(
     data.check_for(chain)
     if loss not in LOSSES:
         raise IdentificationError(f"unknown loss {loss!r} (expected one of {LOSSES})")
-    report = analyze_loop_identifiability(chain, data, candidates=candidates if free is None else free,
-                                          rank_tol=rank_tol, scale_reference=scale_reference)
+    report = analyze_loop_identifiability(
+        chain, data, candidates=candidates if free is None else free, rank_tol=rank_tol, scale_reference=scale_reference
+    )
     names = report.free if free is None else tuple(n for n in chain.parameter_names if n in set(free))
     if free is not None and report.rank < len(names):
         lost = [f.name for f in report.fixed if f.name in set(names)]
-        raise IdentificationError(f"{data.source}: the rows determine only {report.rank} of the {len(names)} "
-                                  f"requested loop parameters; {', '.join(lost)} cannot be separated")
+        raise IdentificationError(
+            f"{data.source}: the rows determine only {report.rank} of the {len(names)} "
+            f"requested loop parameters; {', '.join(lost)} cannot be separated"
+        )
     k = len(names)
     if 6 * len(data) < k:
-        raise IdentificationError(f"{data.source}: {len(data)} rows give {6 * len(data)} equations for {k} "
-                                  f"identifiable loop parameters; need at least {int(np.ceil(k / 6))} rows")
+        raise IdentificationError(
+            f"{data.source}: {len(data)} rows give {6 * len(data)} equations for {k} "
+            f"identifiable loop parameters; need at least {int(np.ceil(k / 6))} rows"
+        )
     idx = np.array(chain.index(list(names)), dtype=int)
     base = chain.parameters.copy()
     q1, q2, t1, t2 = check_chain_rows(chain, data.q1, data.q2, data.tau1, data.tau2)
@@ -564,27 +583,39 @@ def identify_chain(
     sig_o = 1.0 / START_RATIO_MM_PER_RAD
     for _ in range(VARIANCE_PASSES):
         w6 = weights / sig_p
-        sol = least_squares(fun, x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev,
-                            ftol=1e-12, xtol=1e-12, gtol=1e-12)
+        sol = least_squares(fun, x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
         x, nfev = sol.x, nfev + sol.nfev
         r = loop_residuals(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x))
         sig_p, sig_o = _variance_components(r, k)
         weights = np.array([1.0] * 3 + [sig_p / sig_o] * 3)
     if loss != "linear":
         w6 = weights / sig_p
-        rob = least_squares(fun, x, jac=jac, x_scale="jac", method="trf", loss=loss, f_scale=f_scale_sigma,
-                            max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
+        rob = least_squares(
+            fun,
+            x,
+            jac=jac,
+            x_scale="jac",
+            method="trf",
+            loss=loss,
+            f_scale=f_scale_sigma,
+            max_nfev=max_nfev,
+            ftol=1e-12,
+            xtol=1e-12,
+            gtol=1e-12,
+        )
         nfev += rob.nfev
         z = (rob.fun.reshape(-1, 6) / f_scale_sigma) ** 2
-        wt = {"huber": lambda z: np.where(z <= 1, 1.0, z**-0.5), "soft_l1": lambda z: (1 + z) ** -0.5,
-              "cauchy": lambda z: 1 / (1 + z)}[loss](z).min(axis=1)
+        wt = {
+            "huber": lambda z: np.where(z <= 1, 1.0, z**-0.5),
+            "soft_l1": lambda z: (1 + z) ** -0.5,
+            "cauchy": lambda z: 1 / (1 + z),
+        }[loss](z).min(axis=1)
         keep = np.flatnonzero(use)[wt >= 0.5]
         use = np.zeros(len(data), dtype=bool)
         use[keep] = True
         if 6 * int(use.sum()) < k:
             raise IdentificationError(f"{data.source}: the robust loss left {int(use.sum())} rows, too few")
-        sol = least_squares(fun, rob.x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev,
-                            ftol=1e-12, xtol=1e-12, gtol=1e-12)
+        sol = least_squares(fun, rob.x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
         x, nfev = sol.x, nfev + sol.nfev
         r = loop_residuals(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x))
         sig_p, sig_o = _variance_components(r, k)

@@ -122,8 +122,7 @@ class CalibrationResult:
         J = identification_jacobian(self.model, q, target=target, columns=self.model.index(list(self.free)))
         return (J @ self.covariance) @ np.swapaxes(J, -1, -2)
 
-    def predicted_error_mm(self, q: ArrayLike, *, samples: int = 4000, seed: int = 0,
-                           target: ArrayLike | None = None) -> Array:
+    def predicted_error_mm(self, q: ArrayLike, *, samples: int = 4000, seed: int = 0, target: ArrayLike | None = None) -> Array:
         """Expected TCP position error ``E‖δp‖`` (mm) at each configuration of ``q``.
 
         ``δp ~ N(0, J Σ Jᵀ)``: the error the parameter uncertainty alone leaves at a
@@ -150,8 +149,7 @@ def _check_enough(n_rows: int, n_free: int, source: str) -> None:
         )
 
 
-def covariance_from_jacobian(J: Array, residuals: Array, n_free: int, *,
-                             n_rows: int | None = None) -> tuple[Array, float]:
+def covariance_from_jacobian(J: Array, residuals: Array, n_free: int, *, n_rows: int | None = None) -> tuple[Array, float]:
     """``s² (JᵀJ)⁻¹`` via the SVD of the column-scaled ``J``, ``s² = ‖r‖² / (m − p)``; returns ``(cov, s)``.
 
     With whitened ``J`` and residuals, ``s²`` is the variance factor (≈ 1 when the stated
@@ -173,8 +171,13 @@ def covariance_from_jacobian(J: Array, residuals: Array, n_free: int, *,
     return cov, float(np.sqrt(s2))
 
 
-def _with_compliance(nominal: KinematicModel, start: KinematicModel, compliance: Sequence[int] | None,
-                     free: Sequence[str] | None, candidates: Sequence[str] | None):
+def _with_compliance(
+    nominal: KinematicModel,
+    start: KinematicModel,
+    compliance: Sequence[int] | None,
+    free: Sequence[str] | None,
+    candidates: Sequence[str] | None,
+):
     """Attach the load model (unit load if none), re-freeze its reference, add the ``jointJ.c`` to free/candidates."""
     if compliance is None and nominal.load is None and start.load is None:
         return nominal, start, free, candidates
@@ -193,8 +196,10 @@ def _with_compliance(nominal: KinematicModel, start: KinematicModel, compliance:
     nominal = nominal.with_load(load, reference=reference)
     start = start.with_load(load, reference=reference)
     if start.parameter_names != nominal.parameter_names:
-        raise IdentificationError(f"the initial model {start.name!r} does not have the parameters of {nominal.name!r} "
-                                  f"(targets {start.targets} vs {nominal.targets})")
+        raise IdentificationError(
+            f"the initial model {start.name!r} does not have the parameters of {nominal.name!r} "
+            f"(targets {start.targets} vs {nominal.targets})"
+        )
     if names:
         if free is not None:
             free = list(free) + [n for n in names if n not in set(free)]
@@ -205,15 +210,18 @@ def _with_compliance(nominal: KinematicModel, start: KinematicModel, compliance:
 
 
 #: ρ(z) of scipy's robust losses (z = (f / C)²): the robust objective is C² Σ ρ(z).
-_RHO = {"huber": lambda z: np.where(z <= 1, z, 2 * np.sqrt(z) - 1), "soft_l1": lambda z: 2 * (np.sqrt(1 + z) - 1),
-        "cauchy": np.log1p}
+_RHO = {
+    "huber": lambda z: np.where(z <= 1, z, 2 * np.sqrt(z) - 1),
+    "soft_l1": lambda z: 2 * (np.sqrt(1 + z) - 1),
+    "cauchy": np.log1p,
+}
 #: ρ'(z): the weight of a residual with z = (f / C)² under each loss.
-_WEIGHT = {"huber": lambda z: np.where(z <= 1, 1.0, z**-0.5), "soft_l1": lambda z: (1 + z) ** -0.5,
-           "cauchy": lambda z: 1 / (1 + z)}
+_WEIGHT = {"huber": lambda z: np.where(z <= 1, 1.0, z**-0.5), "soft_l1": lambda z: (1 + z) ** -0.5, "cauchy": lambda z: 1 / (1 + z)}
 
 
-def _irls(solve, residuals, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float,
-          max_iterations: int) -> tuple[Array, Array, float]:  # fmt: skip
+def _irls(
+    solve, residuals, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float, max_iterations: int
+) -> tuple[Array, Array, float]:
     """Robust pass by iteratively re-weighted least squares; returns ``(x, residuals (m, 3), C)``.
 
     A plain solve from ``x0`` gives the scale ``C = f_scale_sigma · 1.4826 · MAD`` of its residuals;
@@ -315,10 +323,19 @@ def identify_joint(
     # identifiability is a property of the design (nominal arm: designed parallel axes are exactly
     # parallel there), evaluated with the starting base and tool — and the starting compliances, which
     # the payload's columns are proportional to (joint values only: the axes stay as designed)
-    placed = (*start.base_parameter_names, *start.tool_parameter_names, *start.target_parameter_names,
-              *start.compliance_parameter_names)
-    report = analyze_identifiability(nominal.with_parameters({n: start[n] for n in placed}),
-                                     data.q, candidates=candidates if free is None else free, target=codes, **kw)
+    placed = (
+        *start.base_parameter_names,
+        *start.tool_parameter_names,
+        *start.target_parameter_names,
+        *start.compliance_parameter_names,
+    )
+    report = analyze_identifiability(
+        nominal.with_parameters({n: start[n] for n in placed}),
+        data.q,
+        candidates=candidates if free is None else free,
+        target=codes,
+        **kw,
+    )
     names = report.free if free is None else tuple(n for n in nominal.parameter_names if n in set(free))
     idx = np.array(nominal.index(list(names)), dtype=int)
     if free is not None and report.rank < len(names):
@@ -364,8 +381,9 @@ def identify_joint(
     last: dict[str, Array] = {}  # the last Jacobian (unweighted, all rows in), reused at the solution
 
     def jac(x: Array) -> Array:
-        J = identification_jacobian(start, data.q[rows_in], parameters=params(x), target=tg(rows_in),
-                                    columns=idx).reshape(-1, len(idx))
+        J = identification_jacobian(start, data.q[rows_in], parameters=params(x), target=tg(rows_in), columns=idx).reshape(
+            -1, len(idx)
+        )
         if rows_in.all():
             last["x"], last["J"] = x.copy(), J  # white() returns a new array
         W = white(J)
@@ -412,9 +430,19 @@ def identify_joint(
         # same trust-region steps) without an m × k matrix per iteration
         small = loss_ == "linear" and data.covariance_mm2 is None and not need_fun and REDUCE_BLOCK > 0
         with single_blas_thread():
-            return least_squares(fun_reduced if small else fun, x_start, jac=jac_reduced if small else jac,
-                                 x_scale="jac", method="trf", loss=loss_, f_scale=f_scale_,
-                                 max_nfev=max_nfev, ftol=ftol, xtol=xtol, gtol=gtol)
+            return least_squares(
+                fun_reduced if small else fun,
+                x_start,
+                jac=jac_reduced if small else jac,
+                x_scale="jac",
+                method="trf",
+                loss=loss_,
+                f_scale=f_scale_,
+                max_nfev=max_nfev,
+                ftol=ftol,
+                xtol=xtol,
+                gtol=gtol,
+            )
 
     x0 = base[idx]
     start_rms = float(np.sqrt(((data.p_world - tcp_position(start, data.q, target=codes)) ** 2).sum(axis=1).mean()))
@@ -426,8 +454,9 @@ def identify_joint(
             # memory bounded: the robust pass as iteratively re-weighted least squares on the reduced
             # problem (no m × k matrix), to the stationary point of C² Σ ρ(f²/C²) that scipy's robust
             # loss solves for (the same gradient Σ ρ'(z) f ∇f = 0); docs/identification.md
-            x_rob, f_rob, f_scale = _irls(solve, residuals_all, loss, x0, f_scale_sigma, robust_w, ftol=ftol,
-                                          max_iterations=max_nfev)  # fmt: skip
+            x_rob, f_rob, f_scale = _irls(
+                solve, residuals_all, loss, x0, f_scale_sigma, robust_w, ftol=ftol, max_iterations=max_nfev
+            )
         else:
             pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
             mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))

@@ -153,8 +153,7 @@ def near_parallel_joints(model: KinematicModel) -> tuple[int, ...]:
     names = set(model.parameter_names)
     out = []
     for j in range(1, model.n_joints):
-        if (model.conventions[j - 1] != "hayati" or model.joint_types[j - 1] != "revolute"
-                or f"joint{j}.beta" not in names):
+        if model.conventions[j - 1] != "hayati" or model.joint_types[j - 1] != "revolute" or f"joint{j}.beta" not in names:
             continue
         c = np.cos(model[f"joint{j}.alpha"]) * np.cos(model[f"joint{j}.beta"])
         if np.sqrt(max(1.0 - c * c, 0.0)) < PARALLEL_SIN:
@@ -196,14 +195,28 @@ def default_keep_order(model: KinematicModel) -> list[str]:
         if nb in names:
             alpha = model[f"joint{j}.alpha"] if f"joint{j}.alpha" in names else np.pi / 2
             (parallel_beta if abs(np.sin(alpha)) < 0.1 else other_beta).append(nb)
-    order = (list(model.target_parameter_names) + list(model.tool_parameter_names) + arm + parallel_beta
-             + list(model.base_parameter_names) + other_beta + parallel_d)
+    order = (
+        list(model.target_parameter_names)
+        + list(model.tool_parameter_names)
+        + arm
+        + parallel_beta
+        + list(model.base_parameter_names)
+        + other_beta
+        + parallel_d
+    )
     rest = [n for n in model.parameter_names if n not in set(order)]
     return order + rest
 
 
-def structural_rank(model: KinematicModel, *, kind: str = "position", candidates: Sequence[str] | None = None,
-                    rank_tol: float = RANK_TOL, n: int = 64, targets: ArrayLike | None = None) -> int:
+def structural_rank(
+    model: KinematicModel,
+    *,
+    kind: str = "position",
+    candidates: Sequence[str] | None = None,
+    rank_tol: float = RANK_TOL,
+    n: int = 64,
+    targets: ArrayLike | None = None,
+) -> int:
     """Rank of the scaled Jacobian over ``n`` generic configurations (fixed local seed 0).
 
     64 configurations give 192 position rows, several times the ~30 parameters of a 6-axis arm.
@@ -329,8 +342,10 @@ def analyze_identifiability(
     K = Js[:, [pos[n] for n in kept]]
     groups = []
     explained: list[FixedParameter] = []
-    hayati_d = {f"joint{j}.d": f"axes {j} and {j + 1} are (near-)parallel: joint{j}.beta takes its place (Hayati)"
-                for j in near_parallel_joints(model)}
+    hayati_d = {
+        f"joint{j}.d": f"axes {j} and {j + 1} are (near-)parallel: joint{j}.beta takes its place (Hayati)"
+        for j in near_parallel_joints(model)
+    }
     pending = [f.name for f in fixed if not f.reason]
     coefs = {}
     if kept and pending:
@@ -355,10 +370,13 @@ def analyze_identifiability(
         groups.append((f.name, *(n for n, _ in dep)))
     for name in model.parameter_names:
         if name not in pos:
-            why = ("joint compliance: not asked for (--compliance)"
-                   if model.is_compliance(name) else
-                   "payload centre of mass: not asked for (--payload)"
-                   if model.is_payload(name) else "not a candidate (fixed by the user)")
+            why = (
+                "joint compliance: not asked for (--compliance)"
+                if model.is_compliance(name)
+                else "payload centre of mass: not asked for (--payload)"
+                if model.is_payload(name)
+                else "not a candidate (fixed by the user)"
+            )
             explained.append(FixedParameter(name, why))
     free = tuple(n for n in model.parameter_names if n in set(kept))
     if free and design is not model:
@@ -392,8 +410,9 @@ def _jacobian_r(model: KinematicModel, qf: Array, cf: Array | None, idx: Sequenc
     idx = list(idx)
     R = np.zeros((0, len(idx)))
     for i in range(0, qf.shape[0], R_BLOCK):
-        J = identification_jacobian(model, qf[i : i + R_BLOCK], kind=kind, columns=idx,
-                                    target=None if cf is None else cf[i : i + R_BLOCK])
+        J = identification_jacobian(
+            model, qf[i : i + R_BLOCK], kind=kind, columns=idx, target=None if cf is None else cf[i : i + R_BLOCK]
+        )
         if kind == "pose":
             # orientation rows (rad) weighted like 1 m of lever arm so both row kinds count.
             J[:, 3:] *= 1000.0

@@ -122,7 +122,8 @@ def identify_paper(
         residuals=res,
         sigma_hat=sig,
         variance_factor=float(np.mean((res * np.asarray(w).reshape(-1, 1)) ** 2) * res.size / max(res.size - len(fidx), 1))
-        if data.sigma_mm is not None else 1.0,
+        if data.sigma_mm is not None
+        else 1.0,
         identifiability=report,
         jacobian=J,
         iterations=it,

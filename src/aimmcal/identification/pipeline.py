@@ -56,7 +56,8 @@ def check_design(nominal: KinematicModel, cal: Measurements, *, per_row: int = 3
             f"degenerate design: the {len(cal)} calibration rows hold only {distinct} distinct configuration"
             f"{'s' if distinct != 1 else ''} (joints equal within {DISTINCT_DEG:g}°), {per_row * distinct} equations for "
             f"{need} identifiable parameters; measure at least {-(-need // per_row)} different configurations",
-            source=cal.source)  # fmt: skip
+            source=cal.source,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,8 +133,7 @@ def calibrate(
         what = "--compliance" if compliance else "--payload" if payload else "a target column"
         raise DataError(f"{what} needs --method joint", source=data.source)
     if payload and not compliance:
-        raise DataError("--payload needs --compliance (the centre of mass acts through the joint compliances)",
-                        source="--payload")  # fmt: skip
+        raise DataError("--payload needs --compliance (the centre of mass acts through the joint compliances)", source="--payload")
     if payload and not nominal.payload_parameter_names:
         raise DataError("--payload needs a robot file whose load: gives a payload mass (payload_kg > 0)", source=nominal.name)
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
@@ -147,13 +147,20 @@ def calibrate(
     if method == "joint":
         result = identify_joint(nominal, cal, initial=init, loss="soft_l1" if robust else "linear", compliance=compliance)
         if payload:
-            result = identify_joint(nominal, cal, initial=result.model, loss="soft_l1" if robust else "linear",
-                                    compliance=compliance, candidates=[*nominal.geometric_parameter_names, "payload.x",
-                                                                       "payload.y"])  # fmt: skip
+            result = identify_joint(
+                nominal,
+                cal,
+                initial=result.model,
+                loss="soft_l1" if robust else "linear",
+                compliance=compliance,
+                candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"],
+            )
     elif method == "paper":
         if not cal.has_orientation:
-            notes.append("--method paper without orientation columns (r11..r33): stage 1 is the position fit, not AX=YB; "
-                         "the result is the joint fit's")  # fmt: skip
+            notes.append(
+                "--method paper without orientation columns (r11..r33): stage 1 is the position fit, not AX=YB; "
+                "the result is the joint fit's"
+            )
         result = identify_paper(init, cal)
     elif method == "pose":
         if not cal.has_orientation:
@@ -161,8 +168,9 @@ def calibrate(
         from aimmcal.identification.pose import identify_pose, with_six_dof_tool
 
         s_mm = sigma_mm if sigma_mm is not None else (None if cal.sigma_mm is not None else 0.05)
-        result = identify_pose(with_six_dof_tool(init, cal), cal, sigma_mm=s_mm,
-                               orientation_sigma_rad=orientation_sigma_rad or float(np.deg2rad(0.01)))  # fmt: skip
+        result = identify_pose(
+            with_six_dof_tool(init, cal), cal, sigma_mm=s_mm, orientation_sigma_rad=orientation_sigma_rad or float(np.deg2rad(0.01))
+        )
     else:
         raise DataError(f"unknown method {method!r} (expected joint, paper or pose)", source="--method")
     rep = result.identifiability
@@ -170,7 +178,8 @@ def calibrate(
         raise IdentificationError(
             f"{data.source}: degenerate design: the calibration configurations determine only {rep.rank} of the "
             f"{rep.structural_rank} structurally identifiable parameters (repeated or too similar configurations); "
-            "not reported as a calibration")  # fmt: skip
+            "not reported as a calibration"
+        )
     r = np.linalg.norm(result.residuals, axis=1)
     comp = result.residuals.ravel()
     scale = 1.4826 * np.median(np.abs(comp - np.median(comp)))
@@ -182,8 +191,9 @@ def calibrate(
             f"(σ ≈ {scale:.4f} mm per axis); check the row or use --robust to down-weight it",
             source=f"{data.source}:{int(cal.rows[worst])}",
         )
-    verdict = check_plausibility(nominal, result, cal, validation=val,
-                                 sigma_mm=sigma_mm).require(allow_large_changes=allow_large_changes, source=data.source)
+    verdict = check_plausibility(nominal, result, cal, validation=val, sigma_mm=sigma_mm).require(
+        allow_large_changes=allow_large_changes, source=data.source
+    )
     notes.extend(verdict.warnings)
     notes.extend(f"accepted (--allow-large-changes): {p.message}" for p in verdict.problems)
     vt = None if codes is None else nominal.target_codes(val.target)

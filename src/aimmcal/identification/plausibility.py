@@ -140,11 +140,17 @@ class PlausibilityVerdict:
         raise IdentificationError(f"{source}: {self.message}{hint}" if source else self.message + hint)
 
     def to_dict(self) -> dict:
-        return {"success": self.success, "status": self.status, "message": self.message,
-                "likely_cause": self.likely_cause, "residual_ratio": self.residual_ratio,
-                "warnings": list(self.warnings),
-                "problems": [{"kind": p.kind, "name": p.name, "value": p.value, "limit": p.limit, "message": p.message}
-                             for p in self.problems]}  # fmt: skip
+        return {
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "likely_cause": self.likely_cause,
+            "residual_ratio": self.residual_ratio,
+            "warnings": list(self.warnings),
+            "problems": [
+                {"kind": p.kind, "name": p.name, "value": p.value, "limit": p.limit, "message": p.message} for p in self.problems
+            ],
+        }
 
 
 def arm_reach_mm(model: KinematicModel) -> float:
@@ -207,8 +213,10 @@ def likely_cause(nominal: KinematicModel, data: Measurements) -> str:
         i, j = map(int, np.argwhere(outside)[0])
         unit, f = ("°", 180 / math.pi) if revolute[j] else (" mm", 1.0)
         n = int(outside[:, j].sum())
-        return (f"q{j + 1} is outside its limits [{lo[j] * f:g}, {hi[j] * f:g}]{unit} on {n} row(s) "
-                f"(first: row {int(rows[i])}, {q[i, j] * f:.6g}{unit}): a swapped column or a wrong joint unit")  # fmt: skip
+        return (
+            f"q{j + 1} is outside its limits [{lo[j] * f:g}, {hi[j] * f:g}]{unit} on {n} row(s) "
+            f"(first: row {int(rows[i])}, {q[i, j] * f:.6g}{unit}): a swapped column or a wrong joint unit"
+        )
     if revolute.any() and len(q) >= 3:
         qr = np.abs(q[:, revolute])
         if qr.max() <= np.deg2rad(2 * math.pi) * (1 + 1e-9) and qr.max() > 0:
@@ -222,15 +230,20 @@ def likely_cause(nominal: KinematicModel, data: Measurements) -> str:
     reach = arm_reach_mm(nominal)
     if sp > 0 and sm / sp < 0.02:
         if reach > 50_000.0:
-            return (f"the robot's reach is {reach / 1000:.3g} m: its file's lengths look like mm while it declares "
-                    "units: {length: m}")
-        return (f"the measured positions spread {sm:.4g} mm, {sp / max(sm, 1e-300):.3g}× less than the robot predicts "
-                f"({sp:.4g} mm): positions in metres instead of mm (convert, or name the columns x_m, y_m, z_m)")  # fmt: skip
+            return (
+                f"the robot's reach is {reach / 1000:.3g} m: its file's lengths look like mm while it declares units: {{length: m}}"
+            )
+        return (
+            f"the measured positions spread {sm:.4g} mm, {sp / max(sm, 1e-300):.3g}× less than the robot predicts "
+            f"({sp:.4g} mm): positions in metres instead of mm (convert, or name the columns x_m, y_m, z_m)"
+        )
     if sp > 0 and sm / sp > 50:
         if reach < 50.0:
             return f"the robot's reach is {reach:.3g} mm: its file's lengths look like metres while it declares mm"
-        return (f"the measured positions spread {sm:.4g} mm, {sm / sp:.3g}× more than the robot predicts: "
-                "a wrong length unit (positions must be mm)")
+        return (
+            f"the measured positions spread {sm:.4g} mm, {sm / sp:.3g}× more than the robot predicts: "
+            "a wrong length unit (positions must be mm)"
+        )
     if len(q) >= 4 and _mirror_gain(predicted, meas) > 3.0:
         return "the measured positions fit the robot far better mirrored: two of the x, y, z columns are swapped"
     return "check the units (mm, degrees) and the column order of the data"
@@ -271,9 +284,15 @@ def check_plausibility(
     warnings: list[str] = []
     assumed = limits.assumed_sigma_mm if sigma_mm is None else float(sigma_mm)
     if result.status <= 0:
-        problems.append(PlausibilityProblem(
-            "not_converged", "solver", float(result.iterations), float("nan"),
-            f"the {result.method} fit did not converge after {result.iterations} evaluations ({result.message.rstrip('.')})"))  # fmt: skip
+        problems.append(
+            PlausibilityProblem(
+                "not_converged",
+                "solver",
+                float(result.iterations),
+                float("nan"),
+                f"the {result.method} fit did not converge after {result.iterations} evaluations ({result.message.rstrip('.')})",
+            )
+        )
     model = result.model
     deg = 180.0 / math.pi
     for name in model.parameter_names:
@@ -284,22 +303,36 @@ def check_plausibility(
         if kind in _ARM_LENGTHS:
             limit = max(limits.length_fraction * abs(nominal[name]), limits.length_mm)
             if abs(change) > limit:
-                problems.append(PlausibilityProblem(
-                    "parameter", name, float(change), float(limit),
-                    f"{name} changed by {change:+.6g} mm (nominal {nominal[name]:.6g} mm, bound ±{limit:.3g} mm)"))  # fmt: skip
+                problems.append(
+                    PlausibilityProblem(
+                        "parameter",
+                        name,
+                        float(change),
+                        float(limit),
+                        f"{name} changed by {change:+.6g} mm (nominal {nominal[name]:.6g} mm, bound ±{limit:.3g} mm)",
+                    )
+                )
         elif kind in _ARM_ANGLES:
             limit = limits.angle_deg
             c = (change + math.pi) % (2 * math.pi) - math.pi
             if abs(c) * deg > limit:
-                problems.append(PlausibilityProblem(
-                    "parameter", name, float(c * deg), float(limit),
-                    f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"))  # fmt: skip
+                problems.append(
+                    PlausibilityProblem(
+                        "parameter", name, float(c * deg), float(limit), f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"
+                    )
+                )
     for name in model.payload_parameter_names:
         change = model[name] - nominal[name] if name in nominal.parameter_names else 0.0
         if abs(change) > limits.payload_mm:
-            problems.append(PlausibilityProblem(
-                "parameter", name, float(change), limits.payload_mm,
-                f"{name} (payload centre of mass) changed by {change:+.6g} mm (bound ±{limits.payload_mm:g} mm)"))  # fmt: skip
+            problems.append(
+                PlausibilityProblem(
+                    "parameter",
+                    name,
+                    float(change),
+                    limits.payload_mm,
+                    f"{name} (payload centre of mass) changed by {change:+.6g} mm (bound ±{limits.payload_mm:g} mm)",
+                )
+            )
     for name in (*(f"tool.{k}" for k in "xyz"), *model.target_parameter_names):
         if name not in model.parameter_names:
             continue
@@ -308,9 +341,15 @@ def check_plausibility(
             continue
         change = model[name] - nominal[ref]
         if abs(change) > limits.tool_mm:
-            problems.append(PlausibilityProblem(
-                "tool", name, float(change), limits.tool_mm,
-                f"{name} changed by {change:+.6g} mm (bound ±{limits.tool_mm:g} mm)"))  # fmt: skip
+            problems.append(
+                PlausibilityProblem(
+                    "tool",
+                    name,
+                    float(change),
+                    limits.tool_mm,
+                    f"{name} changed by {change:+.6g} mm (bound ±{limits.tool_mm:g} mm)",
+                )
+            )
     if data is not None and len(data) and model.compliance_parameter_names:
         found, notes = _compliance_checks(nominal, model, data, limits)
         problems.extend(found)
@@ -321,10 +360,15 @@ def check_plausibility(
     if len(p):
         far = float(np.linalg.norm(p - model.T_world_base[:3, 3], axis=1).max())
         if not far <= bound:
-            problems.append(PlausibilityProblem(
-                "base", "base", far, bound,
-                f"the calibrated base is {far:.6g} mm from a measured TCP position, beyond the arm's reach "
-                f"({bound:.6g} mm)"))  # fmt: skip
+            problems.append(
+                PlausibilityProblem(
+                    "base",
+                    "base",
+                    far,
+                    bound,
+                    f"the calibrated base is {far:.6g} mm from a measured TCP position, beyond the arm's reach ({bound:.6g} mm)",
+                )
+            )
     res = np.asarray(result.residuals, dtype=float)
     if data is None:
         keep = np.ones(len(res), dtype=bool)
@@ -337,23 +381,37 @@ def check_plausibility(
         stated = "stated" if (data.sigma_mm is not None or data.covariance_mm2 is not None) else f"assumed {assumed:g} mm"
     if not ratio <= limits.residual_ratio:
         rms = float(np.sqrt((res[keep, :3] ** 2).mean()))
-        problems.append(PlausibilityProblem(
-            "residual", "residual", ratio, limits.residual_ratio,
-            f"the residual RMS {rms:.4g} mm per axis is {ratio:.3g}× the {stated} measurement σ (bound {limits.residual_ratio:g}×)"))  # fmt: skip
+        problems.append(
+            PlausibilityProblem(
+                "residual",
+                "residual",
+                ratio,
+                limits.residual_ratio,
+                f"the residual RMS {rms:.4g} mm per axis is {ratio:.3g}× the {stated} measurement σ "
+                f"(bound {limits.residual_ratio:g}×)",
+            )
+        )
     if validation is not None and len(validation):
         rv = np.asarray(validation.p_world) - tcp_position(model, validation.q, target=_target_codes(model, validation))
         vr = whitened_ratio(validation, rv, 0, assumed_sigma_mm=assumed)
         if not vr <= limits.residual_ratio:
-            problems.append(PlausibilityProblem(
-                "validation_residual", "validation", vr, limits.residual_ratio,
-                f"the held-out residual RMS {float(np.sqrt((rv**2).mean())):.4g} mm per axis is {vr:.3g}× the "
-                f"measurement σ (bound {limits.residual_ratio:g}×)"))  # fmt: skip
+            problems.append(
+                PlausibilityProblem(
+                    "validation_residual",
+                    "validation",
+                    vr,
+                    limits.residual_ratio,
+                    f"the held-out residual RMS {float(np.sqrt((rv**2).mean())):.4g} mm per axis is {vr:.3g}× the "
+                    f"measurement σ (bound {limits.residual_ratio:g}×)",
+                )
+            )
     n_eq = 3 * len(res)
     if n_eq < limits.min_equations_per_parameter * len(result.free):
         warnings.append(
             f"{len(result.free)} parameters from {len(res)} poses ({n_eq} equations): fewer than "
             f"{limits.min_equations_per_parameter:g} equations per parameter, the estimate is poorly determined; "
-            f"measure at least {math.ceil(limits.min_equations_per_parameter * len(result.free) / 3)} poses")  # fmt: skip
+            f"measure at least {math.ceil(limits.min_equations_per_parameter * len(result.free) / 3)} poses"
+        )
     if not problems:
         return PlausibilityVerdict(True, "plausible", "plausible", (), tuple(warnings), None, ratio)
     order = ("not_converged", "residual", "validation_residual", "parameter", "compliance", "base", "tool")
@@ -367,8 +425,9 @@ def check_plausibility(
     return PlausibilityVerdict(False, status, message, tuple(problems), tuple(warnings), cause, ratio)
 
 
-def _compliance_checks(nominal: KinematicModel, model: KinematicModel, data: Measurements,
-                       limits: PlausibilityLimits) -> tuple[list[PlausibilityProblem], list[str]]:
+def _compliance_checks(
+    nominal: KinematicModel, model: KinematicModel, data: Measurements, limits: PlausibilityLimits
+) -> tuple[list[PlausibilityProblem], list[str]]:
     """Check 4 and the negative-compliance warning (module docs): each ``jointJ.c`` by the joint
     deflection it causes at the measured configurations."""
     tau_max = np.abs(gravity_torques(model, data.q)).max(axis=0)  # (n_joints,) N·m
@@ -376,24 +435,37 @@ def _compliance_checks(nominal: KinematicModel, model: KinematicModel, data: Mea
     deg = 180.0 / math.pi
     problems, warnings = [], []
     for name in model.compliance_parameter_names:
-        j = int(name[len("joint"):].split(".", 1)[0]) - 1
+        j = int(name[len("joint") :].split(".", 1)[0]) - 1
         change = abs(c[j] - c0[j]) * tau_max[j] * deg
         if not change <= limits.angle_deg:
-            problems.append(PlausibilityProblem(
-                "compliance", name, float(change), limits.angle_deg,
-                f"{name} = {c[j]:.4g} rad/(N·m) changes joint {j + 1}'s deflection by up to {change:.4g}° under the "
-                f"{tau_max[j]:.4g} N·m of gravity at the measured poses (bound {limits.angle_deg:g}°)"))  # fmt: skip
+            problems.append(
+                PlausibilityProblem(
+                    "compliance",
+                    name,
+                    float(change),
+                    limits.angle_deg,
+                    f"{name} = {c[j]:.4g} rad/(N·m) changes joint {j + 1}'s deflection by up to {change:.4g}° under the "
+                    f"{tau_max[j]:.4g} N·m of gravity at the measured poses (bound {limits.angle_deg:g}°)",
+                )
+            )
         elif c[j] < 0 and -c[j] * tau_max[j] * deg > limits.negative_compliance_deg:
             warnings.append(
                 f"{name} = {c[j]:.4g} rad/(N·m) is negative: joint {j + 1} would rise against gravity by up to "
-                f"{-c[j] * tau_max[j] * deg:.4g}°; the compliance absorbs something else or the load model is wrong")  # fmt: skip
+                f"{-c[j] * tau_max[j] * deg:.4g}°; the compliance absorbs something else or the load model is wrong"
+            )
     return problems, warnings
 
 
 def _joined(a: Measurements, b: Measurements) -> Measurements:
     target = None
     if a.target is not None or b.target is not None:
-        target = np.concatenate([np.full(len(x), "", dtype=object) if x.target is None else x.target.astype(object)
-                                 for x in (a, b)]).astype(str)  # fmt: skip
-    return Measurements(q=np.concatenate([a.q, b.q]), p_world=np.concatenate([a.p_world, b.p_world]),
-                        rows=np.concatenate([a.rows, b.rows]), source=a.source, target=target)  # fmt: skip
+        target = np.concatenate(
+            [np.full(len(x), "", dtype=object) if x.target is None else x.target.astype(object) for x in (a, b)]
+        ).astype(str)
+    return Measurements(
+        q=np.concatenate([a.q, b.q]),
+        p_world=np.concatenate([a.p_world, b.p_world]),
+        rows=np.concatenate([a.rows, b.rows]),
+        source=a.source,
+        target=target,
+    )

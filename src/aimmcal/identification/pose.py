@@ -40,11 +40,14 @@ def with_six_dof_tool(model: KinematicModel, data: Measurements) -> KinematicMod
     rot = (R_flange.inv() * Rotation.from_matrix(data.R_world)).mean()
     joints = [model.joint_spec(j) for j in range(model.n_joints)]
     return KinematicModel.from_joints(
-        model.name, joints, base=[model[n] for n in model.base_parameter_names],
+        model.name,
+        joints,
+        base=[model[n] for n in model.base_parameter_names],
         tool=[model["tool.x"], model["tool.y"], model["tool.z"], *rot.as_euler("XYZ")],
-        tools={t: [model[f"tool[{t}].{a}"] for a in "xyz"] for t in model.targets}, load=model.load,
+        tools={t: [model[f"tool[{t}].{a}"] for a in "xyz"] for t in model.targets},
+        load=model.load,
         compliance={j + 1: c for j, c in enumerate(model.compliance_vector()) if c != 0.0},
-    )  # fmt: skip
+    )
 
 
 def _pose_residuals(model: KinematicModel, data: Measurements, params: Array) -> tuple[Array, Array]:
@@ -129,8 +132,7 @@ def identify_pose(
         J = np.concatenate([J[:, :3] / sp[:, None, None], J[:, 3:] / orientation_sigma_rad], axis=1)
         return -J.reshape(-1, len(idx))
 
-    sol = least_squares(fun, base[idx], jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev,
-                        ftol=1e-12, xtol=1e-12, gtol=1e-12)  # fmt: skip
+    sol = least_squares(fun, base[idx], jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
     model = start.with_parameters(params(sol.x))
     dp, _ = _pose_residuals(model, data, model.parameters)
     Jw = -jac(sol.x)

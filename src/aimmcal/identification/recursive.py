@@ -68,8 +68,9 @@ def _whitener(data: Measurements):
     return lambda a: a * (w3 if a.ndim == 1 else w3[:, None])
 
 
-def recursive_update(state: RecursiveState, data: Measurements, *, process_noise: ArrayLike | None = None,
-                     iterations: int = 10, tol: float = 1e-13) -> RecursiveState:  # fmt: skip
+def recursive_update(
+    state: RecursiveState, data: Measurements, *, process_noise: ArrayLike | None = None, iterations: int = 10, tol: float = 1e-13
+) -> RecursiveState:
     """Update ``state`` by the measurements ``data`` (see module docs).
 
     Parameters

@@ -634,9 +634,15 @@ def variance_factor_test(
     hi = float(special.chdtri(dof, alpha / 2)) / dof
     vf = stat / dof
     if vf > hi:
-        status, msg = "too_large", f"variance factor {vf:.3g} > {hi:.3g} (p = {p:.2g}, α = {alpha:g}): the covariance is too optimistic"
+        status, msg = (
+            "too_large",
+            f"variance factor {vf:.3g} > {hi:.3g} (p = {p:.2g}, α = {alpha:g}): the covariance is too optimistic",
+        )
     elif vf < lo:
-        status, msg = "too_small", f"variance factor {vf:.3g} < {lo:.3g} (p = {p:.2g}, α = {alpha:g}): the covariance is too pessimistic"
+        status, msg = (
+            "too_small",
+            f"variance factor {vf:.3g} < {lo:.3g} (p = {p:.2g}, α = {alpha:g}): the covariance is too pessimistic",
+        )
     else:
         status, msg = "consistent", f"variance factor {vf:.3g} within [{lo:.3g}, {hi:.3g}] (p = {p:.2g}, α = {alpha:g})"
     return VarianceFactorTest(stat, dof, vf, p, alpha, lo, hi, status == "consistent", status, msg)

@@ -60,8 +60,9 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **kwargs: object
     except FileNotFoundError:
         st = None
     if st is not None and not stat.S_ISREG(st.st_mode):
-        raise DataError("exists and is not a regular file (a device, FIFO, socket or folder): refusing to replace it",
-                        source=os.fspath(path))  # fmt: skip
+        raise DataError(
+            "exists and is not a regular file (a device, FIFO, socket or folder): refusing to replace it", source=os.fspath(path)
+        )
     final.parent.mkdir(parents=True, exist_ok=True)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)

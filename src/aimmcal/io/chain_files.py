@@ -111,7 +111,7 @@ def _ur_parameters(block: str) -> dict:
             if m and current is not None and section is not None:
                 current[m.group(2)] = float(m.group(3))
                 if m.group(1):
-                    where = (f"{section}.joint{len(out[section])}" if section.startswith("robot") else section)
+                    where = f"{section}.joint{len(out[section])}" if section.startswith("robot") else section
                     out["selected"].add(f"{where}.{m.group(2)}")
     return out
 
@@ -129,8 +129,7 @@ def _floats(text: str, where: str) -> list[float]:
 def _statistics(block: str) -> URChainStatistics | None:
     num = r"([-+0-9.eE]+)"
     pos = re.search(rf"Position:\s*Mean error:\s*{num} m\s*Standard deviation:\s*{num} m\s*Max error:\s*{num} m", block)
-    rot = re.search(rf"Rotation:\s*Mean error:\s*{num} rad\s*Standard deviation:\s*{num} rad\s*Max error:\s*{num} rad",
-                    block)
+    rot = re.search(rf"Rotation:\s*Mean error:\s*{num} rad\s*Standard deviation:\s*{num} rad\s*Max error:\s*{num} rad", block)
     if pos is None or rot is None:
         return None
     p = [1000.0 * float(v) for v in pos.groups()]
@@ -138,8 +137,9 @@ def _statistics(block: str) -> URChainStatistics | None:
     return URChainStatistics(*p, *o)
 
 
-def read_ur_chain_measurement(path: str | os.PathLike[str], *, joints: tuple[int, int] = (6, 6)
-                              ) -> tuple[ChainMeasurements, URChainResult]:
+def read_ur_chain_measurement(
+    path: str | os.PathLike[str], *, joints: tuple[int, int] = (6, 6)
+) -> tuple[ChainMeasurements, URChainResult]:
     """Rows and UR's result of a ``chainMeasurement.dat`` (see module docs).
 
     Parameters
@@ -184,8 +184,7 @@ def read_ur_chain_measurement(path: str | os.PathLike[str], *, joints: tuple[int
     if not P:
         raise DataError("no 'p[...] f[...]' rows", source=src)
     P_, F_ = np.array(P), np.array(F)
-    data = ChainMeasurements(P_[:, : joints[0]], P_[:, joints[0] :], F_[:, : joints[0]], F_[:, joints[0] :],
-                             np.array(rows), src)
+    data = ChainMeasurements(P_[:, : joints[0]], P_[:, joints[0] :], F_[:, : joints[0]], F_[:, joints[0] :], np.array(rows), src)
     block = "\n".join(lines[end:])
     calib = verif = None
     if "Data used to calibrate with" in block:
@@ -193,8 +192,9 @@ def read_ur_chain_measurement(path: str | os.PathLike[str], *, joints: tuple[int
         calib = _statistics(head)
         verif = _statistics(tail) if tail else None
     par = _ur_parameters(block)
-    return data, URChainResult(calib, verif, block, tuple(par["robot1"]), tuple(par["robot2"]), par["base"], par["tcp"],
-                               frozenset(par["selected"]))
+    return data, URChainResult(
+        calib, verif, block, tuple(par["robot1"]), tuple(par["robot2"]), par["base"], par["tcp"], frozenset(par["selected"])
+    )
 
 
 #: UR's dual-robot calibration holds out every 6th row (rows 6, 12, … of the 289): found by evaluating
@@ -223,8 +223,9 @@ def _unit_factor(kind: str, unit: str | None, prismatic: bool, where: str) -> fl
     return table[u]
 
 
-def read_chain_csv(path: str | os.PathLike[str], *, joints: tuple[int, int],
-                   prismatic: tuple[tuple[bool, ...], tuple[bool, ...]] | None = None) -> ChainMeasurements:
+def read_chain_csv(
+    path: str | os.PathLike[str], *, joints: tuple[int, int], prismatic: tuple[tuple[bool, ...], tuple[bool, ...]] | None = None
+) -> ChainMeasurements:
     """Rows of a chain CSV (see module docs) for arms of ``joints = (n1, n2)`` joints.
 
     ``prismatic``: per arm, which joints are prismatic (their columns are mm / N).
@@ -240,8 +241,11 @@ def read_chain_csv(path: str | os.PathLike[str], *, joints: tuple[int, int],
     pr = prismatic or ((False,) * joints[0], (False,) * joints[1])
     text = read_text(path, max_bytes=MAX_CSV_BYTES, what="chain CSV")
     try:
-        table = [r for r in csv.reader(io.StringIO(text, newline="")) if r and not (len(r) == 1 and not r[0].strip())
-                 and not r[0].lstrip().startswith("#")]
+        table = [
+            r
+            for r in csv.reader(io.StringIO(text, newline=""))
+            if r and not (len(r) == 1 and not r[0].strip()) and not r[0].lstrip().startswith("#")
+        ]
     except csv.Error as exc:
         raise DataError(f"cannot read: {exc}", source=src) from None
     if not table:
@@ -251,8 +255,7 @@ def read_chain_csv(path: str | os.PathLike[str], *, joints: tuple[int, int],
     for c, h in enumerate(header):
         m = _HEADER.match(h)
         if m is None:
-            raise DataError(f"unknown column {h!r} (expected q1_1 [rad] … q2_n [rad], tau1_1 [N·m] …)",
-                            source=f"{src}:header")
+            raise DataError(f"unknown column {h!r} (expected q1_1 [rad] … q2_n [rad], tau1_1 [N·m] …)", source=f"{src}:header")
         kind, arm, j, unit = m.group(1), int(m.group(2)), int(m.group(3)), m.group(4)
         if not 1 <= j <= joints[arm - 1]:
             raise DataError(f"column {h!r}: arm {arm} has joints 1..{joints[arm - 1]}", source=f"{src}:header")
@@ -288,12 +291,19 @@ def read_chain_csv(path: str | os.PathLike[str], *, joints: tuple[int, int],
     def stack(kind: str, arm: int) -> Array:
         return np.column_stack([out[(kind, arm, j)] for j in range(1, joints[arm - 1] + 1)])
 
-    return ChainMeasurements(stack("q", 1), stack("q", 2), stack("tau", 1) if has_tau else None,
-                             stack("tau", 2) if has_tau else None, np.arange(1, len(body) + 1), src)
+    return ChainMeasurements(
+        stack("q", 1),
+        stack("q", 2),
+        stack("tau", 1) if has_tau else None,
+        stack("tau", 2) if has_tau else None,
+        np.arange(1, len(body) + 1),
+        src,
+    )
 
 
-def write_chain_csv(path: str | os.PathLike[str], data: ChainMeasurements, *,
-                    prismatic: tuple[tuple[bool, ...], tuple[bool, ...]] | None = None) -> None:
+def write_chain_csv(
+    path: str | os.PathLike[str], data: ChainMeasurements, *, prismatic: tuple[tuple[bool, ...], tuple[bool, ...]] | None = None
+) -> None:
     """Write ``data`` as a chain CSV (rad / mm, N·m / N; full precision), atomically."""
     n1, n2 = data.q1.shape[1], data.q2.shape[1]
     pr = prismatic or ((False,) * n1, (False,) * n2)
@@ -314,8 +324,11 @@ def _pose(value: object, where: str) -> Array:
     xyz = value.get("xyz_mm", [0.0, 0.0, 0.0])
     rpy = value.get("rpy_deg", [0.0, 0.0, 0.0])
     for key, v in (("xyz_mm", xyz), ("rpy_deg", rpy)):
-        if not isinstance(v, list) or len(v) != 3 or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                              and np.isfinite(x) for x in v):
+        if (
+            not isinstance(v, list)
+            or len(v) != 3
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+        ):
             raise DataError(f"{key} must be a list of 3 finite numbers, got {v!r}", source=f"{where}.{key}")
     return from_xyz_euler(np.array(xyz, dtype=float), np.array(rpy, dtype=float), "XYZ", degrees=True)
 
@@ -350,10 +363,10 @@ def connector_document(T_flange1_flange2, T_base1_base2, *, description: str | N
     return doc
 
 
-def save_connector(path: str | os.PathLike[str], T_flange1_flange2, T_base1_base2, *,
-                   description: str | None = None) -> None:
+def save_connector(path: str | os.PathLike[str], T_flange1_flange2, T_base1_base2, *, description: str | None = None) -> None:
     """Write a connector YAML atomically."""
     import yaml
 
-    atomic_write_text(path, yaml.safe_dump(connector_document(T_flange1_flange2, T_base1_base2,
-                                                              description=description), sort_keys=False))
+    atomic_write_text(
+        path, yaml.safe_dump(connector_document(T_flange1_flange2, T_base1_base2, description=description), sort_keys=False)
+    )

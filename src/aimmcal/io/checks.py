@@ -87,13 +87,15 @@ def _parse(lines: list[str], head: int, model: KinematicModel, name: str) -> lis
         raise DataError(f"missing column(s) {missing} (robot {model.name!r} has {n} joints)", source=where)
     unknown = [c for c in header if c not in (*base, "sigma_mm", *COVARIANCE_COLUMNS)]
     if unknown:
-        raise DataError(f"unknown column(s) {unknown} (expected time_h, station, q1..q{n}, x, y, z and sigma_mm or "
-                        f"{', '.join(COVARIANCE_COLUMNS)})", source=where)  # fmt: skip
+        raise DataError(
+            f"unknown column(s) {unknown} (expected time_h, station, q1..q{n}, x, y, z and sigma_mm or "
+            f"{', '.join(COVARIANCE_COLUMNS)})",
+            source=where,
+        )
     cov_cols = [c for c in COVARIANCE_COLUMNS if c in header]
     has_sigma = "sigma_mm" in header
     if has_sigma == bool(cov_cols) or (cov_cols and len(cov_cols) != 6):
-        raise DataError("give either sigma_mm or all six covariance cells cxx, cxy, cxz, cyy, cyz, czz (mm²)",
-                        source=where)  # fmt: skip
+        raise DataError("give either sigma_mm or all six covariance cells cxx, cxy, cxz, cyy, cyz, czz (mm²)", source=where)
     col = {h: i for i, h in enumerate(header)}
     numeric = ["time_h", *joints, "x", "y", "z", *(["sigma_mm"] if has_sigma else list(COVARIANCE_COLUMNS))]
     limit = dict.fromkeys(numeric, MAX_ABS_MM)
@@ -120,8 +122,10 @@ def _parse(lines: list[str], head: int, model: KinematicModel, name: str) -> lis
             raise DataError("column 'station': empty", source=f"{name}:{line}")
         key = (t, st, *vals[1 : n + 1])
         if key in seen:  # a copied row would count one measurement twice in the drift test
-            raise DataError(f"station {st!r} at time_h {t:g} in the same configuration is given twice (first on line "
-                            f"{seen[key]})", source=f"{name}:{line}")  # fmt: skip
+            raise DataError(
+                f"station {st!r} at time_h {t:g} in the same configuration is given twice (first on line {seen[key]})",
+                source=f"{name}:{line}",
+            )
         seen[key] = line
         values.append(vals)
         stations.append(st)
@@ -147,25 +151,40 @@ def _parse(lines: list[str], head: int, model: KinematicModel, name: str) -> lis
         idx = np.flatnonzero(times == t)
         C = np.zeros((3 * idx.size, 3 * idx.size))
         C.reshape(idx.size, 3, idx.size, 3)[np.arange(idx.size), :, np.arange(idx.size), :] = cov[idx]
-        m = Measurements(q=q[idx], p_world=p[idx], sigma_mm=np.sqrt(np.trace(cov[idx], axis1=1, axis2=2) / 3.0),
-                         rows=rows_a[idx], source=name, covariance_mm2=C)  # fmt: skip
+        m = Measurements(
+            q=q[idx],
+            p_world=p[idx],
+            sigma_mm=np.sqrt(np.trace(cov[idx], axis1=1, axis2=2) / 3.0),
+            rows=rows_a[idx],
+            source=name,
+            covariance_mm2=C,
+        )
         out.append((float(t), tuple(stations[i] for i in idx), m))
     return out
 
 
-def write_checks(path: str | os.PathLike[str], checks: Sequence[tuple[float, Sequence[str], Array, Array, Array]],
-                 model: KinematicModel) -> None:  # fmt: skip
+def write_checks(
+    path: str | os.PathLike[str], checks: Sequence[tuple[float, Sequence[str], Array, Array, Array]], model: KinematicModel
+) -> None:
     """Write checks ``(time_h, stations, q (n, joints) rad, p (n, 3) mm, covariance (n, 3, 3) mm²)``."""
     n = model.n_joints
     sc = _scale(model)
     out = io.StringIO()
-    out.write("# aimmcal checks: time_h hours since the calibration, joints in degrees (mm prismatic), "
-              "world positions in mm, covariance in mm² (docs/formats.md)\n")  # fmt: skip
+    out.write(
+        "# aimmcal checks: time_h hours since the calibration, joints in degrees (mm prismatic), "
+        "world positions in mm, covariance in mm² (docs/formats.md)\n"
+    )
     w = csv.writer(out, lineterminator="\n")
     w.writerow(["time_h", "station", *(f"q{j}" for j in range(1, n + 1)), "x", "y", "z", *COVARIANCE_COLUMNS])
     for t, sts, q, p, C in checks:
         for s, qi, pi, Ci in zip(sts, np.asarray(q), np.asarray(p), np.asarray(C), strict=True):
-            w.writerow([repr(float(t)), s, *(repr(float(v)) for v in qi / sc), *(repr(float(v)) for v in pi),
-                        *(repr(float(Ci[i, j])) for i, j in _SYM)])  # fmt: skip
+            w.writerow(
+                [
+                    repr(float(t)),
+                    s,
+                    *(repr(float(v)) for v in qi / sc),
+                    *(repr(float(v)) for v in pi),
+                    *(repr(float(Ci[i, j])) for i, j in _SYM),
+                ]
+            )
     atomic_write_text(path, out.getvalue())
-

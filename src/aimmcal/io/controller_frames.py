@@ -79,11 +79,14 @@ def matrix_from_abc(abc_deg: ArrayLike) -> Array:
     """Rotation matrices ``Rz(A)·Ry(B)·Rx(C)`` ``(..., 3, 3)`` of KUKA angles ``(..., 3)`` (deg)."""
     a, b, c = np.moveaxis(np.radians(np.asarray(abc_deg, dtype=float)), -1, 0)
     ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    return np.stack([
-        np.stack([ca * cb, ca * sb * sc - sa * cc, ca * sb * cc + sa * sc], axis=-1),
-        np.stack([sa * cb, sa * sb * sc + ca * cc, sa * sb * cc - ca * sc], axis=-1),
-        np.stack([-sb, cb * sc, cb * cc], axis=-1),
-    ], axis=-2)  # fmt: skip
+    return np.stack(
+        [
+            np.stack([ca * cb, ca * sb * sc - sa * cc, ca * sb * cc + sa * sc], axis=-1),
+            np.stack([sa * cb, sa * sb * sc + ca * cc, sa * sb * cc - ca * sc], axis=-1),
+            np.stack([-sb, cb * sc, cb * cc], axis=-1),
+        ],
+        axis=-2,
+    )
 
 
 def krl_frame(T: ArrayLike) -> Array:
@@ -109,7 +112,7 @@ def krl_frame_text(T: ArrayLike, *, decimals: int = KRL_DECIMALS) -> str:
     v = krl_frame(T)
     if v.shape != (6,):
         raise DataError(f"expected one 4x4 transform, got shape {np.shape(T)}", source="KRL frame")
-    v = np.where(np.abs(v) < 0.5 * 10.0 ** -decimals, 0.0, v)  # no "-0.000000"
+    v = np.where(np.abs(v) < 0.5 * 10.0**-decimals, 0.0, v)  # no "-0.000000"
     return "{" + ",".join(f"{k} {x:.{decimals}f}" for k, x in zip("XYZABC", v, strict=True)) + "}"
 
 
@@ -230,14 +233,18 @@ def matrix_from_quaternion(q: ArrayLike, *, source: str = "quaternion") -> Array
         raise DataError(f"expected finite q1..q4, got shape {q.shape}", source=source)
     norm = np.linalg.norm(q, axis=-1)
     if (np.abs(norm - 1.0) > QUAT_NORM_TOL).any():
-        raise DataError(f"quaternion is not normalised (|q| = {float(norm.flat[np.argmax(np.abs(norm - 1.0))]):.6g})",
-                        source=source)
+        raise DataError(
+            f"quaternion is not normalised (|q| = {float(norm.flat[np.argmax(np.abs(norm - 1.0))]):.6g})", source=source
+        )
     w, x, y, z = np.moveaxis(q / norm[..., None], -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-    ], axis=-2)  # fmt: skip
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
 
 
 def rapid_pose(T: ArrayLike) -> tuple[Array, Array]:
@@ -262,14 +269,21 @@ def rapid_pose_text(T: ArrayLike) -> str:
     t, q = rapid_pose(T)
     if t.shape != (3,):
         raise DataError(f"expected one 4x4 transform, got shape {np.shape(T)}", source="RAPID pose")
-    t = np.where(np.abs(t) < 0.5 * 10.0 ** -RAPID_POS_DECIMALS, 0.0, t)
-    q = np.where(np.abs(q) < 0.5 * 10.0 ** -RAPID_QUAT_DECIMALS, 0.0, q)
-    return ("[[" + ",".join(f"{v:.{RAPID_POS_DECIMALS}f}" for v in t) + "],["
-            + ",".join(f"{v:.{RAPID_QUAT_DECIMALS}f}" for v in q) + "]]")
+    t = np.where(np.abs(t) < 0.5 * 10.0**-RAPID_POS_DECIMALS, 0.0, t)
+    q = np.where(np.abs(q) < 0.5 * 10.0**-RAPID_QUAT_DECIMALS, 0.0, q)
+    return (
+        "[["
+        + ",".join(f"{v:.{RAPID_POS_DECIMALS}f}" for v in t)
+        + "],["
+        + ",".join(f"{v:.{RAPID_QUAT_DECIMALS}f}" for v in q)
+        + "]]"
+    )
 
 
-_POSE = re.compile(rf"\[\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*,\s*"
-                   rf"\[\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*\]")
+_POSE = re.compile(
+    rf"\[\s*\[\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*,\s*"
+    rf"\[\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*\]\s*\]"
+)
 
 
 def parse_rapid_pose(text: str, source: str = "RAPID pose") -> Array:
@@ -291,14 +305,15 @@ class RapidLoad:
     inertia_kgm2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def text(self) -> str:
-        return (f"[{self.mass_kg:.6g},[{','.join(f'{v:.6f}' for v in self.cog_mm)}],"
-                f"[{','.join(f'{v:.6g}' for v in self.aom)}],{','.join(f'{v:.6g}' for v in self.inertia_kgm2)}]")
+        return (
+            f"[{self.mass_kg:.6g},[{','.join(f'{v:.6f}' for v in self.cog_mm)}],"
+            f"[{','.join(f'{v:.6g}' for v in self.aom)}],{','.join(f'{v:.6g}' for v in self.inertia_kgm2)}]"
+        )
 
 
 def _rapid_name(name: str) -> str:
     if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,31}", name):
-        raise DataError(f"not a RAPID identifier (a letter, then letters, digits, _; at most 32): {name!r}",
-                        source="RAPID name")
+        raise DataError(f"not a RAPID identifier (a letter, then letters, digits, _; at most 32): {name!r}", source="RAPID name")
     return name
 
 
@@ -309,16 +324,15 @@ def rapid_tooldata_text(name: str, T_flange_tcp: ArrayLike, load: RapidLoad | No
 
 def rapid_wobjdata_text(name: str, T_world_uframe: ArrayLike) -> str:
     """``PERS wobjdata name := [FALSE,TRUE,"",uframe,[[0,0,0],[1,0,0,0]]];`` (fixed user frame)."""
-    return (f"PERS wobjdata {_rapid_name(name)} := [FALSE,TRUE,\"\",{rapid_pose_text(T_world_uframe)},"
-            "[[0,0,0],[1,0,0,0]]];")
+    return f'PERS wobjdata {_rapid_name(name)} := [FALSE,TRUE,"",{rapid_pose_text(T_world_uframe)},[[0,0,0],[1,0,0,0]]];'
 
 
-def rapid_frames_text(*, wobjs: Mapping[str, Array], tools: Mapping[str, Array],
-                      loads: Mapping[str, RapidLoad] | None = None, comment: str = "") -> str:
+def rapid_frames_text(
+    *, wobjs: Mapping[str, Array], tools: Mapping[str, Array], loads: Mapping[str, RapidLoad] | None = None, comment: str = ""
+) -> str:
     """A RAPID module body: ``wobjdata`` (``T_base_world``) and ``tooldata`` (``T_flange_tcp``) declarations."""
     lines = [f"! {line}" for line in comment.splitlines()]
-    lines.append("! aimmcal: positions in mm, orientations as quaternions [q1,q2,q3,q4], q1 = cos(angle/2) "
-                 "(docs/controllers.md)")
+    lines.append("! aimmcal: positions in mm, orientations as quaternions [q1,q2,q3,q4], q1 = cos(angle/2) (docs/controllers.md)")
     for name, T in wobjs.items():
         lines.append(rapid_wobjdata_text(name, T))
     for name, T in tools.items():
@@ -329,8 +343,7 @@ def rapid_frames_text(*, wobjs: Mapping[str, Array], tools: Mapping[str, Array],
     return "\n".join(lines) + "\n"
 
 
-_RAPID_DECL = re.compile(r"^\s*(?:PERS|CONST|VAR|TASK\s+PERS)\s+(tooldata|wobjdata)\s+([A-Za-z][A-Za-z0-9_]*)\s*:=\s*(.*)$",
-                         re.I)
+_RAPID_DECL = re.compile(r"^\s*(?:PERS|CONST|VAR|TASK\s+PERS)\s+(tooldata|wobjdata)\s+([A-Za-z][A-Za-z0-9_]*)\s*:=\s*(.*)$", re.I)
 
 
 def parse_rapid_frames(text: str, source: str = "RAPID") -> dict[str, dict[str, Array]]:
@@ -358,8 +371,7 @@ def parse_rapid_frames(text: str, source: str = "RAPID") -> dict[str, dict[str, 
                 raise DataError("expected uframe and oframe poses", source=where)
             oframe = parse_rapid_pose(poses[1].group(0), where)
             if np.abs(oframe - np.eye(4)).max() > 1e-9:
-                raise DataError("the object frame (oframe) is not identity; give uframe·oframe as the uframe",
-                                source=where)
+                raise DataError("the object frame (oframe) is not identity; give uframe·oframe as the uframe", source=where)
     return out
 
 
@@ -384,8 +396,25 @@ def target_tools(model) -> dict[str, Array]:
 
 
 __all__ = [
-    "RapidLoad", "abc_from_matrix", "base_and_tool", "krl_frame", "krl_frame_text", "krl_frames_text",
-    "matrix_from_abc", "matrix_from_quaternion", "parse_krl_frame", "parse_krl_frames", "parse_rapid_frames",
-    "parse_rapid_pose", "quaternion_from_matrix", "rapid_frames_text", "rapid_pose", "rapid_pose_text",
-    "rapid_tooldata_text", "rapid_wobjdata_text", "target_tools", "transform_from_krl", "transform_from_rapid",
+    "RapidLoad",
+    "abc_from_matrix",
+    "base_and_tool",
+    "krl_frame",
+    "krl_frame_text",
+    "krl_frames_text",
+    "matrix_from_abc",
+    "matrix_from_quaternion",
+    "parse_krl_frame",
+    "parse_krl_frames",
+    "parse_rapid_frames",
+    "parse_rapid_pose",
+    "quaternion_from_matrix",
+    "rapid_frames_text",
+    "rapid_pose",
+    "rapid_pose_text",
+    "rapid_tooldata_text",
+    "rapid_wobjdata_text",
+    "target_tools",
+    "transform_from_krl",
+    "transform_from_rapid",
 ]

@@ -289,8 +289,9 @@ class _Step:
     frame: Array  # (4, 4) world pose of the new frame (z on the next axis)
 
 
-def _link_step(F: Array, P: Array, w: Array, *, hayati: bool, parallel_tol: float,
-               target: Array | None, x_hint: Array | None) -> _Step:
+def _link_step(
+    F: Array, P: Array, w: Array, *, hayati: bool, parallel_tol: float, target: Array | None, x_hint: Array | None
+) -> _Step:
     """Parameters taking frame ``F`` (z on axis i) to a frame with z on the line ``(P, w)``.
 
     ``target``: preferred origin on the new line (the flange origin for the last step);
@@ -440,8 +441,15 @@ def model_from_joint_axes(
     for i in range(n):
         last = i == n - 1
         Pn, wn = (T_flange[:3, 3], T_flange[:3, 2]) if last else (P[i + 1], W[i + 1])
-        step = _link_step(F, Pn, wn, hayati=hayati, parallel_tol=parallel_tol,
-                          target=T_flange[:3, 3] if last else None, x_hint=T_flange[:3, 0] if last else None)
+        step = _link_step(
+            F,
+            Pn,
+            wn,
+            hayati=hayati,
+            parallel_tol=parallel_tol,
+            target=T_flange[:3, 3] if last else None,
+            x_hint=T_flange[:3, 0] if last else None,
+        )
         steps.append(step)
         F = step.frame
     remainder = invert(F) @ T_flange  # F_n → source flange: Rz(γ)·Tz(δ) up to rounding
@@ -450,8 +458,7 @@ def model_from_joint_axes(
         joints = []
         prev_alpha, prev_a = 0.0, 0.0
         for k, st in enumerate(steps):
-            joints.append(JointSpec("mdh", "revolute",
-                                    {"alpha": prev_alpha, "a": prev_a, "theta": st.theta, "d": st.d}, limits[k]))
+            joints.append(JointSpec("mdh", "revolute", {"alpha": prev_alpha, "a": prev_a, "theta": st.theta, "d": st.d}, limits[k]))
             prev_alpha, prev_a = st.alpha, st.a
         tail = np.eye(4)
         tail[0, 3] = prev_a
@@ -513,8 +520,17 @@ def model_from_joint_origins(
         T = T @ origin_tf[k]
         frames.append(T)
     F = np.array(frames)
-    return model_from_joint_axes(F[:, :3, 3], F[:, :3, 2], T_world_flange=F[-1], tool=tool, convention=convention,
-                                 name=name, joint_limits=joint_limits, parallel_tol=parallel_tol, source=source)
+    return model_from_joint_axes(
+        F[:, :3, 3],
+        F[:, :3, 2],
+        T_world_flange=F[-1],
+        tool=tool,
+        convention=convention,
+        name=name,
+        joint_limits=joint_limits,
+        parallel_tol=parallel_tol,
+        source=source,
+    )
 
 
 def joint_axes(model: KinematicModel) -> tuple[Array, Array]:
@@ -552,9 +568,17 @@ def convert_convention(
     T_wf = chain_transform(model, "world", "flange", np.zeros(model.n_joints))
     T_ft = model.T_flange_tcp
     tool = T_ft if model.n_tool_elements == 6 else T_ft[:3, 3]
-    return model_from_joint_axes(points, dirs, T_world_flange=T_wf, tool=tool, convention=convention,
-                                 name=model.name if name is None else name, joint_limits=model.joint_limits,
-                                 parallel_tol=parallel_tol, source=model.name)
+    return model_from_joint_axes(
+        points,
+        dirs,
+        T_world_flange=T_wf,
+        tool=tool,
+        convention=convention,
+        name=model.name if name is None else name,
+        joint_limits=model.joint_limits,
+        parallel_tol=parallel_tol,
+        source=model.name,
+    )
 
 
 # ---------------------------------------------------------------------------------- UR URDF form
@@ -736,8 +760,7 @@ def read_rokae_tracker_poses(path: str | os.PathLike[str]) -> TrackerPoses:
     def rot(e: Array) -> Array:
         return Rotation.from_euler("xyz", e, degrees=True).as_matrix()
 
-    return TrackerPoses(tuple(labels), v[:, 0:3], rot(v[:, 3:6]), v[:, 6:9], rot(v[:, 9:12]), v[:, 12], v[:, 13],
-                        np.array(rows))
+    return TrackerPoses(tuple(labels), v[:, 0:3], rot(v[:, 3:6]), v[:, 6:9], rot(v[:, 9:12]), v[:, 12], v[:, 13], np.array(rows))
 
 
 def rokae_measurements(
@@ -760,10 +783,11 @@ def rokae_measurements(
     if len(names) != len(poses.labels):
         raise DataError(f"{len(names)} joint targets but {len(poses.labels)} tracker rows", source=str(tracker_path))
     for k, (jn, lab) in enumerate(zip(names, poses.labels, strict=True)):
-        if jn[1:] != lab[len("Motion"):]:
+        if jn[1:] != lab[len("Motion") :]:
             raise DataError(f"row {lab} is paired with joint target {jn}", source=f"{tracker_path}:{poses.rows[k]}")
-    return Measurements(q=q, p_world=poses.p_measured, R_world=poses.R_measured if orientation else None,
-                        rows=poses.rows, source=str(tracker_path))
+    return Measurements(
+        q=q, p_world=poses.p_measured, R_world=poses.R_measured if orientation else None, rows=poses.rows, source=str(tracker_path)
+    )
 
 
 def read_joint_position_tables(

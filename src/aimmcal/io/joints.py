@@ -74,8 +74,9 @@ def read_joint_csv(path: str | os.PathLike[str], model: KinematicModel) -> Array
     header = [h.strip() for h in next(reader)]
     check_delimiter(header, f"{name}:{start + 1}")
     if header != expected:
-        raise DataError(f"header must be {','.join(expected)} for robot {model.name!r}, got {','.join(header)}",
-                        source=f"{name}:{start + 1}")
+        raise DataError(
+            f"header must be {','.join(expected)} for robot {model.name!r}, got {','.join(header)}", source=f"{name}:{start + 1}"
+        )
     rows, line_nos = number_rows(reader, header, name, start + 2)
     if not rows:
         raise DataError("no data rows", source=name)
@@ -85,6 +86,9 @@ def read_joint_csv(path: str | os.PathLike[str], model: KinematicModel) -> Array
     if out.any():
         i, j = int(np.flatnonzero(out.any(axis=1))[0]), int(np.flatnonzero(out[np.flatnonzero(out.any(axis=1))[0]])[0])
         s = _scale(model)[j]
-        raise DataError(f"{header[j]} = {rows[i][j]:g} is outside the joint limits [{lim[j, 0] / s:g}, {lim[j, 1] / s:g}] "
-                        f"of robot {model.name!r}", source=f"{name}:{line_nos[i]}")  # fmt: skip
+        raise DataError(
+            f"{header[j]} = {rows[i][j]:g} is outside the joint limits [{lim[j, 0] / s:g}, {lim[j, 1] / s:g}] "
+            f"of robot {model.name!r}",
+            source=f"{name}:{line_nos[i]}",
+        )
     return q

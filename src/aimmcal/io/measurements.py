@@ -88,8 +88,9 @@ def _unit_columns(header: list[str], model: KinematicModel, where: str) -> tuple
     return plain, scale
 
 
-def read_measurements(path: str | os.PathLike[str], model: KinematicModel, *,
-                      extra_columns: tuple[str, ...] = ()) -> MeasurementFile:  # fmt: skip
+def read_measurements(
+    path: str | os.PathLike[str], model: KinematicModel, *, extra_columns: tuple[str, ...] = ()
+) -> MeasurementFile:
     """Read and validate a measurement CSV for ``model``.
 
     ``extra_columns`` are further required columns a command reads itself (e.g. ISO 9283's
@@ -120,12 +121,12 @@ def read_measurements(path: str | os.PathLike[str], model: KinematicModel, *,
         raise DataError(f"malformed CSV ({exc})", source=name) from None
 
 
-def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
-           extra_columns: tuple[str, ...] = ()) -> MeasurementFile:  # fmt: skip
+def _parse(
+    lines: list[str], header_line: int, model: KinematicModel, name: str, extra_columns: tuple[str, ...] = ()
+) -> MeasurementFile:
     reader = csv.reader(io.StringIO("\n".join(lines[header_line:])))
     layout = _columns([h.strip() for h in next(reader)], header_line, model, name, extra_columns)
-    header, col, numeric, limit, unit_scale = (layout.header, layout.col, layout.numeric, layout.limit,
-                                               layout.unit_scale)
+    header, col, numeric, limit, unit_scale = (layout.header, layout.col, layout.numeric, layout.limit, layout.unit_scale)
     values, splits, rows, targets = [], [], [], []
     extras: dict[str, list[str]] = {c: [] for c in extra_columns}
     for k, row in enumerate(reader):
@@ -148,8 +149,16 @@ def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str,
         rows.append(line_no)
     if not values:
         raise DataError("no data rows", source=name)
-    return _finish(np.array(values), np.array(splits) if splits else None, np.array(rows), targets,
-                   {c: np.array(v, dtype=str) for c, v in extras.items()}, layout, model, name)
+    return _finish(
+        np.array(values),
+        np.array(splits) if splits else None,
+        np.array(rows),
+        targets,
+        {c: np.array(v, dtype=str) for c, v in extras.items()},
+        layout,
+        model,
+        name,
+    )
 
 
 @dataclass(frozen=True)
@@ -164,8 +173,7 @@ class _Layout:
     rot_present: bool
 
 
-def _columns(raw_header: list[str], header_line: int, model: KinematicModel, name: str,
-             extra_columns: tuple[str, ...]) -> _Layout:
+def _columns(raw_header: list[str], header_line: int, model: KinematicModel, name: str, extra_columns: tuple[str, ...]) -> _Layout:
     """Check the header cells (stripped) of line ``header_line`` (0-based) and lay out the columns."""
     check_delimiter(raw_header, f"{name}:{header_line + 1}")
     if len(set(raw_header)) != len(raw_header):
@@ -209,8 +217,16 @@ def _columns(raw_header: list[str], header_line: int, model: KinematicModel, nam
     return _Layout(header, col, numeric, limit, unit_scale, bool(rot_present))
 
 
-def _finish(arr: np.ndarray, split: np.ndarray | None, rows: np.ndarray, targets, extras: dict[str, np.ndarray],
-            layout: _Layout, model: KinematicModel, name: str) -> MeasurementFile:
+def _finish(
+    arr: np.ndarray,
+    split: np.ndarray | None,
+    rows: np.ndarray,
+    targets,
+    extras: dict[str, np.ndarray],
+    layout: _Layout,
+    model: KinematicModel,
+    name: str,
+) -> MeasurementFile:
     """Checks across rows and the result, from the numeric cells ``arr`` ``(N, len(numeric))`` and line numbers."""
     n = model.n_joints
     col, rot_present = layout.col, layout.rot_present
@@ -229,14 +245,15 @@ def _finish(arr: np.ndarray, split: np.ndarray | None, rows: np.ndarray, targets
                 source=f"{name}:{rows[i]}",
             )
     if sigma is not None and (sigma < SIGMA_RANGE_MM[0]).any():
-        raise DataError(f"column 'sigma_mm' must be >= {SIGMA_RANGE_MM[0]:g} mm",
-                        source=f"{name}:{rows[int(np.argmax(sigma < SIGMA_RANGE_MM[0]))]}")  # fmt: skip
+        raise DataError(
+            f"column 'sigma_mm' must be >= {SIGMA_RANGE_MM[0]:g} mm",
+            source=f"{name}:{rows[int(np.argmax(sigma < SIGMA_RANGE_MM[0]))]}",
+        )
     target = None
     if len(targets):
         target = np.array(targets, dtype=str)
         model.target_codes(target, source=name, rows=np.array(rows))  # unknown id -> DataError naming file:line
-    m = Measurements(q=q, p_world=arr[:, n : n + 3], R_world=R, sigma_mm=sigma, rows=np.array(rows), source=name,
-                     target=target)
+    m = Measurements(q=q, p_world=arr[:, n : n + 3], R_world=R, sigma_mm=sigma, rows=np.array(rows), source=name, target=target)
     return MeasurementFile(m, split, name, extras)
 
 
@@ -296,8 +313,16 @@ def _read_plain(p: Path, model: KinematicModel, name: str, extra_columns: tuple[
         if layout is None or not values:
             return None
         cat = {c: np.array(np.concatenate(v).tolist(), dtype=str) for c, v in strings.items()}
-        return _finish(np.concatenate(values), cat.get("split"), np.concatenate(rows), cat.get("target", []),
-                       {c: cat[c] for c in extra_columns}, layout, model, name)
+        return _finish(
+            np.concatenate(values),
+            cat.get("split"),
+            np.concatenate(rows),
+            cat.get("target", []),
+            {c: cat[c] for c in extra_columns},
+            layout,
+            model,
+            name,
+        )
     except (IrregularText, DataError, ValueError):
         return None
 

@@ -29,8 +29,18 @@ from pathlib import Path
 
 from aimmcal.errors import DataError
 
-__all__ = ["MARKER", "check_output_file", "check_output_folder", "check_outputs", "clean_stale_staging", "files_into",
-           "marker_files", "publish", "safe_child", "stage_folder"]  # fmt: skip
+__all__ = [
+    "MARKER",
+    "check_output_file",
+    "check_output_folder",
+    "check_outputs",
+    "clean_stale_staging",
+    "files_into",
+    "marker_files",
+    "publish",
+    "safe_child",
+    "stage_folder",
+]
 
 #: File inside every output folder aimmcal builds; only such a folder is ever replaced.
 MARKER = ".aimmcal-output"
@@ -112,8 +122,10 @@ def _not_written_by_aimmcal(folder: Path) -> str | None:
         if not have and not (folder / MARKER).exists():
             return None
         if (folder / MARKER).exists():
-            return (f"its {MARKER} marker is not aimmcal's (empty, hand-made or from an aimmcal before file lists); "
-                    "refusing to replace it")  # fmt: skip
+            return (
+                f"its {MARKER} marker is not aimmcal's (empty, hand-made or from an aimmcal before file lists); "
+                "refusing to replace it"
+            )
         return "holds files that aimmcal did not write; refusing to replace it"
     extra = sorted(set(have) - set(listed))
     if extra:
@@ -278,8 +290,10 @@ def files_into(folder: str | os.PathLike[str], *, max_age_s: float = 7 * 24 * 36
             there = target / e.name
             if there.is_symlink() or (there.exists() and not there.is_file()):
                 what = "a symbolic link" if there.is_symlink() else "a folder" if there.is_dir() else "not a regular file"
-                raise DataError(f"is {what}; refusing to replace it with aimmcal's file (nothing was written)",
-                                source=os.fspath(Path(folder) / e.name))  # fmt: skip
+                raise DataError(
+                    f"is {what}; refusing to replace it with aimmcal's file (nothing was written)",
+                    source=os.fspath(Path(folder) / e.name),
+                )
         for entry in entries:
             os.replace(entry, target / entry.name)
     except BaseException as exc:

@@ -56,9 +56,15 @@ PathLike = str | os.PathLike[str]
 
 def file_kind(mode: int) -> str:
     """A readable name of the file type in ``mode`` (``st_mode``)."""
-    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISLNK, "a symbolic link")):  # fmt: skip
+    for test, name in (
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISLNK, "a symbolic link"),
+    ):
         if test(mode):
             return name
     return "a special file"
@@ -151,8 +157,9 @@ def _check_output_folder(p: Path, user: str, replace: bool, force: bool = False)
 
     if user in ("", ".", "..") or os.path.realpath(p) in (os.path.realpath(os.getcwd()), os.path.realpath(Path.home()), "/"):
         if replace:
-            raise DataError("is the current, home or root folder: refusing to replace it whole; name a new folder",
-                            source=user or "''")  # fmt: skip
+            raise DataError(
+                "is the current, home or root folder: refusing to replace it whole; name a new folder", source=user or "''"
+            )
         if user == "":
             raise DataError("empty folder name", source="''")
     st = _stat(p, user)
@@ -189,10 +196,18 @@ def _given(paths: Iterable[PathLike | None] | None) -> list[tuple[Path, str]]:
     return [(Path(p), os.fspath(p)) for p in (paths or ()) if p is not None]
 
 
-def check_paths(*, inputs: Iterable[PathLike | None] = (), input_folders: Iterable[PathLike | None] = (),
-                outputs: Iterable[PathLike | None] = (), folders: Iterable[PathLike | None] = (),
-                replaced_folders: Iterable[PathLike | None] = (), db: PathLike | None = None, no_db: bool = True,
-                db_write: bool = True, force: bool = False) -> None:  # fmt: skip
+def check_paths(
+    *,
+    inputs: Iterable[PathLike | None] = (),
+    input_folders: Iterable[PathLike | None] = (),
+    outputs: Iterable[PathLike | None] = (),
+    folders: Iterable[PathLike | None] = (),
+    replaced_folders: Iterable[PathLike | None] = (),
+    db: PathLike | None = None,
+    no_db: bool = True,
+    db_write: bool = True,
+    force: bool = False,
+) -> None:
     """The path rule (module docstring), for one command, before any work. ``None`` entries are skipped.
 
     Parameters
@@ -266,9 +281,9 @@ def check_paths(*, inputs: Iterable[PathLike | None] = (), input_folders: Iterab
     for p, user in replaced:
         for q, quser in in_dirs + ins + ([store] if store is not None else []):
             if _stat(q, quser) is not None and _inside(q, p):
-                raise DataError(f"holds {quser}, an input or the run database: replacing the folder whole would "
-                                "delete it", source=user)  # fmt: skip
+                raise DataError(
+                    f"holds {quser}, an input or the run database: replacing the folder whole would delete it", source=user
+                )
         for q, quser in outs:
             if _inside(q, p):
-                raise DataError(f"is inside the output folder {user}, which is replaced whole: write it elsewhere",
-                                source=quser)  # fmt: skip
+                raise DataError(f"is inside the output folder {user}, which is replaced whole: write it elsewhere", source=quser)

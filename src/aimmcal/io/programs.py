@@ -69,16 +69,18 @@ class Program:
 
 def axis_columns(mapping: ControllerMapping, model: KinematicModel) -> list[str]:
     """``a1_deg … a6_deg``: the controller's axis names in lower case with the unit (``_mm`` for prismatic)."""
-    return [f"{name.lower()}_{'deg' if t == 'revolute' else 'mm'}"
-            for name, t in zip(mapping.names, model.joint_types, strict=True)]  # fmt: skip
+    return [
+        f"{name.lower()}_{'deg' if t == 'revolute' else 'mm'}" for name, t in zip(mapping.names, model.joint_types, strict=True)
+    ]
 
 
 def _scale(model: KinematicModel) -> Array:
     return np.array([math.pi / 180.0 if t == "revolute" else 1.0 for t in model.joint_types])
 
 
-def read_program(path: str | os.PathLike[str], model: KinematicModel, mapping: ControllerMapping, *,
-                 branch: int | None = None) -> Program:  # fmt: skip
+def read_program(
+    path: str | os.PathLike[str], model: KinematicModel, mapping: ControllerMapping, *, branch: int | None = None
+) -> Program:
     """The targets of a program CSV (module docs) for a controller with ``mapping``.
 
     Parameters
@@ -111,12 +113,14 @@ def read_program(path: str | os.PathLike[str], model: KinematicModel, mapping: C
     if header in (list(POSE_COLUMNS), [*POSE_COLUMNS, "branch"]):
         kind = "pose"
         if "branch" not in header and branch is None:
-            raise DataError("Cartesian targets need a branch: add a 'branch' column (0 … 7) or give --branch",
-                            source=f"{name}:{start + 1}")  # fmt: skip
+            raise DataError(
+                "Cartesian targets need a branch: add a 'branch' column (0 … 7) or give --branch", source=f"{name}:{start + 1}"
+            )
     elif header == axes:
         kind = "axes"
     else:
         raise DataError(f"header must be {forms}, got {','.join(header)}", source=f"{name}:{start + 1}")
+
     def in_range(col: str, v: float, cell: str, where: str) -> None:
         bound = MAX_ABS_DEG if col.endswith("_deg") else MAX_ABS_MM
         if abs(v) > bound:
@@ -147,8 +151,9 @@ def _cells(values: Array, fmt: str) -> list[str]:
     return ["" if not np.isfinite(v) else format(v, fmt) for v in values]
 
 
-def compensated_table(program: Program, comp, model: KinematicModel,
-                      mapping: ControllerMapping) -> tuple[list[str], list[list[str]]]:  # fmt: skip
+def compensated_table(
+    program: Program, comp, model: KinematicModel, mapping: ControllerMapping
+) -> tuple[list[str], list[list[str]]]:
     """Header and rows (strings) of the compensated program CSV (``docs/compensation.md``)."""
     n = model.n_joints
     unit = ["deg" if t == "revolute" else "mm" for t in model.joint_types]
@@ -167,15 +172,17 @@ def compensated_table(program: Program, comp, model: KinematicModel,
         if not identity:
             cells += _cells(axes[i], ".9f")
         cells += _cells(pose[i], ".6f")
-        cells += [str(int(comp.branch[i])), *_cells(np.array([comp.residual_mm[i]]), ".3e"),
-                  *_cells(np.rad2deg([comp.residual_rad[i]]), ".3e"),
-                  *_cells(np.array([comp.command_residual_mm[i], comp.uncompensated_mm[i]]), ".6g")]  # fmt: skip
+        cells += [
+            str(int(comp.branch[i])),
+            *_cells(np.array([comp.residual_mm[i]]), ".3e"),
+            *_cells(np.rad2deg([comp.residual_rad[i]]), ".3e"),
+            *_cells(np.array([comp.command_residual_mm[i], comp.uncompensated_mm[i]]), ".6g"),
+        ]
         rows.append(cells)
     return header, rows
 
 
-def compensated_csv_text(program: Program, comp, model: KinematicModel, mapping: ControllerMapping, *,
-                         comment: str) -> str:  # fmt: skip
+def compensated_csv_text(program: Program, comp, model: KinematicModel, mapping: ControllerMapping, *, comment: str) -> str:
     """The compensated program as CSV text: comment lines, then :func:`compensated_table`."""
     header, rows = compensated_table(program, comp, model, mapping)
     lines = [f"# {c}" for c in comment.splitlines() if c.strip()]
@@ -192,8 +199,7 @@ def krl_name(stem: str) -> str:
     return s[:24]
 
 
-def krl_text(program: Program, comp, model: KinematicModel, mapping: ControllerMapping, *, name: str,
-             comment: str) -> str:  # fmt: skip
+def krl_text(program: Program, comp, model: KinematicModel, mapping: ControllerMapping, *, name: str, comment: str) -> str:
     """A KRL ``.src`` module: one ``PTP {E6AXIS: …}`` per compensated row (degrees), the compensated
     Cartesian target as an ``E6POS`` aggregate in its comment (mm, degrees, BASE = the world frame);
     rows not compensated appear as comments only.
@@ -205,8 +211,11 @@ def krl_text(program: Program, comp, model: KinematicModel, mapping: ControllerM
     """
     want = tuple(f"A{j + 1}" for j in range(model.n_joints))
     if tuple(mapping.names) != want or model.n_joints != 6 or set(model.joint_types) != {"revolute"}:
-        raise DataError(f"KRL needs a 6-axis KUKA controller (axes {', '.join(want)} in the controller's robot file), "
-                        f"got axes {', '.join(mapping.names)}", source="--krl")  # fmt: skip
+        raise DataError(
+            f"KRL needs a 6-axis KUKA controller (axes {', '.join(want)} in the controller's robot file), "
+            f"got axes {', '.join(mapping.names)}",
+            source="--krl",
+        )
     axes = np.rad2deg(to_controller(mapping, comp.q))
     xyz, abc = _pose_columns(comp.T_command)
     out = [f"DEF {krl_name(name)}( )"]

@@ -245,8 +245,10 @@ def _sha256(path: str | os.PathLike[str]) -> str | None:
         return None
 
 
-_HASH_TABLE = "CREATE TABLE IF NOT EXISTS output_sha256 (run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE, " \
+_HASH_TABLE = (
+    "CREATE TABLE IF NOT EXISTS output_sha256 (run_id INTEGER NOT NULL REFERENCES runs(id) ON DELETE CASCADE, "
     "name TEXT NOT NULL, sha256 TEXT NOT NULL, PRIMARY KEY (run_id, name))"
+)
 
 
 def _now_utc() -> str:
@@ -344,12 +346,12 @@ class RunStore:
         if self.path.is_dir():
             raise DataError("is a folder, expected an aimmcal run database file", source=self._source)
         if self.path.exists() and not self.path.is_file():  # /dev/null would get a /dev/null-journal
-            raise DataError("is not a regular file (a device, FIFO or socket), expected an aimmcal run database file",
-                            source=self._source)  # fmt: skip
+            raise DataError(
+                "is not a regular file (a device, FIFO or socket), expected an aimmcal run database file", source=self._source
+            )
         if not self.path.exists():
             if not create:
-                raise DataError("no run database here (file not found; nothing has been recorded yet)",
-                                source=self._source)
+                raise DataError("no run database here (file not found; nothing has been recorded yet)", source=self._source)
             self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._con = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
@@ -472,8 +474,7 @@ class RunStore:
             written: the transaction is rolled back, whatever the exception.
         """
         if status != "ok":
-            raise DataError(f"record_run records status 'ok' only (use record_failure), got {status!r}",
-                            source="status")
+            raise DataError(f"record_run records status 'ok' only (use record_failure), got {status!r}", source="status")
         workshop_yaml = _check_text(workshop_yaml, "workshop_yaml")
         message = _check_text(message, "message")
         seed = _check_seed(seed)
@@ -489,13 +490,24 @@ class RunStore:
             cur = con.execute(
                 "INSERT INTO runs (created_utc, status, seed, workshop_yaml, message, aimmcal_version,"
                 " before_mean_mm, after_mean_mm, compensated_mean_mm) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (_now_utc(), status, seed, workshop_yaml, message, __version__,
-                 _headline(results, "before"), _headline(results, "after"), _headline(results, "compensated")),
+                (
+                    _now_utc(),
+                    status,
+                    seed,
+                    workshop_yaml,
+                    message,
+                    __version__,
+                    _headline(results, "before"),
+                    _headline(results, "after"),
+                    _headline(results, "compensated"),
+                ),
             )
             run_id = int(cur.lastrowid)
             for name, value in measurements.items():
-                con.execute("INSERT INTO measurements (run_id, name, dtype, shape, npy) VALUES (?, ?, ?, ?, ?)",
-                            (run_id, name, *_encode_array(name, value)))
+                con.execute(
+                    "INSERT INTO measurements (run_id, name, dtype, shape, npy) VALUES (?, ?, ?, ?, ?)",
+                    (run_id, name, *_encode_array(name, value)),
+                )
             for name, p in outputs.items():
                 con.execute("INSERT INTO outputs (run_id, name, path) VALUES (?, ?, ?)", (run_id, name, os.fspath(p)))
             # The results document is encoded last, inside the transaction: an unserialisable value
@@ -540,8 +552,10 @@ class RunStore:
 
     def list_runs(self, *, limit: int | None = None) -> list[RunSummary]:
         """All runs, oldest first; with ``limit``, only the newest ``limit`` of them (still oldest first)."""
-        sql = ("SELECT id, created_utc, status, seed, before_mean_mm, after_mean_mm, compensated_mean_mm, message"
-               " FROM runs ORDER BY id DESC")
+        sql = (
+            "SELECT id, created_utc, status, seed, before_mean_mm, after_mean_mm, compensated_mean_mm, message"
+            " FROM runs ORDER BY id DESC"
+        )
         params: tuple = ()
         if limit is not None:
             if limit < 0:
@@ -564,23 +578,36 @@ class RunStore:
             No such run (the message says which ids exist).
         """
         rows = self._read(
-            "SELECT id, created_utc, status, seed, message, aimmcal_version, workshop_yaml, results_json"
-            " FROM runs WHERE id = ?", (int(run_id),))
+            "SELECT id, created_utc, status, seed, message, aimmcal_version, workshop_yaml, results_json FROM runs WHERE id = ?",
+            (int(run_id),),
+        )
         if not rows:
             ids = self.run_ids()
             have = f"runs {ids[0]}–{ids[-1]} recorded" if ids else "no runs recorded"
             raise UnknownRunError(f"no run {run_id} ({have})", source=self._source)
         rid, created, status, seed, message, version, yaml_text, results_json = rows[0]
-        meas = {name: _decode_array(blob) for name, blob in
-                self._read("SELECT name, npy FROM measurements WHERE run_id = ? ORDER BY rowid", (rid,))}
+        meas = {
+            name: _decode_array(blob)
+            for name, blob in self._read("SELECT name, npy FROM measurements WHERE run_id = ? ORDER BY rowid", (rid,))
+        }
         outs = dict(self._read("SELECT name, path FROM outputs WHERE run_id = ? ORDER BY rowid", (rid,)))
         hashes = {}
         if "output_sha256" in self._tables():
             hashes = dict(self._read("SELECT name, sha256 FROM output_sha256 WHERE run_id = ?", (rid,)))
         results = json.loads(results_json) if results_json is not None else None
-        return RunRecord(id=rid, created_utc=created, status=status, seed=seed, message=message,
-                         aimmcal_version=version, workshop_yaml=yaml_text, measurements=meas,
-                         results=results, outputs=outs, output_sha256=hashes)
+        return RunRecord(
+            id=rid,
+            created_utc=created,
+            status=status,
+            seed=seed,
+            message=message,
+            aimmcal_version=version,
+            workshop_yaml=yaml_text,
+            measurements=meas,
+            results=results,
+            outputs=outs,
+            output_sha256=hashes,
+        )
 
     def _read(self, sql: str, params: tuple = ()) -> list[tuple]:
         try:

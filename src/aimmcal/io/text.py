@@ -89,8 +89,9 @@ def read_text(path: str | os.PathLike[str], *, max_bytes: int, what: str = "text
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
-        raise DataError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); save the file as UTF-8",
-                        source=name) from None  # fmt: skip
+        raise DataError(
+            f"not UTF-8 text (byte 0x{data[exc.start]:02x} at line {line}); save the file as UTF-8", source=name
+        ) from None
     return text[1:] if text.startswith(_BOM) else text
 
 
@@ -104,8 +105,7 @@ def _require_regular(p: Path, name: str, what: str) -> None:
     except OSError as exc:
         raise DataError(f"cannot be read: {exc.strerror or exc}", source=name) from None
     if not (stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode)):
-        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode)
-                else "a device")  # fmt: skip
+        kind = "a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else "a socket" if stat.S_ISSOCK(st.st_mode) else "a device"
         raise DataError(f"is {kind}, expected a regular {what} file", source=name)
 
 
@@ -115,8 +115,11 @@ def check_delimiter(header: list[str], where: str) -> None:
     if len(header) == 1:
         for sep, what in ((";", "semicolons"), ("\t", "tabs")):
             if sep in header[0]:
-                raise DataError(f"the header is one column holding {what}: aimmcal reads comma-separated CSV with "
-                                "'.' as the decimal point (export with ',' as the separator)", source=where)  # fmt: skip
+                raise DataError(
+                    f"the header is one column holding {what}: aimmcal reads comma-separated CSV with "
+                    "'.' as the decimal point (export with ',' as the separator)",
+                    source=where,
+                )
 
 
 def csv_lines(text: str, source: str) -> list[str]:
@@ -128,8 +131,9 @@ def csv_lines(text: str, source: str) -> list[str]:
     lengths = list(map(len, lines))
     if lengths and max(lengths) > MAX_CSV_LINE_CHARS:
         long = next(i for i, n in enumerate(lengths) if n > MAX_CSV_LINE_CHARS)
-        raise DataError(f"line of {len(lines[long])} characters, longer than the limit of {MAX_CSV_LINE_CHARS}",
-                        source=f"{source}:{long + 1}")  # fmt: skip
+        raise DataError(
+            f"line of {len(lines[long])} characters, longer than the limit of {MAX_CSV_LINE_CHARS}", source=f"{source}:{long + 1}"
+        )
     return lines
 
 
@@ -142,8 +146,14 @@ class IrregularText(Exception):
 _IRREGULAR = (b"\x0b", b"\x0c", b"\x1c", b"\x1d", b"\x1e", b"\xc2\x85", b"\xe2\x80\xa8", b"\xe2\x80\xa9", b'"', b"\0")
 
 
-def iter_line_blocks(path: str | os.PathLike[str], *, max_bytes: int, max_lines: int = MAX_CSV_LINES,
-                     max_line_chars: int = MAX_CSV_LINE_CHARS, block_bytes: int = _CHUNK):
+def iter_line_blocks(
+    path: str | os.PathLike[str],
+    *,
+    max_bytes: int,
+    max_lines: int = MAX_CSV_LINES,
+    max_line_chars: int = MAX_CSV_LINE_CHARS,
+    block_bytes: int = _CHUNK,
+):
     """Lines of a plain CSV file in blocks, reading ``block_bytes`` at a time: yields ``(first_line, lines)``.
 
     ``first_line`` is the 1-based number of the block's first line; the lines are those of
@@ -211,8 +221,14 @@ def iter_line_blocks(path: str | os.PathLike[str], *, max_bytes: int, max_lines:
         f.close()
 
 
-def numeric_cells(row: list[str], col: dict[str, int], numeric: list[str], limit: dict[str, float], where: str,
-                  scale: dict[str, float] | None = None) -> list[float]:  # fmt: skip
+def numeric_cells(
+    row: list[str],
+    col: dict[str, int],
+    numeric: list[str],
+    limit: dict[str, float],
+    where: str,
+    scale: dict[str, float] | None = None,
+) -> list[float]:
     """The cells ``numeric`` of one CSV row as floats: each a number, finite, and (times ``scale[c]``, the
     column's unit conversion) within ``±limit[c]``; otherwise DataError naming the column at ``where``."""
     out = []
@@ -232,8 +248,13 @@ def numeric_cells(row: list[str], col: dict[str, int], numeric: list[str], limit
     return out
 
 
-def number_rows(reader: Iterable[list[str]], header: list[str], name: str, first_line: int,
-                check: Callable[[str, float, str, str], None] | None = None) -> tuple[list[list[float]], list[int]]:
+def number_rows(
+    reader: Iterable[list[str]],
+    header: list[str],
+    name: str,
+    first_line: int,
+    check: Callable[[str, float, str, str], None] | None = None,
+) -> tuple[list[list[float]], list[int]]:
     """The data rows of a CSV whose every column is a number: ``(rows, line numbers)``.
 
     ``reader`` yields the rows after the header, the first of them on line ``first_line`` of file

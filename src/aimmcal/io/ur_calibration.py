@@ -117,8 +117,9 @@ class CalibrationConf:
 
     def with_deltas(self, deltas: Mapping[str, Sequence[float]], *, source: str | None = None) -> CalibrationConf:
         """The same file with new deltas (every other line kept)."""
-        return dataclasses.replace(self, deltas=check_deltas(deltas, source or self.source),
-                                   source=self.source if source is None else source)
+        return dataclasses.replace(
+            self, deltas=check_deltas(deltas, source or self.source), source=self.source if source is None else source
+        )
 
 
 def _mounting_value(conf: CalibrationConf, key: str) -> str | None:
@@ -236,10 +237,12 @@ def new_calibration_conf(deltas: Mapping[str, Sequence[float]], *, source: str =
     are not invented: merge the deltas into the robot's file (:meth:`CalibrationConf.with_deltas`).
     """
     d = check_deltas(deltas, source)
-    lines = [f"[{SECTION}]", *(_delta_line(k, d[k]) for k in DELTA_KEYS),
-             "calibration_status = 2 # 0 == notInitialized / 1 == notLinearised / 2 == Linearised"]
-    return CalibrationConf(deltas=d, lines=tuple(lines), delta_lines={k: i + 1 for i, k in enumerate(DELTA_KEYS)},
-                           source=source)
+    lines = [
+        f"[{SECTION}]",
+        *(_delta_line(k, d[k]) for k in DELTA_KEYS),
+        "calibration_status = 2 # 0 == notInitialized / 1 == notLinearised / 2 == Linearised",
+    ]
+    return CalibrationConf(deltas=d, lines=tuple(lines), delta_lines={k: i + 1 for i, k in enumerate(DELTA_KEYS)}, source=source)
 
 
 def calibration_conf_text(conf: CalibrationConf) -> str:
@@ -248,8 +251,7 @@ def calibration_conf_text(conf: CalibrationConf) -> str:
     lines = list(conf.lines)
     for key, i in conf.delta_lines.items():
         values = conf.deltas[key]
-        if any(a != b or math.copysign(1, a) != math.copysign(1, b)
-               for a, b in zip(values, original[key], strict=True)):
+        if any(a != b or math.copysign(1, a) != math.copysign(1, b) for a, b in zip(values, original[key], strict=True)):
             lines[i] = _delta_line(key, values)
     return "\n".join(lines) + "\n"
 
@@ -300,8 +302,7 @@ def _dh_frames_ld(dh_m: Mapping[str, Array]) -> Array:
     return np.array(frames)
 
 
-def model_from_ur_dh(dh_m: Mapping[str, Sequence[float]], *, name: str = "ur",
-                     joint_limits: Any = UR_LIMITS) -> KinematicModel:
+def model_from_ur_dh(dh_m: Mapping[str, Sequence[float]], *, name: str = "ur", joint_limits: Any = UR_LIMITS) -> KinematicModel:
     """Hayati model (mm, rad) with exactly the FK of a UR standard-DH table (m, rad).
 
     The joint axes are computed in ``longdouble`` and each is represented by its point next to
@@ -320,9 +321,16 @@ def model_from_ur_dh(dh_m: Mapping[str, Sequence[float]], *, name: str = "ur",
         ref = points[i]
     from aimmcal.io.importers import model_from_joint_axes
 
-    return model_from_joint_axes(points.astype(float), dirs.astype(float), T_world_flange=F[n].astype(float),
-                                 tool=np.eye(4), convention="hayati", name=name, joint_limits=joint_limits,
-                                 source=name)
+    return model_from_joint_axes(
+        points.astype(float),
+        dirs.astype(float),
+        T_world_flange=F[n].astype(float),
+        tool=np.eye(4),
+        convention="hayati",
+        name=name,
+        joint_limits=joint_limits,
+        source=name,
+    )
 
 
 def _angle(u, v, axis):
@@ -335,12 +343,16 @@ def _wrap(v):
 
 def _sign_cost(x, z, w, r, xn, nominal_mm, i):
     """Distance of the DH row given by the normal ``xn`` from the nominal row (rad; a per 100 mm)."""
-    return (abs(_wrap(_angle(z, w, xn) - nominal_mm["alpha"][i])) + abs(r @ xn - nominal_mm["a"][i]) / 100
-            + 1e-3 * abs(_wrap(_angle(x, xn, z) - nominal_mm["theta"][i])))
+    return (
+        abs(_wrap(_angle(z, w, xn) - nominal_mm["alpha"][i]))
+        + abs(r @ xn - nominal_mm["a"][i]) / 100
+        + 1e-3 * abs(_wrap(_angle(x, xn, z) - nominal_mm["theta"][i]))
+    )
 
 
-def dh_from_lines(points: Array, dirs: Array, T_base_flange: Array,
-                  nominal_mm: Mapping[str, Sequence[float]] | None = None) -> dict[str, Array]:
+def dh_from_lines(
+    points: Array, dirs: Array, T_base_flange: Array, nominal_mm: Mapping[str, Sequence[float]] | None = None
+) -> dict[str, Array]:
     """Standard-DH ``theta, d, a, alpha`` (mm, rad; ``longdouble``) of revolute axes and a flange.
 
     Axis 1 must be the base ``z`` through the base origin, and the flange's ``z`` must lie on
@@ -419,15 +431,20 @@ def nominal_ur_dh(model: KinematicModel, ur_model: str | None = None) -> tuple[s
         return ur_model, ur_dh_table(ur_model)
     _check_ur_shape(model)
     if all(c == "dh" for c in model.conventions):
-        table = {k: tuple(model[f"joint{j}.{k}"] / (1000.0 if k in ("a", "d") else 1.0) for j in range(1, 7))
-                 for k in ("theta", "d", "a", "alpha")}
+        table = {
+            k: tuple(model[f"joint{j}.{k}"] / (1000.0 if k in ("a", "d") else 1.0) for j in range(1, 7))
+            for k in ("theta", "d", "a", "alpha")
+        }
         _check_ur_form(table, model.name)
         return model.name, table
     name, err = closest_ur_model(model)
     if err > 1e-6:
-        raise DataError("a controller calibration adds UR's DH deltas to UR's nominal arm: give a UR preset "
-                        f"({', '.join(UR_DH_M)}) or a robot file with 6 DH joints (this model is {err:.3g} mm from "
-                        f"the nominal {name})", source=model.name)
+        raise DataError(
+            "a controller calibration adds UR's DH deltas to UR's nominal arm: give a UR preset "
+            f"({', '.join(UR_DH_M)}) or a robot file with 6 DH joints (this model is {err:.3g} mm from "
+            f"the nominal {name})",
+            source=model.name,
+        )
     return name, ur_dh_table(name)
 
 
@@ -442,15 +459,18 @@ def _check_ur_form(table: Mapping[str, Sequence[float]], source: str) -> None:
     bad_zero = [f"{k}{i + 1}" for k, i in _UR_ZERO if abs(table[k][i]) > 1e-9]
     if bad_alpha.any() or bad_zero:
         what = [f"alpha{i + 1}" for i in np.flatnonzero(bad_alpha)] + bad_zero
-        raise DataError(f"the DH joints are not in UR's form (α = 90°, 0, 0, 90°, −90°, 0; a1 = a4 = a5 = a6 = "
-                        f"d2 = d3 = 0): {', '.join(what)} differ; a controller calibration adds UR's deltas to UR's table",
-                        source=source)
+        raise DataError(
+            f"the DH joints are not in UR's form (α = 90°, 0, 0, 90°, −90°, 0; a1 = a4 = a5 = a6 = "
+            f"d2 = d3 = 0): {', '.join(what)} differ; a controller calibration adds UR's deltas to UR's table",
+            source=source,
+        )
 
 
 def _check_ur_shape(model: KinematicModel) -> None:
     if model.n_joints != 6 or any(t != "revolute" for t in model.joint_types):
-        raise DataError(f"not a UR arm: {model.n_joints} joints ({', '.join(model.joint_types)}), expected 6 revolute",
-                        source=model.name)
+        raise DataError(
+            f"not a UR arm: {model.n_joints} joints ({', '.join(model.joint_types)}), expected 6 revolute", source=model.name
+        )
 
 
 def _probe_configurations() -> Array:
@@ -487,8 +507,7 @@ def _distance_to(model: KinematicModel, ur_model: str) -> float:
     return float(np.abs(p - ref).max())
 
 
-def apply_controller_calibration(model: KinematicModel, conf: CalibrationConf, *,
-                                 ur_model: str | None = None) -> KinematicModel:
+def apply_controller_calibration(model: KinematicModel, conf: CalibrationConf, *, ur_model: str | None = None) -> KinematicModel:
     """``model``'s arm replaced by UR's nominal DH + ``conf``'s deltas (exact Hayati model).
 
     The nominal table is :func:`nominal_ur_dh` ``(model, ur_model)``. The model's name,
@@ -500,23 +519,32 @@ def apply_controller_calibration(model: KinematicModel, conf: CalibrationConf, *
     remainder = arm.T_flange_tcp  # model frame 6 → UR flange
     T_ft = remainder @ model.T_flange_tcp
     joints = [arm.joint_spec(j) for j in range(6)]
-    tools = {t: (remainder[:3, :3] @ np.array([model[f"tool[{t}].{a}"] for a in "xyz"]) + remainder[:3, 3]).tolist()
-             for t in model.targets}
+    tools = {
+        t: (remainder[:3, :3] @ np.array([model[f"tool[{t}].{a}"] for a in "xyz"]) + remainder[:3, 3]).tolist()
+        for t in model.targets
+    }
     load = None if model.load is None else dataclasses.replace(model.load, reference=None)
     comp = None
     if load is not None:
         c = model.compliance_vector()
         comp = {j + 1: float(c[j]) for j in range(6) if c[j] != 0.0}
-    new = KinematicModel.from_joints(model.name, joints, base=[model[n] for n in model.base_parameter_names],
-                                     tool=[0.0] * model.n_tool_elements, tools=tools or None, load=load,
-                                     compliance=comp)
+    new = KinematicModel.from_joints(
+        model.name,
+        joints,
+        base=[model[n] for n in model.base_parameter_names],
+        tool=[0.0] * model.n_tool_elements,
+        tools=tools or None,
+        load=load,
+        compliance=comp,
+    )
     if model.n_tool_elements == 6:
         return new.with_tool(T_ft)
     return new.with_tool(T_ft[:3, 3])
 
 
-def load_robot_with_calibration(robot: str | os.PathLike[str] | KinematicModel,
-                                calibration_conf: str | os.PathLike[str] | CalibrationConf | None) -> KinematicModel:
+def load_robot_with_calibration(
+    robot: str | os.PathLike[str] | KinematicModel, calibration_conf: str | os.PathLike[str] | CalibrationConf | None
+) -> KinematicModel:
     """A robot (preset name, robot file or model) with a UR ``calibration.conf`` applied.
 
     As :func:`~aimmcal.kinematics.robot_file.load_robot` ``(robot, calibration_conf)``; also
@@ -618,15 +646,21 @@ def ur_calibration_from_model(model: KinematicModel, *, ur_model: str | None = N
     if ur_model is None:
         ur_model, err = closest_ur_model(model)
         if err > UR_MATCH_MM:
-            raise DataError(f"not a UR arm: the nearest nominal UR ({ur_model}) is {err:.0f} mm away "
-                            f"(at most {UR_MATCH_MM:g} mm for a calibrated UR)", source=model.name)
+            raise DataError(
+                f"not a UR arm: the nearest nominal UR ({ur_model}) is {err:.0f} mm away "
+                f"(at most {UR_MATCH_MM:g} mm for a calibrated UR)",
+                source=model.name,
+            )
     elif ur_model not in UR_DH_M:
         raise DataError(f"not a UR model: {ur_model!r} (expected one of {', '.join(UR_DH_M)})", source=model.name)
     else:
         err = _distance_to(model, ur_model)
         if err > UR_MATCH_MM:
-            raise DataError(f"not a UR arm of model {ur_model}: {err:.0f} mm from its nominal arm "
-                            f"(at most {UR_MATCH_MM:g} mm for a calibrated UR)", source=model.name)
+            raise DataError(
+                f"not a UR arm of model {ur_model}: {err:.0f} mm from its nominal arm "
+                f"(at most {UR_MATCH_MM:g} mm for a calibrated UR)",
+                source=model.name,
+            )
     points, dirs, B, U = _ur_frames(model)
     Binv = invert(B)
     p_u = points @ Binv[:3, :3].T + Binv[:3, 3]
@@ -649,10 +683,17 @@ def ur_calibration_from_model(model: KinematicModel, *, ur_model: str | None = N
 
     T_uf = invert(U) @ chain_transform(model.with_base(np.eye(4)), "world", "flange", np.zeros(6))
     err = fk_error_mm(model, table, _check_configurations(), T_base_urbase=B, T_urflange_flange=T_uf)
-    return URCalibrationExport(ur_model=ur_model, deltas=deltas, dh=table, T_base_urbase=B,
-                               T_world_urbase=model.T_world_base @ B, T_urflange_tcp=T_uf @ model.T_flange_tcp,
-                               T_urflange_flange=T_uf, max_fk_error_mm=err,
-                               message=f"{ur_model}: deltas relative to UR's nominal DH; FK agrees to {err:.2g} mm")
+    return URCalibrationExport(
+        ur_model=ur_model,
+        deltas=deltas,
+        dh=table,
+        T_base_urbase=B,
+        T_world_urbase=model.T_world_base @ B,
+        T_urflange_tcp=T_uf @ model.T_flange_tcp,
+        T_urflange_flange=T_uf,
+        max_fk_error_mm=err,
+        message=f"{ur_model}: deltas relative to UR's nominal DH; FK agrees to {err:.2g} mm",
+    )
 
 
 def dh_flange_poses(dh_m: Mapping[str, Sequence[float]], q: Any) -> Array:
@@ -671,8 +712,14 @@ def dh_flange_poses(dh_m: Mapping[str, Sequence[float]], q: Any) -> Array:
     return T
 
 
-def fk_error_mm(model: KinematicModel, dh_m: Mapping[str, Sequence[float]], q: Any, *,
-                T_base_urbase: Array | None = None, T_urflange_flange: Array | None = None) -> float:
+def fk_error_mm(
+    model: KinematicModel,
+    dh_m: Mapping[str, Sequence[float]],
+    q: Any,
+    *,
+    T_base_urbase: Array | None = None,
+    T_urflange_flange: Array | None = None,
+) -> float:
     """Largest flange-position difference (mm) between ``model``'s arm and a DH table over ``q``."""
     from aimmcal.kinematics.fk import chain_transform
 
@@ -685,8 +732,9 @@ def fk_error_mm(model: KinematicModel, dh_m: Mapping[str, Sequence[float]], q: A
     return float(np.abs(T_model[..., :3, 3] - T_dh[..., :3, 3].astype(float)).max())
 
 
-def calibration_conf_from_model(model: KinematicModel, *, template: CalibrationConf | None = None,
-                                ur_model: str | None = None) -> tuple[CalibrationConf, URCalibrationExport]:
+def calibration_conf_from_model(
+    model: KinematicModel, *, template: CalibrationConf | None = None, ur_model: str | None = None
+) -> tuple[CalibrationConf, URCalibrationExport]:
     """``(calibration.conf, export details)``; ``template`` (the robot's own file) keeps its other keys.
 
     When the template's own deltas already give the model's arm (FK within
@@ -698,13 +746,21 @@ def calibration_conf_from_model(model: KinematicModel, *, template: CalibrationC
     if template is None:
         return new_calibration_conf(exp.deltas), exp
     nominal = ur_dh_table(exp.ur_model)
-    table = {k: tuple((np.array(nominal[k], dtype=float) + np.array(template.deltas[f"delta_{k}"])).tolist())
-             for k in ("theta", "d", "a", "alpha")}
-    err = fk_error_mm(model, table, _check_configurations(), T_base_urbase=exp.T_base_urbase,
-                      T_urflange_flange=exp.T_urflange_flange)
+    table = {
+        k: tuple((np.array(nominal[k], dtype=float) + np.array(template.deltas[f"delta_{k}"])).tolist())
+        for k in ("theta", "d", "a", "alpha")
+    }
+    err = fk_error_mm(
+        model, table, _check_configurations(), T_base_urbase=exp.T_base_urbase, T_urflange_flange=exp.T_urflange_flange
+    )
     if err <= SAME_ARM_MM:
-        exp = dataclasses.replace(exp, deltas=dict(template.deltas), dh=table, max_fk_error_mm=err,
-                                  message=f"{exp.message}; the template's deltas give the same arm ({err:.2g} mm): kept")
+        exp = dataclasses.replace(
+            exp,
+            deltas=dict(template.deltas),
+            dh=table,
+            max_fk_error_mm=err,
+            message=f"{exp.message}; the template's deltas give the same arm ({err:.2g} mm): kept",
+        )
     return template.with_deltas(exp.deltas), exp
 
 
@@ -728,7 +784,7 @@ def _libstdcxx_hash(data: bytes, seed: int = 0xC70F6907) -> int:
     aligned = n & ~7
     h = (seed ^ (n * mul)) & mask
     for i in range(0, aligned, 8):
-        k = (shift_mix((int.from_bytes(data[i:i + 8], "little") * mul) & mask) * mul) & mask
+        k = (shift_mix((int.from_bytes(data[i : i + 8], "little") * mul) & mask) * mul) & mask
         h = ((h ^ k) * mul) & mask
     if n & 7:
         h = ((h ^ int.from_bytes(data[aligned:], "little")) * mul) & mask

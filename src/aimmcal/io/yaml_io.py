@@ -103,8 +103,10 @@ def _check_event(event: Any, depth: int) -> None:
 
 
 def _resolvers() -> dict:
-    table = {ch: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
-             for ch, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}  # fmt: skip
+    table = {
+        ch: [(tag, rx) for tag, rx in resolvers if tag != "tag:yaml.org,2002:float"]
+        for ch, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+    }
     for ch in "-+0123456789.":
         table.setdefault(ch, []).append(("tag:yaml.org,2002:float", _FLOAT_12))
     return table
@@ -151,8 +153,9 @@ def parse_yaml(text: str, source: str) -> Any:
     lengths = list(map(len, text.splitlines()))
     if lengths and max(lengths) > MAX_YAML_LINE_CHARS:
         line = next(i for i, n in enumerate(lengths) if n > MAX_YAML_LINE_CHARS) + 1
-        raise DataError(f"line of {lengths[line - 1]} characters, longer than the limit of {MAX_YAML_LINE_CHARS}",
-                        source=f"{source}:{line}")  # fmt: skip
+        raise DataError(
+            f"line of {lengths[line - 1]} characters, longer than the limit of {MAX_YAML_LINE_CHARS}", source=f"{source}:{line}"
+        )
     try:
         return _load(text)
     except yaml.YAMLError as exc:

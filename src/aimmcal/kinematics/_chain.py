@@ -73,8 +73,9 @@ _PLANS: dict[tuple, tuple[tuple[Element, ...], tuple[Step, ...]]] = {}
 _PLANS_MAX = 64
 
 
-def make_plan(elements: tuple[Element, ...], params: Array, varying: set[int], start: int = 0,
-              stop: int | None = None) -> tuple[Step, ...]:
+def make_plan(
+    elements: tuple[Element, ...], params: Array, varying: set[int], start: int = 0, stop: int | None = None
+) -> tuple[Step, ...]:
     """Merge runs of constant elements of ``elements[start:stop]`` (chain positions 0…K−1 of the slice).
 
     ``varying``: parameter indices whose element value depends on the configuration besides
@@ -125,9 +126,16 @@ def _layout(elements: tuple[Element, ...], varying: frozenset[int]) -> tuple:
     def close() -> None:
         if block:
             rots = [i for i, k in enumerate(block) if elements[k].is_rotation]
-            segments.append((tuple(row[k] for k in block), tuple(block), np.arange(len(block)),
-                             np.array([elements[k].axis for k in block], dtype=int), np.array(rots, dtype=int),
-                             tuple(block[i] for i in rots)))  # fmt: skip
+            segments.append(
+                (
+                    tuple(row[k] for k in block),
+                    tuple(block),
+                    np.arange(len(block)),
+                    np.array([elements[k].axis for k in block], dtype=int),
+                    np.array(rots, dtype=int),
+                    tuple(block[i] for i in rots),
+                )
+            )
             block.clear()
 
     for k, e in enumerate(elements):
@@ -307,8 +315,7 @@ def _rotate(X: Array, i: int, j: int, c: Array | float, s: Array | float) -> Non
     Xj -= t
 
 
-def element_program(elements: tuple[Element, ...], values: Array,
-                    ranges: list[tuple[int, int]]) -> tuple[Array, tuple]:  # fmt: skip
+def element_program(elements: tuple[Element, ...], values: Array, ranges: list[tuple[int, int]]) -> tuple[Array, tuple]:
     """The chain ``elements[:ranges[-1][1]]`` at element values ``values`` (indexed by chain position; joint
     elements add the joint variable) compiled for :func:`run_program`: the entry rows ``(4, 3, 1)`` of the
     constant elements before the first joint element (the same for every configuration), and the
@@ -353,8 +360,7 @@ def element_program(elements: tuple[Element, ...], values: Array,
     return program
 
 
-def run_program(X: Array, ops: tuple, qf: Array | None, axes: Array | None, origins: Array | None,
-                links: Array | None) -> None:  # fmt: skip
+def run_program(X: Array, ops: tuple, qf: Array | None, axes: Array | None, origins: Array | None, links: Array | None) -> None:
     """Apply ``ops`` (:func:`element_program`) to the entry rows ``X`` ``(4, 3, N)`` in place at joint values
     ``qf`` ``(N, n)``; record joint ``j``'s axis and origin rows into ``axes[j]``, ``origins[j]``
     (``(n, 3, N)``) before its element and, when ``links`` ``(n, 4, 3, N)`` is given, the rows after the

@@ -96,8 +96,9 @@ def _dh_values(model: KinematicModel) -> dict[str, Array] | None:
         return None
     out = {}
     for key in ("theta", "d", "a", "alpha", "beta"):
-        out[key] = np.array([model[f"joint{j + 1}.{key}"] if (key != "beta" or model.conventions[j] == "hayati")
-                             else 0.0 for j in range(6)])  # fmt: skip
+        out[key] = np.array(
+            [model[f"joint{j + 1}.{key}"] if (key != "beta" or model.conventions[j] == "hayati") else 0.0 for j in range(6)]
+        )
     return out
 
 
@@ -224,8 +225,9 @@ def _pieper(arm: IdealArm, T06: Array, branch: Array, phi_ref: Array, free: bool
     M = np.swapaxes(R03, 1, 2) @ T06[:, :3, :3]
     sin5 = sig_w * np.hypot(M[:, 0, 2], M[:, 1, 2])
     phi5 = np.arctan2(sin5, -s4 * s5 * M[:, 2, 2])
-    phi4 = np.where((np.abs(sin5) > WRIST_SINGULAR) & (not free),
-                    np.arctan2(sig_w * s5 * M[:, 1, 2], sig_w * s5 * M[:, 0, 2]), phi_ref[:, 3])  # fmt: skip
+    phi4 = np.where(
+        (np.abs(sin5) > WRIST_SINGULAR) & (not free), np.arctan2(sig_w * s5 * M[:, 1, 2], sig_w * s5 * M[:, 0, 2]), phi_ref[:, 3]
+    )
     # φ6 from what remains of R_3_6 (exact also at a singular wrist)
     R45 = _rzx(phi4, al[3]) @ _rzx(phi5, al[4])
     N = np.swapaxes(R45, 1, 2) @ M
@@ -250,8 +252,7 @@ def _ur(arm: IdealArm, T06: Array, branch: Array, phi_ref: Array, free: bool) ->
     s5 = np.sin(phi5)
     z1_6 = np.einsum("nji,nj->ni", T06[:, :3, :3], z1)  # R_0_6ᵀ z1
     phi6 = np.where((np.abs(s5) > WRIST_SINGULAR) & (not free), np.arctan2(-sig_w * z1_6[:, 1], sig_w * z1_6[:, 0]), phi_ref[:, 5])
-    T14 = (_inv(_dh(phi1, d[0], a[0], al[0])) @ T06 @ _inv(_dh(phi6, d[5], 0.0, 0.0))
-           @ _inv(_dh(phi5, d[4], a[4], al[4])))  # fmt: skip
+    T14 = _inv(_dh(phi1, d[0], a[0], al[0])) @ T06 @ _inv(_dh(phi6, d[5], 0.0, 0.0)) @ _inv(_dh(phi5, d[4], a[4], al[4]))
     px, py = T14[:, 0, 3], T14[:, 1, 3]
     c3 = (px**2 + py**2 - a[1] ** 2 - a[2] ** 2) / (2 * a[1] * a[2])
     reach &= np.abs(c3) <= 1.0
@@ -271,8 +272,9 @@ def nearest_copy(q: Array, reference: Array, limits: Array) -> Array:
     return np.where((out > hi) & (down >= lo), down, out)
 
 
-def analytic_solutions(arm: IdealArm, T_world_tcp: ArrayLike, branch: ArrayLike,
-                       reference: ArrayLike | None = None, *, free_wrist: bool = False) -> tuple[Array, Array]:  # fmt: skip
+def analytic_solutions(
+    arm: IdealArm, T_world_tcp: ArrayLike, branch: ArrayLike, reference: ArrayLike | None = None, *, free_wrist: bool = False
+) -> tuple[Array, Array]:
     """The ideal arm's joints that put its TCP at ``T_world_tcp``, in ``branch``.
 
     Parameters
@@ -317,8 +319,9 @@ def branch_of(arm: IdealArm, q: ArrayLike) -> Array:
         s3 = np.rint(np.sin(arm.alpha[2]))
         ux, uy = a[2], -s3 * d[3]
         p3 = phi[..., 2]
-        X = np.cos(phi[..., 1]) * (a[1] + np.cos(p3) * ux - np.sin(p3) * uy) \
-            - np.sin(phi[..., 1]) * (np.sin(p3) * ux + np.cos(p3) * uy)
+        X = np.cos(phi[..., 1]) * (a[1] + np.cos(p3) * ux - np.sin(p3) * uy) - np.sin(phi[..., 1]) * (
+            np.sin(p3) * ux + np.cos(p3) * uy
+        )
         shoulder = a[0] + X < 0
         elbow = np.sin(p3 + np.arctan2(uy, ux)) < 0
     else:
@@ -353,8 +356,9 @@ def push_into_branch(arm: IdealArm, q: ArrayLike, branch: ArrayLike, margin: flo
     return q
 
 
-def corrected_solutions(arm: IdealArm, model: KinematicModel, T_world_tcp: Array, branch: Array,
-                        reference: Array, iterations: int) -> tuple[Array, Array]:  # fmt: skip
+def corrected_solutions(
+    arm: IdealArm, model: KinematicModel, T_world_tcp: Array, branch: Array, reference: Array, iterations: int
+) -> tuple[Array, Array]:
     """The closed form of the ideal arm on a target corrected by the model's deviation from it.
 
     Writing the model's FK as the ideal arm's times a deviation in the TCP frame,

@@ -63,8 +63,18 @@ def _residual(model: KinematicModel, q: Array, target: Array, L: float) -> tuple
     return e, J, dp
 
 
-def refine(model: KinematicModel, target: Array, q0: Array, *, tol_mm: float, tol_rad: float,
-           max_iterations: int, damping: float, length_scale_mm: float, clip: bool = True) -> Refined:  # fmt: skip
+def refine(
+    model: KinematicModel,
+    target: Array,
+    q0: Array,
+    *,
+    tol_mm: float,
+    tol_rad: float,
+    max_iterations: int,
+    damping: float,
+    length_scale_mm: float,
+    clip: bool = True,
+) -> Refined:
     """Damped Newton steps from ``q0`` ``(N, n)`` toward ``target`` ``(N, 4, 4)``, clipped to the joint limits
     (``clip``; without it the caller moves the revolute joints to a 2π copy inside the limits afterwards).
 

@@ -148,8 +148,7 @@ def joint_element_ranges(model: KinematicModel) -> list[tuple[int, int]]:
     return ranges
 
 
-def _moment_arms(model: KinematicModel, qf: Array, parameters: Array | None = None,
-                 *, flange: bool = False) -> tuple:  # fmt: skip
+def _moment_arms(model: KinematicModel, qf: Array, parameters: Array | None = None, *, flange: bool = False) -> tuple:
     """Joint axes ``z`` ``(N, n, 3)``, distal first moments about each axis point ``u = S − m o`` (kg·mm),
     distal masses ``m`` ``(n,)`` and ``ĝ g / 1000`` ``(3,)``, from the reference geometry at ``qf``
     (and, with ``flange``, the flange rotation ``(N, 3, 3)`` of the reference geometry last).
@@ -302,8 +301,9 @@ def _torque_jacobian(model: KinematicModel, arms: tuple, uG: Array) -> Array:
     # for those pairs (j, k) only
     zk, zj, uj = z[:, kk], z[:, jj], u[:, jj]  # (N, pairs, 3)
     before = np.zeros((z.shape[0], n, n))
-    before[:, jj, kk] = (np.einsum("npi,npi->np", _cross(zk, zj), uG[:, jj])
-                         + np.einsum("npi,npi->np", zj, _cross(_cross(zk, uj), g)))
+    before[:, jj, kk] = np.einsum("npi,npi->np", _cross(zk, zj), uG[:, jj]) + np.einsum(
+        "npi,npi->np", zj, _cross(_cross(zk, uj), g)
+    )
     # k >= j: the bodies distal to k move: by z_k × u_k (revolute) or m_k z_k (prismatic)
     du = np.where(rev[None, :, None], _cross(z, u), mass[None, :, None] * z)  # (N, k, 3)
     after = np.einsum("nji,nki->njk", z, _cross(du, g))

@@ -110,8 +110,9 @@ def _check(mapping: ControllerMapping, x: ArrayLike) -> Array:
     return arr
 
 
-def mapping_from_dict(raw: Any, joint_types: Sequence[str], *, angle_scale: float, length_scale: float,
-                      source: str) -> ControllerMapping:  # fmt: skip
+def mapping_from_dict(
+    raw: Any, joint_types: Sequence[str], *, angle_scale: float, length_scale: float, source: str
+) -> ControllerMapping:
     """Parse a robot file's ``controller`` entry (module docs); offsets scaled to rad / mm."""
     where = f"{source}: controller"
     if not isinstance(raw, Mapping):

@@ -40,8 +40,9 @@ def _frame_position(model: KinematicModel, frame: str) -> int:
     raise DataError(f"unknown frame {frame!r} (expected one of {FRAMES})", source="frame")
 
 
-def _element_values(model: KinematicModel, element: Element, q: Array, params: Array,
-                    points: dict[int, Array] | None = None) -> Array:
+def _element_values(
+    model: KinematicModel, element: Element, q: Array, params: Array, points: dict[int, Array] | None = None
+) -> Array:
     if points is not None and element.parameter in points:
         return params[points[element.parameter]]
     v = params[element.parameter]
@@ -164,8 +165,9 @@ def _chunks(n: int) -> list[slice]:
     return [slice(i, min(i + CHUNK, n)) for i in range(0, n, CHUNK)]
 
 
-def _step_values(model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Array, params: Array,
-                 points: dict[int, Array] | None, sl: slice) -> dict[int, Array]:
+def _step_values(
+    model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Array, params: Array, points: dict[int, Array] | None, sl: slice
+) -> dict[int, Array]:
     """Values ``(n,)`` of each varying element of ``plan`` (chain position relative to ``a``) for rows ``sl``."""
     values = {}
     for step in plan:
@@ -182,8 +184,7 @@ def _step_values(model: KinematicModel, a: int, plan: tuple[Step, ...], qf: Arra
     return values
 
 
-def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", *,
-                       target: ArrayLike | None = None) -> Array:
+def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", *, target: ArrayLike | None = None) -> Array:
     """Pose of ``frame`` in the world, ``T_world_frame``, for each configuration (eq. 9).
 
     Parameters
@@ -209,8 +210,9 @@ def forward_kinematics(model: KinematicModel, q: ArrayLike, frame: str = "tcp", 
     return chain_transform(model, "world", frame, q, target=target)
 
 
-def tcp_position(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None,
-                 target: ArrayLike | None = None) -> Array:
+def tcp_position(
+    model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None, target: ArrayLike | None = None
+) -> Array:
     """TCP (or ``target``'s point) position in the world ``(..., 3)`` (mm)."""
     qf, shape = _prepare(model, q)
     params = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
@@ -220,14 +222,14 @@ def tcp_position(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike |
     N = qf.shape[0]
     p = np.empty((N, 3))
     for sl in _chunks(N):
-        X = evaluate(plan, _step_values(model, 0, plan, qf, params, points, sl), sl.stop - sl.start,
-                     position_only=True)
+        X = evaluate(plan, _step_values(model, 0, plan, qf, params, points, sl), sl.stop - sl.start, position_only=True)
         p[sl] = X[3].T
     return p.reshape(shape + (3,))
 
 
-def _frames_before_elements(model: KinematicModel, qf: Array, params: Array,
-                            points: dict[int, Array] | None = None) -> tuple[Array, Array, Array]:
+def _frames_before_elements(
+    model: KinematicModel, qf: Array, params: Array, points: dict[int, Array] | None = None
+) -> tuple[Array, Array, Array]:
     """World frame before each element: axes ``(N, K, 3)``, origins ``(N, K, 3)``, and the final M."""
     N, K = qf.shape[0], len(model.elements)
     axes = np.empty((N, K, 3))
@@ -282,9 +284,15 @@ def identification_jacobian(
     return J.reshape(shape + J.shape[1:])
 
 
-def jacobian_and_position(model: KinematicModel, q: ArrayLike, *, kind: str = "position",
-                          parameters: ArrayLike | None = None, target: ArrayLike | None = None,
-                          columns: ArrayLike | None = None) -> tuple[Array, Array, tuple[int, ...]]:
+def jacobian_and_position(
+    model: KinematicModel,
+    q: ArrayLike,
+    *,
+    kind: str = "position",
+    parameters: ArrayLike | None = None,
+    target: ArrayLike | None = None,
+    columns: ArrayLike | None = None,
+) -> tuple[Array, Array, tuple[int, ...]]:
     """:func:`identification_jacobian` ``(N, rows, c)`` and :func:`tcp_position` ``(N, 3)`` from one pass
     over the chain, flat over the configurations, and the leading shape of ``q``."""
     if kind not in ("position", "pose"):

@@ -262,8 +262,7 @@ def ik_branch(model: KinematicModel, q: ArrayLike) -> Array:
     """
     arm = ideal_arm(model)
     if arm is None:
-        raise DataError("branches are defined for 6-joint spherical-wrist (KUKA-type) and UR-type arms only",
-                        source=model.name)
+        raise DataError("branches are defined for 6-joint spherical-wrist (KUKA-type) and UR-type arms only", source=model.name)
     return branch_of(arm, model.check_joints(q))
 
 
@@ -351,13 +350,15 @@ def solve_ik(
         try:
             shape = np.broadcast_shapes(shape, qs.shape[:-1])
         except ValueError:
-            raise DataError(f"q_start {qs.shape} does not broadcast against the targets {target.shape}",
-                            source="solve_ik") from None
+            raise DataError(
+                f"q_start {qs.shape} does not broadcast against the targets {target.shape}", source="solve_ik"
+            ) from None
         start = np.broadcast_to(qs, shape + (model.n_joints,)).reshape(-1, model.n_joints)
     arm = ideal_arm(model)
     if arm is None and start is None:
-        raise DataError(f"{model.name} has no closed-form start (not a 6-joint KUKA-type or UR-type arm): give q_start",
-                        source="solve_ik")
+        raise DataError(
+            f"{model.name} has no closed-form start (not a 6-joint KUKA-type or UR-type arm): give q_start", source="solve_ik"
+        )
     if branch is None and start is None:
         raise DataError("give q_start or branch (0 … 7) for each target", source="solve_ik")
     tgt = np.broadcast_to(target, shape + (4, 4)).reshape(-1, 4, 4)
@@ -371,15 +372,12 @@ def solve_ik(
         else:
             b = np.asarray(branch)
             if b.dtype.kind not in "iu" or b.size == 0 or b.min() < 0 or b.max() >= N_BRANCHES:
-                raise DataError(f"branch must be integers 0 … {N_BRANCHES - 1}, got {b.ravel()[:4].tolist()}",
-                                source="solve_ik")
+                raise DataError(f"branch must be integers 0 … {N_BRANCHES - 1}, got {b.ravel()[:4].tolist()}", source="solve_ik")
             try:
                 want = np.broadcast_to(b, shape).reshape(-1).astype(int)
             except ValueError:
-                raise DataError(f"branch {b.shape} does not broadcast against the targets {shape}",
-                                source="solve_ik") from None
-        q0, reach = corrected_solutions(arm, model, tgt, want, start if start is not None else np.zeros((n, 6)),
-                                        CORRECTIONS)
+                raise DataError(f"branch {b.shape} does not broadcast against the targets {shape}", source="solve_ik") from None
+        q0, reach = corrected_solutions(arm, model, tgt, want, start if start is not None else np.zeros((n, 6)), CORRECTIONS)
         fits = model.within_limits(q0)
 
     ref = start if start is not None else np.zeros((n, model.n_joints))
@@ -433,8 +431,7 @@ def solve_ik(
         # every candidate of every row in one batch; a row takes its first candidate that solves it
         K, L = len(tier), left.size
         cand_rows = np.tile(left, K)
-        r = refine(model, tgt[cand_rows], np.concatenate(starts), max_iterations=fallback_iterations, damping=1e-3,
-                   **kw)  # fmt: skip
+        r = refine(model, tgt[cand_rows], np.concatenate(starts), max_iterations=fallback_iterations, damping=1e-3, **kw)
         qr, got = settle(r, cand_rows)
         got = got.reshape(K, L)
         has = got.any(axis=0)
@@ -454,7 +451,8 @@ def solve_ik(
     status = status.astype(str)
     counts = {s: int((status == s).sum()) for s in IK_STATUSES[1:] if (status == s).any()}
     message = f"{int(ok.sum())} of {n} targets solved" + (
-        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else "")
+        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else ""
+    )
     return IKSolution(
         q=q.reshape(shape + (model.n_joints,)),
         success=ok.reshape(shape),

@@ -115,8 +115,14 @@ class ClosedChain:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_arms(cls, arm1: KinematicModel, arm2: KinematicModel, *, T_flange1_flange2: ArrayLike | None = None,
-                  T_base1_base2: ArrayLike | None = None) -> ClosedChain:
+    def from_arms(
+        cls,
+        arm1: KinematicModel,
+        arm2: KinematicModel,
+        *,
+        T_flange1_flange2: ArrayLike | None = None,
+        T_base1_base2: ArrayLike | None = None,
+    ) -> ClosedChain:
         """A chain of ``arm1`` and ``arm2`` with nominal connector ``X0`` and fixture ``Y0`` (identity if None).
 
         The loop models take the arms' joints (values and conventions, revolute or prismatic); the
@@ -158,8 +164,17 @@ class ClosedChain:
         Y0 = np.array(Y0, dtype=float)
         X0.setflags(write=False)
         Y0.setflags(write=False)
-        return cls(arm1=arm1, arm2=arm2, X0=X0, Y0=Y0, parameter_names=tuple(names), parameters=p,
-                   _loop1=loop1, _loop2=loop2, _slices=slices)
+        return cls(
+            arm1=arm1,
+            arm2=arm2,
+            X0=X0,
+            Y0=Y0,
+            parameter_names=tuple(names),
+            parameters=p,
+            _loop1=loop1,
+            _loop2=loop2,
+            _slices=slices,
+        )
 
     # ------------------------------------------------------------------ access
     @property
@@ -171,8 +186,9 @@ class ClosedChain:
         lookup = {n: i for i, n in enumerate(self.parameter_names)}
         if isinstance(names, str):
             if names not in lookup:
-                raise DataError(f"unknown loop parameter {names!r} (e.g. arm1.joint2.a, connector.x, base2.rz, "
-                                f"arm2.joint1.c)", source="chain")
+                raise DataError(
+                    f"unknown loop parameter {names!r} (e.g. arm1.joint2.a, connector.x, base2.rz, arm2.joint1.c)", source="chain"
+                )
             return lookup[names]
         return [self.index(n) for n in names]  # type: ignore[misc]
 
@@ -245,8 +261,9 @@ class ClosedChain:
 
 
 # ---------------------------------------------------------------------------------------- loop evaluation
-def check_chain_rows(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None,
-                     tau2: ArrayLike | None) -> tuple[Array, Array, Array, Array]:
+def check_chain_rows(
+    chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None, tau2: ArrayLike | None
+) -> tuple[Array, Array, Array, Array]:
     """Validated ``(N, n1)``, ``(N, n2)`` joints and torques (zeros when None)."""
     n1, n2 = chain.n_joints
     q1 = chain._loop1.check_joints(q1, "q1").reshape(-1, n1)
@@ -260,8 +277,15 @@ def check_chain_rows(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: Arr
     return q1, q2, t1, t2
 
 
-def loop_sides(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None = None,
-               tau2: ArrayLike | None = None, *, parameters: ArrayLike | None = None) -> tuple[Array, Array]:
+def loop_sides(
+    chain: ClosedChain,
+    q1: ArrayLike,
+    q2: ArrayLike,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    *,
+    parameters: ArrayLike | None = None,
+) -> tuple[Array, Array]:
     """Both sides of the loop closure: ``T_A = T_base1_flange1(q1) X`` and ``T_B = Y T_base2_flange2(q2)``.
 
     Parameters
@@ -289,8 +313,15 @@ def loop_sides(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike
     return TA, TB
 
 
-def loop_residuals(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None = None,
-                   tau2: ArrayLike | None = None, *, parameters: ArrayLike | None = None) -> Array:
+def loop_residuals(
+    chain: ClosedChain,
+    q1: ArrayLike,
+    q2: ArrayLike,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    *,
+    parameters: ArrayLike | None = None,
+) -> Array:
     """Loop error per row ``(N, 6)``: ``p_A − p_B`` (mm) then ``log(R_A R_Bᵀ)`` (rad), base1 frame."""
     TA, TB = loop_sides(chain, q1, q2, tau1, tau2, parameters=parameters)
     r = np.empty(TA.shape[:-2] + (6,))
@@ -310,8 +341,15 @@ def _arm_pose_jacobian(loop: KinematicModel, q: Array, v: Array, tau: Array) -> 
     return J, Jq * tau[:, None, :]
 
 
-def loop_jacobian(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None = None,
-                  tau2: ArrayLike | None = None, *, parameters: ArrayLike | None = None) -> tuple[Array, Array]:
+def loop_jacobian(
+    chain: ClosedChain,
+    q1: ArrayLike,
+    q2: ArrayLike,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    *,
+    parameters: ArrayLike | None = None,
+) -> tuple[Array, Array]:
     """Analytic Jacobian of :func:`loop_residuals` with respect to every loop parameter.
 
     Built from :func:`~aimmcal.kinematics.fk.identification_jacobian` of each arm (world-frame pose
@@ -376,8 +414,15 @@ def loop_jacobian(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayL
     return r, J
 
 
-def close_loop_joints(chain: ClosedChain, q1: ArrayLike, q2_start: ArrayLike, tau1: ArrayLike | None = None,
-                      tau2: ArrayLike | None = None, *, parameters: ArrayLike | None = None) -> tuple[Array, Array]:
+def close_loop_joints(
+    chain: ClosedChain,
+    q1: ArrayLike,
+    q2_start: ArrayLike,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    *,
+    parameters: ArrayLike | None = None,
+) -> tuple[Array, Array]:
     """Arm 2's joints ``(N, n2)`` that close the loop of ``chain`` exactly for arm 1 at ``q1``.
 
     Inverse kinematics (:func:`~aimmcal.kinematics.ik.inverse_kinematics`) of arm 2's loop model onto
@@ -397,13 +442,19 @@ def close_loop_joints(chain: ClosedChain, q1: ArrayLike, q2_start: ArrayLike, ta
     v1, v2, c1, c2 = chain._loop_vectors(p)
     TA = chain_transform(chain._loop1, "world", "tcp", q1 + c1 * t1, parameters=v1) @ chain.X0
     target = np.linalg.solve(chain.Y0, TA)
-    ik = inverse_kinematics(chain._loop2.with_parameters(v2), target, q2s, tol_mm=1e-9, tol_rad=1e-12,
-                            max_iterations=200)
+    ik = inverse_kinematics(chain._loop2.with_parameters(v2), target, q2s, tol_mm=1e-9, tol_rad=1e-12, max_iterations=200)
     return ik.q - c2 * t2, np.asarray(ik.success, dtype=bool)
 
 
-def joint_noise_jacobian(chain: ClosedChain, q1: ArrayLike, q2: ArrayLike, tau1: ArrayLike | None = None,
-                         tau2: ArrayLike | None = None, *, parameters: ArrayLike | None = None) -> Array:
+def joint_noise_jacobian(
+    chain: ClosedChain,
+    q1: ArrayLike,
+    q2: ArrayLike,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    *,
+    parameters: ArrayLike | None = None,
+) -> Array:
     """``∂r/∂(q1, q2)`` ``(N, 6, n1 + n2)`` at the effective joints: how joint-reading errors enter the
     loop error (mm or rad per rad; per mm for a prismatic joint)."""
     q1, q2, t1, t2 = check_chain_rows(chain, q1, q2, tau1, tau2)

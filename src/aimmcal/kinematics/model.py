@@ -96,8 +96,7 @@ def target_parameter_name(target: str, axis: str) -> str:
 def check_target_id(target: object, where: str) -> str:
     """A valid target id (non-empty, no ``. [ ] ,`` quotes, ``#``, ``:`` or white space) or DataError."""
     if not isinstance(target, str) or not target or set(target) & _TARGET_FORBIDDEN:
-        raise DataError(f"target id must be a non-empty word without . [ ] , : # quotes or spaces, got {target!r}",
-                        source=where)
+        raise DataError(f"target id must be a non-empty word without . [ ] , : # quotes or spaces, got {target!r}", source=where)
     return target
 
 
@@ -203,9 +202,7 @@ class KinematicModel:
             if self.load is not None:
                 self.load.check_for(self)
         if self.parameters.shape != (len(self.parameter_names),):
-            raise DataError(
-                f"{len(self.parameter_names)} parameter names but {self.parameters.shape} values", source=self.name
-            )
+            raise DataError(f"{len(self.parameter_names)} parameter names but {self.parameters.shape} values", source=self.name)
         if not np.isfinite(self.parameters).all():
             bad = self.parameter_names[int(np.argmax(~np.isfinite(self.parameters)))]
             raise DataError("parameter value is not finite", source=f"{self.name}: {bad}")
@@ -303,8 +300,7 @@ class KinematicModel:
             for j, v in (compliance or {}).items():
                 key = f"joint{j}.{COMPLIANCE_KEY}"
                 if key not in names:
-                    raise DataError(f"no compliance parameter {key} (revolute joints 1..{len(joints)} have one)",
-                                    source=name)
+                    raise DataError(f"no compliance parameter {key} (revolute joints 1..{len(joints)} have one)", source=name)
                 values[names.index(key)] = float(v)
             if load.payload_kg > 0:
                 names.extend(PAYLOAD_PARAMETERS)
@@ -442,8 +438,9 @@ class KinematicModel:
             bad = (arr < 0) | (arr > len(self.targets))
             if bad.any():
                 i = int(np.argmax(bad.ravel()))
-                raise DataError(f"target code {int(arr.ravel()[i])} out of range 0..{len(self.targets)}",
-                                source=f"{source}:{where.ravel()[i]}")
+                raise DataError(
+                    f"target code {int(arr.ravel()[i])} out of range 0..{len(self.targets)}", source=f"{source}:{where.ravel()[i]}"
+                )
             return arr.astype(int)
         lookup = {"": 0, **{t: k + 1 for k, t in enumerate(self.targets)}}
         flat = arr.ravel()
@@ -453,8 +450,9 @@ class KinematicModel:
             if t not in lookup:
                 i = int(np.argmax(flat.astype(str) == t))
                 known = ", ".join(self.targets) if self.targets else "none: the robot file has no 'tools:'"
-                raise DataError(f"unknown target {str(t)!r} (targets of {self.name}: {known})",
-                                source=f"{source}:{where.ravel()[i]}")
+                raise DataError(
+                    f"unknown target {str(t)!r} (targets of {self.name}: {known})", source=f"{source}:{where.ravel()[i]}"
+                )
             codes[u] = lookup[t]
         return codes[inverse].reshape(arr.shape)
 
@@ -490,8 +488,7 @@ class KinematicModel:
     def joint_spec(self, j: int) -> JointSpec:
         """Joint ``j`` (0-based) as a :class:`JointSpec` with its current values."""
         prefix = f"joint{j + 1}."
-        values = {n[len(prefix) :]: v for n, v in self.as_dict().items()
-                  if n.startswith(prefix) and not self.is_compliance(n)}
+        values = {n[len(prefix) :]: v for n, v in self.as_dict().items() if n.startswith(prefix) and not self.is_compliance(n)}
         return JointSpec(
             convention=self.conventions[j],
             type=self.joint_types[j],
@@ -541,8 +538,14 @@ class KinematicModel:
             if com is not None and load is self.load:  # keep the identified centre of mass
                 load = dataclasses.replace(load, payload_com_mm=com)
         return KinematicModel.from_joints(
-            self.name, joints, base=[self[n] for n in self.base_parameter_names],
-            tool=[self[n] for n in self.tool_parameter_names], tools=tools, load=load, compliance=comp)
+            self.name,
+            joints,
+            base=[self[n] for n in self.base_parameter_names],
+            tool=[self[n] for n in self.tool_parameter_names],
+            tools=tools,
+            load=load,
+            compliance=comp,
+        )
 
     def with_targets(self, tools: Mapping[str, Sequence[float]]) -> KinematicModel:
         """A new model whose targets are ``tools`` (id -> point in the flange, mm); load and compliance kept."""
@@ -557,7 +560,8 @@ class KinematicModel:
         """
         if load is not None and reference is not None:
             load = dataclasses.replace(load, reference=None).with_reference_from(
-                reference.parameters, reference.elements, reference.n_tool_elements)
+                reference.parameters, reference.elements, reference.n_tool_elements
+            )
         tools = {t: [self[target_parameter_name(t, a)] for a in "xyz"] for t in self.targets}
         return self._rebuilt(tools=tools, load=load)
 

@@ -79,9 +79,7 @@ def kuka_kr500() -> KinematicModel:
 
 def kuka_kr500_paper_truth() -> KinematicModel:
     """The paper's "theoretical" KR500 (Table 3), used as simulated truth."""
-    return _kr500(
-        "kuka-kr500-paper-truth", _KR500_TABLE3, (3500.0, 4300.0, 520.0), (0.023, 0.006, 34.985), (149.5, 120.3, 201.1)
-    )
+    return _kr500("kuka-kr500-paper-truth", _KR500_TABLE3, (3500.0, 4300.0, 520.0), (0.023, 0.006, 34.985), (149.5, 120.3, 201.1))
 
 
 #: UR's published DH (m): d1, a2, a3, d4, d5, d6; the other a, d are 0.

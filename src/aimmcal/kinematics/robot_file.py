@@ -51,14 +51,37 @@ from aimmcal.kinematics.presets import PRESETS, UR_DH_M
 FORMAT = "aimmcal-robot/1"
 LENGTH_UNITS = {"mm": 1.0, "m": 1000.0}
 ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
-_TOP_KEYS = {"format", "name", "units", "convention", "base", "tool", "joints", "description", "tools", "load",
-             "compliance_urad_per_Nm", "controller", "repeatability_urad",  # these two: read by kinematics.robot_info
-             "controller_calibration"}
+_TOP_KEYS = {
+    "format",
+    "name",
+    "units",
+    "convention",
+    "base",
+    "tool",
+    "joints",
+    "description",
+    "tools",
+    "load",
+    "compliance_urad_per_Nm",
+    "controller",
+    "repeatability_urad",  # these two: read by kinematics.robot_info
+    "controller_calibration",
+}
 _LOAD_KEYS = {"payload_kg", "payload_com_mm", "links", "gravity_world"}
 #: File unit of the compliances: µrad/(N·m).
 COMPLIANCE_FILE_UNIT = 1e-6
-_JOINT_KEYS = {"convention", "type", "limits", "theta", "d", "a", "alpha", "beta",
-               "effort", "velocity"}  # effort, velocity: read by aimmcal.kinematics.robot_info
+_JOINT_KEYS = {
+    "convention",
+    "type",
+    "limits",
+    "theta",
+    "d",
+    "a",
+    "alpha",
+    "beta",
+    "effort",
+    "velocity",
+}  # effort, velocity: read by aimmcal.kinematics.robot_info
 _ANGLES = {"theta", "alpha", "beta", "rx", "ry", "rz"}
 #: Longest robot name (characters); it goes into titles and file contents.
 MAX_NAME_CHARS = 200
@@ -203,8 +226,9 @@ def _calibration_path(value: Any, source: str, base_dir: str | os.PathLike[str] 
     return path
 
 
-def with_controller_calibration(model: KinematicModel, calibration_conf: str | os.PathLike[str],
-                                ur_model: str | None = None) -> KinematicModel:
+def with_controller_calibration(
+    model: KinematicModel, calibration_conf: str | os.PathLike[str], ur_model: str | None = None
+) -> KinematicModel:
     """``model``'s UR arm with a ``calibration.conf``'s deltas (:func:`aimmcal.io.ur_calibration.apply_controller_calibration`)."""
     from aimmcal.io.ur_calibration import apply_controller_calibration, read_calibration_conf
 
@@ -262,8 +286,9 @@ def _load_from_dict(data: Mapping[str, Any], n_joints: int, source: str):
     return load, compliance
 
 
-def load_robot(robot: str | os.PathLike[str] | KinematicModel,
-               controller_calibration: str | os.PathLike[str] | None = None) -> KinematicModel:
+def load_robot(
+    robot: str | os.PathLike[str] | KinematicModel, controller_calibration: str | os.PathLike[str] | None = None
+) -> KinematicModel:
     """A model from a preset name (``"kuka-kr500"``), a robot file path, or a model (returned as is).
 
     ``controller_calibration``: a UR ``calibration.conf`` whose DH deltas are added to the
@@ -289,8 +314,10 @@ def load_robot(robot: str | os.PathLike[str] | KinematicModel,
                 raise DataError(f"no such robot file or preset (presets: {', '.join(sorted(PRESETS))})", source=text)
             data = load_yaml(path)
             if controller_calibration is not None and isinstance(data, Mapping) and "controller_calibration" in data:
-                raise DataError("the robot file names a controller_calibration and one was given as well; give it once",
-                                source=f"{path}: controller_calibration")
+                raise DataError(
+                    "the robot file names a controller_calibration and one was given as well; give it once",
+                    source=f"{path}: controller_calibration",
+                )
             model = robot_from_dict(data, str(path), base_dir=path.parent)
     if controller_calibration is None:
         return model
@@ -331,14 +358,17 @@ def robot_to_dict(model: KinematicModel, *, description: str | None = None) -> d
             com = model.payload_com()  # the identified centre of mass where the model has one
             entry["payload_com_mm"] = [float(v) for v in (load.payload_com_mm if com is None else com)]
         if load.link_masses_kg is not None:
-            entry["links"] = [{"mass_kg": float(m), "com_mm": [float(v) for v in c]}
-                              for m, c in zip(load.link_masses_kg, load.link_com_mm, strict=True)]
+            entry["links"] = [
+                {"mass_kg": float(m), "com_mm": [float(v) for v in c]}
+                for m, c in zip(load.link_masses_kg, load.link_com_mm, strict=True)
+            ]
         if not np.array_equal(load.gravity_world, [0.0, 0.0, -1.0]):
             entry["gravity_world"] = [float(v) for v in load.gravity_world]
         if entry:
             result["load"] = entry
-        result["compliance_urad_per_Nm"] = {n.split(".")[0]: float(d[n] / COMPLIANCE_FILE_UNIT)
-                                            for n in model.compliance_parameter_names}
+        result["compliance_urad_per_Nm"] = {
+            n.split(".")[0]: float(d[n] / COMPLIANCE_FILE_UNIT) for n in model.compliance_parameter_names
+        }
     return result
 
 
@@ -351,8 +381,8 @@ def save_robot(model: KinematicModel, path: str | os.PathLike[str], *, descripti
     head = "# aimmcal robot file: lengths in mm, angles in degrees"
     if model.load is not None:
         head += ", masses in kg, compliances in µrad/(N·m)"
-    text = head + "\n" + dump_yaml(
-        robot_to_dict(model, description=description), sort_keys=False, default_flow_style=None, width=100
+    text = (
+        head + "\n" + dump_yaml(robot_to_dict(model, description=description), sort_keys=False, default_flow_style=None, width=100)
     )
     atomic_write_text(path, text)
 

@@ -94,19 +94,20 @@ def robot_info_from_dict(data: Any, model: KinematicModel, source: str = "robot"
             if not arr[j] > 0:
                 raise DataError(f"{key} must be > 0, got {raw[key]!r}", source=f"{where}.{key}")
     if "controller" in data:
-        controller = mapping_from_dict(data["controller"], model.joint_types, angle_scale=a_s, length_scale=l_s,
-                                       source=source)  # fmt: skip
+        controller = mapping_from_dict(data["controller"], model.joint_types, angle_scale=a_s, length_scale=l_s, source=source)
     repeatability = None
     if "repeatability_urad" in data:
         repeatability = finite_number(data["repeatability_urad"], f"{source}: repeatability_urad")
         if not 0 < repeatability <= 1e4:
-            raise DataError(f"expected a joint σ in (0, 10000] µrad, got {data['repeatability_urad']!r}",
-                            source=f"{source}: repeatability_urad")  # fmt: skip
+            raise DataError(
+                f"expected a joint σ in (0, 10000] µrad, got {data['repeatability_urad']!r}", source=f"{source}: repeatability_urad"
+            )
     return RobotInfo(model, MotionLimits(effort, velocity), controller, repeatability)
 
 
-def load_robot_info(robot: str | os.PathLike[str] | KinematicModel,
-                    controller_calibration: str | os.PathLike[str] | None = None) -> RobotInfo:
+def load_robot_info(
+    robot: str | os.PathLike[str] | KinematicModel, controller_calibration: str | os.PathLike[str] | None = None
+) -> RobotInfo:
     """:class:`RobotInfo` of a preset name, a robot file, or a model (defaults for the last).
 
     ``controller_calibration``: a UR ``calibration.conf`` applied to the model (see
@@ -123,8 +124,9 @@ def load_robot_info(robot: str | os.PathLike[str] | KinematicModel,
     return robot_info_from_dict(load_yaml(text), model, text)
 
 
-def save_robot_with_info(model: KinematicModel, info: RobotInfo, path: str | os.PathLike[str], *,
-                         description: str | None = None) -> None:  # fmt: skip
+def save_robot_with_info(
+    model: KinematicModel, info: RobotInfo, path: str | os.PathLike[str], *, description: str | None = None
+) -> None:
     """Write ``model`` as a robot file (as :func:`~aimmcal.kinematics.robot_file.save_robot`) keeping
     ``info``'s effort/velocity and a non-identity controller mapping, so a calibrated file keeps them
     (targets, load and compliances are written as by ``save_robot``)."""

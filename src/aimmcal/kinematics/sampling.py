@@ -76,6 +76,4 @@ def sample_configurations(
         count += int(ok.sum())
         if count >= n:
             return np.concatenate(kept)[:n]
-    raise DataError(
-        f"only {count} of {n} configurations passed the singularity/workspace checks", source="sample_configurations"
-    )
+    raise DataError(f"only {count} of {n} configurations passed the singularity/workspace checks", source="sample_configurations")

@@ -44,8 +44,16 @@ class LMResult:
     message: str
 
 
-def lm(fun: Callable[[Array], Array], x0: Array, jac: Callable[[Array], Array], *, xtol: float, ftol: float,
-       max_nfev: int | None, gtol: float = 1e-8) -> LMResult:  # fmt: skip
+def lm(
+    fun: Callable[[Array], Array],
+    x0: Array,
+    jac: Callable[[Array], Array],
+    *,
+    xtol: float,
+    ftol: float,
+    max_nfev: int | None,
+    gtol: float = 1e-8,
+) -> LMResult:
     """``least_squares(fun, x0, jac=jac, method="lm", xtol=xtol, ftol=ftol, gtol=gtol, max_nfev=max_nfev)``
     (tolerances above machine epsilon, as least_squares requires for "lm")."""
     if max_nfev is not None and max_nfev <= 0:
@@ -58,7 +66,18 @@ def lm(fun: Callable[[Array], Array], x0: Array, jac: Callable[[Array], Array], 
         raise ValueError("Residuals are not finite in the initial point.")
     if f0.size < x0.size:
         raise ValueError("Method 'lm' doesn't work when the number of residuals is less than the number of variables.")
-    x, _, info, _, ier = leastsq(fun, x0, Dfun=jac, full_output=True, col_deriv=False, ftol=ftol, xtol=xtol,
-                                 gtol=gtol, maxfev=max_nfev, factor=100.0, diag=None)  # fmt: skip
+    x, _, info, _, ier = leastsq(
+        fun,
+        x0,
+        Dfun=jac,
+        full_output=True,
+        col_deriv=False,
+        ftol=ftol,
+        xtol=xtol,
+        gtol=gtol,
+        maxfev=max_nfev,
+        factor=100.0,
+        diag=None,
+    )
     status = _STATUS[int(ier)]
     return LMResult(np.atleast_1d(x), status, int(info["nfev"]), _MESSAGES[status])

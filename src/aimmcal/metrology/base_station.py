@@ -126,9 +126,7 @@ class SphereFit:
     reading_along: Array | None = None
 
 
-def fit_sphere_centres(
-    station: BaseStation, target: SphereTarget, readings: SensorReadings, *, max_nfev: int = 50
-) -> SphereFit:
+def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: SensorReadings, *, max_nfev: int = 50) -> SphereFit:
     """Least-squares sphere centres of known radius from displacement readings.
 
     For sensor k on sphere j the predicted reading is the first intersection of its beam with the
@@ -296,9 +294,7 @@ def locate_target(
     return TargetPose(True, "measurable", tr.pose, fit, tr.sigma0, centres, covs)
 
 
-def locate_station(
-    station: BaseStation, smr_world: PointSet, *, joint_covariance: ArrayLike | None = None
-) -> UncertainPose:
+def locate_station(station: BaseStation, smr_world: PointSet, *, joint_covariance: ArrayLike | None = None) -> UncertainPose:
     """``T_world_station`` from the station's SMRs measured in the world by the tracker network.
 
     Parameters
@@ -394,8 +390,12 @@ def measure_tcp(
     R = T_world_station.T[:3, :3]
     C_read_w = R @ C_read @ R.T
     C_sg, C_tg = _geometry_covariances(station, target, tp)
-    contrib = {"station_pose": C_pose, "sensor_readings": C_read_w, "station_geometry": R @ C_sg @ R.T,
-               "target_geometry": R @ C_tg @ R.T}  # fmt: skip
+    contrib = {
+        "station_pose": C_pose,
+        "sensor_readings": C_read_w,
+        "station_geometry": R @ C_sg @ R.T,
+        "target_geometry": R @ C_tg @ R.T,
+    }
     return TcpMeasurement(
         True,
         "measurable",

@@ -61,8 +61,6 @@ __all__ = [
 _COV = ("cxx_mm2", "cxy_mm2", "cxz_mm2", "cyy_mm2", "cyz_mm2", "czz_mm2")
 
 
-
-
 def _cells(line: str, src: str) -> list[str]:
     try:
         return next(csv.reader([line]))
@@ -70,8 +68,9 @@ def _cells(line: str, src: str) -> list[str]:
         raise DataError(f"malformed CSV ({exc})", source=src) from None
 
 
-def _rows(path: str | os.PathLike[str], required: Sequence[str],
-          optional: Sequence[str] = ()) -> Iterator[tuple[str, dict[str, str]]]:  # fmt: skip
+def _rows(
+    path: str | os.PathLike[str], required: Sequence[str], optional: Sequence[str] = ()
+) -> Iterator[tuple[str, dict[str, str]]]:
     """Yield ``(source, row)`` for each data row; ``source`` is ``"file:line"``.
 
     A column that is neither ``required`` nor ``optional`` is an error (a typo is never ignored).
@@ -88,8 +87,7 @@ def _rows(path: str | os.PathLike[str], required: Sequence[str],
         raise DataError(f"header lacks column(s) {missing}; got {header}", source=f"{p}:{head_no}")
     unknown = [c for c in header if c not in required and c not in optional]
     if unknown:
-        raise DataError(f"unknown column(s) {unknown} (expected {', '.join([*required, *optional])})",
-                        source=f"{p}:{head_no}")  # fmt: skip
+        raise DataError(f"unknown column(s) {unknown} (expected {', '.join([*required, *optional])})", source=f"{p}:{head_no}")
     if len(set(header)) != len(header):
         raise DataError(f"duplicate column names in header {header}", source=f"{p}:{head_no}")
     if len(lines) == 1:
@@ -101,8 +99,9 @@ def _rows(path: str | os.PathLike[str], required: Sequence[str],
         yield f"{p}:{no}", {h: c.strip() for h, c in zip(header, cells, strict=True)}
 
 
-def _number(row: dict[str, str], col: str, src: str, *, positive: bool = False,
-            bounds: tuple[float, float] = (-MAX_ABS_MM, MAX_ABS_MM)) -> float:  # fmt: skip
+def _number(
+    row: dict[str, str], col: str, src: str, *, positive: bool = False, bounds: tuple[float, float] = (-MAX_ABS_MM, MAX_ABS_MM)
+) -> float:
     raw = row[col]
     try:
         v = float(raw)
@@ -124,9 +123,7 @@ def _text(row: dict[str, str], col: str, src: str) -> str:
     return v
 
 
-def load_distance_readings(
-    path: str | os.PathLike[str], *, sigma_mm: float | None = None
-) -> dict[str, DistanceReadings]:
+def load_distance_readings(path: str | os.PathLike[str], *, sigma_mm: float | None = None) -> dict[str, DistanceReadings]:
     """Tracker interferometer readings, per observation station.
 
     Parameters
@@ -255,12 +252,15 @@ def load_point_set(path: str | os.PathLike[str], *, frame: str | None = None) ->
             s = _number(row, "sigma_mm", src, positive=True, bounds=SIGMA_RANGE_MM)
             covs.append(np.eye(3) * s**2)
         elif mode == "full":
-            var = (-SIGMA_RANGE_MM[1] ** 2, SIGMA_RANGE_MM[1] ** 2)
+            var = (-(SIGMA_RANGE_MM[1] ** 2), SIGMA_RANGE_MM[1] ** 2)
             xx, xy, xz, yy, yz, zz = (_number(row, c, src, bounds=var) for c in _COV)
             C = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
             if np.linalg.eigvalsh(C)[0] < SIGMA_RANGE_MM[0] ** 2:
-                raise DataError(f"point {ids[-1]}: covariance is not positive definite (smallest eigenvalue below "
-                                f"{SIGMA_RANGE_MM[0] ** 2:g} mm²)", source=src)  # fmt: skip
+                raise DataError(
+                    f"point {ids[-1]}: covariance is not positive definite (smallest eigenvalue below "
+                    f"{SIGMA_RANGE_MM[0] ** 2:g} mm²)",
+                    source=src,
+                )
             covs.append(C)
     try:
         return PointSet(tuple(ids), np.array(pts), np.array(covs) if covs else None, frame or Path(path).stem)

@@ -106,9 +106,7 @@ class DistanceReadings:
         s = np.broadcast_to(np.asarray(self.sigma, dtype=float), d.shape).copy()
         k = d.shape[0] if d.ndim == 1 else -1
         if d.ndim != 1 or ti.shape != (k,) or pi.shape != (k,):
-            raise DataError(
-                f"tracker_index {ti.shape}, point_index {pi.shape}, distance {d.shape} must all be (k,)", source=src
-            )
+            raise DataError(f"tracker_index {ti.shape}, point_index {pi.shape}, distance {d.shape} must all be (k,)", source=src)
         if not (np.issubdtype(ti.dtype, np.integer) and np.issubdtype(pi.dtype, np.integer)):
             raise DataError("tracker_index and point_index must be integer arrays", source=src)
         m, n = len(self.tracker_ids), len(self.point_ids)
@@ -144,9 +142,7 @@ class DistanceReadings:
         object.__setattr__(self, "sigma", s)
 
     @classmethod
-    def from_matrix(
-        cls, tracker_ids: ArrayLike, point_ids: ArrayLike, distances: ArrayLike, sigma: ArrayLike
-    ) -> DistanceReadings:
+    def from_matrix(cls, tracker_ids: ArrayLike, point_ids: ArrayLike, distances: ArrayLike, sigma: ArrayLike) -> DistanceReadings:
         """Readings from a dense ``(m, n)`` matrix of distances (mm) and matching/broadcast sigmas (mm)."""
         D = np.asarray(distances, dtype=float)
         tid, pid = list(np.ravel(tracker_ids)), list(np.ravel(point_ids))
@@ -202,13 +198,17 @@ class TrackerDistances:
     @classmethod
     def of(cls, readings: DistanceReadings) -> TrackerDistances:
         """The reply of a tracker that took ``readings`` (their sigma dropped)."""
-        return cls(readings.tracker_ids, readings.point_ids, readings.tracker_index.copy(), readings.point_index.copy(),
-                   readings.distance.copy())  # fmt: skip
+        return cls(
+            readings.tracker_ids,
+            readings.point_ids,
+            readings.tracker_index.copy(),
+            readings.point_index.copy(),
+            readings.distance.copy(),
+        )
 
     def with_sigma(self, sigma_mm: float | ArrayLike) -> DistanceReadings:
         """The readings with a stated standard deviation (mm, one or one per reading); validated."""
-        return DistanceReadings(self.tracker_ids, self.point_ids, self.tracker_index, self.point_index, self.distance,
-                                sigma_mm)  # fmt: skip
+        return DistanceReadings(self.tracker_ids, self.point_ids, self.tracker_index, self.point_index, self.distance, sigma_mm)
 
 
 def min_points(n_trackers: int, *, offsets: bool = False) -> int:
@@ -378,9 +378,7 @@ def _closed_form_trackers(readings: DistanceReadings) -> Array:
     Q = Q + np.triu(Q, 1).T
     w, V = np.linalg.eigh(Q)
     if w[0] <= 0:
-        raise IdentificationError(
-            "closed-form initial guess failed (indefinite metric from the distances); pass initial_trackers"
-        )
+        raise IdentificationError("closed-form initial guess failed (indefinite metric from the distances); pass initial_trackers")
     L = (V * np.sqrt(w)) @ V.T
     s = np.zeros((m, 3))
     s[1:] = -0.5 * np.linalg.solve(L.T, S_hat).T
@@ -601,9 +599,18 @@ def self_calibrate(
 
     with single_blas_thread():
         res = least_squares(
-            fun, x0, jac=jac, method="trf", tr_solver="lsmr", x_scale="jac", ftol=ftol, xtol=xtol, gtol=None,
-            max_nfev=max_nfev, tr_options={"atol": lsmr_tol, "btol": lsmr_tol},
-        )  # fmt: skip
+            fun,
+            x0,
+            jac=jac,
+            method="trf",
+            tr_solver="lsmr",
+            x_scale="jac",
+            ftol=ftol,
+            xtol=xtol,
+            gtol=None,
+            max_nfev=max_nfev,
+            tr_options={"atol": lsmr_tol, "btol": lsmr_tol},
+        )
     if res.status <= 0:
         raise IdentificationError(f"multilateration did not converge: {res.message}")
     x = res.x

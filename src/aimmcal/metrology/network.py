@@ -123,9 +123,7 @@ def calibrate_network(
         in_other = set(sets[other].ids)
         common = [i for i in sets[ref].ids if i in in_other]
         if len(common) < 3:
-            raise DataError(
-                f"stations {ref} and {other} share {len(common)} points, need >= 3", source="calibrate_network"
-            )
+            raise DataError(f"stations {ref} and {other} share {len(common)} points, need >= 3", source="calibrate_network")
         T_ref_obs = {
             ref: UncertainPose(np.eye(4), np.zeros((6, 6))),
             other: station_transfer(sets[ref], sets[other], ids=common).pose,

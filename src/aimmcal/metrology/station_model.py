@@ -258,8 +258,7 @@ def design_base_station(
         phase = np.arctan2(corners[j, 1], corners[j, 0])  # first sensor on the outer side of the unit
         for i in range(3):
             phi = phase + 2.0 * np.pi * i / 3.0
-            u = np.array([-np.sin(cone_half_angle) * np.cos(phi), -np.sin(cone_half_angle) * np.sin(phi),
-                          np.cos(cone_half_angle)])  # fmt: skip
+            u = np.array([-np.sin(cone_half_angle) * np.cos(phi), -np.sin(cone_half_angle) * np.sin(phi), np.cos(cone_half_angle)])
             origins.append(c_station[j] - L * u)
             dirs.append(u)
             sph.append(j)
@@ -309,8 +308,11 @@ def certified_station(
     _check_tolerance(direction_tolerance_rad, "direction_tolerance_rad", src)
     if not coverage_factor > 0:
         raise DataError(f"coverage_factor must be > 0, got {coverage_factor}", source=src)
-    return replace(design, certificate_sigma_mm=tolerance_mm / coverage_factor,
-                   certificate_sigma_rad=_direction_sigma(tolerance_mm, direction_tolerance_rad, coverage_factor))  # fmt: skip
+    return replace(
+        design,
+        certificate_sigma_mm=tolerance_mm / coverage_factor,
+        certificate_sigma_rad=_direction_sigma(tolerance_mm, direction_tolerance_rad, coverage_factor),
+    )
 
 
 def certified_target(
@@ -322,8 +324,9 @@ def certified_target(
     _check_tolerance(radius_tolerance_mm, "radius_tolerance_mm", "certified_target")
     if not coverage_factor > 0:
         raise DataError(f"coverage_factor must be > 0, got {coverage_factor}", source="certified_target")
-    return replace(design, certificate_sigma_mm=tolerance_mm / coverage_factor,
-                   radius_sigma_mm=radius_tolerance_mm / coverage_factor)  # fmt: skip
+    return replace(
+        design, certificate_sigma_mm=tolerance_mm / coverage_factor, radius_sigma_mm=radius_tolerance_mm / coverage_factor
+    )
 
 
 # ----------------------------------------------------------------------------- geometry / prediction
@@ -399,9 +402,7 @@ def _status_text(station: BaseStation, i: int, status: int, s: float) -> str:
     if status == _GRAZING:
         return f"sensor {sid}: incidence above {np.rad2deg(station.max_incidence):.0f} deg on sphere {station.sphere_index[i] + 1}"
     if status == _RANGE:
-        return (
-            f"sensor {sid}: distance {s:.2f} mm outside range [{station.range_min[i]:g}, {station.range_max[i]:g}] mm"
-        )
+        return f"sensor {sid}: distance {s:.2f} mm outside range [{station.range_min[i]:g}, {station.range_max[i]:g}] mm"
     if status == _BLOCKED:
         return f"sensor {sid}: beam blocked by another sphere"
     return f"sensor {sid}: ok"

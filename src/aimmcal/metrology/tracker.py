@@ -277,8 +277,13 @@ def air_refractive_index(temperature_C: ArrayLike, pressure_kPa: ArrayLike, humi
 
 
 def refractive_scale_sigma_ppm(
-    temperature_sigma_K: float, pressure_sigma_hPa: float, humidity_sigma_percent: float = 0.0,
-    *, temperature_C: float = 20.0, pressure_kPa: float = 101.325, humidity_percent: float = 50.0,
+    temperature_sigma_K: float,
+    pressure_sigma_hPa: float,
+    humidity_sigma_percent: float = 0.0,
+    *,
+    temperature_C: float = 20.0,
+    pressure_kPa: float = 101.325,
+    humidity_percent: float = 50.0,
 ) -> float:
     """Standard deviation (ppm) of a tracker's distance scale from the errors of its weather station.
 
@@ -294,9 +299,13 @@ def refractive_scale_sigma_ppm(
     h = 1e-3
     n = air_refractive_index
     dT = (n(temperature_C + h, pressure_kPa, humidity_percent) - n(temperature_C - h, pressure_kPa, humidity_percent)) / (2 * h)
-    dp = (n(temperature_C, pressure_kPa + 0.1 * h, humidity_percent) - n(temperature_C, pressure_kPa - 0.1 * h, humidity_percent)) / (0.2 * h)
+    dp = (
+        n(temperature_C, pressure_kPa + 0.1 * h, humidity_percent) - n(temperature_C, pressure_kPa - 0.1 * h, humidity_percent)
+    ) / (0.2 * h)
     dh = (n(temperature_C, pressure_kPa, humidity_percent + h) - n(temperature_C, pressure_kPa, humidity_percent - h)) / (2 * h)
-    return float(1e6 * np.sqrt((dT * temperature_sigma_K) ** 2 + (dp * 0.1 * pressure_sigma_hPa) ** 2 + (dh * humidity_sigma_percent) ** 2))
+    return float(
+        1e6 * np.sqrt((dT * temperature_sigma_K) ** 2 + (dp * 0.1 * pressure_sigma_hPa) ** 2 + (dh * humidity_sigma_percent) ** 2)
+    )
 
 
 @dataclass(frozen=True)

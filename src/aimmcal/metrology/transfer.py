@@ -249,8 +249,9 @@ class UncertainPose:
         Jb = self.point_jacobian(p)
         if isinstance(joint_covariance, JointPointCovariance):
             if joint_covariance.n_points != k:
-                raise DataError(f"joint covariance holds {joint_covariance.n_points} points, expected {k}",
-                                source="transform_points_joint")  # fmt: skip
+                raise DataError(
+                    f"joint covariance holds {joint_covariance.n_points} points, expected {k}", source="transform_points_joint"
+                )
             return apply(self.T, p), joint_covariance.rotated(self.T[:3, :3]).plus_low_rank(Jb, self.covariance)
         J = Jb.reshape(3 * k, 6)
         C = J @ self.covariance @ J.T
@@ -609,7 +610,11 @@ class StationAdjustment:
 
 
 def adjust_stations(
-    stations: Mapping[str, PointSet], reference: str, *, min_common: int = 3, max_nfev: int = 100,
+    stations: Mapping[str, PointSet],
+    reference: str,
+    *,
+    min_common: int = 3,
+    max_nfev: int = 100,
     polish_steps: int = 3,
 ) -> StationAdjustment:
     """Joint adjustment of several observation stations that share points.
@@ -746,9 +751,17 @@ def adjust_stations(
     x0 = np.concatenate([np.zeros(p), X0.ravel()])
     with single_blas_thread():
         res = least_squares(
-            fun, x0, jac=jac, method="trf", tr_solver="lsmr", x_scale="jac", ftol=1e-14, xtol=1e-14, gtol=None,
+            fun,
+            x0,
+            jac=jac,
+            method="trf",
+            tr_solver="lsmr",
+            x_scale="jac",
+            ftol=1e-14,
+            xtol=1e-14,
+            gtol=None,
             max_nfev=max_nfev,
-        )  # fmt: skip
+        )
         if res.status <= 0:
             raise IdentificationError(f"station adjustment did not converge: {res.message}")
         # Polish with exact Gauss-Newton steps (Schur complement; the lsmr trust-region steps are inexact).
@@ -803,9 +816,7 @@ def adjust_stations(
     )
 
 
-def _schur_solve(
-    J: sp.spmatrix, p: int, n: int, r: Array | None = None
-) -> tuple[Array, Array, Array, float, Array | None]:
+def _schur_solve(J: sp.spmatrix, p: int, n: int, r: Array | None = None) -> tuple[Array, Array, Array, float, Array | None]:
     """Inverse of the normal matrix ``N = J^T J`` of an adjustment with ``p`` shared parameters
     followed by ``n`` points (3 each) whose blocks of ``N`` are 3x3 (each residual sees one point),
     and with residuals ``r`` the Gauss-Newton step ``N dx = -J^T r``.

@@ -122,9 +122,12 @@ class FigureWorkers:
         env = {**os.environ, "MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
         paths = json.dumps([p for p in sys.path if p])
         self._errs = [tempfile.TemporaryFile() for _ in range(self.processes)]  # a dying worker's last words
-        self._procs = [subprocess.Popen([sys.executable, "-c", _BOOT, paths], stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, stderr=err, env=env)
-                       for err in self._errs]  # fmt: skip
+        self._procs = [
+            subprocess.Popen(
+                [sys.executable, "-c", _BOOT, paths], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env
+            )
+            for err in self._errs
+        ]
         self._pending = [[] for _ in self._procs]
 
     def submit(self, fn: Callable[..., object], /, *args: object, **kwargs: object) -> None:

@@ -77,8 +77,15 @@ def plot_error_histogram(
     plt = _figure()
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for name, e in sets.items():
-        ax.hist(np.maximum(e, floor), bins=edges, alpha=0.55, color=_COLOURS[name], edgecolor=_COLOURS[name],
-                linewidth=0.8, label=f"{name}: mean {e.mean():.4f} mm, max {e.max():.4f} mm (n = {e.size})")
+        ax.hist(
+            np.maximum(e, floor),
+            bins=edges,
+            alpha=0.55,
+            color=_COLOURS[name],
+            edgecolor=_COLOURS[name],
+            linewidth=0.8,
+            label=f"{name}: mean {e.mean():.4f} mm, max {e.max():.4f} mm (n = {e.size})",
+        )
         ax.axvline(e.mean(), color=_COLOURS[name], ls="--", lw=1.0)
     ax.set_xscale("log")
     ax.set_xlabel("position error / mm (log scale; dashed: mean)")
@@ -125,8 +132,15 @@ def _place_labels(ax, labels: list[tuple[float, float, str, str]], renderer, sym
     for x, y, text, colour in labels:
         for ring in range(1, RINGS + 1):
             for dx, dy in _OFFSETS:
-                ann = ax.annotate(text, (x, y), xytext=(ring * dx, ring * dy), textcoords="offset points", fontsize=8,
-                                  color=colour, ha="left" if dx > 0 else "right" if dx < 0 else "center")  # fmt: skip
+                ann = ax.annotate(
+                    text,
+                    (x, y),
+                    xytext=(ring * dx, ring * dy),
+                    textcoords="offset points",
+                    fontsize=8,
+                    color=colour,
+                    ha="left" if dx > 0 else "right" if dx < 0 else "center",
+                )
                 box = ann.get_window_extent(renderer).expanded(1.05, 1.1)
                 inside = frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
                 if inside and not any(box.overlaps(b) for b in boxes) and not any(box.overlaps(b) for b in taken):
@@ -208,27 +222,46 @@ def workshop_layout_figure(
         c = np.asarray(corners, dtype=float)
         if c.shape != (4, 2) or not np.isfinite(c).all():
             raise DataError(f"expected (4, 2) finite corners in mm, got shape {c.shape}", source=f"task_volumes[{i}]")
-        ax.add_patch(Polygon(c, closed=True, facecolor="tab:blue", alpha=0.12, edgecolor="tab:blue", hatch="//",
-                             lw=1.0, gid=f"task volume {name}"))  # fmt: skip
+        ax.add_patch(
+            Polygon(
+                c,
+                closed=True,
+                facecolor="tab:blue",
+                alpha=0.12,
+                edgecolor="tab:blue",
+                hatch="//",
+                lw=1.0,
+                gid=f"task volume {name}",
+            )
+        )
     if len(task_volumes):
-        handles.append(Rectangle((0, 0), 1, 1, facecolor="tab:blue", alpha=0.12, edgecolor="tab:blue", hatch="//",
-                                 label="task volume (top view)"))  # fmt: skip
+        handles.append(
+            Rectangle(
+                (0, 0), 1, 1, facecolor="tab:blue", alpha=0.12, edgecolor="tab:blue", hatch="//", label="task volume (top view)"
+            )
+        )
 
     length, width = (float(v) for v in platform_size_mm)
     for i, (lab, xy, yaw) in enumerate(platform_poses):
         x, y = _xy(xy, f"platform_poses[{i}]")
         yaw = _yaw(yaw, f"platform_poses[{i}]")
         c, s = math.cos(yaw), math.sin(yaw)
-        corners = np.array([[-length / 2, -width / 2], [length / 2, -width / 2],
-                            [length / 2, width / 2], [-length / 2, width / 2]])
+        corners = np.array([[-length / 2, -width / 2], [length / 2, -width / 2], [length / 2, width / 2], [-length / 2, width / 2]])
         world = corners @ np.array([[c, s], [-s, c]]) + [x, y]
         ax.add_patch(Polygon(world, closed=True, facecolor="tab:orange", alpha=0.25, edgecolor="tab:orange"))
-        ax.annotate("", (x + 0.6 * length * c, y + 0.6 * length * s), (x, y),
-                    arrowprops={"arrowstyle": "->", "color": "tab:orange", "lw": 1.2})
+        ax.annotate(
+            "",
+            (x + 0.6 * length * c, y + 0.6 * length * s),
+            (x, y),
+            arrowprops={"arrowstyle": "->", "color": "tab:orange", "lw": 1.2},
+        )
         label(x, y, str(lab), "tab:orange")
     if platform_poses:
-        handles.append(Rectangle((0, 0), 1, 1, facecolor="tab:orange", alpha=0.25, edgecolor="tab:orange",
-                                 label="platform pose (heading arrow)"))
+        handles.append(
+            Rectangle(
+                (0, 0), 1, 1, facecolor="tab:orange", alpha=0.25, edgecolor="tab:orange", label="platform pose (heading arrow)"
+            )
+        )
 
     for i, (name, xy) in enumerate(workstations):
         x, y = _xy(xy, f"workstations[{i}]")
@@ -241,8 +274,17 @@ def workshop_layout_figure(
         x, y = _xy(xy, f"cameras[{i}]")
         yaw = _yaw(yaw, f"cameras[{i}]")
         half = math.degrees(camera_fov_rad) / 2
-        ax.add_patch(Wedge((x, y), 4 * mark, math.degrees(yaw) - half, math.degrees(yaw) + half,
-                           facecolor="tab:purple", alpha=0.15, edgecolor="tab:purple"))
+        ax.add_patch(
+            Wedge(
+                (x, y),
+                4 * mark,
+                math.degrees(yaw) - half,
+                math.degrees(yaw) + half,
+                facecolor="tab:purple",
+                alpha=0.15,
+                edgecolor="tab:purple",
+            )
+        )
         symbols += ax.plot(x, y, "s", color="tab:purple", ms=6)
         label(x, y, str(name), "tab:purple")
     if cameras:
@@ -253,8 +295,11 @@ def workshop_layout_figure(
         yaw = _yaw(yaw, f"stations[{i}]")
         c, s = math.cos(yaw), math.sin(yaw)
         tri = np.array([[1.2 * mark, 0], [-0.8 * mark, 0.7 * mark], [-0.8 * mark, -0.7 * mark]])
-        symbols.append(ax.add_patch(Polygon(tri @ np.array([[c, s], [-s, c]]) + [x, y], closed=True,
-                                            facecolor="tab:green", edgecolor="darkgreen")))  # fmt: skip
+        symbols.append(
+            ax.add_patch(
+                Polygon(tri @ np.array([[c, s], [-s, c]]) + [x, y], closed=True, facecolor="tab:green", edgecolor="darkgreen")
+            )
+        )
         label(x, y, str(name), "darkgreen")
     if stations:
         handles.append(Line2D([], [], marker=">", ls="", color="tab:green", ms=8, label="base station (yaw)"))

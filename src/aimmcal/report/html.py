@@ -20,8 +20,14 @@ from aimmcal.io.atomic import atomic_write_text
 
 __all__ = ["render_html_report", "write_html_report"]
 
-_MIME = {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".gif": "image/gif",
-         ".webp": "image/webp", ".svg": "image/svg+xml"}
+_MIME = {
+    ".png": "image/png",
+    ".jpg": "image/jpeg",
+    ".jpeg": "image/jpeg",
+    ".gif": "image/gif",
+    ".webp": "image/webp",
+    ".svg": "image/svg+xml",
+}
 
 _CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; margin: 24px auto; max-width: 1150px;
@@ -66,8 +72,14 @@ def _num(v: object, digits: int = 4) -> str:
     return f"{f:.{digits}f}"
 
 
-def _table(columns: Sequence[str], rows: Sequence[Sequence[object]], *, caption: str | None = None,
-           numeric: Sequence[bool] | None = None, row_classes: Sequence[str] | None = None) -> str:
+def _table(
+    columns: Sequence[str],
+    rows: Sequence[Sequence[object]],
+    *,
+    caption: str | None = None,
+    numeric: Sequence[bool] | None = None,
+    row_classes: Sequence[str] | None = None,
+) -> str:
     """An HTML table. Every cell is escaped here (and only here); int/float cells are formatted with :func:`_num`."""
     out = ["<table>"]
     if caption:
@@ -78,8 +90,7 @@ def _table(columns: Sequence[str], rows: Sequence[Sequence[object]], *, caption:
         cells = []
         for j, cell in enumerate(row):
             is_num = numeric[j] if numeric is not None and j < len(numeric) else isinstance(cell, (int, float))
-            text = _e(_num(cell) if isinstance(cell, (int, float)) and not isinstance(cell, bool) else
-                      "" if cell is None else cell)
+            text = _e(_num(cell) if isinstance(cell, (int, float)) and not isinstance(cell, bool) else "" if cell is None else cell)
             cells.append(f'<td class="num">{text}</td>' if is_num else f"<td>{text}</td>")
         out.append(f"<tr{cls}>" + "".join(cells) + "</tr>")
     out.append("</tbody></table>")
@@ -88,31 +99,38 @@ def _table(columns: Sequence[str], rows: Sequence[Sequence[object]], *, caption:
 
 def _error_section(results: Mapping) -> str:
     rows = []
-    labels = {"before": "before (nominal model)", "after": "after (identified model)",
-              "compensated": "compensated commands"}
+    labels = {"before": "before (nominal model)", "after": "after (identified model)", "compensated": "compensated commands"}
     for key, lab in labels.items():
         s = results.get(key)
         if isinstance(s, Mapping):
             pp = s.get("per_pose_mm")
             n = len(pp) if hasattr(pp, "__len__") and not isinstance(pp, str) else None
-            rows.append([lab, _num(s.get("mean_mm")), _num(s.get("max_mm")), _num(s.get("std_mm")),
-                         "—" if n is None else str(n)])
+            rows.append([lab, _num(s.get("mean_mm")), _num(s.get("max_mm")), _num(s.get("std_mm")), "—" if n is None else str(n)])
     parts = []
     if rows:
-        parts.append(_table(["", "mean / mm", "max / mm", "std / mm", "poses"], rows,
-                            caption="Position error of the TCP", numeric=[False, True, True, True, True]))
+        parts.append(
+            _table(
+                ["", "mean / mm", "max / mm", "std / mm", "poses"],
+                rows,
+                caption="Position error of the TCP",
+                numeric=[False, True, True, True, True],
+            )
+        )
         reduction = _reduction(results)
         if reduction is not None:
-            parts.append(f'<p class="reduction">Mean error reduced by <b>{100 * reduction:.1f} %</b> '
-                         "(1 − after / before).</p>")
+            parts.append(f'<p class="reduction">Mean error reduced by <b>{100 * reduction:.1f} %</b> (1 − after / before).</p>')
     second = results.get("second_station")
     if isinstance(second, Mapping):
         meas = second.get("measurements")
         n = len(meas) if hasattr(meas, "__len__") and not isinstance(meas, str) else meas
-        parts.append(_table(["", "mean / mm", "max / mm", "measurements"],
-                            [["second base station", _num(second.get("mean_mm")), _num(second.get("max_mm")),
-                              "—" if n is None else n]],
-                            caption="Check at the second station", numeric=[False, True, True, True]))
+        parts.append(
+            _table(
+                ["", "mean / mm", "max / mm", "measurements"],
+                [["second base station", _num(second.get("mean_mm")), _num(second.get("max_mm")), "—" if n is None else n]],
+                caption="Check at the second station",
+                numeric=[False, True, True, True],
+            )
+        )
     return "\n".join(parts) if parts else "<p>No error statistics in the results.</p>"
 
 
@@ -133,14 +151,26 @@ def _identifiability_section(results: Mapping) -> str:
     ident = results.get("identifiability")
     if not isinstance(ident, Mapping):
         return "<p>No identifiability information in the results.</p>"
-    summary = _table(["rank", "parameters", "structural rank", "fixed"],
-                     [[ident.get("rank", "—"), ident.get("n_parameters", "—"),
-                       ident.get("structural_rank", "—"), len(ident.get("fixed") or {})]],
-                     numeric=[True, True, True, True])
+    summary = _table(
+        ["rank", "parameters", "structural rank", "fixed"],
+        [
+            [
+                ident.get("rank", "—"),
+                ident.get("n_parameters", "—"),
+                ident.get("structural_rank", "—"),
+                len(ident.get("fixed") or {}),
+            ]
+        ],
+        numeric=[True, True, True, True],
+    )
     fixed = ident.get("fixed") or {}
     if isinstance(fixed, Mapping) and fixed:
-        body = _table(["parameter", "why it is fixed"], [[k, v] for k, v in fixed.items()],
-                      caption="Fixed (unidentifiable) parameters", numeric=[False, False])
+        body = _table(
+            ["parameter", "why it is fixed"],
+            [[k, v] for k, v in fixed.items()],
+            caption="Fixed (unidentifiable) parameters",
+            numeric=[False, False],
+        )
     else:
         body = "<p>No parameter is fixed.</p>"
     return summary + "\n" + body
@@ -195,8 +225,10 @@ def _image_uri(path: str | os.PathLike[str], name: str) -> str:
     p = Path(path)
     mime = _MIME.get(p.suffix.lower())
     if mime is None:
-        raise DataError(f"cannot embed image of type {p.suffix or '(none)'!r}; expected one of {sorted(_MIME)}",
-                        source=f"images[{name!r}] = {p}")
+        raise DataError(
+            f"cannot embed image of type {p.suffix or '(none)'!r}; expected one of {sorted(_MIME)}",
+            source=f"images[{name!r}] = {p}",
+        )
     try:
         data = p.read_bytes()
     except OSError as exc:
@@ -231,42 +263,52 @@ def render_html_report(
         raise DataError(f"expected a mapping (dict), got {type(results).__name__}", source="results")
     figs = []
     for name, p in (images or {}).items():
-        figs.append(f'<figure><img src="{_image_uri(p, name)}" alt="{_e(name)}">'
-                    f"<figcaption>{_e(name)}</figcaption></figure>")
+        figs.append(f'<figure><img src="{_image_uri(p, name)}" alt="{_e(name)}"><figcaption>{_e(name)}</figcaption></figure>')
     meta_html = "".join(f"<span><b>{_e(k)}</b>: {_e(v)}</span>" for k, v in (meta or {}).items())
     status = (meta or {}).get("status")
     body = [
         f"<h1>{_e(title)}</h1>",
         f'<p class="meta">{meta_html}</p>' if meta_html else "",
         f'<p class="failed">Run failed: {_e((meta or {}).get("message", ""))}</p>' if status == "failed" else "",
-        '<section id="errors"><h2>Position errors</h2>', _error_section(results), "</section>",
+        '<section id="errors"><h2>Position errors</h2>',
+        _error_section(results),
+        "</section>",
     ]
     if figs:
         body += ['<section id="plots"><h2>Plots</h2><div class="figs">', *figs, "</div></section>"]
     body += [
-        '<section id="identifiability"><h2>Identifiability</h2>', _identifiability_section(results), "</section>",
-        '<section id="parameters"><h2>Parameters</h2>', _parameter_section(results), "</section>",
-        '<section id="stages"><h2>Stage timings</h2>', _stages_section(results), "</section>",
+        '<section id="identifiability"><h2>Identifiability</h2>',
+        _identifiability_section(results),
+        "</section>",
+        '<section id="parameters"><h2>Parameters</h2>',
+        _parameter_section(results),
+        "</section>",
+        '<section id="stages"><h2>Stage timings</h2>',
+        _stages_section(results),
+        "</section>",
     ]
     if tables:
-        body += ['<section id="tables"><h2>Further tables</h2>',
-                 *(_user_table(c, t) for c, t in tables.items()), "</section>"]
+        body += ['<section id="tables"><h2>Further tables</h2>', *(_user_table(c, t) for c, t in tables.items()), "</section>"]
     if workshop_yaml is not None:
-        body += ['<section id="workshop"><h2>Workshop description</h2><details><summary>YAML</summary>',
-                 f"<pre>{_e(workshop_yaml)}</pre></details></section>"]
-    return "\n".join([
-        "<!DOCTYPE html>",
-        '<html lang="en"><head><meta charset="utf-8">',
-        '<meta http-equiv="Content-Security-Policy" '
-        "content=\"default-src 'none'; img-src data:; style-src 'unsafe-inline'\">",
-        '<meta name="viewport" content="width=device-width, initial-scale=1">',
-        f"<title>{_e(title)}</title>",
-        f"<style>{_CSS}</style>",
-        "</head><body>",
-        *[b for b in body if b],
-        "</body></html>",
-        "",
-    ])
+        body += [
+            '<section id="workshop"><h2>Workshop description</h2><details><summary>YAML</summary>',
+            f"<pre>{_e(workshop_yaml)}</pre></details></section>",
+        ]
+    return "\n".join(
+        [
+            "<!DOCTYPE html>",
+            '<html lang="en"><head><meta charset="utf-8">',
+            '<meta http-equiv="Content-Security-Policy" '
+            "content=\"default-src 'none'; img-src data:; style-src 'unsafe-inline'\">",
+            '<meta name="viewport" content="width=device-width, initial-scale=1">',
+            f"<title>{_e(title)}</title>",
+            f"<style>{_CSS}</style>",
+            "</head><body>",
+            *[b for b in body if b],
+            "</body></html>",
+            "",
+        ]
+    )
 
 
 def write_html_report(
@@ -307,7 +349,6 @@ def write_html_report(
     DataError
         An image that cannot be read or has an unknown type, or a malformed extra table.
     """
-    text = render_html_report(title=title, results=results, images=images, tables=tables, meta=meta,
-                              workshop_yaml=workshop_yaml)
+    text = render_html_report(title=title, results=results, images=images, tables=tables, meta=meta, workshop_yaml=workshop_yaml)
     atomic_write_text(path, text)
     return Path(path)

@@ -29,8 +29,17 @@ def uncertainty_map_figure(umap, *, title: str = "Predicted TCP error over the t
     sc = None
     for ax, z in zip(axes[0], zs, strict=False):
         k = reached_z == z
-        sc = ax.scatter(umap.points_mm[k, 0], umap.points_mm[k, 1], c=1000.0 * umap.predicted_mm[k], cmap="viridis",
-                        vmin=vmin, vmax=vmax, s=90, edgecolors="k", linewidths=0.4)  # fmt: skip
+        sc = ax.scatter(
+            umap.points_mm[k, 0],
+            umap.points_mm[k, 1],
+            c=1000.0 * umap.predicted_mm[k],
+            cmap="viridis",
+            vmin=vmin,
+            vmax=vmax,
+            s=90,
+            edgecolors="k",
+            linewidths=0.4,
+        )
         miss = (~g.reached) & (np.round(z_all, 6) == z)
         if miss.any():
             ax.scatter(T[miss, 0, 3], T[miss, 1, 3], marker="x", c="0.6", s=30, label="not reachable")

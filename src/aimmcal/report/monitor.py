@@ -43,13 +43,21 @@ def checks_figure(mon: MonitorResult, *, onset_h: float | None = None):
             a.axvline(onset_h, color="k", ls=":", label="drift onset" if a is ax[1] else None)
     ax[1].legend(**LEGEND_OUTSIDE)
     ax[2].legend(**LEGEND_OUTSIDE)
-    fig.suptitle(f"{t.size} checks, {int(mon.alarm.sum())} alarm(s); false-alarm rate {100 * mon.test.false_alarm_rate():.2f} % "
-                 "of checks")  # fmt: skip
+    fig.suptitle(
+        f"{t.size} checks, {int(mon.alarm.sum())} alarm(s); false-alarm rate {100 * mon.test.false_alarm_rate():.2f} % of checks"
+    )
     return fig
 
 
-def plot_tracking(time_h: np.ndarray, with_mm: np.ndarray, without_mm: np.ndarray, path: str | os.PathLike[str], *,
-                  alarms_h: list[float] = (), onset_h: float | None = None) -> None:  # fmt: skip
+def plot_tracking(
+    time_h: np.ndarray,
+    with_mm: np.ndarray,
+    without_mm: np.ndarray,
+    path: str | os.PathLike[str],
+    *,
+    alarms_h: list[float] = (),
+    onset_h: float | None = None,
+) -> None:
     """Mean task-pose error (mm) of the model in use at each check, with and without the updates."""
     plt = _figure()
     fig, ax = plt.subplots(figsize=(8, 3.5))

@@ -94,8 +94,7 @@ def errors_per_pose_figure(
             ax.plot(c, scale * med, ls, color=colour, lw=lw, label=f"{label} (median, 5–95 % band)", zorder=z + 0.5)
         else:
             every = max(1, len(e) // 40)
-            ax.plot(k, scale * e, ls, color=colour, lw=lw, marker=marker, ms=4, markevery=every, mfc="none",
-                    label=label, zorder=z)
+            ax.plot(k, scale * e, ls, color=colour, lw=lw, marker=marker, ms=4, markevery=every, mfc="none", label=label, zorder=z)
 
     draw(ax1, before, 1.0, f"RES1 before (mean {np.nanmean(before):.3f} mm)", "b", "--", None, 1.0, 1)
     for i, (name, e) in enumerate(after.items()):
@@ -104,8 +103,11 @@ def errors_per_pose_figure(
         draw(ax1, e, 1.0, f"RES2 {name} (mean {np.nanmean(np.asarray(e, dtype=float)):.3f} mm)", c, ls, mk, lw, 2 + i)
         draw(ax2, e, 1000.0, f"RES2 {name}", c, ls, mk, lw, 2 + i)
     ax1.set_ylabel("error / mm")
-    ax1.set_title(title if not summary else f"{title}\n({len(before)} poses: median and 5–95 % band per "
-                                            f"{int(np.ceil(len(before) / bins))} consecutive poses)")
+    ax1.set_title(
+        title
+        if not summary
+        else f"{title}\n({len(before)} poses: median and 5–95 % band per {int(np.ceil(len(before) / bins))} consecutive poses)"
+    )
     ax1.legend(loc="upper right", fontsize=8)
     ax1.grid(alpha=0.3)
     ax2.set_ylabel("after calibration / µm")

@@ -49,8 +49,10 @@ def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *,
         by_x = [np.array([r["after_mean_mm"] for r in rs if r["params"][x] == v]) for v in xs]
         mean = np.array([a.mean() for a in by_x])
         std = np.array([a.std(ddof=1) if a.size > 1 else 0.0 for a in by_x])
-        pred = [np.mean([r["predicted_mean_mm"] for r in rs if r["params"][x] == v and r["predicted_mean_mm"] is not None]
-                        or [np.nan]) for v in xs]  # fmt: skip
+        pred = [
+            np.mean([r["predicted_mean_mm"] for r in rs if r["params"][x] == v and r["predicted_mean_mm"] is not None] or [np.nan])
+            for v in xs
+        ]
         unit = "mm" if other == "noise_mm" else "poses"
         label = f"{design}, {robot}, {o:g} {unit}" if isinstance(o, float) else f"{design}, {robot}, {o} {unit}"
         ax.plot(xs, mean, "-o", color=colour, ms=4, label=label)
@@ -71,8 +73,11 @@ def plot_study(runs: Sequence[Mapping], x: str, path: str | os.PathLike[str], *,
             a.set_minor_formatter(FuncFormatter(lambda v, _: f"{v:g}" if f"{v:.0e}"[0] in "25" else ""))
     ax.set_xlabel(_XLABEL[x])
     ax.set_ylabel("mean position error after calibration / mm")
-    ax.set_title((title + "\n" if title else "") + "validation error after calibration: mean ± 1 std over the runs of a point, "
-                 "dots: runs, dashed: predicted", fontsize=10)
+    ax.set_title(
+        (title + "\n" if title else "") + "validation error after calibration: mean ± 1 std over the runs of a point, "
+        "dots: runs, dashed: predicted",
+        fontsize=10,
+    )
     ax.grid(True, alpha=0.3)
     if groups:
         ax.legend(fontsize=8)
@@ -112,14 +117,32 @@ def plot_layouts(runs: Sequence[Mapping], path: str | os.PathLike[str], *, title
             a = np.array([r["after_mean_mm"] for r in rs if r["params"]["workshop"] == layout])
             if a.size == 0:
                 continue
-            pred = [r["predicted_after_mean_mm"] for r in rs
-                    if r["params"]["workshop"] == layout and r.get("predicted_after_mean_mm") is not None]  # fmt: skip
-            ax.errorbar([x], [a.mean()], yerr=[a.std(ddof=1) if a.size > 1 else 0.0], fmt="o", color=colour, capsize=4,
-                        ms=6, label=label if j == 0 else None)  # fmt: skip
+            pred = [
+                r["predicted_after_mean_mm"]
+                for r in rs
+                if r["params"]["workshop"] == layout and r.get("predicted_after_mean_mm") is not None
+            ]
+            ax.errorbar(
+                [x],
+                [a.mean()],
+                yerr=[a.std(ddof=1) if a.size > 1 else 0.0],
+                fmt="o",
+                color=colour,
+                capsize=4,
+                ms=6,
+                label=label if j == 0 else None,
+            )
             ax.plot(np.full(a.size, x + width * 0.25), a, ".", color=colour, ms=4, alpha=0.6)
             if pred:  # beside the mean, left; the runs right
-                ax.plot([x - width * 0.25], [np.mean(pred)], "x", color=colour, ms=7, mew=1.5,
-                        label="predicted" if i == 0 and j == 0 else None)  # fmt: skip
+                ax.plot(
+                    [x - width * 0.25],
+                    [np.mean(pred)],
+                    "x",
+                    color=colour,
+                    ms=7,
+                    mew=1.5,
+                    label="predicted" if i == 0 and j == 0 else None,
+                )
     ax.set_xticks(range(len(layouts)), layouts, rotation=15 if len(layouts) > 3 else 0)
     ax.set_xlim(-0.6, len(layouts) - 0.4)
     ax.set_ylim(bottom=0.0)

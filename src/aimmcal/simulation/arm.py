@@ -185,8 +185,7 @@ def expanded(model: KinematicModel, errors: ArmErrors, dT: float) -> KinematicMo
     if dT == 0.0:
         return model
     s = 1.0 + errors.expansion_per_K * dT
-    scaled = {n: v * s for n, v in model.as_dict().items()
-              if n.startswith("tool.") and n[-1] in "xyz" or n.endswith((".a", ".d"))}  # fmt: skip
+    scaled = {n: v * s for n, v in model.as_dict().items() if n.startswith("tool.") and n[-1] in "xyz" or n.endswith((".a", ".d"))}
     return model.with_parameters(scaled)
 
 
@@ -255,5 +254,4 @@ class AsBuiltArm:
         return apply_motion(T.reshape(-1, 4, 4), dp, dth).reshape(T.shape)
 
     def with_base(self, T_world_base: Array) -> AsBuiltArm:
-        return AsBuiltArm(self.geometry.with_base(T_world_base), self.errors, history=self.history,
-                          gear_phases=self.gear_phases)  # fmt: skip
+        return AsBuiltArm(self.geometry.with_base(T_world_base), self.errors, history=self.history, gear_phases=self.gear_phases)

@@ -139,8 +139,13 @@ class TrackerBudget:
     def tracker_errors(self):
         from aimmcal.metrology.tracker import TrackerErrors
 
-        return TrackerErrors(self.distance_sigma_um / 1000.0, self.smr_centring_um / 1000.0,
-                             self.nest_repeatability_um / 1000.0, self.air_temperature_K, self.air_pressure_hPa)  # fmt: skip
+        return TrackerErrors(
+            self.distance_sigma_um / 1000.0,
+            self.smr_centring_um / 1000.0,
+            self.nest_repeatability_um / 1000.0,
+            self.air_temperature_K,
+            self.air_pressure_hPa,
+        )
 
 
 @dataclass(frozen=True)
@@ -201,27 +206,55 @@ class ErrorBudget:
         if profile == "paper-max":
             return cls(
                 profile="paper-max",
-                arm=ArmErrors(lost_motion_urad=(291.0,) * 6, gear_error_urad=(291.0,) * 6, visit_correlation=0.8,
-                              duty_cycle=0.5, thermal_gradient_K_per_m=1.5, hall_drift_K_per_h=1.0),  # fmt: skip
+                arm=ArmErrors(
+                    lost_motion_urad=(291.0,) * 6,
+                    gear_error_urad=(291.0,) * 6,
+                    visit_correlation=0.8,
+                    duty_cycle=0.5,
+                    thermal_gradient_K_per_m=1.5,
+                    hall_drift_K_per_h=1.0,
+                ),
                 trackers=TrackerBudget(distance_sigma_um=10.0, air_drift_K_per_h=1.0),
                 stations=StationBudget(lds_sigma_um=10.0, stand_drift_K_per_h=1.0),
             )
         if profile == "ideal":
             return cls(
                 profile="ideal",
-                arm=ArmErrors(repeatability_urad=0.0, encoder_lsb_urad=0.0, compliance=False, thermal=False,
-                              lost_motion_urad=(0.0,) * 6, visit_correlation=0.0, gear_error_urad=(0.0,) * 6,
-                              link_bending=False, joint_heating=False, thermal_gradient_K_per_m=0.0,
-                              hall_drift_K_per_h=0.0),  # fmt: skip
-                trackers=TrackerBudget(distance_sigma_um=5.0, smr_centring_um=0.0, nest_repeatability_um=0.0,
-                                       air_temperature_K=0.0, air_pressure_hPa=0.0, air_drift_K_per_h=0.0),  # fmt: skip
-                stations=StationBudget(lds_sigma_um=2.0, geometry_tolerance_um=0.0, target_tolerance_um=0.0,
-                                       installation_mm=0.0, installation_deg=0.0, thermal_K=0.0,
-                                       stand_drift_K_per_h=0.0),  # fmt: skip
+                arm=ArmErrors(
+                    repeatability_urad=0.0,
+                    encoder_lsb_urad=0.0,
+                    compliance=False,
+                    thermal=False,
+                    lost_motion_urad=(0.0,) * 6,
+                    visit_correlation=0.0,
+                    gear_error_urad=(0.0,) * 6,
+                    link_bending=False,
+                    joint_heating=False,
+                    thermal_gradient_K_per_m=0.0,
+                    hall_drift_K_per_h=0.0,
+                ),
+                trackers=TrackerBudget(
+                    distance_sigma_um=5.0,
+                    smr_centring_um=0.0,
+                    nest_repeatability_um=0.0,
+                    air_temperature_K=0.0,
+                    air_pressure_hPa=0.0,
+                    air_drift_K_per_h=0.0,
+                ),
+                stations=StationBudget(
+                    lds_sigma_um=2.0,
+                    geometry_tolerance_um=0.0,
+                    target_tolerance_um=0.0,
+                    installation_mm=0.0,
+                    installation_deg=0.0,
+                    thermal_K=0.0,
+                    stand_drift_K_per_h=0.0,
+                ),
                 vision=VisionBudget(focal_rel=0.0, principal_px=0.0, mounting=False),
             )
-        raise DataError(f"unknown error profile {profile!r} (expected one of {', '.join(PROFILES)} or a YAML file)",
-                        source="--errors")  # fmt: skip
+        raise DataError(
+            f"unknown error profile {profile!r} (expected one of {', '.join(PROFILES)} or a YAML file)", source="--errors"
+        )
 
     def replace(self, **sections: Mapping[str, Any]) -> ErrorBudget:
         """A copy with some fields of some sections replaced, e.g. ``replace(arm={"thermal": False})``."""
@@ -239,8 +272,18 @@ class ErrorBudget:
             raise DataError(f"unknown error source {source!r}", source="errors")
         keep = {key: getattr(getattr(self, section), key)}
         if section == "arm" and key == "compliance":
-            keep.update({k: getattr(self.arm, k) for k in ("joint_stiffness_Nm_per_rad", "stiffness_nonlinearity",
-                                                           "link_masses_kg", "payload_kg", "payload_com_mm")})  # fmt: skip
+            keep.update(
+                {
+                    k: getattr(self.arm, k)
+                    for k in (
+                        "joint_stiffness_Nm_per_rad",
+                        "stiffness_nonlinearity",
+                        "link_masses_kg",
+                        "payload_kg",
+                        "payload_com_mm",
+                    )
+                }
+            )
         if section == "trackers" and key == "air_temperature_K":
             keep["air_pressure_hPa"] = self.trackers.air_pressure_hPa
         if section == "stations" and key == "installation_mm":
@@ -280,8 +323,13 @@ class ErrorBudget:
             section, k = key.split(".", 1)
             fig_key = _FIGURE_OF.get(key, k)
             v = getattr(getattr(self, section), fig_key)
-            out[short] = {"figure": list(v) if isinstance(v, tuple) else v, "unit": unit, "reference": ref,
-                          "key": f"{section}.{fig_key}", "simulated": key not in NOT_APPLIED}  # fmt: skip
+            out[short] = {
+                "figure": list(v) if isinstance(v, tuple) else v,
+                "unit": unit,
+                "reference": ref,
+                "key": f"{section}.{fig_key}",
+                "simulated": key not in NOT_APPLIED,
+            }
         return out
 
 
@@ -296,13 +344,30 @@ def _is_on(v: Any) -> bool:
 _SECTIONS = {"arm": ArmErrors, "trackers": TrackerBudget, "stations": StationBudget, "vision": VisionBudget}
 #: The keys that switch a source on or off (the others parametrise a model).
 _SWITCHES = {
-    "arm": ("repeatability_urad", "encoder_lsb_urad", "compliance", "thermal", "lost_motion_urad", "visit_correlation",
-            "gear_error_urad", "link_bending", "joint_heating", "thermal_gradient_K_per_m", "hall_drift_K_per_h"),
+    "arm": (
+        "repeatability_urad",
+        "encoder_lsb_urad",
+        "compliance",
+        "thermal",
+        "lost_motion_urad",
+        "visit_correlation",
+        "gear_error_urad",
+        "link_bending",
+        "joint_heating",
+        "thermal_gradient_K_per_m",
+        "hall_drift_K_per_h",
+    ),
     "trackers": ("distance_sigma_um", "smr_centring_um", "nest_repeatability_um", "air_temperature_K", "air_drift_K_per_h"),
-    "stations": ("lds_sigma_um", "geometry_tolerance_um", "target_tolerance_um", "installation_mm", "thermal_K",
-                 "stand_drift_K_per_h"),
+    "stations": (
+        "lds_sigma_um",
+        "geometry_tolerance_um",
+        "target_tolerance_um",
+        "installation_mm",
+        "thermal_K",
+        "stand_drift_K_per_h",
+    ),
     "vision": ("focal_rel", "principal_px", "mounting"),
-}  # fmt: skip
+}
 #: What :meth:`ErrorBudget.only` keeps beside a new source's switch (the figures that parametrise it).
 _PARAMETERS = {
     "arm.lost_motion_urad": ("lost_motion_preload_Nm", "link_masses_kg", "payload_kg", "payload_com_mm"),
@@ -312,36 +377,64 @@ _PARAMETERS = {
     "arm.thermal_gradient_K_per_m": ("expansion_per_K",),
     "arm.hall_drift_K_per_h": ("platform_height_mm", "expansion_per_K"),
     "stations.stand_drift_K_per_h": ("stand_height_mm",),
-}  # fmt: skip
+}
 #: The budget key whose value is a source's figure, where it is not the switch itself.
-_FIGURE_OF = {"arm.compliance": "joint_stiffness_Nm_per_rad", "arm.thermal": "warmup_K", "arm.link_bending": "link_EI_Nmm2",
-              "arm.joint_heating": "motor_heating_K"}  # fmt: skip
+_FIGURE_OF = {
+    "arm.compliance": "joint_stiffness_Nm_per_rad",
+    "arm.thermal": "warmup_K",
+    "arm.link_bending": "link_EI_Nmm2",
+    "arm.joint_heating": "motor_heating_K",
+}
 #: Sources the budget draws but the twin does not apply yet (they enter at the twin's stations and
 #: trackers: docs/error-budget.md, "Wiring left to the twin").
 NOT_APPLIED: frozenset[str] = frozenset()
 #: short name -> (budget switch, unit of the figure, published reference). Full citations: docs/error-budget.md.
 SOURCE_INFO: dict[str, tuple[str, str, str]] = {
-    "repeatability": ("arm.repeatability_urad", "µrad (σ per joint)",
-                      "KUKA KR 500 R2830 data sheet: pose repeatability ±0.08 mm (ISO 9283)"),
+    "repeatability": (
+        "arm.repeatability_urad",
+        "µrad (σ per joint)",
+        "KUKA KR 500 R2830 data sheet: pose repeatability ±0.08 mm (ISO 9283)",
+    ),
     "encoder_quantisation": ("arm.encoder_lsb_urad", "µrad (step)", "engineering figure (motor-side encoder through the gear)"),
-    "joint_compliance": ("arm.compliance", "N·m/rad (stiffness per joint)",
-                         "Dumas et al. 2011 (KR240-2); Jubien et al. 2014 (KR500): 1e6–1e7 N·m/rad"),
+    "joint_compliance": (
+        "arm.compliance",
+        "N·m/rad (stiffness per joint)",
+        "Dumas et al. 2011 (KR240-2); Jubien et al. 2014 (KR500): 1e6–1e7 N·m/rad",
+    ),
     "uniform_warmup": ("arm.thermal", "K (structure rise)", "steel 11.5e-6/K; engineering warm-up figure"),
-    "lost_motion": ("arm.lost_motion_urad", "µrad (full width per joint)",
-                    "Nabtesco RV-N catalogue: lost motion ≤ 1 arcmin (291 µrad) at ±3 % rated torque; paper-spec: half"),
-    "correlated_joint_error": ("arm.visit_correlation", "AR(1) coefficient per move",
-                               "engineering figure (ISO 9283 §7.2.4 position drift: visit errors are not independent)"),
-    "gear_periodic_error": ("arm.gear_error_urad", "µrad (peak-to-peak bound per joint)",
-                            "RV reducers: angular transmission error ≤ 1 arcmin (291 µrad); paper-spec: half"),
-    "link_bending": ("arm.link_bending", "N·mm² (EI per link)",
-                     "Klimchik et al. 2014 (link compliance of heavy KUKA arms); EI of cast-steel sections"),
-    "joint_heating": ("arm.joint_heating", "K (per joint at full duty, × duty_cycle)",
-                      "Heisel et al. 1997 CIRP Annals 46/1 (robot thermal behaviour); engineering figures"),
+    "lost_motion": (
+        "arm.lost_motion_urad",
+        "µrad (full width per joint)",
+        "Nabtesco RV-N catalogue: lost motion ≤ 1 arcmin (291 µrad) at ±3 % rated torque; paper-spec: half",
+    ),
+    "correlated_joint_error": (
+        "arm.visit_correlation",
+        "AR(1) coefficient per move",
+        "engineering figure (ISO 9283 §7.2.4 position drift: visit errors are not independent)",
+    ),
+    "gear_periodic_error": (
+        "arm.gear_error_urad",
+        "µrad (peak-to-peak bound per joint)",
+        "RV reducers: angular transmission error ≤ 1 arcmin (291 µrad); paper-spec: half",
+    ),
+    "link_bending": (
+        "arm.link_bending",
+        "N·mm² (EI per link)",
+        "Klimchik et al. 2014 (link compliance of heavy KUKA arms); EI of cast-steel sections",
+    ),
+    "joint_heating": (
+        "arm.joint_heating",
+        "K (per joint at full duty, × duty_cycle)",
+        "Heisel et al. 1997 CIRP Annals 46/1 (robot thermal behaviour); engineering figures",
+    ),
     "thermal_gradient": ("arm.thermal_gradient_K_per_m", "K/m (vertical)", "ISO/TR 16015:2003 (gradients); hall stratification"),
     "platform_growth": ("arm.hall_drift_K_per_h", "K/h (hall drift)", "steel 11.5e-6/K × platform height"),
     "stand_growth": ("stations.stand_drift_K_per_h", "K/h (hall drift)", "steel 11.5e-6/K × stand height"),
-    "tracker_air_drift": ("trackers.air_drift_K_per_h", "K/h (air drift)",
-                          "NIST EMToolbox shop-floor formula −0.96 ppm/K; Leica AT500/AT960 manual §2.5.4 (≈ 1 ppm/K)"),
+    "tracker_air_drift": (
+        "trackers.air_drift_K_per_h",
+        "K/h (air drift)",
+        "NIST EMToolbox shop-floor formula −0.96 ppm/K; Leica AT500/AT960 manual §2.5.4 (≈ 1 ppm/K)",
+    ),
     "tracker_distance_noise": ("trackers.distance_sigma_um", "µm (σ)", "Leica AT960 ADM MPE ±10 µm; paper §V"),
     "smr_centring": ("trackers.smr_centring_um", "µm (tolerance)", "FARO SMR specification, 1.5-in standard grade"),
     "nest_repeatability": ("trackers.nest_repeatability_um", "µm (tolerance)", "engineering figure"),
@@ -354,7 +447,7 @@ SOURCE_INFO: dict[str, tuple[str, str, str]] = {
     "camera_focal": ("vision.focal_rel", "relative σ", "checkerboard calibration 0.1–0.3 %"),
     "camera_principal": ("vision.principal_px", "px (σ)", "checkerboard calibration"),
     "camera_mounting": ("vision.mounting", "bool", "ISO 2768-1 class m"),
-}  # fmt: skip
+}
 
 
 def budget_from_dict(data: Any, source: str = "errors") -> ErrorBudget:
@@ -388,8 +481,7 @@ def budget_from_dict(data: Any, source: str = "errors") -> ErrorBudget:
         changes[name] = vals
     out = base.replace(**changes)
     if not out.arm.visit_correlation < 1.0:
-        raise DataError(f"expected a number in [0, 1), got {out.arm.visit_correlation!r}",
-                        source=f"{source}.arm.visit_correlation")  # fmt: skip
+        raise DataError(f"expected a number in [0, 1), got {out.arm.visit_correlation!r}", source=f"{source}.arm.visit_correlation")
     return out
 
 

@@ -35,10 +35,8 @@ UR10E_JOINT_NOISE_URAD = 0.05 / 3.0 / 1300.0 * 1e6
 #: A closed configuration of UR's dual-robot fixture (robot pair 119 + 118, first row of
 #: ``chainMeasurement.dat``; rad): a start for :func:`ur_pair_configurations`.
 UR_PAIR_START = (
-    (0.18468333780765533, -1.315452889805176, -2.444808006286621, -0.9424987000278016, 1.6059141159057617,
-     0.13425037264823914),
-    (0.8585097789764404, -1.5354754862240334, -2.2736945152282715, -1.0248676103404541, 1.7394144535064697,
-     0.7033584117889404),
+    (0.18468333780765533, -1.315452889805176, -2.444808006286621, -0.9424987000278016, 1.6059141159057617, 0.13425037264823914),
+    (0.8585097789764404, -1.5354754862240334, -2.2736945152282715, -1.0248676103404541, 1.7394144535064697, 0.7033584117889404),
 )
 
 
@@ -88,9 +86,14 @@ class ChainTolerances:
         return out
 
 
-def as_built_chain(nominal: ClosedChain, tolerances: ChainTolerances, rng: np.random.Generator, *,
-                   only: list[str] | tuple[str, ...] | None = None, hold: dict[str, float] | None = None
-                   ) -> ClosedChain:
+def as_built_chain(
+    nominal: ClosedChain,
+    tolerances: ChainTolerances,
+    rng: np.random.Generator,
+    *,
+    only: list[str] | tuple[str, ...] | None = None,
+    hold: dict[str, float] | None = None,
+) -> ClosedChain:
     """The true chain: every parameter (or those in ``only``) drawn ``N(nominal, σ²)``; ``hold`` sets values."""
     s = tolerances.sigma(nominal)
     if only is not None:
@@ -102,19 +105,18 @@ def as_built_chain(nominal: ClosedChain, tolerances: ChainTolerances, rng: np.ra
     return truth.with_parameters(hold) if hold else truth
 
 
-def close_loop(truth: ClosedChain, q1: ArrayLike, q2_start: ArrayLike, *, tau1: ArrayLike | None = None,
-               tau2: ArrayLike | None = None) -> Array:
+def close_loop(
+    truth: ClosedChain, q1: ArrayLike, q2_start: ArrayLike, *, tau1: ArrayLike | None = None, tau2: ArrayLike | None = None
+) -> Array:
     """Arm 2's true joint readings ``(N, n2)`` that close the loop of ``truth`` for arm 1's readings ``q1``
     (:func:`~aimmcal.kinematics.loop.close_loop_joints`); DataError naming the first row it cannot close."""
     q2, ok = close_loop_joints(truth, q1, q2_start, tau1, tau2)
     if not ok.all():
-        raise DataError(f"the loop does not close at row {int(np.flatnonzero(~ok)[0]) + 1} (start too far)",
-                        source="close_loop")
+        raise DataError(f"the loop does not close at row {int(np.flatnonzero(~ok)[0]) + 1} (start too far)", source="close_loop")
     return q2
 
 
-def ur_pair_configurations(n: int, rng: np.random.Generator, *, spread_rad: float = 0.35
-                           ) -> tuple[Array, Array]:
+def ur_pair_configurations(n: int, rng: np.random.Generator, *, spread_rad: float = 0.35) -> tuple[Array, Array]:
     """``n`` arm-1 configurations around :data:`UR_PAIR_START` (uniform ±``spread_rad`` per joint) and
     the matching arm-2 starts (rad)."""
     if n < 1:
@@ -123,8 +125,9 @@ def ur_pair_configurations(n: int, rng: np.random.Generator, *, spread_rad: floa
     return q1, np.tile(np.asarray(UR_PAIR_START[1]), (n, 1))
 
 
-def closed_configurations(truth: ClosedChain, n: int, rng: np.random.Generator, *, spread_rad: float = 0.35,
-                          rail_stroke_mm: float | None = None) -> tuple[Array, Array]:
+def closed_configurations(
+    truth: ClosedChain, n: int, rng: np.random.Generator, *, spread_rad: float = 0.35, rail_stroke_mm: float | None = None
+) -> tuple[Array, Array]:
     """``n`` arm-1 configurations around :data:`UR_PAIR_START` at which ``truth``'s loop closes, and
     the arm-2 starts; with ``rail_stroke_mm`` a first (rail) joint uniform ±stroke (mm) is added.
 
@@ -147,10 +150,17 @@ def closed_configurations(truth: ClosedChain, n: int, rng: np.random.Generator, 
     return np.concatenate(q1s)[:n], np.concatenate(q2s)[:n]
 
 
-def simulate_chain_measurements(truth: ClosedChain, q1: ArrayLike, q2_start: ArrayLike, rng: np.random.Generator,
-                                *, joint_noise_urad: float = UR10E_JOINT_NOISE_URAD,
-                                tau1: ArrayLike | None = None, tau2: ArrayLike | None = None,
-                                source: str = "simulated chain") -> tuple[ChainMeasurements, Array, Array]:
+def simulate_chain_measurements(
+    truth: ClosedChain,
+    q1: ArrayLike,
+    q2_start: ArrayLike,
+    rng: np.random.Generator,
+    *,
+    joint_noise_urad: float = UR10E_JOINT_NOISE_URAD,
+    tau1: ArrayLike | None = None,
+    tau2: ArrayLike | None = None,
+    source: str = "simulated chain",
+) -> tuple[ChainMeasurements, Array, Array]:
     """Rows of the closed ``truth`` chain as the arms report them, and the true joints.
 
     Returns

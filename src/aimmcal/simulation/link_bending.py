@@ -77,12 +77,19 @@ def link_loads(ends: Array, link_masses_kg: ArrayLike, payload_mm: Array, payloa
     return F, M, w
 
 
-def link_bending(ends: Array, p_tcp: Array, EI_Nmm2: ArrayLike, link_masses_kg: ArrayLike, payload_mm: Array,
-                 payload_kg: float, min_length_mm: float = 1.0) -> tuple[Array, Array]:
+def link_bending(
+    ends: Array,
+    p_tcp: Array,
+    EI_Nmm2: ArrayLike,
+    link_masses_kg: ArrayLike,
+    payload_mm: Array,
+    payload_kg: float,
+    min_length_mm: float = 1.0,
+) -> tuple[Array, Array]:
     """TCP displacement and rotation ``(N, 3)`` each (mm, rad; world) from the bending of every link.
 
     Links shorter than ``min_length_mm`` (coincident wrist axes) are rigid.
-    """  # fmt: skip
+    """
     F, M, w = link_loads(ends, link_masses_kg, payload_mm, payload_kg)
     EI = np.asarray(EI_Nmm2, dtype=float)
     dp = np.zeros(p_tcp.shape)

@@ -32,6 +32,7 @@ from aimmcal.vision.planar import PlanarTarget
 
 __all__ = ["ImageEffects", "finish_image", "ray_field", "render_planar"]
 
+
 @dataclass(frozen=True)
 class ImageEffects:
     """Photometric effects applied by :func:`finish_image`.
@@ -97,8 +98,12 @@ def render_planar(
     # region of interest: projected plate outline, padded; whole image if it crosses the camera plane
     xs, ys = np.linspace(x0, x1, 9), np.linspace(y0, y1, 9)
     outline = np.concatenate(
-        [np.stack([xs, np.full(9, y0)], 1), np.stack([xs, np.full(9, y1)], 1),
-         np.stack([np.full(9, x0), ys], 1), np.stack([np.full(9, x1), ys], 1)]
+        [
+            np.stack([xs, np.full(9, y0)], 1),
+            np.stack([xs, np.full(9, y1)], 1),
+            np.stack([np.full(9, x0), ys], 1),
+            np.stack([np.full(9, x1), ys], 1),
+        ]
     )
     outline = np.concatenate([outline, np.zeros((outline.shape[0], 1))], axis=1)
     pr = project(camera.at_origin, apply(T, outline))
@@ -183,8 +188,7 @@ def render_planar(
             band = max(1, RENDER_BAND_SAMPLES // xy.shape[1])  # bands of rows that stay in the cache (values per ray)
             for r0 in range(0, xy.shape[0], band):
                 rows_xy = xy[r0 : r0 + band]
-                lab[r0 : r0 + band] = sample_values(rows_xy[..., 0].astype(float), rows_xy[..., 1].astype(float),
-                                                    float(background))  # fmt: skip
+                lab[r0 : r0 + band] = sample_values(rows_xy[..., 0].astype(float), rows_xy[..., 1].astype(float), float(background))
         else:
             lab = np.full(xy.shape[:2], float(background))
             band = max(1, RENDER_BAND_SAMPLES // xy.shape[1])  # bands of rows that stay in the cache
@@ -192,8 +196,9 @@ def render_planar(
                 sel = near[r0 : r0 + band]
                 rays_near = xy[r0 : r0 + band][sel]  # (k, 2)
                 if rays_near.shape[0]:
-                    lab[r0 : r0 + band][sel] = sample_values(rays_near[:, 0].astype(float), rays_near[:, 1].astype(float),
-                                                             float(background))  # fmt: skip
+                    lab[r0 : r0 + band][sel] = sample_values(
+                        rays_near[:, 0].astype(float), rays_near[:, 1].astype(float), float(background)
+                    )
         centre = lab[1:-1, 1:-1]
         same = np.ones((hs + 2, ws + 2), dtype=bool)  # 3 × 3 neighbourhood uniform (ROI and its ring)
         same[1:-1, 1:-1] = False
@@ -295,9 +300,7 @@ RAY_STRIP_ROWS = 64
 _RAY_FIELDS: OrderedDict[bytes, dict[int, tuple[NDArray[np.float32], NDArray[np.bool_]]]] = OrderedDict()
 
 
-def ray_field(
-    camera: Camera, u0: int, u1: int, v0: int, v1: int, *, where: NDArray[np.bool_] | None = None
-) -> NDArray[np.float32]:
+def ray_field(camera: Camera, u0: int, u1: int, v0: int, v1: int, *, where: NDArray[np.bool_] | None = None) -> NDArray[np.float32]:
     """Undistorted normalised ray coordinates ``(x, y)`` at the pixel centres ``u0 ≤ u < u1``, ``v0 ≤ v < v1``.
 
     Shape ``(v1 - v0, u1 - u0, 2)``, float32; pixels from -1 to ``width`` / ``height`` (one beyond
@@ -372,9 +375,7 @@ def _near_outline(pixels: Array, u0: int, v0: int, shape: tuple[int, int], margi
 NEAR_OUTLINE_PX = 6
 
 
-def finish_image(
-    image: NDArray[np.float64], effects: ImageEffects, rng: np.random.Generator
-) -> NDArray[np.uint8]:
+def finish_image(image: NDArray[np.float64], effects: ImageEffects, rng: np.random.Generator) -> NDArray[np.uint8]:
     """Apply lighting, blur and noise to a float image; quantise to ``uint8``.
 
     Parameters
@@ -471,9 +472,7 @@ def _blur_box(img: NDArray[np.float64], sigma: float) -> tuple[int, int] | None:
     return None if r1 - r0 > 0.75 * h else (r0, r1)
 
 
-def _blur_uniform_outside(
-    img: NDArray[np.float64], box: tuple[int, int], effects: ImageEffects
-) -> NDArray[np.float64]:
+def _blur_uniform_outside(img: NDArray[np.float64], box: tuple[int, int], effects: ImageEffects) -> NDArray[np.float64]:
     """``GaussianBlur(gain · img + offset)`` of an image uniform (``img[0, 0]``) outside the rows ``box`` (:func:`_blur_box`).
 
     Rows whose kernel windows hold the background alone get the blur of a uniform image (one

@@ -47,14 +47,16 @@ class Scores:
 def _rp(twin: DigitalTwin, controller: KinematicModel, task_q: Array, workstation: str, rng: np.random.Generator) -> float:
     """ISO 9283 RP (max over P1…P5, 30 cycles) of the simulated arm on a cube in the task volume."""
     test = iso9283_test_configurations(controller, task_q, position_only=True)
-    return iso9283_of_arm(lambda q, r: twin.arm(workstation).T_world_tcp(q, twin.minutes, r), test, rng,
-                          orientation=False, allow_unreached=True).RP_mm
+    return iso9283_of_arm(
+        lambda q, r: twin.arm(workstation).T_world_tcp(q, twin.minutes, r), test, rng, orientation=False, allow_unreached=True
+    ).RP_mm
 
 
 def _iso9283(twin: DigitalTwin, run: OnlineRun, workstation: str, rng: np.random.Generator) -> dict | None:
     """ISO 9283 AP and RP (30 cycles at P1…P5 of a cube in the task volume) of the true arm, commanded
     by the nominal model (before) and by the calibrated one (after, the same poses); None when the
     cube's poses cannot all be reached."""
+
     def visit(q: Array, r: np.random.Generator) -> Array:
         return twin.arm(workstation).T_world_tcp(q, twin.minutes, r)
 
@@ -97,13 +99,18 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
         second_before = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_controller, run.second_task_q), axis=1))
         second_after = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_result.model, run.second_task_q), axis=1))
     T_base_platform = invert(ws.T_platform_base)
-    plat = {k: float(np.linalg.norm((T @ T_base_platform)[:3, 3] - twin.T_world_platform[k][:3, 3]))
-            for k, T in run.rough_base.items()}  # fmt: skip
+    plat = {
+        k: float(np.linalg.norm((T @ T_base_platform)[:3, 3] - twin.T_world_platform[k][:3, 3])) for k, T in run.rough_base.items()
+    }
     base = {k: float(np.linalg.norm(T[:3, 3] - twin.true_base(k)[:3, 3])) for k, T in run.rough_base.items()}
-    station = {s.name: float(np.linalg.norm(run.network.T_world_station[s.name].T[:3, 3]
-                                            - twin.world.T_world_station[s.name][:3, 3])) for s in ws.stations}  # fmt: skip
-    cam = [float(np.linalg.norm(c.T_world_camera[:3, 3] - t.T_world_camera[:3, 3]))
-           for c, t in zip(run.ir_cameras, twin.world.ir_cameras, strict=True)]  # the procedure's eq. 7 against the truth
+    station = {
+        s.name: float(np.linalg.norm(run.network.T_world_station[s.name].T[:3, 3] - twin.world.T_world_station[s.name][:3, 3]))
+        for s in ws.stations
+    }
+    cam = [
+        float(np.linalg.norm(c.T_world_camera[:3, 3] - t.T_world_camera[:3, 3]))
+        for c, t in zip(run.ir_cameras, twin.world.ir_cameras, strict=True)
+    ]  # the procedure's eq. 7 against the truth
     truth = twin.true_geometry(ws1)
     # the size of each simulated error source
     arm = twin.budget.arm
@@ -136,11 +143,28 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     joint = None
     if run.joint_space_q is not None:  # the run's comparison set, drawn last (the stream above is unchanged)
         aj = task_visits(twin, run, run.joint_space_q, ws1, np.random.default_rng(rng.integers(2**63)))
-        joint = {k: ErrorStats.of(np.linalg.norm(aj - tcp_position(m, run.joint_space_q), axis=1))
-                 for k, m in (("before", run.controller), ("after", run.result.model),
-                              ("geometric_only", getattr(run.geometric_only, "model", None))) if m is not None}
-    return Scores(before=before, after=after, compensated=compensated, geometric_only=geo,
-                  second_before=second_before, second_after=second_after, joint_space=joint, platform_error_mm=plat,
-                  base_error_mm=base, station_error_mm=station,
-                  ir_camera_position_error_mm_max=max(cam) if cam else float("nan"),
-                  truth_at_first=truth, errors=errors, iso9283=iso)  # fmt: skip
+        joint = {
+            k: ErrorStats.of(np.linalg.norm(aj - tcp_position(m, run.joint_space_q), axis=1))
+            for k, m in (
+                ("before", run.controller),
+                ("after", run.result.model),
+                ("geometric_only", getattr(run.geometric_only, "model", None)),
+            )
+            if m is not None
+        }
+    return Scores(
+        before=before,
+        after=after,
+        compensated=compensated,
+        geometric_only=geo,
+        second_before=second_before,
+        second_after=second_after,
+        joint_space=joint,
+        platform_error_mm=plat,
+        base_error_mm=base,
+        station_error_mm=station,
+        ir_camera_position_error_mm_max=max(cam) if cam else float("nan"),
+        truth_at_first=truth,
+        errors=errors,
+        iso9283=iso,
+    )

@@ -82,8 +82,10 @@ class HallProfile:
         t = float(minutes) - self.start_min
         if t <= 0.0:
             return 0.0
-        out = sum(a * (np.sin(2 * np.pi * t / p + f) - np.sin(f))
-                  for a, p, f in zip(self.amplitudes_K, self.periods_min, self.phases, strict=True))  # fmt: skip
+        out = sum(
+            a * (np.sin(2 * np.pi * t / p + f) - np.sin(f))
+            for a, p, f in zip(self.amplitudes_K, self.periods_min, self.phases, strict=True)
+        )
         if self.onset_h is not None and t > 60.0 * self.onset_h:
             out += self.drift_K * (1.0 - np.exp(-(t - 60.0 * self.onset_h) / self.tau_min))
         return float(out)
@@ -92,8 +94,16 @@ class HallProfile:
         return replace(self, onset_h=None)
 
 
-def hall_profile(kind: str, hours: float, start_min: float, tau_min: float, rng: np.random.Generator, *,
-                 onset_h: float | None = None, drift_K: float = DRIFT_K) -> HallProfile:  # fmt: skip
+def hall_profile(
+    kind: str,
+    hours: float,
+    start_min: float,
+    tau_min: float,
+    rng: np.random.Generator,
+    *,
+    onset_h: float | None = None,
+    drift_K: float = DRIFT_K,
+) -> HallProfile:
     """The hall's profile for a shift of ``hours`` (see module docs); ``rng`` draws phases and onset."""
     if kind not in DRIFTS:
         raise AimmcalError(f"--drift: unknown kind {kind!r} (expected none or thermal)")
@@ -105,8 +115,7 @@ def hall_profile(kind: str, hours: float, start_min: float, tau_min: float, rng:
         return HallProfile(start_min, tau_min, None, 0.0, amps, periods, phases)
     if onset_h is not None and not 0.0 <= onset_h < hours:
         raise AimmcalError(f"--onset-h: must be in [0, {hours}) hours of the shift, got {onset_h}")
-    return HallProfile(start_min, tau_min, drawn if onset_h is None else float(onset_h), float(drift_K), amps, periods,
-                       phases)  # fmt: skip
+    return HallProfile(start_min, tau_min, drawn if onset_h is None else float(onset_h), float(drift_K), amps, periods, phases)
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,8 +140,9 @@ class ShiftArm(AsBuiltArm):
         return apply_motion(T.reshape(-1, 4, 4), dp, dth).reshape(T.shape)
 
     def with_base(self, T_world_base: Array) -> ShiftArm:
-        return ShiftArm(self.geometry.with_base(T_world_base), self.errors, self.hall, history=self.history,
-                        gear_phases=self.gear_phases)  # fmt: skip
+        return ShiftArm(
+            self.geometry.with_base(T_world_base), self.errors, self.hall, history=self.history, gear_phases=self.gear_phases
+        )
 
 
 class ShiftTwin(DigitalTwin):
@@ -206,10 +216,20 @@ def drift_magnitude_mm(twin: ShiftTwin, run: online.OnlineRun, hall: HallProfile
     return float(np.linalg.norm(d, axis=1).max())
 
 
-def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, checks_per_hour: int, drift: str = "none",
-                   onset_h: float | None = None, drift_K: float = DRIFT_K, options: MonitorOptions | None = None,
-                   procedure: online.ProcedureOptions | None = None,
-                   progress: Callable[[str, float], None] | None = None) -> ShiftRun:  # fmt: skip
+def simulate_shift(
+    ws: Workshop,
+    sim: Simulation,
+    seed: int,
+    *,
+    hours: float,
+    checks_per_hour: int,
+    drift: str = "none",
+    onset_h: float | None = None,
+    drift_K: float = DRIFT_K,
+    options: MonitorOptions | None = None,
+    procedure: online.ProcedureOptions | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> ShiftRun:
     """Calibrate at the first workstation, then monitor a shift of ``hours`` (see module docs)."""
     if not hours > 0 or checks_per_hour < 1:
         raise AimmcalError(f"monitor: need hours > 0 and checks_per_hour >= 1, got {hours} and {checks_per_hour}")
@@ -223,8 +243,9 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
     run = online.run_procedure(ws1, twin.devices(), np.random.default_rng([seed, 0]), options=procedure, progress=progress)
     t_cal = time.perf_counter() - t0
     start = twin.minutes
-    hall = hall_profile(drift, hours, start, sim.budget.arm.warmup_minutes, np.random.default_rng([seed, 11]),
-                        onset_h=onset_h, drift_K=drift_K)  # fmt: skip
+    hall = hall_profile(
+        drift, hours, start, sim.budget.arm.warmup_minutes, np.random.default_rng([seed, 11]), onset_h=onset_h, drift_K=drift_K
+    )
     twin.hall = hall
     # ---- the procedure's side: devices only
     devices = twin.devices()
@@ -239,8 +260,15 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
         ms = measure_check(devices, run, plan, plan.check(k, opt.per_check))
         mon.step(t_h, check_measurements(ms, mon.state.model, sigma_q, run.variance.components))
         ok = [m for m in ms if m.p_world is not None]
-        rows.append((t_h, tuple(m.station for m in ok), np.array([m.q for m in ok]).reshape(-1, len(plan.q[0])),
-                     np.array([m.p_world for m in ok]).reshape(-1, 3), np.array([m.covariance for m in ok]).reshape(-1, 3, 3)))
+        rows.append(
+            (
+                t_h,
+                tuple(m.station for m in ok),
+                np.array([m.q for m in ok]).reshape(-1, len(plan.q[0])),
+                np.array([m.p_world for m in ok]).reshape(-1, 3),
+                np.array([m.covariance for m in ok]).reshape(-1, 3, 3),
+            )
+        )
         if progress:
             progress(f"checks: {k + 1}/{n_checks}", (k + 1) / n_checks)
     result = mon.result()
@@ -253,21 +281,46 @@ def simulate_shift(ws: Workshop, sim: Simulation, seed: int, *, hours: float, ch
     sc = score_shift(twin, run, result, minutes_a)
     mag = drift_magnitude_mm(twin, run, hall, float(minutes_a[-1]))
     seconds = {"calibration": t_cal, "monitoring": t_mon, "total": time.perf_counter() - t0}
-    return ShiftRun(run, drift, hall, minutes_a, result, opt, rvb, sc["with"], sc["without"], mag, seconds, tuple(rows),
-                    sc["change_with"], sc["change_without"])
+    return ShiftRun(
+        run,
+        drift,
+        hall,
+        minutes_a,
+        result,
+        opt,
+        rvb,
+        sc["with"],
+        sc["without"],
+        mag,
+        seconds,
+        tuple(rows),
+        sc["change_with"],
+        sc["change_without"],
+    )
 
 
 def shift_document(s: ShiftRun, *, seed: int) -> dict:
     """:func:`monitor_document` of a simulated shift (drift, tracking, the batch check, timings)."""
     drift = {"kind": s.kind, "onset_h": s.hall.onset_h, "magnitude_mm": s.magnitude_mm, "hall_K": s.hall.drift_K}
-    tracking = {"with_update_mean_mm": float(s.with_update_mm.mean()),
-                "without_update_mean_mm": float(s.without_update_mm.mean()),
-                "with_update_mm": s.with_update_mm.tolist(), "without_update_mm": s.without_update_mm.tolist(),
-                "change_with_update_mean_mm": float(s.change_with_mm.mean()),
-                "change_without_update_mean_mm": float(s.change_without_mm.mean())}  # fmt: skip
-    extra = {"seed": seed, "workshop": s.run.workshop.name, "seconds": s.seconds,
-             "calibration": {"measurements": len(s.run.data), "clock_min": float(s.minutes[0] - 60.0 * s.monitor.time_h[0]),
-                             "arm_repeatability_urad": calibration_arm_sigma(s.run) * 1e6,
-                             "predicted_after_mean_mm": float(np.mean(s.run.predicted_after_mm))}}  # fmt: skip
-    return monitor_document(s.monitor, drift=drift, tracking=tracking, recursive_vs_batch_max_mm=s.recursive_vs_batch_max_mm,
-                            extra=extra)  # fmt: skip
+    tracking = {
+        "with_update_mean_mm": float(s.with_update_mm.mean()),
+        "without_update_mean_mm": float(s.without_update_mm.mean()),
+        "with_update_mm": s.with_update_mm.tolist(),
+        "without_update_mm": s.without_update_mm.tolist(),
+        "change_with_update_mean_mm": float(s.change_with_mm.mean()),
+        "change_without_update_mean_mm": float(s.change_without_mm.mean()),
+    }
+    extra = {
+        "seed": seed,
+        "workshop": s.run.workshop.name,
+        "seconds": s.seconds,
+        "calibration": {
+            "measurements": len(s.run.data),
+            "clock_min": float(s.minutes[0] - 60.0 * s.monitor.time_h[0]),
+            "arm_repeatability_urad": calibration_arm_sigma(s.run) * 1e6,
+            "predicted_after_mean_mm": float(np.mean(s.run.predicted_after_mm)),
+        },
+    }
+    return monitor_document(
+        s.monitor, drift=drift, tracking=tracking, recursive_vs_batch_max_mm=s.recursive_vs_batch_max_mm, extra=extra
+    )

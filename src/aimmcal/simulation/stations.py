@@ -78,9 +78,7 @@ def as_built_station(
     dirs = np.einsum("kij,kj->ki", R, design.directions)
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
     smr = design.smr_positions + rng.normal(0.0, 1.0, design.smr_positions.shape) * so
-    return replace(design, origins=origins, directions=dirs, smr_positions=smr,
-                   certificate_sigma_mm=0.0, certificate_sigma_rad=0.0)  # fmt: skip
-
+    return replace(design, origins=origins, directions=dirs, smr_positions=smr, certificate_sigma_mm=0.0, certificate_sigma_rad=0.0)
 
 
 def as_built_target(
@@ -105,7 +103,6 @@ def as_built_target(
     c = design.centres + rng.normal(0.0, 1.0, (q, 3)) * tolerance_mm / coverage_factor
     r = design.radii + rng.normal(0.0, 1.0, q) * radius_tolerance_mm / coverage_factor
     return SphereTarget(c, r, design.T_target_tcp)
-
 
 
 def _growth(alpha_per_K: float, delta_T_K: float, src: str) -> float:
@@ -145,7 +142,6 @@ def grown_target(
     T = target.T_target_tcp.copy()
     T[:3, 3] *= f
     return replace(target, centres=target.centres * f, radii=target.radii * fr, T_target_tcp=T)
-
 
 
 def simulate_sensor_readings(

@@ -94,9 +94,11 @@ def draw_as_built(ws: Workshop, sim: Simulation, rng: np.random.Generator) -> As
     if st.target_tolerance_um > 0:
         target = as_built_target(target, st.target_tolerance_um / 1000.0, rng)
     v = b.vision
-    unc = IntrinsicsUncertainty(focal_rel=v.focal_rel, principal_point_px=v.principal_px,
-                                distortion=(0.0,) * 5 if v.focal_rel == 0 and v.principal_px == 0 else
-                                IntrinsicsUncertainty().distortion)  # fmt: skip
+    unc = IntrinsicsUncertainty(
+        focal_rel=v.focal_rel,
+        principal_point_px=v.principal_px,
+        distortion=(0.0,) * 5 if v.focal_rel == 0 and v.principal_px == 0 else IntrinsicsUncertainty().distortion,
+    )
     vary = v.focal_rel > 0 or v.principal_px > 0
     ir = tuple(draw_intrinsics(c, rng, unc) for c in ws.ir_cameras) if vary else ws.ir_cameras
     ccd = draw_intrinsics(ws.ccd, rng, unc) if vary else ws.ccd
@@ -230,10 +232,16 @@ class DigitalTwin:
             P = np.concatenate(pts)
             new = [i for i in ids if i not in placed]
             placed.update(zip(new, te.draw_point_offsets(len(new), self.rng), strict=True))
-            r = simulate_distance_readings(trackers, P, te.distance_sigma_mm, self.rng,
-                                           tracker_ids=[f"{name}.T{i + 1}" for i in range(len(trackers))],
-                                           point_ids=ids, scale_ppm=self.tracker_scale_ppm(len(trackers)),
-                                           point_offsets=np.array([placed[i] for i in ids]))  # fmt: skip
+            r = simulate_distance_readings(
+                trackers,
+                P,
+                te.distance_sigma_mm,
+                self.rng,
+                tracker_ids=[f"{name}.T{i + 1}" for i in range(len(trackers))],
+                point_ids=ids,
+                scale_ppm=self.tracker_scale_ppm(len(trackers)),
+                point_offsets=np.array([placed[i] for i in ids]),
+            )
             out[name] = TrackerDistances.of(r)
         self.log["tracker"] = out
         return out
@@ -253,8 +261,9 @@ class DigitalTwin:
         """Park the platform at a workstation, with the platform's own parking error."""
         spec = self.workshop.workstation(workstation)
         s = self.simulation
-        err = from_xyz_euler(self.rng.normal(0, s.parking_error_mm, 3) * [1, 1, 0.1],
-                             self.rng.normal(0, s.parking_error_rad, 3) * [0.1, 0.1, 1])  # fmt: skip
+        err = from_xyz_euler(
+            self.rng.normal(0, s.parking_error_mm, 3) * [1, 1, 0.1], self.rng.normal(0, s.parking_error_rad, 3) * [0.1, 0.1, 1]
+        )
         self.T_world_platform[workstation] = spec.T_world_platform @ err
         self.workstation = workstation
         self._q = self._T_tcp = None
@@ -262,8 +271,9 @@ class DigitalTwin:
     def _ir_detections(self) -> Array:
         """IR-camera centroids ``(n_cameras, n_balls, 2)`` of the platform's balls (NaN: not seen)."""
         T = self.T_world_platform[self.workstation]
-        px = observe_points(self.world.ir_cameras, apply(T, self.workshop.balls_platform),
-                            pixel_sigma=self.simulation.ir_pixel_sigma, rng=self.rng)  # fmt: skip
+        px = observe_points(
+            self.world.ir_cameras, apply(T, self.workshop.balls_platform), pixel_sigma=self.simulation.ir_pixel_sigma, rng=self.rng
+        )
         self.log["ir"][self.workstation] = px
         return px
 

@@ -86,9 +86,7 @@ def observe_marker_edges(
         return MarkerEdges("not_found")
     t = np.linspace(0.0, 2 * np.pi, points_per_edge, endpoint=False)
     radii = np.asarray(marker.radii_mm)
-    circle = np.stack(
-        [radii[:, None] * np.cos(t), radii[:, None] * np.sin(t), np.zeros((radii.size, t.size))], axis=-1
-    )
+    circle = np.stack([radii[:, None] * np.cos(t), radii[:, None] * np.sin(t), np.zeros((radii.size, t.size))], axis=-1)
     pr = project(camera.at_origin, apply(T, circle))
     margin = 3.0
     inside = pr.in_image & (pr.pixels[..., 0] >= margin) & (pr.pixels[..., 0] <= camera.width - 1 - margin)

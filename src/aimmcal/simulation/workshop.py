@@ -37,8 +37,9 @@ class Simulation:
     ccd_pixel_sigma: float
 
 
-def simulation_from_dict(data: Any, source: str = "workshop", *, errors: Any = None, folder: Path | None = None,
-                         robot: KinematicModel | None = None) -> Simulation | None:  # fmt: skip
+def simulation_from_dict(
+    data: Any, source: str = "workshop", *, errors: Any = None, folder: Path | None = None, robot: KinematicModel | None = None
+) -> Simulation | None:
     """The ``simulation:`` and ``errors:`` sections of a workshop file (None without a truth).
 
     ``errors`` (a profile name, a mapping or an :class:`ErrorBudget`) overrides the file's section;
@@ -50,8 +51,11 @@ def simulation_from_dict(data: Any, source: str = "workshop", *, errors: Any = N
     values = simulation_values(sim, source)
     truth_name = sim.get("truth")
     try:
-        truth = None if truth_name is None else (
-            kuka_kr500_paper_truth() if truth_name == "paper" else load_robot(_robot_ref(truth_name, folder)))
+        truth = (
+            None
+            if truth_name is None
+            else (kuka_kr500_paper_truth() if truth_name == "paper" else load_robot(_robot_ref(truth_name, folder)))
+        )
     except DataError as exc:
         raise DataError(str(exc), source=f"{source}: simulation.truth") from None
     if truth is not None and truth.parameter_names != robot.parameter_names:
@@ -60,17 +64,21 @@ def simulation_from_dict(data: Any, source: str = "workshop", *, errors: Any = N
         budget = errors
     else:
         budget = budget_from_dict(data.get("errors") if errors is None else errors, f"{source}: errors")
-    return None if truth is None else Simulation(
-        truth=truth, budget=budget,
-        parking_error_mm=values["parking_error_mm"],
-        parking_error_rad=float(np.deg2rad(values["parking_error_deg"])),
-        ir_pixel_sigma=values["ir_pixel_sigma"],
-        ccd_pixel_sigma=values["ccd_pixel_sigma"],
-    )  # fmt: skip
+    return (
+        None
+        if truth is None
+        else Simulation(
+            truth=truth,
+            budget=budget,
+            parking_error_mm=values["parking_error_mm"],
+            parking_error_rad=float(np.deg2rad(values["parking_error_deg"])),
+            ir_pixel_sigma=values["ir_pixel_sigma"],
+            ccd_pixel_sigma=values["ccd_pixel_sigma"],
+        )
+    )
 
 
-def load_workshop_and_simulation(path: str | os.PathLike[str] | None, *, errors: Any = None
-                                 ) -> tuple[Workshop, Simulation | None]:  # fmt: skip
+def load_workshop_and_simulation(path: str | os.PathLike[str] | None, *, errors: Any = None) -> tuple[Workshop, Simulation | None]:
     """The workshop (for the procedure) and its simulation (for the twin only) from one file (the
     built-in workshop for ``None``); ``errors`` as in :func:`simulation_from_dict`."""
     data, source, text, folder = read_workshop_file(path)

@@ -40,8 +40,16 @@ from aimmcal.errors import DataError
 from aimmcal.study.grid import RunSpec
 from aimmcal.study.task import RunResult, run_one
 
-__all__ = ["DEFAULT_START_METHOD", "ENGINES", "START_METHODS", "WORKER_ENV", "StudyOutcome", "default_workers", "engine_for",
-           "run_study"]
+__all__ = [
+    "DEFAULT_START_METHOD",
+    "ENGINES",
+    "START_METHODS",
+    "WORKER_ENV",
+    "StudyOutcome",
+    "default_workers",
+    "engine_for",
+    "run_study",
+]
 
 #: The values of :attr:`StudyOutcome.engine`.
 ENGINES = ("in-process", "local", "dask")
@@ -137,8 +145,14 @@ def _connect(address: str):
         raise DataError(f"cannot reach a Dask scheduler at {address!r} ({text[:200]})", source="--scheduler") from None
 
 
-def run_study(runs: Sequence[RunSpec], *, workers: int | None = None, scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None, start_method: str | None = None) -> StudyOutcome:
+def run_study(
+    runs: Sequence[RunSpec],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    start_method: str | None = None,
+) -> StudyOutcome:
     """Execute ``runs`` on the engine chosen by ``workers`` and ``scheduler`` (see module docs).
 
     Parameters
@@ -192,14 +206,29 @@ def run_study(runs: Sequence[RunSpec], *, workers: int | None = None, scheduler:
         from distributed import Client, LocalCluster
 
         engine, n = "local", workers
-        with dask.config.set({"distributed.worker.multiprocessing-method": start_method}), \
-                LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                             dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, env=dict(WORKER_ENV)) as cluster, \
-                Client(cluster) as client:  # fmt: skip
+        with (
+            dask.config.set({"distributed.worker.multiprocessing-method": start_method}),
+            LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address="127.0.0.1:0",
+                silence_logs=logging.ERROR,
+                env=dict(WORKER_ENV),
+            ) as cluster,
+            Client(cluster) as client,
+        ):
             client.run(_warm)
             t1 = time.perf_counter()
             results = _on_client(client, runs, progress)
             t2 = time.perf_counter()
-    return StudyOutcome(runs=tuple(sorted(results, key=lambda r: r.index)), engine=engine, workers=int(n),
-                        scheduler=address, wall_seconds=time.perf_counter() - t0, startup_seconds=t1 - t0,
-                        compute_seconds=t2 - t1)  # fmt: skip
+    return StudyOutcome(
+        runs=tuple(sorted(results, key=lambda r: r.index)),
+        engine=engine,
+        workers=int(n),
+        scheduler=address,
+        wall_seconds=time.perf_counter() - t0,
+        startup_seconds=t1 - t0,
+        compute_seconds=t2 - t1,
+    )

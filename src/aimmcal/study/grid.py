@@ -61,8 +61,13 @@ class RunSpec:
     @property
     def params(self) -> dict:
         """The grid values of this run (and its replicate): the JSON ``params`` object."""
-        return {"noise_mm": self.noise_mm, "poses": self.poses, "design": self.design, "robot": self.robot,
-                "replicate": self.replicate}  # fmt: skip
+        return {
+            "noise_mm": self.noise_mm,
+            "poses": self.poses,
+            "design": self.design,
+            "robot": self.robot,
+            "replicate": self.replicate,
+        }
 
 
 def expand(spec: StudySpec, runs: int | None = None) -> tuple:
@@ -88,9 +93,21 @@ def expand(spec: StudySpec, runs: int | None = None) -> tuple:
     for index in range(total):
         replicate, cell = divmod(index, len(cells))
         values = dict(zip(AXES, cells[cell], strict=True))
-        out.append(RunSpec(index=index, seed=run_seed(spec.seed, index), replicate=replicate,
-                           noise_mm=float(values["noise_mm"]), poses=int(values["poses"]), design=str(values["design"]),
-                           robot=str(values["robot"]), validation=spec.validation, candidates=spec.candidates,
-                           orientation_noise_deg=spec.orientation_noise_deg, methods=tuple(spec.methods),
-                           study_seed=spec.seed, fleet=spec.fleet))  # fmt: skip
+        out.append(
+            RunSpec(
+                index=index,
+                seed=run_seed(spec.seed, index),
+                replicate=replicate,
+                noise_mm=float(values["noise_mm"]),
+                poses=int(values["poses"]),
+                design=str(values["design"]),
+                robot=str(values["robot"]),
+                validation=spec.validation,
+                candidates=spec.candidates,
+                orientation_noise_deg=spec.orientation_noise_deg,
+                methods=tuple(spec.methods),
+                study_seed=spec.seed,
+                fleet=spec.fleet,
+            )
+        )
     return tuple(out)

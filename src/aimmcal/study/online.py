@@ -29,8 +29,19 @@ from aimmcal.errors import AimmcalError, DataError
 from aimmcal.io.yaml_io import dump_yaml
 from aimmcal.study.spec import FORMAT, LIMITS, _int, _keys, _list, _unique, _where, _word, study_header
 
-__all__ = ["BUILTIN", "ERRORS", "ONLINE_AXES", "PLANS", "WEIGHTINGS", "OnlineRunSpec", "OnlineStudySpec", "WorkshopRef",
-           "expand_online", "fewer_stations_workshop", "online_from_mapping"]
+__all__ = [
+    "BUILTIN",
+    "ERRORS",
+    "ONLINE_AXES",
+    "PLANS",
+    "WEIGHTINGS",
+    "OnlineRunSpec",
+    "OnlineStudySpec",
+    "WorkshopRef",
+    "expand_online",
+    "fewer_stations_workshop",
+    "online_from_mapping",
+]
 
 #: The grid axes of an on-line study, in the order the grid is expanded (the last varies fastest).
 ONLINE_AXES = ("workshop", "errors", "plan", "budget")
@@ -130,9 +141,15 @@ class OnlineStudySpec:
         doc: dict[str, Any] = {"format": FORMAT, "name": self.name}
         if self.description:
             doc["description"] = self.description
-        doc.update({"seed": self.seed, "experiment": "online", "replicates": self.replicates,
-                    "grid": {a: list(self.grid[a]) for a in ONLINE_AXES},
-                    "fixed": {"weighting": self.weighting, "vce": self.vce}})  # fmt: skip
+        doc.update(
+            {
+                "seed": self.seed,
+                "experiment": "online",
+                "replicates": self.replicates,
+                "grid": {a: list(self.grid[a]) for a in ONLINE_AXES},
+                "fixed": {"weighting": self.weighting, "vce": self.vce},
+            }
+        )
         return doc
 
 
@@ -160,8 +177,13 @@ class OnlineRunSpec:
     @property
     def params(self) -> dict:
         """The grid values of this run (and its replicate): the JSON ``params`` object."""
-        return {"workshop": self.workshop, "errors": self.errors, "plan": self.plan, "budget": self.budget,
-                "replicate": self.replicate}  # fmt: skip
+        return {
+            "workshop": self.workshop,
+            "errors": self.errors,
+            "plan": self.plan,
+            "budget": self.budget,
+            "replicate": self.replicate,
+        }
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -183,18 +205,25 @@ def _workshop(v: Any, key: str, source: str, folder: Path, errors: tuple[str, ..
         except AimmcalError as exc:
             raise DataError(" ".join(str(exc).split()), source=_where(source, key)) from None
         if sim is None:
-            raise DataError(f"{v}: no 'simulation.truth' (a study simulates the workshop, see docs/workshop.md)",
-                            source=_where(source, key))  # fmt: skip
-    return WorkshopRef(label=v, path=None if path is None else str(path),
-                       sha256="" if path is None else file_sha256(path), name=ws.name, stations=len(ws.stations))  # fmt: skip
+            raise DataError(
+                f"{v}: no 'simulation.truth' (a study simulates the workshop, see docs/workshop.md)", source=_where(source, key)
+            )
+    return WorkshopRef(
+        label=v,
+        path=None if path is None else str(path),
+        sha256="" if path is None else file_sha256(path),
+        name=ws.name,
+        stations=len(ws.stations),
+    )
 
 
 def _budget(v: Any, key: str, source: str) -> int | None:
     return None if v is None else _int(v, key, source, "budget")
 
 
-def online_from_mapping(doc: Any, *, source: str = "study", text: str | None = None,
-                        folder: str | os.PathLike[str] | None = None) -> OnlineStudySpec:  # fmt: skip
+def online_from_mapping(
+    doc: Any, *, source: str = "study", text: str | None = None, folder: str | os.PathLike[str] | None = None
+) -> OnlineStudySpec:
     """An :class:`OnlineStudySpec` from the content of a study file with ``experiment: online``.
 
     ``folder`` is where relative workshop paths are resolved (default: the folder of ``source``
@@ -226,9 +255,17 @@ def online_from_mapping(doc: Any, *, source: str = "study", text: str | None = N
     if not isinstance(vce, bool):
         raise DataError(f"expected true or false, got {vce!r}", source=_where(source, "fixed.vce"))
     grid = {"workshop": labels, "errors": errors, "plan": plan, "budget": budget}
-    spec = OnlineStudySpec(name=name, seed=seed, replicates=replicates, grid=MappingProxyType(grid),
-                           workshops=MappingProxyType(refs), weighting=weighting, vce=vce, description=description,
-                           source=source)  # fmt: skip
+    spec = OnlineStudySpec(
+        name=name,
+        seed=seed,
+        replicates=replicates,
+        grid=MappingProxyType(grid),
+        workshops=MappingProxyType(refs),
+        weighting=weighting,
+        vce=vce,
+        description=description,
+        source=source,
+    )
     if spec.n_runs > LIMITS["runs"][1]:
         raise DataError(f"{spec.n_runs} runs, more than the limit of {LIMITS['runs'][1]:g}", source=_where(source, "grid"))
     from dataclasses import replace
@@ -246,10 +283,22 @@ def expand_online(spec: OnlineStudySpec, total: int) -> tuple[OnlineRunSpec, ...
         replicate, c = divmod(index, len(cells))
         cell = cells[c]
         ref = spec.workshops[cell["workshop"]]
-        out.append(OnlineRunSpec(index=index, seed=run_seed(spec.seed, index), replicate=replicate, workshop=ref.label,
-                                 workshop_path=ref.path, workshop_sha256=ref.sha256, errors=cell["errors"],
-                                 plan=cell["plan"], budget=cell["budget"], weighting=spec.weighting, vce=spec.vce,
-                                 study_seed=spec.seed))  # fmt: skip
+        out.append(
+            OnlineRunSpec(
+                index=index,
+                seed=run_seed(spec.seed, index),
+                replicate=replicate,
+                workshop=ref.label,
+                workshop_path=ref.path,
+                workshop_sha256=ref.sha256,
+                errors=cell["errors"],
+                plan=cell["plan"],
+                budget=cell["budget"],
+                weighting=spec.weighting,
+                vce=spec.vce,
+                study_seed=spec.seed,
+            )
+        )
     return tuple(out)
 
 
@@ -279,9 +328,11 @@ FEWER_STATIONS = ("BS1", "BS2", "BS3", "BS4", "BS5", "BS6", "BS7", "BS8", "BS9")
 PRESET_FILES: dict[str, dict[str, Any]] = {
     "layouts": {
         "workshops/fewer-stations.yaml": lambda: fewer_stations_workshop(
-            FEWER_STATIONS, name="paper-default-6-stations",
+            FEWER_STATIONS,
+            name="paper-default-6-stations",
             description="The built-in paper workshop with 6 base stations at workstation 1 instead of 12 (BS1-BS6), "
-                        "workstation 2 unchanged"),  # fmt: skip
+            "workstation 2 unchanged",
+        ),
     },
 }
 

@@ -27,8 +27,19 @@ from aimmcal.study.task import RunResult
 __all__ = ["ONLINE_RESULT_KEYS", "run_online"]
 
 #: The values of an on-line run (mm unless named otherwise), in the order of the results table.
-ONLINE_RESULT_KEYS = ("before_mean_mm", "after_mean_mm", "after_max_mm", "compensated_mean_mm", "predicted_after_mean_mm",
-                      "variance_factor", "measurements", "second_station_mean_mm", "run_minutes", "rank", "plausible")  # fmt: skip
+ONLINE_RESULT_KEYS = (
+    "before_mean_mm",
+    "after_mean_mm",
+    "after_max_mm",
+    "compensated_mean_mm",
+    "predicted_after_mean_mm",
+    "variance_factor",
+    "measurements",
+    "second_station_mean_mm",
+    "run_minutes",
+    "rank",
+    "plausible",
+)
 
 
 def _finite(v: float | None) -> float | None:
@@ -76,16 +87,35 @@ def run_online(run: OnlineRunSpec) -> RunResult:
             designed = run.plan == "designed"
             budget = (ws.plan_budget if run.budget is None else run.budget) if designed else None
             target = ws.measurement_target_mm if designed else None
-            opts = online.ProcedureOptions(weighting=run.weighting, vce=run.vce, plan=run.plan, budget=budget,
-                                           measurement_target_mm=target)  # fmt: skip
+            opts = online.ProcedureOptions(
+                weighting=run.weighting, vce=run.vce, plan=run.plan, budget=budget, measurement_target_mm=target
+            )
             res = online.run_procedure(ws, twin.devices(), np.random.default_rng([run.seed, 0]), options=opts)
             scores = score(res, twin, np.random.default_rng([run.seed, 4]))
             values = _values(res, scores)
         except AimmcalError as exc:
-            return RunResult(index=run.index, seed=run.seed, params=run.params, success=False, status="failed",
-                             message=" ".join(str(exc).split()), values=dict.fromkeys(ONLINE_RESULT_KEYS), experiment="online",
-                             seconds=time.perf_counter() - t0, cpu_seconds=time.thread_time() - c0)  # fmt: skip
+            return RunResult(
+                index=run.index,
+                seed=run.seed,
+                params=run.params,
+                success=False,
+                status="failed",
+                message=" ".join(str(exc).split()),
+                values=dict.fromkeys(ONLINE_RESULT_KEYS),
+                experiment="online",
+                seconds=time.perf_counter() - t0,
+                cpu_seconds=time.thread_time() - c0,
+            )
     ok = bool(res.result.success)
-    return RunResult(index=run.index, seed=run.seed, params=run.params, success=ok, status="ok" if ok else "not_converged",
-                     message=str(res.result.message), values=values, experiment="online", seconds=time.perf_counter() - t0,
-                     cpu_seconds=time.thread_time() - c0)  # fmt: skip
+    return RunResult(
+        index=run.index,
+        seed=run.seed,
+        params=run.params,
+        success=ok,
+        status="ok" if ok else "not_converged",
+        message=str(res.result.message),
+        values=values,
+        experiment="online",
+        seconds=time.perf_counter() - t0,
+        cpu_seconds=time.thread_time() - c0,
+    )

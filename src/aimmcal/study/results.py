@@ -29,8 +29,16 @@ CELL_KEYS = tuple(reversed(AXES))
 #: Per experiment: the run values whose mean over a cell's successful runs the summary gives.
 SUMMARY_MEANS = {
     "paper": ("after_max_mm", "before_mean_mm", "predicted_mean_mm", "variance_factor"),
-    "online": ("after_max_mm", "before_mean_mm", "compensated_mean_mm", "predicted_after_mean_mm", "variance_factor",
-               "measurements", "second_station_mean_mm", "run_minutes"),
+    "online": (
+        "after_max_mm",
+        "before_mean_mm",
+        "compensated_mean_mm",
+        "predicted_after_mean_mm",
+        "variance_factor",
+        "measurements",
+        "second_station_mean_mm",
+        "run_minutes",
+    ),
 }
 
 
@@ -68,9 +76,13 @@ def summarise(runs: Sequence[RunResult]) -> list[dict]:
             **dict(zip(keys, key, strict=True)),
             "runs": len(group),
             "succeeded": len(ok),
-            "after_mean_mm": {"mean": _stat(after, np.mean), "std": _stat(after, lambda a: a.std(ddof=1) if a.size > 1 else 0.0),
-                              "min": _stat(after, np.min), "max": _stat(after, np.max)},
-        }  # fmt: skip
+            "after_mean_mm": {
+                "mean": _stat(after, np.mean),
+                "std": _stat(after, lambda a: a.std(ddof=1) if a.size > 1 else 0.0),
+                "min": _stat(after, np.min),
+                "max": _stat(after, np.max),
+            },
+        }
         row.update({k: _stat([r.values[k] for r in ok], np.mean) for k in SUMMARY_MEANS[experiment]})
         if experiment == "online":
             row["plausible"] = sum(bool(r.values["plausible"]) for r in ok)
@@ -88,14 +100,22 @@ def study_document(spec: StudySpec, outcome: StudyOutcome, *, preset: str | None
 
     experiment = getattr(spec, "experiment", "paper")
     if experiment == "online":
-        setup = {"grid": {a: list(spec.axis_values(a)) for a in ONLINE_AXES},
-                 "fixed": {"weighting": spec.weighting, "vce": spec.vce},
-                 "workshops": {k: w.to_dict() for k, w in spec.workshops.items()}}  # fmt: skip
+        setup = {
+            "grid": {a: list(spec.axis_values(a)) for a in ONLINE_AXES},
+            "fixed": {"weighting": spec.weighting, "vce": spec.vce},
+            "workshops": {k: w.to_dict() for k, w in spec.workshops.items()},
+        }
     else:
-        setup = {"grid": {a: list(spec.axis_values(a)) for a in CELL_KEYS},
-                 "fixed": {"validation": spec.validation, "candidates": spec.candidates,
-                           "orientation_noise_deg": spec.orientation_noise_deg, "methods": list(spec.methods)},
-                 "fleet": None if spec.fleet is None else spec.fleet.to_dict()}  # fmt: skip
+        setup = {
+            "grid": {a: list(spec.axis_values(a)) for a in CELL_KEYS},
+            "fixed": {
+                "validation": spec.validation,
+                "candidates": spec.candidates,
+                "orientation_noise_deg": spec.orientation_noise_deg,
+                "methods": list(spec.methods),
+            },
+            "fleet": None if spec.fleet is None else spec.fleet.to_dict(),
+        }
     return {
         "command": "study",
         "study": spec.name,
@@ -133,6 +153,15 @@ def runs_csv(results: Sequence[RunResult]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["index", "seed", *cells, "replicate", "status", *values, "seconds"])
     for r in results:
-        w.writerow([r.index, r.seed, *("" if r.params[k] is None else r.params[k] for k in cells), r.params["replicate"],
-                    r.status, *("" if r.values[k] is None else repr(r.values[k]) for k in values), f"{r.seconds:.4f}"])  # fmt: skip
+        w.writerow(
+            [
+                r.index,
+                r.seed,
+                *("" if r.params[k] is None else r.params[k] for k in cells),
+                r.params["replicate"],
+                r.status,
+                *("" if r.values[k] is None else repr(r.values[k]) for k in values),
+                f"{r.seconds:.4f}",
+            ]
+        )
     return buf.getvalue()

@@ -144,10 +144,20 @@ class StudySpec:
         doc: dict[str, Any] = {"format": FORMAT, "name": self.name}
         if self.description:
             doc["description"] = self.description
-        doc.update({"seed": self.seed, "experiment": "paper", "replicates": self.replicates,
-                    "grid": {a: list(self.grid[a]) for a in reversed(AXES)},
-                    "fixed": {"validation": self.validation, "candidates": self.candidates,
-                              "orientation_noise_deg": self.orientation_noise_deg, "methods": list(self.methods)}})  # fmt: skip
+        doc.update(
+            {
+                "seed": self.seed,
+                "experiment": "paper",
+                "replicates": self.replicates,
+                "grid": {a: list(self.grid[a]) for a in reversed(AXES)},
+                "fixed": {
+                    "validation": self.validation,
+                    "candidates": self.candidates,
+                    "orientation_noise_deg": self.orientation_noise_deg,
+                    "methods": list(self.methods),
+                },
+            }
+        )
         if self.fleet is not None:
             doc["fleet"] = self.fleet.to_dict()
         return doc
@@ -155,7 +165,6 @@ class StudySpec:
 
 def _where(source: str, key: str) -> str:
     return f"{source}: {key}"
-
 
 
 def study_header(doc: Mapping, source: str) -> tuple[str, str, int, int]:
@@ -166,8 +175,13 @@ def study_header(doc: Mapping, source: str) -> tuple[str, str, int, int]:
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise DataError(f"expected text, got {type(description).__name__}", source=_where(source, "description"))
-    return (name, description, _int(doc.get("seed", 0), "seed", source, "seed"),
-            _int(doc.get("replicates", 1), "replicates", source, "replicates"))
+    return (
+        name,
+        description,
+        _int(doc.get("seed", 0), "seed", source, "seed"),
+        _int(doc.get("replicates", 1), "replicates", source, "replicates"),
+    )
+
 
 def _keys(d: Any, allowed: tuple[str, ...], source: str, key: str) -> dict:
     where = source if not key else _where(source, key)
@@ -243,8 +257,9 @@ def _fleet(d: Any, source: str) -> FleetSpec:
     return FleetSpec(size=size, **values)
 
 
-def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = None,
-                       folder: str | os.PathLike[str] | None = None) -> StudySpec | OnlineStudySpec:  # fmt: skip
+def study_from_mapping(
+    doc: Any, *, source: str = "study", text: str | None = None, folder: str | os.PathLike[str] | None = None
+) -> StudySpec | OnlineStudySpec:
     """A :class:`StudySpec` from the content of a study file (see ``docs/study.md``); with
     ``experiment: online`` an :class:`~aimmcal.study.online.OnlineStudySpec` (``folder``: where its
     relative workshop paths are resolved, default the folder of ``source``)."""
@@ -256,30 +271,44 @@ def study_from_mapping(doc: Any, *, source: str = "study", text: str | None = No
     if "format" in doc and doc["format"] != FORMAT:
         raise DataError(f"expected {FORMAT!r}, got {doc['format']!r}", source=_where(source, "format"))
     if doc.get("experiment", "paper") != "paper":
-        raise DataError(f"expected one of {', '.join(EXPERIMENTS)}, got {doc['experiment']!r}",
-                        source=_where(source, "experiment"))  # fmt: skip
+        raise DataError(f"expected one of {', '.join(EXPERIMENTS)}, got {doc['experiment']!r}", source=_where(source, "experiment"))
     name, description, seed, replicates = study_header(doc, source)
     grid_raw = _keys(doc.get("grid", {}), AXES, source, "grid")
-    grid = {a: _axis(grid_raw, a, source, d) for a, d in
-            (("robot", ["paper"]), ("design", ["random"]), ("poses", [50]), ("noise_mm", [0.1]))}  # fmt: skip
+    grid = {
+        a: _axis(grid_raw, a, source, d)
+        for a, d in (("robot", ["paper"]), ("design", ["random"]), ("poses", [50]), ("noise_mm", [0.1]))
+    }
     fixed = _keys(doc.get("fixed", {}), _FIXED, source, "fixed")
     validation = _int(fixed.get("validation", 200), "fixed.validation", source, "validation")
     candidates = _int(fixed.get("candidates", 1000), "fixed.candidates", source, "candidates")
-    orient = _number(fixed.get("orientation_noise_deg", 0.005), "fixed.orientation_noise_deg", source,
-                     "orientation_noise_deg")  # fmt: skip
+    orient = _number(fixed.get("orientation_noise_deg", 0.005), "fixed.orientation_noise_deg", source, "orientation_noise_deg")
     raw_methods = _list(fixed.get("methods", ["joint"]), "fixed.methods", source)
-    methods = _unique(tuple(_word(m, f"fixed.methods[{i}]", source, METHODS) for i, m in enumerate(raw_methods)),
-                      "fixed.methods", source)  # fmt: skip
+    methods = _unique(
+        tuple(_word(m, f"fixed.methods[{i}]", source, METHODS) for i, m in enumerate(raw_methods)), "fixed.methods", source
+    )
     fleet = _fleet(doc["fleet"], source) if "fleet" in doc else None
     if "fleet" in grid["robot"] and fleet is None:
         raise DataError("robot 'fleet' needs a 'fleet' section (size and tolerances)", source=_where(source, "grid.robot"))
     if any(d != "random" for d in grid["design"]) and candidates < max(grid["poses"]):
-        raise DataError(f"a designed run picks its poses from the pool: expected >= the largest grid.poses "
-                        f"({max(grid['poses'])}), got {candidates}", source=_where(source, "fixed.candidates"))  # fmt: skip
-    spec = StudySpec(name=name, seed=seed, replicates=replicates, grid=MappingProxyType(grid),
-                     validation=validation, candidates=candidates,
-                     orientation_noise_deg=orient, methods=methods, fleet=fleet, description=description, text="",
-                     source=source)  # fmt: skip
+        raise DataError(
+            f"a designed run picks its poses from the pool: expected >= the largest grid.poses "
+            f"({max(grid['poses'])}), got {candidates}",
+            source=_where(source, "fixed.candidates"),
+        )
+    spec = StudySpec(
+        name=name,
+        seed=seed,
+        replicates=replicates,
+        grid=MappingProxyType(grid),
+        validation=validation,
+        candidates=candidates,
+        orientation_noise_deg=orient,
+        methods=methods,
+        fleet=fleet,
+        description=description,
+        text="",
+        source=source,
+    )
     if spec.n_runs > LIMITS["runs"][1]:
         raise DataError(f"{spec.n_runs} runs, more than the limit of {LIMITS['runs'][1]:g}", source=_where(source, "grid"))
     return _with_text(spec, dump_yaml(spec.to_dict(), sort_keys=False) if text is None else text)
@@ -291,8 +320,7 @@ def _with_text(spec: StudySpec, text: str) -> StudySpec:
     return replace(spec, text=text)
 
 
-def parse_study(text: str, source: str = "study", *, folder: str | os.PathLike[str] | None = None
-                ) -> StudySpec | OnlineStudySpec:  # fmt: skip
+def parse_study(text: str, source: str = "study", *, folder: str | os.PathLike[str] | None = None) -> StudySpec | OnlineStudySpec:
     """A study from YAML text (the package's strict YAML reader); see :func:`study_from_mapping`."""
     return study_from_mapping(parse_yaml(text, source), source=source, text=text, folder=folder)
 
@@ -308,7 +336,7 @@ PRESETS: dict[str, dict] = {
     "paper-noise": {
         "name": "paper-noise",
         "description": "The paper's KR500 experiment (Table 3 truth, 50 random poses, both methods) over "
-                       "measurement noise levels and seeds.",
+        "measurement noise levels and seeds.",
         "seed": 0,
         "replicates": 10,
         "grid": {"noise_mm": [0.01, 0.02, 0.05, 0.1, 0.2, 0.5], "poses": [50], "design": ["random"], "robot": ["paper"]},
@@ -317,7 +345,7 @@ PRESETS: dict[str, dict] = {
     "fleet-poses": {
         "name": "fleet-poses",
         "description": "A fleet of 8 as-built KR500 arms (default tolerances) calibrated from 20 to 200 random "
-                       "poses at 0.1 mm noise.",
+        "poses at 0.1 mm noise.",
         "seed": 0,
         "replicates": 1,
         "grid": {"noise_mm": [0.1], "poses": [20, 50, 100, 200], "design": ["random"], "robot": ["fleet"]},
@@ -327,8 +355,8 @@ PRESETS: dict[str, dict] = {
     "layouts": {
         "name": "layouts",
         "description": "aimmcal run in the digital twin of two workshop layouts (the built-in paper workshop, and "
-                       "the same with 6 instead of 12 base stations at workstation 1) under the paper-spec error "
-                       "budget, every configuration measured, 3 seeds.",
+        "the same with 6 instead of 12 base stations at workstation 1) under the paper-spec error "
+        "budget, every configuration measured, 3 seeds.",
         "seed": 0,
         "experiment": "online",
         "replicates": 3,

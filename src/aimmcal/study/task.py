@@ -21,8 +21,19 @@ from aimmcal.study.grid import RunSpec
 __all__ = ["RESULT_KEYS", "RunResult", "run_one"]
 
 #: The numeric keys of a run (mm unless named otherwise), in the order of the results table.
-RESULT_KEYS = ("before_mean_mm", "before_max_mm", "after_mean_mm", "after_max_mm", "after_rms_mm", "predicted_mean_mm",
-               "variance_factor", "sigma_hat_mm", "rank", "condition_number", "iterations")  # fmt: skip
+RESULT_KEYS = (
+    "before_mean_mm",
+    "before_max_mm",
+    "after_mean_mm",
+    "after_max_mm",
+    "after_rms_mm",
+    "predicted_mean_mm",
+    "variance_factor",
+    "sigma_hat_mm",
+    "rank",
+    "condition_number",
+    "iterations",
+)
 
 
 @dataclass(frozen=True)
@@ -53,8 +64,14 @@ class RunResult:
     experiment: str = "paper"
 
     def to_dict(self) -> dict:
-        doc = {"index": self.index, "seed": self.seed, "params": dict(self.params), "success": self.success,
-               "status": self.status, "message": self.message}  # fmt: skip
+        doc = {
+            "index": self.index,
+            "seed": self.seed,
+            "params": dict(self.params),
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+        }
         doc.update(self.values)
         if self.experiment == "paper":
             doc["design_predicted_mean_mm"] = self.design_predicted_mean_mm
@@ -108,17 +125,42 @@ def run_one(run) -> RunResult:
     t0, c0 = time.perf_counter(), time.thread_time()
     with single_blas_thread():
         try:
-            exp = run_paper_experiment(poses=run.poses, validation=run.validation, noise_mm=run.noise_mm, seed=run.seed,
-                                       methods=run.methods, orientation_noise_deg=run.orientation_noise_deg,
-                                       truth=truth_of(run), design=run.design, candidates=run.candidates)  # fmt: skip
+            exp = run_paper_experiment(
+                poses=run.poses,
+                validation=run.validation,
+                noise_mm=run.noise_mm,
+                seed=run.seed,
+                methods=run.methods,
+                orientation_noise_deg=run.orientation_noise_deg,
+                truth=truth_of(run),
+                design=run.design,
+                candidates=run.candidates,
+            )
         except AimmcalError as exc:
-            return RunResult(index=run.index, seed=run.seed, params=run.params, success=False, status="failed",
-                             message=" ".join(str(exc).split()), values=dict.fromkeys(RESULT_KEYS),
-                             seconds=time.perf_counter() - t0, cpu_seconds=time.thread_time() - c0)  # fmt: skip
+            return RunResult(
+                index=run.index,
+                seed=run.seed,
+                params=run.params,
+                success=False,
+                status="failed",
+                message=" ".join(str(exc).split()),
+                values=dict.fromkeys(RESULT_KEYS),
+                seconds=time.perf_counter() - t0,
+                cpu_seconds=time.thread_time() - c0,
+            )
     methods = {m: _values(o) for m, o in exp.outcomes.items()}
     first = exp.outcomes[run.methods[0]].result
     design = None if exp.design is None else _finite(float(exp.design.design_errors.mean()))
-    return RunResult(index=run.index, seed=run.seed, params=run.params, success=bool(first.success),
-                     status="ok" if first.success else "not_converged", message=str(first.message), values=methods[run.methods[0]],
-                     methods=methods, design_predicted_mean_mm=design, seconds=time.perf_counter() - t0,
-                     cpu_seconds=time.thread_time() - c0)  # fmt: skip
+    return RunResult(
+        index=run.index,
+        seed=run.seed,
+        params=run.params,
+        success=bool(first.success),
+        status="ok" if first.success else "not_converged",
+        message=str(first.message),
+        values=methods[run.methods[0]],
+        methods=methods,
+        design_predicted_mean_mm=design,
+        seconds=time.perf_counter() - t0,
+        cpu_seconds=time.thread_time() - c0,
+    )

@@ -81,8 +81,9 @@ class Camera:
         if d.shape != (5,) or not np.isfinite(d).all():
             raise DataError(f"dist must be 5 finite numbers (k1, k2, p1, p2, k3), got {d.shape}", source=self.name)
         if not (0 < int(self.width) <= MAX_IMAGE_SIDE and 0 < int(self.height) <= MAX_IMAGE_SIDE):
-            raise DataError(f"image size must be from 1 to {MAX_IMAGE_SIDE} px per side, got {self.width}x{self.height}",
-                            source=self.name)  # fmt: skip
+            raise DataError(
+                f"image size must be from 1 to {MAX_IMAGE_SIDE} px per side, got {self.width}x{self.height}", source=self.name
+            )
         T = check_transform(self.T_world_camera, f"{self.name}.T_world_camera")
         object.__setattr__(self, "K", _readonly(K))
         object.__setattr__(self, "dist", _readonly(d))
@@ -208,8 +209,16 @@ def _max_normalized_radius(intrinsics: bytes, w: int, h: int) -> float:
     v = np.frombuffer(intrinsics, dtype=float)
     K, dist = v[:9].reshape(3, 3), v[9:]
     edge = np.array(
-        [[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1], [(w - 1) / 2, 0], [0, (h - 1) / 2],
-         [w - 1, (h - 1) / 2], [(w - 1) / 2, h - 1]],
+        [
+            [0, 0],
+            [w - 1, 0],
+            [0, h - 1],
+            [w - 1, h - 1],
+            [(w - 1) / 2, 0],
+            [0, (h - 1) / 2],
+            [w - 1, (h - 1) / 2],
+            [(w - 1) / 2, h - 1],
+        ],
         dtype=float,
     )
     xy = cv2.undistortPoints(edge.reshape(-1, 1, 2), K, dist).reshape(-1, 2)
@@ -291,8 +300,9 @@ def project_many(cameras: Sequence[Camera], points_world: ArrayLike, *, min_dept
     uv = np.where(ok[..., None], uv, np.nan)
     inside = ok & (uv[..., 0] >= -0.5) & (uv[..., 0] < width)
     inside &= (uv[..., 1] >= -0.5) & (uv[..., 1] < height)
-    return Projection(pixels=uv.reshape((n_cam,) + shape + (2,)), depth=depth.reshape((n_cam,) + shape),
-                      in_image=inside.reshape((n_cam,) + shape))  # fmt: skip
+    return Projection(
+        pixels=uv.reshape((n_cam,) + shape + (2,)), depth=depth.reshape((n_cam,) + shape), in_image=inside.reshape((n_cam,) + shape)
+    )
 
 
 def normalized_rays(camera: Camera, pixels: ArrayLike) -> Array:

@@ -174,7 +174,10 @@ def _search(img: NDArray[np.uint8], size: tuple[int, int], roi: bool) -> Array |
 
 def _refine(img: NDArray[np.uint8], corners: Array, half_window: int) -> Array:
     out = cv2.cornerSubPix(
-        img, corners.astype(np.float32).reshape(-1, 1, 2), (half_window, half_window), (-1, -1),
+        img,
+        corners.astype(np.float32).reshape(-1, 1, 2),
+        (half_window, half_window),
+        (-1, -1),
         (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-4),
     )
     return out.reshape(-1, 2).astype(float)
@@ -188,8 +191,7 @@ def _corner_spacing(corners: Array, board: Chessboard) -> float:
     return float(min(along, across))
 
 
-def _downscaled_search(img: NDArray[np.uint8], board: Chessboard, f: int, roi: bool,
-                       refine_window_px: int) -> Array | None:
+def _downscaled_search(img: NDArray[np.uint8], board: Chessboard, f: int, roi: bool, refine_window_px: int) -> Array | None:
     """Search a copy downscaled ``f``× (area averaging), map the corners back, refine on ``img``."""
     h, w = (img.shape[0] // f) * f, (img.shape[1] // f) * f
     small = cv2.resize(img[:h, :w], (w // f, h // f), interpolation=cv2.INTER_AREA)
@@ -209,8 +211,14 @@ def _downscaled_search(img: NDArray[np.uint8], board: Chessboard, f: int, roi: b
 
 
 def detect_chessboard(
-    image: NDArray[np.uint8], board: Chessboard, *, refine_window_px: int = 0, exhaustive: bool = True,
-    roi: bool = True, fallback: bool = True, downscale: int = SEARCH_DOWNSCALE,
+    image: NDArray[np.uint8],
+    board: Chessboard,
+    *,
+    refine_window_px: int = 0,
+    exhaustive: bool = True,
+    roi: bool = True,
+    fallback: bool = True,
+    downscale: int = SEARCH_DOWNSCALE,
 ) -> ChessboardDetection:
     """Find the inner corners of ``board`` in a grey ``uint8`` image.
 
@@ -294,9 +302,7 @@ class BoardView:
     @property
     def T_world_board(self) -> Array:
         """``T_world_station · T_station_board`` (the first two factors of eq. 7)."""
-        return check_transform(self.T_world_station, "T_world_station") @ check_transform(
-            self.T_station_board, "T_station_board"
-        )
+        return check_transform(self.T_world_station, "T_world_station") @ check_transform(self.T_station_board, "T_station_board")
 
 
 @dataclass(frozen=True)
@@ -361,8 +367,13 @@ def _orient(img: NDArray[np.uint8], board: Chessboard, pixels: Array, camera: Ca
 
 
 def calibrate_exterior(
-    camera: Camera, views: Sequence[BoardView], *, exhaustive: bool = True, roi: bool = True,
-    fallback: bool = True, downscale: int = SEARCH_DOWNSCALE,
+    camera: Camera,
+    views: Sequence[BoardView],
+    *,
+    exhaustive: bool = True,
+    roi: bool = True,
+    fallback: bool = True,
+    downscale: int = SEARCH_DOWNSCALE,
 ) -> ExteriorCalibration:
     """Estimate ``T_world_camera`` from calibration boards at known poses (eq. 7).
 
@@ -395,8 +406,7 @@ def calibrate_exterior(
     img_pts: list[Array] = []
     used: list[int] = []
     for k, view in enumerate(views):
-        det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi,
-                                 fallback=fallback, downscale=downscale)
+        det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale)
         if not det.found or det.pixels is None:
             continue
         pix = _orient(view.image, view.board, det.pixels, camera)
@@ -414,8 +424,7 @@ def calibrate_exterior(
     Wc = W - centre
     ok, rvec, tvec = cv2.solvePnP(Wc, P, camera.K, camera.dist, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
-        return ExteriorCalibration(False, "not_found", None, tuple(used), empty, float("nan"),
-                                   f"{camera.name}: PnP failed")
+        return ExteriorCalibration(False, "not_found", None, tuple(used), empty, float("nan"), f"{camera.name}: PnP failed")
     rvec, tvec = cv2.solvePnPRefineLM(Wc, P, camera.K, camera.dist, rvec, tvec)
     T_camera_centred = T_camera_world_from_rvec_tvec(rvec, tvec)
     T_world_camera = invert(T_camera_centred)
@@ -427,7 +436,12 @@ def calibrate_exterior(
         depth = apply(est.T_camera_world, wpts)[:, 2]
         if T_board_camera[2, 3] >= 0 or (depth <= 0).any():
             return ExteriorCalibration(
-                False, "behind", None, tuple(used), empty, float("nan"),
+                False,
+                "behind",
+                None,
+                tuple(used),
+                empty,
+                float("nan"),
                 f"{camera.name}: pose puts the camera behind board {k}: rejected",
             )
     proj = project(est, W).pixels
@@ -438,13 +452,12 @@ def calibrate_exterior(
 
 def board_view_pose(camera_T_world_camera: ArrayLike, T_world_board: ArrayLike) -> Array:
     """``T_camera_board`` for rendering: ``invert(T_world_camera) · T_world_board`` (4, 4)."""
-    return invert(check_transform(camera_T_world_camera, "T_world_camera")) @ check_transform(
-        T_world_board, "T_world_board"
-    )
+    return invert(check_transform(camera_T_world_camera, "T_world_camera")) @ check_transform(T_world_board, "T_world_board")
 
 
-def calibrate_ir_cameras(nominal_cameras: Sequence[Camera], board_views: Callable[[int], Sequence[BoardView]], *,
-                         downscale: int = SEARCH_DOWNSCALE) -> tuple[Camera, ...]:  # fmt: skip
+def calibrate_ir_cameras(
+    nominal_cameras: Sequence[Camera], board_views: Callable[[int], Sequence[BoardView]], *, downscale: int = SEARCH_DOWNSCALE
+) -> tuple[Camera, ...]:
     """The exterior poses of an IR camera array (eq. 7) from the board images each camera gives.
 
     ``board_views(i)`` is camera ``i``'s images of the boards it sees (a device call); each pose is
@@ -456,8 +469,7 @@ def calibrate_ir_cameras(nominal_cameras: Sequence[Camera], board_views: Callabl
     from concurrent.futures import ThreadPoolExecutor
 
     def solve(cam: Camera, views: Sequence[BoardView]) -> Camera:
-        cal = calibrate_exterior(cam.with_pose(np.eye(4)), list(views), exhaustive=False, fallback=False,
-                                 downscale=downscale)  # fmt: skip
+        cal = calibrate_exterior(cam.with_pose(np.eye(4)), list(views), exhaustive=False, fallback=False, downscale=downscale)
         if not cal.ok or cal.camera is None:
             raise NotMeasurableError(f"IR camera {cam.name}: exterior calibration failed ({cal.message})")
         c = cal.camera

@@ -85,8 +85,7 @@ def load_cameras(path: str | os.PathLike[str]) -> tuple[Camera, ...]:
             raise DataError("T_world_camera must be a 4x4 list of rows", source=where)
         Tm = np.array([[_number(v, f"{where}.T_world_camera") for v in r] for r in T])
         try:
-            cam = Camera.from_intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, width=w, height=h, dist=d,
-                                         T_world_camera=Tm, name=name)  # fmt: skip
+            cam = Camera.from_intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, width=w, height=h, dist=d, T_world_camera=Tm, name=name)
         except DataError as exc:
             raise DataError(str(exc), source=src) from None
         cams.append(cam)
@@ -136,9 +135,7 @@ class Detections:
     pixels: Array
 
 
-def load_detections(
-    path: str | os.PathLike[str], cameras: Sequence[Camera], point_ids: Sequence[str] | None = None
-) -> Detections:
+def load_detections(path: str | os.PathLike[str], cameras: Sequence[Camera], point_ids: Sequence[str] | None = None) -> Detections:
     """Read a detections CSV for the given cameras.
 
     Parameters

@@ -43,9 +43,7 @@ __all__ = [
 def _check_detections(cameras: Sequence[Camera], pixels: ArrayLike) -> Array:
     uv = np.asarray(pixels, dtype=float)
     if uv.ndim != 3 or uv.shape[0] != len(cameras) or uv.shape[2] != 2:
-        raise DataError(
-            f"detections must be (n_cameras={len(cameras)}, n_points, 2), got {uv.shape}", source="detections"
-        )
+        raise DataError(f"detections must be (n_cameras={len(cameras)}, n_points, 2), got {uv.shape}", source="detections")
     if np.isinf(uv).any():
         raise DataError("infinite pixel coordinate (use NaN for 'not seen')", source="detections")
     return uv
@@ -213,9 +211,7 @@ def triangulate(
     geom_ok = enough & in_front & np.isfinite(X).all(axis=1) & (max_angle >= min_angle)
     status = np.where(~enough, "not_enough_views", np.where(geom_ok, "ok", "weak_geometry"))
     points = np.where(geom_ok[:, None], X * scale + shift, np.nan)
-    return Triangulation(
-        points=points, n_views=n_views, valid=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), status=status
-    )
+    return Triangulation(points=points, n_views=n_views, valid=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), status=status)
 
 
 @dataclass(frozen=True)
@@ -319,7 +315,13 @@ def locate_platform(
     n = int(used.sum())
     if n < min_points:
         return PlatformFix(
-            False, "not_enough_views", None, None, used, float("nan"), tri,
+            False,
+            "not_enough_views",
+            None,
+            None,
+            used,
+            float("nan"),
+            tri,
             f"only {n} platform balls seen by >= {min_views} cameras, need {min_points}",
         )
     try:
@@ -328,7 +330,13 @@ def locate_platform(
         return PlatformFix(False, "not_enough_views", None, None, used, float("nan"), tri, f"rigid fit: {exc}")
     if fit.rms > max_rms_mm:
         return PlatformFix(
-            False, "inconsistent", None, None, used, fit.rms, tri,
+            False,
+            "inconsistent",
+            None,
+            None,
+            used,
+            fit.rms,
+            tri,
             f"ball layout does not fit the triangulated points (rms {fit.rms:.1f} mm > {max_rms_mm} mm)",
         )
     T_wp = fit.T_a_b

@@ -167,9 +167,7 @@ class MarkerObservation:
 
 def _failed(status: str, message: str) -> MarkerObservation:
     nan2, nan3 = np.full(2, np.nan), np.full(3, np.nan)
-    return MarkerObservation(
-        False, status, nan2, nan3, nan3, np.full((4, 4), np.nan), (), np.zeros(0), float("nan"), message
-    )
+    return MarkerObservation(False, status, nan2, nan3, nan3, np.full((4, 4), np.nan), (), np.zeros(0), float("nan"), message)
 
 
 # ----------------------------------------------------------------------------- conics
@@ -218,9 +216,7 @@ def _concentric_centre(conics: Sequence[Array], radii: Array) -> Array:
     return acc / wsum
 
 
-def estimate_marker(
-    camera: Camera, edges: MarkerEdges, marker: RingMarker, *, max_rms_px: float = 1.5
-) -> MarkerObservation:
+def estimate_marker(camera: Camera, edges: MarkerEdges, marker: RingMarker, *, max_rms_px: float = 1.5) -> MarkerObservation:
     """Marker centre and normal in the camera frame from its ring edge points.
 
     Parameters
@@ -279,9 +275,7 @@ def estimate_marker(
     rays = rays_all
     edge_of = np.concatenate([np.full(len(rp), k) for k, rp in enumerate(rays_per_edge)])
     f = 0.5 * (K[0, 0] + K[1, 1])
-    position, nrm, b, res_px, resid = _refine_pose(
-        rays, radii[edge_of], marker.polarity[edge_of], edge_of, s * c, nrm, float(b), f
-    )
+    position, nrm, b, res_px, resid = _refine_pose(rays, radii[edge_of], marker.polarity[edge_of], edge_of, s * c, nrm, float(b), f)
     rms_px = float(np.sqrt(np.mean(res_px**2)))
     if not position[2] > 0 or rms_px > max_rms_px:
         return _failed("inconsistent", f"rings do not fit the marker (rms {rms_px:.2f} px > {max_rms_px} px)")
@@ -295,7 +289,14 @@ def estimate_marker(
 
 
 def _refine_pose(
-    rays: Array, r: Array, pol: Array, edge_of: Array, X0: Array, n0: Array, b0: float, f: float,
+    rays: Array,
+    r: Array,
+    pol: Array,
+    edge_of: Array,
+    X0: Array,
+    n0: Array,
+    b0: float,
+    f: float,
     iterations: int = 12,
 ) -> tuple[Array, Array, float, Array, Array]:
     """Gauss–Newton on ``(X, normal, b)``: in-plane radial residuals of all edge points.
@@ -556,9 +557,7 @@ def detect_marker(image: NDArray[np.uint8], camera: Camera, marker: RingMarker) 
     return estimate_marker(camera, find_marker_edges(img, marker), marker)
 
 
-def draw_marker_detection(
-    image: NDArray[np.uint8], camera: Camera, observation: MarkerObservation
-) -> NDArray[np.uint8]:
+def draw_marker_detection(image: NDArray[np.uint8], camera: Camera, observation: MarkerObservation) -> NDArray[np.uint8]:
     """Colour copy of ``image`` with the fitted ring ellipses (green) and the corrected centre (red).
 
     The ellipses are drawn in the distorted image (their undistorted fit re-distorted).

@@ -65,8 +65,9 @@ class IntrinsicsUncertainty:
         d = tuple(float(v) for v in self.distortion)
         vals = (self.focal_rel, self.principal_point_px, *d)
         if len(d) != 5 or not all(np.isfinite(v) and v >= 0 for v in vals):
-            raise DataError(f"uncertainties must be finite and >= 0 (5 distortion terms), got {vals}",
-                            source="IntrinsicsUncertainty")  # fmt: skip
+            raise DataError(
+                f"uncertainties must be finite and >= 0 (5 distortion terms), got {vals}", source="IntrinsicsUncertainty"
+            )
         object.__setattr__(self, "distortion", d)
 
 
@@ -81,8 +82,9 @@ class MountingTolerance:
 
     def __post_init__(self) -> None:
         if not all(np.isfinite(v) and v >= 0 for v in (self.position_mm, self.angle_rad)):
-            raise DataError(f"tolerances must be finite and >= 0, got {self.position_mm}, {self.angle_rad}",
-                            source="MountingTolerance")  # fmt: skip
+            raise DataError(
+                f"tolerances must be finite and >= 0, got {self.position_mm}, {self.angle_rad}", source="MountingTolerance"
+            )
         if not self.coverage_factor > 0:
             raise DataError(f"coverage_factor must be > 0, got {self.coverage_factor}", source="MountingTolerance")
 

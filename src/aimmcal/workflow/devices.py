@@ -47,8 +47,17 @@ import weakref
 from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
-CALLS = ("tracker_distances", "ir_board_views", "ir_cameras", "drive_to", "ir_detections", "move_to", "ccd_reading",
-         "station_readings", "recorded_visits")  # fmt: skip
+CALLS = (
+    "tracker_distances",
+    "ir_board_views",
+    "ir_cameras",
+    "drive_to",
+    "ir_detections",
+    "move_to",
+    "ccd_reading",
+    "station_readings",
+    "recorded_visits",
+)
 #: Calls a device object may lack: a recording cannot move or read, a live cell has board images
 #: instead of calibrated cameras (one of ``ir_board_views`` and ``ir_cameras`` is required).
 OPTIONAL = frozenset({"move_to", "ccd_reading", "ir_board_views", "ir_cameras"})

@@ -50,9 +50,14 @@ class Inadequacy:
         return float(np.sqrt(self.variance_mm2))
 
     def to_dict(self) -> dict:
-        return {"sigma_mm": self.sigma_mm, "method": "leave one station out", "folds": self.folds,
-                "skipped": list(self.skipped), "rms_held_out_mm": self.rms_held_out_mm,
-                "rms_expected_mm": self.rms_expected_mm}  # fmt: skip
+        return {
+            "sigma_mm": self.sigma_mm,
+            "method": "leave one station out",
+            "folds": self.folds,
+            "skipped": list(self.skipped),
+            "rms_held_out_mm": self.rms_held_out_mm,
+            "rms_expected_mm": self.rms_expected_mm,
+        }
 
 
 def marginal_blocks(data: Measurements) -> Array:
@@ -76,8 +81,9 @@ def excess_variance(residuals: Array, expected: Array) -> float:
     return max(0.0, excess) / r.size
 
 
-def held_out_stations(fit: Callable[[Measurements], CalibrationResult], data: Measurements, stations: Array,
-                      min_left: int = 2) -> Inadequacy:  # fmt: skip
+def held_out_stations(
+    fit: Callable[[Measurements], CalibrationResult], data: Measurements, stations: Array, min_left: int = 2
+) -> Inadequacy:
     """Leave each station out in turn (see module docs). ``stations`` ``(N,)``: the station of each
     measurement of ``data``; ``fit`` fits the final model structure to a subset. A fold whose fit
     fails (too few configurations left) is skipped and named; fewer than ``min_left`` stations: no
@@ -102,5 +108,10 @@ def held_out_stations(fit: Callable[[Measurements], CalibrationResult], data: Me
     if not res:
         return Inadequacy(0.0, 0, tuple(skipped), float("nan"), float("nan"))
     R, E = np.concatenate(res), np.concatenate(exp)
-    return Inadequacy(excess_variance(R, E), len(res), tuple(skipped), float(np.sqrt(np.mean(np.sum(R * R, axis=1)))),
-                      float(np.sqrt(np.mean(np.trace(E, axis1=1, axis2=2)))))  # fmt: skip
+    return Inadequacy(
+        excess_variance(R, E),
+        len(res),
+        tuple(skipped),
+        float(np.sqrt(np.mean(np.sum(R * R, axis=1)))),
+        float(np.sqrt(np.mean(np.trace(E, axis1=1, axis2=2)))),
+    )

@@ -175,8 +175,7 @@ class DriftTest:
         return g, alarm
 
     def to_dict(self) -> dict:
-        return {"chi2_alpha": self.alpha, "cusum_k": self.k, "cusum_h": self.h,
-                "false_alarm_rate": self.false_alarm_rate()}  # fmt: skip
+        return {"chi2_alpha": self.alpha, "cusum_k": self.k, "cusum_h": self.h, "false_alarm_rate": self.false_alarm_rate()}
 
 
 def normal_score(T: ArrayLike, dof: ArrayLike) -> Array:
@@ -223,11 +222,18 @@ class MonitorOptions:
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
-        values = (self.temperature_walk_K_per_sqrt_h, self.alarm_step_K, self.follow_checks, self.gradient_fraction,
-                  self.anchor_step_K)
+        values = (
+            self.temperature_walk_K_per_sqrt_h,
+            self.alarm_step_K,
+            self.follow_checks,
+            self.gradient_fraction,
+            self.anchor_step_K,
+        )
         if min(values) < 0:
-            raise AimmcalError("monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks, "
-                               "gradient_fraction and anchor_step_K must be >= 0")  # fmt: skip
+            raise AimmcalError(
+                "monitor: temperature_walk_K_per_sqrt_h, alarm_step_K, follow_checks, "
+                "gradient_fraction and anchor_step_K must be >= 0"
+            )
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,8 +260,7 @@ def check_plan(run: OnlineRun) -> CheckPlan:
     for m in first:
         by.setdefault(m.station, []).append(m)
     order = [by[s][i] for i in range(max(map(len, by.values()))) for s in by if i < len(by[s])]
-    return CheckPlan(tuple(m.station for m in order), tuple(int(m.rotation) for m in order),
-                     np.array([m.q for m in order]))  # fmt: skip
+    return CheckPlan(tuple(m.station for m in order), tuple(int(m.rotation) for m in order), np.array([m.q for m in order]))
 
 
 def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
@@ -264,13 +269,18 @@ def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Seque
     out = []
     for i in rows:
         devices.move_to(plan.q[i])
-        out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0,
-                                 "check"))  # fmt: skip
+        out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
     return out
 
 
-def check_measurements(ms: Sequence[StationMeasurement], model: KinematicModel, joint_sigma_rad: float,
-                       theta: dict | None = None, *, source: str = "check") -> Measurements | None:  # fmt: skip
+def check_measurements(
+    ms: Sequence[StationMeasurement],
+    model: KinematicModel,
+    joint_sigma_rad: float,
+    theta: dict | None = None,
+    *,
+    source: str = "check",
+) -> Measurements | None:
     """The measured ones of a check as :class:`Measurements` with the covariance
     ``Σ θ_k C_k`` (station, sensor, target, arm at ``joint_sigma_rad``); None when none measured."""
     ok = [m for m in ms if m.p_world is not None]
@@ -279,9 +289,13 @@ def check_measurements(ms: Sequence[StationMeasurement], model: KinematicModel, 
     comps = covariance_components(ok, model, joint_sigma_rad)
     th = theta or {}
     C = sum(th.get(k, 1.0) * c for k, c in comps.items() if k != "arm") + comps["arm"]
-    return Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]),
-                        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), source=source,
-                        covariance_mm2=C)  # fmt: skip
+    return Measurements(
+        q=np.array([m.q for m in ok]),
+        p_world=np.array([m.p_world for m in ok]),
+        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)),
+        source=source,
+        covariance_mm2=C,
+    )
 
 
 def with_arm(data: Measurements, model: KinematicModel, joint_sigma_rad: float) -> Measurements:
@@ -325,8 +339,9 @@ def thermal_direction(model: KinematicModel, q: ArrayLike) -> Array:
     """``∂f/∂ε`` ``(N, 3)`` (mm per unit strain): how the TCP moves when every link length and the tool
     point grow by ``1 + ε`` (uniform thermal growth), at configurations ``q``."""
     names = model.parameter_names
-    mask = np.array([(n.endswith((".a", ".d")) and not n.startswith("base.")) or n in ("tool.x", "tool.y", "tool.z")
-                     for n in names])  # fmt: skip
+    mask = np.array(
+        [(n.endswith((".a", ".d")) and not n.startswith("base.")) or n in ("tool.x", "tool.y", "tool.z") for n in names]
+    )
     J = identification_jacobian(model, q)
     return J[..., mask] @ model.parameters[mask]
 
@@ -432,24 +447,37 @@ class Monitor:
                 Q = length_process_noise(self.state, dt, max(opt.alarm_step_K, opt.anchor_step_K if anchor else 0.0), opt)
             self.state = recursive_update(inflated(self.state, Q), data)
             self._last_update_h = time_h
-        self.rows.append((time_h, inn.T, inn.dof, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update,
-                          inn.u, z_rest))  # fmt: skip
+        self.rows.append((time_h, inn.T, inn.dof, g, alarm, float(np.sqrt(np.mean(inn.r**2))), len(data), update, inn.u, z_rest))
         self.models.append(self.state.model)
         return alarm
 
     def result(self) -> MonitorResult:
         cols = list(zip(*self.rows, strict=True)) if self.rows else [()] * 10
         a = [np.array(c, dtype=float) for c in cols]
-        return MonitorResult(time_h=a[0], statistic=a[1], dof=a[2].astype(int), cusum=a[3],
-                             alarm=a[4].astype(bool), residual_rms_mm=a[5], measured=a[6].astype(int),
-                             updated=a[7].astype(bool), thermal_score=a[8], z_rest=a[9],
-                             models=tuple(self.models), state=self.state, data=tuple(self.data),
-                             test=self.options.test)  # fmt: skip
+        return MonitorResult(
+            time_h=a[0],
+            statistic=a[1],
+            dof=a[2].astype(int),
+            cusum=a[3],
+            alarm=a[4].astype(bool),
+            residual_rms_mm=a[5],
+            measured=a[6].astype(int),
+            updated=a[7].astype(bool),
+            thermal_score=a[8],
+            z_rest=a[9],
+            models=tuple(self.models),
+            state=self.state,
+            data=tuple(self.data),
+            test=self.options.test,
+        )
 
 
-def monitor_checks(state: RecursiveState, checks: Sequence[tuple[float, Measurements | None]],
-                   options: MonitorOptions | None = None,
-                   progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+def monitor_checks(
+    state: RecursiveState,
+    checks: Sequence[tuple[float, Measurements | None]],
+    options: MonitorOptions | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> MonitorResult:
     """Monitor a sequence of checks ``(time_h, data)`` (data with the full covariance, arm included)."""
     mon = Monitor(state, options)
     for i, (t, d) in enumerate(checks):
@@ -475,10 +503,17 @@ def prior_state(model: KinematicModel, *, sigma_mm: float, sigma_rad: float) -> 
     return RecursiveState(model, free, np.diag(1.0 / s**2), 0)
 
 
-def monitor_recorded(model: KinematicModel, checks: Sequence[tuple[float, tuple[str, ...], Measurements]], *,
-                     joint_sigma_rad: float, state: RecursiveState | None = None, sigma_mm: float = 0.05,
-                     sigma_rad: float = 20e-6, options: MonitorOptions | None = None,
-                     progress: Callable[[str, float], None] | None = None) -> MonitorResult:  # fmt: skip
+def monitor_recorded(
+    model: KinematicModel,
+    checks: Sequence[tuple[float, tuple[str, ...], Measurements]],
+    *,
+    joint_sigma_rad: float,
+    state: RecursiveState | None = None,
+    sigma_mm: float = 0.05,
+    sigma_rad: float = 20e-6,
+    options: MonitorOptions | None = None,
+    progress: Callable[[str, float], None] | None = None,
+) -> MonitorResult:
     """Monitor recorded checks (:func:`aimmcal.io.checks.read_checks`) of the calibrated ``model``:
     the arm's repeatability ``joint_sigma_rad`` is added to each row's stated covariance; ``state``
     (default :func:`prior_state`) holds the calibration's parameter uncertainty."""
@@ -502,13 +537,16 @@ def calibration_data(run: online.OnlineRun) -> Measurements:
 
 def _stacked(parts: list[Measurements]) -> Measurements:
     C = block_diag(*[p.covariance_mm2 for p in parts])
-    return Measurements(q=np.concatenate([p.q for p in parts]), p_world=np.concatenate([p.p_world for p in parts]),
-                        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), covariance_mm2=C,
-                        source="calibration + checks")  # fmt: skip
+    return Measurements(
+        q=np.concatenate([p.q for p in parts]),
+        p_world=np.concatenate([p.p_world for p in parts]),
+        sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)),
+        covariance_mm2=C,
+        source="calibration + checks",
+    )
 
 
-def batch_refit(model, free: tuple[str, ...], data: Measurements, *, iterations: int = 50,
-                tol: float = 1e-14) -> RecursiveState:  # fmt: skip
+def batch_refit(model, free: tuple[str, ...], data: Measurements, *, iterations: int = 50, tol: float = 1e-14) -> RecursiveState:
     """The weighted least-squares fit of ``data`` from ``model`` by Gauss–Newton run to convergence
     (relative step ≤ ``tol``; the trust-region fit of :func:`~aimmcal.identification.fit.identify_joint`
     stops ~1e-5 mm short of the optimum, too coarse for a 1e-6 mm comparison), as a state
@@ -554,8 +592,14 @@ def recursive_vs_batch(run: online.OnlineRun, checks: list[Measurements], q: Arr
     return float(np.abs(tcp_position(rec.model, q) - tcp_position(batch.model, q)).max())
 
 
-def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, tracking: dict | None = None,
-                     recursive_vs_batch_max_mm: float | None = None, extra: dict | None = None) -> dict:  # fmt: skip
+def monitor_document(
+    monitor: MonitorResult,
+    *,
+    drift: dict | None = None,
+    tracking: dict | None = None,
+    recursive_vs_batch_max_mm: float | None = None,
+    extra: dict | None = None,
+) -> dict:
     """The monitor's results JSON (keys in docs/monitor.md)."""
     alarms = monitor.alarms_h
     doc = {
@@ -567,12 +611,19 @@ def monitor_document(monitor: MonitorResult, *, drift: dict | None = None, track
         "tracking": tracking,
         "recursive_vs_batch_max_mm": recursive_vs_batch_max_mm,
         "drift_test": monitor.test.to_dict(),
-        "series": {"time_h": monitor.time_h.tolist(), "chi2": _nan_none(monitor.statistic), "dof": monitor.dof.tolist(),
-                   "thermal_score": _nan_none(monitor.thermal_score),
-                   "z_rest": _nan_none(monitor.z_rest), "cusum": monitor.cusum.tolist(), "alarm": monitor.alarm.tolist(),
-                   "residual_rms_mm": _nan_none(monitor.residual_rms_mm), "measured": monitor.measured.tolist(),
-                   "updated": monitor.updated.tolist()},
-    }  # fmt: skip
+        "series": {
+            "time_h": monitor.time_h.tolist(),
+            "chi2": _nan_none(monitor.statistic),
+            "dof": monitor.dof.tolist(),
+            "thermal_score": _nan_none(monitor.thermal_score),
+            "z_rest": _nan_none(monitor.z_rest),
+            "cusum": monitor.cusum.tolist(),
+            "alarm": monitor.alarm.tolist(),
+            "residual_rms_mm": _nan_none(monitor.residual_rms_mm),
+            "measured": monitor.measured.tolist(),
+            "updated": monitor.updated.tolist(),
+        },
+    }
     doc.update(extra or {})
     return doc
 

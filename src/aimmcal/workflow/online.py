@@ -259,8 +259,15 @@ def _sigma(cov: Array) -> Array:
 
 
 def plan_configurations(
-    controller: KinematicModel, T_world_tcp_goals: Array, rng: np.random.Generator, *, branches: int,
-    seeds: int = 48, min_separation: float = 0.5, min_singular: float = 0.05, limit_margin: float = np.deg2rad(8.0),
+    controller: KinematicModel,
+    T_world_tcp_goals: Array,
+    rng: np.random.Generator,
+    *,
+    branches: int,
+    seeds: int = 48,
+    min_separation: float = 0.5,
+    min_singular: float = 0.05,
+    limit_margin: float = np.deg2rad(8.0),
 ) -> list[list[Array]]:
     """For each goal pose, up to ``branches`` distinct joint solutions of the controller's model.
 
@@ -278,8 +285,9 @@ def plan_configurations(
         return []
     # every goal's random starts in one IK batch (the draws are those of one draw per goal in turn)
     q0 = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, size=(n_goals, seeds, controller.n_joints))
-    ik = inverse_kinematics(controller, np.broadcast_to(goals[:, None], (n_goals, seeds, 4, 4)), q0, tol_mm=1e-3,
-                            tol_rad=1e-6, max_iterations=60)  # fmt: skip
+    ik = inverse_kinematics(
+        controller, np.broadcast_to(goals[:, None], (n_goals, seeds, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6, max_iterations=60
+    )
     inside = ((ik.q >= lim[:, 0] + limit_margin) & (ik.q <= lim[:, 1] - limit_margin)).all(axis=-1)
     ok = ik.success & inside  # (goals, seeds)
     margin = np.full(ok.shape, -np.inf)
@@ -299,8 +307,6 @@ def plan_configurations(
                 chosen.append(good[i])
         out.append(chosen)
     return out
-
-
 
 
 def _guidance_plan(ws: Workshop, net: NetworkCalibration, station: str, k: int) -> GuidancePlan:
@@ -348,34 +354,74 @@ def frame_points(ws: Workshop, net: NetworkCalibration, station: str, k: int, tp
 GROSS_SIGMA0 = 10.0
 
 
-def _from_readings(ws: Workshop, net: NetworkCalibration, station: str, k: int, q: Array, readings, corrections: int,
-                   status: str, repeat_of: int | None = None) -> StationMeasurement:  # fmt: skip
+def _from_readings(
+    ws: Workshop,
+    net: NetworkCalibration,
+    station: str,
+    k: int,
+    q: Array,
+    readings,
+    corrections: int,
+    status: str,
+    repeat_of: int | None = None,
+) -> StationMeasurement:
     st, tg = station_designs(ws)[station]
     m = measure_tcp(st, tg, net.T_world_station[station], readings)
     if not m.measurable:
         return StationMeasurement(station, k, q, None, None, corrections, status, m.reason, repeat_of=repeat_of)
     s0 = m.target.sigma0
     if np.isfinite(s0) and s0 > GROSS_SIGMA0:
-        why = (f"gross reading error: the readings disagree with the target's sphere layout by σ0 = {s0:.3g} "
-               f"(≈ 1 expected, bound {GROSS_SIGMA0:g}); excluded")  # fmt: skip
+        why = (
+            f"gross reading error: the readings disagree with the target's sphere layout by σ0 = {s0:.3g} "
+            f"(≈ 1 expected, bound {GROSS_SIGMA0:g}); excluded"
+        )
         return StationMeasurement(station, k, q, None, None, corrections, status, why, repeat_of=repeat_of)
-    return StationMeasurement(station, k, q, m.p_world, m.covariance, corrections, status, "measured", m.contributions,
-                              repeat_of, frame_points(ws, net, station, k, m.target))  # fmt: skip
+    return StationMeasurement(
+        station,
+        k,
+        q,
+        m.p_world,
+        m.covariance,
+        corrections,
+        status,
+        "measured",
+        m.contributions,
+        repeat_of,
+        frame_points(ws, net, station, k, m.target),
+    )
 
 
-def _read_station(ws: Workshop, net: NetworkCalibration, devices: Devices, station: str, k: int, q: Array,
-                  corrections: int, status: str, repeat_of: int | None = None) -> StationMeasurement:  # fmt: skip
+def _read_station(
+    ws: Workshop,
+    net: NetworkCalibration,
+    devices: Devices,
+    station: str,
+    k: int,
+    q: Array,
+    corrections: int,
+    status: str,
+    repeat_of: int | None = None,
+) -> StationMeasurement:
     return _from_readings(ws, net, station, k, q, devices.station_readings(station, k), corrections, status, repeat_of)
 
 
-def _measure_at(devices: Devices, ws: Workshop, net: NetworkCalibration, controller: KinematicModel, station: str, k: int,
-                q_start: Array, approach_rad: float = 0.0) -> StationMeasurement:  # fmt: skip
+def _measure_at(
+    devices: Devices,
+    ws: Workshop,
+    net: NetworkCalibration,
+    controller: KinematicModel,
+    station: str,
+    k: int,
+    q_start: Array,
+    approach_rad: float = 0.0,
+) -> StationMeasurement:
     def read(q: Array):
         devices.move_to(q)
         return devices.ccd_reading(station, k)
 
-    g = guide_to_station(NominalArm(controller), read, _guidance_plan(ws, net, station, k), q_start,
-                         max_corrections=ws.max_corrections)  # fmt: skip
+    g = guide_to_station(
+        NominalArm(controller), read, _guidance_plan(ws, net, station, k), q_start, max_corrections=ws.max_corrections
+    )
     if not g.success:
         return StationMeasurement(station, k, np.asarray(q_start), None, None, g.corrections, g.status, g.message)
     if approach_rad > 0:  # the guided pose, reached again from its pre-pose
@@ -383,34 +429,51 @@ def _measure_at(devices: Devices, ws: Workshop, net: NetworkCalibration, control
     return _read_station(ws, net, devices, station, k, g.q[-1], g.corrections, g.status)
 
 
-def _jobs(ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str, rng: np.random.Generator,
-          limit: int | None) -> list[tuple[str, int, Array]]:  # fmt: skip
+def _jobs(
+    ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str, rng: np.random.Generator, limit: int | None
+) -> list[tuple[str, int, Array]]:
     specs = ws.stations_at(workstation)
     goals = []
     for spec in specs:
         st, tg = station_designs(ws)[spec.name]
         T_ws = net.T_world_station[spec.name].T
-        goals += [T_ws @ st.T_station_target_nominal @ invert(rotated(invert(tg.T_target_tcp), k, ws.rotations))
-                  for k in range(ws.rotations)]  # fmt: skip
+        goals += [
+            T_ws @ st.T_station_target_nominal @ invert(rotated(invert(tg.T_target_tcp), k, ws.rotations))
+            for k in range(ws.rotations)
+        ]
     # one IK batch for every goal of the workstation (station by station, rotation by rotation)
     plans = plan_configurations(controller, np.array(goals).reshape(-1, 4, 4), rng, branches=ws.branches)
-    jobs = [(spec.name, k, q) for i, spec in enumerate(specs) for k in range(ws.rotations)
-            for q in plans[i * ws.rotations + k]]  # fmt: skip
+    jobs = [(spec.name, k, q) for i, spec in enumerate(specs) for k in range(ws.rotations) for q in plans[i * ws.rotations + k]]
     if limit is not None:
         # few measurements: interleave the stations (one configuration of each in turn) so that
         # the first `limit` successful ones spread over every station that can be reached
         by_station: dict[str, list] = {}
         for job in jobs:
             by_station.setdefault(job[0], []).append(job)
-        jobs = [by_station[n][i] for i in range(max(map(len, by_station.values()), default=0))
-                for n in by_station if i < len(by_station[n])]  # fmt: skip
+        jobs = [
+            by_station[n][i]
+            for i in range(max(map(len, by_station.values()), default=0))
+            for n in by_station
+            if i < len(by_station[n])
+        ]
     return jobs
 
 
-def acquire(devices: Devices, ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str,
-            rng: np.random.Generator, *, limit: int | None, visits: int, progress: Progress | None,
-            design: ProcedureOptions | None = None, plan_log: dict | None = None,
-            approach_rad: float = 0.0) -> list[StationMeasurement]:  # fmt: skip
+def acquire(
+    devices: Devices,
+    ws: Workshop,
+    net: NetworkCalibration,
+    controller: KinematicModel,
+    workstation: str,
+    rng: np.random.Generator,
+    *,
+    limit: int | None,
+    visits: int,
+    progress: Progress | None,
+    design: ProcedureOptions | None = None,
+    plan_log: dict | None = None,
+    approach_rad: float = 0.0,
+) -> list[StationMeasurement]:
     """The station measurements at a workstation: guided live, or as recorded.
 
     A live cell is steered: planned configurations, CCD guidance, readings; every measured
@@ -453,8 +516,16 @@ def acquire(devices: Devices, ws: Workshop, net: NetworkCalibration, controller:
 PLAN_COMPLIANCE = 1e-7
 
 
-def _designed_order(ws: Workshop, net: NetworkCalibration, controller: KinematicModel, workstation: str, jobs: list,
-                    opt: ProcedureOptions, visits: int, plan_log: dict | None) -> list:  # fmt: skip
+def _designed_order(
+    ws: Workshop,
+    net: NetworkCalibration,
+    controller: KinematicModel,
+    workstation: str,
+    jobs: list,
+    opt: ProcedureOptions,
+    visits: int,
+    plan_log: dict | None,
+) -> list:
     """The jobs ordered (and cut) by the I-optimal plan over the workstation's task configurations.
 
     Each candidate's own TCP covariance before measuring: the stated sensor σ and the arm's
@@ -494,13 +565,18 @@ def _designed_order(ws: Workshop, net: NetworkCalibration, controller: Kinematic
             model = controller.with_parameters({f"joint{j}.c": PLAN_COMPLIANCE for j in joints})
             cands += [n for n in controller.payload_parameter_names if n != "payload.z"]
         free = list(analyze_identifiability(model, q_pool, candidates=cands).free)
-    problem = _with_station_offsets(design_problem(model, q_pool, task_q=task, covariance_mm2=cov, free=free),
-                                    [stations.index(name) for name, _, _ in jobs], [shared[s] for s in stations],
-                                    np.linalg.inv(np.linalg.cholesky(cov)), stations)  # fmt: skip
+    problem = _with_station_offsets(
+        design_problem(model, q_pool, task_q=task, covariance_mm2=cov, free=free),
+        [stations.index(name) for name, _, _ in jobs],
+        [shared[s] for s in stations],
+        np.linalg.inv(np.linalg.cholesky(cov)),
+        stations,
+    )
     d = select_design(problem, n, criterion="I", target_rms_mm=opt.measurement_target_mm)
     if plan_log is not None:
-        plan_log.update(candidates=len(jobs), chosen=len(d.indices), status=d.status,
-                        predicted_rms_mm=[float(v) for v in d.predicted_rms_mm])  # fmt: skip
+        plan_log.update(
+            candidates=len(jobs), chosen=len(d.indices), status=d.status, predicted_rms_mm=[float(v) for v in d.predicted_rms_mm]
+        )
     return [jobs[i] for i in d.indices]
 
 
@@ -513,17 +589,23 @@ def _with_station_offsets(problem, station_of: list[int], C_station: list[Array]
     E = np.zeros((K, 3, 3 * m))
     for s in range(m):
         rows = np.flatnonzero(np.asarray(station_of) == s)
-        E[rows, :, 3 * s:3 * s + 3] = Linv[rows]
+        E[rows, :, 3 * s : 3 * s + 3] = Linv[rows]
     M0 = np.zeros((p + 3 * m, p + 3 * m))
     M0[:p, :p] = problem.M0
     for s, C in enumerate(C_station):
-        M0[p + 3 * s:p + 3 * s + 3, p + 3 * s:p + 3 * s + 3] = np.linalg.inv(C)
+        M0[p + 3 * s : p + 3 * s + 3, p + 3 * s : p + 3 * s + 3] = np.linalg.inv(C)
     W = np.zeros_like(M0)
     W[:p, :p] = problem.W
     task_J = np.concatenate([problem.task_J, np.zeros(problem.task_J.shape[:2] + (3 * m,))], axis=2)
-    return replace(problem, X=np.concatenate([problem.X, E], axis=2), M0=M0, W=W, task_J=task_J,
-                    scale=np.concatenate([problem.scale, np.ones(3 * m)]),
-                    free=(*problem.free, *(f"station[{n}].{a}" for n in names for a in "xyz")))  # fmt: skip
+    return replace(
+        problem,
+        X=np.concatenate([problem.X, E], axis=2),
+        M0=M0,
+        W=W,
+        task_J=task_J,
+        scale=np.concatenate([problem.scale, np.ones(3 * m)]),
+        free=(*problem.free, *(f"station[{n}].{a}" for n in names for a in "xyz")),
+    )
 
 
 def _link_repeats(ms: list[StationMeasurement]) -> list[StationMeasurement]:
@@ -537,8 +619,7 @@ def _link_repeats(ms: list[StationMeasurement]) -> list[StationMeasurement]:
     return out
 
 
-def covariance_components(ms: list[StationMeasurement], controller: KinematicModel, joint_sigma_rad: float
-                          ) -> dict[str, Array]:  # fmt: skip
+def covariance_components(ms: list[StationMeasurement], controller: KinematicModel, joint_sigma_rad: float) -> dict[str, Array]:
     """The measurement covariance ``(3N, 3N)`` of the stacked TCP positions, by component (mm²).
 
     * ``station`` — all measurements at one station share that station's pose error
@@ -556,8 +637,9 @@ def covariance_components(ms: list[StationMeasurement], controller: KinematicMod
     C_st = np.zeros((3 * n, 3 * n))
     for name in dict.fromkeys(stations):
         idx = np.flatnonzero(stations == name)
-        shared = np.mean([ms[i].contributions["station_pose"] + ms[i].contributions.get("station_geometry", 0.0)
-                          for i in idx], axis=0)  # fmt: skip
+        shared = np.mean(
+            [ms[i].contributions["station_pose"] + ms[i].contributions.get("station_geometry", 0.0) for i in idx], axis=0
+        )
         rows = (3 * idx[:, None] + np.arange(3)).ravel()
         C_st[np.ix_(rows, rows)] = np.kron(np.ones((idx.size, idx.size)), shared)
     blocks = np.array([m.contributions["sensor_readings"] for m in ms])
@@ -584,13 +666,20 @@ def to_measurements(ms: list[StationMeasurement], source: str, *, covariance: Ar
     """The measured ones of ``ms`` as :class:`Measurements` (positions, σ, full covariance)."""
     ok = [m for m in ms if m.p_world is not None]
     if not ok:
-        raise NotMeasurableError(f"{source}: no station became measurable (guidance: "
-                                 f"{', '.join(sorted({m.guidance_status for m in ms})) or 'no reachable configuration'})")
+        raise NotMeasurableError(
+            f"{source}: no station became measurable (guidance: "
+            f"{', '.join(sorted({m.guidance_status for m in ms})) or 'no reachable configuration'})"
+        )
     sig = np.maximum(_sigma(np.array([m.covariance for m in ok])), 1e-6)
     if covariance is not None:
         sig = np.maximum(np.sqrt(np.diag(covariance).reshape(-1, 3).mean(axis=1)), 1e-6)
-    return Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]), sigma_mm=sig, source=source,
-                        covariance_mm2=covariance)  # fmt: skip
+    return Measurements(
+        q=np.array([m.q for m in ok]),
+        p_world=np.array([m.p_world for m in ok]),
+        sigma_mm=sig,
+        source=source,
+        covariance_mm2=covariance,
+    )
 
 
 def frame_components(ms: list[StationMeasurement], controller: KinematicModel, joint_sigma_rad: float) -> dict[str, Array]:
@@ -628,26 +717,32 @@ def frame_components(ms: list[StationMeasurement], controller: KinematicModel, j
     return out
 
 
-def _weighted_data(ms: list[StationMeasurement], controller: KinematicModel, options: ProcedureOptions, source: str
-                   ) -> tuple[Measurements, dict[str, Array]]:  # fmt: skip
+def _weighted_data(
+    ms: list[StationMeasurement], controller: KinematicModel, options: ProcedureOptions, source: str
+) -> tuple[Measurements, dict[str, Array]]:
     ok = [m for m in ms if m.p_world is not None]
     if not ok:
         to_measurements(ms, source)  # raises with the guidance statuses
     if options.orientation and options.weighting == "full":
         comps = frame_components(ok, controller, options.arm_repeatability_urad * 1e-6)
         C = sum(comps.values())
-        data = Measurements(q=np.repeat(np.array([m.q for m in ok]), 3, axis=0),
-                            p_world=np.concatenate([m.frame[0] for m in ok]),
-                            sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)), source=source,
-                            covariance_mm2=C, target=np.tile(["", *FRAME_TARGETS], len(ok)))  # fmt: skip
+        data = Measurements(
+            q=np.repeat(np.array([m.q for m in ok]), 3, axis=0),
+            p_world=np.concatenate([m.frame[0] for m in ok]),
+            sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)),
+            source=source,
+            covariance_mm2=C,
+            target=np.tile(["", *FRAME_TARGETS], len(ok)),
+        )
         return data, comps
     comps = covariance_components(ok, controller, options.arm_repeatability_urad * 1e-6)
     if options.weighting == "station":
         comps.pop("arm")
     elif options.weighting == "diagonal":
         d = np.diagonal(sum(comps.values())).reshape(-1, 3).mean(axis=1)
-        return Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]), sigma_mm=np.sqrt(d),
-                            source=source), {}  # fmt: skip
+        return Measurements(
+            q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]), sigma_mm=np.sqrt(d), source=source
+        ), {}
     elif options.weighting != "full":
         raise IdentificationError(f"unknown weighting {options.weighting!r} (expected full, station or diagonal)")
     return to_measurements(ok, source, covariance=sum(comps.values())), comps
@@ -658,8 +753,9 @@ def _significant(r: CalibrationResult, name: str, k: float) -> bool:
     return name in r.free and abs(r.estimate[r.free.index(name)]) >= k * r.std_of(name)
 
 
-def _compliance_joints(opt: ProcedureOptions, nominal: KinematicModel, trial: Callable[[tuple[int, ...]], CalibrationResult]
-                       ) -> tuple[tuple[int, ...], CalibrationResult | None]:  # fmt: skip
+def _compliance_joints(
+    opt: ProcedureOptions, nominal: KinematicModel, trial: Callable[[tuple[int, ...]], CalibrationResult]
+) -> tuple[tuple[int, ...], CalibrationResult | None]:
     """The joints whose compliance is identified (see :attr:`ProcedureOptions.compliance`) and the
     trial fit that chose them (None when none was needed)."""
     if opt.compliance is not None:
@@ -671,8 +767,9 @@ def _compliance_joints(opt: ProcedureOptions, nominal: KinematicModel, trial: Ca
     return tuple(j for j in candidates if _significant(r, f"joint{j}.c", opt.compliance_significance)), r
 
 
-def predicted_error_mm(result: CalibrationResult, q: Array, joint_variance_rad2: float, *, samples: int = 4000,
-                       inadequacy_mm2: float = 0.0) -> Array:  # fmt: skip
+def predicted_error_mm(
+    result: CalibrationResult, q: Array, joint_variance_rad2: float, *, samples: int = 4000, inadequacy_mm2: float = 0.0
+) -> Array:
     """``E‖δp‖`` at each configuration with ``δp ~ N(0, J Σ Jᵀ + σ_q² J_q J_qᵀ + σ_m² I)``: the
     calibrated model's parameter uncertainty, at that visit the arm's own repeatability, and the
     model inadequacy per axis (:mod:`aimmcal.workflow.inadequacy`; 0: none)."""
@@ -691,8 +788,14 @@ def _task_q(ws: Workshop, workstation: str, model: KinematicModel, rng: np.rando
     """The workstation's task configurations of ``model`` (:func:`~aimmcal.workflow.task.task_configurations`;
     ``n`` default its ``task_poses``)."""
     spec = ws.workstation(workstation)
-    return task_configurations(model, spec.task_poses if n is None else n, rng, T_world_platform=spec.T_world_platform,
-                               box_platform=spec.task_box_platform, where=f"{ws.source}: workstation {workstation}: task_volume")
+    return task_configurations(
+        model,
+        spec.task_poses if n is None else n,
+        rng,
+        T_world_platform=spec.T_world_platform,
+        box_platform=spec.task_box_platform,
+        where=f"{ws.source}: workstation {workstation}: task_volume",
+    )
 
 
 def check_task_volumes(ws: Workshop) -> None:
@@ -717,8 +820,15 @@ def resolved_options(ws: Workshop, options: ProcedureOptions | None) -> Procedur
     return opt
 
 
-def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, options: ProcedureOptions | None = None,
-                  progress: Progress | None = None, on_stage: Callable[[Stage], None] | None = None) -> OnlineRun:  # fmt: skip
+def run_procedure(
+    ws: Workshop,
+    devices: Devices,
+    rng: np.random.Generator,
+    *,
+    options: ProcedureOptions | None = None,
+    progress: Progress | None = None,
+    on_stage: Callable[[Stage], None] | None = None,
+) -> OnlineRun:
     """The whole on-line procedure (see module docs) against ``devices``.
 
     Parameters
@@ -753,12 +863,21 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
 
     # 1. network ---------------------------------------------------------------------------
     designs = station_designs(ws)
-    monuments = PointSet(tuple(f"M{i + 1}" for i in range(len(ws.monuments))), ws.monuments,
-                         np.broadcast_to(np.eye(3) * 1e-6, (len(ws.monuments), 3, 3)).copy(), "world")  # fmt: skip
+    monuments = PointSet(
+        tuple(f"M{i + 1}" for i in range(len(ws.monuments))),
+        ws.monuments,
+        np.broadcast_to(np.eye(3) * 1e-6, (len(ws.monuments), 3, 3)).copy(),
+        "world",
+    )
     # the trackers give distances; their uncertainty is the device's published figure (the workshop's)
     distances = {name: r.with_sigma(ws.distance_noise_mm) for name, r in devices.tracker_distances().items()}
-    net = calibrate_network(distances, [designs[s.name][0] for s in ws.stations], reference=ws.reference,
-                            world_points=monuments, smr_point_covariance=TRACKER_ERRORS_PAPER_SPEC.point_covariance())  # fmt: skip
+    net = calibrate_network(
+        distances,
+        [designs[s.name][0] for s in ws.stations],
+        reference=ws.reference,
+        world_points=monuments,
+        smr_point_covariance=TRACKER_ERRORS_PAPER_SPEC.point_covariance(),
+    )
     worst = max(float(np.sqrt(np.trace(net.T_world_station[s.name].covariance[3:, 3:]))) for s in ws.stations)
     stage("network", f"{len(ws.stations)} base stations located, largest position uncertainty {worst:.4f} mm")
 
@@ -781,15 +900,28 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     nominal = ws.robot if ws.load is None else ws.robot.with_load(ws.load)
     if opt.orientation and opt.weighting == "full":
         tool = np.array([nominal[n] for n in ("tool.x", "tool.y", "tool.z")])
-        nominal = nominal.with_targets({FRAME_TARGETS[0]: tool + [FRAME_LEG_MM, 0.0, 0.0],
-                                        FRAME_TARGETS[1]: tool + [0.0, FRAME_LEG_MM, 0.0]})  # fmt: skip
+        nominal = nominal.with_targets(
+            {FRAME_TARGETS[0]: tool + [FRAME_LEG_MM, 0.0, 0.0], FRAME_TARGETS[1]: tool + [0.0, FRAME_LEG_MM, 0.0]}
+        )
     controller = nominal.with_base(rough[ws1])
     stage("driving mode", f"platform at {ws1} located by the IR array")
 
     # 3. machining mode --------------------------------------------------------------------
     plan_log: dict = {}
-    ms = acquire(devices, ws, net, controller, ws1, rng, limit=None, visits=opt.visits, progress=progress, design=opt,
-                 plan_log=plan_log, approach_rad=np.deg2rad(opt.approach_deg))  # fmt: skip
+    ms = acquire(
+        devices,
+        ws,
+        net,
+        controller,
+        ws1,
+        rng,
+        limit=None,
+        visits=opt.visits,
+        progress=progress,
+        design=opt,
+        plan_log=plan_log,
+        approach_rad=np.deg2rad(opt.approach_deg),
+    )
     data_all, comps = _weighted_data(ms, controller, opt, f"{ws.name}:{ws1}")
     stage("machining mode", f"{len(data_all)} of {len(ms)} configurations measured at {len(ws.stations_at(ws1))} stations")
 
@@ -797,14 +929,16 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     validation = None
     data = data_all
     if opt.validation_fraction > 0:
-        data, validation = split_measurements(data_all, None, validation_fraction=opt.validation_fraction,
-                                              rng=np.random.default_rng(opt.seed))  # fmt: skip
+        data, validation = split_measurements(
+            data_all, None, validation_fraction=opt.validation_fraction, rng=np.random.default_rng(opt.seed)
+        )
         keep = np.isin(data_all.rows, data.rows)
         rows3 = np.repeat(keep, 3)
         comps = {k: c[np.ix_(rows3, rows3)] for k, c in comps.items()}
 
-    def fit(d: Measurements, joints: tuple[int, ...] = (), start: KinematicModel = controller,
-            extra: tuple[str, ...] = ()) -> CalibrationResult:  # fmt: skip
+    def fit(
+        d: Measurements, joints: tuple[int, ...] = (), start: KinematicModel = controller, extra: tuple[str, ...] = ()
+    ) -> CalibrationResult:
         cands = [*nominal.geometric_parameter_names, *extra] if extra else None
         try:
             return identify_joint(nominal, d, initial=start, compliance=joints or None, candidates=cands)
@@ -819,16 +953,24 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     payload = tuple(n for n in nominal.payload_parameter_names if n != "payload.z") if opt.payload and joints else ()
     start = controller
     if payload and trial is not None:  # the trial's values, less the compliances it found insignificant
-        start = trial.model.with_parameters({n: 0.0 for n in trial.model.compliance_parameter_names
-                                             if int(n[len("joint"):].split(".")[0]) not in joints})  # fmt: skip
-    result, variance = weighted_fit(lambda d: fit(d, joints, start, payload), data, comps, significance=opt.significance,
-                                    vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
+        start = trial.model.with_parameters(
+            {n: 0.0 for n in trial.model.compliance_parameter_names if int(n[len("joint") :].split(".")[0]) not in joints}
+        )
+    result, variance = weighted_fit(
+        lambda d: fit(d, joints, start, payload),
+        data,
+        comps,
+        significance=opt.significance,
+        vce=opt.vce and bool(comps),
+        fixed=VCE_FIXED,
+    )
     if payload and not all(n in result.free and result.std_of(n) <= opt.payload_std_mm for n in payload):
         # a centre of mass the data do not determine (small compliances: its columns are c-sized) only adds
         # variance: keep the documented one
         payload = ()
-        result, variance = weighted_fit(lambda d: fit(d, joints), data, comps, significance=opt.significance,
-                                        vce=opt.vce and bool(comps), fixed=VCE_FIXED)  # fmt: skip
+        result, variance = weighted_fit(
+            lambda d: fit(d, joints), data, comps, significance=opt.significance, vce=opt.vce and bool(comps), fixed=VCE_FIXED
+        )
     if opt.compliance is None and joints:
         # the trial chose the compliances on the documented centre of mass; with the centre of mass
         # fitted, a compliance whose moment comes mostly from it (joint 4 under an off-axis payload)
@@ -838,16 +980,24 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
             joints = tuple(j for j in joints if j not in weak)
             payload = payload if joints else ()
             start = start.with_parameters({f"joint{j}.c": 0.0 for j in weak})
-            result, variance = weighted_fit(lambda d: fit(d, joints, start, payload), data, comps,
-                                            significance=opt.significance, vce=opt.vce and bool(comps),
-                                            fixed=VCE_FIXED)  # fmt: skip
+            result, variance = weighted_fit(
+                lambda d: fit(d, joints, start, payload),
+                data,
+                comps,
+                significance=opt.significance,
+                vce=opt.vce and bool(comps),
+                fixed=VCE_FIXED,
+            )
     geometric = None
     if joints:
         geometric = fit(rescaled(data, comps, variance.components) if comps else data)
     rep = result.identifiability
-    stage("identification", f"rank {rep.rank} of {result.nominal.n_parameters} (structural {rep.structural_rank}), "
-                            f"compliance of joints {', '.join(map(str, joints)) or 'none'}; variance factor "
-                            f"{variance.variance_factor:.2f} ({variance.verdict})")  # fmt: skip
+    stage(
+        "identification",
+        f"rank {rep.rank} of {result.nominal.n_parameters} (structural {rep.structural_rank}), "
+        f"compliance of joints {', '.join(map(str, joints)) or 'none'}; variance factor "
+        f"{variance.variance_factor:.2f} ({variance.verdict})",
+    )
 
     # 5. evaluation and compensation ---------------------------------------------------------
     spec1 = ws.workstation(ws1)
@@ -866,8 +1016,9 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         if len(data_all) != len(st_rows):
             st_rows = np.repeat(st_rows, len(data_all) // len(st_rows))
         st_rows = st_rows[np.isin(data_all.rows, data.rows)] if validation is not None else st_rows
-        inad = held_out_stations(lambda d: fit(d, joints, result.model, payload), rescaled(data, comps, variance.components),
-                                 st_rows)  # fmt: skip
+        inad = held_out_stations(
+            lambda d: fit(d, joints, result.model, payload), rescaled(data, comps, variance.components), st_rows
+        )
     inad_var = inad.variance_mm2 if inad is not None else 0.0
     parametric = predicted_error_mm(result, task_q, arm_var if opt.weighting == "full" else 0.0)
     predicted = predicted_error_mm(result, task_q, arm_var if opt.weighting == "full" else 0.0, inadequacy_mm2=inad_var)
@@ -886,8 +1037,10 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         val_before = np.linalg.norm(validation.p_world - forward_kinematics(controller, validation.q)[:, :3, 3], axis=1)
         val_after = np.linalg.norm(validation.p_world - forward_kinematics(result.model, validation.q)[:, :3, 3], axis=1)
     held = "" if inad is None else f" (parametric {parametric.mean():.4f}, model inadequacy {inad.sigma_mm:.4f} mm per axis)"
-    stage("evaluation", f"predicted task-pose error {predicted.mean():.4f} mm{held}; {comp.success.sum()} of {len(task_q)} "
-                        "task poses compensated")  # fmt: skip
+    stage(
+        "evaluation",
+        f"predicted task-pose error {predicted.mean():.4f} mm{held}; {comp.success.sum()} of {len(task_q)} task poses compensated",
+    )
 
     # 6. second workstation ----------------------------------------------------------------
     second: tuple[StationMeasurement, ...] = ()
@@ -896,8 +1049,20 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
         ws2 = ws.workstations[1].name
         rough[ws2] = drive(ws2)
         arm = result.model.with_base(rough[ws2])
-        second = tuple(acquire(devices, ws, net, arm, ws2, rng, limit=ws.second_station_measurements, visits=1,
-                               progress=progress, approach_rad=np.deg2rad(opt.approach_deg)))  # fmt: skip
+        second = tuple(
+            acquire(
+                devices,
+                ws,
+                net,
+                arm,
+                ws2,
+                rng,
+                limit=ws.second_station_measurements,
+                visits=1,
+                progress=progress,
+                approach_rad=np.deg2rad(opt.approach_deg),
+            )
+        )
         data2, comps2 = _weighted_data(list(second), arm, opt, f"{ws.name}:{ws2}")
         if comps2 and variance.reweighted:  # the components as re-estimated at the first workstation
             data2 = rescaled(data2, comps2, variance.components)
@@ -907,16 +1072,36 @@ def run_procedure(ws: Workshop, devices: Devices, rng: np.random.Generator, *, o
     joint_q = predicted_joint = None
     if spec1.task_box_platform is not None:  # for comparison: the same calibration over the whole joint space
         joint_q = joint_space_configurations(controller, spec1.task_poses, np.random.default_rng(rng.integers(2**63)))
-        predicted_joint = predicted_error_mm(result, joint_q, arm_var if opt.weighting == "full" else 0.0,
-                                             inadequacy_mm2=inad_var)  # fmt: skip
+        predicted_joint = predicted_error_mm(result, joint_q, arm_var if opt.weighting == "full" else 0.0, inadequacy_mm2=inad_var)
     return OnlineRun(
-        workshop=ws, options=opt, joint_space_q=joint_q, predicted_joint_space_mm=predicted_joint,
-        network=net, ir_cameras=tuple(cams), rough_base=rough, measurements=tuple(ms), data=data,
-        result=result, variance=variance, task_q=task_q, controller=controller, predicted_after_mm=predicted,
-        predicted_parameters_mm=predicted_params, predicted_budget_mm=budget, desired=desired, geometric_only=geometric,
+        workshop=ws,
+        options=opt,
+        joint_space_q=joint_q,
+        predicted_joint_space_mm=predicted_joint,
+        network=net,
+        ir_cameras=tuple(cams),
+        rough_base=rough,
+        measurements=tuple(ms),
+        data=data,
+        result=result,
+        variance=variance,
+        task_q=task_q,
+        controller=controller,
+        predicted_after_mm=predicted,
+        predicted_parameters_mm=predicted_params,
+        predicted_budget_mm=budget,
+        desired=desired,
+        geometric_only=geometric,
         compensation=comp,
-        second_measurements=second, second_result=second_result,
-        second_controller=arm, second_task_q=q2, validation=validation, validation_before_mm=val_before,
-        validation_after_mm=val_after, stages=tuple(stages), summary={"plan": opt.plan, **plan_log},
-        inadequacy=inad, predicted_parametric_mm=parametric,
-    )  # fmt: skip
+        second_measurements=second,
+        second_result=second_result,
+        second_controller=arm,
+        second_task_q=q2,
+        validation=validation,
+        validation_before_mm=val_before,
+        validation_after_mm=val_after,
+        stages=tuple(stages),
+        summary={"plan": opt.plan, **plan_log},
+        inadequacy=inad,
+        predicted_parametric_mm=parametric,
+    )

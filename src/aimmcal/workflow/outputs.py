@@ -57,8 +57,11 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
             "measured": len(run.data),
             "count": len(run.data),
             "repeats": sum(m.repeat_of is not None and m.p_world is not None for m in ms),
-            "not_measured": [{"station": m.station, "turn": m.rotation, "guidance": m.guidance_status, "reason": m.reason}
-                             for m in ms if m.p_world is None],  # fmt: skip
+            "not_measured": [
+                {"station": m.station, "turn": m.rotation, "guidance": m.guidance_status, "reason": m.reason}
+                for m in ms
+                if m.p_world is None
+            ],
             "corrections_mean": float(corr.mean()) if corr.size else None,
             "corrections_max": int(corr.max()) if corr.size else None,
             "stations": sorted({m.station for m in ms if m.p_world is not None}),
@@ -67,8 +70,9 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
             "predicted_rms_mm_after_each": run.summary.get("predicted_rms_mm"),
             "plan_status": run.summary.get("status"),
             # stations of the first workstation for which the planning found no reachable configuration
-            "unplanned_stations": sorted({st.name for st in run.workshop.stations_at(run.workshop.workstations[0].name)}
-                                         - {m.station for m in ms}),
+            "unplanned_stations": sorted(
+                {st.name for st in run.workshop.stations_at(run.workshop.workstations[0].name)} - {m.station for m in ms}
+            ),
         },
         "identifiability": {
             "rank": rep.rank,
@@ -79,37 +83,57 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
             "fixed": {f.name: f.reason for f in rep.fixed},
             "note": (
                 "every structurally identifiable parameter was determined by the planned configurations"
-                if rep.limited_by_configurations == 0 else
-                f"the spread of configurations leaves {rep.limited_by_configurations} structurally identifiable "
+                if rep.limited_by_configurations == 0
+                else f"the spread of configurations leaves {rep.limited_by_configurations} structurally identifiable "
                 "parameter(s) undetermined; they were fixed at nominal"
             ),
         },
         "sigma_hat_mm": r.sigma_hat,
         "variance_factor": r.variance_factor,
         "chi2_p_value": v.p_value,
-        "variance_test": {"dof": v.dof, "chi2": v.chi2, "significance": v.significance, "passed": v.passed,
-                          "reweighted": v.reweighted, "initial_variance_factor": v.initial_variance_factor,
-                          "initial_p_value": v.initial_p_value, "verdict": v.verdict},
+        "variance_test": {
+            "dof": v.dof,
+            "chi2": v.chi2,
+            "significance": v.significance,
+            "passed": v.passed,
+            "reweighted": v.reweighted,
+            "initial_variance_factor": v.initial_variance_factor,
+            "initial_p_value": v.initial_p_value,
+            "verdict": v.verdict,
+        },
         "variance_components": dict(v.components) if v.reweighted else None,
         "weighting": run.options.weighting,
         "errors": scores.errors,
         "iso9283": scores.iso9283,
         "non_geometric": [n for n in r.free if r.model.is_non_geometric(n)],
         "parameters": parameter_rows(r, scores.truth_at_first),
-        "guidance": {"platform_error_mm": scores.platform_error_mm, "rough_base_error_mm": scores.base_error_mm,
-                     "ir_camera_position_error_mm_max": scores.ir_camera_position_error_mm_max},
+        "guidance": {
+            "platform_error_mm": scores.platform_error_mm,
+            "rough_base_error_mm": scores.base_error_mm,
+            "ir_camera_position_error_mm_max": scores.ir_camera_position_error_mm_max,
+        },
         "network": {"station_position_error_mm": scores.station_error_mm},
         "stages": [{"name": s.name, "seconds": s.seconds, "summary": s.summary} for s in run.stages],
         "scoring_note": "errors are against the digital twin's truth, which the estimator never read",
     }
     spec = run.workshop.workstations[0]
-    doc["task_volume"] = None if spec.task_box_platform is None else {
-        "frame": f"platform at {spec.name} (nominal parking pose)", "units": "mm",
-        "min": [float(v) for v in spec.task_box_platform[0]], "max": [float(v) for v in spec.task_box_platform[1]]}
+    doc["task_volume"] = (
+        None
+        if spec.task_box_platform is None
+        else {
+            "frame": f"platform at {spec.name} (nominal parking pose)",
+            "units": "mm",
+            "min": [float(v) for v in spec.task_box_platform[0]],
+            "max": [float(v) for v in spec.task_box_platform[1]],
+        }
+    )
     if scores.joint_space is not None and run.predicted_joint_space_mm is not None:
-        doc["joint_space"] = {"poses": len(run.joint_space_q), "before": _stats(scores.joint_space["before"], per_pose=False),
-                              **{k: _stats(v, per_pose=False) for k, v in scores.joint_space.items() if k != "before"},
-                              "predicted_after_mean_mm": float(run.predicted_joint_space_mm.mean())}  # fmt: skip
+        doc["joint_space"] = {
+            "poses": len(run.joint_space_q),
+            "before": _stats(scores.joint_space["before"], per_pose=False),
+            **{k: _stats(v, per_pose=False) for k, v in scores.joint_space.items() if k != "before"},
+            "predicted_after_mean_mm": float(run.predicted_joint_space_mm.mean()),
+        }
     if scores.geometric_only is not None:
         doc["geometric_only"] = {"after": _stats(scores.geometric_only, per_pose=False)}
     if scores.second_after is not None and run.second_result is not None:
@@ -152,40 +176,63 @@ def workshop_layout_arguments(ws, rough_base: dict[str, Array]) -> dict:
     """The keyword arguments of :func:`aimmcal.report.figures.plot_workshop_layout` for workshop ``ws`` with the
     platform's located base poses ``rough_base`` (``{workstation: T_world_base}``)."""
     hall = (0.0, float(ws.hall_mm[0]), 0.0, float(ws.hall_mm[1]))
-    stations = [(s.name, (float(s.T_world_station[0, 3]), float(s.T_world_station[1, 3])),
-                 float(np.arctan2(s.T_world_station[1, 2], s.T_world_station[0, 2]))) for s in ws.stations]  # fmt: skip
+    stations = [
+        (
+            s.name,
+            (float(s.T_world_station[0, 3]), float(s.T_world_station[1, 3])),
+            float(np.arctan2(s.T_world_station[1, 2], s.T_world_station[0, 2])),
+        )
+        for s in ws.stations
+    ]
     trackers = [(f"{k}{i + 1}", (float(p[0]), float(p[1]))) for k, v in ws.trackers.items() for i, p in enumerate(v)]
     workstations = [(w.name, (float(w.T_world_platform[0, 3]), float(w.T_world_platform[1, 3]))) for w in ws.workstations]
-    poses = [(f"base {k}", (float(T[0, 3]), float(T[1, 3])), float(np.arctan2(T[1, 0], T[0, 0])))
-             for k, T in rough_base.items()]  # fmt: skip
-    cameras = [(c.name, (float(c.T_world_camera[0, 3]), float(c.T_world_camera[1, 3])),
-                float(np.arctan2(c.T_world_camera[1, 2], c.T_world_camera[0, 2]))) for c in ws.ir_cameras]  # fmt: skip
+    poses = [(f"base {k}", (float(T[0, 3]), float(T[1, 3])), float(np.arctan2(T[1, 0], T[0, 0]))) for k, T in rough_base.items()]
+    cameras = [
+        (
+            c.name,
+            (float(c.T_world_camera[0, 3]), float(c.T_world_camera[1, 3])),
+            float(np.arctan2(c.T_world_camera[1, 2], c.T_world_camera[0, 2])),
+        )
+        for c in ws.ir_cameras
+    ]
     volumes = [(w.name, task_volume_footprint(w)) for w in ws.workstations if w.task_box_platform is not None]
-    return {"hall_mm": hall, "stations": stations, "trackers": trackers, "workstations": workstations,
-            "platform_poses": poses, "cameras": cameras, "task_volumes": volumes}
+    return {
+        "hall_mm": hall,
+        "stations": stations,
+        "trackers": trackers,
+        "workstations": workstations,
+        "platform_poses": poses,
+        "cameras": cameras,
+        "task_volumes": volumes,
+    }
 
 
-def _submit_figures(run: OnlineRun, scores: Scores, comp_all: Array, d: Path, figures: FigureWorkers,
-                    uncertainty) -> dict[str, Path]:  # fmt: skip
+def _submit_figures(
+    run: OnlineRun, scores: Scores, comp_all: Array, d: Path, figures: FigureWorkers, uncertainty
+) -> dict[str, Path]:
     """Send the run's figures to ``figures`` (``comp_all``: :func:`_compensated_all`); return ``{caption: path}``
     in the report's order."""
     from aimmcal.report.figures import plot_error_histogram
     from aimmcal.report.plots import plot_errors_per_pose
 
     images = {}
-    figures.submit(plot_errors_per_pose, scores.before.per_pose,
-                   {"after": scores.after.per_pose, "compensated": comp_all},
-                   d / "errors_per_pose.png", title="Task-pose position error before/after on-site calibration")
+    figures.submit(
+        plot_errors_per_pose,
+        scores.before.per_pose,
+        {"after": scores.after.per_pose, "compensated": comp_all},
+        d / "errors_per_pose.png",
+        title="Task-pose position error before/after on-site calibration",
+    )
     images["Task-pose errors before / after calibration (cf. Fig. 15)"] = d / "errors_per_pose.png"
-    figures.submit(plot_error_histogram, scores.before.per_pose, scores.after.per_pose, scores.compensated.per_pose,
-                   d / "error_histogram.png")
+    figures.submit(
+        plot_error_histogram, scores.before.per_pose, scores.after.per_pose, scores.compensated.per_pose, d / "error_histogram.png"
+    )
     images["Error histogram"] = d / "error_histogram.png"
     submit_estimate_figures(run, d, figures, images, uncertainty)
     return images
 
 
-def submit_estimate_figures(run: OnlineRun, d: Path, figures: FigureWorkers, images: dict[str, Path],
-                            uncertainty=None) -> None:  # fmt: skip
+def submit_estimate_figures(run: OnlineRun, d: Path, figures: FigureWorkers, images: dict[str, Path], uncertainty=None) -> None:
     """Send the figures that need no truth to ``figures`` (added to ``images``): the uncertainty map (if
     given), the designed plan's predicted curve (if planned) and the workshop's top view (nominal layout,
     task volumes, the run's rough bases). A simulated and a real cell's run draw these alike."""
@@ -200,13 +247,13 @@ def submit_estimate_figures(run: OnlineRun, d: Path, figures: FigureWorkers, ima
     if curve:
         figures.submit(plot_predicted_curve, curve, d / "designed_plan.png")
         images["Designed plan: predicted RMS task error after each configuration"] = d / "designed_plan.png"
-    figures.submit(plot_workshop_layout, d / "workshop_layout.png",
-                   **workshop_layout_arguments(run.workshop, run.rough_base))  # fmt: skip
+    figures.submit(plot_workshop_layout, d / "workshop_layout.png", **workshop_layout_arguments(run.workshop, run.rough_base))
     images["Workshop layout (top view)"] = d / "workshop_layout.png"
 
 
-def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path, *, uncertainty=None,
-                  figures: FigureWorkers | None = None) -> tuple[dict[str, str], dict[str, Path]]:  # fmt: skip
+def write_outputs(
+    run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path, *, uncertainty=None, figures: FigureWorkers | None = None
+) -> tuple[dict[str, str], dict[str, Path]]:
     """Write every output file of a run into ``out_dir``; return ``({name: path}, {figure caption: path})``.
 
     ``uncertainty``: an :class:`aimmcal.uncertainty_map.UncertaintyMap` to plot as ``uncertainty_map.png``.
@@ -233,20 +280,46 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
     # the calibrate format refuses repeated joint values (a duplicated row is usually a mistake): the
     # repeated visits are left out here and listed in station_measurements.csv
     ok = [m for m in run.measurements if m.p_world is not None and m.repeat_of is None]
-    write_measurements(d / "measurements.csv", ws.robot,
-                       Measurements(q=np.array([m.q for m in ok]), p_world=np.array([m.p_world for m in ok]),
-                                    sigma_mm=np.sqrt([np.trace(m.covariance) / 3 for m in ok])),
-                       comment=f"station measurements of aimmcal run ({ws.name}), repeats left out; "
-                               "loads with aimmcal calibrate")  # fmt: skip
+    write_measurements(
+        d / "measurements.csv",
+        ws.robot,
+        Measurements(
+            q=np.array([m.q for m in ok]),
+            p_world=np.array([m.p_world for m in ok]),
+            sigma_mm=np.sqrt([np.trace(m.covariance) / 3 for m in ok]),
+        ),
+        comment=f"station measurements of aimmcal run ({ws.name}), repeats left out; loads with aimmcal calibrate",
+    )
     put("measurements (calibrate format)", d / "measurements.csv")
     deg = np.rad2deg
-    rows = [[m.station, m.rotation, *[f"{v:.9f}" for v in deg(m.q)],
-             *([f"{v:.6f}" for v in m.p_world] if m.p_world is not None else ["", "", ""]),
-             f"{np.sqrt(np.trace(m.covariance) / 3):.6f}" if m.covariance is not None else "", m.corrections,
-             m.guidance_status, m.reason, "" if m.repeat_of is None else m.repeat_of + 1] for m in run.measurements]  # fmt: skip
+    rows = [
+        [
+            m.station,
+            m.rotation,
+            *[f"{v:.9f}" for v in deg(m.q)],
+            *([f"{v:.6f}" for v in m.p_world] if m.p_world is not None else ["", "", ""]),
+            f"{np.sqrt(np.trace(m.covariance) / 3):.6f}" if m.covariance is not None else "",
+            m.corrections,
+            m.guidance_status,
+            m.reason,
+            "" if m.repeat_of is None else m.repeat_of + 1,
+        ]
+        for m in run.measurements
+    ]
     n = ws.robot.n_joints
-    header = ["station", "turn", *[f"q{j}_deg" for j in range(1, n + 1)], "x_mm", "y_mm", "z_mm", "sigma_mm",
-              "corrections", "guidance", "result", "repeat_of"]  # fmt: skip
+    header = [
+        "station",
+        "turn",
+        *[f"q{j}_deg" for j in range(1, n + 1)],
+        "x_mm",
+        "y_mm",
+        "z_mm",
+        "sigma_mm",
+        "corrections",
+        "guidance",
+        "result",
+        "repeat_of",
+    ]
     atomic_write_text(d / "station_measurements.csv", _csv_text(header, rows))
     put("guided measurements (per pose)", d / "station_measurements.csv")
     # the compensated commands, as model joints and as the controller's own axis values (A1 … for a KUKA)
@@ -261,13 +334,27 @@ def write_outputs(run: OnlineRun, scores: Scores, doc: dict, out_dir: str | Path
     def cells(v: Array) -> list[str]:
         return ["" if np.isnan(x) else f"{x:.9f}" for x in v]
 
-    trows = [[*[f"{v:.9f}" for v in deg(q)], f"{b:.6f}", f"{a:.6f}", "" if np.isnan(c) else f"{c:.6f}",
-              *cells(cm * conv), *cells(ca * conv)]
-             for q, b, a, c, cm, ca in zip(run.task_q, scores.before.per_pose, scores.after.per_pose, comp_all, comp_model,
-                                           comp_axes, strict=True)]  # fmt: skip
-    header = [*[f"q{j}_deg" for j in range(1, n + 1)], "before_mm", "after_mm", "compensated_mm",
-              *[f"compensated_q{j}_{u}" for j, u in zip(range(1, n + 1), unit, strict=True)],
-              *[f"compensated_{name}_{u}" for name, u in zip(mapping.names, unit, strict=True)]]  # fmt: skip
+    trows = [
+        [
+            *[f"{v:.9f}" for v in deg(q)],
+            f"{b:.6f}",
+            f"{a:.6f}",
+            "" if np.isnan(c) else f"{c:.6f}",
+            *cells(cm * conv),
+            *cells(ca * conv),
+        ]
+        for q, b, a, c, cm, ca in zip(
+            run.task_q, scores.before.per_pose, scores.after.per_pose, comp_all, comp_model, comp_axes, strict=True
+        )
+    ]
+    header = [
+        *[f"q{j}_deg" for j in range(1, n + 1)],
+        "before_mm",
+        "after_mm",
+        "compensated_mm",
+        *[f"compensated_q{j}_{u}" for j, u in zip(range(1, n + 1), unit, strict=True)],
+        *[f"compensated_{name}_{u}" for name, u in zip(mapping.names, unit, strict=True)],
+    ]
     atomic_write_text(d / "task_poses.csv", _csv_text(header, trows))
     put("task-pose errors (per pose)", d / "task_poses.csv")
     if figures is not None:
@@ -290,48 +377,82 @@ def write_report(run: OnlineRun, doc: dict, out_dir: str | Path, images: dict[st
     ws = run.workshop
     atomic_write_text(d / "results.json", json.dumps(doc, indent=2) + "\n")
     vt = doc["variance_test"]
-    variance_rows = [["variance factor (final)", f"{doc['variance_factor']:.3f}"],
-                     ["χ² two-sided p-value", f"{doc['chi2_p_value']:.3g} (significance {vt['significance']})"],
-                     ["verdict", vt["verdict"]],
-                     ["variance factor as stated", f"{vt['initial_variance_factor']:.3f} (p = {vt['initial_p_value']:.3g})"]]
+    variance_rows = [
+        ["variance factor (final)", f"{doc['variance_factor']:.3f}"],
+        ["χ² two-sided p-value", f"{doc['chi2_p_value']:.3g} (significance {vt['significance']})"],
+        ["verdict", vt["verdict"]],
+        ["variance factor as stated", f"{vt['initial_variance_factor']:.3f} (p = {vt['initial_p_value']:.3g})"],
+    ]
     for k, v in (doc.get("variance_components") or {}).items():
         variance_rows.append([f"component {k} re-scaled by", f"{v:.3f}"])
     e = doc["errors"]
     budget_rows = [[k, _budget_cell(e[k])] for k in e]
-    tables = {"Measurement covariance: test of the variance factor": (["", "value"], variance_rows),
-              f"Error budget of the simulated workshop (profile {e['profile']})": (["source / figure", "value"], budget_rows)}
+    tables = {
+        "Measurement covariance: test of the variance factor": (["", "value"], variance_rows),
+        f"Error budget of the simulated workshop (profile {e['profile']})": (["source / figure", "value"], budget_rows),
+    }
     pb = doc.get("predicted_error_budget_rms_mm") or {}
     if pb:
         tables["Predicted task-pose error by source (RMS over the task poses, adds in quadrature)"] = (
             ["source", "RMS / mm"],
-            [[k if k not in ("parameters", "total", "visit") else
-              {"parameters": "all of the above, through the parameters", "visit": "the arm's scatter at the task visit",
-               "total": "total"}[k], f"{v:.4f}"] for k, v in pb.items()])  # fmt: skip
+            [
+                [
+                    k
+                    if k not in ("parameters", "total", "visit")
+                    else {
+                        "parameters": "all of the above, through the parameters",
+                        "visit": "the arm's scatter at the task visit",
+                        "total": "total",
+                    }[k],
+                    f"{v:.4f}",
+                ]
+                for k, v in pb.items()
+            ],
+        )
     if doc.get("iso9283"):
         iso = doc["iso9283"]
         tables["ISO 9283 pose accuracy and repeatability (30 cycles at P1…P5, worst pose)"] = (
             ["commanded by", "AP / mm", "RP / mm"],
-            [[k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"] for k in ("before", "after")])
+            [[k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"] for k in ("before", "after")],
+        )
     if doc.get("task_volume"):
         tv, js = doc["task_volume"], doc.get("joint_space") or {}
         rows = [["after, task poses in the volume", f"{doc['after']['mean_mm']:.4f}", f"{doc['predicted_after_mean_mm']:.4f}"]]
         if js:
-            rows.append([f"after, {js['poses']} poses over the whole joint space", f"{js['after']['mean_mm']:.4f}",
-                         f"{js['predicted_after_mean_mm']:.4f}"])
+            rows.append(
+                [
+                    f"after, {js['poses']} poses over the whole joint space",
+                    f"{js['after']['mean_mm']:.4f}",
+                    f"{js['predicted_after_mean_mm']:.4f}",
+                ]
+            )
         box = f"min {tv['min']}, max {tv['max']} mm in the {tv['frame']}"
         tables[f"Where the calibration holds: the task volume ({box}) against the whole joint space"] = (
-            ["", "mean / mm", "predicted / mm"], rows)
+            ["", "mean / mm", "predicted / mm"],
+            rows,
+        )
     if "geometric_only" in doc:
         g = doc["geometric_only"]["after"]
-        tables["Geometric model only (same measurements)"] = (["", "mean / mm", "max / mm"],
-                                                               [["after, geometric only", f"{g['mean_mm']:.4f}",
-                                                                 f"{g['max_mm']:.4f}"]])  # fmt: skip
-    report = write_html_report(d / "report.html", title=f"aimmcal on-line calibration — {ws.name}", results=doc,
-                               images=images, workshop_yaml=ws.text, tables=tables,
-                               meta={"workshop": ws.name, "robot": ws.robot.name,
-                                     **({"run": doc["run_id"]} if "run_id" in doc else {}),
-                                     "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
-                                     "seed": doc["seed"], "status": "ok"})  # fmt: skip
+        tables["Geometric model only (same measurements)"] = (
+            ["", "mean / mm", "max / mm"],
+            [["after, geometric only", f"{g['mean_mm']:.4f}", f"{g['max_mm']:.4f}"]],
+        )
+    report = write_html_report(
+        d / "report.html",
+        title=f"aimmcal on-line calibration — {ws.name}",
+        results=doc,
+        images=images,
+        workshop_yaml=ws.text,
+        tables=tables,
+        meta={
+            "workshop": ws.name,
+            "robot": ws.robot.name,
+            **({"run": doc["run_id"]} if "run_id" in doc else {}),
+            "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
+            "seed": doc["seed"],
+            "status": "ok",
+        },
+    )
     return {"results (JSON)": str(d / "results.json"), "report (HTML)": str(report)}
 
 
@@ -343,9 +464,11 @@ def _budget_cell(v) -> str:
     if isinstance(v, list):
         return ", ".join(str(x) for x in v)
     if isinstance(v, dict):
+
         def fig(f):
             return "/".join(f"{x:g}" for x in f) if isinstance(f, list) else (str(f) if isinstance(f, bool) else f"{f:g}")
 
-        return "; ".join(f"{k} {fig(s['figure'])} {s['unit']}" + ("" if s.get("simulated", True) else " (not applied)")
-                         for k, s in v.items())  # fmt: skip
+        return "; ".join(
+            f"{k} {fig(s['figure'])} {s['unit']}" + ("" if s.get("simulated", True) else " (not applied)") for k, s in v.items()
+        )
     return f"{v:.4g}"

@@ -73,8 +73,9 @@ def write_device_files(twin: DeviceLog, ir_cameras, folder: str | os.PathLike[st
     files = {}
     if twin.log["tracker"] is not None:
         # the distances with the σ the procedure weighted them by (the workshop's published figure)
-        save_distance_readings(d / "tracker_distances.csv",
-                               {k: r.with_sigma(ws.distance_noise_mm) for k, r in twin.log["tracker"].items()})  # fmt: skip
+        save_distance_readings(
+            d / "tracker_distances.csv", {k: r.with_sigma(ws.distance_noise_mm) for k, r in twin.log["tracker"].items()}
+        )
         files["tracker distances"] = str(d / "tracker_distances.csv")
     save_cameras(d / "ir_cameras.yaml", ir_cameras)
     files["IR cameras"] = str(d / "ir_cameras.yaml")
@@ -129,8 +130,11 @@ def _read_poses(path: Path, n_joints: int) -> list[tuple[int, str, str, int, Arr
     q_all = np.rad2deg(np.array([o[4] for o in out])) if out else np.zeros((0, n_joints))
     if len(out) >= 5 and np.ptp(q_all, axis=0).max() > 0 and (np.abs(q_all) <= 2 * np.pi + 1e-9).all():
         # up front, not after the whole procedure ("only 0 of 60 task poses")
-        raise DataError(f"every joint angle of the {len(out)} rows is within ±{2 * np.pi:.2f}: the q*_deg columns look like "
-                        "radians (degrees expected)", source=str(path))  # fmt: skip
+        raise DataError(
+            f"every joint angle of the {len(out)} rows is within ±{2 * np.pi:.2f}: the q*_deg columns look like "
+            "radians (degrees expected)",
+            source=str(path),
+        )
     return out
 
 
@@ -154,8 +158,10 @@ def recorded_devices(ws: Workshop, folder: str | os.PathLike[str]) -> Devices:
     """The device files in ``folder`` as device calls (see module docs); every file is checked up front."""
     d = Path(folder)
     # a tracker's reply carries no σ: the procedure states the workshop's (a sigma_mm column is not used)
-    tracker = {k: TrackerDistances.of(r) for k, r in
-               load_distance_readings(d / "tracker_distances.csv", sigma_mm=ws.distance_noise_mm).items()}  # fmt: skip
+    tracker = {
+        k: TrackerDistances.of(r)
+        for k, r in load_distance_readings(d / "tracker_distances.csv", sigma_mm=ws.distance_noise_mm).items()
+    }
     cams = load_cameras(d / "ir_cameras.yaml")
     detections = {}
     for w in ws.workstations:
@@ -200,24 +206,40 @@ def recorded_devices(ws: Workshop, folder: str | os.PathLike[str]) -> Devices:
         raise DataError("a recording cannot take new readings", source=str(d))
 
     return device_interface(
-        tracker_distances=lambda: tracker, ir_cameras=lambda: cams, drive_to=drive_to, ir_detections=ir_detections,
-        station_readings=station_readings, recorded_visits=lambda wsn: visits.get(wsn, []),
-    )  # fmt: skip
+        tracker_distances=lambda: tracker,
+        ir_cameras=lambda: cams,
+        drive_to=drive_to,
+        ir_detections=ir_detections,
+        station_readings=station_readings,
+        recorded_visits=lambda wsn: visits.get(wsn, []),
+    )
 
 
-def process_recorded(ws: Workshop, folder: str | os.PathLike[str], *, validation_fraction: float = 0.2,
-                     seed: int = 0, options: ProcedureOptions | None = None) -> RecordedRun:  # fmt: skip
+def process_recorded(
+    ws: Workshop,
+    folder: str | os.PathLike[str],
+    *,
+    validation_fraction: float = 0.2,
+    seed: int = 0,
+    options: ProcedureOptions | None = None,
+) -> RecordedRun:
     """Run the on-line procedure on the device files in ``folder`` (module docs)."""
     from dataclasses import replace
 
     opt = replace(options or ProcedureOptions(), validation_fraction=validation_fraction, seed=seed)
     run = run_procedure(ws, recorded_devices(ws, folder), np.random.default_rng([seed, 0]), options=opt)
-    skipped = tuple(f"{m.station} turn {m.rotation}: {m.reason}" for m in (*run.measurements, *run.second_measurements)
-                    if m.p_world is None)  # fmt: skip
+    skipped = tuple(
+        f"{m.station} turn {m.rotation}: {m.reason}" for m in (*run.measurements, *run.second_measurements) if m.p_world is None
+    )
     return RecordedRun(
-        run=run, result=run.result, rough_base=run.rough_base, calibration=run.data, validation=run.validation,
+        run=run,
+        result=run.result,
+        rough_base=run.rough_base,
+        calibration=run.data,
+        validation=run.validation,
         residual=ErrorStats.of(np.linalg.norm(run.result.residuals, axis=1)),
         validation_before=None if run.validation is None else ErrorStats.of(run.validation_before_mm),
         validation_after=None if run.validation is None else ErrorStats.of(run.validation_after_mm),
-        second_result=run.second_result, not_measurable=skipped,
-    )  # fmt: skip
+        second_result=run.second_result,
+        not_measurable=skipped,
+    )

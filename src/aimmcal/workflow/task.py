@@ -46,8 +46,15 @@ def in_task_box(p_world: Array, T_world_platform: Array, box_platform: Array) ->
     return np.all((p >= box_platform[0]) & (p <= box_platform[1]), axis=-1)
 
 
-def task_configurations(model: KinematicModel, n: int, rng: np.random.Generator, *, T_world_platform: Array,
-                        box_platform: Array | None, where: str = "task_volume") -> Array:  # fmt: skip
+def task_configurations(
+    model: KinematicModel,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    T_world_platform: Array,
+    box_platform: Array | None,
+    where: str = "task_volume",
+) -> Array:
     """``n`` task configurations of a workstation, ``(n, n_joints)``.
 
     ``box_platform`` None: :func:`joint_space_configurations`. Otherwise configurations drawn
@@ -66,5 +73,8 @@ def task_configurations(model: KinematicModel, n: int, rng: np.random.Generator,
         count += len(q)
         if count >= n:
             return np.concatenate(kept)[:n]
-    raise DataError(f"only {count} of {n} task poses found in {MAX_ROUNDS * batch} configurations: "
-                    "the arm hardly reaches the box (mm, platform frame of the parking pose)", source=where)  # fmt: skip
+    raise DataError(
+        f"only {count} of {n} task poses found in {MAX_ROUNDS * batch} configurations: "
+        "the arm hardly reaches the box (mm, platform frame of the parking pose)",
+        source=where,
+    )

@@ -55,17 +55,26 @@ def rescaled(data: Measurements, components: Mapping[str, Array], theta: Mapping
     return replace(data, covariance_mm2=C, sigma_mm=np.sqrt(np.diagonal(C).reshape(-1, 3).mean(axis=1)))
 
 
-def weighted_fit(fit: Callable[[Measurements], CalibrationResult], data: Measurements, components: Mapping[str, Array], *,
-                 significance: float = 0.05, vce: bool = True, fixed: Sequence[str] = (), max_rounds: int = 4,
-                 tol: float = 1e-3) -> tuple[CalibrationResult, VarianceTest]:  # fmt: skip
+def weighted_fit(
+    fit: Callable[[Measurements], CalibrationResult],
+    data: Measurements,
+    components: Mapping[str, Array],
+    *,
+    significance: float = 0.05,
+    vce: bool = True,
+    fixed: Sequence[str] = (),
+    max_rounds: int = 4,
+    tol: float = 1e-3,
+) -> tuple[CalibrationResult, VarianceTest]:
     """Fit, test the variance factor, and re-weight the components by VCE when the test fails."""
     names = list(components)
     Qs = [components[k] for k in names]
     result = fit(data)
 
     def test(res: CalibrationResult, theta: Mapping[str, float]):
-        return variance_factor_test(res.jacobian, res.residuals.ravel(), Qs, variances=[theta[k] for k in names],
-                                    alpha=significance)  # fmt: skip
+        return variance_factor_test(
+            res.jacobian, res.residuals.ravel(), Qs, variances=[theta[k] for k in names], alpha=significance
+        )
 
     theta = dict.fromkeys(names, 1.0)
     first = test(result, theta) if names else None
@@ -74,9 +83,14 @@ def weighted_fit(fit: Callable[[Measurements], CalibrationResult], data: Measure
     if names and vce and not first.success:
         reweighted = True
         for _ in range(max_rounds):
-            vc = estimate_variance_components(result.jacobian, result.residuals.ravel(), Qs, names=names,
-                                              initial=[theta[k] for k in names],
-                                              fixed=[k for k in fixed if k in names])  # fmt: skip
+            vc = estimate_variance_components(
+                result.jacobian,
+                result.residuals.ravel(),
+                Qs,
+                names=names,
+                initial=[theta[k] for k in names],
+                fixed=[k for k in fixed if k in names],
+            )
             new = {k: float(max(v, 1e-9)) for k, v in zip(names, vc.variances, strict=True)}
             change = max(abs(new[k] / theta[k] - 1.0) for k in names)
             theta = new
@@ -85,16 +99,30 @@ def weighted_fit(fit: Callable[[Measurements], CalibrationResult], data: Measure
                 break
         t = test(result, theta)
     if t is None:  # no components: the fit's own variance factor, untested
-        return result, VarianceTest(float(result.variance_factor), 3 * len(data) - len(result.free), float("nan"),
-                                    float("nan"), significance, True, False)  # fmt: skip
-    return result, VarianceTest(variance_factor=t.variance_factor, dof=t.dof, chi2=t.statistic, p_value=t.p_value,
-                                significance=significance, passed=t.success, reweighted=reweighted,
-                                components=dict(theta), initial_variance_factor=first.variance_factor,
-                                initial_p_value=first.p_value)  # fmt: skip
+        return result, VarianceTest(
+            float(result.variance_factor), 3 * len(data) - len(result.free), float("nan"), float("nan"), significance, True, False
+        )
+    return result, VarianceTest(
+        variance_factor=t.variance_factor,
+        dof=t.dof,
+        chi2=t.statistic,
+        p_value=t.p_value,
+        significance=significance,
+        passed=t.success,
+        reweighted=reweighted,
+        components=dict(theta),
+        initial_variance_factor=first.variance_factor,
+        initial_p_value=first.p_value,
+    )
 
 
-def predicted_error_budget(result: CalibrationResult, components: Mapping[str, Array], theta: Mapping[str, float],
-                           task_jacobian: Array, visit_joint_covariance: Array | None = None) -> dict[str, float]:  # fmt: skip
+def predicted_error_budget(
+    result: CalibrationResult,
+    components: Mapping[str, Array],
+    theta: Mapping[str, float],
+    task_jacobian: Array,
+    visit_joint_covariance: Array | None = None,
+) -> dict[str, float]:
     """What each measurement-covariance component costs at the task poses, through the parameters (mm RMS).
 
     With ``C = Σ θ_k C_k`` and the GLS estimator ``x̂ = A p``, ``A = (Jᵀ C⁻¹ J)⁻¹ Jᵀ C⁻¹``, component

@@ -59,8 +59,11 @@ def _check_in_hall(hall: Array, source: str, points: list[tuple[str, Array]]) ->
     for what, p in points:
         p = np.asarray(p, dtype=float)
         if not ((p >= 0.0) & (p <= hall)).all():
-            raise DataError(f"{what} at [{', '.join(f'{v:.6g}' for v in p)}] mm is outside the hall [0, "
-                            f"{hall[0]:g}] × [0, {hall[1]:g}] × [0, {hall[2]:g}] mm", source=f"{source}: hall.size")  # fmt: skip
+            raise DataError(
+                f"{what} at [{', '.join(f'{v:.6g}' for v in p)}] mm is outside the hall [0, "
+                f"{hall[0]:g}] × [0, {hall[1]:g}] × [0, {hall[2]:g}] mm",
+                source=f"{source}: hall.size",
+            )
 
 
 def _pose(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
@@ -89,8 +92,13 @@ def default_workshop_dict() -> dict[str, Any]:
             d = base[:2, 3] - p[:2]
             yaw = np.degrees(np.arctan2(d[1], d[0]))
             rpy = [0.0, 90.0, 0.0]  # z_station -> +x, then turn towards the base
-            return {"name": name, "workstation": ws, "xyz": [float(v) for v in p],
-                    "rpy": [rpy[0], rpy[1], 0.0], "yaw_deg": float(yaw)}  # fmt: skip
+            return {
+                "name": name,
+                "workstation": ws,
+                "xyz": [float(v) for v in p],
+                "rpy": [rpy[0], rpy[1], 0.0],
+                "yaw_deg": float(yaw),
+            }
         return {"name": name, "workstation": ws, "xyz": [float(v) for v in p], "rpy": rpy, "yaw_deg": 0.0}
 
     yaw2 = 125.0
@@ -124,28 +132,56 @@ def default_workshop_dict() -> dict[str, Any]:
         "robot": "kuka-kr500",
         "platform": {
             "base_mounting": {"xyz": [400.0, 0.0, 520.342], "rpy": [0.0, 0.0, 0.0]},
-            "balls": [[-700.0, -450.0, 900.0], [650.0, -480.0, 1100.0], [700.0, 420.0, 950.0],
-                      [-600.0, 500.0, 1250.0], [50.0, -520.0, 1400.0], [-250.0, 300.0, 800.0]],
-        },  # fmt: skip
+            "balls": [
+                [-700.0, -450.0, 900.0],
+                [650.0, -480.0, 1100.0],
+                [700.0, 420.0, 950.0],
+                [-600.0, 500.0, 1250.0],
+                [50.0, -520.0, 1400.0],
+                [-250.0, 300.0, 800.0],
+            ],
+        },
         "end_effector": {
             "flange_target": {"xyz": [150.0, 120.0, 350.0], "rpy": [180.0, 0.0, 0.0]},
             "target_marker": {"xyz": [0.0, 0.0, -15.0], "rpy": [0.0, 0.0, 0.0]},
         },
         "cameras": {
-            "ir": [{"name": f"ir{k}", "position": [float(x), float(y), 4500.0], "look_at": [5000.0, 5000.0, 600.0],
-                    "fx": 1000.0, "width": 1280, "height": 1024, "dist": [-0.05, 0.01, 0.0, 0.0, 0.0]}
-                   for k, (x, y) in enumerate([(300, 300), (5000, 200), (9700, 300), (9800, 5000), (9700, 9700),
-                                               (5000, 9800), (300, 9700), (200, 5000)])],
+            "ir": [
+                {
+                    "name": f"ir{k}",
+                    "position": [float(x), float(y), 4500.0],
+                    "look_at": [5000.0, 5000.0, 600.0],
+                    "fx": 1000.0,
+                    "width": 1280,
+                    "height": 1024,
+                    "dist": [-0.05, 0.01, 0.0, 0.0, 0.0],
+                }
+                for k, (x, y) in enumerate(
+                    [(300, 300), (5000, 200), (9700, 300), (9800, 5000), (9700, 9700), (5000, 9800), (300, 9700), (200, 5000)]
+                )
+            ],
             "ccd": {"fx": 2400.0, "width": 1920, "height": 1200, "dist": [-0.08, 0.05, 0.0005, -0.0003, 0.0]},
-        },  # fmt: skip
+        },
         # documented masses (design values): the end-effector payload and the KR 500 links, centres of
         # mass at mid-link in each link's frame; the as-built arm of the twin differs (errors.arm)
-        "load": {"payload_kg": 125.0, "payload_com_mm": [0.0, 0.0, 250.0],
-                 "links": [{"mass_kg": 600.0, "com_mm": [-250.0, 522.5, 0.0]}, {"mass_kg": 400.0, "com_mm": [-650.0, 0.0, 0.0]},
-                           {"mass_kg": 300.0, "com_mm": [-27.5, 0.0, 0.0]}, {"mass_kg": 55.0, "com_mm": [0.0, 512.5, 0.0]},
-                           {"mass_kg": 35.0, "com_mm": [0.0, 0.0, 0.0]}, {"mass_kg": 12.0, "com_mm": [0.0, 0.0, -145.0]}]},
-        "base_station_design": {"sphere_radius": 12.7, "sphere_half_spacing": 75.0, "sensor_sigma_um": 5.0,
-                                "ccd_mounting": {"xyz": [0.0, 0.0, -300.0], "rpy": [0.0, 0.0, 0.0]}},  # fmt: skip
+        "load": {
+            "payload_kg": 125.0,
+            "payload_com_mm": [0.0, 0.0, 250.0],
+            "links": [
+                {"mass_kg": 600.0, "com_mm": [-250.0, 522.5, 0.0]},
+                {"mass_kg": 400.0, "com_mm": [-650.0, 0.0, 0.0]},
+                {"mass_kg": 300.0, "com_mm": [-27.5, 0.0, 0.0]},
+                {"mass_kg": 55.0, "com_mm": [0.0, 512.5, 0.0]},
+                {"mass_kg": 35.0, "com_mm": [0.0, 0.0, 0.0]},
+                {"mass_kg": 12.0, "com_mm": [0.0, 0.0, -145.0]},
+            ],
+        },
+        "base_station_design": {
+            "sphere_radius": 12.7,
+            "sphere_half_spacing": 75.0,
+            "sensor_sigma_um": 5.0,
+            "ccd_mounting": {"xyz": [0.0, 0.0, -300.0], "rpy": [0.0, 0.0, 0.0]},
+        },
         "stations": stations,
         "network": {
             "reference": "A",
@@ -157,10 +193,18 @@ def default_workshop_dict() -> dict[str, Any]:
             "distance_noise_um": 5.0,  # stated (data sheet) σ; the twin draws from errors.trackers
         },
         "workstations": [
-            {"name": "WS1", "platform": {"xyz": [float(v) for v in plat1[:3, 3]], "yaw": 35.0}, "task_poses": 60,
-             "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()}},
-            {"name": "WS2", "platform": {"xyz": [float(v) for v in plat2[:3, 3]], "yaw": yaw2}, "task_poses": 60,
-             "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()}},
+            {
+                "name": "WS1",
+                "platform": {"xyz": [float(v) for v in plat1[:3, 3]], "yaw": 35.0},
+                "task_poses": 60,
+                "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()},
+            },
+            {
+                "name": "WS2",
+                "platform": {"xyz": [float(v) for v in plat2[:3, 3]], "yaw": yaw2},
+                "task_poses": 60,
+                "task_volume": {k: list(v) for k, v in TASK_VOLUME.items()},
+            },
         ],
         "procedure": {"rotations": 4, "branches": 3, "second_station_measurements": 10, "max_corrections": 6},
         "simulation": {
@@ -288,8 +332,11 @@ def _name(v: Any, where: str) -> str:
     if len(v) > MAX_NAME_CHARS:
         raise DataError(f"name of {len(v)} characters, the limit is {MAX_NAME_CHARS}", source=where)
     if "/" in v or "\\" in v or ".." in v or not v.isprintable() or v != v.strip():
-        raise DataError(f"name {v!r} must not hold a path separator, '..', a control character or "
-                        "leading/trailing spaces (it becomes part of file names)", source=where)  # fmt: skip
+        raise DataError(
+            f"name {v!r} must not hold a path separator, '..', a control character or "
+            "leading/trailing spaces (it becomes part of file names)",
+            source=where,
+        )
     return v
 
 
@@ -338,8 +385,25 @@ def _robot_ref(ref: str, folder: Path | None) -> str:
     return str(folder / ref)
 
 
-_TOP = {"format", "name", "description", "units", "hall", "robot", "platform", "end_effector", "base_station_design", "cameras",
-        "stations", "network", "workstations", "procedure", "simulation", "errors", "load"}  # fmt: skip
+_TOP = {
+    "format",
+    "name",
+    "description",
+    "units",
+    "hall",
+    "robot",
+    "platform",
+    "end_effector",
+    "base_station_design",
+    "cameras",
+    "stations",
+    "network",
+    "workstations",
+    "procedure",
+    "simulation",
+    "errors",
+    "load",
+}
 
 
 def _get(d: Any, key: str, where: str, kind: type | tuple = (int, float), default: Any = ...) -> Any:
@@ -370,8 +434,7 @@ def _task_box(d: Any, where: str) -> Array:
     _check_keys(d, {"min", "max"}, where)
     box = np.array([_vec(_get(d, k, where, list), 3, f"{where}.{k}") for k in ("min", "max")])
     if not (box[1] > box[0]).all():
-        raise DataError(f"max must exceed min on every axis, got min {box[0].tolist()} max {box[1].tolist()}",
-                        source=where)  # fmt: skip
+        raise DataError(f"max must exceed min on every axis, got min {box[0].tolist()} max {box[1].tolist()}", source=where)
     if (np.abs(box) > 1e5).any():
         raise DataError("expected coordinates within ±100 m of the platform (mm)", source=where)
     return box
@@ -439,8 +502,7 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
     T_ft = _pose_of(_get(ee, "flange_target", f"{source}: end_effector", dict), f"{source}: end_effector.flange_target")
     T_tm = _pose_of(_get(ee, "target_marker", f"{source}: end_effector", dict), f"{source}: end_effector.target_marker")
     bsd = data.get("base_station_design", {})
-    _check_keys(bsd, {"sphere_radius", "sphere_half_spacing", "sensor_sigma_um", "ccd_mounting"},
-                f"{source}: base_station_design")  # fmt: skip
+    _check_keys(bsd, {"sphere_radius", "sphere_half_spacing", "sensor_sigma_um", "ccd_mounting"}, f"{source}: base_station_design")
     T_sc = _pose_of(bsd.get("ccd_mounting", {"xyz": [0.0, 0.0, -300.0]}), f"{source}: base_station_design.ccd_mounting")
     stations = []
     raw_st = _length(_get(data, "stations", source, list), "stations", f"{source}: stations")
@@ -461,8 +523,11 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
     if len({s.name for s in stations}) != len(stations):
         raise DataError("station names must be unique", source=f"{source}: stations")
     net = _get(data, "network", source, dict)
-    _check_keys(net, {"reference", "observation_stations", "sees", "monuments", "common_points", "common_region",
-                      "distance_noise_um"}, f"{source}: network")  # fmt: skip
+    _check_keys(
+        net,
+        {"reference", "observation_stations", "sees", "monuments", "common_points", "common_region", "distance_noise_um"},
+        f"{source}: network",
+    )
     trackers = {}
     obs = _get(net, "observation_stations", f"{source}: network", dict)
     for k, v in _length(obs, "network.observation_stations", f"{source}: network.observation_stations").items():
@@ -503,23 +568,46 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
         _check_keys(w, {"name", "platform", "task_poses", "task_volume"}, where)
         p = _get(w, "platform", where, dict)
         _check_keys(p, {"xyz", "yaw"}, f"{where}.platform")
-        T = _pose(_vec(_get(p, "xyz", f"{where}.platform", list), 3, f"{where}.platform.xyz"),
-                  [0.0, 0.0, float(_get(p, "yaw", f"{where}.platform"))])  # fmt: skip
+        T = _pose(
+            _vec(_get(p, "xyz", f"{where}.platform", list), 3, f"{where}.platform.xyz"),
+            [0.0, 0.0, float(_get(p, "yaw", f"{where}.platform"))],
+        )
         box = _task_box(w["task_volume"], f"{where}.task_volume") if "task_volume" in w else None
-        workstations.append(WorkstationSpec(_name(_get(w, "name", where, str), f"{where}.name"), T,
-                                            _count(_get(w, "task_poses", where), "workstations[].task_poses", where),
-                                            box))  # fmt: skip
+        workstations.append(
+            WorkstationSpec(
+                _name(_get(w, "name", where, str), f"{where}.name"),
+                T,
+                _count(_get(w, "task_poses", where), "workstations[].task_poses", where),
+                box,
+            )
+        )
     if len(workstations) < 1:
         raise DataError("at least one workstation is needed", source=source)
     if len(set(ws_names)) != len(ws_names):
         raise DataError("workstation names must be unique", source=f"{source}: workstations")
-    _check_in_hall(hall, source, [(f"stations[{i}] {s.name}", s.T_world_station[:3, 3]) for i, s in enumerate(stations)]
-                   + [(f"network.observation_stations.{k} tracker {j}", a[j]) for k, a in trackers.items() for j in range(len(a))]
-                   + [(f"network.monuments[{j}]", m) for j, m in enumerate(monuments)]
-                   + [(f"workstations[{i}] {w.name} platform", w.T_world_platform[:3, 3]) for i, w in enumerate(workstations)])
+    _check_in_hall(
+        hall,
+        source,
+        [(f"stations[{i}] {s.name}", s.T_world_station[:3, 3]) for i, s in enumerate(stations)]
+        + [(f"network.observation_stations.{k} tracker {j}", a[j]) for k, a in trackers.items() for j in range(len(a))]
+        + [(f"network.monuments[{j}]", m) for j, m in enumerate(monuments)]
+        + [(f"workstations[{i}] {w.name} platform", w.T_world_platform[:3, 3]) for i, w in enumerate(workstations)],
+    )
     proc = data.get("procedure", {})
-    _check_keys(proc, {"rotations", "branches", "second_station_measurements", "max_corrections", "plan", "budget", "visits",
-                       "measurement_target_mm"}, f"{source}: procedure")  # fmt: skip
+    _check_keys(
+        proc,
+        {
+            "rotations",
+            "branches",
+            "second_station_measurements",
+            "max_corrections",
+            "plan",
+            "budget",
+            "visits",
+            "measurement_target_mm",
+        },
+        f"{source}: procedure",
+    )
     plan = _get(proc, "plan", f"{source}: procedure", str, default="all")
     if plan not in ("all", "designed"):
         raise DataError(f"plan: expected all or designed, got {plan!r}", source=f"{source}: procedure")
@@ -558,16 +646,24 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
         reference=reference,
         monuments=monuments,
         common_points=_count(_get(net, "common_points", f"{source}: network"), "network.common_points", f"{source}: network"),
-        common_region=np.array([_vec(region.get("min"), 3, f"{source}: network.common_region.min"),
-                                _vec(region.get("max"), 3, f"{source}: network.common_region.max")]),
+        common_region=np.array(
+            [
+                _vec(region.get("min"), 3, f"{source}: network.common_region.min"),
+                _vec(region.get("max"), 3, f"{source}: network.common_region.max"),
+            ]
+        ),
         distance_noise_mm=_stated_sigma(net, "distance_noise_um", f"{source}: network", 1e4) / 1000.0,
         workstations=tuple(workstations),
         rotations=rotations,
         branches=_count(_get(proc, "branches", f"{source}: procedure", default=3), "procedure.branches", f"{source}: procedure"),
-        second_station_measurements=_count(_get(proc, "second_station_measurements", f"{source}: procedure", default=10),
-                                           "procedure.second_station_measurements", f"{source}: procedure"),
-        max_corrections=_count(_get(proc, "max_corrections", f"{source}: procedure", default=6), "procedure.max_corrections",
-                               f"{source}: procedure"),
+        second_station_measurements=_count(
+            _get(proc, "second_station_measurements", f"{source}: procedure", default=10),
+            "procedure.second_station_measurements",
+            f"{source}: procedure",
+        ),
+        max_corrections=_count(
+            _get(proc, "max_corrections", f"{source}: procedure", default=6), "procedure.max_corrections", f"{source}: procedure"
+        ),
         plan=plan,
         plan_budget=plan_budget,
         visits=_count(_get(proc, "visits", f"{source}: procedure", default=3), "procedure.visits", f"{source}: procedure"),
@@ -594,8 +690,9 @@ def _camera(c: Any, where: str, *, name: str, pose: Array | None):
     height = _count(_get(c, "height", where), "cameras.height", where)
     cam_name = _name(c.get("name", name), f"{where}.name")
     try:
-        return Camera.from_intrinsics(fx=float(_get(c, "fx", where)), width=width, height=height, dist=dist,
-                                      T_world_camera=pose, name=cam_name, **kw)  # fmt: skip
+        return Camera.from_intrinsics(
+            fx=float(_get(c, "fx", where)), width=width, height=height, dist=dist, T_world_camera=pose, name=cam_name, **kw
+        )
     except DataError as exc:
         raise DataError(str(exc), source=where) from None
 
@@ -681,10 +778,16 @@ def station_designs(ws: Workshop) -> Mapping[str, tuple[BaseStation, SphereTarge
     nominal_tool = ws.robot.T_flange_tcp
     T_target_tcp = invert(ws.T_flange_target) @ nominal_tool
     for s in ws.stations:
-        st, tg = design_base_station(name=s.name, sphere_radius=ws.sphere_radius, sphere_half_spacing=ws.sphere_half_spacing,
-                                     sigma=ws.sensor_sigma_mm, tcp_offset=T_target_tcp[:3, 3])  # fmt: skip
-        target = certified_target(SphereTarget(tg.centres, tg.radii, T_target_tcp), TARGET_TOLERANCE_MM,
-                                  radius_tolerance_mm=SPHERE_RADIUS_TOLERANCE_MM)  # fmt: skip
+        st, tg = design_base_station(
+            name=s.name,
+            sphere_radius=ws.sphere_radius,
+            sphere_half_spacing=ws.sphere_half_spacing,
+            sigma=ws.sensor_sigma_mm,
+            tcp_offset=T_target_tcp[:3, 3],
+        )
+        target = certified_target(
+            SphereTarget(tg.centres, tg.radii, T_target_tcp), TARGET_TOLERANCE_MM, radius_tolerance_mm=SPHERE_RADIUS_TOLERANCE_MM
+        )
         out[s.name] = (certified_station(st, STATION_TOLERANCE_MM), target)
     return MappingProxyType(out)
 
