@@ -1,0 +1,61 @@
+"""One result shape for every estimator, solver and check of the package.
+
+Every result class derives from :class:`Result` and is a frozen dataclass that carries
+
+- ``success`` — ``bool``: the step did what it was asked to do;
+- ``status`` — ``str``: one lower-case word or snake_case phrase saying how it ended
+  (``"ok"``, ``"converged"``, ``"not_converged"``, ``"implausible"``, ``"not_measurable"``, …);
+- ``message`` — ``str``: one line for a person (why it failed, or what it achieved).
+
+They may be dataclass fields or properties computed from the result's own data. A batch result
+(one entry per pose or per camera) keeps its per-entry arrays under other names (``solved``,
+``statuses``) and reports the batch as a whole in the three attributes.
+
+:meth:`Result.require` is the one way to turn an unsuccessful result into an exception::
+
+    >>> from dataclasses import dataclass
+    >>> @dataclass(frozen=True)
+    ... class Fit(Result):
+    ...     success: bool
+    ...     status: str
+    ...     message: str
+    >>> Fit(True, "converged", "3 iterations").require().status
+    'converged'
+    >>> Fit(False, "not_converged", "the cost still fell").require()
+    Traceback (most recent call last):
+    ...
+    aimmcal.errors.IdentificationError: the cost still fell
+"""
+
+from __future__ import annotations
+
+from typing import Self
+
+from .errors import AimmcalError, IdentificationError
+
+__all__ = ["Result"]
+
+
+class Result:
+    """Base of every frozen result: ``success``, ``status`` and ``message`` (see the module)."""
+
+    __slots__ = ()
+
+    success: bool
+    status: str
+    message: str
+
+    def require(self, error: type[AimmcalError] = IdentificationError, *, source: str | None = None) -> Self:
+        """Return ``self`` when :attr:`success`, else raise ``error`` with :attr:`message`.
+
+        Parameters
+        ----------
+        error : subclass of :class:`~aimmcal.errors.AimmcalError`
+            The exception to raise (default :class:`~aimmcal.errors.IdentificationError`).
+        source : str, optional
+            Prefixed to the message (``"source: message"``): the file or step it concerns.
+        """
+        if self.success:
+            return self
+        text = self.message or self.status
+        raise error(f"{source}: {text}" if source else text)
