@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from aimmcal.errors import DataError
 from aimmcal.registration import fit_rigid
+from aimmcal.testing import assert_batch_equals_loop, assert_poses_close, assert_rotation, assert_transform
 from aimmcal.transforms import (
     apply,
     as_xyz_euler,
@@ -30,19 +31,16 @@ def test_elementary_rotations_match_scipy(a):
 
 def test_batch_equals_loop(rng):
     a = rng.uniform(-3, 3, size=(5, 7))
-    T = rot_x(a) @ rot_z(2 * a)
-    for i in range(5):
-        for j in range(7):
-            np.testing.assert_allclose(T[i, j], rot_x(a[i, j]) @ rot_z(2 * a[i, j]), atol=1e-15)
+    assert_batch_equals_loop(lambda a: rot_x(a) @ rot_z(2 * a), a, core_ndim=0, atol=1e-15)
 
 
 @settings(max_examples=50)
 @given(st.lists(angles, min_size=3, max_size=3), st.lists(st.floats(-1e4, 1e4), min_size=3, max_size=3))
 def test_invert_and_euler_round_trip(ang, xyz):
     T = from_xyz_euler(xyz, ang)
-    np.testing.assert_allclose(T @ invert(T), np.eye(4), atol=1e-9)
-    xyz2, ang2 = as_xyz_euler(T)
-    np.testing.assert_allclose(from_xyz_euler(xyz2, ang2), T, atol=1e-9)
+    assert_transform(T)
+    assert_poses_close(T @ invert(T), np.eye(4), mm=1e-9, rad=1e-9)
+    assert_poses_close(from_xyz_euler(*as_xyz_euler(T)), T, mm=1e-9, rad=1e-9)
 
 
 def test_xyz_euler_is_rx_ry_rz():
@@ -71,8 +69,7 @@ def test_check_transform_errors():
 def test_orthonormalize_paper_eq14():
     R = np.array([[-0.4005, -0.234, -0.8859], [-0.8850, 0.3491, 0.3079], [0.2372, 0.9074, -0.3469]])
     Q = orthonormalize(R)
-    np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-12)
-    assert np.linalg.det(Q) > 0
+    assert_rotation(Q, atol=1e-12)
     assert np.abs(Q - R).max() < 2e-3
 
 
@@ -81,7 +78,7 @@ def test_fit_rigid_recovers_transform(rng):
     T = homogeneous(R, rng.normal(0, 1000, 3))
     pb = rng.normal(0, 500, (20, 3))
     fit = fit_rigid(apply(T, pb), pb)
-    np.testing.assert_allclose(fit.T_a_b, T, atol=1e-9)
+    assert_poses_close(fit.T_a_b, T, mm=1e-9, rad=1e-9)
     assert fit.rms < 1e-9
 
 

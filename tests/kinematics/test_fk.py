@@ -16,6 +16,13 @@ from aimmcal.kinematics import (
     kuka_kr500_paper_truth,
     tcp_position,
 )
+from aimmcal.testing import (
+    assert_batch_equals_loop,
+    assert_jacobian_matches,
+    assert_poses_close,
+    numerical_jacobian,
+    pose_difference,
+)
 
 
 def hayati_closed_form(theta, d, a, alpha, beta):
@@ -64,13 +71,10 @@ def test_kr500_reference_pose():
 def test_batch_equals_loop(rng):
     model = kuka_kr500_paper_truth()
     q = rng.uniform(-2, 2, size=(3, 4, 6))
-    T = forward_kinematics(model, q)
-    assert T.shape == (3, 4, 4, 4)
-    for idx in np.ndindex(3, 4):
-        np.testing.assert_allclose(T[idx], forward_kinematics(model, q[idx]), atol=1e-12)
-    J = identification_jacobian(model, q)
-    assert J.shape == (3, 4, 3, model.n_parameters)
-    np.testing.assert_allclose(J[1, 2], identification_jacobian(model, q[1, 2]), atol=1e-12)
+    assert forward_kinematics(model, q).shape == (3, 4, 4, 4)
+    assert_batch_equals_loop(lambda q: forward_kinematics(model, q), q, atol=1e-12)
+    assert identification_jacobian(model, q).shape == (3, 4, 3, model.n_parameters)
+    assert_batch_equals_loop(lambda q: identification_jacobian(model, q), q, atol=1e-12)
 
 
 def test_chain_composition(rng):
@@ -78,30 +82,16 @@ def test_chain_composition(rng):
     q = rng.uniform(-2, 2, size=(10, 6))
     T = forward_kinematics(model, q)
     composed = model.T_world_base @ chain_transform(model, "base", "flange", q) @ model.T_flange_tcp
-    np.testing.assert_allclose(T, composed, atol=1e-9)
-    np.testing.assert_allclose(forward_kinematics(model, q, "flange") @ model.T_flange_tcp, T, atol=1e-9)
+    assert_poses_close(T, composed, mm=1e-9, rad=1e-9)
+    assert_poses_close(forward_kinematics(model, q, "flange") @ model.T_flange_tcp, T, mm=1e-9, rad=1e-9)
 
 
 def _central_difference(model, q, kind, h_len=1e-4, h_ang=1e-7):
-    p0 = model.parameters
-    cols = []
-    for k, name in enumerate(model.parameter_names):
-        h = h_ang if model.is_angular(name) else h_len
-        plus, minus = p0.copy(), p0.copy()
-        plus[k] += h
-        minus[k] -= h
-        Tp = chain_transform(model, "world", "tcp", q, parameters=plus)
-        Tm = chain_transform(model, "world", "tcp", q, parameters=minus)
-        dp = (Tp[..., :3, 3] - Tm[..., :3, 3]) / (2 * h)
-        if kind == "position":
-            cols.append(dp)
-        else:
-            from scipy.spatial.transform import Rotation
-
-            dR = Tp[..., :3, :3] @ np.swapaxes(Tm[..., :3, :3], -1, -2)
-            dphi = Rotation.from_matrix(dR.reshape(-1, 3, 3)).as_rotvec().reshape(dp.shape) / (2 * h)
-            cols.append(np.concatenate([dp, dphi], axis=-1))
-    return np.stack(cols, axis=-1)
+    step = np.where([model.is_angular(n) for n in model.parameter_names], h_ang, h_len)
+    T = lambda p: chain_transform(model, "world", "tcp", q, parameters=p)  # noqa: E731
+    if kind == "position":
+        return numerical_jacobian(lambda p: T(p)[..., :3, 3], model.parameters, step=step)
+    return numerical_jacobian(T, model.parameters, step=step, difference=pose_difference)
 
 
 @settings(max_examples=20, deadline=None)
@@ -125,12 +115,7 @@ def test_joint_jacobian_matches_differences(rng):
     model = kuka_kr500_paper_truth()
     q = rng.uniform(-2, 2, size=6)
     _, J = joint_jacobian(model, q)
-    h = 1e-7
-    for j in range(6):
-        dq = np.zeros(6)
-        dq[j] = h
-        dp = (tcp_position(model, q + dq) - tcp_position(model, q - dq)) / (2 * h)
-        np.testing.assert_allclose(J[:3, j], dp, atol=1e-4)
+    assert_jacobian_matches(J[:3], lambda q: tcp_position(model, q), q, step=1e-7, atol=1e-4)
 
 
 def test_pybotics_ur10_mdh_reference():
