@@ -20,6 +20,7 @@ from aimmcal.kinematics.loop import (
 from aimmcal.kinematics.model import JointSpec, KinematicModel
 from aimmcal.kinematics.presets import universal_robot
 from aimmcal.simulation.closed_chain import ur_pair_configurations
+from aimmcal.testing import numerical_jacobian
 from aimmcal.transforms import from_xyz_euler
 
 
@@ -43,15 +44,8 @@ def rail_chain() -> ClosedChain:
 
 
 def numeric_jacobian(chain, q1, q2, t1, t2, p, h_len=1e-4, h_ang=1e-6, h_c=1e-6):
-    J = np.zeros((q1.shape[0], 6, chain.n_parameters))
-    for i, n in enumerate(chain.parameter_names):
-        h = h_c if chain.is_compliance(n) else (h_ang if chain.is_angular(n) else h_len)
-        e = np.zeros_like(p)
-        e[i] = h
-        rp = loop_residuals(chain, q1, q2, t1, t2, parameters=p + e)
-        rm = loop_residuals(chain, q1, q2, t1, t2, parameters=p - e)
-        J[:, :, i] = (rp - rm) / (2 * h)
-    return J
+    step = [h_c if chain.is_compliance(n) else (h_ang if chain.is_angular(n) else h_len) for n in chain.parameter_names]
+    return numerical_jacobian(lambda x: loop_residuals(chain, q1, q2, t1, t2, parameters=x), p, step=step)
 
 
 @pytest.mark.parametrize("make", [ur_chain, rail_chain])
@@ -79,13 +73,9 @@ def test_joint_noise_jacobian_equals_central_differences(rng):
     chain = ur_chain()
     q1, q2 = rng.uniform(-2, 2, (3, 6)), rng.uniform(-2, 2, (3, 6))
     Jq = joint_noise_jacobian(chain, q1, q2)
-    h = 1e-7
-    for j in range(12):
-        e = np.zeros(12)
-        e[j] = h
-        rp = loop_residuals(chain, q1 + e[:6], q2 + e[6:])
-        rm = loop_residuals(chain, q1 - e[:6], q2 - e[6:])
-        np.testing.assert_allclose(Jq[:, :, j], (rp - rm) / (2 * h), atol=1e-5 * max(1, np.abs(Jq[:, :, j]).max()))
+    Jn = numerical_jacobian(lambda e: loop_residuals(chain, q1 + e[:6], q2 + e[6:]), np.zeros(12), step=1e-7)
+    scale = np.maximum(1, np.abs(Jq).max(axis=(0, 1)))  # per column
+    np.testing.assert_allclose(Jq / scale, Jn / scale, atol=1e-5)
 
 
 def test_so3_helpers(rng):

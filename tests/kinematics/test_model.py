@@ -15,6 +15,7 @@ from aimmcal.kinematics import (
     singular_margin,
 )
 from aimmcal.kinematics.robot_file import models_equal
+from aimmcal.testing import assert_poses_close
 from aimmcal.transforms import from_xyz_euler
 
 
@@ -39,7 +40,7 @@ def test_model_is_immutable():
 def test_with_base_round_trip():
     m = kuka_kr500()
     T = from_xyz_euler([1, 2, 3], [0.1, -0.2, 0.3])
-    np.testing.assert_allclose(m.with_base(T).T_world_base, T, atol=1e-12)
+    assert_poses_close(m.with_base(T).T_world_base, T, mm=1e-12, rad=1e-12)
 
 
 def test_unknown_parameter_name():
@@ -111,7 +112,7 @@ def test_inverse_kinematics_round_trip(rng):
     T = forward_kinematics(m, q)
     res = inverse_kinematics(m, T, q + rng.normal(0, 0.05, q.shape))
     assert res.success.all()
-    np.testing.assert_allclose(forward_kinematics(m, res.q), T, atol=1e-6)
+    assert_poses_close(forward_kinematics(m, res.q), T, mm=1e-6, rad=1e-6)
     far = T.copy()
     far[:, :3, 3] += 1e5
     res = inverse_kinematics(m, far[:3], q[:3], max_iterations=20)
