@@ -31,6 +31,7 @@ from aimmcal.identification.axyb import (
     refine_axyb,
     solve_axyb,
 )
+from aimmcal.testing import assert_jacobian_matches, assert_poses_close
 from aimmcal.transforms import (
     from_xyz_euler,
     homogeneous,
@@ -148,18 +149,9 @@ def test_left_jacobian_and_inverse(rng):
     np.testing.assert_allclose(_left_jacobian(phi) @ _left_jacobian_inv(phi), eye, atol=1e-12)
     # exp(φ + δ) ≈ exp(J_l(φ) δ) exp(φ), checked by central differences
     p = rng.normal(size=3)
-    h = 1e-6
-    J = np.stack(
-        [
-            Rotation.from_matrix(
-                Rotation.from_rotvec(p + h * e).as_matrix() @ Rotation.from_rotvec(p - h * e).as_matrix().T
-            ).as_rotvec()
-            / (2 * h)
-            for e in np.eye(3)
-        ],
-        axis=1,
-    )
-    np.testing.assert_allclose(_left_jacobian(p), J, atol=1e-8)
+    rotation = lambda phi: Rotation.from_rotvec(phi).as_matrix()  # noqa: E731
+    angle = lambda Rp, Rm: Rotation.from_matrix(Rp @ Rm.T).as_rotvec()  # noqa: E731
+    assert_jacobian_matches(_left_jacobian(p), rotation, p, step=1e-6, difference=angle, atol=1e-8)
     # both sides of the switch to the Taylor series (at 1e-4 rad) are exact inverses
     t = np.array([[0.6, 0.0, 0.8]]) * np.array([[0.999e-4], [1.001e-4], [3e-2]])
     np.testing.assert_allclose(_left_jacobian(t) @ _left_jacobian_inv(t), eye[:3], atol=1e-15)
@@ -174,14 +166,9 @@ def test_analytic_jacobian_matches_central_differences(rng):
         args = (A, B, X0, Y0, 1e-3, 0.5)
         J = _whitened_jacobian(p, *args)
         h = np.where(np.arange(12) % 6 < 3, 1e-6, 1e-4)
-        Jn = np.stack(
-            [
-                (_whitened_residuals(p + hk * e, *args) - _whitened_residuals(p - hk * e, *args)) / (2 * hk)
-                for hk, e in zip(h, np.eye(12), strict=True)
-            ],
-            axis=1,
+        assert_jacobian_matches(
+            J, lambda x, args=args: _whitened_residuals(x, *args), p, step=h, rtol=1e-6, atol=1e-5 * np.abs(J).max()
         )
-        np.testing.assert_allclose(J, Jn, rtol=1e-6, atol=1e-5 * np.abs(J).max())
 
 
 # --------------------------------------------------------------------------------------
@@ -193,8 +180,8 @@ def test_analytic_jacobian_matches_central_differences(rng):
 def test_noise_free_recovery(rng, method, refine):
     A, B, X, Y = _scene(rng, 8)
     res = solve_axyb(A, B, method=method, refine=refine)
-    np.testing.assert_allclose(res.X, X, atol=1e-9)
-    np.testing.assert_allclose(res.Y, Y, atol=1e-9)
+    assert_poses_close(res.X, X, mm=1e-9, rad=1e-9)
+    assert_poses_close(res.Y, Y, mm=1e-9, rad=1e-9)
     assert res.rms_rotation < 1e-12 and res.rms_translation < 1e-9
     assert res.method == method and res.refined is refine
     assert res.residual_rotation.shape == res.residual_translation.shape == (8, 3)
@@ -206,8 +193,8 @@ def test_noise_free_recovery(rng, method, refine):
 def test_minimal_three_poses(rng):
     A, B, X, Y = _scene(rng, 3)
     res = solve_axyb(A, B)
-    np.testing.assert_allclose(res.X, X, atol=1e-9)
-    np.testing.assert_allclose(res.Y, Y, atol=1e-9)
+    assert_poses_close(res.X, X, mm=1e-9, rad=1e-9)
+    assert_poses_close(res.Y, Y, mm=1e-9, rad=1e-9)
 
 
 def test_paper_frames_world_base_and_tool(rng):
@@ -217,8 +204,8 @@ def test_paper_frames_world_base_and_tool(rng):
     base_flange = _flange_poses(rng, 10)
     world_tcp = world_base @ base_flange @ tool
     res = solve_axyb(world_tcp, base_flange)
-    np.testing.assert_allclose(res.Y, world_base, atol=1e-9)
-    np.testing.assert_allclose(invert(res.X), tool, atol=1e-9)
+    assert_poses_close(res.Y, world_base, mm=1e-9, rad=1e-9)
+    assert_poses_close(invert(res.X), tool, mm=1e-9, rad=1e-9)
 
 
 def test_pose_order_and_inputs_untouched(rng):
@@ -229,8 +216,8 @@ def test_pose_order_and_inputs_untouched(rng):
     np.testing.assert_array_equal(B, B0)
     perm = rng.permutation(15)
     res_p = solve_axyb(A[perm], B[perm])
-    np.testing.assert_allclose(res_p.X, res.X, atol=1e-8)
-    np.testing.assert_allclose(res_p.Y, res.Y, atol=1e-8)
+    assert_poses_close(res_p.X, res.X, mm=1e-8, rad=1e-8)
+    assert_poses_close(res_p.Y, res.Y, mm=1e-8, rad=1e-8)
     np.testing.assert_allclose(res_p.residual_translation, res.residual_translation[perm], atol=1e-8)
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.X = np.eye(4)  # type: ignore[misc]
@@ -240,8 +227,8 @@ def test_refinement_is_independent_of_the_start(rng):
     A, B, _, _ = _scene(rng, 20, sigma_r=2e-3, sigma_t=0.5)
     z = solve_axyb(A, B, method="zhuang")
     s = solve_axyb(A, B, method="shah")
-    np.testing.assert_allclose(z.X, s.X, atol=1e-7)
-    np.testing.assert_allclose(z.Y, s.Y, atol=1e-7)
+    assert_poses_close(z.X, s.X, mm=1e-7, rad=1e-7)
+    assert_poses_close(z.Y, s.Y, mm=1e-7, rad=1e-7)
     # and the refinement lowers the (jointly weighted) cost of the closed form
     c = solve_axyb(A, B, refine=False)
 
@@ -298,10 +285,8 @@ def test_shah_equals_opencv_shah(rng):
     A, B, _, _ = _scene(rng, 25, sigma_r=2e-3, sigma_t=1.0)
     Xc, Yc = _opencv(A, B, cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH)
     ours = solve_axyb(A, B, method="shah", refine=False)
-    np.testing.assert_allclose(ours.X[:3, :3], Xc[:3, :3], atol=1e-10)
-    np.testing.assert_allclose(ours.Y[:3, :3], Yc[:3, :3], atol=1e-10)
-    np.testing.assert_allclose(ours.X[:3, 3], Xc[:3, 3], atol=1e-8)
-    np.testing.assert_allclose(ours.Y[:3, 3], Yc[:3, 3], atol=1e-8)
+    assert_poses_close(ours.X, Xc, mm=1e-8, rad=1e-10)
+    assert_poses_close(ours.Y, Yc, mm=1e-8, rad=1e-10)
 
 
 @pytest.mark.parametrize("cv_method", [cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI])
@@ -309,8 +294,8 @@ def test_noise_free_agrees_with_opencv(rng, cv_method):
     A, B, X, Y = _scene(rng, 10)
     Xc, Yc = _opencv(A, B, cv_method)
     res = solve_axyb(A, B)
-    np.testing.assert_allclose(res.X, Xc, atol=1e-6)
-    np.testing.assert_allclose(res.Y, Yc, atol=1e-6)
+    assert_poses_close(res.X, Xc, mm=1e-6, rad=1e-6)
+    assert_poses_close(res.Y, Yc, mm=1e-6, rad=1e-6)
 
 
 def test_noisy_close_to_opencv_li(rng):
@@ -398,8 +383,8 @@ def test_tabb_refined_numbers():
     np.testing.assert_allclose(_distance(res.Y, Z_ref), (0.427, 41.2), atol=0.05)
     Xc, Zc = _opencv(A, B, cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH)
     shah = solve_axyb(A, B, method="shah", refine=False)
-    np.testing.assert_allclose(shah.X, Xc, atol=1e-8)
-    np.testing.assert_allclose(shah.Y, Zc, atol=1e-8)
+    assert_poses_close(shah.X, Xc, mm=1e-8, rad=1e-8)
+    assert_poses_close(shah.Y, Zc, mm=1e-8, rad=1e-8)
 
 
 def test_opencv_handeye_regression_vectors_as_axyb():
@@ -413,9 +398,9 @@ def test_opencv_handeye_regression_vectors_as_axyb():
     base_gripper = homogeneous(stack("R_gripper2base"), stack("t_gripper2base"))
     cam_target = homogeneous(stack("R_target2cam"), stack("t_target2cam"))
     res = solve_axyb(base_gripper, invert(cam_target))
-    np.testing.assert_allclose(res.X, np.array(doc["T_true_cam2gripper"]), atol=1e-9)
+    assert_poses_close(res.X, np.array(doc["T_true_cam2gripper"]), mm=1e-9, rad=1e-9)
     base_target = base_gripper @ res.X @ cam_target
-    np.testing.assert_allclose(base_target, np.broadcast_to(res.Y, (4, 4, 4)), atol=1e-9)
+    assert_poses_close(base_target, np.broadcast_to(res.Y, (4, 4, 4)), mm=1e-9, rad=1e-9)
 
 
 # --------------------------------------------------------------------------------------
