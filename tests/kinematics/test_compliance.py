@@ -24,6 +24,7 @@ from aimmcal.kinematics.compliance import (
     gravity_torque_jacobian,
     gravity_torques,
 )
+from aimmcal.testing import assert_batch_equals_loop, assert_jacobian_matches, numerical_jacobian
 
 LINK_MASSES = [150.0, 400.0, 250.0, 60.0, 30.0, 10.0]
 LINK_COM = [[0, 0, 300], [-600, 0, 50], [0, -20, 0], [0, 200, 0], [10, 0, 0], [0, 0, -40]]
@@ -64,7 +65,7 @@ def _potential_derivative(model, q, load, h=1e-6):
             w = w + load.link_masses_kg[k] * tcp_position(sub, qq[..., : k + 1])
         return GRAVITY * w @ load.gravity_world / 1000.0
 
-    return np.stack([(work(q + h * e) - work(q - h * e)) / (2 * h) for e in np.eye(model.n_joints)], axis=-1)
+    return numerical_jacobian(lambda dq: work(q + dq), np.zeros(model.n_joints), step=h)
 
 
 def test_torques_are_the_derivative_of_the_potential_energy(rng):
@@ -79,19 +80,15 @@ def test_torques_are_the_derivative_of_the_potential_energy(rng):
 def test_torques_batch_equals_loop(rng):
     m = compliant()
     q = sample_configurations(m, 12, rng).reshape(3, 4, 6)
-    batch = gravity_torques(m, q)
-    assert batch.shape == (3, 4, 6)
-    for idx in np.ndindex(3, 4):
-        np.testing.assert_array_equal(batch[idx], gravity_torques(m, q[idx]))
+    assert gravity_torques(m, q).shape == (3, 4, 6)
+    assert_batch_equals_loop(lambda q: gravity_torques(m, q), q)  # bit for bit
 
 
 def test_torque_jacobian_equals_central_differences(rng):
     m = compliant()
     q = sample_configurations(m, 20, rng)
-    h = 1e-6
-    num = np.stack([(gravity_torques(m, q + h * e) - gravity_torques(m, q - h * e)) / (2 * h) for e in np.eye(6)], -1)
     D = gravity_torque_jacobian(m, q)
-    np.testing.assert_allclose(D, num, rtol=0, atol=1e-8 * np.abs(num).max())
+    assert_jacobian_matches(D, lambda dq: gravity_torques(m, q + dq), np.zeros(6), step=1e-6, atol=1e-8 * np.abs(D).max())
 
 
 def test_rigid_and_zero_compliance_are_bit_for_bit_the_rigid_chain(rng):
@@ -187,9 +184,9 @@ def test_joint_jacobian_is_the_derivative_of_fk_with_compliance(rng):
     m = compliant()
     q = sample_configurations(m, 10, rng)
     _, J = joint_jacobian(m, q)
-    h = 1e-6
-    num = np.stack([(tcp_position(m, q + h * e) - tcp_position(m, q - h * e)) / (2 * h) for e in np.eye(6)], -1)
-    np.testing.assert_allclose(J[:, :3], num, rtol=0, atol=1e-6 * np.abs(num).max())
+    assert_jacobian_matches(
+        J[:, :3], lambda dq: tcp_position(m, q + dq), np.zeros(6), step=1e-6, atol=1e-6 * np.abs(J[:, :3]).max()
+    )
 
 
 def test_with_load_and_targets_keep_values():

@@ -9,6 +9,7 @@ from aimmcal.kinematics import PRESETS, forward_kinematics, joint_jacobian, kuka
 from aimmcal.kinematics._ik_analytic import N_BRANCHES, analytic_solutions, branch_of, ideal_arm
 from aimmcal.kinematics._ik_newton import _residual, rotation_error
 from aimmcal.kinematics.ik import IK_STATUSES, ik_branch, inverse_kinematics, solve_ik
+from aimmcal.testing import assert_jacobian_matches
 
 
 def calibrated_ur10e(rng: np.random.Generator):
@@ -85,13 +86,7 @@ def test_newton_jacobian_matches_central_differences(rng, name):
     L = 1000.0
     T0 = forward_kinematics(m, q)
     _, J, _ = _residual(m, q, T0, L)
-    h = 1e-6
-    for j in range(m.n_joints):
-        dq = np.zeros(m.n_joints)
-        dq[j] = h
-        ep, _, _ = _residual(m, q + dq, T0, L)
-        em, _, _ = _residual(m, q - dq, T0, L)
-        np.testing.assert_allclose(-(ep - em) / (2 * h), J[:, :, j], rtol=0, atol=1e-7)
+    assert_jacobian_matches(-J, lambda dq: _residual(m, q + dq, T0, L)[0], np.zeros(m.n_joints), step=1e-6, atol=1e-7)
     # and J is the model's geometric Jacobian with the position rows scaled by 1/L
     _, Jg = joint_jacobian(m, q)
     np.testing.assert_allclose(J[:, :3] * L, Jg[:, :3], rtol=1e-14, atol=1e-9)
