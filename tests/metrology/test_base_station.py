@@ -16,6 +16,7 @@ from aimmcal.metrology.base_station import (
 )
 from aimmcal.metrology.transfer import PointSet, UncertainPose
 from aimmcal.simulation.stations import simulate_sensor_readings
+from aimmcal.testing import assert_jacobian_matches
 from aimmcal.transforms import apply, from_xyz_euler, translation
 
 
@@ -72,18 +73,7 @@ def test_reading_jacobian_equals_central_differences(bs, rng):
     hit = station.origins + s0[:, None] * station.directions
     n = (hit - c) / target.radii[0]
     J = n / np.einsum("ij,ij->i", station.directions, n)[:, None]
-    Jn = np.stack(
-        [
-            (
-                predict_readings(station, target, translation(h * e) @ T)[0]
-                - predict_readings(station, target, translation(-h * e) @ T)[0]
-            )
-            / (2 * h)
-            for e in np.eye(3)
-        ],
-        axis=1,
-    )
-    np.testing.assert_allclose(J, Jn, atol=1e-7)
+    assert_jacobian_matches(J, lambda t: predict_readings(station, target, translation(t) @ T)[0], np.zeros(3), step=h, atol=1e-7)
 
 
 def test_sphere_centres_within_10um_and_covariance(bs, rng):
@@ -260,6 +250,4 @@ def test_sphere_fit_jacobian_equals_central_differences(bs, rng, monkeypatch):
     fit_sphere_centres(station, target, simulate_sensor_readings(station, target, T, rng))
     fun, jac, x0 = seen[0]
     x = x0 + rng.normal(0, 0.3, x0.size)
-    h = 1e-5
-    Jn = np.stack([(fun(x + h * e) - fun(x - h * e)) / (2 * h) for e in np.eye(x.size)], axis=1)
-    np.testing.assert_allclose(jac(x), Jn, atol=1e-5 * np.abs(Jn).max())
+    assert_jacobian_matches(jac(x), fun, x, step=1e-5, atol=1e-5 * np.abs(jac(x)).max())

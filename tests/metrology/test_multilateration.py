@@ -13,6 +13,7 @@ from aimmcal.metrology.multilateration import (
     trilaterate_linear,
 )
 from aimmcal.simulation.trackers import simulate_distance_readings
+from aimmcal.testing import assert_jacobian_matches
 from aimmcal.transforms import apply, from_xyz_euler
 
 
@@ -52,9 +53,7 @@ def test_analytic_jacobian_equals_central_differences(rng):
             [[3100, 2800, 8600, 2500, 2600, 2600.0], rng.normal(0, 1, 4 if offsets else 0), (P + rng.normal(0, 5, P.shape)).ravel()]
         )
         J = jac(x).toarray()
-        h = 1e-3
-        Jn = np.stack([(fun(x + h * e) - fun(x - h * e)) / (2 * h) for e in np.eye(x.size)], axis=1)
-        np.testing.assert_allclose(J, Jn, rtol=1e-6, atol=1e-6 * np.abs(J).max())
+        assert_jacobian_matches(J, fun, x, step=1e-3, rtol=1e-6, atol=1e-6 * np.abs(J).max())
 
 
 def test_recovers_trackers_with_50_points(rng):

@@ -26,6 +26,7 @@ from aimmcal.simulation.stations import (
     grown_target,
     simulate_sensor_readings,
 )
+from aimmcal.testing import assert_jacobian_matches
 from aimmcal.transforms import apply, from_xyz_euler
 
 
@@ -78,9 +79,7 @@ def test_tcp_reading_jacobian_equals_central_differences(design, rng):
         x = locate_target(st, tg, SensorReadings(r.station, r.sensor_ids, r.distance + dd, r.valid))
         return (x.pose.T @ tg.T_target_tcp)[:3, 3]
 
-    h = 1e-4
-    Dn = np.stack([(tcp(h * e) - tcp(-h * e)) / (2 * h) for e in np.eye(D.shape[1])], axis=1)
-    np.testing.assert_allclose(D, Dn, atol=1e-7)
+    assert_jacobian_matches(D, tcp, np.zeros(D.shape[1]), step=1e-4, atol=1e-7)
     # the existing sensor-noise covariance is the same propagation
     m = measure_tcp(st, tg, UncertainPose(np.eye(4), np.zeros((6, 6))), r)
     np.testing.assert_allclose(m.contributions["sensor_readings"], (D * st.sigma**2) @ D.T, rtol=1e-8, atol=1e-16)

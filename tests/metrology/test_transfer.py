@@ -12,6 +12,7 @@ from aimmcal.metrology.transfer import (
     station_transfer,
     transfer_errors,
 )
+from aimmcal.testing import assert_jacobian_matches
 from aimmcal.transforms import apply, from_xyz_euler, invert
 
 
@@ -36,11 +37,10 @@ def test_left_jacobian_against_central_differences(rng):
         q = rng.normal(size=3)
         h = 1e-6
         f = lambda t, q=q: Rotation.from_rotvec(t).as_matrix() @ q  # noqa: E731
-        Jn = np.stack([(f(th + h * e) - f(th - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
         R = Rotation.from_rotvec(th).as_matrix()
         Rq = R @ q
         S = np.array([[0, -Rq[2], Rq[1]], [Rq[2], 0, -Rq[0]], [-Rq[1], Rq[0], 0]])
-        np.testing.assert_allclose(-S @ left_jacobian_so3(th), Jn, atol=1e-8)
+        assert_jacobian_matches(-S @ left_jacobian_so3(th), f, th, step=h, atol=1e-8)
 
 
 def test_exact_recovery_and_kabsch_equivalence(rng):
@@ -181,8 +181,7 @@ def _capture(monkeypatch, module):
 def _check_jacobian(fun, jac, x, h=1e-5):
     J = jac(x)
     J = J.toarray() if hasattr(J, "toarray") else J
-    Jn = np.stack([(fun(x + h * e) - fun(x - h * e)) / (2 * h) for e in np.eye(x.size)], axis=1)
-    np.testing.assert_allclose(J, Jn, atol=1e-6 * max(1.0, np.abs(J).max()))
+    assert_jacobian_matches(J, fun, x, step=h, atol=1e-6 * max(1.0, np.abs(J).max()))
 
 
 def test_refinement_jacobians_equal_central_differences(monkeypatch, rng):
