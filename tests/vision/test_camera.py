@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
+from aimmcal.testing import assert_transform
 from aimmcal.transforms import apply, from_xyz_euler, invert
 from aimmcal.vision.camera import Camera, look_at, normalized_rays, project
 
@@ -69,7 +70,7 @@ def test_look_at_is_opencv_frame():
     T = look_at([0.0, -1000.0, 500.0], [0.0, 0.0, 500.0])
     cam = Camera.from_intrinsics(fx=800, width=640, height=480, T_world_camera=T)
     R = T[:3, :3]
-    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+    assert_transform(T, atol=1e-12)
     np.testing.assert_allclose(R[:, 2], [0, 1, 0], atol=1e-12)  # z forward
     # a point above the target (world +z) appears above the centre (smaller v: y is down)
     uv = project(cam, [[0.0, 0.0, 600.0]]).pixels[0]

@@ -10,6 +10,7 @@ import pytest
 
 from aimmcal.errors import DataError
 from aimmcal.simulation.vision import MeasurableBox, SimulatedCell
+from aimmcal.testing import assert_rotation
 from aimmcal.transforms import as_xyz_euler, from_xyz_euler, invert, rotation_angle, translation
 from aimmcal.vision.camera import Camera
 from aimmcal.vision.guidance import GuidancePlan, guide_to_station, rotation_between
@@ -120,7 +121,7 @@ def test_rotation_between(rng):
         a, b = rng.normal(size=3), rng.normal(size=3)
         R = rotation_between(a, b)
         np.testing.assert_allclose(R @ (a / np.linalg.norm(a)), b / np.linalg.norm(b), atol=1e-12)
-        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert_rotation(R, atol=1e-12)
         n = np.cross(a, b)
         assert rotation_angle(R) == pytest.approx(np.arctan2(np.linalg.norm(n), a @ b))
     np.testing.assert_allclose(rotation_between([0, 0, 1], [0, 0, 2]), np.eye(3))
