@@ -8,7 +8,6 @@ from __future__ import annotations
 import sqlite3
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -63,9 +62,7 @@ def test_a_server_killed_mid_run(servers, tmp_path):
         # past the network's calibration, the client asks for the first IR camera's board images ...
         err.wait_for("cell: waiting for the IR array: BoardViews (call 3)", 120)
         srv.proc.kill()  # ... and the cell dies under it
-        t_kill = time.monotonic()
         code = client.wait(TIMEOUT_S + 60)
-        elapsed = time.monotonic() - t_kill
     finally:
         if client.poll() is None:
             client.kill()
@@ -73,7 +70,6 @@ def test_a_server_killed_mid_run(servers, tmp_path):
     assert code == 2, text
     line = next(x for x in text.splitlines() if x.startswith("aimmcal: error:"))
     assert f"IR array: BoardViews (call 3): no answer from {srv.url} within {TIMEOUT_S} s" in line, line
-    assert elapsed > 0  # reported in the notes; the guard above is the client's own timeout
     ((status, message),) = _runs(tmp_path / "runs.sqlite")
     assert status == "failed" and "IR array: BoardViews (call 3)" in message
     # no output folder, no staging folder beside it

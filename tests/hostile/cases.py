@@ -850,11 +850,35 @@ class Outcome:
     kind: str  # "clean" | "misdirected" | "traceback" | "accepted" | "refused" (expected accept) | "ok" | "timeout" | "memory"
     code: int | None
     message: str
-    seconds: float
+    seconds: float  # reported by the script, never asserted (a busy machine changes it)
+    calls: int | None  # Python function calls made by main() (counted for refusals only), the work done
+
+
+class _CallCounter:
+    """Counts the Python function calls of this thread while it is on (``sys.setprofile``)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, frame, event, arg):
+        if event == "call":
+            self.calls += 1
+
+    def __enter__(self) -> _CallCounter:
+        self._old = sys.getprofile()
+        sys.setprofile(self)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        sys.setprofile(self._old)
 
 
 def run_case(case: Case, ctx: Ctx, *, timeout_s: float = 60.0) -> Outcome:
-    """Run ``case`` in this process through ``aimmcal.cli.main`` and classify the outcome."""
+    """Run ``case`` in this process through ``aimmcal.cli.main`` and classify the outcome.
+
+    For a refusal, the Python function calls that ``main`` makes are counted (``Outcome.calls``):
+    the measure of how much work ran before the refusal, the same on a busy machine.
+    """
     from aimmcal.cli import main
 
     if ctx.tmp.exists():
@@ -871,9 +895,10 @@ def run_case(case: Case, ctx: Ctx, *, timeout_s: float = 60.0) -> Outcome:
     signal.setitimer(signal.ITIMER_REAL, timeout_s)
     code, exc = None, None
     cwd = os.getcwd()
+    counter = _CallCounter() if case.expect == "refuse" else contextlib.nullcontext()
     try:
         os.chdir(ctx.tmp.parent)
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out), counter:
             code = main(argv)
     except TimeoutError:
         exc = "timeout"
@@ -901,7 +926,7 @@ def run_case(case: Case, ctx: Ctx, *, timeout_s: float = 60.0) -> Outcome:
         kind = "clean"
     else:
         kind = "misdirected"
-    return Outcome(kind, code, message[:300], dt)
+    return Outcome(kind, code, message[:300], dt, counter.calls if isinstance(counter, _CallCounter) else None)
 
 
 def make_context(root: Path, *, db: bool = False) -> Ctx:
@@ -958,7 +983,8 @@ def _main() -> None:
                 continue
             o = run_case(case, ctx)
             rows.append({"class": case.cls, "case": case.name, "expect": case.expect, **o.__dict__})
-            print(f"{case.cls:12s} {o.kind:11s} {o.seconds:6.2f}s  {case.name}  | {o.message[:150]}", flush=True)
+            calls = "" if o.calls is None else f"{o.calls:>8d} calls"
+            print(f"{case.cls:12s} {o.kind:11s} {o.seconds:6.2f}s {calls:14s}  {case.name}  | {o.message[:150]}", flush=True)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     kinds = ["clean", "ok", "misdirected", "refused", "accepted", "traceback", "timeout", "memory"]

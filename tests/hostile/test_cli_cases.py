@@ -6,6 +6,11 @@ import pytest
 
 from hostile.cases import CASES, run_case
 
+#: A refusal comes before the work: at most this many Python function calls in ``main`` (the work
+#: counted, not timed). Measured with ``cases.run_case``: the costliest refusal (a robot of 1000
+#: joints) 164,499 calls, ``process`` of the recorded devices 676,349, a ``run`` 1,019,803.
+REFUSAL_MAX_CALLS = 400_000
+
 
 @pytest.mark.parametrize("case", CASES, ids=[f"{c.cls}:{c.name}" for c in CASES])
 def test_case(case, hostile_ctx):
@@ -14,7 +19,7 @@ def test_case(case, hostile_ctx):
     assert o.kind == want, f"{case.name}: {o.kind} (exit {o.code}): {o.message}"
     if case.expect == "refuse":
         assert "Traceback" not in o.message and "\n" not in o.message
-        assert o.seconds < 5.0, f"{case.name}: refused only after {o.seconds:.1f} s"
+        assert o.calls < REFUSAL_MAX_CALLS, f"{case.name}: refused only after {o.calls} Python calls"
     tmp = hostile_ctx.tmp
     if case.cls == "output":
         # nothing of the user's was deleted or replaced, no partial output left beside it

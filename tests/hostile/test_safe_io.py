@@ -64,14 +64,19 @@ def test_yaml_refusals_name_the_line(loader, monkeypatch):
         parse_yaml("{k: 1, k: 2}", "f")
 
 
-def test_yaml_bomb_refused_before_expansion():
+def test_yaml_bomb_refused_before_expansion(monkeypatch):
+    from aimmcal.io import yaml_io
+
     bomb = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
         f"{c}: &{c} [{', '.join(['*' + p] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi", strict=True)
     )
-    t0 = time.perf_counter()
-    with pytest.raises(DataError, match="anchors"):
+    events = []
+    check = yaml_io._check_event
+    monkeypatch.setattr(yaml_io, "_check_event", lambda event, depth: (events.append(event), check(event, depth)))
+    with pytest.raises(DataError, match=r"^bomb\.yaml:1: .*anchors \(&a\)"):
         parse_yaml(bomb, "bomb.yaml")
-    assert time.perf_counter() - t0 < 0.5
+    # refused at the first anchor: stream, document, mapping, key "a", the anchored list; no alias read
+    assert len(events) == 5 and events[-1].anchor == "a"
 
 
 def test_dump_yaml_writes_shared_values_twice_and_reads_back():
@@ -101,11 +106,42 @@ def test_read_text_bom_size_binary_and_encoding(tmp_path):
         read_text(tmp_path, max_bytes=100)
 
 
-def test_read_text_stops_reading_endless_input():
-    t0 = time.perf_counter()
+class _CountedFile:
+    """A binary file that records the size of each read."""
+
+    def __init__(self, f, reads):
+        self.f, self.reads = f, reads
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()
+
+    def read(self, size=-1):
+        data = self.f.read(size)
+        self.reads.append(len(data))
+        return data
+
+
+def test_read_text_stops_reading_endless_input(tmp_path, monkeypatch):
+    from aimmcal.io import text
+
+    opened, reads = [], []
+
+    def counted_open(path, mode="r", *args, **kwargs):
+        opened.append(str(path))
+        return _CountedFile(open(path, mode, *args, **kwargs), reads)
+
+    monkeypatch.setattr(text, "open", counted_open, raising=False)
     with pytest.raises(DataError, match="/dev/zero: is a device, expected a regular"):
         read_text("/dev/zero", max_bytes=1 << 30)
-    assert time.perf_counter() - t0 < 0.5
+    assert opened == []  # refused before it is opened: not one byte read
+    big = tmp_path / "big.csv"
+    big.write_bytes(b"x" * (4 << 20))
+    with pytest.raises(DataError, match="big.csv: larger than the limit of 1000 bytes"):
+        read_text(big, max_bytes=1000)
+    assert opened == [str(big)] and sum(reads) == 1001  # max_bytes + 1 of the 4 MiB, then it stops
 
 
 def test_csv_lines_names_the_long_line():

@@ -11,7 +11,7 @@ and keeps those that pass every check (vectorised rejection sampling, like
 * TCP at least ``min_tcp_height_mm`` above the floor (world z = 0), if given;
 * ``|q_j| ≥ min_abs_q[j]`` per joint (a 6-axis arm's wrist singularity is q5 = 0).
 
-:data:`SAFE` is the issue's safe pool: 10° from every limit, TCP 100 mm above the floor,
+:data:`SAFE` is the safe pool: 10° from every limit, TCP 100 mm above the floor,
 |q5| ≥ 15°, singular margin 0.1.
 
 :func:`pose_flags` says which configurations are near a joint limit (within ``limit_fraction``

@@ -142,7 +142,7 @@ def run_base_station_experiment(
     station_tolerance_mm, target_tolerance_mm, radius_tolerance_mm : float
         Certificate tolerances: every trial measures with a fresh as-built station / target
         (:func:`~aimmcal.metrology.base_station.as_built_station`) while the estimator keeps the
-        certified design and its uncertainty. Default 0 (exact geometry, as before).
+        certified design and its uncertainty. Default 0 (exact geometry).
     """
     for v, name in ((distance_noise_um, "distance_noise_um"), (sensor_noise_um, "sensor_noise_um")):
         if not (np.isfinite(v) and v > 0):

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 from aimmcal.errors import DataError
 from aimmcal.transforms import Array, check_transform, invert
 
-#: Decimals written for positions (mm) and angles (deg) in KRL; the issue asks for at least 6.
+#: Decimals written for positions (mm) and angles (deg) in KRL (at least 6).
 KRL_DECIMALS = 6
 #: Decimals of RAPID positions (mm) and quaternion components.
 RAPID_POS_DECIMALS = 6

@@ -189,8 +189,8 @@ def _elementary_stack(values: Array, t: Array, t_axis: Array, r: Array, ri: Arra
 def cos_sin(value: Array) -> tuple[Array, Array]:
     """``(cos v, sin v)`` from ``t = tan(v/2)``: ``((1 − t²)/(1 + t²), 2t/(1 + t²))``.
 
-    numpy's ``tan`` is vectorised (SIMD) where ``sin`` and ``cos`` are not on many machines: this is
-    about 4× faster than ``np.cos`` and ``np.sin``, within 2 ulp of them (at v = ±π, ``t`` is ~1.6e16
+    numpy's ``tan`` is vectorised (SIMD) where ``sin`` and ``cos`` are not on many machines: this
+    avoids ``np.cos`` and ``np.sin`` and is within 2 ulp of them (at v = ±π, ``t`` is ~1.6e16
     and the formulas still give −1 and ±1e-16).
     """
     t = np.tan(0.5 * value)

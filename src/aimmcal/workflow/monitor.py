@@ -37,8 +37,8 @@ The stated false-alarm rate of both together (alarms per check without drift, lo
 Brook & Evans (1972) (:meth:`DriftTest.one_sided_run_length`), the sides and the per-check rule
 combined as ``1/ARL = 1/ARL⁺ + 1/ARL⁻ + alpha`` (Van Dobben de Bruyn's approximation for the two
 sides, within ~2 % of simulation). Defaults ``alpha = 0.002``, ``k = 0.5``, ``h = 3.5``: 1.20 % of
-checks (one false alarm in ~83 checks, about 2.6 shifts of 8 h at 4 checks per hour; within the
-2 % budget of issue 11); a mean shift of ``u`` by 1 is found after ~7.3 checks, by 2 after ~3.0.
+checks (one false alarm in ~83 checks, about 2.6 shifts of 8 h at 4 checks per hour; within a
+false-alarm budget of 2 %); a mean shift of ``u`` by 1 is found after ~7.3 checks, by 2 after ~3.0.
 
 The update
 ----------

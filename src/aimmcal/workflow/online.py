@@ -105,7 +105,7 @@ class ProcedureOptions:
     significance : float
         Significance level of the two-sided χ² test of the variance factor.
     weighting : {"full", "diagonal", "station"}
-        ``full``: station + sensor + arm components; ``station``: no arm term (earlier versions);
+        ``full``: station + sensor + arm components; ``station``: no arm term;
         ``diagonal``: per-measurement σ only.
     validation_fraction : float
         Share of the first workstation's measurements held out for a measured validation.

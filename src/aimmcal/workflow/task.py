@@ -5,7 +5,7 @@ of the workshop file may give its ``task_volume`` — the part's box, ``{min: [x
 y, z]}`` in mm, in the frame of the workstation's nominal parking pose (``workstations[].platform``)
 — and the task poses are then configurations whose TCP lies in that box (by the controller's model,
 the only one the procedure has), orientations as the arm reaches them. Without a task volume
-they are drawn over the whole joint space, as before. Both are drawn with a 5° margin to the joint
+they are drawn over the whole joint space. Both are drawn with a 5° margin to the joint
 limits, so the compensation has room (:data:`TASK_LIMIT_MARGIN_RAD`).
 
 The twin scores the calibration on the task poses and, for comparison, on configurations over the
