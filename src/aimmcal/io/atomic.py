@@ -46,11 +46,13 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w", **kwargs: object
     Examples
     --------
     >>> import tempfile, pathlib
-    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> d = pathlib.Path(tmp.name)
     >>> with atomic_write(d / "a.txt") as f:
     ...     _ = f.write("hello")
     >>> (d / "a.txt").read_text()
     'hello'
+    >>> tmp.cleanup()
     """
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_write mode must be 'w' or 'wb', got {mode!r}")

@@ -28,7 +28,8 @@ than the error type and the output-folder checks of :mod:`aimmcal.io.outdir`.
 Examples
 --------
 >>> import tempfile, pathlib
->>> d = pathlib.Path(tempfile.mkdtemp())
+>>> tmp = tempfile.TemporaryDirectory()
+>>> d = pathlib.Path(tmp.name)
 >>> _ = (d / "m.csv").write_text("q1\\n")
 >>> check_paths(inputs=[d / "m.csv"], outputs=[d / "r.json"])
 >>> try:
@@ -36,6 +37,7 @@ Examples
 ... except Exception as exc:
 ...     print(str(exc).split(": ", 1)[1])
 is also an input (--data/--robot/...): refusing to overwrite it
+>>> tmp.cleanup()
 """
 
 from __future__ import annotations

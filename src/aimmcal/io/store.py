@@ -21,13 +21,15 @@ Storage choices (see ``docs/report-and-store.md``)
 Examples
 --------
 >>> import tempfile, pathlib, numpy as np
->>> db = pathlib.Path(tempfile.mkdtemp()) / "runs.sqlite"
+>>> tmp = tempfile.TemporaryDirectory()
+>>> db = pathlib.Path(tmp.name) / "runs.sqlite"
 >>> with RunStore(db) as store:
 ...     rid = store.record_run(workshop_yaml="hall: {}", seed=1,
 ...                            measurements={"q": np.zeros((2, 6))},
 ...                            results={"before": {"mean_mm": 1.5}}, outputs={})
 ...     store.get_run(rid).measurements["q"].shape
 (2, 6)
+>>> tmp.cleanup()
 """
 
 from __future__ import annotations

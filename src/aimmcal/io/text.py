@@ -54,10 +54,12 @@ def read_text(path: str | os.PathLike[str], *, max_bytes: int, what: str = "text
     Examples
     --------
     >>> import tempfile, pathlib
-    >>> p = pathlib.Path(tempfile.mkdtemp()) / "a.csv"
+    >>> tmp = tempfile.TemporaryDirectory()
+    >>> p = pathlib.Path(tmp.name) / "a.csv"
     >>> _ = p.write_bytes(b"\\xef\\xbb\\xbfx,y\\n1,2\\n")   # Excel's "CSV UTF-8" starts with a BOM
     >>> read_text(p, max_bytes=100)
     'x,y\\n1,2\\n'
+    >>> tmp.cleanup()
     """
     p = Path(path)
     name = str(p)
