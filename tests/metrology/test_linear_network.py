@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import aimmcal.metrology.transfer as tmod
+import aimmcal.metrology.adjustment as tmod
 from aimmcal.errors import DataError, IdentificationError
 from aimmcal.experiments.network import COMMON_MAX, COMMON_MIN, TRACKERS_A
 from aimmcal.metrology.multilateration import self_calibrate

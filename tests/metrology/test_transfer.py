@@ -157,12 +157,13 @@ def test_errors(rng):
         adjust_stations({"A": a, "B": b}, "Q")
 
 
-def _capture(monkeypatch, module):
-    """Record the (fun, jac, x0) each least-squares call of ``module`` receives (``least_squares`` or the
+def _capture(monkeypatch, *modules):
+    """Record the (fun, jac, x0) each least-squares call of ``modules`` receives (``least_squares`` or the
     MINPACK shortcut ``lm``)."""
     from scipy.optimize import least_squares as real
 
-    real_lm = module.lm
+    from aimmcal.metrology._minpack import lm as real_lm
+
     seen = []
 
     def spy(fun, x0, jac, **kw):
@@ -173,8 +174,10 @@ def _capture(monkeypatch, module):
         seen.append((fun, jac, np.array(x0, dtype=float)))
         return real_lm(fun, x0, jac, **kw)
 
-    monkeypatch.setattr(module, "least_squares", spy)
-    monkeypatch.setattr(module, "lm", spy_lm)
+    for module in modules:
+        for name, fake in (("least_squares", spy), ("lm", spy_lm)):
+            if hasattr(module, name):
+                monkeypatch.setattr(module, name, fake)
     return seen
 
 
@@ -186,9 +189,10 @@ def _check_jacobian(fun, jac, x, h=1e-5):
 
 
 def test_refinement_jacobians_equal_central_differences(monkeypatch, rng):
+    import aimmcal.metrology.adjustment as amod
     import aimmcal.metrology.transfer as tmod
 
-    seen = _capture(monkeypatch, tmod)
+    seen = _capture(monkeypatch, tmod, amod)
     _, _, a, b = sets(rng, n=6)
     station_transfer(a, b)
     T_ac = from_xyz_euler([-1500, 400, 100], [-0.2, 0.1, -1.0])

@@ -6,7 +6,7 @@ every call; for a 12-residual, 6-parameter fit that wrapping costs more than the
 ``scipy.optimize.leastsq`` with ``Dfun`` runs the same ``lmder`` with the same arguments (``factor``
 100, ``diag`` None i.e. ``x_scale="jac"``, ``gtol`` 1e-8, row-wise Jacobian): the iterates, the solution
 and the evaluation count are the same to the bit. :func:`lm` calls it and reports what
-``least_squares`` would (``x``, ``status``, ``nfev``, ``message``).
+``least_squares`` would (``x``, its integer ``status`` as ``solver_status``, ``nfev``, ``message``).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import leastsq
 
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 #: MINPACK's ``info`` to ``least_squares``' ``status`` (scipy's FROM_MINPACK_TO_COMMON; like it, no entry
@@ -35,13 +36,26 @@ _MESSAGES = {
 
 
 @dataclass(frozen=True)
-class LMResult:
-    """What the callers read of ``least_squares``' result."""
+class LMResult(Result):
+    """What the callers read of ``least_squares``' result.
+
+    ``solver_status`` is ``least_squares``' integer status (> 0 converged, 0 evaluation budget
+    spent, -1 improper input); ``success`` and ``status`` (``"converged"`` / ``"not_converged"``)
+    say the same in the package's words.
+    """
 
     x: Array
-    status: int
+    solver_status: int
     nfev: int
     message: str
+
+    @property
+    def success(self) -> bool:
+        return self.solver_status > 0
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.success else "not_converged"
 
 
 def lm(
