@@ -40,8 +40,22 @@ from scipy.optimize import least_squares
 
 from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError, IdentificationError
-from aimmcal.metrology.transfer import JointPointCovariance
-from aimmcal.transforms import Array, apply, homogeneous
+from aimmcal.metrology.distances import (
+    DistanceReadings,
+    IntArray,
+    TrackerDistances,
+    _tracker_columns,
+    _tracker_parameter_names,
+    gauge_transform,
+    min_points,
+    predicted_distances,
+)
+from aimmcal.metrology.precision import NetworkPrecision, network_precision
+from aimmcal.metrology.precision import _reduced_information as _reduced_information
+from aimmcal.metrology.precision import _tracker_sigma_from_information as _tracker_sigma_from_information
+from aimmcal.metrology.uncertain import JointPointCovariance
+from aimmcal.result import Result
+from aimmcal.transforms import Array, apply
 
 __all__ = [
     "DistanceReadings",
@@ -55,245 +69,6 @@ __all__ = [
     "self_calibrate",
     "trilaterate_linear",
 ]
-
-IntArray = np.ndarray
-
-
-def _ids(values: ArrayLike, what: str) -> tuple[str, ...]:
-    ids = tuple(str(v) for v in np.asarray(values, dtype=object).ravel())
-    seen: set[str] = set()
-    for i, v in enumerate(ids):
-        if v in seen:
-            raise DataError(f"duplicate id {v!r} at index {i}", source=what)
-        seen.add(v)
-    return ids
-
-
-@dataclass(frozen=True)
-class DistanceReadings:
-    """Interferometer distances of one observation station, one entry per reading.
-
-    Attributes
-    ----------
-    tracker_ids : tuple of str, length m
-    point_ids : tuple of str, length n
-    tracker_index, point_index : (k,) int arrays
-        Which tracker read which point for each reading.
-    distance : (k,) array
-        Measured distance from the tracker origin to the SMR centre (mm).
-    sigma : (k,) array
-        Standard deviation of each reading (mm), > 0.
-
-    Missing readings (occlusions) are simply absent. Use :meth:`from_matrix` for the dense case.
-    Construction validates everything and raises :class:`~aimmcal.errors.DataError` naming the
-    reading index, tracker id and point id of the first bad entry.
-    """
-
-    tracker_ids: tuple[str, ...]
-    point_ids: tuple[str, ...]
-    tracker_index: IntArray
-    point_index: IntArray
-    distance: Array
-    sigma: Array
-
-    def __post_init__(self) -> None:
-        src = "distance readings"
-        object.__setattr__(self, "tracker_ids", _ids(self.tracker_ids, "tracker_ids"))
-        object.__setattr__(self, "point_ids", _ids(self.point_ids, "point_ids"))
-        ti = np.asarray(self.tracker_index)
-        pi = np.asarray(self.point_index)
-        d = np.asarray(self.distance, dtype=float)
-        s = np.broadcast_to(np.asarray(self.sigma, dtype=float), d.shape).copy()
-        k = d.shape[0] if d.ndim == 1 else -1
-        if d.ndim != 1 or ti.shape != (k,) or pi.shape != (k,):
-            raise DataError(f"tracker_index {ti.shape}, point_index {pi.shape}, distance {d.shape} must all be (k,)", source=src)
-        if not (np.issubdtype(ti.dtype, np.integer) and np.issubdtype(pi.dtype, np.integer)):
-            raise DataError("tracker_index and point_index must be integer arrays", source=src)
-        m, n = len(self.tracker_ids), len(self.point_ids)
-        bad = (ti < 0) | (ti >= m) | (pi < 0) | (pi >= n)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise DataError(f"reading {i}: index ({ti[i]}, {pi[i]}) outside {m} trackers x {n} points", source=src)
-
-        def where(i: int) -> str:
-            return f"reading {i} (tracker {self.tracker_ids[ti[i]]}, point {self.point_ids[pi[i]]})"
-
-        bad = ~np.isfinite(d)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise DataError(f"{where(i)}: distance is {d[i]}, expected a finite number of mm", source=src)
-        bad = d <= 0
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise DataError(f"{where(i)}: distance {d[i]} mm, expected > 0", source=src)
-        bad = ~(np.isfinite(s) & (s > 0))
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise DataError(f"{where(i)}: sigma {s[i]} mm, expected finite and > 0", source=src)
-        key = ti.astype(np.int64) * n + pi
-        order = np.argsort(key, kind="stable")
-        dup = np.flatnonzero(np.diff(key[order]) == 0)
-        if dup.size:
-            i = int(order[dup[0] + 1])
-            raise DataError(f"{where(i)}: the same tracker read the same point twice", source=src)
-        object.__setattr__(self, "tracker_index", ti.astype(np.intp))
-        object.__setattr__(self, "point_index", pi.astype(np.intp))
-        object.__setattr__(self, "distance", d)
-        object.__setattr__(self, "sigma", s)
-
-    @classmethod
-    def from_matrix(cls, tracker_ids: ArrayLike, point_ids: ArrayLike, distances: ArrayLike, sigma: ArrayLike) -> DistanceReadings:
-        """Readings from a dense ``(m, n)`` matrix of distances (mm) and matching/broadcast sigmas (mm)."""
-        D = np.asarray(distances, dtype=float)
-        tid, pid = list(np.ravel(tracker_ids)), list(np.ravel(point_ids))
-        if D.shape != (len(tid), len(pid)):
-            raise DataError(f"distances must be ({len(tid)}, {len(pid)}), got {D.shape}", source="distance readings")
-        S = np.broadcast_to(np.asarray(sigma, dtype=float), D.shape)
-        ti, pi = np.meshgrid(np.arange(D.shape[0]), np.arange(D.shape[1]), indexing="ij")
-        return cls(tuple(tid), tuple(pid), ti.ravel(), pi.ravel(), D.ravel(), S.ravel())
-
-    @property
-    def n_trackers(self) -> int:
-        return len(self.tracker_ids)
-
-    @property
-    def n_points(self) -> int:
-        return len(self.point_ids)
-
-    def subset_points(self, point_ids: ArrayLike) -> DistanceReadings:
-        """Readings of the given points only (in that order); unknown ids raise DataError."""
-        want = [str(p) for p in np.ravel(point_ids)]
-        lookup = {p: i for i, p in enumerate(self.point_ids)}
-        missing = [p for p in want if p not in lookup]
-        if missing:
-            raise DataError(f"point ids not in the readings: {missing[:5]}", source="subset_points")
-        new_index = np.full(self.n_points, -1)
-        new_index[[lookup[p] for p in want]] = np.arange(len(want))
-        keep = new_index[self.point_index] >= 0
-        return DistanceReadings(
-            self.tracker_ids,
-            tuple(want),
-            self.tracker_index[keep],
-            new_index[self.point_index[keep]],
-            self.distance[keep],
-            self.sigma[keep],
-        )
-
-
-@dataclass(frozen=True)
-class TrackerDistances:
-    """What one observation station's trackers report: distances, and no uncertainty.
-
-    A tracker gives its readings; how uncertain they are is the device's published figure, which
-    the procedure states (:meth:`with_sigma`, the workshop's ``network.distance_noise_um``). Fields
-    as in :class:`DistanceReadings`, without ``sigma``.
-    """
-
-    tracker_ids: tuple[str, ...]
-    point_ids: tuple[str, ...]
-    tracker_index: IntArray
-    point_index: IntArray
-    distance: Array
-
-    @classmethod
-    def of(cls, readings: DistanceReadings) -> TrackerDistances:
-        """The reply of a tracker that took ``readings`` (their sigma dropped)."""
-        return cls(
-            readings.tracker_ids,
-            readings.point_ids,
-            readings.tracker_index.copy(),
-            readings.point_index.copy(),
-            readings.distance.copy(),
-        )
-
-    def with_sigma(self, sigma_mm: float | ArrayLike) -> DistanceReadings:
-        """The readings with a stated standard deviation (mm, one or one per reading); validated."""
-        return DistanceReadings(self.tracker_ids, self.point_ids, self.tracker_index, self.point_index, self.distance, sigma_mm)
-
-
-def min_points(n_trackers: int, *, offsets: bool = False) -> int:
-    """Smallest number of points, each read by all trackers, that determines eqs. (4)-(5).
-
-    ``m n >= 3m - 6 + 3n (+ m)``; e.g. 6 for four trackers (the paper), 10 with offsets.
-
-    >>> min_points(4), min_points(4, offsets=True), min_points(6)
-    (6, 10, 4)
-    """
-    m = int(n_trackers)
-    if m < 4:
-        raise DataError(f"multilateration needs at least 4 trackers, got {m}", source="min_points")
-    p = 3 * m - 6 + (m if offsets else 0)
-    return max(-(-p // (m - 3)), 1)
-
-
-def _tracker_columns(m: int) -> IntArray:
-    """(m, 3) column of each tracker coordinate in the parameter vector, -1 where fixed by the gauge."""
-    cols = np.full((m, 3), -1, dtype=np.intp)
-    cols[1, 0] = 0
-    cols[2, :2] = (1, 2)
-    cols[3, :] = (3, 4, 5)
-    if m > 4:
-        cols[4:, :] = 6 + np.arange(3 * (m - 4)).reshape(m - 4, 3)
-    return cols
-
-
-def _tracker_parameter_names(tracker_ids: tuple[str, ...], offsets: bool) -> tuple[str, ...]:
-    cols = _tracker_columns(len(tracker_ids))
-    names = [""] * int(cols.max() + 1)
-    for t, row in enumerate(cols):
-        for c, col in enumerate(row):
-            if col >= 0:
-                names[col] = f"{tracker_ids[t]}.{'xyz'[c]}"
-    if offsets:
-        names += [f"{t}.offset" for t in tracker_ids]
-    return tuple(names)
-
-
-def gauge_transform(tracker_positions: ArrayLike) -> Array:
-    """``T_gauge_frame``: the rigid transform that puts trackers into the paper's gauge.
-
-    Parameters
-    ----------
-    tracker_positions : (m, 3) array_like
-        Tracker origins S1..Sm in any right-handed frame (mm), m >= 4.
-
-    Returns
-    -------
-    (4, 4) array
-        ``T`` with ``apply(T, S1) = 0``, ``apply(T, S2)`` on +x, ``apply(T, S3)`` in the xy-plane
-        with y > 0, and ``apply(T, S4)`` with z > 0.
-
-    Raises
-    ------
-    DataError
-        If S1, S2, S3 are collinear or S4 lies below the S1-S2-S3 plane (wrong numbering).
-    """
-    S = np.asarray(tracker_positions, dtype=float)
-    if S.ndim != 2 or S.shape[1] != 3 or S.shape[0] < 4:
-        raise DataError(f"expected (m >= 4, 3) tracker positions, got {S.shape}", source="gauge_transform")
-    ex = S[1] - S[0]
-    ex = ex / np.linalg.norm(ex)
-    v = S[2] - S[0]
-    ez = np.cross(ex, v)
-    nz = np.linalg.norm(ez)
-    if nz < 1e-9 * np.linalg.norm(v):
-        raise DataError("trackers S1, S2, S3 are collinear: the gauge is undefined", source="gauge_transform")
-    ez = ez / nz
-    if ez @ (S[3] - S[0]) <= 0:
-        raise DataError(
-            "S4 lies below the plane S1-S2-S3 (negative triple product): renumber the trackers",
-            source="gauge_transform",
-        )
-    ey = np.cross(ez, ex)
-    R = np.stack([ex, ey, ez])  # rows: gauge axes in the input frame -> R maps frame -> gauge
-    return homogeneous(R, -R @ S[0])
-
-
-def predicted_distances(tracker_positions: ArrayLike, points: ArrayLike) -> Array:
-    """Distances (mm) ``|P_j - S_t|`` of eq. (4), shape ``(..., m, n)`` for ``(..., m, 3)`` and ``(..., n, 3)``."""
-    S = np.asarray(tracker_positions, dtype=float)
-    P = np.asarray(points, dtype=float)
-    return np.linalg.norm(P[..., None, :, :] - S[..., :, None, :], axis=-1)
 
 
 def trilaterate_linear(tracker_positions: ArrayLike, readings: DistanceReadings) -> Array:
@@ -400,7 +175,7 @@ def _planarity(S: Array) -> float:
 
 
 @dataclass(frozen=True)
-class NetworkSolution:
+class NetworkSolution(Result):
     """Result of :func:`self_calibrate`: one observation station in its gauge frame.
 
     Attributes
@@ -430,8 +205,9 @@ class NetworkSolution:
     condition : float
         Condition number of the (column-scaled) reduced normal matrix of the tracker parameters.
     nfev : int
-    status : int
-        ``least_squares`` status (> 0 converged).
+    solver_status : int
+        ``least_squares``' status (> 0 converged; a solution exists only then, so ``success`` is
+        always True and ``status`` ``"converged"``).
     message : str
     """
 
@@ -449,9 +225,17 @@ class NetworkSolution:
     dof: int
     condition: float
     nfev: int
-    status: int
+    solver_status: int
     message: str
     _gain: Array = field(repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.solver_status > 0
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.success else "not_converged"
 
     def point_index(self, point_ids: ArrayLike) -> IntArray:
         """Indices of the given point ids; unknown ids raise DataError."""
@@ -492,6 +276,88 @@ def _unpack(x: Array, m: int, n: int, offsets: bool) -> tuple[Array, Array, Arra
     o = x[p_t : p_t + m] if offsets else np.zeros(m)
     p0 = p_t + (m if offsets else 0)
     return S, o, x[p0:].reshape(n, 3)
+
+
+def _check_coverage(readings: DistanceReadings, offsets: bool) -> None:
+    """Refuse readings that cannot determine eqs. (4)-(5): too few trackers, points or readings,
+    a point read by fewer than 3 trackers or a tracker reading fewer than 3 points."""
+    m, n = readings.n_trackers, readings.n_points
+    src = "self_calibrate"
+    if m < 4:
+        raise DataError(f"multilateration needs at least 4 trackers, got {m}", source=src)
+    need = min_points(m, offsets=offsets)
+    n_unknown = 3 * m - 6 + (m if offsets else 0) + 3 * n
+    if n < need or readings.distance.size < n_unknown:
+        raise DataError(
+            f"{m} trackers{' with offsets' if offsets else ''} need >= {need} points "
+            f"({m}n >= {3 * m - 6}{f' + {m}' if offsets else ''} + 3n) and >= {n_unknown} readings; "
+            f"got {n} points, {readings.distance.size} readings",
+            source=src,
+        )
+    per_point = np.bincount(readings.point_index, minlength=n)
+    if (per_point < 3).any():
+        j = int(np.argmax(per_point < 3))
+        raise DataError(f"point {readings.point_ids[j]} is read by {per_point[j]} trackers, need >= 3", source=src)
+    per_tracker = np.bincount(readings.tracker_index, minlength=m)
+    if (per_tracker < 3).any():
+        t = int(np.argmax(per_tracker < 3))
+        raise DataError(f"tracker {readings.tracker_ids[t]} reads {per_tracker[t]} points, need >= 3", source=src)
+
+
+def _start_layout(
+    readings: DistanceReadings, initial_trackers: ArrayLike | None, initial_points: ArrayLike | None, min_planarity: float
+) -> tuple[Array, Array]:
+    """Start trackers ``S0`` ``(m, 3)`` and points ``P0`` ``(n, 3)`` in the gauge frame.
+
+    Trackers from the closed form of the distances or from ``initial_trackers`` moved into the
+    gauge (near-coplanar ones refused); points by linear trilateration or from ``initial_points``
+    (same frame as ``initial_trackers``).
+    """
+    m, n = readings.n_trackers, readings.n_points
+    src = "self_calibrate"
+    if initial_trackers is None:
+        S0 = _closed_form_trackers(readings)
+        T0 = np.eye(4)
+    else:
+        S_in = np.asarray(initial_trackers, dtype=float)
+        if S_in.shape != (m, 3) or not np.isfinite(S_in).all():
+            raise DataError(f"initial_trackers must be finite ({m}, 3), got {S_in.shape}", source=src)
+        T0 = gauge_transform(S_in)
+        S0 = apply(T0, S_in)
+    plan = _planarity(S0)
+    if plan < min_planarity:
+        raise DataError(
+            f"trackers are nearly coplanar (out-of-plane/in-plane spread {plan:.3f} < {min_planarity}); "
+            "eqs. (4)-(5) are singular, move one tracker out of the plane",
+            source=src,
+        )
+    if initial_points is None:
+        return S0, trilaterate_linear(S0, readings)
+    P_in = np.asarray(initial_points, dtype=float)
+    if P_in.shape != (n, 3) or not np.isfinite(P_in).all():
+        raise DataError(f"initial_points must be finite ({n}, 3), got {P_in.shape}", source=src)
+    return S0, apply(T0, P_in)
+
+
+def _polish_network(schur, x: Array, steps: int) -> Array:
+    """Exact Gauss-Newton steps on the Schur-complemented normal equations (``lsmr`` is inexact)."""
+    for _ in range(steps):
+        *_, step, _ = schur(x)
+        x = x + step
+        if np.abs(step).max() < 1e-10 * max(1.0, float(np.abs(x).max())):
+            break
+    return x
+
+
+def _check_solution(S: Array, min_planarity: float) -> None:
+    """Refuse a solution in the mirror layout (``Z4 <= 0``) or with near-coplanar trackers."""
+    if S[3, 2] <= 0:
+        raise IdentificationError("solution flipped to the mirror layout (Z4 <= 0); check the tracker numbering")
+    if _planarity(S) < min_planarity:
+        raise DataError(
+            f"trackers are nearly coplanar (out-of-plane/in-plane spread {_planarity(S):.3f} < {min_planarity})",
+            source="self_calibrate",
+        )
 
 
 def self_calibrate(
@@ -545,55 +411,11 @@ def self_calibrate(
     IdentificationError
         If the adjustment does not converge or its normal matrix is singular.
     """
+    _check_coverage(readings, offsets)
     m, n = readings.n_trackers, readings.n_points
-    src = "self_calibrate"
-    if m < 4:
-        raise DataError(f"multilateration needs at least 4 trackers, got {m}", source=src)
-    need = min_points(m, offsets=offsets)
-    n_unknown = 3 * m - 6 + (m if offsets else 0) + 3 * n
-    if n < need or readings.distance.size < n_unknown:
-        raise DataError(
-            f"{m} trackers{' with offsets' if offsets else ''} need >= {need} points "
-            f"({m}n >= {3 * m - 6}{f' + {m}' if offsets else ''} + 3n) and >= {n_unknown} readings; "
-            f"got {n} points, {readings.distance.size} readings",
-            source=src,
-        )
-    per_point = np.bincount(readings.point_index, minlength=n)
-    if (per_point < 3).any():
-        j = int(np.argmax(per_point < 3))
-        raise DataError(f"point {readings.point_ids[j]} is read by {per_point[j]} trackers, need >= 3", source=src)
-    per_tracker = np.bincount(readings.tracker_index, minlength=m)
-    if (per_tracker < 3).any():
-        t = int(np.argmax(per_tracker < 3))
-        raise DataError(f"tracker {readings.tracker_ids[t]} reads {per_tracker[t]} points, need >= 3", source=src)
-
-    if initial_trackers is None:
-        S0 = _closed_form_trackers(readings)
-        T0 = np.eye(4)
-    else:
-        S_in = np.asarray(initial_trackers, dtype=float)
-        if S_in.shape != (m, 3) or not np.isfinite(S_in).all():
-            raise DataError(f"initial_trackers must be finite ({m}, 3), got {S_in.shape}", source=src)
-        T0 = gauge_transform(S_in)
-        S0 = apply(T0, S_in)
-    plan = _planarity(S0)
-    if plan < min_planarity:
-        raise DataError(
-            f"trackers are nearly coplanar (out-of-plane/in-plane spread {plan:.3f} < {min_planarity}); "
-            "eqs. (4)-(5) are singular, move one tracker out of the plane",
-            source=src,
-        )
-    if initial_points is None:
-        P0 = trilaterate_linear(S0, readings)
-    else:
-        P_in = np.asarray(initial_points, dtype=float)
-        if P_in.shape != (n, 3) or not np.isfinite(P_in).all():
-            raise DataError(f"initial_points must be finite ({n}, 3), got {P_in.shape}", source=src)
-        P0 = apply(T0, P_in)
-
-    cols = _tracker_columns(m)
+    S0, P0 = _start_layout(readings, initial_trackers, initial_points, min_planarity)
     p = 3 * m - 6 + (m if offsets else 0)
-    x0 = np.concatenate([_pack_trackers(S0, cols), np.zeros(m if offsets else 0), P0.ravel()])
+    x0 = np.concatenate([_pack_trackers(S0, _tracker_columns(m)), np.zeros(m if offsets else 0), P0.ravel()])
     fun, jac, schur = _adjustment(readings, offsets)
     schur(x0)  # refuses a singular geometry before iterating (raises IdentificationError)
 
@@ -613,23 +435,11 @@ def self_calibrate(
         )
     if res.status <= 0:
         raise IdentificationError(f"multilateration did not converge: {res.message}")
-    x = res.x
-    # Polish with exact Gauss-Newton steps on the Schur-complemented normal equations (lsmr is inexact).
-    for _ in range(polish_steps):
-        *_, step, _ = schur(x)
-        x = x + step
-        if np.abs(step).max() < 1e-10 * max(1.0, float(np.abs(x).max())):
-            break
+    x = _polish_network(schur, res.x, polish_steps)
     cov_t, point_cov, gain, _, cond = schur(x)
     r = fun(x)
     S, o, P = _unpack(x, m, n, offsets)
-    if S[3, 2] <= 0:
-        raise IdentificationError("solution flipped to the mirror layout (Z4 <= 0); check the tracker numbering")
-    if _planarity(S) < min_planarity:
-        raise DataError(
-            f"trackers are nearly coplanar (out-of-plane/in-plane spread {_planarity(S):.3f} < {min_planarity})",
-            source=src,
-        )
+    _check_solution(S, min_planarity)
     dof = readings.distance.size - x.size
     return NetworkSolution(
         tracker_ids=readings.tracker_ids,
@@ -646,7 +456,7 @@ def self_calibrate(
         dof=int(dof),
         condition=float(cond),
         nfev=int(res.nfev),
-        status=int(res.status),
+        solver_status=int(res.status),
         message=str(res.message),
         _gain=gain,
     )
@@ -750,150 +560,3 @@ def _schur(Jt: Array, H: Array, point_sum: sp.csr_matrix, r: Array) -> tuple[Arr
     dt = cov_t @ (gt - np.einsum("nap,na->p", G, gp))
     dp = np.einsum("nab,nb->na", Dinv, gp) - np.einsum("nap,p->na", G, dt)
     return cov_t, point_cov, G, np.concatenate([dt, dp.ravel()]), cond
-
-
-@dataclass(frozen=True)
-class NetworkPrecision:
-    """Predicted precision of a *planned* observation station (:func:`network_precision`).
-
-    Attributes
-    ----------
-    tracker_covariances : (m, 3, 3) array
-        Covariance of each tracker position in the gauge frame (mm^2); zero where the gauge fixes it.
-    tracker_sigma : (m,) array
-        ``sqrt(trace)`` of each: the 3D standard deviation of the tracker position (mm).
-    point_covariances : (n, 3, 3) array
-        Covariance of each point in the gauge frame (mm^2).
-    point_rms : float
-        ``sqrt(mean trace)`` of the points' covariances in the gauge frame (mm).
-    point_rms_datum_free : float
-        The same after removing the six rigid-motion directions of the whole point set (the
-        minimum-trace datum, mm): the part of the point errors that no rigid station transfer can
-        absorb, i.e. how well the station measures the *shape* of the point set.
-    """
-
-    tracker_covariances: Array
-    tracker_sigma: Array
-    point_covariances: Array
-    point_rms: float
-    point_rms_datum_free: float
-
-    @property
-    def worst_tracker_sigma(self) -> float:
-        """Largest ``tracker_sigma`` (mm)."""
-        return float(self.tracker_sigma.max())
-
-
-def network_precision(tracker_positions: ArrayLike, points: ArrayLike, sigma: float | ArrayLike) -> NetworkPrecision:
-    """Covariances the self-calibration (eqs. 4-5) will have for a planned layout, before any reading.
-
-    The a-priori covariance of :func:`self_calibrate` depends only on the geometry and the reading
-    sigmas, not on the readings, so a layout (trackers and SMR positions from the floor plan) can be
-    judged, and chosen, without truth and without measuring: the normal matrix at the planned
-    geometry, every tracker reading every point, Schur-complemented as in :func:`self_calibrate`
-    (same gauge, so ``tracker_covariances`` equals ``NetworkSolution.tracker_position_covariances()``
-    at the same geometry).
-
-    Parameters
-    ----------
-    tracker_positions : (m, 3) array_like
-        Planned tracker origins in any right-handed frame (mm), numbered as in the gauge
-        (:func:`gauge_transform`), m >= 4.
-    points : (n, 3) array_like
-        Planned SMR centres in the same frame (mm).
-    sigma : float or (m, n) array_like
-        Reading standard deviations (mm).
-
-    Raises
-    ------
-    DataError
-        Bad shapes, numbering that violates the gauge, a point on a tracker.
-    IdentificationError
-        A singular geometry (coplanar trackers, degenerate points).
-    """
-    S_in = np.asarray(tracker_positions, dtype=float)
-    P_in = np.asarray(points, dtype=float)
-    src = "network_precision"
-    if P_in.ndim != 2 or P_in.shape[1] != 3 or P_in.shape[0] < 1 or not np.isfinite(P_in).all():
-        raise DataError(f"points must be finite (n, 3), got {P_in.shape}", source=src)
-    T = gauge_transform(S_in)
-    S, P = apply(T, S_in), apply(T, P_in)
-    m, n = S.shape[0], P.shape[0]
-    sig = np.broadcast_to(np.asarray(sigma, dtype=float), (m, n))
-    if not (np.isfinite(sig).all() and (sig > 0).all()):
-        raise DataError("sigma must be finite and > 0", source=src)
-    if (np.linalg.norm(P[None, :, :] - S[:, None, :], axis=-1) <= 0).any():
-        raise DataError("a planned point coincides with a tracker", source=src)
-    info, Dinv, G = _reduced_information(S, P, sig)
-    Sred = info.sum(axis=0)
-    dscale = 1.0 / np.sqrt(np.clip(np.diag(Sred), 1e-300, None))
-    ev = np.linalg.eigvalsh(Sred * dscale[:, None] * dscale[None, :])
-    if not ev[0] > 1e-12 * ev[-1]:
-        raise IdentificationError("planned layout is singular: trackers coplanar or points degenerate")
-    C_T = np.linalg.inv(Sred)
-    C_T = 0.5 * (C_T + C_T.T)
-    cols = _tracker_columns(m)
-    safe = np.where(cols >= 0, cols, 0)
-    ok = cols >= 0
-    C_trk = np.where(ok[:, :, None] & ok[:, None, :], C_T[safe[:, :, None], safe[:, None, :]], 0.0)
-    C_pts = Dinv + np.einsum("nap,pq,nbq->nab", G, C_T, G)
-    # Datum-free trace: tr(C) - tr((E^T E)^-1 E^T C E), E the (3n, 6) rigid motions of the points.
-    Q = P - P.mean(axis=0)
-    E = np.zeros((n, 3, 6))
-    E[:, :, :3] = np.eye(3)
-    x, y, z = Q.T
-    zero = np.zeros(n)
-    E[:, :, 3:] = np.stack([np.stack([zero, z, -y], -1), np.stack([-z, zero, x], -1), np.stack([y, -x, zero], -1)], 1)
-    GE = np.einsum("nap,nak->pk", G, E)
-    ECE = np.einsum("nak,nab,nbl->kl", E, Dinv, E) + GE.T @ C_T @ GE
-    EE = np.einsum("nak,nal->kl", E, E)
-    tr = float(np.einsum("naa->", C_pts))
-    tr_free = tr - float(np.trace(np.linalg.solve(EE, ECE)))
-    return NetworkPrecision(
-        tracker_covariances=C_trk,
-        tracker_sigma=np.sqrt(np.einsum("mii->m", C_trk)),
-        point_covariances=C_pts,
-        point_rms=float(np.sqrt(tr / n)),
-        point_rms_datum_free=float(np.sqrt(max(tr_free, 0.0) / n)),
-    )
-
-
-def _reduced_information(S: Array, P: Array, sig: Array) -> tuple[Array, Array, Array]:
-    """Per-point contribution to the reduced (points eliminated) normal matrix of the tracker
-    parameters at a planned geometry: ``M_j = J_tj^T J_tj - B_j^T D_j^-1 B_j`` (``(n, p, p)``,
-    additive over points), with ``D_j^-1`` ``(n, 3, 3)`` and ``G_j = D_j^-1 B_j`` ``(n, 3, p)``.
-
-    ``S`` (m, 3) in the gauge, ``P`` (n, 3) in the same frame, ``sig`` (m, n); every tracker reads
-    every point.
-    """
-    m, n = S.shape[0], P.shape[0]
-    diff = P[None, :, :] - S[:, None, :]
-    u = diff / np.linalg.norm(diff, axis=-1)[..., None] / sig[..., None]  # weighted unit vectors (m, n, 3)
-    cols = _tracker_columns(m)
-    p = int(cols.max()) + 1
-    Jt = np.zeros((n, m, p))  # tracker part of the Jacobian, rows grouped per point
-    for t in range(m):
-        for a in range(3):
-            if cols[t, a] >= 0:
-                Jt[:, t, cols[t, a]] = u[t, :, a]
-    H = np.transpose(u, (1, 0, 2))  # (n, m, 3): minus the point part
-    D = np.einsum("nma,nmb->nab", H, H)
-    ev = np.linalg.eigvalsh(D)
-    bad = ~(ev[:, 0] > 1e-10 * ev[:, 2])
-    if bad.any():
-        raise IdentificationError(f"planned point {int(np.argmax(bad))}: its position is undetermined by the trackers")
-    Dinv = np.linalg.inv(D)
-    Bt = -np.einsum("nma,nmp->nap", H, Jt)
-    G = Dinv @ Bt
-    return np.einsum("nmp,nmq->npq", Jt, Jt) - np.einsum("nap,naq->npq", Bt, G), Dinv, G
-
-
-def _tracker_sigma_from_information(info: Array, m: int) -> Array:
-    """``sqrt(trace)`` of each tracker's 3x3 covariance from reduced information matrices ``(..., p, p)``."""
-    C = np.linalg.inv(info)
-    cols = _tracker_columns(m)
-    var = np.zeros(info.shape[:-2] + (m,))
-    for t in range(m):
-        for c in cols[t][cols[t] >= 0]:
-            var[..., t] += C[..., c, c]
-    return np.sqrt(var)
