@@ -122,7 +122,7 @@ def test_target_pose_and_tcp_against_truth_and_covariance(bs, rng):
         T = near_nominal(station, rng)
         r = simulate_sensor_readings(station, target, T, rng)
         m = measure_tcp(station, target, T_ws, r)
-        assert m.measurable and m.p_world is not None
+        assert m.success and m.p_world is not None
         tp = m.target
         th = tp.pose.T[:3, :3] @ T[:3, :3].T
         from scipy.spatial.transform import Rotation
@@ -146,18 +146,18 @@ def test_not_measurable_is_explicit(bs, rng):
     v = r.valid.copy()
     v[4] = False  # U2.S2 reports out of range
     m = measure_tcp(station, target, UncertainPose(np.eye(4), np.zeros((6, 6))), SensorReadings("BS1", r.sensor_ids, d, v))
-    assert not m.measurable and m.p_world is None and m.covariance is None
-    assert "3 of 4 spheres measured, need 4: sphere 2: sensor U2.S2 out of range (no reading)" in m.reason
+    assert not m.success and m.p_world is None and m.covariance is None
+    assert "3 of 4 spheres measured, need 4: sphere 2: sensor U2.S2 out of range (no reading)" in m.message
     # with 3 spheres allowed, the pose is still measured from the other three
     tp = locate_target(station, target, SensorReadings("BS1", r.sensor_ids, d, v), min_spheres=3)
-    assert tp.measurable and np.isnan(tp.spheres.centres[1]).all()
+    assert tp.success and np.isnan(tp.spheres.centres[1]).all()
     d[0] = 120.0  # a reading that claims ok but lies outside the sensor's range
     tp = locate_target(station, target, SensorReadings("BS1", r.sensor_ids, d, r.valid))
-    assert not tp.measurable and "sensor U1.S1 reading 120.000 mm outside [55, 105] mm" in tp.reason
+    assert not tp.success and "sensor U1.S1 reading 120.000 mm outside [55, 105] mm" in tp.message
     # target far away: the simulator reports every sensor invalid, nothing is made up
     far = simulate_sensor_readings(station, target, translation([0, 0, 40]) @ T, rng)
     assert not far.valid.any() and np.isnan(far.distance).all()
-    assert not locate_target(station, target, far).measurable
+    assert not locate_target(station, target, far).success
 
 
 def test_measurable_reasons(bs):
@@ -170,10 +170,10 @@ def test_measurable_reasons(bs):
     }
     for why, T in cases.items():
         m = measurable(station, target, T)
-        assert not m and why in m.reason and "spheres readable, need 4" in m.reason
+        assert not m and why in m.message and "spheres readable, need 4" in m.message
     narrow = design_base_station(range_min=79.0, range_max=81.0)[0]
     m = measurable(narrow, target, translation([0, 0, 3]) @ T0)
-    assert not m and "outside range [79, 81] mm" in m.reason
+    assert not m and "outside range [79, 81] mm" in m.message
     # a beam crossing a neighbouring sphere first is blocked: shift the target by one sphere spacing
     moved = measurable(station, target, translation([150.0, 0, 0]) @ T0)
     assert not moved
@@ -190,7 +190,7 @@ def test_blocked_beam(bs):
     blocker = apply(np.linalg.inv(station.T_station_target_nominal), o + 30.0 * u)
     t5 = SphereTarget(np.vstack([target.centres, blocker]), np.r_[target.radii, 5.0], target.T_target_tcp)
     m = measurable(station, t5, station.T_station_target_nominal, min_spheres=4)
-    assert not m and "sensor U1.S1: beam blocked by another sphere" in m.reason
+    assert not m and "sensor U1.S1: beam blocked by another sphere" in m.message
 
 
 def test_measurable_volume_consistent_with_measurable(bs):

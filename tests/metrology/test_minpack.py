@@ -28,7 +28,7 @@ def test_lm_equals_least_squares_to_the_bit(seed, max_nfev):
     ref = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-14, ftol=1e-14, max_nfev=max_nfev)
     got = lm(fun, x0, jac, xtol=1e-14, ftol=1e-14, max_nfev=max_nfev)
     assert np.array_equal(got.x, ref.x)
-    assert (got.status, got.nfev, got.message) == (ref.status, ref.nfev, ref.message)
+    assert (got.solver_status, got.nfev, got.message) == (ref.status, ref.nfev, ref.message)
 
 
 def test_lm_refuses_what_least_squares_refuses():

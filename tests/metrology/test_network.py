@@ -45,7 +45,7 @@ def test_world_station_through_a_transfer_agrees_with_covariance(rng):
     T_st = station.T_station_target_nominal
     m = measure_tcp(station, target, pose, simulate_sensor_readings(station, target, T_st, rng))
     truth = apply(T_WS @ T_st, target.T_target_tcp[:3, 3])
-    assert m.measurable and np.linalg.norm(m.p_world - truth) < 5 * np.sqrt(np.trace(m.covariance))
+    assert m.success and np.linalg.norm(m.p_world - truth) < 5 * np.sqrt(np.trace(m.covariance))
     assert np.sqrt(np.trace(m.covariance)) < 0.1
 
 

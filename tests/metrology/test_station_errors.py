@@ -103,7 +103,7 @@ def test_as_built_geometry_bias_in_the_tcp_matches_the_certificate_covariance(de
         true_tg = as_built_target(tg, tol_t, rng, radius_tolerance_mm=tol_r)
         T = pose_near_nominal(st, rng)
         m = measure_tcp(est_st, est_tg, exact, simulate_sensor_readings(true_st, true_tg, T, rng))
-        assert m.measurable
+        assert m.success
         e = m.p_world - apply(T, tg.T_target_tcp[:3, 3])
         C = m.contributions["station_geometry"] + m.contributions["target_geometry"]
         z.append(e @ np.linalg.solve(C, e))
@@ -183,7 +183,7 @@ def test_error_paths(design, rng):
         replace(tg, radius_sigma_mm=-0.1)
     r = simulate_sensor_readings(st, tg, st.T_station_target_nominal @ from_xyz_euler([0, 0, 40.0], [0, 0, 0]), rng)
     tp = locate_target(st, tg, r)
-    assert not tp.measurable
+    assert not tp.success
     with pytest.raises(DataError, match="not measurable: no sensitivities"):
         tcp_reading_jacobian(tg, tp)
 

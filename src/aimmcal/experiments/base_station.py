@@ -179,8 +179,8 @@ def run_base_station_experiment(
         T_ws = cal.T_world_station[station.name]
         readings = simulate_sensor_readings(true_station, true_target, T_st, rng)
         m = measure_tcp(est_station, est_target, T_ws, readings)
-        if not m.measurable or m.p_world is None or m.covariance is None or m.target.pose is None:
-            raise DataError(f"trial not measurable: {m.reason}", source="run_base_station_experiment")
+        if not m.success or m.p_world is None or m.covariance is None or m.target.pose is None:
+            raise DataError(f"trial not measurable: {m.message}", source="run_base_station_experiment")
         p_s_true = apply(T_st, p_tcp)
         p_w_true = apply(T_WORLD_STATION_TRUE, p_s_true)
         p_s_hat = apply(m.target.pose.T, p_tcp)

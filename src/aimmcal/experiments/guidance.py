@@ -311,11 +311,11 @@ def _station() -> _Station:
     station, target = design_base_station()
 
     def in_range(T: Array) -> bool:
-        return bool(measurable(station, target, T).ok)
+        return bool(measurable(station, target, T).success)
 
     def measure_um(T: Array, rng: np.random.Generator) -> float:
         tp = locate_target(station, target, simulate_sensor_readings(station, target, T, rng))
-        if not tp.measurable or tp.pose is None:
+        if not tp.success or tp.pose is None:
             return float("nan")
         return float(np.linalg.norm(tp.pose.T[:3, 3] - T[:3, 3]) * 1000.0)
 

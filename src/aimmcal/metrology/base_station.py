@@ -46,6 +46,7 @@ from aimmcal.metrology.station_model import (
     predict_readings,
 )
 from aimmcal.metrology.transfer import PointSet, UncertainPose, station_transfer
+from aimmcal.result import Result
 from aimmcal.transforms import Array, skew
 
 __all__ = [
@@ -91,8 +92,12 @@ def _align(station: BaseStation, readings: SensorReadings) -> tuple[Array, np.nd
 
 
 @dataclass(frozen=True)
-class SphereFit:
+class SphereFit(Result):
     """Sphere centres from one set of readings (station frame).
+
+    ``success`` is True when every sphere was measured; ``status`` is ``"all_measured"``,
+    ``"partly_measured"`` or ``"not_measured"`` and ``message`` joins the per-sphere reasons of
+    the spheres not measured (``"ok"`` when all were).
 
     Attributes
     ----------
@@ -125,20 +130,25 @@ class SphereFit:
     gradients: Array | None = None
     reading_along: Array | None = None
 
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.measured))
 
-def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: SensorReadings, *, max_nfev: int = 50) -> SphereFit:
-    """Least-squares sphere centres of known radius from displacement readings.
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "all_measured"
+        return "partly_measured" if np.any(self.measured) else "not_measured"
 
-    For sensor k on sphere j the predicted reading is the first intersection of its beam with the
-    sphere: ``s_k(c) = u.(c - o) - sqrt(r^2 - |(c - o) x u|^2)``, with
-    ``d s_k / d c = n_k / (u . n_k)`` (``n_k`` the outward normal at the hit point). The residuals
-    ``(d_k - s_k(c_j)) / sigma_k`` of all measured spheres are solved in one ``least_squares`` call;
-    the start is ``o + (d + r) u`` averaged over the sphere's sensors.
-    """
-    d, valid = _align(station, readings)
-    q = target.centres.shape[0]
+    @property
+    def message(self) -> str:
+        return "; ".join(r for r in self.reasons if r != "ok") or "ok"
+
+
+def _sphere_reasons(station: BaseStation, d: Array, valid: np.ndarray, q: int) -> tuple[np.ndarray, list[str]]:
+    """Which of the ``q`` spheres are measured (>= 3 sensors aimed at it, all reading in range)
+    and per sphere ``"ok"`` or why not (the first sensor that failed)."""
     si = station.sphere_index
-    k = d.size
     in_range = valid & (d >= station.range_min) & (d <= station.range_max)
     reasons = []
     measured = np.zeros(q, bool)
@@ -159,32 +169,29 @@ def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: Sen
         else:
             reasons.append("ok")
             measured[j] = True
-    centres = np.full((q, 3), np.nan)
-    covs = np.full((q, 3, 3), np.nan)
-    resid = np.full(k, np.nan)
-    use = measured[si]
-    if not measured.any():
-        return SphereFit(measured, centres, covs, resid, tuple(reasons))
-    spheres = np.flatnonzero(measured)
-    col = np.full(q, -1)
-    col[spheres] = np.arange(spheres.size)
-    o, u, s, r = station.origins[use], station.directions[use], station.sigma[use], target.radii[si[use]]
-    dk = d[use]
-    cj = col[si[use]]
-    c0 = np.zeros((spheres.size, 3))
-    np.add.at(c0, cj, o + (dk + r)[:, None] * u)
-    c0 /= np.bincount(cj, minlength=spheres.size)[:, None]
+    return measured, reasons
 
-    last: list = [None, None]  # the solver asks for the residuals and the Jacobian at the same x in turn
 
-    def pieces(x: Array) -> tuple[Array, Array]:
-        key = x.tobytes()
-        if last[0] != key:
-            last[0], last[1] = key, _pieces(x)
-        return last[1]
+@dataclass(frozen=True)
+class _SphereObjective:
+    """Readings of the used sensors against spheres of known radius: residuals and Jacobian.
 
-    def _pieces(x: Array) -> tuple[Array, Array]:
-        c = x.reshape(-1, 3)[cj]
+    Sensor ``i`` (origin ``o_i``, direction ``u_i``, sigma ``s_i``) reads ``dk_i`` on the sphere of
+    radius ``r_i`` whose centre is block ``cj_i`` of ``x`` (``(n_spheres, 3)`` flattened).
+    """
+
+    o: Array
+    u: Array
+    s: Array
+    r: Array
+    dk: Array
+    cj: np.ndarray
+
+    def readings(self, x: Array) -> tuple[Array, Array]:
+        """Predicted readings ``s_k(c) = u.(c - o) - sqrt(r^2 - |(c - o) x u|^2)`` and their
+        gradients ``d s_k / d c = n_k / (u . n_k)`` (``n_k`` the outward normal at the hit point)."""
+        o, u, r = self.o, self.u, self.r
+        c = x.reshape(-1, 3)[self.cj]
         w = c - o
         along = np.einsum("ij,ij->i", w, u)
         perp = w - along[:, None] * u
@@ -195,36 +202,70 @@ def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: Sen
         grad = n / np.einsum("ij,ij->i", u, n)[:, None]
         return pred, grad
 
-    def fun(x: Array) -> Array:
-        return (dk - pieces(x)[0]) / s
+    def residuals(self, x: Array) -> Array:
+        return (self.dk - self.readings(x)[0]) / self.s
 
-    def jac(x: Array) -> Array:
-        J = np.zeros((dk.size, x.size))
-        g = -pieces(x)[1] / s[:, None]
-        J[np.arange(dk.size)[:, None], 3 * cj[:, None] + np.arange(3)] = g
+    def jacobian(self, x: Array) -> Array:
+        J = np.zeros((self.dk.size, x.size))
+        g = -self.readings(x)[1] / self.s[:, None]
+        J[np.arange(self.dk.size)[:, None], 3 * self.cj[:, None] + np.arange(3)] = g
         return J
 
+
+def _centre_covariances(J: Array, spheres: np.ndarray) -> Array:
+    """``(N_j)^-1`` ``(ns, 3, 3)`` per measured sphere from its columns of ``J``; a sphere whose
+    beams leave its centre undetermined raises :class:`IdentificationError`."""
+    blocks = np.stack([J[:, 3 * i : 3 * i + 3] for i in range(spheres.size)])  # (ns, m, 3)
+    N = np.einsum("smi,smj->sij", blocks, blocks)
+    ev = np.linalg.eigvalsh(N)
+    if (ev[:, 0] <= 1e-12 * ev[:, 2]).any():
+        j = int(spheres[np.argmax(ev[:, 0] <= 1e-12 * ev[:, 2])])
+        raise IdentificationError(f"sphere {j + 1}: centre undetermined by its sensors (degenerate beams)")
+    return np.linalg.inv(N)
+
+
+def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: SensorReadings, *, max_nfev: int = 50) -> SphereFit:
+    """Least-squares sphere centres of known radius from displacement readings.
+
+    For sensor k on sphere j the predicted reading is the first intersection of its beam with the
+    sphere: ``s_k(c) = u.(c - o) - sqrt(r^2 - |(c - o) x u|^2)``, with
+    ``d s_k / d c = n_k / (u . n_k)`` (``n_k`` the outward normal at the hit point). The residuals
+    ``(d_k - s_k(c_j)) / sigma_k`` of all measured spheres are solved in one ``least_squares`` call;
+    the start is ``o + (d + r) u`` averaged over the sphere's sensors.
+    """
+    d, valid = _align(station, readings)
+    q = target.centres.shape[0]
+    si = station.sphere_index
+    k = d.size
+    measured, reasons = _sphere_reasons(station, d, valid, q)
+    centres = np.full((q, 3), np.nan)
+    covs = np.full((q, 3, 3), np.nan)
+    resid = np.full(k, np.nan)
+    use = measured[si]
+    if not measured.any():
+        return SphereFit(measured, centres, covs, resid, tuple(reasons))
+    spheres = np.flatnonzero(measured)
+    col = np.full(q, -1)
+    col[spheres] = np.arange(spheres.size)
+    obj = _SphereObjective(
+        station.origins[use], station.directions[use], station.sigma[use], target.radii[si[use]], d[use], col[si[use]]
+    )
+    c0 = np.zeros((spheres.size, 3))
+    np.add.at(c0, obj.cj, obj.o + (obj.dk + obj.r)[:, None] * obj.u)
+    c0 /= np.bincount(obj.cj, minlength=spheres.size)[:, None]
     with single_blas_thread():
-        res = lm(fun, c0.ravel(), jac, xtol=1e-14, ftol=1e-14, max_nfev=max_nfev)
-        if res.status <= 0:
-            raise IdentificationError(f"sphere-centre fit did not converge: {res.message}")
-        J = jac(res.x)
-        blocks = np.stack([J[:, 3 * i : 3 * i + 3] for i in range(spheres.size)])  # (ns, m, 3)
-        N = np.einsum("smi,smj->sij", blocks, blocks)
-        ev = np.linalg.eigvalsh(N)
-        if (ev[:, 0] <= 1e-12 * ev[:, 2]).any():
-            j = int(spheres[np.argmax(ev[:, 0] <= 1e-12 * ev[:, 2])])
-            raise IdentificationError(f"sphere {j + 1}: centre undetermined by its sensors (degenerate beams)")
-        C = np.linalg.inv(N)
+        res = lm(obj.residuals, c0.ravel(), obj.jacobian, xtol=1e-14, ftol=1e-14, max_nfev=max_nfev)
+        res.require(source="sphere-centre fit did not converge")
+        C = _centre_covariances(obj.jacobian(res.x), spheres)
     centres[spheres] = res.x.reshape(-1, 3)
     covs[spheres] = C
-    pred, grad = pieces(res.x)
-    resid[use] = dk - pred
+    pred, grad = obj.readings(res.x)
+    resid[use] = obj.dk - pred
     # d c / d d = (G^T W G)^-1 G^T W per sphere, with G the reading gradients and W = 1/sigma^2
     H = np.full((q, 3, k), np.nan)
     H[spheres] = 0.0
     used = np.flatnonzero(use)
-    H[si[used], :, used] = np.einsum("nij,nj->ni", C[cj], grad / s[:, None] ** 2)
+    H[si[used], :, used] = np.einsum("nij,nj->ni", C[obj.cj], grad / obj.s[:, None] ** 2)
     g_all = np.full((k, 3), np.nan)
     g_all[used] = grad
     s_all = np.full(k, np.nan)
@@ -233,13 +274,15 @@ def fit_sphere_centres(station: BaseStation, target: SphereTarget, readings: Sen
 
 
 @dataclass(frozen=True)
-class TargetPose:
+class TargetPose(Result):
     """Result of :func:`locate_target`.
 
     Attributes
     ----------
-    measurable : bool
-    reason : str
+    success : bool
+        The target pose was measured.
+    message : str
+        ``"measurable"`` or why not (``"3 of 4 spheres measured, need 4: ..."``).
     pose : UncertainPose or None
         ``T_station_target`` with its 6x6 covariance (None when not measurable).
     spheres : SphereFit
@@ -254,13 +297,18 @@ class TargetPose:
         Their covariances from the pose covariance (mm^2, first order; each centre separately).
     """
 
-    measurable: bool
-    reason: str
+    success: bool
+    message: str
     pose: UncertainPose | None
     spheres: SphereFit
     sigma0: float
     centres: Array | None = None
     centre_covariances: Array | None = None
+
+    @property
+    def status(self) -> str:
+        """``"measurable"`` or ``"not_measurable"``."""
+        return "measurable" if self.success else "not_measurable"
 
 
 def locate_target(
@@ -330,13 +378,15 @@ def locate_station(station: BaseStation, smr_world: PointSet, *, joint_covarianc
 
 
 @dataclass(frozen=True)
-class TcpMeasurement:
+class TcpMeasurement(Result):
     """The TCP in the world from one set of base-station readings, or *not measurable*.
 
     Attributes
     ----------
-    measurable : bool
-    reason : str
+    success : bool
+        The TCP was measured.
+    message : str
+        ``"measurable"`` or why not (the target pose's message).
     p_world : (3,) array or None
         TCP position in the world (mm).
     covariance : (3, 3) array or None
@@ -355,13 +405,18 @@ class TcpMeasurement:
         The station-frame result (pose, sphere centres, reasons).
     """
 
-    measurable: bool
-    reason: str
+    success: bool
+    message: str
     p_world: Array | None
     covariance: Array | None
     contributions: dict[str, Array] | None
     T_world_tcp: Array | None
     target: TargetPose
+
+    @property
+    def status(self) -> str:
+        """``"measurable"`` or ``"not_measurable"``."""
+        return "measurable" if self.success else "not_measurable"
 
 
 def measure_tcp(
@@ -382,8 +437,8 @@ def measure_tcp(
     reason (e.g. ``"3 of 4 spheres measured, need 4: sphere 2: sensor U2.S1 out of range"``).
     """
     tp = locate_target(station, target, readings, min_spheres=min_spheres)
-    if not tp.measurable or tp.pose is None:
-        return TcpMeasurement(False, tp.reason, None, None, None, None, tp)
+    if not tp.success or tp.pose is None:
+        return TcpMeasurement(False, tp.message, None, None, None, None, tp)
     p_target = target.T_target_tcp[:3, 3]
     p_station, C_read = tp.pose.transform_points(p_target)
     p_world, C_pose = T_world_station.transform_points(p_station)

@@ -23,6 +23,7 @@ from aimmcal.errors import DataError
 from aimmcal.metrology.base_station import BaseStation, locate_station
 from aimmcal.metrology.multilateration import DistanceReadings, NetworkSolution, self_calibrate
 from aimmcal.metrology.transfer import PointSet, UncertainPose, adjust_stations, station_transfer
+from aimmcal.result import Result
 
 __all__ = ["NetworkCalibration", "calibrate_network", "network_point_set"]
 
@@ -33,8 +34,8 @@ def network_point_set(solution: NetworkSolution, name: str = "") -> PointSet:
 
 
 @dataclass(frozen=True)
-class NetworkCalibration:
-    """Result of :func:`calibrate_network`.
+class NetworkCalibration(Result):
+    """Result of :func:`calibrate_network` (a failed step raises, so ``success`` is always True).
 
     Attributes
     ----------
@@ -55,6 +56,18 @@ class NetworkCalibration:
     T_world_observation: dict[str, UncertainPose]
     T_world_station: dict[str, UncertainPose]
     smr_observer: dict[str, str]
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "calibrated"
+
+    @property
+    def message(self) -> str:
+        return f"{len(self.solutions)} observation stations, {len(self.T_world_station)} base stations located"
 
 
 def calibrate_network(
@@ -109,49 +122,71 @@ def calibrate_network(
     init = dict(initial_trackers or {})
     sols = {n: self_calibrate(observations[n], offsets=offsets, initial_trackers=init.get(n)) for n in names}
     sets = {n: network_point_set(s, n) for n, s in sols.items()}
-    if world_points is not None:
-        in_ref = set(sets[ref].ids)
-        common = [i for i in world_points.ids if i in in_ref]
-        tr = station_transfer(world_points, sets[ref], ids=common)
-        T_world_ref = tr.pose
-    else:
-        T_world_ref = UncertainPose(np.eye(4), np.zeros((6, 6)))
-    if len(names) == 1:
-        T_ref_obs = {ref: UncertainPose(np.eye(4), np.zeros((6, 6)))}
-    elif len(names) == 2:
-        other = names[1] if names[0] == ref else names[0]
-        in_other = set(sets[other].ids)
-        common = [i for i in sets[ref].ids if i in in_other]
-        if len(common) < 3:
-            raise DataError(f"stations {ref} and {other} share {len(common)} points, need >= 3", source="calibrate_network")
-        T_ref_obs = {
-            ref: UncertainPose(np.eye(4), np.zeros((6, 6))),
-            other: station_transfer(sets[ref], sets[other], ids=common).pose,
-        }
-    else:
-        T_ref_obs = adjust_stations(sets, ref).poses
+    T_world_ref = _world_from_reference(world_points, sets[ref])
+    T_ref_obs = _tie_stations(sets, ref)
     T_world_obs = {n: T_world_ref.compose(T_ref_obs[n]) for n in names}
     poses, observer = {}, {}
-    measured = {n: set(sols[n].point_ids) for n in names}
     for bs in base_stations:
-        who = [n for n in ([ref] + [x for x in names if x != ref]) if set(bs.smr_ids) <= measured[n]]
-        if not who:
-            raise DataError(
-                f"base station {bs.name}: SMRs {list(bs.smr_ids)} are not all read by any one observation station",
-                source="calibrate_network",
-            )
-        n = who[0]
-        sol = sols[n]
-        local = sol.point_positions[sol.point_index(bs.smr_ids)]
-        C_local = sol.joint_point_covariance(bs.smr_ids)
-        p_world, C_world = T_world_obs[n].transform_points_joint(local, C_local)
-        if smr_point_covariance is not None:
-            Cp = np.asarray(smr_point_covariance, dtype=float)
-            if Cp.shape != (3, 3) or not np.isfinite(Cp).all():
-                raise DataError(f"smr_point_covariance must be a finite (3, 3) array, got {Cp.shape}", source="calibrate_network")
-            C_world = C_world + np.kron(np.eye(len(bs.smr_ids)), Cp)
-        blocks = np.stack([C_world[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(bs.smr_ids))])
-        smr = PointSet(bs.smr_ids, p_world, blocks, "world")
-        poses[bs.name] = locate_station(bs, smr, joint_covariance=C_world)
+        n = _observer_of(bs, sols, ref)
+        poses[bs.name] = _locate_base_station(bs, sols[n], T_world_obs[n], smr_point_covariance)
         observer[bs.name] = n
     return NetworkCalibration(ref, sols, T_world_obs, poses, observer)
+
+
+def _identity_pose() -> UncertainPose:
+    return UncertainPose(np.eye(4), np.zeros((6, 6)))
+
+
+def _world_from_reference(world_points: PointSet | None, reference: PointSet) -> UncertainPose:
+    """``T_world_reference``: fitted to the monuments the reference station read, else the identity."""
+    if world_points is None:
+        return _identity_pose()
+    in_ref = set(reference.ids)
+    common = [i for i in world_points.ids if i in in_ref]
+    return station_transfer(world_points, reference, ids=common).pose
+
+
+def _tie_stations(sets: Mapping[str, PointSet], ref: str) -> dict[str, UncertainPose]:
+    """``T_ref_observation`` of every station from the common points: one transfer for two
+    stations, the joint adjustment for more."""
+    names = list(sets)
+    if len(names) == 1:
+        return {ref: _identity_pose()}
+    if len(names) > 2:
+        return adjust_stations(sets, ref).poses
+    other = names[1] if names[0] == ref else names[0]
+    in_other = set(sets[other].ids)
+    common = [i for i in sets[ref].ids if i in in_other]
+    if len(common) < 3:
+        raise DataError(f"stations {ref} and {other} share {len(common)} points, need >= 3", source="calibrate_network")
+    return {ref: _identity_pose(), other: station_transfer(sets[ref], sets[other], ids=common).pose}
+
+
+def _observer_of(bs: BaseStation, sols: Mapping[str, NetworkSolution], ref: str) -> str:
+    """The first observation station (the reference first) that read all of ``bs``'s SMRs."""
+    names = list(sols)
+    for n in [ref] + [x for x in names if x != ref]:
+        if set(bs.smr_ids) <= set(sols[n].point_ids):
+            return n
+    raise DataError(
+        f"base station {bs.name}: SMRs {list(bs.smr_ids)} are not all read by any one observation station",
+        source="calibrate_network",
+    )
+
+
+def _locate_base_station(
+    bs: BaseStation, sol: NetworkSolution, T_world_obs: UncertainPose, smr_point_covariance: np.ndarray | None
+) -> UncertainPose:
+    """``T_world_station`` from the station's SMRs as ``sol`` measured them, in the world, with their
+    joint covariance (plus ``smr_point_covariance`` per SMR)."""
+    local = sol.point_positions[sol.point_index(bs.smr_ids)]
+    C_local = sol.joint_point_covariance(bs.smr_ids)
+    p_world, C_world = T_world_obs.transform_points_joint(local, C_local)
+    if smr_point_covariance is not None:
+        Cp = np.asarray(smr_point_covariance, dtype=float)
+        if Cp.shape != (3, 3) or not np.isfinite(Cp).all():
+            raise DataError(f"smr_point_covariance must be a finite (3, 3) array, got {Cp.shape}", source="calibrate_network")
+        C_world = C_world + np.kron(np.eye(len(bs.smr_ids)), Cp)
+    blocks = np.stack([C_world[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] for i in range(len(bs.smr_ids))])
+    smr = PointSet(bs.smr_ids, p_world, blocks, "world")
+    return locate_station(bs, smr, joint_covariance=C_world)

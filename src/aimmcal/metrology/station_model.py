@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_transform, translation
 
 __all__ = [
@@ -182,24 +183,11 @@ class BaseStation:
         _check_sigma(self.certificate_sigma_rad, "certificate_sigma_rad", src)
         ids = tuple(str(s) for s in self.sensor_ids)
         k = len(ids)
-        o = np.asarray(self.origins, dtype=float)
-        u = np.asarray(self.directions, dtype=float)
-        if o.shape != (k, 3) or u.shape != (k, 3) or not (np.isfinite(o).all() and np.isfinite(u).all()):
-            raise DataError(f"origins/directions must be finite ({k}, 3), got {o.shape}, {u.shape}", source=src)
-        norm = np.linalg.norm(u, axis=1)
-        if (np.abs(norm - 1.0) > 1e-9).any():
-            i = int(np.argmax(np.abs(norm - 1.0) > 1e-9))
-            raise DataError(f"sensor {ids[i]}: direction is not a unit vector (norm {norm[i]:.6f})", source=src)
+        o, u = _checked_beams(ids, self.origins, self.directions, src)
         si = np.asarray(self.sphere_index)
         if si.shape != (k,) or not np.issubdtype(si.dtype, np.integer) or (si < 0).any():
             raise DataError(f"sphere_index must be (k,) non-negative integers, got {si.shape}", source=src)
-        lo = np.broadcast_to(np.asarray(self.range_min, dtype=float), (k,)).copy()
-        hi = np.broadcast_to(np.asarray(self.range_max, dtype=float), (k,)).copy()
-        s = np.broadcast_to(np.asarray(self.sigma, dtype=float), (k,)).copy()
-        if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo >= 0).all() and (hi > lo).all()):
-            raise DataError("sensor ranges must satisfy 0 <= range_min < range_max", source=src)
-        if not (np.isfinite(s).all() and (s > 0).all()):
-            raise DataError("sensor sigma must be finite and > 0", source=src)
+        lo, hi, s = _checked_sensor_ranges(k, self.range_min, self.range_max, self.sigma, src)
         smr = np.asarray(self.smr_positions, dtype=float)
         if smr.ndim != 2 or smr.shape[1] != 3 or smr.shape[0] < 3 or smr.shape[0] != len(self.smr_ids):
             raise DataError(f"need >= 3 SMR positions (s, 3) matching smr_ids, got {smr.shape}", source=src)
@@ -215,6 +203,34 @@ class BaseStation:
         object.__setattr__(self, "smr_ids", tuple(str(i) for i in self.smr_ids))
         object.__setattr__(self, "smr_positions", smr)
         object.__setattr__(self, "T_station_target_nominal", check_transform(self.T_station_target_nominal, src))
+
+
+def _checked_beams(ids: tuple[str, ...], origins: ArrayLike, directions: ArrayLike, src: str) -> tuple[Array, Array]:
+    """Sensor origins and unit beam directions ``(k, 3)`` as float arrays, or :class:`DataError`."""
+    k = len(ids)
+    o = np.asarray(origins, dtype=float)
+    u = np.asarray(directions, dtype=float)
+    if o.shape != (k, 3) or u.shape != (k, 3) or not (np.isfinite(o).all() and np.isfinite(u).all()):
+        raise DataError(f"origins/directions must be finite ({k}, 3), got {o.shape}, {u.shape}", source=src)
+    norm = np.linalg.norm(u, axis=1)
+    if (np.abs(norm - 1.0) > 1e-9).any():
+        i = int(np.argmax(np.abs(norm - 1.0) > 1e-9))
+        raise DataError(f"sensor {ids[i]}: direction is not a unit vector (norm {norm[i]:.6f})", source=src)
+    return o, u
+
+
+def _checked_sensor_ranges(
+    k: int, range_min: ArrayLike, range_max: ArrayLike, sigma: ArrayLike, src: str
+) -> tuple[Array, Array, Array]:
+    """Per-sensor ``(range_min, range_max, sigma)`` broadcast to ``(k,)``, or :class:`DataError`."""
+    lo = np.broadcast_to(np.asarray(range_min, dtype=float), (k,)).copy()
+    hi = np.broadcast_to(np.asarray(range_max, dtype=float), (k,)).copy()
+    s = np.broadcast_to(np.asarray(sigma, dtype=float), (k,)).copy()
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all() and (lo >= 0).all() and (hi > lo).all()):
+        raise DataError("sensor ranges must satisfy 0 <= range_min < range_max", source=src)
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise DataError("sensor sigma must be finite and > 0", source=src)
+    return lo, hi, s
 
 
 def design_base_station(
@@ -417,13 +433,14 @@ def _sphere_ok(station: BaseStation, sensor_ok: Array, n_spheres: int) -> Array:
 
 
 @dataclass(frozen=True)
-class Measurability:
+class Measurability(Result):
     """Answer of :func:`measurable`: can the station measure the target at this pose, and if not why.
 
     Attributes
     ----------
-    ok : bool
-    reason : str
+    success : bool
+        The pose is measurable (also the truth value of the result).
+    message : str
         ``"measurable"`` or the first failing condition (sensor id and why).
     sensor_status : (k,) int array
         0 ok, 1 miss, 2 grazing, 3 out of range, 4 blocked (see :func:`predict_readings`).
@@ -433,14 +450,19 @@ class Measurability:
         Spheres whose sensors all read.
     """
 
-    ok: bool
-    reason: str
+    success: bool
+    message: str
     sensor_status: np.ndarray
     predicted_distance: Array
     spheres_measured: int
 
+    @property
+    def status(self) -> str:
+        """``"measurable"`` or ``"not_measurable"``."""
+        return "measurable" if self.success else "not_measurable"
+
     def __bool__(self) -> bool:
-        return self.ok
+        return self.success
 
 
 def measurable_mask(
@@ -561,7 +583,7 @@ def measurable_volume(
     T0 = station.T_station_target_nominal
     if not measurable(station, target, T0, min_spheres=min_spheres):
         raise DataError(
-            f"nominal pose not measurable: {measurable(station, target, T0, min_spheres=min_spheres).reason}",
+            f"nominal pose not measurable: {measurable(station, target, T0, min_spheres=min_spheres).message}",
             source="measurable_volume",
         )
     axes = np.vstack([np.eye(3), -np.eye(3)])

@@ -367,8 +367,8 @@ def _from_readings(
 ) -> StationMeasurement:
     st, tg = station_designs(ws)[station]
     m = measure_tcp(st, tg, net.T_world_station[station], readings)
-    if not m.measurable:
-        return StationMeasurement(station, k, q, None, None, corrections, status, m.reason, repeat_of=repeat_of)
+    if not m.success:
+        return StationMeasurement(station, k, q, None, None, corrections, status, m.message, repeat_of=repeat_of)
     s0 = m.target.sigma0
     if np.isfinite(s0) and s0 > GROSS_SIGMA0:
         why = (
