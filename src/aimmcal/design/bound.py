@@ -31,11 +31,12 @@ import numpy as np
 
 from aimmcal.design.criteria import DesignProblem, expected_norm_mm, information_inverse
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 
 @dataclass(frozen=True, eq=False)
-class RelaxationBound:
+class RelaxationBound(Result):
     """Result of :func:`relaxation_bound`.
 
     Attributes

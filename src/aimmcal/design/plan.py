@@ -16,6 +16,7 @@ from aimmcal.design.select import Design, predicted_errors, random_design, selec
 from aimmcal.errors import DataError
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.sampling import sample_configurations
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 
@@ -83,8 +84,9 @@ def plan_measurements(
 
 
 @dataclass(frozen=True, eq=False)
-class DesignSummary:
-    """Result of :func:`design_poses`: the design, its bound and the random comparison.
+class DesignSummary(Result):
+    """Result of :func:`design_poses`: the design, its bound and the random comparison
+    (``success``, ``status`` and ``message`` are the design's).
 
     Attributes
     ----------
@@ -120,6 +122,18 @@ class DesignSummary:
     random_flags: PoseFlags
     sigma_mm: float
     seconds: float
+
+    @property
+    def success(self) -> bool:
+        return self.design.success
+
+    @property
+    def status(self) -> str:
+        return self.design.status
+
+    @property
+    def message(self) -> str:
+        return self.design.message
 
     def to_dict(self) -> dict:
         """JSON document (see ``docs/design.md``)."""

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike
 
 from aimmcal.design.criteria import DesignProblem, check_criterion, criterion_value, expected_norm_mm
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 RIDGE = 1e-6
@@ -45,7 +46,7 @@ SHORTLIST = 64
 
 
 @dataclass(frozen=True, eq=False)
-class Design:
+class Design(Result):
     """Result of :func:`select_design`.
 
     Attributes
@@ -245,6 +246,140 @@ def _rms_curve(problem: DesignProblem, order: Array) -> Array:
     return out
 
 
+def _check_request(problem: DesignProblem, n: int, c: str, target_rms_mm: float | None, max_sweeps: int) -> int:
+    """``n`` as an int after the checks of :func:`select_design`'s arguments (:class:`DataError`)."""
+    K = problem.n_candidates
+    if isinstance(n, bool) or int(n) != n or n < 1:
+        raise DataError(f"must be an integer >= 1, got {n}", source="number of poses")
+    n = int(n)
+    if n > K:
+        raise DataError(f"cannot choose {n} distinct configurations from a pool of {K}", source="number of poses")
+    if (c == "I" or target_rms_mm is not None) and problem.W is None:
+        raise DataError("the I criterion and a target error need task configurations", source="design")
+    if target_rms_mm is not None and not (np.isfinite(target_rms_mm) and target_rms_mm > 0):
+        raise DataError(f"must be finite and > 0, got {target_rms_mm}", source="target error")
+    if max_sweeps < 0:
+        raise DataError(f"must be >= 0, got {max_sweeps}", source="max_sweeps")
+    return n
+
+
+@dataclass(frozen=True, eq=False)
+class _Scorer:
+    """:func:`add_scores` of every pool candidate for one criterion, with the layout of ``X``
+    (``Xr``, (3, K, p)) and the factor ``L`` of ``W`` (I criterion) prepared once."""
+
+    c: str
+    X: Array
+    Xr: Array
+    L: Array | None
+
+    @classmethod
+    def of(cls, problem: DesignProblem, c: str) -> _Scorer:
+        X = problem.X
+        return cls(c, X, np.ascontiguousarray(np.swapaxes(X, 0, 1)), _factor(problem.W) if c == "I" else None)
+
+    def scores(self, M: Array, Minv: Array) -> Array:
+        return -_lambda_min_after(M, self.X) if self.c == "E" else _scores(self.c, Minv, self.Xr, self.L)
+
+
+def _target_met(M: Array, W: Array, target_rms_mm: float) -> bool:
+    """``sqrt(tr W M⁻¹) <= target`` for the ridge-free information ``M`` (False while singular)."""
+    lam = np.linalg.eigvalsh(M)
+    return bool(lam[0] > 1e-10 * lam[-1] and np.sqrt(np.trace(W @ np.linalg.inv(M))) <= target_rms_mm)
+
+
+def _greedy(
+    problem: DesignProblem, scorer: _Scorer, M_start: Array, n: int, target_rms_mm: float | None
+) -> tuple[Array, np.ndarray]:
+    """Greedy phase: add the best candidate ``n`` times (or until the target is met).
+
+    Returns the chosen indices and the ``(K,)`` mask of the taken candidates.
+    """
+    X, p = problem.X, problem.n_free
+    M = M_start.copy()
+    Minv = np.linalg.inv(M)
+    taken = np.zeros(problem.n_candidates, dtype=bool)
+    chosen: list[int] = []
+    while len(chosen) < n:
+        s = scorer.scores(M, Minv)
+        s[taken] = np.inf
+        j = int(np.argmin(s))
+        chosen.append(j)
+        taken[j] = True
+        M = M + X[j].T @ X[j]
+        Minv = _woodbury_add(Minv, X[j])
+        if target_rms_mm is not None and len(chosen) * 3 >= p and _target_met(M - RIDGE * np.eye(p), problem.W, target_rms_mm):
+            break
+    return np.array(chosen, dtype=int), taken
+
+
+def _sweep(
+    problem: DesignProblem, scorer: _Scorer, M_start: Array, S: Array, taken: np.ndarray, rtol: float
+) -> tuple[Array, np.ndarray, int]:
+    """One sweep of the modified Fedorov exchange: each chosen configuration in turn is swapped
+    for the candidate that improves the criterion most by more than ``rtol``.
+
+    Returns the new design, the new taken mask and the number of swaps.
+    """
+    X, c = problem.X, scorer.c
+    S, taken = S.copy(), taken.copy()
+    M = M_start + np.einsum("kri,krj->ij", X[S], X[S])
+    Minv = np.linalg.inv(M)
+    swaps = 0
+    for k in range(S.size):
+        i = S[k]
+        M_minus = M - X[i].T @ X[i]
+        Minv_minus = _woodbury_remove(Minv, X[i])
+        s = scorer.scores(M_minus, Minv_minus)
+        s_i = float(s[i]) if c != "E" else -float(np.linalg.eigvalsh(M)[0])
+        s[taken] = np.inf
+        j = int(np.argmin(s))
+        if s[j] < s_i - rtol * max(abs(s_i), 1e-300) and s[j] < s_i:
+            taken[i], taken[j] = False, True
+            S[k] = j
+            M = M_minus + X[j].T @ X[j]
+            Minv = _woodbury_add(Minv_minus, X[j])
+            swaps += 1
+    return S, taken, swaps
+
+
+def _exchange(
+    problem: DesignProblem, scorer: _Scorer, M_start: Array, S: Array, taken: np.ndarray, max_sweeps: int, rtol: float
+) -> tuple[Array, int, int, str]:
+    """Sweeps until one makes no swap (``"converged"``) or ``max_sweeps`` (``"max_sweeps"``).
+
+    Returns the design, the swaps, the sweeps run and the status.
+    """
+    swaps = 0
+    for sweeps in range(1, max_sweeps + 1):
+        S, taken, made = _sweep(problem, scorer, M_start, S, taken, rtol)
+        swaps += made
+        if not made:
+            return S, swaps, sweeps, "converged"
+    return S, swaps, max_sweeps, "max_sweeps"
+
+
+def _task_errors(problem: DesignProblem, Mf: Array, curve: Array) -> tuple[float, float]:
+    """Mean and max over the task of ``E‖δp_t‖`` (mm) for information ``Mf`` (nan without a task)."""
+    if problem.task_J is None or not np.isfinite(curve[-1]):
+        return float("nan"), float("nan")
+    e = expected_norm_mm(problem.task_covariance(Mf))
+    return float(e.mean()), float(e.max())
+
+
+def _design_message(
+    status: str, c: str, size: int, swaps: int, sweeps: int, max_sweeps: int, curve: Array, target: float | None
+) -> str:
+    """The one-line message of a :class:`Design` with this ``status``."""
+    if status == "converged":
+        return f"{c}-optimal design of {size} configurations after {swaps} swaps in {sweeps} sweeps"
+    if status == "max_sweeps":
+        return f"exchange stopped after {max_sweeps} sweeps ({swaps} swaps) while still improving"
+    if status == "target_not_reached":
+        return f"the predicted task error {curve[-1]:.4g} mm after {size} configurations is above the target {target} mm"
+    return f"greedy {c} design of {size} configurations (no exchange)"
+
+
 def select_design(
     problem: DesignProblem,
     n: int,
@@ -280,98 +415,25 @@ def select_design(
     """
     t0 = time.perf_counter()
     c = check_criterion(criterion)
-    K, p = problem.n_candidates, problem.n_free
-    if isinstance(n, bool) or int(n) != n or n < 1:
-        raise DataError(f"must be an integer >= 1, got {n}", source="number of poses")
-    n = int(n)
-    if n > K:
-        raise DataError(f"cannot choose {n} distinct configurations from a pool of {K}", source="number of poses")
-    if (c == "I" or target_rms_mm is not None) and problem.W is None:
-        raise DataError("the I criterion and a target error need task configurations", source="design")
-    if target_rms_mm is not None and not (np.isfinite(target_rms_mm) and target_rms_mm > 0):
-        raise DataError(f"must be finite and > 0, got {target_rms_mm}", source="target error")
-    if max_sweeps < 0:
-        raise DataError(f"must be >= 0, got {max_sweeps}", source="max_sweeps")
-    X, W = problem.X, problem.W
-    M_start = problem.M0 + RIDGE * np.eye(p)
-    Xr = np.ascontiguousarray(np.swapaxes(X, 0, 1))
-    L = _factor(W) if c == "I" else None
-
-    def scores(M: Array, Minv: Array) -> Array:
-        return -_lambda_min_after(M, X) if c == "E" else _scores(c, Minv, Xr, L)
-
-    # greedy
-    M = M_start.copy()
-    Minv = np.linalg.inv(M)
-    taken = np.zeros(K, dtype=bool)
-    chosen: list[int] = []
-    while len(chosen) < n:
-        s = scores(M, Minv)
-        s[taken] = np.inf
-        j = int(np.argmin(s))
-        chosen.append(j)
-        taken[j] = True
-        M = M + X[j].T @ X[j]
-        Minv = _woodbury_add(Minv, X[j])
-        if target_rms_mm is not None and len(chosen) * 3 >= p:
-            Mt = M - RIDGE * np.eye(p)
-            lam = np.linalg.eigvalsh(Mt)
-            if lam[0] > 1e-10 * lam[-1] and np.sqrt(np.trace(W @ np.linalg.inv(Mt))) <= target_rms_mm:
-                break
-    S = np.array(chosen, dtype=int)
+    n = _check_request(problem, n, c, target_rms_mm, max_sweeps)
+    M_start = problem.M0 + RIDGE * np.eye(problem.n_free)
+    scorer = _Scorer.of(problem, c)
+    S, taken = _greedy(problem, scorer, M_start, n, target_rms_mm)
     greedy_value = criterion_value(problem, c, problem.information(S), n=S.size)
-
     swaps = sweeps = 0
     status = "greedy_only"
     if exchange and max_sweeps > 0:
-        status = "max_sweeps"
-        for sweeps in range(1, max_sweeps + 1):  # noqa: B007 (sweeps is reported)
-            M = M_start + np.einsum("kri,krj->ij", X[S], X[S])
-            Minv = np.linalg.inv(M)
-            swapped = False
-            for k in range(S.size):
-                i = S[k]
-                M_minus = M - X[i].T @ X[i]
-                Minv_minus = _woodbury_remove(Minv, X[i])
-                s = scores(M_minus, Minv_minus)
-                s_i = float(s[i]) if c != "E" else -float(np.linalg.eigvalsh(M)[0])
-                s[taken] = np.inf
-                j = int(np.argmin(s))
-                if s[j] < s_i - rtol * max(abs(s_i), 1e-300) and s[j] < s_i:
-                    taken[i], taken[j] = False, True
-                    S[k] = j
-                    M = M_minus + X[j].T @ X[j]
-                    Minv = _woodbury_add(Minv_minus, X[j])
-                    swaps += 1
-                    swapped = True
-            if not swapped:
-                status = "converged"
-                break
-
+        S, swaps, sweeps, status = _exchange(problem, scorer, M_start, S, taken, max_sweeps, rtol)
     order = _order_greedily(problem, c, S, M_start)
     curve = _rms_curve(problem, order)
     if target_rms_mm is not None:
         met = np.flatnonzero(curve <= target_rms_mm)
+        status = "converged" if met.size else "target_not_reached"
         if met.size:
-            order = order[: met[0] + 1]
-            curve = curve[: met[0] + 1]
-            status = "converged"
-        else:
-            status = "target_not_reached"
+            order, curve = order[: met[0] + 1], curve[: met[0] + 1]
     Mf = problem.information(order)
     value = criterion_value(problem, c, Mf, n=order.size)
-    mean = mx = float("nan")
-    if problem.task_J is not None and np.isfinite(curve[-1]):
-        e = expected_norm_mm(problem.task_covariance(Mf))
-        mean, mx = float(e.mean()), float(e.max())
-    success = status in ("converged", "greedy_only") and bool(np.isfinite(value))
-    messages = {
-        "converged": f"{c}-optimal design of {order.size} configurations after {swaps} swaps in {sweeps} sweeps",
-        "max_sweeps": f"exchange stopped after {max_sweeps} sweeps ({swaps} swaps) while still improving",
-        "target_not_reached": f"the predicted task error {curve[-1]:.4g} mm after {order.size} configurations "
-        f"is above the target {target_rms_mm} mm",
-        "greedy_only": f"greedy {c} design of {order.size} configurations (no exchange)",
-    }
+    mean, mx = _task_errors(problem, Mf, curve)
     return Design(
         indices=order,
         q=problem.q_pool[order],
@@ -385,9 +447,9 @@ def select_design(
         swaps=swaps,
         sweeps=sweeps,
         seconds=time.perf_counter() - t0,
-        success=success,
+        success=status in ("converged", "greedy_only") and bool(np.isfinite(value)),
         status=status,
-        message=messages[status],
+        message=_design_message(status, c, order.size, swaps, sweeps, max_sweeps, curve, target_rms_mm),
     )
 
 
