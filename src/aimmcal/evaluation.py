@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 from aimmcal.errors import DataError
 from aimmcal.kinematics.fk import tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 
@@ -60,11 +61,24 @@ def position_errors(model: KinematicModel, q: ArrayLike, p_reference: ArrayLike,
 
 
 @dataclass(frozen=True, eq=False)
-class Evaluation:
-    """RES1 (``before``) and RES2 (``after``) on the same configurations."""
+class Evaluation(Result):
+    """RES1 (``before``) and RES2 (``after``) on the same configurations (a measurement of the
+    errors, not a step that can fail: ``success`` is always True)."""
 
     before: ErrorStats
     after: ErrorStats
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "evaluated"
+
+    @property
+    def message(self) -> str:
+        return f"mean error {self.before.mean:.4g} mm before, {self.after.mean:.4g} mm after"
 
     @property
     def reduction(self) -> float:

@@ -12,12 +12,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_points, homogeneous
 
 
 @dataclass(frozen=True)
-class RigidFit:
-    """Result of :func:`fit_rigid`.
+class RigidFit(Result):
+    """Result of :func:`fit_rigid` (a closed form: bad input raises, so ``success`` is always True).
 
     Attributes
     ----------
@@ -32,6 +33,18 @@ class RigidFit:
     T_a_b: Array
     residuals: Array
     rms: float
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "fitted"
+
+    @property
+    def message(self) -> str:
+        return f"rms residual {self.rms:.3g} mm over {len(self.residuals)} points"
 
 
 def fit_rigid(p_a: ArrayLike, p_b: ArrayLike, weights: ArrayLike | None = None) -> RigidFit:

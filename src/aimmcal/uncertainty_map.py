@@ -36,6 +36,7 @@ from aimmcal.identification.fit import CalibrationResult, identify_joint
 from aimmcal.kinematics.fk import forward_kinematics, joint_jacobian, tcp_position
 from aimmcal.kinematics.ik import inverse_kinematics
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 SEEDS = 8  # task configurations tried as IK starts for each grid point
@@ -148,8 +149,11 @@ def predicted_covariance(result: CalibrationResult, q: ArrayLike, joint_sigma_ra
 
 
 @dataclass(frozen=True, eq=False)
-class UncertaintyMap:
+class UncertaintyMap(Result):
     """Predicted and Monte-Carlo TCP error (mm) at the reached grid points.
+
+    ``success`` is True when every Monte Carlo refit succeeded (``status`` ``"ok"``, else
+    ``"failed_draws"``); ``message`` counts them.
 
     Attributes
     ----------
@@ -180,6 +184,18 @@ class UncertaintyMap:
     failed_draws: int
     joint_sigma_rad: float
     seconds: float
+
+    @property
+    def success(self) -> bool:
+        return self.failed_draws == 0
+
+    @property
+    def status(self) -> str:
+        return "ok" if self.success else "failed_draws"
+
+    @property
+    def message(self) -> str:
+        return f"{self.draws - self.failed_draws} of {self.draws} Monte Carlo refits succeeded"
 
     @property
     def predicted_mean_mm(self) -> float:

@@ -252,3 +252,12 @@ def test_closed_form_3x3_smallest_eigenvalue(rng):
     np.testing.assert_allclose(det, np.linalg.det(A), rtol=1e-10, atol=1e-12)
     ok = np.abs(det) > 1e-3
     np.testing.assert_allclose(inv[ok], np.linalg.inv(A[ok]), rtol=1e-8, atol=1e-10)
+
+
+def test_design_results_on_the_result_base():
+    from aimmcal.design.bound import RelaxationBound
+    from aimmcal.design.plan import DesignSummary
+    from aimmcal.design.select import Design
+    from aimmcal.result import Result
+
+    assert all(issubclass(c, Result) for c in (Design, RelaxationBound, DesignSummary))

@@ -37,6 +37,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.study.grid import RunSpec
 from aimmcal.study.task import RunResult, run_one
 
@@ -69,8 +70,11 @@ CONNECT_TIMEOUT_S = 10.0
 
 
 @dataclass(frozen=True)
-class StudyOutcome:
+class StudyOutcome(Result):
     """The runs of a study (sorted by index) and how they were executed.
+
+    A failed run is an entry, not a failed study: ``success`` is True when every run succeeded,
+    ``status`` ``"ok"`` or ``"failed_runs"``, ``message`` counts them.
 
     ``wall_seconds`` = ``startup_seconds`` (cluster start or connection, workers importing
     aimmcal) + ``compute_seconds`` (first run submitted to last result) + closing.
@@ -84,6 +88,18 @@ class StudyOutcome:
     wall_seconds: float
     startup_seconds: float
     compute_seconds: float
+
+    @property
+    def success(self) -> bool:
+        return all(r.success for r in self.runs)
+
+    @property
+    def status(self) -> str:
+        return "ok" if self.success else "failed_runs"
+
+    @property
+    def message(self) -> str:
+        return f"{sum(r.success for r in self.runs)} of {len(self.runs)} runs succeeded"
 
 
 def default_workers() -> int:
@@ -184,45 +200,15 @@ def run_study(
     address = None
     if scheduler is not None:
         engine = "dask"
-        client = _connect(scheduler)
-        try:
-            n = sum(client.nthreads().values())
-            if n == 0:
-                raise DataError(f"the scheduler at {scheduler!r} has no workers", source="--scheduler")
-            client.run(_warm)
-            address = str(client.scheduler.address)
-            t1 = time.perf_counter()
-            results = _on_client(client, runs, progress)
-            t2 = time.perf_counter()
-        finally:
-            client.close()
+        results, n, address, t1, t2 = _run_on_scheduler(scheduler, runs, progress)
     elif workers == 1:
         engine, n = "in-process", 1
         t1 = time.perf_counter()
         results = _in_process(runs, progress)
         t2 = time.perf_counter()
     else:
-        import dask
-        from distributed import Client, LocalCluster
-
         engine, n = "local", workers
-        with (
-            dask.config.set({"distributed.worker.multiprocessing-method": start_method}),
-            LocalCluster(
-                n_workers=workers,
-                threads_per_worker=1,
-                processes=True,
-                host="127.0.0.1",
-                dashboard_address="127.0.0.1:0",
-                silence_logs=logging.ERROR,
-                env=dict(WORKER_ENV),
-            ) as cluster,
-            Client(cluster) as client,
-        ):
-            client.run(_warm)
-            t1 = time.perf_counter()
-            results = _on_client(client, runs, progress)
-            t2 = time.perf_counter()
+        results, t1, t2 = _run_on_local_cluster(workers, start_method, runs, progress)
     return StudyOutcome(
         runs=tuple(sorted(results, key=lambda r: r.index)),
         engine=engine,
@@ -232,3 +218,51 @@ def run_study(
         startup_seconds=t1 - t0,
         compute_seconds=t2 - t1,
     )
+
+
+def _run_on_scheduler(
+    scheduler: str, runs: Sequence[RunSpec], progress: Callable[[int, int], None] | None
+) -> tuple[list[RunResult], int, str, float, float]:
+    """The runs on an existing Dask scheduler: results, its worker threads, its address and the
+    clock at the first submission and after the last result."""
+    client = _connect(scheduler)
+    try:
+        n = sum(client.nthreads().values())
+        if n == 0:
+            raise DataError(f"the scheduler at {scheduler!r} has no workers", source="--scheduler")
+        client.run(_warm)
+        address = str(client.scheduler.address)
+        t1 = time.perf_counter()
+        results = _on_client(client, runs, progress)
+        t2 = time.perf_counter()
+    finally:
+        client.close()
+    return results, n, address, t1, t2
+
+
+def _run_on_local_cluster(
+    workers: int, start_method: str, runs: Sequence[RunSpec], progress: Callable[[int, int], None] | None
+) -> tuple[list[RunResult], float, float]:
+    """The runs on a local cluster of ``workers`` single-threaded processes: results and the clock
+    at the first submission and after the last result."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    with (
+        dask.config.set({"distributed.worker.multiprocessing-method": start_method}),
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            silence_logs=logging.ERROR,
+            env=dict(WORKER_ENV),
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        client.run(_warm)
+        t1 = time.perf_counter()
+        results = _on_client(client, runs, progress)
+        t2 = time.perf_counter()
+    return results, t1, t2

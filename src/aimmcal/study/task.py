@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 from aimmcal._threads import single_blas_thread
 from aimmcal.errors import AimmcalError
+from aimmcal.result import Result
 from aimmcal.study.grid import RunSpec
 
 __all__ = ["RESULT_KEYS", "RunResult", "run_one"]
@@ -37,7 +38,7 @@ RESULT_KEYS = (
 
 
 @dataclass(frozen=True)
-class RunResult:
+class RunResult(Result):
     """What one run produced (see ``docs/study.md``, "JSON").
 
     ``status`` is ``"ok"``, ``"not_converged"`` (the first method's fit did not converge) or
