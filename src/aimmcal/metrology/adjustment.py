@@ -290,6 +290,35 @@ def _station_residuals(obs: _Observations, poses: Mapping[str, UncertainPose], X
     return resid
 
 
+def _solve(problem: _AdjustmentProblem, x0: Array, max_nfev: int, polish_steps: int) -> tuple:
+    """Sparse trust-region least squares (``lsmr`` steps), polished by exact Gauss-Newton steps.
+
+    Returns ``least_squares``' result, the solution and the Schur factors ``S^-1``, ``G``, ``D^-1``
+    of its normal matrix; a failed solve or a singular normal matrix raises
+    :class:`IdentificationError`.
+    """
+    with single_blas_thread():
+        res = least_squares(
+            problem.residuals,
+            x0,
+            jac=problem.jacobian,
+            method="trf",
+            tr_solver="lsmr",
+            x_scale="jac",
+            ftol=1e-14,
+            xtol=1e-14,
+            gtol=None,
+            max_nfev=max_nfev,
+        )
+        if res.status <= 0:
+            raise IdentificationError(f"station adjustment did not converge: {res.message}")
+        x = _polish(problem, res.x, polish_steps)
+        cov_s, G, Dinv, cond, _ = _schur_solve(problem.jacobian(x), problem.p, problem.n)
+    if not cond <= _SINGULAR_CONDITION:
+        raise IdentificationError(f"station adjustment is singular (condition {cond:.1e})")
+    return res, x, cov_s, G, Dinv
+
+
 def adjust_stations(
     stations: Mapping[str, PointSet],
     reference: str,
@@ -338,27 +367,9 @@ def adjust_stations(
     T0 = _chain_start_poses(stations, reference, min_common)
     obs = _stack_observations(stations, reference)
     problem = _adjustment_problem(obs, T0)
-    p, n = problem.p, problem.n
+    p = problem.p
     x0 = np.concatenate([np.zeros(p), _start_points(obs, T0).ravel()])
-    with single_blas_thread():
-        res = least_squares(
-            problem.residuals,
-            x0,
-            jac=problem.jacobian,
-            method="trf",
-            tr_solver="lsmr",
-            x_scale="jac",
-            ftol=1e-14,
-            xtol=1e-14,
-            gtol=None,
-            max_nfev=max_nfev,
-        )
-        if res.status <= 0:
-            raise IdentificationError(f"station adjustment did not converge: {res.message}")
-        x = _polish(problem, res.x, polish_steps)
-        cov_s, G, Dinv, cond, _ = _schur_solve(problem.jacobian(x), p, n)
-    if not cond <= _SINGULAR_CONDITION:
-        raise IdentificationError(f"station adjustment is singular (condition {cond:.1e})")
+    res, x, cov_s, G, Dinv = _solve(problem, x0, max_nfev, polish_steps)
     r = problem.residuals(x)
     dof = r.size - x0.size
     R, t, X = problem.unpack(x)

@@ -412,13 +412,19 @@ def self_calibrate(
         If the adjustment does not converge or its normal matrix is singular.
     """
     _check_coverage(readings, offsets)
-    m, n = readings.n_trackers, readings.n_points
+    m = readings.n_trackers
     S0, P0 = _start_layout(readings, initial_trackers, initial_points, min_planarity)
-    p = 3 * m - 6 + (m if offsets else 0)
     x0 = np.concatenate([_pack_trackers(S0, _tracker_columns(m)), np.zeros(m if offsets else 0), P0.ravel()])
     fun, jac, schur = _adjustment(readings, offsets)
     schur(x0)  # refuses a singular geometry before iterating (raises IdentificationError)
+    res = _least_squares(fun, jac, x0, ftol=ftol, xtol=xtol, max_nfev=max_nfev, lsmr_tol=lsmr_tol)
+    x = _polish_network(schur, res.x, polish_steps)
+    return _network_solution(readings, offsets, x, res, schur, fun, min_planarity)
 
+
+def _least_squares(fun, jac, x0: Array, *, ftol: float, xtol: float, max_nfev: int, lsmr_tol: float):
+    """``least_squares`` (trust region, sparse ``lsmr`` steps) on eqs. (4)-(5); not converging
+    raises :class:`IdentificationError`."""
     with single_blas_thread():
         res = least_squares(
             fun,
@@ -435,7 +441,16 @@ def self_calibrate(
         )
     if res.status <= 0:
         raise IdentificationError(f"multilateration did not converge: {res.message}")
-    x = _polish_network(schur, res.x, polish_steps)
+    return res
+
+
+def _network_solution(
+    readings: DistanceReadings, offsets: bool, x: Array, res, schur, fun, min_planarity: float
+) -> NetworkSolution:
+    """The :class:`NetworkSolution` at the solution ``x``: covariances from the Schur complement,
+    residuals in mm, ``sigma0``; a mirrored or near-coplanar layout is refused."""
+    m, n = readings.n_trackers, readings.n_points
+    p = 3 * m - 6 + (m if offsets else 0)
     cov_t, point_cov, gain, _, cond = schur(x)
     r = fun(x)
     S, o, P = _unpack(x, m, n, offsets)
