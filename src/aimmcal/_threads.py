@@ -1,13 +1,13 @@
 """BLAS thread control around small dense solves.
 
-With two OpenBLAS threads, the small dense factorisations inside
-``scipy.optimize.least_squares`` ran 30–80× slower on the 2-core machines this project is
-built on (thread start-up and spinning dominate matrices of a few hundred columns). Wrap
-such solves in :func:`single_blas_thread`; large batched numpy work is left alone.
+With several OpenBLAS threads, the small dense factorisations inside
+``scipy.optimize.least_squares`` run slower than with one (thread start-up and spinning
+dominate matrices of a few hundred columns; ``bench/bench_core.py`` times both). Wrap such
+solves in :func:`single_blas_thread`; large batched numpy work is left alone.
 
 One :class:`threadpoolctl.ThreadpoolController` is built on first use and reused: building one
-scans every loaded shared library (~0.3 ms, which thousands of small solves per run turned into
-seconds), while limiting through an existing one is ~10 µs. A controller knows only the
+scans every loaded shared library, which thousands of small solves per run would repeat, while
+limiting through an existing one does not. A controller knows only the
 libraries loaded when it was built, so it is rebuilt when modules have been imported since
 (``len(sys.modules)`` changed; native BLAS libraries arrive with imports).
 

@@ -395,5 +395,5 @@ class TrackerErrors:
 #: The published figures (see ``docs/error-budget.md``).
 TRACKER_ERRORS_PAPER_SPEC = TrackerErrors()
 
-#: Interferometer noise only, as before issue 8 (5 um, the built-in workshop's ``distance_noise_um``).
+#: Interferometer noise only (5 um, the built-in workshop's ``distance_noise_um``).
 TRACKER_ERRORS_IDEAL = TrackerErrors(0.005, 0.0, 0.0, 0.0, 0.0)
