@@ -3,9 +3,12 @@
 Modules (one concept each; see ``docs/metrology.md``):
 
 * :mod:`~aimmcal.metrology.tracker` — eq. (3), tracker specifications (MPE -> sigma), noisy readings;
+* :mod:`~aimmcal.metrology.distances` — the distance readings of an observation station and the gauge;
 * :mod:`~aimmcal.metrology.multilateration` — eqs. (4)-(5), self-calibration of an observation station;
-* :mod:`~aimmcal.metrology.transfer` — eq. (6), station transfer, chaining, joint adjustment,
-  :class:`UncertainPose`;
+* :mod:`~aimmcal.metrology.precision` — the predicted precision of a planned station layout;
+* :mod:`~aimmcal.metrology.uncertain` — :class:`UncertainPose`, :class:`PointSet`, joint point covariances;
+* :mod:`~aimmcal.metrology.transfer` — eq. (6), station transfer between two stations;
+* :mod:`~aimmcal.metrology.adjustment` — the joint adjustment of several stations;
 * :mod:`~aimmcal.metrology.station_model` — the base-station fixture: design, certified
   geometry, measurability (the as-built geometry, thermal growth and simulated readings are
   :mod:`aimmcal.simulation.stations`');
