@@ -249,7 +249,7 @@ class NetworkSolution(Result):
     def joint_point_covariance_factors(self, point_ids: ArrayLike) -> JointPointCovariance:
         """Joint covariance of the given points in linear memory (mm^2): ``C_ij = delta_ij D_i^-1 +
         G_i C_T G_j^T``, the points correlated through the common tracker parameters (blocks
-        ``D_i^-1``, factor ``G``, core ``C_T``; see :class:`~aimmcal.metrology.transfer.JointPointCovariance`)."""
+        ``D_i^-1``, factor ``G``, core ``C_T``; see :class:`~aimmcal.metrology.uncertain.JointPointCovariance`)."""
         idx = self.point_index(point_ids)
         G = self._gain[idx]  # (k, 3, p)
         local = self.point_covariances[idx] - G @ self.tracker_covariance @ np.swapaxes(G, 1, 2)

@@ -3,7 +3,7 @@
 Pipeline: every observation station (4+ trackers) is self-calibrated from its distances
 (:func:`~aimmcal.metrology.multilateration.self_calibrate`); the stations are tied together by
 their common points (:func:`~aimmcal.metrology.transfer.station_transfer` for two,
-:func:`~aimmcal.metrology.transfer.adjust_stations` for more); each base station's SMRs, measured
+:func:`~aimmcal.metrology.adjustment.adjust_stations` for more); each base station's SMRs, measured
 by some observation station, give ``T_world_station`` with covariance
 (:func:`~aimmcal.metrology.base_station.locate_station`).
 
