@@ -5,7 +5,7 @@ of the workshop file may give its ``task_volume`` — the part's box, ``{min: [x
 y, z]}`` in mm, in the frame of the workstation's nominal parking pose (``workstations[].platform``)
 — and the task poses are then configurations whose TCP lies in that box (by the controller's model,
 the only one the procedure has), orientations as the arm reaches them. Without a task volume
-they are drawn over the whole joint space, as before. Both are drawn with a 5° margin to the joint
+they are drawn over the whole joint space. Both are drawn with a 5° margin to the joint
 limits, so the compensation has room (:data:`TASK_LIMIT_MARGIN_RAD`).
 
 The twin scores the calibration on the task poses and, for comparison, on configurations over the
@@ -22,8 +22,16 @@ from aimmcal.kinematics.fk import tcp_position
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.sampling import sample_configurations
 from aimmcal.transforms import Array
+from aimmcal.workflow.workshop import Workshop
 
-__all__ = ["TASK_LIMIT_MARGIN_RAD", "in_task_box", "joint_space_configurations", "task_configurations"]
+__all__ = [
+    "TASK_LIMIT_MARGIN_RAD",
+    "check_task_volumes",
+    "in_task_box",
+    "joint_space_configurations",
+    "task_configurations",
+    "workstation_task_configurations",
+]
 
 #: Distance of the task poses to the joint limits (rad).
 TASK_LIMIT_MARGIN_RAD = np.deg2rad(5.0)
@@ -78,3 +86,29 @@ def task_configurations(
         "the arm hardly reaches the box (mm, platform frame of the parking pose)",
         source=where,
     )
+
+
+def workstation_task_configurations(
+    ws: Workshop, workstation: str, model: KinematicModel, rng: np.random.Generator, n: int | None = None
+) -> Array:
+    """The task configurations of ``model`` at a workstation of ``ws`` (:func:`task_configurations`
+    in its task volume, if it has one; ``n`` default its ``task_poses``)."""
+    spec = ws.workstation(workstation)
+    return task_configurations(
+        model,
+        spec.task_poses if n is None else n,
+        rng,
+        T_world_platform=spec.T_world_platform,
+        box_platform=spec.task_box_platform,
+        where=f"{ws.source}: workstation {workstation}: task_volume",
+    )
+
+
+def check_task_volumes(ws: Workshop) -> None:
+    """Refuse, before any device is used, a task volume the arm cannot reach from the workstation's
+    nominal parking pose (:class:`~aimmcal.errors.DataError` naming the workstation). Its own
+    generator: the procedure's random stream is not touched."""
+    for spec in ws.workstations:
+        if spec.task_box_platform is not None:
+            model = ws.robot.with_base(spec.T_world_platform @ ws.T_platform_base)
+            workstation_task_configurations(ws, spec.name, model, np.random.default_rng(0), 1)
