@@ -1,6 +1,6 @@
 """The devices of a workshop, as the on-line procedure sees them: calls, and nothing else.
 
-:class:`Devices` is the protocol the procedure (:func:`aimmcal.workflow.online.run_procedure`)
+:class:`Devices` is the protocol the procedure (:func:`aimmcal.workflow.procedure.run_procedure`)
 talks to. The digital twin implements it (:meth:`aimmcal.simulation.twin.DigitalTwin.devices`),
 recorded device files implement it (:func:`aimmcal.workflow.recorded.recorded_devices`), and a
 real cell's drivers would too. :func:`device_interface` wraps a set of callables into an object

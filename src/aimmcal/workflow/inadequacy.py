@@ -1,6 +1,6 @@
 """Model inadequacy estimated from held-out stations: what the calibrated model does not describe.
 
-The parametric prediction (:func:`aimmcal.workflow.online.predicted_error_mm`) assumes the model is
+The parametric prediction (:func:`aimmcal.workflow.stages.evaluation.predicted_error_mm`) assumes the model is
 right: the error it leaves comes from the parameters' uncertainty and the arm's random visit error.
 Errors of another form than the model's (a reducer's transmission error, a bending the joint
 compliances do not represent, a lost motion that varies with the load) are neither: in-sample the
@@ -32,18 +32,42 @@ from aimmcal.errors import AimmcalError
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import CalibrationResult
 from aimmcal.kinematics.fk import tcp_position
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 
 @dataclass(frozen=True)
-class Inadequacy:
-    """Held-out residuals and what they hold beyond the model's own covariance."""
+class Inadequacy(Result):
+    """Held-out residuals and what they hold beyond the model's own covariance.
+
+    ``success``: at least one station was held out and predicted (``folds`` > 0); otherwise there
+    is no estimate (``variance_mm2`` 0) and ``status`` says why: ``"too_few_stations"`` or
+    ``"every_fold_failed"``.
+    """
 
     variance_mm2: float  # σ_m² per axis (mm²)
     folds: int  # stations held out and predicted
     skipped: tuple[str, ...]  # stations whose fold fit failed (not counted)
     rms_held_out_mm: float  # RMS ‖r‖ over the held-out measurements
     rms_expected_mm: float  # √ mean tr(C_meas + J Σ₋ₛ Jᵀ): what an adequate model would leave
+
+    @property
+    def success(self) -> bool:
+        return self.folds > 0
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "estimated"
+        return "every_fold_failed" if self.skipped else "too_few_stations"
+
+    @property
+    def message(self) -> str:
+        if self.success:
+            return f"model inadequacy {self.sigma_mm:.4f} mm per axis from {self.folds} stations held out"
+        if self.skipped:
+            return f"no model inadequacy: every fold failed ({', '.join(self.skipped)})"
+        return "no model inadequacy: too few stations to hold out"
 
     @property
     def sigma_mm(self) -> float:

@@ -44,7 +44,8 @@ def locate(devices: Devices, ws: Workshop, cameras: tuple, workstation: str) -> 
     """Drive the platform to ``workstation`` and locate it by the IR array: ``T_world_base`` (4, 4)."""
     devices.drive_to(workstation)
     fix = locate_platform(cameras, devices.ir_detections(), PlatformMarkers(ws.balls_platform, ws.T_platform_base))
-    return fix.require()
+    fix.require()
+    return fix.T_world_base
 
 
 def nominal_model(ws: Workshop, options: ProcedureOptions) -> KinematicModel:
