@@ -215,3 +215,16 @@ def test_the_stage_log_skips_skipped_and_failed_results():
     skipped = SecondWorkstation(None)
     assert log.ended(skipped) is skipped and skipped.message == "one workstation: nothing to move to"
     assert log.stages == []
+
+
+def test_the_inadequacy_says_whether_it_was_estimated():
+    from aimmcal.workflow.inadequacy import Inadequacy
+
+    est = Inadequacy(0.0004, 5, ("BS3",), 0.05, 0.04)
+    assert est.success and est.status == "estimated" and est.message.startswith("model inadequacy 0.0200 mm per axis")
+    none = Inadequacy(0.0, 0, (), float("nan"), float("nan"))
+    assert not none.success and none.status == "too_few_stations"
+    failed = Inadequacy(0.0, 0, ("BS1", "BS2"), float("nan"), float("nan"))
+    assert failed.status == "every_fold_failed" and "BS1, BS2" in failed.message
+    with pytest.raises(IdentificationError, match="every fold failed"):
+        failed.require()
