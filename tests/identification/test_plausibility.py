@@ -57,7 +57,7 @@ def test_whitened_ratio_matches_an_independent_computation(good, rng):
 
 def test_not_converged_is_an_error_even_when_large_changes_are_allowed(good):
     nominal, data, result = good
-    v = check_plausibility(nominal, dataclasses.replace(result, status=0, message="The maximum number ..."), data)
+    v = check_plausibility(nominal, dataclasses.replace(result, solver_status=0, message="The maximum number ..."), data)
     assert v.status == "not_converged" and not v.success
     with pytest.raises(IdentificationError, match="^m.csv: the joint fit did not converge after"):
         v.require(allow_large_changes=True, source="m.csv")

@@ -322,7 +322,7 @@ def calibrate_command(
         "sigma_hat_mm": r.sigma_hat,
         "downweighted_rows": list(r.downweighted_rows),
         "iterations": r.iterations,
-        "status": r.status,
+        "status": r.solver_status,
         "message": r.message,
         "parameters": parameter_rows(r),
     }

@@ -152,7 +152,7 @@ def outcome_summary(outcome: MethodOutcome, truth: KinematicModel | None = None)
         "sigma_hat_mm": r.sigma_hat,
         "calibration_rms_mm": r.rms_mm,
         "iterations": r.iterations,
-        "status": r.status,
+        "status": r.solver_status,
         "message": r.message,
         "seconds": outcome.seconds,
         "parameters": parameter_rows(r, truth),

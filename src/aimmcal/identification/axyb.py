@@ -48,6 +48,7 @@ from scipy.spatial.transform import Rotation
 
 from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError, IdentificationError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, check_transform, homogeneous, orthonormalize, skew
 
 #: Names of the 12 refined parameters, in the order of :attr:`AXYBResult.covariance`.
@@ -69,7 +70,7 @@ _SMALL_ANGLE = 1e-4
 
 
 @dataclass(frozen=True)
-class AXYBResult:
+class AXYBResult(Result):
     """Solution of ``A_i X = Y B_i`` returned by :func:`solve_axyb` and :func:`refine_axyb`.
 
     Attributes
@@ -113,10 +114,15 @@ class AXYBResult:
         closed form was not run.
     nfev : int
         Residual evaluations of the refinement (0 if not refined).
-    status : int
+    solver_status : int
         :func:`scipy.optimize.least_squares` status (``0`` if not refined).
     message : str
         Human-readable outcome.
+    success : bool
+        A solution was found (property: always, unless the refinement ran and did not converge —
+        which :func:`refine_axyb` raises on).
+    status : str
+        ``"converged"`` (refined) or ``"closed_form"`` (property).
     """
 
     X: Array
@@ -136,8 +142,16 @@ class AXYBResult:
     condition_number: float
     degeneracy_ratio: float
     nfev: int
-    status: int
+    solver_status: int
     message: str
+
+    @property
+    def success(self) -> bool:
+        return not self.refined or self.solver_status > 0
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.refined else "closed_form"
 
     @property
     def rotation_angle(self) -> Array:
@@ -417,7 +431,7 @@ def refine_axyb(
         nfev += int(sol.nfev)
         status, message = int(sol.status), str(sol.message)
     res = _evaluate(A, B, X, Y, sr, st, refined=True)
-    return replace(res, nfev=nfev, status=status, message=message)
+    return replace(res, nfev=nfev, solver_status=status, message=message)
 
 
 # --------------------------------------------------------------------------------------
@@ -658,6 +672,6 @@ def _evaluate(
         condition_number=float(sv[0] / sv[-1]),
         degeneracy_ratio=float("nan"),
         nfev=0,
-        status=0,
+        solver_status=0,
         message="closed form, not refined" if not refined else "",
     )

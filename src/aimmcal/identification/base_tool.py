@@ -25,11 +25,12 @@ from aimmcal.errors import IdentificationError
 from aimmcal.identification.data import Measurements
 from aimmcal.kinematics.fk import chain_transform
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, homogeneous, orthonormalize
 
 
 @dataclass(frozen=True, eq=False)
-class BaseToolFit:
+class BaseToolFit(Result):
     """Result of :func:`fit_base_tool_positions`.
 
     Attributes
@@ -43,6 +44,8 @@ class BaseToolFit:
         ``p_measured − p_model`` (mm).
     linear_rms_mm, rms_mm : float
         RMS residual distance after the linear step and after refinement.
+    success, status, message : bool, str, str
+        Properties: always True, ``"ok"``, the RMS in words.
     """
 
     model: KinematicModel
@@ -51,6 +54,19 @@ class BaseToolFit:
     residuals: Array
     linear_rms_mm: float
     rms_mm: float
+
+    @property
+    def success(self) -> bool:
+        """A closed-form fit always gives a base and a tool point."""
+        return True
+
+    @property
+    def status(self) -> str:
+        return "ok"
+
+    @property
+    def message(self) -> str:
+        return f"base and tool point fitted, RMS {self.rms_mm:.3f} mm"
 
 
 def _rms(r: Array) -> float:

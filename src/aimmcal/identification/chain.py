@@ -56,6 +56,7 @@ from aimmcal.identification.identifiability import (
     scaled_columns,
 )
 from aimmcal.kinematics.loop import ClosedChain, check_chain_rows, close_loop_joints, loop_jacobian, loop_residuals
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
@@ -414,7 +415,7 @@ def default_candidates(chain: ClosedChain, data: ChainMeasurements) -> list[str]
 
 # ---------------------------------------------------------------------------------------------- the fit
 @dataclass(frozen=True, eq=False)
-class ChainCalibrationResult:
+class ChainCalibrationResult(Result):
     """Frozen result of :func:`identify_chain`.
 
     Attributes

@@ -27,6 +27,7 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.identifiability import IdentifiabilityReport, analyze_identifiability
 from aimmcal.kinematics.fk import identification_jacobian, jacobian_and_position, tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 LOSSES = ("linear", "huber", "soft_l1", "cauchy")
@@ -38,7 +39,7 @@ REDUCE_BLOCK = 4096
 
 
 @dataclass(frozen=True, eq=False)
-class CalibrationResult:
+class CalibrationResult(Result):
     """Frozen result of an identification.
 
     Attributes
@@ -69,9 +70,14 @@ class CalibrationResult:
         Unweighted identification Jacobian at the solution.
     iterations : int
         Function evaluations (joint fit) or outer loops (paper method).
-    status : int
+    solver_status : int
+        The status code of :func:`scipy.optimize.least_squares` (``> 0``: converged).
     message : str
+        The solver's message.
     success : bool
+        The fit gave an estimate (joint fit: ``solver_status > 0``; paper method: a finite RMS).
+    status : str
+        ``"converged"`` (``solver_status > 0``) or ``"not_converged"`` (property).
     downweighted_rows : tuple of int
         Source rows whose robust weight fell below 0.5 (empty with ``loss="linear"``).
     history : tuple of float
@@ -91,11 +97,15 @@ class CalibrationResult:
     identifiability: IdentifiabilityReport
     jacobian: Array
     iterations: int
-    status: int
+    solver_status: int
     message: str
     success: bool
     downweighted_rows: tuple[int, ...] = ()
     history: tuple[float, ...] = field(default_factory=tuple)
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.solver_status > 0 else "not_converged"
 
     @property
     def rank(self) -> int:
@@ -503,7 +513,7 @@ def identify_joint(
         identifiability=report,
         jacobian=J,
         iterations=int(sol.nfev),
-        status=int(sol.status),
+        solver_status=int(sol.status),
         message=str(sol.message),
         success=bool(sol.status > 0),
         downweighted_rows=downweighted,

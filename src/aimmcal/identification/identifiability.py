@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike
 from aimmcal.errors import DataError
 from aimmcal.kinematics.fk import identification_jacobian
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 #: Default relative threshold on scaled singular values / new directions.
@@ -85,7 +86,7 @@ class FixedParameter:
 
 
 @dataclass(frozen=True, eq=False)
-class IdentifiabilityReport:
+class IdentifiabilityReport(Result):
     """Result of :func:`analyze_identifiability`.
 
     Attributes
@@ -108,6 +109,8 @@ class IdentifiabilityReport:
     structural_rank : int
         Rank with a generic, rich set of configurations (64 drawn uniformly within the joint
         limits by a fixed local generator): what the model could identify from ideal data.
+    success, status, message : bool, str, str
+        Properties: always True; ``"full_rank"`` or ``"rank_deficient"``; the rank in words.
     """
 
     parameter_names: tuple[str, ...]
@@ -119,6 +122,20 @@ class IdentifiabilityReport:
     groups: tuple[tuple[str, ...], ...]
     rank_tol: float
     structural_rank: int = -1
+
+    @property
+    def success(self) -> bool:
+        """The analysis always gives a choice of free parameters (rank deficiency is a status)."""
+        return True
+
+    @property
+    def status(self) -> str:
+        """``"full_rank"`` (every candidate is free) or ``"rank_deficient"``."""
+        return "full_rank" if not self.fixed else "rank_deficient"
+
+    @property
+    def message(self) -> str:
+        return f"{self.rank} of {len(self.parameter_names)} parameters identifiable (condition number {self.condition_number:.3g})"
 
     @property
     def limited_by_configurations(self) -> int:

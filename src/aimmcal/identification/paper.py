@@ -127,7 +127,7 @@ def identify_paper(
         identifiability=report,
         jacobian=J,
         iterations=it,
-        status=1 if message.startswith("converged") else 0,
+        solver_status=1 if message.startswith("converged") else 0,
         message=message,
         success=bool(np.isfinite(history[-1])),
         history=tuple(history),

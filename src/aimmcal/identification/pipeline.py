@@ -37,6 +37,7 @@ from aimmcal.identification.fit import CalibrationResult, identify_joint
 from aimmcal.identification.paper import identify_paper
 from aimmcal.identification.plausibility import PlausibilityVerdict, check_plausibility
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 #: Configurations whose joints all agree within this many degrees count as one (a repeated configuration).
@@ -61,8 +62,12 @@ def check_design(nominal: KinematicModel, cal: Measurements, *, per_row: int = 3
 
 
 @dataclass(frozen=True, eq=False)
-class CalibrationRun:
-    """Result of :func:`calibrate`."""
+class CalibrationRun(Result):
+    """Result of :func:`calibrate`.
+
+    ``success``, ``status`` and ``message`` are those of the plausibility verdict when there is one,
+    else those of the fit (properties).
+    """
 
     result: CalibrationResult
     calibration: Measurements
@@ -74,6 +79,22 @@ class CalibrationRun:
     plausibility: PlausibilityVerdict | None = None
     base_tool_fitted: bool = True
     warnings: tuple[str, ...] = ()
+
+    @property
+    def _verdict(self) -> Result:
+        return self.result if self.plausibility is None else self.plausibility
+
+    @property
+    def success(self) -> bool:
+        return bool(self.result.success and self._verdict.success)
+
+    @property
+    def status(self) -> str:
+        return self._verdict.status
+
+    @property
+    def message(self) -> str:
+        return self._verdict.message
 
 
 def split_measurements(

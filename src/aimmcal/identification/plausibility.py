@@ -52,16 +52,17 @@ or positions that fit the nominal robot far better mirrored (two position column
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from aimmcal.errors import DataError, IdentificationError
+from aimmcal.errors import AimmcalError, DataError, IdentificationError
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import CalibrationResult
 from aimmcal.kinematics.compliance import gravity_torques
 from aimmcal.kinematics.fk import tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 _ARM_LENGTHS = frozenset({"d", "a"})
@@ -101,7 +102,7 @@ class PlausibilityProblem:
 
 
 @dataclass(frozen=True)
-class PlausibilityVerdict:
+class PlausibilityVerdict(Result):
     """Result of :func:`check_plausibility`.
 
     Attributes
@@ -129,15 +130,22 @@ class PlausibilityVerdict:
     likely_cause: str | None
     residual_ratio: float
 
-    def require(self, *, allow_large_changes: bool = False, source: str | None = None) -> PlausibilityVerdict:
-        """Return ``self`` or raise :class:`IdentificationError` with :attr:`message`.
+    def require(
+        self,
+        error: type[AimmcalError] = IdentificationError,
+        *,
+        source: str | None = None,
+        allow_large_changes: bool = False,
+    ) -> PlausibilityVerdict:
+        """:meth:`Result.require`, except that ``allow_large_changes`` accepts an implausible fit.
 
-        Non-convergence always raises; the other problems only without ``allow_large_changes``.
+        Non-convergence always raises; the other problems only without ``allow_large_changes``
+        (the message then says that option accepts it).
         """
         if self.success or (allow_large_changes and self.status != "not_converged"):
             return self
         hint = "" if self.status == "not_converged" else "; --allow-large-changes accepts it"
-        raise IdentificationError(f"{source}: {self.message}{hint}" if source else self.message + hint)
+        return Result.require(replace(self, message=self.message + hint), error, source=source)
 
     def to_dict(self) -> dict:
         return {
@@ -283,7 +291,7 @@ def check_plausibility(
     problems: list[PlausibilityProblem] = []
     warnings: list[str] = []
     assumed = limits.assumed_sigma_mm if sigma_mm is None else float(sigma_mm)
-    if result.status <= 0:
+    if result.solver_status <= 0:
         problems.append(
             PlausibilityProblem(
                 "not_converged",

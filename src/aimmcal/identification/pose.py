@@ -152,7 +152,7 @@ def identify_pose(
         identifiability=report,
         jacobian=J,
         iterations=int(sol.nfev),
-        status=int(sol.status),
+        solver_status=int(sol.status),
         message=str(sol.message),
         success=bool(sol.status > 0),
     )

@@ -43,8 +43,8 @@ otherwise one dense Cholesky and inverse, ``O(m³)``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Union
 
 import numpy as np
@@ -54,6 +54,7 @@ from scipy import special
 
 from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError, IdentificationError
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 __all__ = [
@@ -198,7 +199,7 @@ def shared_factor(labels: Sequence[object], covariances: ArrayLike) -> LowRank:
 
 
 @dataclass(frozen=True)
-class VarianceComponents:
+class VarianceComponents(Result):
     """Result of :func:`estimate_variance_components`.
 
     Attributes
@@ -255,7 +256,7 @@ class VarianceComponents:
 
 
 @dataclass(frozen=True)
-class VarianceFactorTest:
+class VarianceFactorTest(Result):
     """Result of :func:`variance_factor_test` (two-sided χ² test of ``σ₀² = 1``).
 
     Attributes
@@ -276,8 +277,19 @@ class VarianceFactorTest:
         True when the variance factor lies in ``[lower, upper]`` (the covariance is consistent
         with the residuals).
     status : str
-        ``"consistent"``, ``"too_large"`` (covariance too optimistic) or ``"too_small"``.
+        ``"consistent"``, ``"too_large"`` (covariance too optimistic) or ``"too_small"``;
+        ``"untested"`` when there was no stated covariance to test (``success`` is then True).
     message : str
+    reweighted : bool
+        The components were re-scaled by variance-component estimation before this test
+        (:func:`aimmcal.workflow.variance.weighted_fit`).
+    components : mapping of str to float
+        The factor ``θ_k`` by which each stated component was scaled (1.0: as stated).
+    initial_variance_factor, initial_p_value : float
+        The test of the stated covariance, before re-weighting (nan: not given).
+
+    The results documents spell three of these ``chi2`` (:attr:`statistic`), ``significance``
+    (:attr:`alpha`) and ``passed`` (:attr:`success`): the properties of those names return them.
     """
 
     statistic: float
@@ -290,6 +302,32 @@ class VarianceFactorTest:
     success: bool
     status: str
     message: str
+    reweighted: bool = False
+    components: Mapping[str, float] = field(default_factory=dict)
+    initial_variance_factor: float = float("nan")
+    initial_p_value: float = float("nan")
+
+    @property
+    def chi2(self) -> float:
+        """:attr:`statistic` (the results documents' key ``chi2``)."""
+        return self.statistic
+
+    @property
+    def significance(self) -> float:
+        """:attr:`alpha` (the results documents' key ``significance``)."""
+        return self.alpha
+
+    @property
+    def passed(self) -> bool:
+        """:attr:`success` (the results documents' key ``passed``)."""
+        return self.success
+
+    @property
+    def verdict(self) -> str:
+        """One line for a person: passed or failed, and whether after re-weighting."""
+        if self.success:
+            return "χ² test passed" + (" after re-weighting" if self.reweighted else "")
+        return "χ² test FAILED" + (" even after re-weighting" if self.reweighted else "")
 
 
 # ----------------------------------------------------------------------------- internals

@@ -13,40 +13,18 @@ noise beside the arm's repeatability).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import CalibrationResult
-from aimmcal.identification.variance import estimate_variance_components, variance_factor_test
+from aimmcal.identification.variance import VarianceFactorTest, estimate_variance_components, variance_factor_test
 from aimmcal.transforms import Array
 
-
-@dataclass(frozen=True)
-class VarianceTest:
-    """The χ² test of the final fit's variance factor and, when re-weighted, the components.
-
-    ``components``: the factor ``θ_k`` by which each stated component was scaled (1.0: as
-    stated); ``initial_variance_factor`` / ``initial_p_value``: before re-weighting.
-    """
-
-    variance_factor: float
-    dof: int
-    chi2: float
-    p_value: float
-    significance: float
-    passed: bool
-    reweighted: bool
-    components: Mapping[str, float] = field(default_factory=dict)
-    initial_variance_factor: float = float("nan")
-    initial_p_value: float = float("nan")
-
-    @property
-    def verdict(self) -> str:
-        if self.passed:
-            return "χ² test passed" + (" after re-weighting" if self.reweighted else "")
-        return "χ² test FAILED" + (" even after re-weighting" if self.reweighted else "")
+#: The χ² test of the final fit's variance factor, with the re-weighting that preceded it: the one
+#: variance test of the package, :class:`aimmcal.identification.variance.VarianceFactorTest`.
+VarianceTest = VarianceFactorTest
 
 
 def rescaled(data: Measurements, components: Mapping[str, Array], theta: Mapping[str, float]) -> Measurements:
@@ -65,7 +43,7 @@ def weighted_fit(
     fixed: Sequence[str] = (),
     max_rounds: int = 4,
     tol: float = 1e-3,
-) -> tuple[CalibrationResult, VarianceTest]:
+) -> tuple[CalibrationResult, VarianceFactorTest]:
     """Fit, test the variance factor, and re-weight the components by VCE when the test fails."""
     names = list(components)
     Qs = [components[k] for k in names]
@@ -98,21 +76,31 @@ def weighted_fit(
             if change < tol:
                 break
         t = test(result, theta)
-    if t is None:  # no components: the fit's own variance factor, untested
-        return result, VarianceTest(
-            float(result.variance_factor), 3 * len(data) - len(result.free), float("nan"), float("nan"), significance, True, False
-        )
-    return result, VarianceTest(
-        variance_factor=t.variance_factor,
-        dof=t.dof,
-        chi2=t.statistic,
-        p_value=t.p_value,
-        significance=significance,
-        passed=t.success,
+    if t is None:
+        return result, _untested(result, 3 * len(data) - len(result.free), significance)
+    return result, replace(
+        t,
         reweighted=reweighted,
         components=dict(theta),
         initial_variance_factor=first.variance_factor,
         initial_p_value=first.p_value,
+    )
+
+
+def _untested(result: CalibrationResult, dof: int, significance: float) -> VarianceFactorTest:
+    """No stated covariance components: the fit's own variance factor, untested (``success``)."""
+    nan = float("nan")
+    return VarianceFactorTest(
+        statistic=nan,
+        dof=dof,
+        variance_factor=float(result.variance_factor),
+        p_value=nan,
+        alpha=significance,
+        lower=nan,
+        upper=nan,
+        success=True,
+        status="untested",
+        message="no stated covariance components: the variance factor is not tested",
     )
 
 
