@@ -11,9 +11,9 @@ Targets: FK of joints drawn uniformly inside the limits (every target reachable)
 folded elbow — the workspace edge — and a straight wrist). Each method gets what a program gives:
 
 * ``solve_ik``: the branch of the drawing joints (no start); a row counts as solved when it is
-  within 1e-6 mm / 1e-8 rad, inside the limits and in that branch (``success``);
+  within 1e-6 mm / 1e-8 rad, inside the limits and in that branch (``solved``);
 * ``inverse_kinematics`` (the IK of ``main`` before this change): a start within ±0.3 rad of the
-  drawing joints (uniform per joint), the same tolerances; solved = ``success``, and "branch kept"
+  drawing joints (uniform per joint), the same tolerances; solved = ``solved``, and "branch kept"
   additionally asks for the drawing joints' branch.
 
 Times are CPU seconds (``time.process_time``), best of ``--repeats`` alternating rounds in one process
@@ -68,19 +68,19 @@ def _rates(model, q, T, new, old):
     from aimmcal.kinematics.ik import ik_branch
 
     want = ik_branch(model, q)
-    ok = new.success
+    ok = new.solved
     Tn = forward_kinematics(model, new.q[ok])
     pos = np.linalg.norm(Tn[:, :3, 3] - T[ok, :3, 3], axis=1)  # checked here, not taken from the result
-    old_branch = old.success & (ik_branch(model, old.q) == want)
+    old_branch = old.solved & (ik_branch(model, old.q) == want)
     return {
         "new": ok.mean(),
         "new_pos_max": pos.max() if pos.size else np.nan,
         "new_rot_max": new.orientation_error_rad[ok].max() if ok.any() else np.nan,
         "branch_kept": (new.branch[ok] == want[ok]).mean(),
-        "old": old.success.mean(),
+        "old": old.solved.mean(),
         "old_branch": old_branch.mean(),
         "failed": int((~ok).sum()),
-        "statuses": {str(s): int((new.status == s).sum()) for s in np.unique(new.status[~ok])},
+        "statuses": {str(s): int((new.statuses == s).sum()) for s in np.unique(new.statuses[~ok])},
         "stages": {str(s): int((new.stage == s).sum()) for s in np.unique(new.stage[ok]) if s != "newton"},
     }
 
@@ -127,7 +127,7 @@ def run(repeats: int) -> str:
             )
             if n == 100_000:
                 bs = np.abs(boundary_sines(ideal_arm(m), q))
-                fail = ~new.success
+                fail = ~new.solved
                 notes.append(
                     f"* {m.name}, 100 000 targets: not solved {r['statuses'] or 'none'}; of those "
                     f"{int((fail & (bs[:, 1] < 0.01)).sum())} have a straight wrist (|sin φ5| < 0.01), "
@@ -136,10 +136,10 @@ def run(repeats: int) -> str:
                 )
                 for label, rows in (("straight wrist", bs[:, 1] < 0.01), ("elbow at the edge", bs[:, 0] < 0.01)):
                     k = int(rows.sum())
-                    kept = (old.success[rows] & (ik_branch(m, old.q[rows]) == b[rows])).mean()
+                    kept = (old.solved[rows] & (ik_branch(m, old.q[rows]) == b[rows])).mean()
                     notes.append(
-                        f"  * {label} ({k} targets): solve_ik {100 * new.success[rows].mean():.2f} %, "
-                        f"inverse_kinematics {100 * old.success[rows].mean():.2f} % "
+                        f"  * {label} ({k} targets): solve_ik {100 * new.solved[rows].mean():.2f} %, "
+                        f"inverse_kinematics {100 * old.solved[rows].mean():.2f} % "
                         f"(branch kept {100 * kept:.2f} %)"
                     )
     return "\n".join([*lines, "", *notes]) + "\n"

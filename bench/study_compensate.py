@@ -57,7 +57,7 @@ def run(seed: int, n_targets: int) -> str:
     rng = np.random.default_rng([seed, 22])
     # the program approaches each target as the run's task program does (its pre-pose, scoring.task_visits)
     plain = np.linalg.norm(task_visits(twin, res, q, ws1.name, rng) - intent, axis=1)
-    ok = c.success
+    ok = c.solved
     comp = np.linalg.norm(task_visits(twin, res, c.q[ok], ws1.name, rng) - intent[ok], axis=1)
     seconds = time.perf_counter() - t0
     lines = [

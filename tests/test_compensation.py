@@ -31,7 +31,7 @@ def test_axis_rows_reach_the_nominal_pose_on_the_calibrated_arm(rng):
     qn = _nominal_joints(rng, 200)
     c = compensate(CALIBRATED, NOMINAL, q_nominal=qn)
     want = forward_kinematics(NOMINAL, qn)  # the program's intent
-    ok = c.success
+    ok = c.solved
     assert ok.mean() >= 0.995
     got = forward_kinematics(CALIBRATED, c.q[ok])
     assert np.linalg.norm(got[:, :3, 3] - want[ok, :3, 3], axis=1).max() <= 1e-6
@@ -55,7 +55,7 @@ def test_axis_rows_at_a_nearly_singular_wrist_take_the_nearer_solution(rng):
     qn = _nominal_joints(rng, 40)
     qn[:, 4] = rng.uniform(-0.005, 0.005, 40)  # A5 within 0.3° of the straight wrist
     c = compensate(CALIBRATED, NOMINAL, q_nominal=qn)
-    ok = c.success
+    ok = c.solved
     assert ok.mean() >= 0.8
     # the arm joints barely move; q4 and q6 may turn far against each other (the nearly singular wrist
     # needs it), but their sum - the flange's turn about the straight wrist - stays
@@ -65,8 +65,8 @@ def test_axis_rows_at_a_nearly_singular_wrist_take_the_nearer_solution(rng):
     # and it is the nearer of the two wrist branches' solutions
     other = solve_ik(CALIBRATED, c.desired[ok], q_start=qn[ok], branch=c.branch[ok] ^ 1)
     far = np.abs(other.q - qn[ok]).max(axis=1)  # 2π copies nearest the program's inside the limits
-    assert other.success.sum() > 10
-    assert (np.abs(d).max(axis=1) <= far + 1e-9)[other.success].all()
+    assert other.solved.sum() > 10
+    assert (np.abs(d).max(axis=1) <= far + 1e-9)[other.solved].all()
 
 
 def test_axis_rows_at_the_stretched_elbow_are_really_unreachable(rng):
@@ -77,7 +77,7 @@ def test_axis_rows_at_the_stretched_elbow_are_really_unreachable(rng):
     edge = q[np.abs(boundary_sines(ideal_arm(NOMINAL), q)[:, 0]) < 0.005][:6]
     c = compensate(CALIBRATED, NOMINAL, q_nominal=edge)
     bad = c.unreachable_rows
-    assert len(edge) == 6 and bad.size >= 2 and set(c.status[bad]) <= {"unreachable", "not_converged"}
+    assert len(edge) == 6 and bad.size >= 2 and set(c.statuses[bad]) <= {"unreachable", "not_converged"}
     starts = edge[bad, None] + rng.normal(0.0, 0.3, (bad.size, 100, 6))
     brute = inverse_kinematics(
         CALIBRATED,
@@ -87,7 +87,7 @@ def test_axis_rows_at_the_stretched_elbow_are_really_unreachable(rng):
         tol_rad=1e-8,
         max_iterations=200,
     )
-    assert not brute.success.any()
+    assert not brute.solved.any()
     assert (brute.position_error_mm.min(axis=1) > 1e-3).all()
 
 
@@ -96,7 +96,7 @@ def test_cartesian_rows_in_their_branch(rng):
     T = forward_kinematics(CALIBRATED, q)
     b = ik_branch(CALIBRATED, q)
     c = compensate(CALIBRATED, NOMINAL, T_desired=T, branch=b)
-    ok = c.success
+    ok = c.solved
     assert ok.mean() >= 0.99 and (c.branch == b).all()
     assert ik_branch(CALIBRATED, c.q[ok]).tolist() == b[ok].tolist()
     np.testing.assert_allclose(forward_kinematics(CALIBRATED, c.q[ok])[:, :3, 3], T[ok, :3, 3], rtol=0, atol=1e-6)
@@ -108,8 +108,8 @@ def test_unreachable_rows_are_reported_not_moved(rng):
     T = forward_kinematics(CALIBRATED, q)
     T[1, :3, 3] += [0.0, 0.0, 5000.0]
     c = compensate(CALIBRATED, NOMINAL, T_desired=T, branch=ik_branch(CALIBRATED, q))
-    assert c.success.tolist() == [True, False, True]
-    assert c.status[1] == "unreachable" and c.unreachable_rows.tolist() == [1]
+    assert c.solved.tolist() == [True, False, True]
+    assert c.statuses[1] == "unreachable" and c.unreachable_rows.tolist() == [1]
     assert np.isnan(c.q[1]).all() and np.isnan(c.T_command[1]).all() and np.isnan(c.command_residual_mm[1])
     assert c.message == "2 of 3 rows compensated; 1 unreachable"
 

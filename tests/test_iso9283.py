@@ -96,7 +96,7 @@ def test_cube_test_configurations_reach_the_cube(rng):
     m = kuka_kr500()
     tq = _task(rng)
     t = iso9283_test_configurations(m, tq)
-    assert t.success.all()
+    assert t.reached.all()
     p = forward_kinematics(m, tq)[:, :3, 3]
     assert t.edge_mm == pytest.approx(min(0.8 * np.ptp(p, axis=0).min(), 1000.0))
     centre = p[np.argmin(np.linalg.norm(p - p.mean(axis=0), axis=1))]  # the task TCP nearest the mean
@@ -104,7 +104,7 @@ def test_cube_test_configurations_reach_the_cube(rng):
     np.testing.assert_allclose(forward_kinematics(m, t.q), t.T_world_tcp, atol=1e-6)
     # "after": another model commands the same poses
     u = iso9283_test_configurations(kuka_kr500_paper_truth(), tq, commanded=t.T_world_tcp)
-    assert u.success.all() and u.edge_mm == pytest.approx(t.edge_mm)
+    assert u.reached.all() and u.edge_mm == pytest.approx(t.edge_mm)
     np.testing.assert_allclose(forward_kinematics(kuka_kr500_paper_truth(), u.q), t.T_world_tcp, atol=1e-6)
     assert iso9283_test_configurations(m, tq, 300.0).edge_mm == 300.0
     with pytest.raises(DataError, match="cube edge must be > 0"):

@@ -36,6 +36,7 @@ from aimmcal.errors import DataError
 from aimmcal.kinematics.fk import forward_kinematics, tcp_position
 from aimmcal.kinematics.ik import inverse_kinematics
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 POSE_NAMES = ("P1", "P2", "P3", "P4", "P5")
@@ -156,15 +157,28 @@ class PoseFigures:
 
 
 @dataclass(frozen=True, eq=False)
-class ISO9283Result:
+class ISO9283Result(Result):
     """ISO 9283 pose accuracy and repeatability at the test poses.
 
     ``AP_mm`` / ``RP_mm`` are the worst pose's; ``AP_abc_rad`` / ``RP_abc_rad`` the worst absolute
-    value per angle over the poses (None without orientations).
+    value per angle over the poses (None without orientations). ``success`` (always: bad input
+    raises), ``status`` (``"measured"``) and ``message`` (the worst AP and RP) are properties.
     """
 
     poses: tuple[PoseFigures, ...]
     cycles: int
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "measured"
+
+    @property
+    def message(self) -> str:
+        return f"AP {self.AP_mm:.3f} mm, RP {self.RP_mm:.3f} mm over {len(self.poses)} poses and {self.cycles} cycles"
 
     @property
     def AP_mm(self) -> float:
@@ -278,18 +292,39 @@ class CubeTest:
     q : (5, n_joints) array
         Configurations (rad) that put ``model``'s TCP at those poses: IK started from the
         ``SEEDS`` task configurations nearest the pose (the nearest that converges gives the
-        branch); an unreachable pose keeps its nearest task configuration (and ``success`` False).
-    success : (5,) bool array
+        branch); an unreachable pose keeps its nearest task configuration (and ``reached`` False).
+    reached : (5,) bool array
         IK converged for that pose.
     centre_mm : (3,) array
     edge_mm : float
+    success : bool
+        All five poses reached (property).
+    status : str
+        ``"reached"`` or ``"not_reached"`` (property).
+    message : str
+        Which poses were not reached (property).
     """
 
     T_world_tcp: Array
     q: Array
-    success: Array
+    reached: Array
     centre_mm: Array
     edge_mm: float
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.reached))
+
+    @property
+    def status(self) -> str:
+        return "reached" if self.success else "not_reached"
+
+    @property
+    def message(self) -> str:
+        if self.success:
+            return f"all {len(self.reached)} test poses reached (cube edge {self.edge_mm:.0f} mm)"
+        miss = [POSE_NAMES[i] for i in np.flatnonzero(~np.asarray(self.reached))]
+        return f"test pose(s) {', '.join(miss)} not reached by the model's IK (cube edge {self.edge_mm:.0f} mm)"
 
 
 def iso9283_test_configurations(
@@ -327,7 +362,7 @@ def iso9283_test_configurations(
         edge = float(min(np.ptp(p, axis=0).min() * 0.8, 1000.0))
         for _ in range(SHRINK_STEPS):  # the default cube shrinks until the model reaches all five poses
             test = _place(model, tq, p, edge, None, position_only)
-            if test.success.all():
+            if test.reached.all():
                 break
             edge *= SHRINK
         return test
@@ -363,11 +398,11 @@ def _place(
             seeds = np.concatenate([commanded.q[:, None], seeds], axis=1)
         Tk = np.broadcast_to(T[:, None], seeds.shape[:2] + (4, 4))
     ik = inverse_kinematics(model, Tk, seeds, position_only=position_only)
-    ok_k = ik.success & _inside(model, ik.q)
+    ok_k = ik.solved & _inside(model, ik.q)
     if commanded is None and not position_only and not ok_k.any(axis=1).all():  # fall back to the position alone
         ik2 = inverse_kinematics(model, Tk, seeds, position_only=True)
         use = ~ok_k.any(axis=1)
-        ok_k = np.where(use[:, None], ik2.success & _inside(model, ik2.q), ok_k)
+        ok_k = np.where(use[:, None], ik2.solved & _inside(model, ik2.q), ok_k)
         ik_q = np.where(use[:, None, None], ik2.q, ik.q)
     else:
         ik_q = ik.q
@@ -377,7 +412,7 @@ def _place(
     if commanded is None:
         T = forward_kinematics(model, q)
         T[:, :3, 3] = P
-    return CubeTest(T_world_tcp=T, q=q, success=ok, centre_mm=P[0].copy(), edge_mm=edge)
+    return CubeTest(T_world_tcp=T, q=q, reached=ok, centre_mm=P[0].copy(), edge_mm=edge)
 
 
 def iso9283_of_arm(
@@ -397,8 +432,8 @@ def iso9283_of_arm(
     """
     if cycles < 2:
         raise DataError(f"ISO 9283 needs at least 2 cycles, got {cycles}", source="ISO 9283")
-    if not allow_unreached and not np.all(test.success):
-        miss = [POSE_NAMES[i] for i in np.flatnonzero(~np.asarray(test.success))]
+    if not allow_unreached and not np.all(test.reached):
+        miss = [POSE_NAMES[i] for i in np.flatnonzero(~np.asarray(test.reached))]
         raise DataError(
             f"test pose(s) {', '.join(miss)} not reached by the model's IK (cube edge {test.edge_mm:.0f} mm): give a smaller edge",
             source="ISO 9283",
@@ -442,6 +477,20 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
     """
     src = data.source or "measurements"
     rows = np.asarray(data.rows)
+    pose, cyc = _visit_labels(data, pose, cycle, src, rows)
+    index = _visit_index(pose, cyc, src, rows)
+    q = data.q[index]  # (cycles, 5, n)
+    _check_commands(model, q, index, src, rows)
+    Tc = forward_kinematics(model, q[0])
+    _check_accuracy(model, data.p_world[index], Tc, src)
+    R = None if data.R_world is None else data.R_world[index]
+    return iso9283_figures(
+        data.p_world[index], Tc[:, :3, 3], attained_R=R, commanded_R=None if R is None else Tc[:, :3, :3], names=POSE_NAMES
+    )
+
+
+def _visit_labels(data, pose: ArrayLike, cycle: ArrayLike, src: str, rows: Array) -> tuple[Array, Array]:
+    """The rows' pose names ``(N,)`` (upper case, each one of :data:`POSE_NAMES`) and cycle numbers ``(N,)``."""
     pose = np.array([str(p).strip().upper() for p in np.asarray(pose).ravel()])
     cyc_raw = np.asarray(cycle).ravel()
     if pose.shape[0] != len(data) or cyc_raw.shape[0] != len(data):
@@ -459,6 +508,11 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
         if not s.isdigit() or int(s) < 1:
             raise DataError(f"cycle must be an integer >= 1, got {s!r}", source=f"{src}:{rows[i]}")
         cyc[i] = int(s)
+    return pose, cyc
+
+
+def _visit_index(pose: Array, cyc: Array, src: str, rows: Array) -> Array:
+    """Row index ``(cycles, 5)`` of every pose's visit in every cycle (each exactly once)."""
     missing = [p for p in POSE_NAMES if p not in set(pose)]
     if missing:
         raise DataError(f"pose(s) {', '.join(missing)} missing (ISO 9283 needs P1..P5 in every cycle)", source=src)
@@ -470,7 +524,7 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
     k_pose = np.searchsorted(np.array(POSE_NAMES), pose)
     k_cyc = np.searchsorted(cycles, cyc)
     index = np.full((cycles.size, len(POSE_NAMES)), -1)
-    for i in range(len(data)):
+    for i in range(len(pose)):
         j = index[k_cyc[i], k_pose[i]]
         if j >= 0:
             raise DataError(f"{pose[i]} of cycle {cyc[i]} given twice (first on line {rows[j]})", source=f"{src}:{rows[i]}")
@@ -478,7 +532,11 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
     if (index < 0).any():
         c, p = np.argwhere(index < 0)[0]
         raise DataError(f"cycle {cycles[c]} has no {POSE_NAMES[p]} (every cycle needs P1..P5)", source=src)
-    q = data.q[index]  # (cycles, 5, n)
+    return index
+
+
+def _check_commands(model: KinematicModel, q: Array, index: Array, src: str, rows: Array) -> None:
+    """Every pose commanded with the same joints ``q`` ``(cycles, 5, n)`` in every cycle (:data:`COMMAND_TOL_DEG`)."""
     scale = np.array([np.pi / 180.0 if t == "revolute" else 1.0 for t in model.joint_types])
     dev = np.abs(q - q[0]) / scale
     if (dev > COMMAND_TOL_DEG).any():
@@ -489,8 +547,11 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
             f"(tolerance {COMMAND_TOL_DEG:g} deg or mm)",
             source=f"{src}:{rows[index[c, p]]}",
         )
-    Tc = forward_kinematics(model, q[0])
-    ap = np.linalg.norm(data.p_world[index].mean(axis=0) - Tc[:, :3, 3], axis=1)
+
+
+def _check_accuracy(model: KinematicModel, attained: Array, Tc: Array, src: str) -> None:
+    """Mean attained positions ``(cycles, 5, 3)`` within :data:`MAX_AP_MM` of the commanded TCP ``Tc`` ``(5, 4, 4)``."""
+    ap = np.linalg.norm(attained.mean(axis=0) - Tc[:, :3, 3], axis=1)
     if not (ap <= MAX_AP_MM).all():
         p = int(np.argmax(np.where(np.isfinite(ap), ap, np.inf)))
         raise DataError(
@@ -499,10 +560,6 @@ def iso9283_from_measurements(model: KinematicModel, data, pose: ArrayLike, cycl
             "frame (its base)?",
             source=src,
         )
-    R = None if data.R_world is None else data.R_world[index]
-    return iso9283_figures(
-        data.p_world[index], Tc[:, :3, 3], attained_R=R, commanded_R=None if R is None else Tc[:, :3, :3], names=POSE_NAMES
-    )
 
 
 def _inside(model: KinematicModel, q: Array) -> Array:

@@ -108,8 +108,8 @@ def workspace_grid(model: KinematicModel, task_q: ArrayLike, shape: tuple[int, i
     k = min(SEEDS, tq.shape[0])
     order = np.argsort(np.linalg.norm(p[None, :, :] - P[:, None, :], axis=2), axis=1)[:, :k]  # (M, k)
     ik = inverse_kinematics(model, T[:, :, None], tq[order][None])  # (c, M, k)
-    best = int(np.argmax(ik.success.any(axis=2).sum(axis=1)))
-    success, qs = ik.success[best], ik.q[best]
+    best = int(np.argmax(ik.solved.any(axis=2).sum(axis=1)))
+    success, qs = ik.solved[best], ik.q[best]
     first = np.argmax(success, axis=1)
     idx = np.arange(len(P))
     T, q, reached = T[best], qs[idx, first], success[idx, first].copy()
@@ -122,7 +122,7 @@ def workspace_grid(model: KinematicModel, task_q: ArrayLike, shape: tuple[int, i
         Tn[..., :3, :3] = Rn
         Tn[..., :3, 3] = P[miss, None]
         own = inverse_kinematics(model, Tn[:, :, None], tq[order[miss]][:, :, None])  # (miss, k, 1)
-        ok = own.success[..., 0]
+        ok = own.solved[..., 0]
         j = np.argmax(ok, axis=1)
         got = ok[np.arange(miss.size), j]
         T[miss[got]] = Tn[got, j[got]]

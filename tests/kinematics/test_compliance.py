@@ -176,7 +176,7 @@ def test_inverse_kinematics_compensates_the_deflection(rng):
     q = sample_configurations(m, 20, rng)
     target = forward_kinematics(m, q + 0.01)
     res = inverse_kinematics(m, target, q)
-    ok = res.success
+    ok = res.solved
     assert ok.mean() > 0.8
     np.testing.assert_allclose(forward_kinematics(m, res.q[ok])[:, :3, 3], target[ok, :3, 3], atol=1e-5)
     rigid = inverse_kinematics(m.with_load(None), target, q)

@@ -28,14 +28,14 @@ def test_batch_equals_loop_over_goals(rng, compliant):
     lim = m.joint_limits
     q0 = rng.uniform(lim[:, 0] * 0.9, lim[:, 1] * 0.9, size=(3, 10, m.n_joints))
     batch = inverse_kinematics(m, np.broadcast_to(T[:, None], (3, 10, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6, max_iterations=40)
-    assert 0 < batch.success.sum() < batch.success.size  # both kinds of rows are in the batch
+    assert 0 < batch.solved.sum() < batch.solved.size  # both kinds of rows are in the batch
     for g in range(3):
         for i in range(10):
             one = inverse_kinematics(m, T[g], q0[g, i], tol_mm=1e-3, tol_rad=1e-6, max_iterations=40)
             np.testing.assert_allclose(batch.q[g, i], one.q, rtol=0, atol=1e-12)
-            assert batch.success[g, i] == one.success
+            assert batch.solved[g, i] == one.solved
             assert batch.position_error_mm[g, i] == pytest.approx(one.position_error_mm, abs=1e-9)
-    ok = batch.success
+    ok = batch.solved
     goal = np.broadcast_to(T[:, None], q0.shape[:2] + (4, 4))[ok]
     np.testing.assert_allclose(forward_kinematics(m, batch.q[ok])[:, :3, 3], goal[:, :3, 3], atol=1e-3)
 

@@ -110,12 +110,12 @@ def test_inverse_kinematics_round_trip(rng):
     q = sample_configurations(m, 50, rng)
     T = forward_kinematics(m, q)
     res = inverse_kinematics(m, T, q + rng.normal(0, 0.05, q.shape))
-    assert res.success.all()
+    assert res.solved.all()
     np.testing.assert_allclose(forward_kinematics(m, res.q), T, atol=1e-6)
     far = T.copy()
     far[:, :3, 3] += 1e5
     res = inverse_kinematics(m, far[:3], q[:3], max_iterations=20)
-    assert not res.success.any()
+    assert not res.solved.any()
 
 
 def test_sampling_respects_limits_and_singularities(rng):

@@ -103,9 +103,9 @@ def test_solve_ik_round_trip_keeps_the_branch(rng, name):
     q = _draw(m, rng, 3000)
     T = forward_kinematics(m, q)
     sol = solve_ik(m, T, branch=ik_branch(m, q))
-    assert sol.success.mean() >= 0.999
-    ok = sol.success
-    assert (sol.status[ok] == "solved").all() and set(np.unique(sol.status)) <= set(IK_STATUSES)
+    assert sol.solved.mean() >= 0.999
+    ok = sol.solved
+    assert (sol.statuses[ok] == "solved").all() and set(np.unique(sol.statuses)) <= set(IK_STATUSES)
     assert (sol.branch[ok] == ik_branch(m, q)[ok]).all()
     Tq = forward_kinematics(m, sol.q[ok])
     assert np.linalg.norm(Tq[:, :3, 3] - T[ok, :3, 3], axis=1).max() <= 1e-6
@@ -126,7 +126,7 @@ def test_solve_ik_batch_equals_loop(rng):
     for i in range(8):
         one = solve_ik(m, T[i], q_start=start[i])
         np.testing.assert_allclose(one.q, batch.q[i], rtol=0, atol=1e-12)
-        assert one.status == batch.status[i] and one.branch == batch.branch[i]
+        assert one.statuses == batch.statuses[i] and one.branch == batch.branch[i]
 
 
 def test_solve_ik_unreachable_rows_get_a_status(rng):
@@ -136,8 +136,8 @@ def test_solve_ik_unreachable_rows_get_a_status(rng):
     T[1, :3, 3] += 1e5  # 100 m away
     T[3, 2, 3] += 4000.0
     sol = solve_ik(m, T, branch=ik_branch(m, q))
-    assert list(sol.status) == ["solved", "unreachable", "solved", "unreachable"]
-    assert list(sol.success) == [True, False, True, False]
+    assert list(sol.statuses) == ["solved", "unreachable", "solved", "unreachable"]
+    assert list(sol.solved) == [True, False, True, False]
     assert "2 of 4 targets solved; 2 unreachable" == sol.message
 
 
@@ -163,8 +163,8 @@ def test_old_ik_is_the_baseline(rng):
     T = forward_kinematics(m, q)
     old = inverse_kinematics(m, T, np.mean(m.joint_limits, axis=1), tol_mm=1e-6, tol_rad=1e-8)
     new = solve_ik(m, T, branch=ik_branch(m, q))
-    assert new.success.mean() > old.success.mean()
-    assert new.success.mean() >= 0.99
+    assert new.solved.mean() > old.solved.mean()
+    assert new.solved.mean() >= 0.99
 
 
 def _near_boundary(model, rng, n, column, tol):
@@ -192,14 +192,14 @@ def test_targets_near_singularities_and_the_edge_converge(rng, name, column, lab
     T = forward_kinematics(m, q)
     b = ik_branch(m, q)
     sol = solve_ik(m, T, branch=b)
-    assert sol.success.mean() >= 0.98, (label, sol.message)
-    ok = sol.success
+    assert sol.solved.mean() >= 0.98, (label, sol.message)
+    ok = sol.solved
     Tq = forward_kinematics(m, sol.q[ok])
     assert np.linalg.norm(Tq[:, :3, 3] - T[ok, :3, 3], axis=1).max() <= 1e-6
     assert (ik_branch(m, sol.q[ok]) == b[ok]).all()
     # the old IK from starts within 0.3 rad, same targets: the baseline solve_ik must not fall below
     old = inverse_kinematics(m, T, q + rng.uniform(-0.3, 0.3, q.shape), tol_mm=1e-6, tol_rad=1e-8)
-    assert sol.success.mean() >= (old.success & (ik_branch(m, old.q) == b)).mean()
+    assert sol.solved.mean() >= (old.solved & (ik_branch(m, old.q) == b)).mean()
 
 
 def test_solve_ik_with_a_start_keeps_its_turns(rng):
@@ -208,7 +208,7 @@ def test_solve_ik_with_a_start_keeps_its_turns(rng):
     q = _draw(m, rng, 500)
     T = forward_kinematics(m, q)
     sol = solve_ik(m, T, q_start=q + rng.uniform(-0.05, 0.05, q.shape), branch=ik_branch(m, q))
-    ok = sol.success
+    ok = sol.solved
     assert ok.mean() >= 0.99
     near = np.abs(sol.q[ok] - q[ok]).max(axis=1) < 1e-5
     assert near.mean() >= 0.99  # the same joints, not another copy

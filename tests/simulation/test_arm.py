@@ -118,7 +118,7 @@ def test_paper_spec_arm_is_in_the_kr500_class(rng):
     T = np.broadcast_to(T0, (5, 4, 4)).copy()
     T[:, :3, 3] = P
     ik = inverse_kinematics(m, T, np.broadcast_to(np.deg2rad([0.0, 20.0, 10.0, 0.0, 60.0, 0.0]), (5, 6)))
-    assert ik.success.all()
+    assert ik.solved.all()
     att = arm.T_world_tcp(np.tile(ik.q, (30, 1)), 0.0, rng)[:, :3, 3].reshape(30, 5, 3)
     rp = pose_repeatability(att)
     assert 0.04 <= rp.max() <= 0.12

@@ -15,8 +15,8 @@ from aimmcal.cli._options import controller_calibration_option
 def summary(comp, program) -> dict:
     """The JSON document of ``compensate`` (row numbers 1-based over the data rows; lines of the file)."""
     bad = comp.unreachable_rows
-    counts = {str(s): int((comp.status == s).sum()) for s in np.unique(comp.status)}
-    ok = comp.success
+    counts = {str(s): int((comp.statuses == s).sum()) for s in np.unique(comp.statuses)}
+    ok = comp.solved
 
     def _max(a):
         a = a[np.isfinite(a)]

@@ -167,8 +167,8 @@ def compensated_table(
     pose = np.concatenate([xyz, abc], axis=1)
     axes = to_controller(mapping, comp.q) / scale
     rows = []
-    for i in range(len(comp.success)):
-        cells = [str(int(program.lines[i])), str(comp.status[i]), *_cells(comp.q[i] / scale, ".9f")]
+    for i in range(len(comp.solved)):
+        cells = [str(int(program.lines[i])), str(comp.statuses[i]), *_cells(comp.q[i] / scale, ".9f")]
         if not identity:
             cells += _cells(axes[i], ".9f")
         cells += _cells(pose[i], ".6f")
@@ -221,10 +221,10 @@ def krl_text(program: Program, comp, model: KinematicModel, mapping: ControllerM
     out = [f"DEF {krl_name(name)}( )"]
     out += [f"; {c}" for c in comment.splitlines() if c.strip()]
     out.append("; axis values in degrees; E6POS in mm and degrees (A-B-C = Rz(A)*Ry(B)*Rx(C)) in BASE = world")
-    for i in range(len(comp.success)):
+    for i in range(len(comp.solved)):
         line = int(program.lines[i])
-        if not comp.success[i]:
-            out.append(f"; line {line}: not compensated ({comp.status[i]})")
+        if not comp.solved[i]:
+            out.append(f"; line {line}: not compensated ({comp.statuses[i]})")
             continue
         ax = ", ".join(f"A{j + 1} {v:.6f}" for j, v in enumerate(axes[i]))
         pos = ", ".join(f"{k} {v:.6f}" for k, v in zip("XYZABC", [*xyz[i], *abc[i]], strict=True))

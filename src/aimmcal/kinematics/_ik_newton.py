@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from aimmcal.kinematics.fk import joint_jacobian
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 
 #: A row whose damping λ reaches this (steps rejected again and again) has stalled and stops.
@@ -43,14 +44,29 @@ def rotation_error(R_target: Array, R: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class Refined:
-    """Rows after :func:`refine`: joints ``(N, n)``, errors ``(N,)`` (mm, rad) and convergence ``(N,)``."""
+class Refined(Result):
+    """Rows after :func:`refine`: joints ``(N, n)``, errors ``(N,)`` (mm, rad) and convergence ``(N,)``.
+
+    ``success`` (every row converged), ``status`` and ``message`` describe the batch (properties).
+    """
 
     q: Array
     position_error_mm: Array
     orientation_error_rad: Array
     converged: Array
     iterations: int
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.converged))
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.success else "not_converged"
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.converged))} of {np.size(self.converged)} rows converged in {self.iterations} iterations"
 
 
 def _residual(model: KinematicModel, q: Array, target: Array, L: float) -> tuple[Array, Array, Array]:

@@ -10,6 +10,26 @@ the actual — calibrated, no longer spherical — model, and reports every targ
 Both find the joint targets that bring the *calibrated* model's TCP onto a desired pose. A
 compliant model (``jointJ.c``, :mod:`aimmcal.kinematics.compliance`) is inverted through its
 exact FK and joint Jacobian, so the commanded joints pre-compensate the gravity deflection.
+
+The stages of :func:`solve_ik`, each over all targets at once:
+
+1. **start**: the closed-form solution of the model's ideal arm (``beta`` = 0, twists rounded
+   to 90°, the structure's small offsets zeroed; :func:`aimmcal.kinematics._ik_analytic.ideal_arm`)
+   in the requested branch, each joint at the 2π copy nearest ``q_start`` (default 0), on the
+   target corrected :data:`CORRECTIONS` times by the model's deviation from the ideal arm
+   (:func:`aimmcal.kinematics._ik_analytic.corrected_solutions`);
+2. **Newton**: damped Newton steps on ``model`` itself (rows independent, converged rows frozen;
+   revolute joints then moved to their 2π copy nearest ``q_start`` inside the limits);
+3. **fallback**, for the rows not solved, damped LM (first λ = 1e-3, ``fallback_iterations``) from,
+   in turn: ``q_start``; the start after :data:`FALLBACK_CORRECTIONS` corrections; the closed
+   form with φ4 (KUKA-type) / φ6 (UR-type) set to each of :data:`WRIST_GRID_RAD` (a nearly
+   singular wrist); the start carried by homotopy from the ideal arm's parameters to the
+   model's (:data:`HOMOTOPY_STAGES`); the elbow and wrist pushed into the branch's side
+   (:data:`PUSH_MARGIN_RAD`); the start plus each of :data:`FALLBACK_OFFSETS`. The candidates run
+   in three batches (``q_start`` and corrected; the wrist grid; the rest) on the rows still left,
+   every candidate of every row in one call, and a row takes the first candidate in this order
+   that solves it in its branch (``stage`` says which);
+4. **report**: solved, status and errors per row; nothing is moved silently.
 """
 
 from __future__ import annotations
@@ -34,18 +54,19 @@ from aimmcal.kinematics._ik_analytic import (
 from aimmcal.kinematics._ik_newton import Refined, refine
 from aimmcal.kinematics.fk import forward_kinematics, joint_jacobian
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array, check_transform, invert
 
 
 @dataclass(frozen=True)
-class IKResult:
+class IKResult(Result):
     """Result of :func:`inverse_kinematics`.
 
     Attributes
     ----------
     q : (..., n_joints) array
         Joint values found (rad; mm for prismatic joints).
-    success : (...) bool array
+    solved : (...) bool array
         Converged to ``tol_mm`` / ``tol_rad`` within the joint limits.
     position_error_mm : (...) array
         Remaining TCP position error (mm).
@@ -53,13 +74,38 @@ class IKResult:
         Remaining orientation error (rad); 0 when solved for position only.
     iterations : int
         Iterations of the batch.
+    success : bool
+        Every target solved (property).
+    status : str
+        ``"solved"``, ``"partly_solved"`` or ``"not_solved"`` (property).
+    message : str
+        How many targets were solved (property).
     """
 
     q: Array
-    success: Array
+    solved: Array
     position_error_mm: Array
     orientation_error_rad: Array
     iterations: int
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.solved))
+
+    @property
+    def status(self) -> str:
+        return _batch_status(self.solved)
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.solved))} of {np.size(self.solved)} targets solved in {self.iterations} iterations"
+
+
+def _batch_status(solved: Array) -> str:
+    """``"solved"`` (every row), ``"partly_solved"`` or ``"not_solved"`` (no row) of a batch's rows."""
+    if np.all(solved):
+        return "solved"
+    return "partly_solved" if np.any(solved) else "not_solved"
 
 
 def _errors(model: KinematicModel, q: Array, target: Array, position_only: bool, L: float):
@@ -73,6 +119,21 @@ def _errors(model: KinematicModel, q: Array, target: Array, position_only: bool,
         e = np.concatenate([dp / L, dphi], axis=1)
         Js = np.concatenate([J[:, :3] / L, J[:, 3:]], axis=1)
     return e, Js, dp
+
+
+def _error_norms(e: Array, dp: Array, position_only: bool) -> tuple[Array, Array]:
+    """Position error (mm) and orientation error (rad) ``(N,)`` of the scaled errors ``e`` and ``dp``."""
+    pos_err = np.linalg.norm(dp, axis=1)
+    rot_err = np.zeros_like(pos_err) if position_only else np.linalg.norm(e[:, 3:], axis=1)
+    return pos_err, rot_err
+
+
+def _damped_step(J: Array, e: Array, lam: Array, eye: Array) -> Array:
+    """Levenberg–Marquardt step ``(JᵀJ + λ(I + diag JᵀJ))⁻¹ Jᵀe`` per row: ``J`` ``(N, r, n)``, ``e`` ``(N, r)``."""
+    JtJ = np.einsum("nri,nrj->nij", J, J)
+    g = np.einsum("nri,nr->ni", J, e)
+    A = JtJ + lam[:, None, None] * (eye + np.einsum("nii->ni", JtJ)[:, :, None] * eye)
+    return np.linalg.solve(A, g[..., None])[..., 0]
 
 
 def inverse_kinematics(
@@ -107,7 +168,7 @@ def inverse_kinematics(
     Returns
     -------
     IKResult
-        Never raises for an unreachable target: ``success`` is False there.
+        Never raises for an unreachable target: ``solved`` is False there.
 
     Notes
     -----
@@ -132,32 +193,25 @@ def inverse_kinematics(
     eye = np.eye(model.n_joints)
     it = 0
     for it in range(1, max_iterations + 1):  # noqa: B007 (it is reported)
-        pos_err = np.linalg.norm(dp, axis=1)
-        rot_err = np.zeros_like(pos_err) if position_only else np.linalg.norm(e[:, 3:], axis=1)
+        pos_err, rot_err = _error_norms(e, dp, position_only)
         done = (pos_err <= tol_mm) & (rot_err <= tol_rad)
         if done.all():
             break
         # only the rows still iterating are evaluated: a converged row never changes again, and
         # every row's step depends on that row alone (so a batch gives what a loop gives)
         a = np.flatnonzero(~done)
-        Ja, ea = Js[a], e[a]
-        JtJ = np.einsum("nri,nrj->nij", Ja, Ja)
-        g = np.einsum("nri,nr->ni", Ja, ea)
-        A = JtJ + lam[a, None, None] * (eye + np.einsum("nii->ni", JtJ)[:, :, None] * eye)
-        step = np.linalg.solve(A, g[..., None])[..., 0]
-        q_new = np.clip(q[a] + step, lo, hi)
+        q_new = np.clip(q[a] + _damped_step(Js[a], e[a], lam[a], eye), lo, hi)
         e_new, Js_new, dp_new = _errors(model, q_new, tgt[a], position_only, L)
         cost_new = (e_new**2).sum(axis=1)
         better = cost_new < cost[a]
         b = a[better]
         q[b], e[b], Js[b], dp[b], cost[b] = q_new[better], e_new[better], Js_new[better], dp_new[better], cost_new[better]
         lam[a] = np.where(better, np.maximum(lam[a] / 10, 1e-12), np.minimum(lam[a] * 10, 1e8))
-    pos_err = np.linalg.norm(dp, axis=1)
-    rot_err = np.zeros_like(pos_err) if position_only else np.linalg.norm(e[:, 3:], axis=1)
-    success = (pos_err <= tol_mm) & (rot_err <= tol_rad) & model.within_limits(q)
+    pos_err, rot_err = _error_norms(e, dp, position_only)
+    solved = (pos_err <= tol_mm) & (rot_err <= tol_rad) & model.within_limits(q)
     return IKResult(
         q=q.reshape(shape + (model.n_joints,)),
-        success=success.reshape(shape),
+        solved=solved.reshape(shape),
         position_error_mm=pos_err.reshape(shape),
         orientation_error_rad=rot_err.reshape(shape),
         iterations=it,
@@ -205,17 +259,17 @@ def _homotopy(model: KinematicModel, arm: IdealArm, target: Array, q0: Array, **
 
 
 @dataclass(frozen=True)
-class IKSolution:
+class IKSolution(Result):
     """Result of :func:`solve_ik`.
 
     Attributes
     ----------
     q : (..., n_joints) array
-        Joint values (rad) — the solution where ``success``, else the best values found (inside the
+        Joint values (rad) — the solution where ``solved``, else the best values found (inside the
         joint limits; do not command them).
-    success : (...) bool array
+    solved : (...) bool array
         Solved to ``tol_mm`` / ``tol_rad``, inside the joint limits, in the requested branch.
-    status : (...) array of str
+    statuses : (...) array of str
         Per target, one of :data:`IK_STATUSES`: ``"solved"``; ``"unreachable"`` (out of the ideal
         arm's reach in that branch and no solution found on the model); ``"outside_joint_limits"``
         (the branch's solution lies outside the limits); ``"branch_changed"`` (converged, but to
@@ -234,11 +288,15 @@ class IKSolution:
         not solved.
     iterations : int
         Newton iterations of the first pass (that of the slowest row).
+    success : bool
+        Every target solved (property).
+    status : str
+        ``"solved"``, ``"partly_solved"`` or ``"not_solved"`` (property).
     """
 
     q: Array
-    success: Array
-    status: Array
+    solved: Array
+    statuses: Array
     message: str
     position_error_mm: Array
     orientation_error_rad: Array
@@ -246,6 +304,14 @@ class IKSolution:
     requested_branch: Array
     stage: Array
     iterations: int
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.solved))
+
+    @property
+    def status(self) -> str:
+        return _batch_status(self.solved)
 
 
 def ik_branch(model: KinematicModel, q: ArrayLike) -> Array:
@@ -266,6 +332,212 @@ def ik_branch(model: KinematicModel, q: ArrayLike) -> Array:
     return branch_of(arm, model.check_joints(q))
 
 
+def _check_iterations(max_iterations: int, fallback_iterations: int) -> None:
+    for key, v in (("max_iterations", max_iterations), ("fallback_iterations", fallback_iterations)):
+        if v < 0 or (key == "max_iterations" and v < 1):
+            raise DataError(f"{key} must be >= {1 if key == 'max_iterations' else 0}, got {v}", source="solve_ik")
+
+
+def _broadcast_start(
+    model: KinematicModel, arm: IdealArm | None, target: Array, q_start: ArrayLike | None, branch: ArrayLike | None
+) -> tuple[tuple[int, ...], Array | None]:
+    """The batch shape of targets and starts, and the starts ``(n, n_joints)`` (None without ``q_start``).
+
+    Raises :class:`DataError` for starts that do not broadcast, and when neither a closed form
+    (``arm``) and a branch nor ``q_start`` say where to start.
+    """
+    shape, start = target.shape[:-2], None
+    if q_start is not None:
+        qs = model.check_joints(q_start, "q_start")
+        try:
+            shape = np.broadcast_shapes(shape, qs.shape[:-1])
+        except ValueError:
+            raise DataError(
+                f"q_start {qs.shape} does not broadcast against the targets {target.shape}", source="solve_ik"
+            ) from None
+        start = np.broadcast_to(qs, shape + (model.n_joints,)).reshape(-1, model.n_joints)
+    if arm is None and start is None:
+        raise DataError(
+            f"{model.name} has no closed-form start (not a 6-joint KUKA-type or UR-type arm): give q_start", source="solve_ik"
+        )
+    if branch is None and start is None:
+        raise DataError("give q_start or branch (0 … 7) for each target", source="solve_ik")
+    return shape, start
+
+
+def _requested_branch(arm: IdealArm, start: Array | None, branch: ArrayLike | None, shape: tuple[int, ...]) -> Array:
+    """The branch ``(n,)`` asked for each target: ``branch`` broadcast, else that of ``start``."""
+    if branch is None:
+        return branch_of(arm, start)
+    b = np.asarray(branch)
+    if b.dtype.kind not in "iu" or b.size == 0 or b.min() < 0 or b.max() >= N_BRANCHES:
+        raise DataError(f"branch must be integers 0 … {N_BRANCHES - 1}, got {b.ravel()[:4].tolist()}", source="solve_ik")
+    try:
+        return np.broadcast_to(b, shape).reshape(-1).astype(int)
+    except ValueError:
+        raise DataError(f"branch {b.shape} does not broadcast against the targets {shape}", source="solve_ik") from None
+
+
+def _settle(model: KinematicModel, arm: IdealArm | None, r: Refined, ref: Array, want: Array) -> tuple[Array, Array]:
+    """Joints at their 2π copy near the reference ``ref`` and inside the limits; solved in the branch ``want``?"""
+    qr = r.q if arm is None else nearest_copy(r.q, ref, model.joint_limits)
+    got = r.converged & model.within_limits(qr)
+    if arm is not None:
+        got &= branch_of(arm, qr) == want
+    return qr, got
+
+
+def _fallback_tiers(has_start: bool, has_arm: bool) -> list[list[str]]:
+    """The fallback candidates of :func:`solve_ik` in their three batches, in the order they are tried."""
+    tiers: list[list[str]] = [["start"] if has_start else []]
+    if has_arm:
+        tiers[0].append("corrected")
+        tiers.append(["wrist"] * len(WRIST_GRID_RAD))
+        tiers.append(["homotopy", "push", *["offset"] * len(FALLBACK_OFFSETS)])
+    return tiers
+
+
+def _fallback_starts(
+    model: KinematicModel,
+    arm: IdealArm | None,
+    tier: list[str],
+    tgt: Array,
+    left: Array,
+    start: Array | None,
+    ref: Array,
+    q0: Array,
+    want: Array,
+    reach: Array,
+    kw: dict,
+) -> list[Array]:
+    """One start ``(len(left), n)`` per candidate of ``tier`` for the rows ``left``.
+
+    The ``"corrected"`` candidate also updates ``reach[left]`` (the ideal arm's reach after the
+    :data:`FALLBACK_CORRECTIONS` corrections).
+    """
+    starts = []
+    if "wrist" in tier:  # the grid's closed form on the target corrected at the first start
+        E = invert(forward_kinematics(arm.model, q0[left])) @ forward_kinematics(model, q0[left])
+        t_wrist = tgt[left] @ invert(E)
+    for k, kind in enumerate(tier):
+        if kind == "start":
+            starts.append(start[left])
+        elif kind == "corrected":
+            qi, reach[left] = corrected_solutions(arm, model, tgt[left], want[left], ref[left], FALLBACK_CORRECTIONS)
+            starts.append(qi)
+        elif kind == "wrist":
+            wr = ref[left].copy()
+            wr[:, 3 if arm.family == "pieper" else 5] = WRIST_GRID_RAD[k - tier.index("wrist")]
+            starts.append(analytic_solutions(arm, t_wrist, want[left], wr, free_wrist=True)[0])
+        elif kind == "homotopy":
+            starts.append(_homotopy(model, arm, tgt[left], q0[left], **kw))
+        elif kind == "push":
+            starts.append(push_into_branch(arm, q0[left], want[left], PUSH_MARGIN_RAD))
+        else:
+            starts.append(q0[left] + np.asarray(FALLBACK_OFFSETS[k - tier.index("offset")]))
+    return starts
+
+
+def _first_solving(
+    model: KinematicModel,
+    arm: IdealArm | None,
+    tgt: Array,
+    left: Array,
+    starts: list[Array],
+    ref: Array,
+    want: Array,
+    iterations: int,
+    kw: dict,
+) -> tuple[Array, Array, Refined, Array, Array]:
+    """Refine every candidate of every row in one batch; a row takes its first candidate that solves it.
+
+    Returns the rows solved, the index of their candidate, the batch's :class:`Refined`, the
+    solved rows' entries in it and their settled joints.
+    """
+    K, L = len(starts), left.size
+    cand_rows = np.tile(left, K)
+    r = refine(model, tgt[cand_rows], np.concatenate(starts), max_iterations=iterations, damping=1e-3, **kw)
+    qr, got = _settle(model, arm, r, ref[cand_rows], want[cand_rows])
+    got = got.reshape(K, L)
+    has = got.any(axis=0)
+    first_k = np.argmax(got, axis=0)[has]
+    pick = first_k * L + np.flatnonzero(has)
+    return left[has], first_k, r, pick, qr[pick]
+
+
+def _newton(
+    model: KinematicModel, arm: IdealArm | None, tgt: Array, q0: Array, ref: Array, want: Array, iterations: int, kw: dict
+) -> tuple[Refined, tuple[Array, Array, Array, Array, Array, Array]]:
+    """Stage 2 of :func:`solve_ik`: Newton from the closed-form starts; the per-row arrays
+    ``(q, ok, pos, rot, converged, stage)`` it leaves."""
+    first = refine(model, tgt, q0, max_iterations=iterations, damping=1e-9, **kw)
+    rows = np.arange(tgt.shape[0])
+    q, ok = _settle(model, arm, first, ref[rows], want[rows])
+    pos, rot = first.position_error_mm.copy(), first.orientation_error_rad.copy()
+    stage = np.where(ok, "newton", "").astype(object)
+    return first, (q, ok, pos, rot, first.converged.copy(), stage)
+
+
+def _fallback(
+    model: KinematicModel,
+    arm: IdealArm | None,
+    tgt: Array,
+    start: Array | None,
+    ref: Array,
+    q0: Array,
+    want: Array,
+    reach: Array,
+    iterations: int,
+    kw: dict,
+    rows_out: tuple[Array, Array, Array, Array, Array, Array],
+) -> None:
+    """Stage 3 of :func:`solve_ik`: the fallback runs, batch after batch, on the rows still not solved.
+
+    ``rows_out`` are the per-row arrays ``(q, ok, pos, rot, converged, stage)`` of the solution so
+    far; the rows a run solves are written into them (and ``reach`` by the ``"corrected"`` run).
+    """
+    q, ok, pos, rot, converged, stage = rows_out
+    for tier in _fallback_tiers(start is not None, arm is not None):
+        left = np.flatnonzero(~ok)
+        if left.size == 0:
+            break
+        if tier:
+            starts = _fallback_starts(model, arm, tier, tgt, left, start, ref, q0, want, reach, kw)
+            take, first_k, r, pick, q_take = _first_solving(model, arm, tgt, left, starts, ref, want, iterations, kw)
+            q[take], pos[take], rot[take] = q_take, r.position_error_mm[pick], r.orientation_error_rad[pick]
+            converged[take], ok[take], stage[take] = True, True, np.asarray(tier, dtype=object)[first_k]
+
+
+def _row_statuses(ok: Array, converged: Array, have: Array, want: Array, fits: Array, reach: Array) -> Array:
+    """One of :data:`IK_STATUSES` per row (later rules win: solved over unreachable over limits …)."""
+    status = np.full(ok.shape, "not_converged", dtype=object)
+    status[converged & (have != want)] = "branch_changed"
+    status[~ok & ~fits] = "outside_joint_limits"
+    status[~ok & ~reach] = "unreachable"
+    status[ok] = "solved"
+    return status.astype(str)
+
+
+def _summary(status: Array) -> str:
+    """``"k of n targets solved; …"`` with the count of every failing status."""
+    counts = {s: int((status == s).sum()) for s in IK_STATUSES[1:] if (status == s).any()}
+    return f"{int((status == 'solved').sum())} of {status.size} targets solved" + (
+        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else ""
+    )
+
+
+def _initial_solutions(
+    model: KinematicModel, arm: IdealArm | None, tgt: Array, start: Array | None, branch: ArrayLike | None, shape
+) -> tuple[Array, Array, Array, Array]:
+    """Stage 1 of :func:`solve_ik`: requested branch, closed-form start, in reach, inside the limits (each ``(n, …)``)."""
+    n = tgt.shape[0]
+    if arm is None:
+        return np.full(n, -1), start, np.ones(n, bool), np.ones(n, bool)
+    want = _requested_branch(arm, start, branch, shape)
+    q0, reach = corrected_solutions(arm, model, tgt, want, start if start is not None else np.zeros((n, 6)), CORRECTIONS)
+    return want, q0, reach, model.within_limits(q0)
+
+
 def solve_ik(
     model: KinematicModel,
     T_world_tcp: ArrayLike,
@@ -280,25 +552,7 @@ def solve_ik(
 ) -> IKSolution:
     """Joints that put the TCP at each target, in a given branch, on the actual (calibrated) model.
 
-    Stages, each over all targets at once:
-
-    1. **start**: the closed-form solution of the model's ideal arm (``beta`` = 0, twists rounded
-       to 90°, the structure's small offsets zeroed; :func:`aimmcal.kinematics._ik_analytic.ideal_arm`)
-       in the requested branch, each joint at the 2π copy nearest ``q_start`` (default 0), on the
-       target corrected :data:`CORRECTIONS` times by the model's deviation from the ideal arm
-       (:func:`aimmcal.kinematics._ik_analytic.corrected_solutions`);
-    2. **Newton**: damped Newton steps on ``model`` itself (rows independent, converged rows frozen;
-       revolute joints then moved to their 2π copy nearest ``q_start`` inside the limits);
-    3. **fallback**, for the rows not solved, damped LM (first λ = 1e-3, ``fallback_iterations``) from,
-       in turn: ``q_start``; the start after :data:`FALLBACK_CORRECTIONS` corrections; the closed
-       form with φ4 (KUKA-type) / φ6 (UR-type) set to each of :data:`WRIST_GRID_RAD` (a nearly
-       singular wrist); the start carried by homotopy from the ideal arm's parameters to the
-       model's (:data:`HOMOTOPY_STAGES`); the elbow and wrist pushed into the branch's side
-       (:data:`PUSH_MARGIN_RAD`); the start plus each of :data:`FALLBACK_OFFSETS`. The candidates run
-       in three batches (``q_start`` and corrected; the wrist grid; the rest) on the rows still left,
-       every candidate of every row in one call, and a row takes the first candidate in this order
-       that solves it in its branch (``stage`` says which);
-    4. **report**: success, status and errors per row; nothing is moved silently.
+    Stages (module docs), over all targets at once: closed-form start, Newton, fallback, report.
 
     Parameters
     ----------
@@ -308,9 +562,8 @@ def solve_ik(
     T_world_tcp : (..., 4, 4) array_like
         Target TCP poses in the world (mm).
     q_start : (..., n_joints) array_like, optional
-        A configuration in each target's branch (e.g. the program's previous point or the nominal
-        controller's joints, rad); it sets the branch (unless ``branch`` is given) and the 2π copy
-        of every joint. Broadcast against the targets.
+        A configuration (rad) in each target's branch (the program's previous point, the nominal joints):
+        it sets the branch (unless ``branch`` is given) and every joint's 2π copy; broadcast.
     branch : int or (...) array_like of int, optional
         The branch ``0 … 7`` (:func:`ik_branch`); needed when ``q_start`` is not given.
     tol_mm, tol_rad : float
@@ -336,128 +589,28 @@ def solve_ik(
     >>> m = kuka_kr500_paper_truth()
     >>> q = np.array([0.3, 0.2, -0.4, 0.5, 0.6, -0.7])
     >>> sol = solve_ik(m, forward_kinematics(m, q), branch=ik_branch(m, q))
-    >>> bool(sol.success), str(sol.status), bool(np.allclose(sol.q, q, atol=1e-9))
+    >>> bool(sol.success), str(sol.statuses), bool(np.allclose(sol.q, q, atol=1e-9))
     (True, 'solved', True)
     """
     target = check_transform(T_world_tcp, "T_world_tcp")
-    for key, v in (("max_iterations", max_iterations), ("fallback_iterations", fallback_iterations)):
-        if v < 0 or (key == "max_iterations" and v < 1):
-            raise DataError(f"{key} must be >= {1 if key == 'max_iterations' else 0}, got {v}", source="solve_ik")
-    shape = target.shape[:-2]
-    start = None
-    if q_start is not None:
-        qs = model.check_joints(q_start, "q_start")
-        try:
-            shape = np.broadcast_shapes(shape, qs.shape[:-1])
-        except ValueError:
-            raise DataError(
-                f"q_start {qs.shape} does not broadcast against the targets {target.shape}", source="solve_ik"
-            ) from None
-        start = np.broadcast_to(qs, shape + (model.n_joints,)).reshape(-1, model.n_joints)
+    _check_iterations(max_iterations, fallback_iterations)
     arm = ideal_arm(model)
-    if arm is None and start is None:
-        raise DataError(
-            f"{model.name} has no closed-form start (not a 6-joint KUKA-type or UR-type arm): give q_start", source="solve_ik"
-        )
-    if branch is None and start is None:
-        raise DataError("give q_start or branch (0 … 7) for each target", source="solve_ik")
+    shape, start = _broadcast_start(model, arm, target, q_start, branch)
     tgt = np.broadcast_to(target, shape + (4, 4)).reshape(-1, 4, 4)
-    n = tgt.shape[0]
-    if arm is None:
-        want = np.full(n, -1)
-        q0, reach, fits = start, np.ones(n, bool), np.ones(n, bool)
-    else:
-        if branch is None:
-            want = branch_of(arm, start)
-        else:
-            b = np.asarray(branch)
-            if b.dtype.kind not in "iu" or b.size == 0 or b.min() < 0 or b.max() >= N_BRANCHES:
-                raise DataError(f"branch must be integers 0 … {N_BRANCHES - 1}, got {b.ravel()[:4].tolist()}", source="solve_ik")
-            try:
-                want = np.broadcast_to(b, shape).reshape(-1).astype(int)
-            except ValueError:
-                raise DataError(f"branch {b.shape} does not broadcast against the targets {shape}", source="solve_ik") from None
-        q0, reach = corrected_solutions(arm, model, tgt, want, start if start is not None else np.zeros((n, 6)), CORRECTIONS)
-        fits = model.within_limits(q0)
-
-    ref = start if start is not None else np.zeros((n, model.n_joints))
+    want, q0, reach, fits = _initial_solutions(model, arm, tgt, start, branch, shape)
+    ref = start if start is not None else np.zeros((tgt.shape[0], model.n_joints))
     kw = {"tol_mm": tol_mm, "tol_rad": tol_rad, "length_scale_mm": length_scale_mm, "clip": arm is None}
-
-    def settle(r: Refined, rows: Array) -> tuple[Array, Array]:
-        """Joints at their 2π copy near the reference and inside the limits; solved in the branch?"""
-        qr = r.q if arm is None else nearest_copy(r.q, ref[rows], model.joint_limits)
-        got = r.converged & model.within_limits(qr)
-        if arm is not None:
-            got &= branch_of(arm, qr) == want[rows]
-        return qr, got
-
-    rows = np.arange(n)
-    first = refine(model, tgt, q0, max_iterations=max_iterations, damping=1e-9, **kw)
-    q, ok = settle(first, rows)
-    pos, rot = first.position_error_mm.copy(), first.orientation_error_rad.copy()
-    converged = first.converged.copy()
-    stage = np.where(ok, "newton", "").astype(object)
-    tiers: list[list[str]] = [["start"] if start is not None else []]
-    if arm is not None:
-        tiers[0].append("corrected")
-        tiers.append(["wrist"] * len(WRIST_GRID_RAD))
-        tiers.append(["homotopy", "push", *["offset"] * len(FALLBACK_OFFSETS)])
-    for tier in tiers:
-        left = np.flatnonzero(~ok)
-        if left.size == 0 or fallback_iterations == 0:
-            break
-        if not tier:
-            continue
-        starts = []
-        if "wrist" in tier:  # the grid's closed form on the target corrected at the first start
-            E = invert(forward_kinematics(arm.model, q0[left])) @ forward_kinematics(model, q0[left])
-            t_wrist = tgt[left] @ invert(E)
-        for k, kind in enumerate(tier):
-            if kind == "start":
-                starts.append(start[left])
-            elif kind == "corrected":
-                qi, reach[left] = corrected_solutions(arm, model, tgt[left], want[left], ref[left], FALLBACK_CORRECTIONS)
-                starts.append(qi)
-            elif kind == "wrist":
-                wr = ref[left].copy()
-                wr[:, 3 if arm.family == "pieper" else 5] = WRIST_GRID_RAD[k - tier.index("wrist")]
-                starts.append(analytic_solutions(arm, t_wrist, want[left], wr, free_wrist=True)[0])
-            elif kind == "homotopy":
-                starts.append(_homotopy(model, arm, tgt[left], q0[left], **kw))
-            elif kind == "push":
-                starts.append(push_into_branch(arm, q0[left], want[left], PUSH_MARGIN_RAD))
-            else:
-                starts.append(q0[left] + np.asarray(FALLBACK_OFFSETS[k - tier.index("offset")]))
-        # every candidate of every row in one batch; a row takes its first candidate that solves it
-        K, L = len(tier), left.size
-        cand_rows = np.tile(left, K)
-        r = refine(model, tgt[cand_rows], np.concatenate(starts), max_iterations=fallback_iterations, damping=1e-3, **kw)
-        qr, got = settle(r, cand_rows)
-        got = got.reshape(K, L)
-        has = got.any(axis=0)
-        first_k = np.argmax(got, axis=0)[has]
-        pick = first_k * L + np.flatnonzero(has)
-        take = left[has]
-        q[take], pos[take], rot[take] = qr[pick], r.position_error_mm[pick], r.orientation_error_rad[pick]
-        converged[take] = True
-        ok[take] = True
-        stage[take] = np.asarray(tier, dtype=object)[first_k]
-    have = branch_of(arm, q) if arm is not None else np.full(n, -1)
-    status = np.full(n, "not_converged", dtype=object)
-    status[converged & (have != want)] = "branch_changed"
-    status[~ok & ~fits] = "outside_joint_limits"
-    status[~ok & ~reach] = "unreachable"
-    status[ok] = "solved"
-    status = status.astype(str)
-    counts = {s: int((status == s).sum()) for s in IK_STATUSES[1:] if (status == s).any()}
-    message = f"{int(ok.sum())} of {n} targets solved" + (
-        "; " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in counts.items()) if counts else ""
-    )
+    first, rows_out = _newton(model, arm, tgt, q0, ref, want, max_iterations, kw)
+    if fallback_iterations > 0:
+        _fallback(model, arm, tgt, start, ref, q0, want, reach, fallback_iterations, kw, rows_out)
+    q, ok, pos, rot, converged, stage = rows_out
+    have = branch_of(arm, q) if arm is not None else np.full(tgt.shape[0], -1)
+    status = _row_statuses(ok, converged, have, want, fits, reach)
     return IKSolution(
         q=q.reshape(shape + (model.n_joints,)),
-        success=ok.reshape(shape),
-        status=status.reshape(shape),
-        message=message,
+        solved=ok.reshape(shape),
+        statuses=status.reshape(shape),
+        message=_summary(status),
         position_error_mm=pos.reshape(shape),
         orientation_error_rad=rot.reshape(shape),
         branch=have.reshape(shape),

@@ -443,7 +443,7 @@ def close_loop_joints(
     TA = chain_transform(chain._loop1, "world", "tcp", q1 + c1 * t1, parameters=v1) @ chain.X0
     target = np.linalg.solve(chain.Y0, TA)
     ik = inverse_kinematics(chain._loop2.with_parameters(v2), target, q2s, tol_mm=1e-9, tol_rad=1e-12, max_iterations=200)
-    return ik.q - c2 * t2, np.asarray(ik.success, dtype=bool)
+    return ik.q - c2 * t2, np.asarray(ik.solved, dtype=bool)
 
 
 def joint_noise_jacobian(

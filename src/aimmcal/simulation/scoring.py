@@ -62,7 +62,7 @@ def _iso9283(twin: DigitalTwin, run: OnlineRun, workstation: str, rng: np.random
 
     tb = iso9283_test_configurations(run.controller, run.task_q)
     ta = iso9283_test_configurations(run.result.model, run.task_q, commanded=tb)
-    if not (np.all(tb.success) and np.all(ta.success)):
+    if not (np.all(tb.reached) and np.all(ta.reached)):
         return None
     return {"before": iso9283_of_arm(visit, tb, rng).to_dict(), "after": iso9283_of_arm(visit, ta, rng).to_dict()}
 
@@ -89,7 +89,7 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     geo = None
     if run.geometric_only is not None:
         geo = ErrorStats.of(np.linalg.norm(actual - tcp_position(run.geometric_only.model, run.task_q), axis=1))
-    ok = run.compensation.success
+    ok = run.compensation.solved
     reached = task_visits(twin, run, run.compensation.q[ok], ws1, rng)
     compensated = ErrorStats.of(np.linalg.norm(reached - run.desired[ok, :3, 3], axis=1))
     second_before = second_after = None

@@ -251,7 +251,7 @@ class OnlineRun:
     @property
     def uncompensated(self) -> tuple[int, ...]:
         """Task poses whose compensated joints would leave the joint limits."""
-        return tuple(int(i) for i in np.flatnonzero(~self.compensation.success))
+        return tuple(int(i) for i in np.flatnonzero(~self.compensation.solved))
 
 
 def _sigma(cov: Array) -> Array:
@@ -289,7 +289,7 @@ def plan_configurations(
         controller, np.broadcast_to(goals[:, None], (n_goals, seeds, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6, max_iterations=60
     )
     inside = ((ik.q >= lim[:, 0] + limit_margin) & (ik.q <= lim[:, 1] - limit_margin)).all(axis=-1)
-    ok = ik.success & inside  # (goals, seeds)
+    ok = ik.solved & inside  # (goals, seeds)
     margin = np.full(ok.shape, -np.inf)
     if ok.any():
         margin[ok] = singular_margin(controller, ik.q[ok])
@@ -1005,7 +1005,7 @@ def run_procedure(
     task_q = _task_q(ws, ws1, controller, rng)
     desired = forward_kinematics(controller, task_q)  # the task poses as the controller plans them
     comp = inverse_kinematics(result.model, desired, task_q, tol_mm=1e-6, tol_rad=1e-9)
-    if not comp.success.any():
+    if not comp.solved.any():
         raise IdentificationError("compensation: inverse kinematics of the calibrated model failed at every task pose")
     arm_var = (opt.arm_repeatability_urad * 1e-6) ** 2 * variance.components.get("arm", 1.0)
     inad = None
@@ -1039,7 +1039,7 @@ def run_procedure(
     held = "" if inad is None else f" (parametric {parametric.mean():.4f}, model inadequacy {inad.sigma_mm:.4f} mm per axis)"
     stage(
         "evaluation",
-        f"predicted task-pose error {predicted.mean():.4f} mm{held}; {comp.success.sum()} of {len(task_q)} task poses compensated",
+        f"predicted task-pose error {predicted.mean():.4f} mm{held}; {comp.solved.sum()} of {len(task_q)} task poses compensated",
     )
 
     # 6. second workstation ----------------------------------------------------------------

@@ -326,8 +326,8 @@ def write_outputs(
     from aimmcal.kinematics.controller import ControllerMapping, to_controller
 
     mapping = ws.controller or ControllerMapping.identity(n)
-    comp_model = np.where(run.compensation.success[:, None], run.compensation.q, np.nan)
-    comp_axes = np.where(run.compensation.success[:, None], to_controller(mapping, run.compensation.q), np.nan)
+    comp_model = np.where(run.compensation.solved[:, None], run.compensation.q, np.nan)
+    comp_axes = np.where(run.compensation.solved[:, None], to_controller(mapping, run.compensation.q), np.nan)
     unit = ["deg" if t == "revolute" else "mm" for t in ws.robot.joint_types]
     conv = np.array([np.rad2deg(1.0) if t == "revolute" else 1.0 for t in ws.robot.joint_types])
 
