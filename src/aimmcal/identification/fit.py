@@ -13,8 +13,8 @@ same steps, with memory and per-iteration work independent of ``N`` (docs/identi
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -181,6 +181,18 @@ def covariance_from_jacobian(J: Array, residuals: Array, n_free: int, *, n_rows:
     return cov, float(np.sqrt(s2))
 
 
+def _compliance_names(nominal: KinematicModel, compliance: Sequence[int] | None) -> list[str]:
+    """``jointJ.c`` of the 1-based revolute joints in ``compliance`` (checked)."""
+    names = []
+    for j in compliance or ():
+        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= j <= nominal.n_joints:
+            raise IdentificationError(f"compliance joints are 1-based joint numbers 1..{nominal.n_joints}, got {j!r}")
+        if nominal.joint_types[j - 1] != "revolute":
+            raise IdentificationError(f"joint {j} is prismatic: only revolute joints have a compliance")
+        names.append(f"joint{j}.c")
+    return names
+
+
 def _with_compliance(
     nominal: KinematicModel,
     start: KinematicModel,
@@ -193,13 +205,7 @@ def _with_compliance(
         return nominal, start, free, candidates
     from aimmcal.kinematics.compliance import LoadModel
 
-    names = []
-    for j in compliance or ():
-        if isinstance(j, bool) or not isinstance(j, (int, np.integer)) or not 1 <= j <= nominal.n_joints:
-            raise IdentificationError(f"compliance joints are 1-based joint numbers 1..{nominal.n_joints}, got {j!r}")
-        if nominal.joint_types[j - 1] != "revolute":
-            raise IdentificationError(f"joint {j} is prismatic: only revolute joints have a compliance")
-        names.append(f"joint{j}.c")
+    names = _compliance_names(nominal, compliance)
     load = nominal.load or start.load or LoadModel()
     placed = (*start.base_parameter_names, *start.tool_parameter_names)
     reference = nominal.with_parameters({n: start[n] for n in placed})
@@ -229,39 +235,342 @@ _RHO = {
 _WEIGHT = {"huber": lambda z: np.where(z <= 1, 1.0, z**-0.5), "soft_l1": lambda z: (1 + z) ** -0.5, "cauchy": lambda z: 1 / (1 + z)}
 
 
-def _irls(
-    solve, residuals, loss: str, x0: Array, f_scale_sigma: float, holder: dict, *, ftol: float, max_iterations: int
-) -> tuple[Array, Array, float]:
+class _Evaluations:
+    """The last evaluations of one :func:`identify_joint` call, where scipy asks twice at the same ``x``.
+
+    The one mutable object of a fit, shared by its passes and written only by the
+    :class:`_JointProblem` methods named below:
+
+    - ``fun_x``, ``fun_R``: the reduced problem's R at the last :meth:`_JointProblem.fun_reduced`
+      call (scipy asks for the Jacobian at the same ``x`` next: :meth:`~_JointProblem.jac_reduced`
+      reuses it);
+    - ``jac_x``, ``jac_R``: R at the last :meth:`~_JointProblem.jac_reduced` call (the whitened
+      ``[J | r]`` at the solution gives the covariance);
+    - ``full_x``, ``full_J``: the unweighted Jacobian of the last :meth:`~_JointProblem.jac` call
+      with every row in (scipy evaluates it at every accepted step, the solution included).
+    """
+
+    __slots__ = ("fun_x", "fun_R", "jac_x", "jac_R", "full_x", "full_J")
+
+    def __init__(self) -> None:
+        self.fun_x = self.fun_R = self.jac_x = self.jac_R = self.full_x = self.full_J = None
+
+    @staticmethod
+    def at(x_cached: Array | None, value: Array | None, x: Array) -> Array | None:
+        """``value`` when it was computed at exactly ``x``, else None."""
+        return value if x_cached is not None and np.array_equal(x_cached, x) else None
+
+
+def _whitener(data: Measurements, w: Array, rows: Array):
+    """``a -> W a`` for stacked (3m,) residuals or (3m, p) Jacobians of the rows in ``rows``."""
+    if data.covariance_mm2 is None:
+        w3 = np.repeat(w[rows], 3)
+        return lambda a: a * (w3 if a.ndim == 1 else w3[:, None])
+    keep3 = np.repeat(rows, 3)
+    L = np.linalg.cholesky(data.covariance_mm2[np.ix_(keep3, keep3)])
+    return lambda a: solve_triangular(L, a, lower=True, check_finite=False)
+
+
+@dataclass(frozen=True, eq=False)
+class _JointProblem:
+    """One pass of :func:`identify_joint`: residuals ``p_measured − p_model`` of the rows in, whitened.
+
+    ``x`` are the values of the free parameters (columns ``idx`` of the model's vector, the others
+    at ``base``); ``w`` the per-row ``1/σ``; ``robust_v`` ``(N, 3)`` the per-component weights of an
+    IRLS pass (None: plain). The methods are pure functions of ``x`` except for the reuse of
+    ``memo`` (:class:`_Evaluations`).
+    """
+
+    start: KinematicModel
+    data: Measurements
+    codes: Array | None
+    idx: Array
+    base: Array
+    w: Array
+    rows_in: Array
+    white: Callable[[Array], Array]
+    memo: _Evaluations
+    robust_v: Array | None = None
+
+    @classmethod
+    def build(cls, start: KinematicModel, data: Measurements, codes: Array | None, idx: Array) -> _JointProblem:
+        w = np.ones(len(data)) if data.sigma_mm is None else 1.0 / data.sigma_mm
+        rows_in = np.ones(len(data), dtype=bool)
+        white = _whitener(data, w, rows_in)
+        return cls(start, data, codes, idx, start.parameters.copy(), w, rows_in, white, _Evaluations())
+
+    def with_rows(self, rows_in: Array) -> _JointProblem:
+        """The plain problem of the rows ``rows_in`` (bool ``(N,)``)."""
+        return replace(self, rows_in=rows_in, white=_whitener(self.data, self.w, rows_in), robust_v=None)
+
+    @property
+    def k(self) -> int:
+        return len(self.idx)
+
+    def params(self, x: Array) -> Array:
+        p = self.base.copy()
+        p[self.idx] = x
+        return p
+
+    def _target(self, rows: Array) -> Array | None:
+        return None if self.codes is None else self.codes[rows]
+
+    def fun(self, x: Array) -> Array:
+        """Whitened residuals ``(3m,)`` of the rows in."""
+        d, r_in = self.data, self.rows_in
+        r = d.p_world[r_in] - tcp_position(self.start, d.q[r_in], parameters=self.params(x), target=self._target(r_in))
+        return self.white(r.ravel())
+
+    def jac(self, x: Array) -> Array:
+        """``∂fun/∂x`` ``(3m, k)``; with every row in, the unweighted Jacobian is kept in ``memo``."""
+        d, r_in = self.data, self.rows_in
+        J = identification_jacobian(
+            self.start, d.q[r_in], parameters=self.params(x), target=self._target(r_in), columns=self.idx
+        ).reshape(-1, self.k)
+        if r_in.all():
+            self.memo.full_x, self.memo.full_J = x.copy(), J  # white() returns a new array
+        W = self.white(J)
+        W *= -1.0
+        return W
+
+    def residuals_all(self, x: Array) -> Array:
+        """Weighted residuals ``(N, 3)`` of every row (no covariance: per-row σ weights)."""
+        d = self.data
+        return (d.p_world - tcp_position(self.start, d.q, parameters=self.params(x), target=self.codes)) * self.w[:, None]
+
+    def reduced(self, x: Array) -> Array:
+        """R factor ``(k + 1, k + 1)`` of ``[∂fun/∂x | fun]`` over the rows in, built block by block."""
+        d, k = self.data, self.k
+        p_ = self.params(x)
+        rows = np.flatnonzero(self.rows_in)
+        R = np.zeros((0, k + 1))
+        for i in range(0, rows.size, REDUCE_BLOCK):
+            r = rows[i : i + REDUCE_BLOCK]
+            Jr, pos, _ = jacobian_and_position(self.start, d.q[r], parameters=p_, target=self._target(r), columns=self.idx)
+            w3 = np.repeat(self.w[r], 3)
+            if self.robust_v is not None:
+                w3 = w3 * self.robust_v[r].ravel()
+            A = np.empty((3 * r.size, k + 1))
+            A[:, :k] = Jr.reshape(-1, k)
+            A[:, :k] *= -w3[:, None]
+            A[:, k] = (d.p_world[r] - pos).ravel() * w3
+            R = np.linalg.qr(np.concatenate([R, A]), mode="r")
+        if R.shape[0] < k + 1:
+            R = np.concatenate([R, np.zeros((k + 1 - R.shape[0], k + 1))])
+        return R
+
+    def fun_reduced(self, x: Array) -> Array:
+        """``Qᵀf`` ``(k + 1,)``: the last column of :meth:`reduced` (kept in ``memo`` for :meth:`jac_reduced`)."""
+        R = self.reduced(x)
+        self.memo.fun_x, self.memo.fun_R = x.copy(), R
+        return R[:, self.k].copy()
+
+    def jac_reduced(self, x: Array) -> Array:
+        """``R_J`` ``(k + 1, k)``: the first ``k`` columns of :meth:`reduced` (the residual call's when at ``x``)."""
+        R = _Evaluations.at(self.memo.fun_x, self.memo.fun_R, x)
+        if R is None:
+            R = self.reduced(x)
+        self.memo.jac_x, self.memo.jac_R = x.copy(), R
+        return R[:, : self.k].copy()
+
+
+@dataclass(frozen=True)
+class _SolverOptions:
+    max_nfev: int
+    ftol: float
+    xtol: float
+    gtol: float
+
+
+def _solve(
+    problem: _JointProblem, x_start: Array, loss: str, opts: _SolverOptions, f_scale: float = 1.0, *, need_fun: bool = False
+):
+    """One :func:`scipy.optimize.least_squares` run (trust-region reflective) on ``problem``.
+
+    A plain fit with per-row weights gets the ``(k + 1)``-row problem ``[R_J | Qᵀf]`` of the QR
+    factorisation ``[J | f] = Q R``, which has the same cost, gradient and ``JᵀJ`` at every ``x``
+    (so the same trust-region steps) without an ``m × k`` matrix per iteration.
+    """
+    small = loss == "linear" and problem.data.covariance_mm2 is None and not need_fun and REDUCE_BLOCK > 0
+    with single_blas_thread():
+        return least_squares(
+            problem.fun_reduced if small else problem.fun,
+            x_start,
+            jac=problem.jac_reduced if small else problem.jac,
+            x_scale="jac",
+            method="trf",
+            loss=loss,
+            f_scale=f_scale,
+            max_nfev=opts.max_nfev,
+            ftol=opts.ftol,
+            xtol=opts.xtol,
+            gtol=opts.gtol,
+        )
+
+
+def _robust_cost(f: Array, C: float, rho) -> float:
+    """The robust objective ``C² Σ ρ((f / C)²)``."""
+    return C**2 * float(rho((f / C) ** 2).sum())
+
+
+def _irls(problem: _JointProblem, loss: str, x0: Array, f_scale_sigma: float, opts: _SolverOptions) -> tuple[Array, Array, float]:
     """Robust pass by iteratively re-weighted least squares; returns ``(x, residuals (m, 3), C)``.
 
     A plain solve from ``x0`` gives the scale ``C = f_scale_sigma · 1.4826 · MAD`` of its residuals;
     then, repeatedly, every residual component gets the weight ``sqrt(ρ'(z))`` of its current
-    ``z = (f / C)²`` (``holder["v"]``, read by the reduced problem) and the weighted problem is solved
+    ``z = (f / C)²`` (the ``robust_v`` of the pass's problem) and the weighted problem is solved
     from the last solution, until the robust objective ``C² Σ ρ(z)`` falls by less than ``ftol``
-    of itself (or ``max_iterations`` passes). Each pass does not raise the objective (the weighted
+    of itself (or ``max_nfev`` passes). Each pass does not raise the objective (the weighted
     problem majorises it for these concave ρ), and its fixed point has the robust gradient zero.
     """
-    x = solve(x0, "linear").x
-    f = residuals(x)
+    x = _solve(problem, x0, "linear", opts).x
+    f = problem.residuals_all(x)
     mad = 1.4826 * np.median(np.abs(f - np.median(f)))
     C = f_scale_sigma * max(mad, 1e-12)
     rho, weight = _RHO[loss], _WEIGHT[loss]
-    cost = C**2 * float(rho((f / C) ** 2).sum())
-    try:
-        for _ in range(max(1, max_iterations)):
-            holder["v"] = np.sqrt(weight((f / C) ** 2))
-            x_new = solve(x, "linear").x
-            f_new = residuals(x_new)
-            cost_new = C**2 * float(rho((f_new / C) ** 2).sum())
-            if cost_new > cost:  # cannot happen in exact arithmetic: rounding at the optimum
-                break
-            done = cost - cost_new <= ftol * cost
-            x, f, cost = x_new, f_new, cost_new
-            if done:
-                break
-    finally:
-        holder.clear()
+    cost = _robust_cost(f, C, rho)
+    for _ in range(max(1, opts.max_nfev)):
+        weighted = replace(problem, robust_v=np.sqrt(weight((f / C) ** 2)))
+        x_new = _solve(weighted, x, "linear", opts).x
+        f_new = problem.residuals_all(x_new)
+        cost_new = _robust_cost(f_new, C, rho)
+        if cost_new > cost:  # cannot happen in exact arithmetic: rounding at the optimum
+            break
+        done = cost - cost_new <= opts.ftol * cost
+        x, f, cost = x_new, f_new, cost_new
+        if done:
+            break
     return x, f, C
+
+
+def _robust_fit(
+    problem: _JointProblem, x0: Array, loss: str, f_scale_sigma: float, opts: _SolverOptions
+) -> tuple[_JointProblem, object, tuple[int, ...]]:
+    """Plain pass, robust pass scaled by the residual spread, then a plain pass on the inliers.
+
+    Inliers are the rows whose robust weight is >= 0.5, so the covariance is that of ordinary least
+    squares. Without a full covariance the robust pass is IRLS on the reduced problem (memory
+    bounded, no ``m × k`` matrix), to the stationary point of ``C² Σ ρ(f²/C²)`` that scipy's robust
+    loss solves for (the same gradient ``Σ ρ'(z) f ∇f = 0``; docs/identification.md). Returns the
+    inliers' problem, its solution and the source rows left out.
+    """
+    data = problem.data
+    if data.covariance_mm2 is None and REDUCE_BLOCK > 0:
+        x_rob, f_rob, f_scale = _irls(problem, loss, x0, f_scale_sigma, opts)
+    else:
+        pre = _solve(problem, x0, "linear", opts, need_fun=True)  # its residuals give the robust scale
+        mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
+        f_scale = f_scale_sigma * max(mad, 1e-12)
+        rob = _solve(problem, pre.x, loss, opts, f_scale)
+        x_rob, f_rob = rob.x, rob.fun
+    z = (np.abs(f_rob.reshape(-1, 3)) / f_scale) ** 2
+    weights = _WEIGHT[loss](z).min(axis=1)
+    downweighted = tuple(int(r) for r in data.rows[weights < 0.5])
+    inliers = problem.with_rows(weights >= 0.5)
+    _check_enough(3 * int(inliers.rows_in.sum()), problem.k, data.source)
+    return inliers, _solve(inliers, x_rob, "linear", opts), downweighted
+
+
+def _free_parameters(
+    nominal: KinematicModel,
+    start: KinematicModel,
+    data: Measurements,
+    codes: Array | None,
+    free: Sequence[str] | None,
+    candidates: Sequence[str] | None,
+    rank_tol: float | None,
+) -> tuple[IdentifiabilityReport, tuple[str, ...], Array]:
+    """The identifiability report, the free parameters' names and their columns ``idx``.
+
+    Identifiability is a property of the design (nominal arm: designed parallel axes are exactly
+    parallel there), evaluated with the starting base and tool — and the starting compliances, which
+    the payload's columns are proportional to (joint values only: the axes stay as designed).
+    """
+    kw = {} if rank_tol is None else {"rank_tol": rank_tol}
+    placed = (
+        *start.base_parameter_names,
+        *start.tool_parameter_names,
+        *start.target_parameter_names,
+        *start.compliance_parameter_names,
+    )
+    report = analyze_identifiability(
+        nominal.with_parameters({n: start[n] for n in placed}),
+        data.q,
+        candidates=candidates if free is None else free,
+        target=codes,
+        **kw,
+    )
+    names = report.free if free is None else tuple(n for n in nominal.parameter_names if n in set(free))
+    idx = np.array(nominal.index(list(names)), dtype=int)
+    if free is not None and report.rank < len(names):
+        lost = [f.name for f in report.fixed if f.name in set(names)]
+        raise IdentificationError(
+            f"{data.source}: the configurations determine only {report.rank} of the {len(names)} requested parameters; "
+            f"{', '.join(lost)} cannot be separated ({report.fixed[0].reason if report.fixed else 'rank deficient'}); "
+            f"measure at more, better spread positions"
+        )
+    _check_enough(3 * len(data), max(len(idx), report.structural_rank if free is None else 0), data.source)
+    return report, names, idx
+
+
+def _at_solution(problem: _JointProblem, model: KinematicModel, x: Array) -> tuple[Array, Array, Array, float]:
+    """Unweighted Jacobian ``(3N, k)``, residuals ``(N, 3)``, covariance and ``s`` at the solution ``x``.
+
+    The Jacobian and the whitened ``[J | r]`` are those scipy's last calls computed at ``x`` when
+    it did (``memo``), else they are computed here.
+    """
+    data, k, memo = problem.data, problem.k, problem.memo
+    J = _Evaluations.at(memo.full_x, memo.full_J, x)
+    if J is not None:
+        res = data.p_world - tcp_position(model, data.q, target=problem.codes)
+    else:
+        J, pos, _ = jacobian_and_position(model, data.q, target=problem.codes, columns=problem.idx)
+        J = J.reshape(-1, k)
+        res = data.p_world - pos
+    keep = np.repeat(problem.rows_in, 3)
+    R = _Evaluations.at(memo.jac_x, memo.jac_R, x)
+    if R is not None:  # whitened [J | r] at the solution: same JᵀJ and ‖r‖² as the m rows
+        cov, s = covariance_from_jacobian(R[:, :k], R[:, k], k, n_rows=int(keep.sum()))
+    else:
+        cov, s = covariance_from_jacobian(problem.white(J[keep]), problem.white(res.ravel()[keep]), k)
+    return J, res, cov, s
+
+
+def _joint_result(
+    nominal: KinematicModel,
+    problem: _JointProblem,
+    report: IdentifiabilityReport,
+    names: tuple[str, ...],
+    sol,
+    downweighted: tuple[int, ...],
+    start_rms: float,
+) -> CalibrationResult:
+    """The :class:`CalibrationResult` of the solution ``sol`` of ``problem`` (its last pass)."""
+    data = problem.data
+    model = problem.start.with_parameters(problem.params(sol.x))
+    J, res, cov, s = _at_solution(problem, model, sol.x)
+    keep = np.repeat(problem.rows_in, 3)
+    weighted = data.sigma_mm is not None or data.covariance_mm2 is not None
+    return CalibrationResult(
+        method="joint",
+        nominal=nominal,
+        model=model,
+        free=names,
+        estimate=sol.x.copy(),
+        std=np.sqrt(np.diag(cov)),
+        covariance=cov,
+        residuals=res,
+        sigma_hat=float(np.sqrt((res.ravel()[keep] ** 2).sum() / max(int(keep.sum()) - problem.k, 1))),
+        variance_factor=float(s**2) if weighted else 1.0,
+        identifiability=report,
+        jacobian=J,
+        iterations=int(sol.nfev),
+        solver_status=int(sol.status),
+        message=str(sol.message),
+        success=bool(sol.status > 0),
+        downweighted_rows=downweighted,
+        history=(start_rms, float(np.sqrt((res**2).sum(1).mean()))),
+    )
 
 
 @one_blas_thread
@@ -329,193 +638,14 @@ def identify_joint(
     start = nominal if initial is None else initial
     nominal, start, free, candidates = _with_compliance(nominal, start, compliance, free, candidates)
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
-    kw = {} if rank_tol is None else {"rank_tol": rank_tol}
-    # identifiability is a property of the design (nominal arm: designed parallel axes are exactly
-    # parallel there), evaluated with the starting base and tool — and the starting compliances, which
-    # the payload's columns are proportional to (joint values only: the axes stay as designed)
-    placed = (
-        *start.base_parameter_names,
-        *start.tool_parameter_names,
-        *start.target_parameter_names,
-        *start.compliance_parameter_names,
-    )
-    report = analyze_identifiability(
-        nominal.with_parameters({n: start[n] for n in placed}),
-        data.q,
-        candidates=candidates if free is None else free,
-        target=codes,
-        **kw,
-    )
-    names = report.free if free is None else tuple(n for n in nominal.parameter_names if n in set(free))
-    idx = np.array(nominal.index(list(names)), dtype=int)
-    if free is not None and report.rank < len(names):
-        lost = [f.name for f in report.fixed if f.name in set(names)]
-        raise IdentificationError(
-            f"{data.source}: the configurations determine only {report.rank} of the {len(names)} requested parameters; "
-            f"{', '.join(lost)} cannot be separated ({report.fixed[0].reason if report.fixed else 'rank deficient'}); "
-            f"measure at more, better spread positions"
-        )
-    _check_enough(3 * len(data), max(len(idx), report.structural_rank if free is None else 0), data.source)
-    w = np.ones(len(data)) if data.sigma_mm is None else 1.0 / data.sigma_mm
-    base = start.parameters.copy()
-    weighted = data.sigma_mm is not None or data.covariance_mm2 is not None
-
-    def whitener(rows: Array):
-        """``a -> W a`` for stacked (3m,) residuals or (3m, p) Jacobians of the rows in ``rows``."""
-        if data.covariance_mm2 is None:
-            w3 = np.repeat(w[rows], 3)
-            return lambda a: a * (w3 if a.ndim == 1 else w3[:, None])
-        keep3 = np.repeat(rows, 3)
-        L = np.linalg.cholesky(data.covariance_mm2[np.ix_(keep3, keep3)])
-        return lambda a: solve_triangular(L, a, lower=True, check_finite=False)
-
-    def params(x: Array) -> Array:
-        p = base.copy()
-        p[idx] = x
-        return p
-
-    rows_in = np.ones(len(data), dtype=bool)
-    white = whitener(rows_in)
-
-    def tg(rows: Array) -> Array | None:
-        return None if codes is None else codes[rows]
-
-    def fun(x: Array) -> Array:
-        r = data.p_world[rows_in] - tcp_position(start, data.q[rows_in], parameters=params(x), target=tg(rows_in))
-        return white(r.ravel())
-
-    def residuals_all(x: Array) -> Array:
-        """Weighted residuals ``(m, 3)`` of every row (no covariance: per-row σ weights)."""
-        return (data.p_world - tcp_position(start, data.q, parameters=params(x), target=codes)) * w[:, None]
-
-    last: dict[str, Array] = {}  # the last Jacobian (unweighted, all rows in), reused at the solution
-
-    def jac(x: Array) -> Array:
-        J = identification_jacobian(start, data.q[rows_in], parameters=params(x), target=tg(rows_in), columns=idx).reshape(
-            -1, len(idx)
-        )
-        if rows_in.all():
-            last["x"], last["J"] = x.copy(), J  # white() returns a new array
-        W = white(J)
-        W *= -1.0
-        return W
-
-    k = len(idx)
-    reduced_cache: dict[str, Array] = {}  # R at the last residual call; R at the last Jacobian call
-    robust_w: dict[str, Array] = {}  # "v": per-component weights (m, 3) of a robust pass (IRLS), else empty
-
-    def reduced(x: Array) -> Array:
-        """R factor ``(k + 1, k + 1)`` of ``[∂fun/∂x | fun]`` over the rows in, built block by block."""
-        p_ = params(x)
-        rows = np.flatnonzero(rows_in)
-        R = np.zeros((0, k + 1))
-        for i in range(0, rows.size, REDUCE_BLOCK):
-            r = rows[i : i + REDUCE_BLOCK]
-            Jr, pos, _ = jacobian_and_position(start, data.q[r], parameters=p_, target=tg(r), columns=idx)
-            w3 = np.repeat(w[r], 3)
-            if "v" in robust_w:
-                w3 = w3 * robust_w["v"][r].ravel()
-            A = np.empty((3 * r.size, k + 1))
-            A[:, :k] = Jr.reshape(-1, k)
-            A[:, :k] *= -w3[:, None]
-            A[:, k] = (data.p_world[r] - pos).ravel() * w3
-            R = np.linalg.qr(np.concatenate([R, A]), mode="r")
-        if R.shape[0] < k + 1:
-            R = np.concatenate([R, np.zeros((k + 1 - R.shape[0], k + 1))])
-        return R
-
-    def fun_reduced(x: Array) -> Array:
-        R = reduced(x)
-        reduced_cache["fx"], reduced_cache["fR"] = x.copy(), R
-        return R[:, k].copy()
-
-    def jac_reduced(x: Array) -> Array:
-        R = reduced_cache["fR"] if "fx" in reduced_cache and np.array_equal(reduced_cache["fx"], x) else reduced(x)
-        reduced_cache["jx"], reduced_cache["jR"] = x.copy(), R
-        return R[:, :k].copy()
-
-    def solve(x_start: Array, loss_: str, f_scale_: float = 1.0, *, need_fun: bool = False):
-        # plain least squares with per-row weights: scipy gets the (k + 1)-row problem [R_J | Qᵀf] of the
-        # QR factorisation [J | f] = Q R, which has the same cost, gradient and JᵀJ at every x (so the
-        # same trust-region steps) without an m × k matrix per iteration
-        small = loss_ == "linear" and data.covariance_mm2 is None and not need_fun and REDUCE_BLOCK > 0
-        with single_blas_thread():
-            return least_squares(
-                fun_reduced if small else fun,
-                x_start,
-                jac=jac_reduced if small else jac,
-                x_scale="jac",
-                method="trf",
-                loss=loss_,
-                f_scale=f_scale_,
-                max_nfev=max_nfev,
-                ftol=ftol,
-                xtol=xtol,
-                gtol=gtol,
-            )
-
-    x0 = base[idx]
+    report, names, idx = _free_parameters(nominal, start, data, codes, free, candidates, rank_tol)
+    problem = _JointProblem.build(start, data, codes, idx)
+    opts = _SolverOptions(max_nfev, ftol, xtol, gtol)
+    x0 = problem.base[idx]
     start_rms = float(np.sqrt(((data.p_world - tcp_position(start, data.q, target=codes)) ** 2).sum(axis=1).mean()))
     downweighted: tuple[int, ...] = ()
     if loss != "linear":
-        # plain pass, robust pass scaled by the residual spread, then a plain pass on the inliers
-        # (rows whose robust weight is >= 0.5), so the covariance is that of ordinary least squares.
-        if data.covariance_mm2 is None and REDUCE_BLOCK > 0:
-            # memory bounded: the robust pass as iteratively re-weighted least squares on the reduced
-            # problem (no m × k matrix), to the stationary point of C² Σ ρ(f²/C²) that scipy's robust
-            # loss solves for (the same gradient Σ ρ'(z) f ∇f = 0); docs/identification.md
-            x_rob, f_rob, f_scale = _irls(
-                solve, residuals_all, loss, x0, f_scale_sigma, robust_w, ftol=ftol, max_iterations=max_nfev
-            )
-        else:
-            pre = solve(x0, "linear", need_fun=True)  # its residuals give the robust scale
-            mad = 1.4826 * np.median(np.abs(pre.fun - np.median(pre.fun)))
-            f_scale = f_scale_sigma * max(mad, 1e-12)
-            rob = solve(pre.x, loss, f_scale)
-            x_rob, f_rob = rob.x, rob.fun
-        z = (np.abs(f_rob.reshape(-1, 3)) / f_scale) ** 2
-        weights = _WEIGHT[loss](z).min(axis=1)
-        downweighted = tuple(int(r) for r in data.rows[weights < 0.5])
-        rows_in = weights >= 0.5
-        white = whitener(rows_in)
-        _check_enough(3 * int(rows_in.sum()), len(idx), data.source)
-        sol = solve(x_rob, "linear")
+        problem, sol, downweighted = _robust_fit(problem, x0, loss, f_scale_sigma, opts)
     else:
-        sol = solve(x0, "linear")
-    model = start.with_parameters(params(sol.x))
-    if "x" in last and np.array_equal(last["x"], sol.x):
-        J = last["J"]  # scipy evaluates the Jacobian at every accepted step, the solution included
-        res = data.p_world - tcp_position(model, data.q, target=codes)
-    else:
-        J, pos, _ = jacobian_and_position(model, data.q, target=codes, columns=idx)
-        J = J.reshape(-1, len(idx))
-        res = data.p_world - pos
-    last.clear()
-    keep = np.repeat(rows_in, 3)
-    if "jx" in reduced_cache and np.array_equal(reduced_cache["jx"], sol.x):
-        R = reduced_cache["jR"]  # whitened [J | r] at the solution: same JᵀJ and ‖r‖² as the m rows
-        cov, s = covariance_from_jacobian(R[:, :k], R[:, k], k, n_rows=int(keep.sum()))
-    else:
-        cov, s = covariance_from_jacobian(white(J[keep]), white(res.ravel()[keep]), k)
-    reduced_cache.clear()
-    sig = float(np.sqrt((res.ravel()[keep] ** 2).sum() / max(int(keep.sum()) - len(idx), 1)))
-    return CalibrationResult(
-        method="joint",
-        nominal=nominal,
-        model=model,
-        free=names,
-        estimate=sol.x.copy(),
-        std=np.sqrt(np.diag(cov)),
-        covariance=cov,
-        residuals=res,
-        sigma_hat=sig,
-        variance_factor=float(s**2) if weighted else 1.0,
-        identifiability=report,
-        jacobian=J,
-        iterations=int(sol.nfev),
-        solver_status=int(sol.status),
-        message=str(sol.message),
-        success=bool(sol.status > 0),
-        downweighted_rows=downweighted,
-        history=(start_rms, float(np.sqrt((res**2).sum(1).mean()))),
-    )
+        sol = _solve(problem, x0, "linear", opts)
+    return _joint_result(nominal, problem, report, names, sol, downweighted, start_rms)
