@@ -257,6 +257,153 @@ def likely_cause(nominal: KinematicModel, data: Measurements) -> str:
     return "check the units (mm, degrees) and the column order of the data"
 
 
+def _convergence_problems(result: CalibrationResult) -> list[PlausibilityProblem]:
+    """Check 1: the fit converged."""
+    if result.solver_status > 0:
+        return []
+    why = f"the {result.method} fit did not converge after {result.iterations} evaluations ({result.message.rstrip('.')})"
+    return [PlausibilityProblem("not_converged", "solver", float(result.iterations), float("nan"), why)]
+
+
+def _arm_problems(nominal: KinematicModel, model: KinematicModel, limits: PlausibilityLimits) -> list[PlausibilityProblem]:
+    """Check 2: every arm length and angle moved less than its bound from the nominal."""
+    problems = []
+    deg = 180.0 / math.pi
+    for name in model.parameter_names:
+        if name not in nominal.parameter_names or not name.startswith("joint") or model.is_compliance(name):
+            continue
+        kind = name.split(".", 1)[1]
+        change = model[name] - nominal[name]
+        if kind in _ARM_LENGTHS:
+            limit = max(limits.length_fraction * abs(nominal[name]), limits.length_mm)
+            if abs(change) > limit:
+                why = f"{name} changed by {change:+.6g} mm (nominal {nominal[name]:.6g} mm, bound ±{limit:.3g} mm)"
+                problems.append(PlausibilityProblem("parameter", name, float(change), float(limit), why))
+        elif kind in _ARM_ANGLES:
+            limit = limits.angle_deg
+            c = (change + math.pi) % (2 * math.pi) - math.pi
+            if abs(c) * deg > limit:
+                why = f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"
+                problems.append(PlausibilityProblem("parameter", name, float(c * deg), float(limit), why))
+    return problems
+
+
+def _payload_problems(nominal: KinematicModel, model: KinematicModel, limits: PlausibilityLimits) -> list[PlausibilityProblem]:
+    """The payload's centre of mass moved less than ``limits.payload_mm``."""
+    problems = []
+    for name in model.payload_parameter_names:
+        change = model[name] - nominal[name] if name in nominal.parameter_names else 0.0
+        if abs(change) > limits.payload_mm:
+            why = f"{name} (payload centre of mass) changed by {change:+.6g} mm (bound ±{limits.payload_mm:g} mm)"
+            problems.append(PlausibilityProblem("parameter", name, float(change), limits.payload_mm, why))
+    return problems
+
+
+def _tool_problems(nominal: KinematicModel, model: KinematicModel, limits: PlausibilityLimits) -> list[PlausibilityProblem]:
+    """Check 3: the tool point and every target point moved less than ``limits.tool_mm``."""
+    problems = []
+    for name in (*(f"tool.{k}" for k in "xyz"), *model.target_parameter_names):
+        if name not in model.parameter_names:
+            continue
+        ref = name if name in nominal.parameter_names else "tool." + name.rsplit(".", 1)[1]
+        if ref not in nominal.parameter_names:
+            continue
+        change = model[name] - nominal[ref]
+        if abs(change) > limits.tool_mm:
+            why = f"{name} changed by {change:+.6g} mm (bound ±{limits.tool_mm:g} mm)"
+            problems.append(PlausibilityProblem("tool", name, float(change), limits.tool_mm, why))
+    return problems
+
+
+def _base_problems(
+    nominal: KinematicModel, model: KinematicModel, data: Measurements | None, limits: PlausibilityLimits
+) -> list[PlausibilityProblem]:
+    """Check 5: every measured TCP position within the arm's reach of the calibrated base."""
+    reach = arm_reach_mm(nominal)
+    bound = reach * (1 + limits.reach_margin) + limits.length_mm
+    p = np.zeros((0, 3)) if data is None else np.asarray(data.p_world, dtype=float)
+    if not len(p):
+        return []
+    far = float(np.linalg.norm(p - model.T_world_base[:3, 3], axis=1).max())
+    if far <= bound:
+        return []
+    why = f"the calibrated base is {far:.6g} mm from a measured TCP position, beyond the arm's reach ({bound:.6g} mm)"
+    return [PlausibilityProblem("base", "base", far, bound, why)]
+
+
+def _residual_problems(
+    result: CalibrationResult, data: Measurements | None, assumed: float, limits: PlausibilityLimits
+) -> tuple[list[PlausibilityProblem], float]:
+    """Check 6: the calibration rows' whitened RMS residual ``s`` within ``limits.residual_ratio``; and ``s``."""
+    res = np.asarray(result.residuals, dtype=float)
+    if data is None:
+        keep = np.ones(len(res), dtype=bool)
+        ratio = math.sqrt(result.variance_factor) if np.isfinite(result.variance_factor) else math.inf
+        stated = "stated"
+    else:
+        keep = ~np.isin(data.rows, result.downweighted_rows)
+        sub = data if keep.all() else data.subset(keep)
+        ratio = whitened_ratio(sub, res[keep], len(result.free), assumed_sigma_mm=assumed)
+        stated = "stated" if (data.sigma_mm is not None or data.covariance_mm2 is not None) else f"assumed {assumed:g} mm"
+    if ratio <= limits.residual_ratio:
+        return [], ratio
+    rms = float(np.sqrt((res[keep, :3] ** 2).mean()))
+    why = f"the residual RMS {rms:.4g} mm per axis is {ratio:.3g}× the {stated} measurement σ (bound {limits.residual_ratio:g}×)"
+    return [PlausibilityProblem("residual", "residual", ratio, limits.residual_ratio, why)], ratio
+
+
+def _validation_problems(
+    model: KinematicModel, validation: Measurements | None, assumed: float, limits: PlausibilityLimits
+) -> list[PlausibilityProblem]:
+    """Check 7: the held-out rows' whitened RMS residual at the calibrated model within the same bound."""
+    if validation is None or not len(validation):
+        return []
+    rv = np.asarray(validation.p_world) - tcp_position(model, validation.q, target=_target_codes(model, validation))
+    vr = whitened_ratio(validation, rv, 0, assumed_sigma_mm=assumed)
+    if vr <= limits.residual_ratio:
+        return []
+    why = (
+        f"the held-out residual RMS {float(np.sqrt((rv**2).mean())):.4g} mm per axis is {vr:.3g}× the "
+        f"measurement σ (bound {limits.residual_ratio:g}×)"
+    )
+    return [PlausibilityProblem("validation_residual", "validation", vr, limits.residual_ratio, why)]
+
+
+def _equations_warning(result: CalibrationResult, limits: PlausibilityLimits) -> list[str]:
+    """A warning when there are fewer than ``limits.min_equations_per_parameter`` equations per parameter."""
+    n_poses, n_free = len(result.residuals), len(result.free)
+    n_eq = 3 * n_poses
+    if n_eq >= limits.min_equations_per_parameter * n_free:
+        return []
+    return [
+        f"{n_free} parameters from {n_poses} poses ({n_eq} equations): fewer than "
+        f"{limits.min_equations_per_parameter:g} equations per parameter, the estimate is poorly determined; "
+        f"measure at least {math.ceil(limits.min_equations_per_parameter * n_free / 3)} poses"
+    ]
+
+
+def _verdict(
+    problems: list[PlausibilityProblem],
+    warnings: list[str],
+    ratio: float,
+    nominal: KinematicModel,
+    data: Measurements | None,
+    validation: Measurements | None,
+) -> PlausibilityVerdict:
+    """The verdict: plausible, or the worst problem (kind first, then the largest excess) and its likely cause."""
+    if not problems:
+        return PlausibilityVerdict(True, "plausible", "plausible", (), tuple(warnings), None, ratio)
+    order = ("not_converged", "residual", "validation_residual", "parameter", "compliance", "base", "tool")
+    problems = sorted(problems, key=lambda pr: (order.index(pr.kind), -abs(pr.value) / pr.limit if pr.limit > 0 else 0.0))
+    check_data = data if validation is None or data is None else _joined(data, validation)
+    cause = "check the device files" if check_data is None else likely_cause(nominal, check_data)
+    status = "not_converged" if problems[0].kind == "not_converged" else "implausible"
+    more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
+    head = "" if status == "not_converged" else "implausible calibration: "
+    message = f"{head}{problems[0].message}{more}; likely cause: {cause}"
+    return PlausibilityVerdict(False, status, message, tuple(problems), tuple(warnings), cause, ratio)
+
+
 def check_plausibility(
     nominal: KinematicModel,
     result: CalibrationResult,
@@ -288,149 +435,23 @@ def check_plausibility(
     -------
     PlausibilityVerdict
     """
-    problems: list[PlausibilityProblem] = []
-    warnings: list[str] = []
     assumed = limits.assumed_sigma_mm if sigma_mm is None else float(sigma_mm)
-    if result.solver_status <= 0:
-        problems.append(
-            PlausibilityProblem(
-                "not_converged",
-                "solver",
-                float(result.iterations),
-                float("nan"),
-                f"the {result.method} fit did not converge after {result.iterations} evaluations ({result.message.rstrip('.')})",
-            )
-        )
     model = result.model
-    deg = 180.0 / math.pi
-    for name in model.parameter_names:
-        if name not in nominal.parameter_names or not name.startswith("joint") or model.is_compliance(name):
-            continue
-        kind = name.split(".", 1)[1]
-        change = model[name] - nominal[name]
-        if kind in _ARM_LENGTHS:
-            limit = max(limits.length_fraction * abs(nominal[name]), limits.length_mm)
-            if abs(change) > limit:
-                problems.append(
-                    PlausibilityProblem(
-                        "parameter",
-                        name,
-                        float(change),
-                        float(limit),
-                        f"{name} changed by {change:+.6g} mm (nominal {nominal[name]:.6g} mm, bound ±{limit:.3g} mm)",
-                    )
-                )
-        elif kind in _ARM_ANGLES:
-            limit = limits.angle_deg
-            c = (change + math.pi) % (2 * math.pi) - math.pi
-            if abs(c) * deg > limit:
-                problems.append(
-                    PlausibilityProblem(
-                        "parameter", name, float(c * deg), float(limit), f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"
-                    )
-                )
-    for name in model.payload_parameter_names:
-        change = model[name] - nominal[name] if name in nominal.parameter_names else 0.0
-        if abs(change) > limits.payload_mm:
-            problems.append(
-                PlausibilityProblem(
-                    "parameter",
-                    name,
-                    float(change),
-                    limits.payload_mm,
-                    f"{name} (payload centre of mass) changed by {change:+.6g} mm (bound ±{limits.payload_mm:g} mm)",
-                )
-            )
-    for name in (*(f"tool.{k}" for k in "xyz"), *model.target_parameter_names):
-        if name not in model.parameter_names:
-            continue
-        ref = name if name in nominal.parameter_names else "tool." + name.rsplit(".", 1)[1]
-        if ref not in nominal.parameter_names:
-            continue
-        change = model[name] - nominal[ref]
-        if abs(change) > limits.tool_mm:
-            problems.append(
-                PlausibilityProblem(
-                    "tool",
-                    name,
-                    float(change),
-                    limits.tool_mm,
-                    f"{name} changed by {change:+.6g} mm (bound ±{limits.tool_mm:g} mm)",
-                )
-            )
+    problems = _convergence_problems(result)
+    problems += _arm_problems(nominal, model, limits)
+    problems += _payload_problems(nominal, model, limits)
+    problems += _tool_problems(nominal, model, limits)
+    warnings: list[str] = []
     if data is not None and len(data) and model.compliance_parameter_names:
         found, notes = _compliance_checks(nominal, model, data, limits)
-        problems.extend(found)
-        warnings.extend(notes)
-    reach = arm_reach_mm(nominal)
-    bound = reach * (1 + limits.reach_margin) + limits.length_mm
-    p = np.zeros((0, 3)) if data is None else np.asarray(data.p_world, dtype=float)
-    if len(p):
-        far = float(np.linalg.norm(p - model.T_world_base[:3, 3], axis=1).max())
-        if not far <= bound:
-            problems.append(
-                PlausibilityProblem(
-                    "base",
-                    "base",
-                    far,
-                    bound,
-                    f"the calibrated base is {far:.6g} mm from a measured TCP position, beyond the arm's reach ({bound:.6g} mm)",
-                )
-            )
-    res = np.asarray(result.residuals, dtype=float)
-    if data is None:
-        keep = np.ones(len(res), dtype=bool)
-        ratio = math.sqrt(result.variance_factor) if np.isfinite(result.variance_factor) else math.inf
-        stated = "stated"
-    else:
-        keep = ~np.isin(data.rows, result.downweighted_rows)
-        sub = data if keep.all() else data.subset(keep)
-        ratio = whitened_ratio(sub, res[keep], len(result.free), assumed_sigma_mm=assumed)
-        stated = "stated" if (data.sigma_mm is not None or data.covariance_mm2 is not None) else f"assumed {assumed:g} mm"
-    if not ratio <= limits.residual_ratio:
-        rms = float(np.sqrt((res[keep, :3] ** 2).mean()))
-        problems.append(
-            PlausibilityProblem(
-                "residual",
-                "residual",
-                ratio,
-                limits.residual_ratio,
-                f"the residual RMS {rms:.4g} mm per axis is {ratio:.3g}× the {stated} measurement σ "
-                f"(bound {limits.residual_ratio:g}×)",
-            )
-        )
-    if validation is not None and len(validation):
-        rv = np.asarray(validation.p_world) - tcp_position(model, validation.q, target=_target_codes(model, validation))
-        vr = whitened_ratio(validation, rv, 0, assumed_sigma_mm=assumed)
-        if not vr <= limits.residual_ratio:
-            problems.append(
-                PlausibilityProblem(
-                    "validation_residual",
-                    "validation",
-                    vr,
-                    limits.residual_ratio,
-                    f"the held-out residual RMS {float(np.sqrt((rv**2).mean())):.4g} mm per axis is {vr:.3g}× the "
-                    f"measurement σ (bound {limits.residual_ratio:g}×)",
-                )
-            )
-    n_eq = 3 * len(res)
-    if n_eq < limits.min_equations_per_parameter * len(result.free):
-        warnings.append(
-            f"{len(result.free)} parameters from {len(res)} poses ({n_eq} equations): fewer than "
-            f"{limits.min_equations_per_parameter:g} equations per parameter, the estimate is poorly determined; "
-            f"measure at least {math.ceil(limits.min_equations_per_parameter * len(result.free) / 3)} poses"
-        )
-    if not problems:
-        return PlausibilityVerdict(True, "plausible", "plausible", (), tuple(warnings), None, ratio)
-    order = ("not_converged", "residual", "validation_residual", "parameter", "compliance", "base", "tool")
-    problems.sort(key=lambda pr: (order.index(pr.kind), -abs(pr.value) / pr.limit if pr.limit > 0 else 0.0))
-    check_data = data if validation is None or data is None else _joined(data, validation)
-    cause = "check the device files" if check_data is None else likely_cause(nominal, check_data)
-    status = "not_converged" if problems[0].kind == "not_converged" else "implausible"
-    more = f" (+{len(problems) - 1} more)" if len(problems) > 1 else ""
-    head = "" if status == "not_converged" else "implausible calibration: "
-    message = f"{head}{problems[0].message}{more}; likely cause: {cause}"
-    return PlausibilityVerdict(False, status, message, tuple(problems), tuple(warnings), cause, ratio)
+        problems += found
+        warnings += notes
+    problems += _base_problems(nominal, model, data, limits)
+    residual, ratio = _residual_problems(result, data, assumed, limits)
+    problems += residual
+    problems += _validation_problems(model, validation, assumed, limits)
+    warnings += _equations_warning(result, limits)
+    return _verdict(problems, warnings, ratio, nominal, data, validation)
 
 
 def _compliance_checks(
