@@ -279,6 +279,117 @@ def scaled_columns(J: Array) -> tuple[Array, Array]:
     return J / safe, norms
 
 
+def _numerical_rank(Js: Array, rank_tol: float) -> tuple[Array, int]:
+    """Singular values (descending) of the scaled Jacobian and its rank at ``rank_tol`` of the largest."""
+    s = np.linalg.svd(Js, compute_uv=False)
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    return s, int((s > rank_tol * smax).sum())
+
+
+def _keep_ordered(model: KinematicModel, cand: list[str], keep_order: Sequence[str] | None) -> tuple[dict[str, int], list[str]]:
+    """The candidates' column positions and the candidates in keep order (those not in it last)."""
+    order = default_keep_order(model) if keep_order is None else list(keep_order)
+    unknown = [n for n in order if n not in set(model.parameter_names)]
+    if unknown:
+        raise DataError(f"unknown parameter {unknown[0]!r} in keep_order", source=model.name)
+    pos = {n: i for i, n in enumerate(cand)}
+    return pos, [n for n in order if n in pos] + [n for n in cand if n not in set(order)]
+
+
+def _kept_columns(Js: Array, ordered: list[str], pos: dict[str, int], zero: Array, rank: int, rank_tol: float) -> list[str]:
+    """Greedy choice in keep order of ``rank`` columns that each add a new direction.
+
+    Two passes: the well-determined columns (a new direction >= :data:`PRACTICAL_TOL`), then the
+    weak ones up to the numerical rank (Gram–Schmidt, twice, against the kept ones).
+    """
+    basis = np.zeros((Js.shape[0], 0))
+    kept: list[str] = []
+    for tol in (PRACTICAL_TOL, max(np.sqrt(rank_tol) * 1e-3, rank_tol * 10)):
+        for name in ordered:
+            if zero[pos[name]] or name in kept:
+                continue
+            c = Js[:, pos[name]]
+            r = c - basis @ (basis.T @ c)
+            r = r - basis @ (basis.T @ r)
+            nr = np.linalg.norm(r)
+            if nr > tol and len(kept) < rank:
+                basis = np.column_stack([basis, r / nr])
+                kept.append(name)
+    return kept
+
+
+def _dependency(name: str, coef: Array, norms: Array, pos: dict[str, int], kept: list[str], hayati_d: dict[str, str]):
+    """The :class:`FixedParameter` of a dependent column with least-squares coefficients ``coef`` on the kept ones.
+
+    The coefficients in physical units: ``d(name)`` moves the TCP like ``Σ coef_k d(kept_k)``; the
+    (up to) five largest are named.
+    """
+    phys = coef * norms[pos[name]] / norms[[pos[n] for n in kept]] if kept else coef
+    strong = np.flatnonzero(np.abs(coef) > 1e-3 * max(np.abs(coef).max(initial=0), 1e-300))
+    strong = strong[np.argsort(-np.abs(coef[strong]))][:5]
+    dep = tuple((kept[k], float(phys[k])) for k in strong)
+    text = ", ".join(f"{n} ({v:+.4g})" for n, v in dep)
+    why = f"linearly dependent on {text}" if dep else "dependent"
+    if name in hayati_d:
+        why = f"{hayati_d[name]}; {why}"
+    return FixedParameter(name, why, dep)
+
+
+def _explained(
+    model: KinematicModel, Js: Array, norms: Array, pos: dict[str, int], kept: list[str], fixed: list[FixedParameter]
+) -> tuple[list[FixedParameter], list[tuple[str, ...]]]:
+    """Each fixed column with its reason (dependencies on the kept ones for those without one), and the groups."""
+    K = Js[:, [pos[n] for n in kept]]
+    hayati_d = {
+        f"joint{j}.d": f"axes {j} and {j + 1} are (near-)parallel: joint{j}.beta takes its place (Hayati)"
+        for j in near_parallel_joints(model)
+    }
+    pending = [f.name for f in fixed if not f.reason]
+    coefs = {}
+    if kept and pending:
+        # one least-squares solve for all dependent columns at once
+        C, *_ = np.linalg.lstsq(K, Js[:, [pos[n] for n in pending]], rcond=None)
+        coefs = {n: C[:, i] for i, n in enumerate(pending)}
+    explained: list[FixedParameter] = []
+    groups = []
+    for f in fixed:
+        if f.reason:
+            explained.append(f)
+            continue
+        d = _dependency(f.name, coefs.get(f.name, np.zeros(0)), norms, pos, kept, hayati_d)
+        explained.append(d)
+        groups.append((f.name, *(n for n, _ in d.depends_on)))
+    return explained, groups
+
+
+def _not_candidates(model: KinematicModel, pos: dict[str, int]) -> list[FixedParameter]:
+    """The parameters outside the candidates, each with why."""
+    out = []
+    for name in model.parameter_names:
+        if name not in pos:
+            why = (
+                "joint compliance: not asked for (--compliance)"
+                if model.is_compliance(name)
+                else "payload centre of mass: not asked for (--payload)"
+                if model.is_payload(name)
+                else "not a candidate (fixed by the user)"
+            )
+            out.append(FixedParameter(name, why))
+    return out
+
+
+def _free_condition(
+    model: KinematicModel, design: KinematicModel, Js: Array, pos: dict[str, int], free: tuple[str, ...], qf, cf, kind: str
+) -> float:
+    """Condition number of the free parameters' scaled Jacobian: at the model as given (what will be estimated)."""
+    if free and design is not model:
+        Jf, _ = scaled_columns(_jacobian_r(model, qf, cf, model.index(list(free)), kind))
+    else:
+        Jf = Js[:, [pos[n] for n in free]]
+    sf = np.linalg.svd(Jf, compute_uv=False) if free else np.array([1.0])
+    return float(sf[0] / sf[-1]) if sf[-1] > 0 else float("inf")
+
+
 def analyze_identifiability(
     model: KinematicModel,
     q: ArrayLike,
@@ -325,84 +436,16 @@ def analyze_identifiability(
     Js, norms = scaled_columns(_jacobian_r(design, qf, cf, idx, kind))
     zero = zero_columns(model, cand, norms, rank_tol)
     Js[:, zero] = 0.0  # numerically zero: no direction to count
-    s = np.linalg.svd(Js, compute_uv=False)
-    smax = s[0] if s.size and s[0] > 0 else 1.0
-    rank = int((s > rank_tol * smax).sum())
-
-    order = default_keep_order(model) if keep_order is None else list(keep_order)
-    unknown = [n for n in order if n not in set(model.parameter_names)]
-    if unknown:
-        raise DataError(f"unknown parameter {unknown[0]!r} in keep_order", source=model.name)
-    pos = {n: i for i, n in enumerate(cand)}
-    ordered = [n for n in order if n in pos] + [n for n in cand if n not in set(order)]
-    basis = np.zeros((Js.shape[0], 0))
-    kept: list[str] = []
-    fixed: list[FixedParameter] = []
-    for name in ordered:
-        if zero[pos[name]]:
-            fixed.append(FixedParameter(name, "zero column: no effect on the measured TCP at these configurations"))
-    # two passes in keep order: the well-determined columns (a new direction >= PRACTICAL_TOL),
-    # then the weak ones up to the numerical rank
-    for tol in (PRACTICAL_TOL, max(np.sqrt(rank_tol) * 1e-3, rank_tol * 10)):
-        for name in ordered:
-            if zero[pos[name]] or name in kept:
-                continue
-            c = Js[:, pos[name]]
-            r = c - basis @ (basis.T @ c)
-            r = r - basis @ (basis.T @ r)
-            nr = np.linalg.norm(r)
-            if nr > tol and len(kept) < rank:
-                basis = np.column_stack([basis, r / nr])
-                kept.append(name)
+    s, rank = _numerical_rank(Js, rank_tol)
+    pos, ordered = _keep_ordered(model, cand, keep_order)
+    kept = _kept_columns(Js, ordered, pos, zero, rank, rank_tol)
+    fixed = [
+        FixedParameter(n, "zero column: no effect on the measured TCP at these configurations") for n in ordered if zero[pos[n]]
+    ]
     fixed.extend(FixedParameter(name, "", ()) for name in ordered if not zero[pos[name]] and name not in kept)
-    # explain dependencies of the fixed, non-zero columns in terms of the kept ones
-    K = Js[:, [pos[n] for n in kept]]
-    groups = []
-    explained: list[FixedParameter] = []
-    hayati_d = {
-        f"joint{j}.d": f"axes {j} and {j + 1} are (near-)parallel: joint{j}.beta takes its place (Hayati)"
-        for j in near_parallel_joints(model)
-    }
-    pending = [f.name for f in fixed if not f.reason]
-    coefs = {}
-    if kept and pending:
-        # one least-squares solve for all dependent columns at once
-        C, *_ = np.linalg.lstsq(K, Js[:, [pos[n] for n in pending]], rcond=None)
-        coefs = {n: C[:, i] for i, n in enumerate(pending)}
-    for f in fixed:
-        if f.reason:
-            explained.append(f)
-            continue
-        coef = coefs.get(f.name, np.zeros(0))
-        # coefficients in physical units: d(param_fixed) moves the TCP like sum coef_k d(param_k)
-        phys = coef * norms[pos[f.name]] / norms[[pos[n] for n in kept]] if kept else coef
-        strong = np.flatnonzero(np.abs(coef) > 1e-3 * max(np.abs(coef).max(initial=0), 1e-300))
-        strong = strong[np.argsort(-np.abs(coef[strong]))][:5]
-        dep = tuple((kept[k], float(phys[k])) for k in strong)
-        text = ", ".join(f"{n} ({v:+.4g})" for n, v in dep)
-        why = f"linearly dependent on {text}" if dep else "dependent"
-        if f.name in hayati_d:
-            why = f"{hayati_d[f.name]}; {why}"
-        explained.append(FixedParameter(f.name, why, dep))
-        groups.append((f.name, *(n for n, _ in dep)))
-    for name in model.parameter_names:
-        if name not in pos:
-            why = (
-                "joint compliance: not asked for (--compliance)"
-                if model.is_compliance(name)
-                else "payload centre of mass: not asked for (--payload)"
-                if model.is_payload(name)
-                else "not a candidate (fixed by the user)"
-            )
-            explained.append(FixedParameter(name, why))
+    explained, groups = _explained(model, Js, norms, pos, kept, fixed)
+    explained += _not_candidates(model, pos)
     free = tuple(n for n in model.parameter_names if n in set(kept))
-    if free and design is not model:
-        # the condition number of what will be estimated: at the model as given
-        Jf, _ = scaled_columns(_jacobian_r(model, qf, cf, model.index(list(free)), kind))
-    else:
-        Jf = Js[:, [pos[n] for n in free]]
-    sf = np.linalg.svd(Jf, compute_uv=False) if free else np.array([1.0])
-    cond = float(sf[0] / sf[-1]) if sf[-1] > 0 else float("inf")
     order_index = {n: i for i, n in enumerate(model.parameter_names)}
     return IdentifiabilityReport(
         parameter_names=tuple(cand),
@@ -410,7 +453,7 @@ def analyze_identifiability(
         rank=rank,
         free=free,
         fixed=tuple(sorted(explained, key=lambda f: order_index[f.name])),
-        condition_number=cond,
+        condition_number=_free_condition(model, design, Js, pos, free, qf, cf, kind),
         groups=tuple(groups),
         rank_tol=rank_tol,
         structural_rank=structural_rank(design, kind=kind, candidates=cand, rank_tol=rank_tol, targets=codes),
