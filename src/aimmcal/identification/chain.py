@@ -41,7 +41,7 @@ noise level the fit itself shows.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -53,6 +53,7 @@ from aimmcal.identification.identifiability import (
     RANK_TOL,
     FixedParameter,
     IdentifiabilityReport,
+    _numerical_rank,
     scaled_columns,
 )
 from aimmcal.kinematics.loop import ClosedChain, check_chain_rows, close_loop_joints, loop_jacobian, loop_residuals
@@ -241,6 +242,116 @@ def _stacked(J: Array, orientation_lever_mm: float) -> Array:
     return Jw.reshape(-1, J.shape[-1])
 
 
+def _scale_reference(
+    chain: ClosedChain,
+    cand: list[str],
+    A: Array,
+    rs: Array,
+    n_rows: int,
+    scale_reference: str | None,
+) -> str | None:
+    """The length held to fix the common scale when the rows cannot observe it (None: observable).
+
+    The common scale direction ``v`` (:func:`scale_direction`) is unobservable when ``J v`` equals
+    the position rows of the loop error and 0 on the orientation rows, exactly.
+    """
+    idx = chain.index(cand)
+    v = scale_direction(chain)
+    Jv = A @ v
+    target = rs.copy()
+    target[np.tile(np.arange(6) >= 3, n_rows)] = 0.0
+    scale_free = np.abs(v[idx]).max(initial=0.0) > 0 and (
+        np.linalg.norm(Jv - target) <= 1e-6 * max(np.linalg.norm(A, axis=0).max() * np.linalg.norm(v), 1e-300)
+    )
+    if not scale_free:
+        return None
+    if scale_reference is not None:
+        if scale_reference not in cand:
+            raise DataError(f"scale reference {scale_reference!r} is not a candidate", source="chain")
+        return scale_reference
+    options = [n for n in cand if n.startswith("arm1.joint") and not chain.is_angular(n) and not chain.is_compliance(n)]
+    if not options:
+        options = [n for n in cand if not chain.is_angular(n) and not chain.is_compliance(n)]
+    return max(options, key=lambda n: abs(v[chain.index(n)])) if options else None
+
+
+def _loop_keep_ordered(chain: ClosedChain, cols: list[str], keep_order: Sequence[str] | None) -> list[str]:
+    """The columns in keep order (:func:`default_loop_keep_order` by default; those not in it last)."""
+    order = default_loop_keep_order(chain) if keep_order is None else list(keep_order)
+    unknown = [n for n in order if n not in set(chain.parameter_names)]
+    if unknown:
+        raise DataError(f"unknown parameter {unknown[0]!r} in keep_order", source="chain")
+    cpos = set(cols)
+    return [n for n in order if n in cpos] + [n for n in cols if n not in set(order)]
+
+
+def _loop_kept(
+    R: Array, ordered: list[str], cpos: dict[str, int], zero: Array, rank: int, rank_tol: float
+) -> tuple[list[str], list[str], list[FixedParameter]]:
+    """Greedy choice in keep order: the kept columns, the dependent ones, the zero ones (fixed)."""
+    basis = np.zeros((R.shape[0], 0))
+    kept: list[str] = []
+    pending: list[str] = []
+    zeros: list[FixedParameter] = []
+    for name in ordered:
+        c = R[:, cpos[name]]
+        if zero[cpos[name]]:
+            zeros.append(FixedParameter(name, "zero column: no effect on the loop at these rows"))
+            continue
+        rr = c - basis @ (basis.T @ c)
+        rr = rr - basis @ (basis.T @ rr)
+        nr = np.linalg.norm(rr)
+        if nr > np.sqrt(rank_tol) * 1e-3 and nr > rank_tol * 10 and len(kept) < rank:
+            basis = np.column_stack([basis, rr / nr])
+            kept.append(name)
+        else:
+            pending.append(name)
+    return kept, pending, zeros
+
+
+def _loop_dependencies(
+    R: Array, norms: Array, cpos: dict[str, int], kept: list[str], pending: list[str]
+) -> tuple[list[FixedParameter], list[tuple[str, ...]]]:
+    """Each dependent column with the (up to five) kept ones it depends on, in physical units, and the groups."""
+    fixed: list[FixedParameter] = []
+    groups = []
+    if not pending:
+        return fixed, groups
+    K = R[:, [cpos[n] for n in kept]]
+    C, *_ = np.linalg.lstsq(K, R[:, [cpos[n] for n in pending]], rcond=None)
+    for i, name in enumerate(pending):
+        coef = C[:, i]
+        phys = coef * norms[cpos[name]] / norms[[cpos[n] for n in kept]] if kept else coef
+        strong = np.flatnonzero(np.abs(coef) > 1e-3 * max(np.abs(coef).max(initial=0), 1e-300))
+        strong = strong[np.argsort(-np.abs(coef[strong]))][:5]
+        dep = tuple((kept[k], float(phys[k])) for k in strong)
+        text = ", ".join(f"{n} ({x:+.4g})" for n, x in dep)
+        why = _reference_reason(name) + (f"linearly dependent on {text}" if dep else "dependent")
+        fixed.append(FixedParameter(name, why, dep))
+        groups.append((name, *(n for n, _ in dep)))
+    return fixed, groups
+
+
+def _loop_not_candidates(chain: ClosedChain, data: ChainMeasurements, cand: list[str]) -> list[FixedParameter]:
+    out = []
+    for name in chain.parameter_names:
+        if name not in set(cand):
+            why = (
+                "joint compliance: the data carry no joint torques"
+                if chain.is_compliance(name) and not data.has_torques
+                else "not a candidate (fixed by the user)"
+            )
+            out.append(FixedParameter(name, why))
+    return out
+
+
+def _loop_zero_columns(chain: ClosedChain, cols: list[str], norms: Array, rank_tol: float) -> Array:
+    """Columns below ``rank_tol`` of the largest of their kind (compliance or geometric)."""
+    comp = np.array([chain.is_compliance(n) for n in cols])
+    ref = np.where(comp, norms[comp].max(initial=0.0), norms[~comp].max(initial=0.0))
+    return norms <= rank_tol * np.maximum(ref, 1e-300)
+
+
 def analyze_loop_identifiability(
     chain: ClosedChain,
     data: ChainMeasurements,
@@ -280,88 +391,21 @@ def analyze_loop_identifiability(
         raise DataError(f"rank_tol must be in (0, 1), got {rank_tol}", source="analyze_loop_identifiability")
     data.check_for(chain)
     cand = default_candidates(chain, data) if candidates is None else list(candidates)
-    idx = chain.index(cand)
     closed = closed_rows(chain, data)
     r, J = loop_jacobian(chain, closed.q1, closed.q2, closed.tau1, closed.tau2)
     A = _stacked(J, orientation_lever_mm)
     rs = _stacked(r[:, :, None], orientation_lever_mm)[:, 0]
-    fixed: list[FixedParameter] = []
-    pos = {n: i for i, n in enumerate(cand)}
-    # the common scale: J v = r_p (position rows), 0 (orientation rows), exactly
-    v = scale_direction(chain)
-    Jv = A @ v
-    target = rs.copy()
-    target[np.tile(np.arange(6) >= 3, len(closed))] = 0.0
-    scale_free = np.abs(v[idx]).max(initial=0.0) > 0 and (
-        np.linalg.norm(Jv - target) <= 1e-6 * max(np.linalg.norm(A, axis=0).max() * np.linalg.norm(v), 1e-300)
-    )
-    scale_fixed: str | None = None
-    if scale_free:
-        if scale_reference is not None:
-            scale_fixed = scale_reference
-            if scale_fixed not in pos:
-                raise DataError(f"scale reference {scale_fixed!r} is not a candidate", source="chain")
-        else:
-            options = [n for n in cand if n.startswith("arm1.joint") and not chain.is_angular(n) and not chain.is_compliance(n)]
-            if not options:
-                options = [n for n in cand if not chain.is_angular(n) and not chain.is_compliance(n)]
-            if options:
-                scale_fixed = max(options, key=lambda n: abs(v[chain.index(n)]))
-        if scale_fixed is not None:
-            fixed.append(FixedParameter(scale_fixed, SCALE_REASON))
+    scale_fixed = _scale_reference(chain, cand, A, rs, len(closed), scale_reference)
+    fixed = [] if scale_fixed is None else [FixedParameter(scale_fixed, SCALE_REASON)]
     cols = [n for n in cand if n != scale_fixed]
     Js, norms = scaled_columns(A[:, chain.index(cols)] if cols else np.zeros((A.shape[0], 0)))
     R = np.linalg.qr(Js, mode="r") if Js.shape[0] > Js.shape[1] else Js
-    s = np.linalg.svd(R, compute_uv=False)
-    smax = s[0] if s.size and s[0] > 0 else 1.0
-    rank = int((s > rank_tol * smax).sum())
-    comp = np.array([chain.is_compliance(n) for n in cols])
-    ref = np.where(comp, norms[comp].max(initial=0.0), norms[~comp].max(initial=0.0))
-    zero = norms <= rank_tol * np.maximum(ref, 1e-300)
-    order = default_loop_keep_order(chain) if keep_order is None else list(keep_order)
-    unknown = [n for n in order if n not in set(chain.parameter_names)]
-    if unknown:
-        raise DataError(f"unknown parameter {unknown[0]!r} in keep_order", source="chain")
+    s, rank = _numerical_rank(R, rank_tol)
+    zero = _loop_zero_columns(chain, cols, norms, rank_tol)
     cpos = {n: i for i, n in enumerate(cols)}
-    ordered = [n for n in order if n in cpos] + [n for n in cols if n not in set(order)]
-    basis = np.zeros((R.shape[0], 0))
-    kept: list[str] = []
-    pending: list[str] = []
-    for name in ordered:
-        c = R[:, cpos[name]]
-        if zero[cpos[name]]:
-            fixed.append(FixedParameter(name, "zero column: no effect on the loop at these rows"))
-            continue
-        rr = c - basis @ (basis.T @ c)
-        rr = rr - basis @ (basis.T @ rr)
-        nr = np.linalg.norm(rr)
-        if nr > np.sqrt(rank_tol) * 1e-3 and nr > rank_tol * 10 and len(kept) < rank:
-            basis = np.column_stack([basis, rr / nr])
-            kept.append(name)
-        else:
-            pending.append(name)
-    groups = []
-    if pending:
-        K = R[:, [cpos[n] for n in kept]]
-        C, *_ = np.linalg.lstsq(K, R[:, [cpos[n] for n in pending]], rcond=None)
-        for i, name in enumerate(pending):
-            coef = C[:, i]
-            phys = coef * norms[cpos[name]] / norms[[cpos[n] for n in kept]] if kept else coef
-            strong = np.flatnonzero(np.abs(coef) > 1e-3 * max(np.abs(coef).max(initial=0), 1e-300))
-            strong = strong[np.argsort(-np.abs(coef[strong]))][:5]
-            dep = tuple((kept[k], float(phys[k])) for k in strong)
-            text = ", ".join(f"{n} ({x:+.4g})" for n, x in dep)
-            why = _reference_reason(name) + (f"linearly dependent on {text}" if dep else "dependent")
-            fixed.append(FixedParameter(name, why, dep))
-            groups.append((name, *(n for n, _ in dep)))
-    for name in chain.parameter_names:
-        if name not in pos:
-            why = (
-                "joint compliance: the data carry no joint torques"
-                if chain.is_compliance(name) and not data.has_torques
-                else "not a candidate (fixed by the user)"
-            )
-            fixed.append(FixedParameter(name, why))
+    kept, pending, zeros = _loop_kept(R, _loop_keep_ordered(chain, cols, keep_order), cpos, zero, rank, rank_tol)
+    dependent, groups = _loop_dependencies(R, norms, cpos, kept, pending)
+    fixed += zeros + dependent + _loop_not_candidates(chain, data, cand)
     free = tuple(n for n in chain.parameter_names if n in set(kept))
     sf = np.linalg.svd(R[:, [cpos[n] for n in free]], compute_uv=False) if free else np.array([1.0])
     cond = float(sf[0] / sf[-1]) if sf[-1] > 0 else float("inf")
@@ -497,6 +541,133 @@ def _variance_components(r: Array, k: int) -> tuple[float, float]:
     return out[0], max(out[1], 1e-12)
 
 
+#: ρ'(z) of scipy's robust losses (z = (f / C)²): the weight of a residual component.
+_LOSS_WEIGHT = {
+    "huber": lambda z: np.where(z <= 1, 1.0, z**-0.5),
+    "soft_l1": lambda z: (1 + z) ** -0.5,
+    "cauchy": lambda z: 1 / (1 + z),
+}
+
+
+@dataclass(frozen=True, eq=False)
+class _LoopProblem:
+    """One pass of :func:`identify_chain`: the loop errors ``(n, 6)`` of the rows ``use``, weighted by ``w6``.
+
+    ``x`` are the values of the free parameters (columns ``idx``; the others at ``base``).
+    """
+
+    chain: ClosedChain
+    q1: Array
+    q2: Array
+    t1: Array
+    t2: Array
+    idx: Array
+    base: Array
+    use: Array
+    w6: Array
+
+    @classmethod
+    def build(cls, chain: ClosedChain, data: ChainMeasurements, names: tuple[str, ...]) -> _LoopProblem:
+        q1, q2, t1, t2 = check_chain_rows(chain, data.q1, data.q2, data.tau1, data.tau2)
+        idx = np.array(chain.index(list(names)), dtype=int)
+        return cls(chain, q1, q2, t1, t2, idx, chain.parameters.copy(), np.ones(len(data), dtype=bool), np.ones(6))
+
+    def params(self, x: Array) -> Array:
+        p = self.base.copy()
+        p[self.idx] = x
+        return p
+
+    def residuals(self, x: Array) -> Array:
+        """Unweighted loop errors ``(n, 6)`` (mm, rad) of the rows in."""
+        u = self.use
+        return loop_residuals(self.chain, self.q1[u], self.q2[u], self.t1[u], self.t2[u], parameters=self.params(x))
+
+    def fun(self, x: Array) -> Array:
+        return (self.residuals(x) * self.w6).ravel()
+
+    def jac(self, x: Array) -> Array:
+        u = self.use
+        _, J = loop_jacobian(self.chain, self.q1[u], self.q2[u], self.t1[u], self.t2[u], parameters=self.params(x))
+        return (J[:, :, self.idx] * self.w6[:, None]).reshape(-1, len(self.idx))
+
+
+def _least_squares(problem: _LoopProblem, x: Array, max_nfev: int, **robust):
+    """:func:`scipy.optimize.least_squares` (trust-region reflective, tolerances 1e-12) of ``problem`` from ``x``."""
+    return least_squares(
+        problem.fun,
+        x,
+        jac=problem.jac,
+        x_scale="jac",
+        method="trf",
+        max_nfev=max_nfev,
+        ftol=1e-12,
+        xtol=1e-12,
+        gtol=1e-12,
+        **robust,
+    )
+
+
+def _noise_weights(problem: _LoopProblem, x: Array) -> tuple[float, float, Array]:
+    """``σ_p``, ``σ_φ`` of the residuals at ``x`` and the row weights ``(1, 1, 1, σ_p/σ_φ × 3)`` they give."""
+    sig_p, sig_o = _variance_components(problem.residuals(x), len(problem.idx))
+    return sig_p, sig_o, np.array([1.0] * 3 + [sig_p / sig_o] * 3)
+
+
+def _loop_free(
+    chain: ClosedChain,
+    data: ChainMeasurements,
+    free: Sequence[str] | None,
+    candidates: Sequence[str] | None,
+    rank_tol: float,
+    scale_reference: str | None,
+) -> tuple[IdentifiabilityReport, tuple[str, ...]]:
+    """The identifiability report and the parameters to estimate (checked against the rows)."""
+    report = analyze_loop_identifiability(
+        chain, data, candidates=candidates if free is None else free, rank_tol=rank_tol, scale_reference=scale_reference
+    )
+    names = report.free if free is None else tuple(n for n in chain.parameter_names if n in set(free))
+    if free is not None and report.rank < len(names):
+        lost = [f.name for f in report.fixed if f.name in set(names)]
+        raise IdentificationError(
+            f"{data.source}: the rows determine only {report.rank} of the {len(names)} "
+            f"requested loop parameters; {', '.join(lost)} cannot be separated"
+        )
+    k = len(names)
+    if 6 * len(data) < k:
+        raise IdentificationError(
+            f"{data.source}: {len(data)} rows give {6 * len(data)} equations for {k} "
+            f"identifiable loop parameters; need at least {int(np.ceil(k / 6))} rows"
+        )
+    return report, names
+
+
+def _robust_loop_pass(problem: _LoopProblem, x: Array, loss: str, f_scale_sigma: float, max_nfev: int, source: str):
+    """Robust pass, then a plain pass on the rows whose robust weight is >= 0.5 in every component.
+
+    Returns the inliers' problem, its solution and the evaluations of both passes.
+    """
+    rob = _least_squares(problem, x, max_nfev, loss=loss, f_scale=f_scale_sigma)
+    z = (rob.fun.reshape(-1, 6) / f_scale_sigma) ** 2
+    wt = _LOSS_WEIGHT[loss](z).min(axis=1)
+    keep = np.flatnonzero(problem.use)[wt >= 0.5]
+    use = np.zeros(len(problem.use), dtype=bool)
+    use[keep] = True
+    if 6 * int(use.sum()) < len(problem.idx):
+        raise IdentificationError(f"{source}: the robust loss left {int(use.sum())} rows, too few")
+    inliers = replace(problem, use=use)
+    sol = _least_squares(inliers, rob.x, max_nfev)
+    return inliers, sol, rob.nfev + sol.nfev
+
+
+def _loop_covariance(problem: _LoopProblem, x: Array) -> Array:
+    """``(JᵀWJ)⁻¹`` of the weighted Jacobian at ``x`` (SVD of the column-scaled matrix)."""
+    Jw = problem.jac(x)
+    norms = np.linalg.norm(Jw, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    U, s, Vt = np.linalg.svd(Jw / norms, full_matrices=False)
+    return ((Vt.T / s**2) @ Vt) / np.outer(norms, norms)
+
+
 @one_blas_thread
 def identify_chain(
     chain: ClosedChain,
@@ -543,93 +714,23 @@ def identify_chain(
     data.check_for(chain)
     if loss not in LOSSES:
         raise IdentificationError(f"unknown loss {loss!r} (expected one of {LOSSES})")
-    report = analyze_loop_identifiability(
-        chain, data, candidates=candidates if free is None else free, rank_tol=rank_tol, scale_reference=scale_reference
-    )
-    names = report.free if free is None else tuple(n for n in chain.parameter_names if n in set(free))
-    if free is not None and report.rank < len(names):
-        lost = [f.name for f in report.fixed if f.name in set(names)]
-        raise IdentificationError(
-            f"{data.source}: the rows determine only {report.rank} of the {len(names)} "
-            f"requested loop parameters; {', '.join(lost)} cannot be separated"
-        )
-    k = len(names)
-    if 6 * len(data) < k:
-        raise IdentificationError(
-            f"{data.source}: {len(data)} rows give {6 * len(data)} equations for {k} "
-            f"identifiable loop parameters; need at least {int(np.ceil(k / 6))} rows"
-        )
-    idx = np.array(chain.index(list(names)), dtype=int)
-    base = chain.parameters.copy()
-    q1, q2, t1, t2 = check_chain_rows(chain, data.q1, data.q2, data.tau1, data.tau2)
-    use = np.ones(len(data), dtype=bool)
+    report, names = _loop_free(chain, data, free, candidates, rank_tol, scale_reference)
+    problem = _LoopProblem.build(chain, data, names)
+    x, nfev = problem.base[problem.idx], 0
     weights = np.array([1.0, 1.0, 1.0, START_RATIO_MM_PER_RAD, START_RATIO_MM_PER_RAD, START_RATIO_MM_PER_RAD])
-
-    def params(x: Array) -> Array:
-        p = base.copy()
-        p[idx] = x
-        return p
-
-    def fun(x: Array) -> Array:
-        return (loop_residuals(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x)) * w6).ravel()
-
-    def jac(x: Array) -> Array:
-        _, J = loop_jacobian(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x))
-        return (J[:, :, idx] * w6[:, None]).reshape(-1, k)
-
-    x = base[idx]
-    nfev = 0
-    sol = None
     sig_p = 1.0
-    sig_o = 1.0 / START_RATIO_MM_PER_RAD
-    for _ in range(VARIANCE_PASSES):
-        w6 = weights / sig_p
-        sol = least_squares(fun, x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
+    for _ in range(VARIANCE_PASSES):  # re-weighted by the variance components of the last pass
+        problem = replace(problem, w6=weights / sig_p)
+        sol = _least_squares(problem, x, max_nfev)
         x, nfev = sol.x, nfev + sol.nfev
-        r = loop_residuals(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x))
-        sig_p, sig_o = _variance_components(r, k)
-        weights = np.array([1.0] * 3 + [sig_p / sig_o] * 3)
+        sig_p, sig_o, weights = _noise_weights(problem, x)
     if loss != "linear":
-        w6 = weights / sig_p
-        rob = least_squares(
-            fun,
-            x,
-            jac=jac,
-            x_scale="jac",
-            method="trf",
-            loss=loss,
-            f_scale=f_scale_sigma,
-            max_nfev=max_nfev,
-            ftol=1e-12,
-            xtol=1e-12,
-            gtol=1e-12,
-        )
-        nfev += rob.nfev
-        z = (rob.fun.reshape(-1, 6) / f_scale_sigma) ** 2
-        wt = {
-            "huber": lambda z: np.where(z <= 1, 1.0, z**-0.5),
-            "soft_l1": lambda z: (1 + z) ** -0.5,
-            "cauchy": lambda z: 1 / (1 + z),
-        }[loss](z).min(axis=1)
-        keep = np.flatnonzero(use)[wt >= 0.5]
-        use = np.zeros(len(data), dtype=bool)
-        use[keep] = True
-        if 6 * int(use.sum()) < k:
-            raise IdentificationError(f"{data.source}: the robust loss left {int(use.sum())} rows, too few")
-        sol = least_squares(fun, rob.x, jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
-        x, nfev = sol.x, nfev + sol.nfev
-        r = loop_residuals(chain, q1[use], q2[use], t1[use], t2[use], parameters=params(x))
-        sig_p, sig_o = _variance_components(r, k)
-        weights = np.array([1.0] * 3 + [sig_p / sig_o] * 3)
-    w6 = weights / sig_p
-    Jw = jac(x)
-    norms = np.linalg.norm(Jw, axis=0)
-    norms = np.where(norms > 0, norms, 1.0)
-    U, s, Vt = np.linalg.svd(Jw / norms, full_matrices=False)
-    cov = ((Vt.T / s**2) @ Vt) / np.outer(norms, norms)
-    calibrated = chain.with_parameters(params(x))
-    res = residuals_of(calibrated, data)
-    assert sol is not None
+        problem, sol, n = _robust_loop_pass(replace(problem, w6=weights / sig_p), x, loss, f_scale_sigma, max_nfev, data.source)
+        x, nfev = sol.x, nfev + n
+        sig_p, sig_o, weights = _noise_weights(problem, x)
+    problem = replace(problem, w6=weights / sig_p)
+    cov = _loop_covariance(problem, x)
+    calibrated = chain.with_parameters(problem.params(x))
     return ChainCalibrationResult(
         nominal=chain,
         chain=calibrated,
@@ -637,11 +738,11 @@ def identify_chain(
         estimate=x.copy(),
         std=np.sqrt(np.diag(cov)),
         covariance=cov,
-        residuals=res,
+        residuals=residuals_of(calibrated, data),
         sigma_position_mm=sig_p,
         sigma_orientation_rad=sig_o,
         identifiability=report,
-        rows_used=use,
+        rows_used=problem.use,
         iterations=nfev,
         success=bool(sol.status > 0),
         status="converged" if sol.status > 0 else "not_converged",
