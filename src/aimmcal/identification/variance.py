@@ -366,45 +366,59 @@ def _matmul(Q: BlockDiagonal | LowRank | Array, V: Array) -> Array:
     return Q @ V if isinstance(Q, np.ndarray) else Q.matmul(V)
 
 
+def _cholesky_blocks(comps: list, theta: Array, m: int) -> tuple[int, Array, Array] | None:
+    """``(b, D, L)`` of the block-diagonal part ``D = Σ θ_k Q_k`` (blocks ``b × b``) and its Cholesky
+    factors, when no component is dense, the block sizes divide ``b`` and ``m`` and ``D`` is
+    positive definite; else None (the dense path)."""
+    dense = any(isinstance(c, np.ndarray) for c in comps)
+    blocks = [(t, c) for t, c in zip(theta, comps, strict=True) if isinstance(c, BlockDiagonal)]
+    b = max((c.block_size for _, c in blocks), default=0)
+    if dense or not blocks or not all(b % c.block_size == 0 for _, c in blocks) or m % b != 0:
+        return None
+    D = sum(t * c.as_block_size(b).blocks for t, c in blocks)
+    try:
+        return b, D, np.linalg.cholesky(D)
+    except np.linalg.LinAlgError:
+        return None
+
+
 class _Weights:
     """``W = C⁻¹`` of ``C = Σ θ_k Q_k``: products ``W V`` and ``tr(W Q_k)``."""
 
     def __init__(self, comps: list, theta: Array, m: int) -> None:
         self.m = m
-        dense = any(isinstance(c, np.ndarray) for c in comps)
-        blocks = [(t, c) for t, c in zip(theta, comps, strict=True) if isinstance(c, BlockDiagonal)]
-        b = max((c.block_size for _, c in blocks), default=0)
-        structured = not dense and blocks and all(b % c.block_size == 0 for _, c in blocks) and m % b == 0
         self.Dinv = None
-        if structured:
-            D = sum(t * c.as_block_size(b).blocks for t, c in blocks)
-            try:
-                Lb = np.linalg.cholesky(D)
-                structured = True
-            except np.linalg.LinAlgError:
-                structured = False
-        if structured:
-            eye = np.eye(b)
-            Linv = np.linalg.solve(Lb, np.broadcast_to(eye, D.shape))
-            self.b = b
-            self.Dinv = np.einsum("nki,nkj->nij", Linv, Linv)
-            Us = [np.sqrt(t) * c.factor for t, c in zip(theta, comps, strict=True) if isinstance(c, LowRank) and t > 0]
-            self.U = np.concatenate(Us, axis=1) if Us else np.zeros((m, 0))
-            self.G = self._dinv(self.U)
-            S = np.eye(self.U.shape[1]) + self.U.T @ self.G
-            self.S_cho = sla.cho_factor(S) if S.size else None
+        blocks = _cholesky_blocks(comps, theta, m)
+        if blocks is not None:
+            self._init_structured(comps, theta, m, *blocks)
         else:
-            C = np.zeros((m, m))
-            for t, c in zip(theta, comps, strict=True):
-                C += t * (c if isinstance(c, np.ndarray) else c.dense())
-            try:
-                cho = sla.cho_factor(C, lower=True)
-            except np.linalg.LinAlgError:
-                raise IdentificationError(
-                    "the covariance Σ θ_k Q_k is not positive definite (a component at zero leaves rows without variance)"
-                ) from None
-            self.W = sla.cho_solve(cho, np.eye(m))
-            self.W = 0.5 * (self.W + self.W.T)
+            self._init_dense(comps, theta, m)
+
+    def _init_structured(self, comps: list, theta: Array, m: int, b: int, D: Array, Lb: Array) -> None:
+        """``W = D⁻¹ − G S⁻¹ Gᵀ`` (Woodbury) of the block-diagonal part ``D`` and the low-rank factors."""
+        eye = np.eye(b)
+        Linv = np.linalg.solve(Lb, np.broadcast_to(eye, D.shape))
+        self.b = b
+        self.Dinv = np.einsum("nki,nkj->nij", Linv, Linv)
+        Us = [np.sqrt(t) * c.factor for t, c in zip(theta, comps, strict=True) if isinstance(c, LowRank) and t > 0]
+        self.U = np.concatenate(Us, axis=1) if Us else np.zeros((m, 0))
+        self.G = self._dinv(self.U)
+        S = np.eye(self.U.shape[1]) + self.U.T @ self.G
+        self.S_cho = sla.cho_factor(S) if S.size else None
+
+    def _init_dense(self, comps: list, theta: Array, m: int) -> None:
+        """``W = C⁻¹`` as a dense ``(m, m)`` matrix (Cholesky of ``C``)."""
+        C = np.zeros((m, m))
+        for t, c in zip(theta, comps, strict=True):
+            C += t * (c if isinstance(c, np.ndarray) else c.dense())
+        try:
+            cho = sla.cho_factor(C, lower=True)
+        except np.linalg.LinAlgError:
+            raise IdentificationError(
+                "the covariance Σ θ_k Q_k is not positive definite (a component at zero leaves rows without variance)"
+            ) from None
+        self.W = sla.cho_solve(cho, np.eye(m))
+        self.W = 0.5 * (self.W + self.W.T)
 
     def _dinv(self, V: Array) -> Array:
         n, b = self.Dinv.shape[:2]
@@ -461,6 +475,100 @@ def _state(J: Array, r: Array, comps: list, theta: Array) -> tuple[Array, Array,
         trRQ[k] = Wop.trace_with(Q) - float(np.sum(Ninv * (WJ.T @ QWJ)))
         quad[k] = float(Wehat @ _matmul(Q, Wehat))
     return trRQ, quad, Wehat, rank, chi
+
+
+def _component_names(names: Sequence[str] | None, K: int) -> tuple[str, ...]:
+    nm = tuple(f"component{k + 1}" for k in range(K)) if names is None else tuple(str(n) for n in names)
+    if len(nm) != K:
+        raise DataError(f"{len(nm)} names for {K} components", source="variance")
+    return nm
+
+
+def _initial_theta(initial: ArrayLike | None, K: int) -> Array:
+    theta = np.ones(K) if initial is None else np.asarray(initial, dtype=float).copy()
+    if theta.shape != (K,) or not (np.isfinite(theta).all() and (theta > 0).all()):
+        raise DataError(f"initial must be {K} finite values > 0, got {np.asarray(initial)!r}", source="variance")
+    return theta
+
+
+def _held(fixed: Sequence[str | int], nm: tuple[str, ...]) -> Array:
+    """Mask ``(K,)`` of the components held at their initial θ (given by name or index)."""
+    K = len(nm)
+    hold = np.zeros(K, bool)
+    for f in fixed:
+        if isinstance(f, int | np.integer) and not isinstance(f, bool) and 0 <= int(f) < K:
+            hold[int(f)] = True
+        elif str(f) in nm:
+            hold[nm.index(str(f))] = True
+        else:
+            raise DataError(f"fixed component {f!r} is not one of {list(nm)}", source="variance")
+    if hold.all():
+        raise DataError("every component is fixed: nothing to estimate", source="variance")
+    return hold
+
+
+def _scales(comps: list, nm: tuple[str, ...], m: int) -> Array:
+    """``tr(Q_k) / m`` of each cofactor, to judge "zero" across components of different units."""
+    scale = np.array([_trace(Q) / m for Q in comps])
+    if (scale <= 0).any():
+        k = int(np.argmax(scale <= 0))
+        raise DataError(f"component {nm[k]} is zero", source="variance")
+    return scale
+
+
+def _foerstner_update(
+    theta: Array, trRQ: Array, quad: Array, zero: Array, hold: Array, scale: Array, zero_threshold: float
+) -> tuple[Array, Array]:
+    """Förstner's step ``θ_k ← θ_k² (W ê)ᵀ Q_k (W ê) / (θ_k tr(R Q_k))``; the held ones kept, the collapsed at zero.
+
+    Returns the new θ and the new mask of components at zero.
+    """
+    red = theta * trRQ
+    new = np.where(zero | (red <= 0), 0.0, theta**2 * quad / np.where(red > 0, red, 1.0))
+    new = np.where(hold, theta, new)
+    zero = zero | (~hold & (new * scale <= zero_threshold * (new * scale).max()))
+    return np.where(zero, 0.0, new), zero
+
+
+def _iterate_components(
+    Jm: Array,
+    rv: Array,
+    comps: list,
+    theta: Array,
+    hold: Array,
+    scale: Array,
+    tol: float,
+    max_iterations: int,
+    zero_threshold: float,
+) -> tuple[Array, Array, bool, int]:
+    """Förstner iterations until every change is small relative to its component or to the total
+    variance per row; returns θ, the mask at zero, success and the iterations."""
+    m = rv.size
+    zero = np.zeros(len(comps), bool)
+    it = 0
+    for it in range(1, max_iterations + 1):  # noqa: B007
+        trRQ, quad, _, rank, _ = _state(Jm, rv, comps, theta)
+        if it == 1 and m - rank < 1:
+            raise DataError(f"no redundancy: m = {m} rows, rank J = {rank}", source="variance")
+        new, zero = _foerstner_update(theta, trRQ, quad, zero, hold, scale, zero_threshold)
+        change = np.abs(new - theta) * scale <= tol * np.maximum(new * scale, (new * scale).sum())
+        theta = new
+        if (change | zero).all():
+            return theta, zero, True, it
+    return theta, zero, False, it
+
+
+def _components_message(
+    nm: tuple[str, ...], theta: Array, std: Array, red: Array, hold: Array, zero: Array, success: bool, max_iterations: int
+) -> str:
+    msg = ", ".join(f"{n} σ² = {t:.4g} ± {s:.2g} (r = {rr:.1f})" for n, t, s, rr in zip(nm, theta, std, red, strict=True))
+    if hold.any():
+        msg += "; fixed: " + ", ".join(n for n, h in zip(nm, hold, strict=True) if h)
+    if zero.any():
+        msg += "; at zero: " + ", ".join(n for n, z in zip(nm, zero, strict=True) if z)
+    if not success:
+        msg = f"no convergence in {max_iterations} iterations: " + msg
+    return msg
 
 
 # ----------------------------------------------------------------------------- public
@@ -530,61 +638,34 @@ def estimate_variance_components(
     Jm, rv = _check_problem(J, r)
     m = rv.size
     comps = _coerce(components, m)
-    K = len(comps)
-    nm = tuple(f"component{k + 1}" for k in range(K)) if names is None else tuple(str(n) for n in names)
-    if len(nm) != K:
-        raise DataError(f"{len(nm)} names for {K} components", source="variance")
-    theta = np.ones(K) if initial is None else np.asarray(initial, dtype=float).copy()
-    if theta.shape != (K,) or not (np.isfinite(theta).all() and (theta > 0).all()):
-        raise DataError(f"initial must be {K} finite values > 0, got {np.asarray(initial)!r}", source="variance")
-    hold = np.zeros(K, bool)
-    for f in fixed:
-        if isinstance(f, int | np.integer) and not isinstance(f, bool) and 0 <= int(f) < K:
-            hold[int(f)] = True
-        elif str(f) in nm:
-            hold[nm.index(str(f))] = True
-        else:
-            raise DataError(f"fixed component {f!r} is not one of {list(nm)}", source="variance")
-    if hold.all():
-        raise DataError("every component is fixed: nothing to estimate", source="variance")
+    nm = _component_names(names, len(comps))
+    theta = _initial_theta(initial, len(comps))
+    hold = _held(fixed, nm)
     if not (tol > 0 and max_iterations >= 1):
         raise DataError(f"tol must be > 0 and max_iterations >= 1, got {tol}, {max_iterations}", source="variance")
-    # scale of each cofactor, to judge "zero" across components of different units
-    scale = np.array([_trace(Q) / m for Q in comps])
-    if (scale <= 0).any():
-        k = int(np.argmax(scale <= 0))
-        raise DataError(f"component {nm[k]} is zero", source="variance")
-    zero = np.zeros(K, bool)
-    success, it = False, 0
+    scale = _scales(comps, nm, m)
     with single_blas_thread():
-        for it in range(1, max_iterations + 1):  # noqa: B007
-            trRQ, quad, _, rank, _ = _state(Jm, rv, comps, theta)
-            if it == 1 and m - rank < 1:
-                raise DataError(f"no redundancy: m = {m} rows, rank J = {rank}", source="variance")
-            red = theta * trRQ
-            new = np.where(zero | (red <= 0), 0.0, theta**2 * quad / np.where(red > 0, red, 1.0))
-            new = np.where(hold, theta, new)
-            zero |= ~hold & (new * scale <= zero_threshold * (new * scale).max())
-            new = np.where(zero, 0.0, new)
-            # converged: every change small relative to its component or to the total variance per row
-            change = np.abs(new - theta) * scale <= tol * np.maximum(new * scale, (new * scale).sum())
-            theta = new
-            if (change | zero).all():
-                success = True
-                break
-        trRQ, quad, _, rank, chi = _state(Jm, rv, comps, theta)
+        theta, zero, success, it = _iterate_components(Jm, rv, comps, theta, hold, scale, tol, max_iterations, zero_threshold)
+        trRQ, _, _, rank, chi = _state(Jm, rv, comps, theta)
+    return _components_result(nm, theta, trRQ, m - rank, chi, zero, hold, success, it, max_iterations)
+
+
+def _components_result(
+    nm: tuple[str, ...],
+    theta: Array,
+    trRQ: Array,
+    dof: int,
+    chi: float,
+    zero: Array,
+    hold: Array,
+    success: bool,
+    it: int,
+    max_iterations: int,
+) -> VarianceComponents:
+    """The result at the final θ: redundancies ``θ_k tr(R Q_k)``, Förstner's ``std``, the message."""
     red = theta * trRQ
-    dof = m - rank
     std = np.where(red > 0, theta * np.sqrt(2.0 / np.where(red > 0, red, 1.0)), np.inf)
     std = np.where(zero, np.inf, np.where(hold, 0.0, std))
-    status = "converged" if success else "max_iterations"
-    msg = ", ".join(f"{n} σ² = {t:.4g} ± {s:.2g} (r = {rr:.1f})" for n, t, s, rr in zip(nm, theta, std, red, strict=True))
-    if hold.any():
-        msg += "; fixed: " + ", ".join(n for n, h in zip(nm, hold, strict=True) if h)
-    if zero.any():
-        msg += "; at zero: " + ", ".join(n for n, z in zip(nm, zero, strict=True) if z)
-    if not success:
-        msg = f"no convergence in {max_iterations} iterations: " + msg
     return VarianceComponents(
         names=nm,
         variances=theta,
@@ -594,8 +675,8 @@ def estimate_variance_components(
         fixed=hold,
         iterations=it,
         success=success,
-        status=status,
-        message=msg,
+        status="converged" if success else "max_iterations",
+        message=_components_message(nm, theta, std, red, hold, zero, success, max_iterations),
         dof=dof,
         variance_factor=chi / dof,
     )
