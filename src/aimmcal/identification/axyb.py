@@ -1,4 +1,4 @@
-"""Robot–world / tool–flange calibration: solve ``A_i X = Y B_i`` for ``X`` and ``Y``.
+r"""Robot–world / tool–flange calibration: solve ``A_i X = Y B_i`` for ``X`` and ``Y``.
 
 The paper (Jian et al. 2021, sec. V, after eq. (11)) identifies the world–base and the
 tool–flange transforms together by solving the equation group ``A_i X = Y B_i`` of Zhuang,
@@ -26,6 +26,68 @@ Residuals. For pose ``i`` the rotation residual (rad) and translation residual (
 
 both 3-vectors in frame ``p`` (the output frame of ``A_i`` and ``Y``; the world frame in
 the paper's use). ``Log`` is the rotation vector of a rotation matrix.
+
+Closed forms (:func:`solve_axyb`). ``method="zhuang"`` — Zhuang, Roth & Sudhakar (1994) write the rotation part
+``R_Ai R_X = R_Y R_Bi`` with unit quaternions ``a_i, x, y, b_i`` (scalar first) as
+``a_i ∘ x = y ∘ b_i``, which is linear in ``(x, y)``. With the quaternion product
+matrices ``q ∘ p = L(q) p = R(p) q``,
+
+.. math::
+
+    L(q) = \begin{bmatrix} q_0 & -\mathbf q^T \\ \mathbf q & q_0 I + [\mathbf q]_\times
+    \end{bmatrix}, \qquad
+    R(q) = \begin{bmatrix} q_0 & -\mathbf q^T \\ \mathbf q & q_0 I - [\mathbf q]_\times
+    \end{bmatrix},
+
+the system built here is the homogeneous ``4N × 8`` system
+
+.. math::
+
+    \begin{bmatrix} L(a_1) & -R(b_1) \\ \vdots & \vdots \\ L(a_N) & -R(b_N)
+    \end{bmatrix} \begin{bmatrix} x \\ y \end{bmatrix} = 0,
+
+solved in the least-squares sense with ``|x|² + |y|² = 2`` by the right singular vector
+of the smallest singular value ``s_8``; ``x`` and ``y`` are then normalised. (The 1994
+paper derives its linear solution from the same quaternion equation; this
+implementation solves it in the homogeneous form by SVD, which needs no division by a
+quaternion component.) Quaternion signs: ``a_i ∘ x = y ∘ b_i`` holds only for one of
+``±b_i``. Because ``a_i · a_j = s_i s_j (b_i · b_j)`` for the consistent signs ``s_i``,
+the matrix ``S_ij = (a_i · a_j)(b_i · b_j) = s_i s_j (b_i · b_j)²`` has the signs ``s``
+in its leading eigenvector (Perron–Frobenius); ``S = K Kᵀ`` with rows
+``K_i = a_i ⊗ b_i``, so ``s = sign(K u)`` with ``u`` the leading right singular vector
+of the ``N × 16`` matrix ``K``, and ``b_i ← s_i b_i`` before the system is built.
+
+``method="shah"`` — Shah (2013): with row-major ``vec``, ``R_A R_X = R_Y R_B`` gives
+``vec(R_Y) = (R_A ⊗ R_B) vec(R_X)``; ``vec(R_X)`` and ``vec(R_Y)`` are the leading right
+and left singular vectors of ``K = Σ_i R_Ai ⊗ R_Bi`` (``9 × 9``), rescaled to
+determinant +1 and projected onto SO(3).
+
+Translations (both methods): ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``, stacked into a
+``3N × 6`` linear least-squares problem for ``(t_X, t_Y)``.
+
+Refinement (:func:`refine_axyb`). Minimises ``Σ_i |r_R,i|² / σ_R² + |r_t,i|² / σ_t²`` (residuals as in
+:func:`axyb_residuals`) with :func:`scipy.optimize.least_squares` (Levenberg–Marquardt,
+``x_scale="jac"``) and the analytic Jacobian, over the minimal parametrisation
+``p = (φ_X, δt_X, φ_Y, δt_Y)`` (12 values, rad and mm):
+
+``R_X = Exp(φ_X) R_X0``, ``t_X = t_X0 + δt_X`` and likewise for ``Y``.
+
+With ``E_i = R_Ai R_X R_Biᵀ R_Yᵀ``, ``r_R,i = Log(E_i)`` and ``J_l`` the left Jacobian
+of SO(3), the Jacobian blocks are
+
+* ``∂r_R/∂φ_X = J_l⁻¹(r_R) R_Ai J_l(φ_X)``,  ``∂r_R/∂φ_Y = -J_l⁻¹(r_R) E_i J_l(φ_Y)``,
+* ``∂r_t/∂δt_X = R_Ai``,  ``∂r_t/∂φ_Y = [R_Y t_Bi]_× J_l(φ_Y)``,  ``∂r_t/∂δt_Y = -I``,
+
+the others zero. Weighting: each residual component is divided by its scale, so the
+cost is dimensionless; the ratio ``σ_t / σ_R`` (mm per rad) is what trades a radian of
+rotation residual against millimetres. When a scale is not given it is estimated as the
+rms residual component of the start, and once more from the refined solution (a
+two-pass reweighting, so that ``variance_factor ≈ 1``); scales are floored at
+``1e-12`` (rad, and mm times the rms ``|t_B|``) for noise-free data.
+
+The covariance ``s² (JᵀJ)⁻¹`` uses the whitened Jacobian re-evaluated at the solution
+(``φ = 0``), so it describes the perturbations :data:`PARAMETER_NAMES` about the
+returned ``X`` and ``Y``; ``s²`` is the a-posteriori variance factor.
 
 References
 ----------
@@ -216,49 +278,11 @@ def solve_axyb(
     sigma_translation: float | None = None,
     degeneracy_ratio: float = DEGENERACY_RATIO,
 ) -> AXYBResult:
-    r"""Solve ``A_i X = Y B_i`` (robot–world / tool–flange calibration).
+    """Solve ``A_i X = Y B_i`` (robot–world / tool–flange calibration).
 
     The rotations come from a linear closed form, the translations from linear least
-    squares given the rotations, then (``refine=True``) :func:`refine_axyb` minimises the
-    whitened rotation and translation residuals together.
-
-    ``method="zhuang"`` — Zhuang, Roth & Sudhakar (1994) write the rotation part
-    ``R_Ai R_X = R_Y R_Bi`` with unit quaternions ``a_i, x, y, b_i`` (scalar first) as
-    ``a_i ∘ x = y ∘ b_i``, which is linear in ``(x, y)``. With the quaternion product
-    matrices ``q ∘ p = L(q) p = R(p) q``,
-
-    .. math::
-
-        L(q) = \begin{bmatrix} q_0 & -\mathbf q^T \\ \mathbf q & q_0 I + [\mathbf q]_\times
-        \end{bmatrix}, \qquad
-        R(q) = \begin{bmatrix} q_0 & -\mathbf q^T \\ \mathbf q & q_0 I - [\mathbf q]_\times
-        \end{bmatrix},
-
-    the system built here is the homogeneous ``4N × 8`` system
-
-    .. math::
-
-        \begin{bmatrix} L(a_1) & -R(b_1) \\ \vdots & \vdots \\ L(a_N) & -R(b_N)
-        \end{bmatrix} \begin{bmatrix} x \\ y \end{bmatrix} = 0,
-
-    solved in the least-squares sense with ``|x|² + |y|² = 2`` by the right singular vector
-    of the smallest singular value ``s_8``; ``x`` and ``y`` are then normalised. (The 1994
-    paper derives its linear solution from the same quaternion equation; this
-    implementation solves it in the homogeneous form by SVD, which needs no division by a
-    quaternion component.) Quaternion signs: ``a_i ∘ x = y ∘ b_i`` holds only for one of
-    ``±b_i``. Because ``a_i · a_j = s_i s_j (b_i · b_j)`` for the consistent signs ``s_i``,
-    the matrix ``S_ij = (a_i · a_j)(b_i · b_j) = s_i s_j (b_i · b_j)²`` has the signs ``s``
-    in its leading eigenvector (Perron–Frobenius); ``S = K Kᵀ`` with rows
-    ``K_i = a_i ⊗ b_i``, so ``s = sign(K u)`` with ``u`` the leading right singular vector
-    of the ``N × 16`` matrix ``K``, and ``b_i ← s_i b_i`` before the system is built.
-
-    ``method="shah"`` — Shah (2013): with row-major ``vec``, ``R_A R_X = R_Y R_B`` gives
-    ``vec(R_Y) = (R_A ⊗ R_B) vec(R_X)``; ``vec(R_X)`` and ``vec(R_Y)`` are the leading right
-    and left singular vectors of ``K = Σ_i R_Ai ⊗ R_Bi`` (``9 × 9``), rescaled to
-    determinant +1 and projected onto SO(3).
-
-    Translations (both methods): ``R_Ai t_X - t_Y = R_Y t_Bi - t_Ai``, stacked into a
-    ``3N × 6`` linear least-squares problem for ``(t_X, t_Y)``.
+    squares given the rotations (both as the module docs write them), then (``refine=True``)
+    :func:`refine_axyb` minimises the whitened rotation and translation residuals together.
 
     Parameters
     ----------
@@ -309,6 +333,19 @@ def solve_axyb(
     A, B = _check_pair(A, B, min_poses=3)
     if not (np.isfinite(degeneracy_ratio) and degeneracy_ratio > 0):
         raise DataError(f"expected a finite positive number, got {degeneracy_ratio!r}", source="degeneracy_ratio")
+    X0, Y0, ratio = _closed_form(A, B, method, degeneracy_ratio)
+    if refine:
+        res = refine_axyb(A, B, X0, Y0, sigma_rotation=sigma_rotation, sigma_translation=sigma_translation)
+    else:
+        sr, st = _sigmas(
+            A, B, X0, Y0, _check_sigma(sigma_rotation, "sigma_rotation"), _check_sigma(sigma_translation, "sigma_translation")
+        )
+        res = _evaluate(A, B, X0, Y0, sr, st, refined=False)
+    return replace(res, method=method, degeneracy_ratio=ratio)
+
+
+def _closed_form(A: Array, B: Array, method: str, degeneracy_ratio: float) -> tuple[Array, Array, float]:
+    """``X``, ``Y`` of the closed form ``method`` (module docs) and the ratio ``s_8 / s_7`` of the quaternion system."""
     RA, tA = A[:, :3, :3], A[:, :3, 3]
     RB, tB = B[:, :3, :3], B[:, :3, 3]
     with single_blas_thread():
@@ -319,20 +356,27 @@ def solve_axyb(
         else:
             RX, RY = _shah_rotations(RA, RB)
         tX, tY = _translations(RA, tA, RB, tB, RY)
-    X0, Y0 = homogeneous(RX, tX), homogeneous(RY, tY)
-    if refine:
-        res = refine_axyb(A, B, X0, Y0, sigma_rotation=sigma_rotation, sigma_translation=sigma_translation)
-    else:
-        sr, st = _sigmas(
-            A,
-            B,
-            X0,
-            Y0,
-            _check_sigma(sigma_rotation, "sigma_rotation"),
-            _check_sigma(sigma_translation, "sigma_translation"),
+    return homogeneous(RX, tX), homogeneous(RY, tY), ratio
+
+
+def _refine_pass(A: Array, B: Array, X: Array, Y: Array, sr: float, st: float, **controls):
+    """One Levenberg–Marquardt solve of the whitened residuals about ``(X, Y)`` (step ``p`` from 0).
+
+    Raises :class:`IdentificationError` when it does not converge.
+    """
+    with single_blas_thread():
+        sol = least_squares(
+            _whitened_residuals,
+            np.zeros(12),
+            jac=_whitened_jacobian,
+            args=(A, B, X, Y, sr, st),
+            method="lm",
+            x_scale="jac",
+            **controls,
         )
-        res = _evaluate(A, B, X0, Y0, sr, st, refined=False)
-    return replace(res, method=method, degeneracy_ratio=ratio)
+    if sol.status <= 0:
+        raise IdentificationError(f"refine_axyb did not converge: {sol.message}")
+    return sol
 
 
 def refine_axyb(
@@ -348,31 +392,10 @@ def refine_axyb(
     gtol: float = 1e-12,
     max_nfev: int | None = None,
 ) -> AXYBResult:
-    r"""Nonlinear least-squares refinement of ``A_i X = Y B_i`` from ``(X0, Y0)``.
+    """Nonlinear least-squares refinement of ``A_i X = Y B_i`` from ``(X0, Y0)``.
 
-    Minimises ``Σ_i |r_R,i|² / σ_R² + |r_t,i|² / σ_t²`` (residuals as in
-    :func:`axyb_residuals`) with :func:`scipy.optimize.least_squares` (Levenberg–Marquardt,
-    ``x_scale="jac"``) and the analytic Jacobian, over the minimal parametrisation
-    ``p = (φ_X, δt_X, φ_Y, δt_Y)`` (12 values, rad and mm):
-
-    ``R_X = Exp(φ_X) R_X0``, ``t_X = t_X0 + δt_X`` and likewise for ``Y``.
-
-    With ``E_i = R_Ai R_X R_Biᵀ R_Yᵀ``, ``r_R,i = Log(E_i)`` and ``J_l`` the left Jacobian
-    of SO(3), the Jacobian blocks are
-
-    * ``∂r_R/∂φ_X = J_l⁻¹(r_R) R_Ai J_l(φ_X)``,  ``∂r_R/∂φ_Y = -J_l⁻¹(r_R) E_i J_l(φ_Y)``,
-    * ``∂r_t/∂δt_X = R_Ai``,  ``∂r_t/∂φ_Y = [R_Y t_Bi]_× J_l(φ_Y)``,  ``∂r_t/∂δt_Y = -I``,
-
-    the others zero. Weighting: each residual component is divided by its scale, so the
-    cost is dimensionless; the ratio ``σ_t / σ_R`` (mm per rad) is what trades a radian of
-    rotation residual against millimetres. When a scale is not given it is estimated as the
-    rms residual component of the start, and once more from the refined solution (a
-    two-pass reweighting, so that ``variance_factor ≈ 1``); scales are floored at
-    ``1e-12`` (rad, and mm times the rms ``|t_B|``) for noise-free data.
-
-    The covariance ``s² (JᵀJ)⁻¹`` uses the whitened Jacobian re-evaluated at the solution
-    (``φ = 0``), so it describes the perturbations :data:`PARAMETER_NAMES` about the
-    returned ``X`` and ``Y``; ``s²`` is the a-posteriori variance factor.
+    Minimises ``Σ_i |r_R,i|² / σ_R² + |r_t,i|² / σ_t²`` over the minimal parametrisation
+    ``(φ_X, δt_X, φ_Y, δt_Y)`` with the analytic Jacobian (module docs, *Refinement*).
 
     Parameters
     ----------
@@ -412,21 +435,7 @@ def refine_axyb(
     message = ""
     for _ in range(passes):
         sr, st = _sigmas(A, B, X, Y, given_r, given_t)
-        with single_blas_thread():
-            sol = least_squares(
-                _whitened_residuals,
-                np.zeros(12),
-                jac=_whitened_jacobian,
-                args=(A, B, X, Y, sr, st),
-                method="lm",
-                x_scale="jac",
-                ftol=ftol,
-                xtol=xtol,
-                gtol=gtol,
-                max_nfev=max_nfev,
-            )
-        if sol.status <= 0:
-            raise IdentificationError(f"refine_axyb did not converge: {sol.message}")
+        sol = _refine_pass(A, B, X, Y, sr, st, ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev)
         X, Y = _apply_step(X, Y, sol.x)
         nfev += int(sol.nfev)
         status, message = int(sol.status), str(sol.message)
