@@ -145,73 +145,19 @@ def calibrate(
     ``allow_large_changes`` accepts a fit that the plausibility gate finds implausible (never
     one that did not converge); ``warnings`` of the run then list the problems.
     """
-    data.check_for(nominal.n_joints)
-    dups = data.duplicate_rows()
-    if dups:
-        a, b = dups[0]
-        raise DataError(f"rows {a} and {b} have the same joint values (duplicate pose)", source=data.source)
-    if method != "joint" and (compliance or data.target is not None or payload):
-        what = "--compliance" if compliance else "--payload" if payload else "a target column"
-        raise DataError(f"{what} needs --method joint", source=data.source)
-    if payload and not compliance:
-        raise DataError("--payload needs --compliance (the centre of mass acts through the joint compliances)", source="--payload")
-    if payload and not nominal.payload_parameter_names:
-        raise DataError("--payload needs a robot file whose load: gives a payload mass (payload_kg > 0)", source=nominal.name)
+    _check_request(nominal, data, method, compliance, payload)
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
     cal, val = split_measurements(data, split, validation_fraction=validation_fraction, rng=rng)
     check_design(nominal, cal, per_row=6 if method == "pose" else 3)
     notes: list[str] = []
     init, why = _initial_base_tool(nominal, cal)
-    fitted = why is None
     if why is not None:
         notes.append(f"base/tool not initialised from the data ({why}): the fit starts from the nominal base and tool")
-    if method == "joint":
-        result = identify_joint(nominal, cal, initial=init, loss="soft_l1" if robust else "linear", compliance=compliance)
-        if payload:
-            result = identify_joint(
-                nominal,
-                cal,
-                initial=result.model,
-                loss="soft_l1" if robust else "linear",
-                compliance=compliance,
-                candidates=[*nominal.geometric_parameter_names, "payload.x", "payload.y"],
-            )
-    elif method == "paper":
-        if not cal.has_orientation:
-            notes.append(
-                "--method paper without orientation columns (r11..r33): stage 1 is the position fit, not AX=YB; "
-                "the result is the joint fit's"
-            )
-        result = identify_paper(init, cal)
-    elif method == "pose":
-        if not cal.has_orientation:
-            raise DataError("--method pose needs measured orientations (the r11..r33 columns)", source=data.source)
-        from aimmcal.identification.pose import identify_pose, with_six_dof_tool
-
-        s_mm = sigma_mm if sigma_mm is not None else (None if cal.sigma_mm is not None else 0.05)
-        result = identify_pose(
-            with_six_dof_tool(init, cal), cal, sigma_mm=s_mm, orientation_sigma_rad=orientation_sigma_rad or float(np.deg2rad(0.01))
-        )
-    else:
-        raise DataError(f"unknown method {method!r} (expected joint, paper or pose)", source="--method")
-    rep = result.identifiability
-    if 0 <= rep.structural_rank and 2 * rep.rank < rep.structural_rank:
-        raise IdentificationError(
-            f"{data.source}: degenerate design: the calibration configurations determine only {rep.rank} of the "
-            f"{rep.structural_rank} structurally identifiable parameters (repeated or too similar configurations); "
-            "not reported as a calibration"
-        )
-    r = np.linalg.norm(result.residuals, axis=1)
-    comp = result.residuals.ravel()
-    scale = 1.4826 * np.median(np.abs(comp - np.median(comp)))
-    limit = max(outlier_sigma * scale * np.sqrt(3.0), 1e-6)
-    if not robust and (r > limit).any():
-        worst = int(np.argmax(r))
-        raise DataError(
-            f"gross outlier: residual {r[worst]:.3f} mm is more than {outlier_sigma:g} robust standard deviations "
-            f"(σ ≈ {scale:.4f} mm per axis); check the row or use --robust to down-weight it",
-            source=f"{data.source}:{int(cal.rows[worst])}",
-        )
+    loss = "soft_l1" if robust else "linear"
+    result = _fit(nominal, init, cal, method, loss, compliance, payload, sigma_mm, orientation_sigma_rad, notes, data.source)
+    _check_degenerate(result, data.source)
+    if not robust:
+        _check_outliers(result, cal, outlier_sigma, data.source)
     verdict = check_plausibility(nominal, result, cal, validation=val, sigma_mm=sigma_mm).require(
         allow_large_changes=allow_large_changes, source=data.source
     )
@@ -227,9 +173,92 @@ def calibrate(
         after=ErrorStats.of(position_errors(result.model, val.q, val.p_world, target=vt)),
         predicted_after_mm=result.predicted_error_mm(val.q, target=vt),
         plausibility=verdict,
-        base_tool_fitted=fitted,
+        base_tool_fitted=why is None,
         warnings=tuple(notes),
     )
+
+
+def _check_request(
+    nominal: KinematicModel, data: Measurements, method: str, compliance: tuple[int, ...] | None, payload: bool
+) -> None:
+    """The data fit the robot, no pose is repeated, and the options go together."""
+    data.check_for(nominal.n_joints)
+    dups = data.duplicate_rows()
+    if dups:
+        a, b = dups[0]
+        raise DataError(f"rows {a} and {b} have the same joint values (duplicate pose)", source=data.source)
+    if method != "joint" and (compliance or data.target is not None or payload):
+        what = "--compliance" if compliance else "--payload" if payload else "a target column"
+        raise DataError(f"{what} needs --method joint", source=data.source)
+    if payload and not compliance:
+        raise DataError("--payload needs --compliance (the centre of mass acts through the joint compliances)", source="--payload")
+    if payload and not nominal.payload_parameter_names:
+        raise DataError("--payload needs a robot file whose load: gives a payload mass (payload_kg > 0)", source=nominal.name)
+
+
+def _fit(
+    nominal: KinematicModel,
+    init: KinematicModel,
+    cal: Measurements,
+    method: str,
+    loss: str,
+    compliance: tuple[int, ...] | None,
+    payload: bool,
+    sigma_mm: float | None,
+    orientation_sigma_rad: float | None,
+    notes: list[str],
+    source: str,
+) -> CalibrationResult:
+    """The identification ``method`` from the initial model ``init`` (a note appended to ``notes`` where due)."""
+    if method == "joint":
+        result = identify_joint(nominal, cal, initial=init, loss=loss, compliance=compliance)
+        if payload:  # the centre of mass from the first fit's compliances (its columns are proportional to them)
+            candidates = [*nominal.geometric_parameter_names, "payload.x", "payload.y"]
+            result = identify_joint(nominal, cal, initial=result.model, loss=loss, compliance=compliance, candidates=candidates)
+        return result
+    if method == "paper":
+        if not cal.has_orientation:
+            notes.append(
+                "--method paper without orientation columns (r11..r33): stage 1 is the position fit, not AX=YB; "
+                "the result is the joint fit's"
+            )
+        return identify_paper(init, cal)
+    if method == "pose":
+        if not cal.has_orientation:
+            raise DataError("--method pose needs measured orientations (the r11..r33 columns)", source=source)
+        from aimmcal.identification.pose import identify_pose, with_six_dof_tool
+
+        s_mm = sigma_mm if sigma_mm is not None else (None if cal.sigma_mm is not None else 0.05)
+        return identify_pose(
+            with_six_dof_tool(init, cal), cal, sigma_mm=s_mm, orientation_sigma_rad=orientation_sigma_rad or float(np.deg2rad(0.01))
+        )
+    raise DataError(f"unknown method {method!r} (expected joint, paper or pose)", source="--method")
+
+
+def _check_degenerate(result: CalibrationResult, source: str) -> None:
+    """Refuse a fit whose configurations determine less than half the structurally identifiable parameters."""
+    rep = result.identifiability
+    if 0 <= rep.structural_rank and 2 * rep.rank < rep.structural_rank:
+        raise IdentificationError(
+            f"{source}: degenerate design: the calibration configurations determine only {rep.rank} of the "
+            f"{rep.structural_rank} structurally identifiable parameters (repeated or too similar configurations); "
+            "not reported as a calibration"
+        )
+
+
+def _check_outliers(result: CalibrationResult, cal: Measurements, outlier_sigma: float, source: str) -> None:
+    """Refuse a plain fit with a residual beyond ``outlier_sigma`` robust (MAD) standard deviations."""
+    r = np.linalg.norm(result.residuals, axis=1)
+    comp = result.residuals.ravel()
+    scale = 1.4826 * np.median(np.abs(comp - np.median(comp)))
+    limit = max(outlier_sigma * scale * np.sqrt(3.0), 1e-6)
+    if (r > limit).any():
+        worst = int(np.argmax(r))
+        raise DataError(
+            f"gross outlier: residual {r[worst]:.3f} mm is more than {outlier_sigma:g} robust standard deviations "
+            f"(σ ≈ {scale:.4f} mm per axis); check the row or use --robust to down-weight it",
+            source=f"{source}:{int(cal.rows[worst])}",
+        )
 
 
 def _initial_base_tool(nominal: KinematicModel, cal: Measurements) -> tuple[KinematicModel, str | None]:
