@@ -82,22 +82,36 @@ def identify_paper(
     linkage = [n for n in report.free if n not in base_tool]
     idx = np.array(nominal.index(linkage), dtype=int)
     _check_enough(3 * len(data), max(len(report.free), report.structural_rank), data.source)
+    best, history, it, message = _alternate(nominal, data, idx, loops, inner_steps, tol_mm)
+    return _paper_result(nominal, best, data, report, history, it, message)
+
+
+def _stage2(model: KinematicModel, data: Measurements, idx, inner_steps: int) -> KinematicModel:
+    """Gauss–Newton steps ``ΔK = argmin ‖Δp − J ΔK‖`` (eqs. 11–13) on the linkage columns ``idx``."""
+    for _ in range(inner_steps):
+        J = identification_jacobian(model, data.q)[:, :, idx].reshape(-1, len(idx))
+        dp = (data.p_world - tcp_position(model, data.q)).ravel()
+        norms = np.linalg.norm(J, axis=0)
+        with single_blas_thread():
+            step, *_ = np.linalg.lstsq(J / norms, dp, rcond=None)
+        p = model.parameters.copy()
+        p[idx] += step / norms
+        model = model.with_parameters(p)
+    return model
+
+
+def _alternate(
+    nominal: KinematicModel, data: Measurements, idx, loops: int, inner_steps: int, tol_mm: float
+) -> tuple[KinematicModel, list[float], int, str]:
+    """Stage 1 and stage 2 in turn until the RMS stops improving; the best model, the RMS history,
+    the loops run and how it ended."""
     model = nominal
     history = [_rms(data.p_world - tcp_position(model, data.q))]
     best, best_rms = model, np.inf
     it = 0
     message = f"reached {loops} loops"
     for it in range(1, loops + 1):
-        model = _stage1(model, data, it == 1)
-        for _ in range(inner_steps):
-            J = identification_jacobian(model, data.q)[:, :, idx].reshape(-1, len(idx))
-            dp = (data.p_world - tcp_position(model, data.q)).ravel()
-            norms = np.linalg.norm(J, axis=0)
-            with single_blas_thread():
-                step, *_ = np.linalg.lstsq(J / norms, dp, rcond=None)
-            p = model.parameters.copy()
-            p[idx] += step / norms
-            model = model.with_parameters(p)
+        model = _stage2(_stage1(model, data, it == 1), data, idx, inner_steps)
         history.append(_rms(data.p_world - tcp_position(model, data.q)))
         improved = best_rms - history[-1]
         if history[-1] < best_rms:
@@ -105,7 +119,19 @@ def identify_paper(
         if it > 1 and improved < tol_mm:
             message = f"converged: RMS change below {tol_mm:g} mm after {it} loops"
             break
-    model = best
+    return best, history, it, message
+
+
+def _paper_result(
+    nominal: KinematicModel,
+    model: KinematicModel,
+    data: Measurements,
+    report,
+    history: list[float],
+    it: int,
+    message: str,
+) -> CalibrationResult:
+    """The result at ``model``: the covariance of the nominal analysis' identifiable set (as the joint fit's)."""
     fidx = np.array(model.index(list(report.free)), dtype=int)
     res = data.p_world - tcp_position(model, data.q)
     J = identification_jacobian(model, data.q)[:, :, fidx].reshape(-1, len(fidx))

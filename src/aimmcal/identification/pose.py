@@ -11,6 +11,7 @@ with ``kind="pose"``), exact at a zero residual. The model must carry a 6-DoF to
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -57,6 +58,56 @@ def _pose_residuals(model: KinematicModel, data: Measurements, params: Array) ->
     return dp, dphi
 
 
+def _check_pose_request(nominal: KinematicModel, data: Measurements, orientation_sigma_rad: float) -> None:
+    data.check_for(nominal.n_joints)
+    if data.target is not None:
+        raise IdentificationError(f"{data.source}: identify_pose fits one tool point; rows with targets need identify_joint")
+    if not data.has_orientation:
+        raise IdentificationError(f"{data.source}: pose identification needs measured orientations (R_world)")
+    if nominal.n_tool_elements != 6:
+        raise IdentificationError(
+            f"{nominal.name}: pose identification needs a 6-DoF tool (tool.rx, tool.ry, tool.rz): "
+            "the measured frame's orientation on the flange is unknown"
+        )
+    if not (np.isfinite(orientation_sigma_rad) and orientation_sigma_rad > 0):
+        raise IdentificationError(f"orientation_sigma_rad must be finite and > 0, got {orientation_sigma_rad}")
+
+
+def _position_sigmas(data: Measurements, sigma_mm: float | None) -> Array:
+    """Per-row position σ ``(N,)`` (mm): ``sigma_mm``, else the data's, else 1."""
+    if sigma_mm is not None:
+        return np.full(len(data), float(sigma_mm))
+    if data.sigma_mm is not None:
+        return np.asarray(data.sigma_mm, dtype=float)
+    return np.ones(len(data))
+
+
+@dataclass(frozen=True, eq=False)
+class _PoseProblem:
+    """Whitened pose residuals ``(δp / σ_p, δφ / σ_φ)`` ``(6N,)`` of the free parameters ``x`` (columns ``idx``)."""
+
+    start: KinematicModel
+    data: Measurements
+    idx: Array
+    base: Array
+    sp: Array
+    so: float
+
+    def params(self, x: Array) -> Array:
+        p = self.base.copy()
+        p[self.idx] = x
+        return p
+
+    def fun(self, x: Array) -> Array:
+        dp, dphi = _pose_residuals(self.start, self.data, self.params(x))
+        return np.concatenate([dp / self.sp[:, None], dphi / self.so], axis=1).ravel()
+
+    def jac(self, x: Array) -> Array:
+        J = identification_jacobian(self.start, self.data.q, kind="pose", parameters=self.params(x))[:, :, self.idx]
+        J = np.concatenate([J[:, :3] / self.sp[:, None, None], J[:, 3:] / self.so], axis=1)
+        return -J.reshape(-1, len(self.idx))
+
+
 @one_blas_thread
 def identify_pose(
     nominal: KinematicModel,
@@ -88,18 +139,7 @@ def identify_pose(
     CalibrationResult
         ``residuals`` are the position residuals (N, 3) mm; ``sigma_hat`` their per-axis RMS.
     """
-    data.check_for(nominal.n_joints)
-    if data.target is not None:
-        raise IdentificationError(f"{data.source}: identify_pose fits one tool point; rows with targets need identify_joint")
-    if not data.has_orientation:
-        raise IdentificationError(f"{data.source}: pose identification needs measured orientations (R_world)")
-    if nominal.n_tool_elements != 6:
-        raise IdentificationError(
-            f"{nominal.name}: pose identification needs a 6-DoF tool (tool.rx, tool.ry, tool.rz): "
-            "the measured frame's orientation on the flange is unknown"
-        )
-    if not (np.isfinite(orientation_sigma_rad) and orientation_sigma_rad > 0):
-        raise IdentificationError(f"orientation_sigma_rad must be finite and > 0, got {orientation_sigma_rad}")
+    _check_pose_request(nominal, data, orientation_sigma_rad)
     start = nominal if initial is None else initial
     report = analyze_identifiability(start, data.q, kind="pose", candidates=free)
     names = report.free if free is None else tuple(n for n in nominal.parameter_names if n in set(free))
@@ -110,33 +150,21 @@ def identify_pose(
             f"{data.source}: {len(data)} usable poses give {6 * len(data)} equations for {need} identifiable "
             f"parameters; need at least {int(np.ceil(need / 6))} poses"
         )
-    if sigma_mm is not None:
-        sp = np.full(len(data), float(sigma_mm))
-    elif data.sigma_mm is not None:
-        sp = np.asarray(data.sigma_mm, dtype=float)
-    else:
-        sp = np.ones(len(data))
-    base = start.parameters.copy()
-
-    def params(x: Array) -> Array:
-        p = base.copy()
-        p[idx] = x
-        return p
-
-    def fun(x: Array) -> Array:
-        dp, dphi = _pose_residuals(start, data, params(x))
-        return np.concatenate([dp / sp[:, None], dphi / orientation_sigma_rad], axis=1).ravel()
-
-    def jac(x: Array) -> Array:
-        J = identification_jacobian(start, data.q, kind="pose", parameters=params(x))[:, :, idx]
-        J = np.concatenate([J[:, :3] / sp[:, None, None], J[:, 3:] / orientation_sigma_rad], axis=1)
-        return -J.reshape(-1, len(idx))
-
-    sol = least_squares(fun, base[idx], jac=jac, x_scale="jac", method="trf", max_nfev=max_nfev, ftol=1e-12, xtol=1e-12, gtol=1e-12)
-    model = start.with_parameters(params(sol.x))
+    problem = _PoseProblem(start, data, idx, start.parameters.copy(), _position_sigmas(data, sigma_mm), orientation_sigma_rad)
+    sol = least_squares(
+        problem.fun,
+        problem.base[idx],
+        jac=problem.jac,
+        x_scale="jac",
+        method="trf",
+        max_nfev=max_nfev,
+        ftol=1e-12,
+        xtol=1e-12,
+        gtol=1e-12,
+    )
+    model = start.with_parameters(problem.params(sol.x))
     dp, _ = _pose_residuals(model, data, model.parameters)
-    Jw = -jac(sol.x)
-    cov, s = covariance_from_jacobian(Jw, sol.fun, len(idx))
+    cov, s = covariance_from_jacobian(-problem.jac(sol.x), sol.fun, len(idx))
     J = identification_jacobian(model, data.q)[:, :, idx].reshape(-1, len(idx))
     return CalibrationResult(
         method="pose",
