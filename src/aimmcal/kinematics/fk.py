@@ -12,6 +12,8 @@ selecting which point the ``tcp`` frame is (the frame keeps the TCP's orientatio
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -284,6 +286,74 @@ def identification_jacobian(
     return J.reshape(shape + J.shape[1:])
 
 
+@dataclass(frozen=True, eq=False)
+class _Columns:
+    """Where each element's motion goes in the identification Jacobian of one model (fixed per call).
+
+    ``rk``/``tk``: the rotation / translation elements; ``cols``: each element's parameter column
+    (``contiguous`` when element k is column k); ``pointed``: the elements of measured points with
+    their per-configuration target columns ``points``; ``complied``: ``(element, Element, column)``
+    of every joint compliance ``jointJ.c``.
+    """
+
+    kind: str
+    K: int
+    rk: Array
+    tk: Array
+    cols: Array
+    contiguous: bool
+    points: dict | None
+    pointed: list
+    complied: list
+
+    @classmethod
+    def of(cls, model: KinematicModel, kind: str, points: dict | None, tau: Array | None) -> _Columns:
+        K = len(model.elements)
+        rot = np.array([e.is_rotation for e in model.elements])
+        cols = np.array([e.parameter for e in model.elements])
+        pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
+        complied = []
+        if tau is not None:
+            for k, e in enumerate(model.elements):
+                name = f"joint{e.joint + 1}.c" if e.joint is not None else None
+                if name is not None and name in model._index:
+                    complied.append((k, e, model._index[name]))
+        contiguous = bool(np.array_equal(cols, np.arange(K)))
+        return cls(kind, K, np.flatnonzero(rot), np.flatnonzero(~rot), cols, contiguous, points, pointed, complied)
+
+    def point_motion(self, X3: Array, origins: Array, axes: Array, n: int) -> Array:
+        """``dp`` ``(K, 3, n)``: ``ω × (p − o)`` for rotations, ``ω`` for translations."""
+        rk = self.rk
+        d = X3[None, :, :] - origins[rk]
+        w = axes[rk]
+        dp = np.empty((self.K, 3, n))
+        dp[rk, 0] = w[:, 1] * d[:, 2] - w[:, 2] * d[:, 1]
+        dp[rk, 1] = w[:, 2] * d[:, 0] - w[:, 0] * d[:, 2]
+        dp[rk, 2] = w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]
+        dp[self.tk] = axes[self.tk]
+        return dp
+
+    def fill(self, Jc: Array, dp: Array, axes: Array, tau: Array | None, sl: slice) -> None:
+        """The columns of one chunk ``Jc`` ``(n, rows, p)`` (zero on entry) from the elements' motion."""
+        n, K, cols, rk = Jc.shape[0], self.K, self.cols, self.rk
+        if self.contiguous:
+            Jc[:, :3, :K] = dp.transpose(2, 1, 0)
+        else:
+            Jc[:, :3, cols] = dp.transpose(2, 1, 0)
+        if self.kind == "pose":
+            Jc[:, 3:, cols[rk]] = axes[rk].transpose(2, 1, 0)
+        if self.pointed:
+            rows = np.arange(n)
+            for k, i in self.pointed:
+                Jc[:, :3, i] = 0.0
+                Jc[rows, :3, self.points[i][sl]] = dp[k].T
+        for k, e, c in self.complied:
+            t = tau[sl, e.joint, None]
+            Jc[:, :3, c] = dp[k].T * t
+            if self.kind == "pose":
+                Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
+
+
 def jacobian_and_position(
     model: KinematicModel,
     q: ArrayLike,
@@ -303,24 +373,13 @@ def jacobian_and_position(
     qf, tau = _effective(model, qf, params)
     points = _target_points(model, target, shape)
     plan = make_plan(model.elements, params, _varying(model, points))
-    K = len(model.elements)
-    rot = np.array([e.is_rotation for e in model.elements])
-    rk, tk = np.flatnonzero(rot), np.flatnonzero(~rot)
-    cols = np.array([e.parameter for e in model.elements])
+    layout = _Columns.of(model, kind, points, tau)
     n_rows = 3 if kind == "position" else 6
     N = qf.shape[0]
     sel = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
     J = np.zeros((N, n_rows, model.n_parameters if sel is None else sel.size))
     whole = np.zeros((min(N, CHUNK), n_rows, model.n_parameters)) if sel is not None else None
-    contiguous = bool(np.array_equal(cols, np.arange(K)))
     position = np.empty((N, 3))
-    pointed = [(k, e.parameter) for k, e in enumerate(model.elements) if points is not None and e.parameter in points]
-    complied = []
-    if tau is not None:
-        for k, e in enumerate(model.elements):
-            name = f"joint{e.joint + 1}.c" if e.joint is not None else None
-            if name is not None and name in model._index:
-                complied.append((k, e, model._index[name]))
     payload = None
     if tau is not None and model.payload_com(params) is not None:
         from aimmcal.kinematics.compliance import payload_torque_gradient
@@ -328,37 +387,15 @@ def jacobian_and_position(
         payload = model.compliance_vector(params)[None, :, None] * payload_torque_gradient(model, qf_commanded)
     for sl in _chunks(N):
         n = sl.stop - sl.start
-        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, points, sl), n, K)
+        axes, origins, X = frames(plan, _step_values(model, 0, plan, qf, params, points, sl), n, layout.K)
         position[sl] = X[3].T
-        # dp (K, 3, n): ω × (p − o) for rotations, ω for translations
-        d = X[3][None, :, :] - origins[rk]
-        w = axes[rk]
-        dp = np.empty((K, 3, n))
-        dp[rk, 0] = w[:, 1] * d[:, 2] - w[:, 2] * d[:, 1]
-        dp[rk, 1] = w[:, 2] * d[:, 0] - w[:, 0] * d[:, 2]
-        dp[rk, 2] = w[:, 0] * d[:, 1] - w[:, 1] * d[:, 0]
-        dp[tk] = axes[tk]
+        dp = layout.point_motion(X[3], origins, axes, n)
         if sel is None:
             Jc = J[sl]
         else:
             Jc = whole[:n]
             Jc[:] = 0.0
-        if contiguous:
-            Jc[:, :3, :K] = dp.transpose(2, 1, 0)
-        else:
-            Jc[:, :3, cols] = dp.transpose(2, 1, 0)
-        if kind == "pose":
-            Jc[:, 3:, cols[rk]] = w.transpose(2, 1, 0)
-        if pointed:
-            rows = np.arange(n)
-            for k, i in pointed:
-                Jc[:, :3, i] = 0.0
-                Jc[rows, :3, points[i][sl]] = dp[k].T
-        for k, e, c in complied:
-            t = tau[sl, e.joint, None]
-            Jc[:, :3, c] = dp[k].T * t
-            if kind == "pose":
-                Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
+        layout.fill(Jc, dp, axes, tau, sl)
         if payload is not None:
             _payload_columns(model, Jc, payload[sl], dp, axes, kind)
         if sel is not None:

@@ -143,6 +143,78 @@ def _readonly(a: ArrayLike) -> Array:
     return arr
 
 
+def _add_elements(
+    names: list[str], values: list[float], elements: list[Element], prefix: str, layout, given: Sequence[float]
+) -> None:
+    """Append the fixed (non-joint) elements of ``layout`` with the values ``given`` (base or tool)."""
+    for (kind, pname), v in zip(layout, given, strict=True):
+        elements.append(Element(kind, len(names)))
+        names.append(f"{prefix}.{pname}")
+        values.append(float(v))
+
+
+def _add_joint(names: list[str], values: list[float], elements: list[Element], robot: str, j: int, spec: JointSpec) -> None:
+    """Append joint ``j`` (0-based)'s elements in its convention's layout (missing values 0)."""
+    if spec.convention not in JOINT_CONVENTIONS:
+        raise DataError(
+            f"unknown convention {spec.convention!r} (expected one of {sorted(JOINT_CONVENTIONS)})",
+            source=f"{robot}: joint{j + 1}",
+        )
+    if spec.type not in JOINT_TYPES:
+        raise DataError(f"unknown joint type {spec.type!r} (expected revolute or prismatic)", source=f"{robot}: joint{j + 1}")
+    layout = JOINT_CONVENTIONS[spec.convention]
+    known = {p for _, p in layout}
+    extra = set(spec.values) - known
+    if extra:
+        raise DataError(
+            f"unknown parameter(s) {sorted(extra)} for convention {spec.convention} (expected {sorted(known)})",
+            source=f"{robot}: joint{j + 1}",
+        )
+    variable = "theta" if spec.type == "revolute" else "d"
+    for kind, pname in layout:
+        elements.append(Element(kind, len(names), j if pname == variable else None))
+        names.append(f"joint{j + 1}.{pname}")
+        values.append(float(spec.values.get(pname, 0.0)))
+
+
+def _add_targets(names: list[str], values: list[float], robot: str, tools: Mapping[str, Sequence[float]]) -> None:
+    """Append the ``tool[ID].x/y/z`` of every further measured point."""
+    for t, point in tools.items():
+        check_target_id(t, f"{robot}: tools")
+        if len(point) != 3:
+            raise DataError(f"a target needs 3 values (x, y, z), got {len(point)}", source=f"{robot}: tools.{t}")
+        for a, v in zip("xyz", point, strict=True):
+            names.append(target_parameter_name(t, a))
+            values.append(float(v))
+
+
+def _add_load(
+    names: list[str], values: list[float], robot: str, joints: Sequence[JointSpec], load: LoadModel, compliance: Mapping[int, float]
+) -> None:
+    """Append every revolute joint's compliance (the given values, else 0) and the payload's centre of mass."""
+    for j, spec in enumerate(joints):
+        if spec.type == "revolute":
+            names.append(f"joint{j + 1}.{COMPLIANCE_KEY}")
+            values.append(0.0)
+    for j, v in compliance.items():
+        key = f"joint{j}.{COMPLIANCE_KEY}"
+        if key not in names:
+            raise DataError(f"no compliance parameter {key} (revolute joints 1..{len(joints)} have one)", source=robot)
+        values[names.index(key)] = float(v)
+    if load.payload_kg > 0:
+        names.extend(PAYLOAD_PARAMETERS)
+        values.extend(float(v) for v in load.payload_com_mm)
+
+
+def _joint_limits(robot: str, joints: Sequence[JointSpec]) -> Array:
+    """The limits ``(n, 2)``, finite with lower < upper."""
+    limits = np.array([spec.limits for spec in joints], dtype=float)
+    if not np.isfinite(limits).all() or (limits[:, 0] >= limits[:, 1]).any():
+        j = int(np.argmax(~np.isfinite(limits).all(axis=1) | (limits[:, 0] >= limits[:, 1])))
+        raise DataError(f"joint limits must be finite with lower < upper, got {limits[j]}", source=f"{robot}: joint{j + 1}")
+    return limits
+
+
 @dataclass(frozen=True, eq=False)
 class KinematicModel:
     """Immutable kinematic description of an arm with its base, tool, targets and load.
@@ -251,64 +323,18 @@ class KinematicModel:
         names: list[str] = []
         values: list[float] = []
         elements: list[Element] = []
-        for (kind, pname), v in zip(BASE_PARAMETERS, base, strict=True):
-            elements.append(Element(kind, len(names)))
-            names.append(f"base.{pname}")
-            values.append(float(v))
+        _add_elements(names, values, elements, "base", BASE_PARAMETERS, base)
         for j, spec in enumerate(joints):
-            if spec.convention not in JOINT_CONVENTIONS:
-                raise DataError(
-                    f"unknown convention {spec.convention!r} (expected one of {sorted(JOINT_CONVENTIONS)})",
-                    source=f"{name}: joint{j + 1}",
-                )
-            if spec.type not in JOINT_TYPES:
-                raise DataError(
-                    f"unknown joint type {spec.type!r} (expected revolute or prismatic)", source=f"{name}: joint{j + 1}"
-                )
-            layout = JOINT_CONVENTIONS[spec.convention]
-            known = {p for _, p in layout}
-            extra = set(spec.values) - known
-            if extra:
-                raise DataError(
-                    f"unknown parameter(s) {sorted(extra)} for convention {spec.convention} (expected {sorted(known)})",
-                    source=f"{name}: joint{j + 1}",
-                )
-            variable = "theta" if spec.type == "revolute" else "d"
-            for kind, pname in layout:
-                elements.append(Element(kind, len(names), j if pname == variable else None))
-                names.append(f"joint{j + 1}.{pname}")
-                values.append(float(spec.values.get(pname, 0.0)))
-        tool_layout = TOOL_POINT_PARAMETERS + (TOOL_ROTATION_PARAMETERS if len(tool) == 6 else ())
-        for (kind, pname), v in zip(tool_layout, tool, strict=True):
-            elements.append(Element(kind, len(names)))
-            names.append(f"tool.{pname}")
-            values.append(float(v))
-        for t, point in (tools or {}).items():
-            check_target_id(t, f"{name}: tools")
-            if len(point) != 3:
-                raise DataError(f"a target needs 3 values (x, y, z), got {len(point)}", source=f"{name}: tools.{t}")
-            for a, v in zip("xyz", point, strict=True):
-                names.append(target_parameter_name(t, a))
-                values.append(float(v))
+            _add_joint(names, values, elements, name, j, spec)
+        _add_elements(
+            names, values, elements, "tool", TOOL_POINT_PARAMETERS + (TOOL_ROTATION_PARAMETERS if len(tool) == 6 else ()), tool
+        )
+        _add_targets(names, values, name, tools or {})
         if compliance and load is None:
             raise DataError("compliance values need a load model", source=name)
         if load is not None:
-            for j, spec in enumerate(joints):
-                if spec.type == "revolute":
-                    names.append(f"joint{j + 1}.{COMPLIANCE_KEY}")
-                    values.append(0.0)
-            for j, v in (compliance or {}).items():
-                key = f"joint{j}.{COMPLIANCE_KEY}"
-                if key not in names:
-                    raise DataError(f"no compliance parameter {key} (revolute joints 1..{len(joints)} have one)", source=name)
-                values[names.index(key)] = float(v)
-            if load.payload_kg > 0:
-                names.extend(PAYLOAD_PARAMETERS)
-                values.extend(float(v) for v in load.payload_com_mm)
-        limits = np.array([spec.limits for spec in joints], dtype=float)
-        if not np.isfinite(limits).all() or (limits[:, 0] >= limits[:, 1]).any():
-            j = int(np.argmax(~np.isfinite(limits).all(axis=1) | (limits[:, 0] >= limits[:, 1])))
-            raise DataError(f"joint limits must be finite with lower < upper, got {limits[j]}", source=f"{name}: joint{j + 1}")
+            _add_load(names, values, name, joints, load, compliance or {})
+        limits = _joint_limits(name, joints)
         return cls(
             name=name,
             parameter_names=tuple(names),
