@@ -280,7 +280,7 @@ def cube_test_positions(centre: ArrayLike, edge_mm: float) -> Array:
 
 
 @dataclass(frozen=True, eq=False)
-class CubeTest:
+class CubeTest(Result):
     """The five ISO 9283 test poses placed in a task volume and the configurations reaching them.
 
     Attributes
