@@ -49,6 +49,7 @@ from scipy.optimize import least_squares
 
 from aimmcal._threads import one_blas_thread
 from aimmcal.errors import DataError, IdentificationError
+from aimmcal.identification.fit import _WEIGHT
 from aimmcal.identification.identifiability import (
     RANK_TOL,
     FixedParameter,
@@ -541,14 +542,6 @@ def _variance_components(r: Array, k: int) -> tuple[float, float]:
     return out[0], max(out[1], 1e-12)
 
 
-#: ρ'(z) of scipy's robust losses (z = (f / C)²): the weight of a residual component.
-_LOSS_WEIGHT = {
-    "huber": lambda z: np.where(z <= 1, 1.0, z**-0.5),
-    "soft_l1": lambda z: (1 + z) ** -0.5,
-    "cauchy": lambda z: 1 / (1 + z),
-}
-
-
 @dataclass(frozen=True, eq=False)
 class _LoopProblem:
     """One pass of :func:`identify_chain`: the loop errors ``(n, 6)`` of the rows ``use``, weighted by ``w6``.
@@ -648,7 +641,7 @@ def _robust_loop_pass(problem: _LoopProblem, x: Array, loss: str, f_scale_sigma:
     """
     rob = _least_squares(problem, x, max_nfev, loss=loss, f_scale=f_scale_sigma)
     z = (rob.fun.reshape(-1, 6) / f_scale_sigma) ** 2
-    wt = _LOSS_WEIGHT[loss](z).min(axis=1)
+    wt = _WEIGHT[loss](z).min(axis=1)
     keep = np.flatnonzero(problem.use)[wt >= 0.5]
     use = np.zeros(len(problem.use), dtype=bool)
     use[keep] = True
