@@ -134,7 +134,7 @@ class OnlineRun(Result):
     @property
     def uncompensated(self) -> tuple[int, ...]:
         """Task poses whose compensated joints would leave the joint limits."""
-        return tuple(int(i) for i in np.flatnonzero(~self.compensation.success))
+        return tuple(int(i) for i in np.flatnonzero(~self.compensation.solved))
 
 
 class StageLog:

@@ -66,7 +66,7 @@ class Evaluation(StageResult):
         comp = self.compensation
         return (
             f"predicted task-pose error {self.predicted_after_mm.mean():.4f} mm{held}; "
-            f"{comp.success.sum()} of {len(self.task_q)} task poses compensated"
+            f"{comp.solved.sum()} of {len(self.task_q)} task poses compensated"
         )
 
 
@@ -93,7 +93,7 @@ def compensation(controller: KinematicModel, model: KinematicModel, task_q: Arra
     inverse kinematics fails at every task pose."""
     desired = forward_kinematics(controller, task_q)
     comp = inverse_kinematics(model, desired, task_q, tol_mm=1e-6, tol_rad=1e-9)
-    if not comp.success.any():
+    if not comp.solved.any():
         raise IdentificationError("compensation: inverse kinematics of the calibrated model failed at every task pose")
     return desired, comp
 

@@ -60,7 +60,7 @@ def plan_configurations(
         controller, np.broadcast_to(goals[:, None], (n_goals, seeds, 4, 4)), q0, tol_mm=1e-3, tol_rad=1e-6, max_iterations=60
     )
     inside = ((ik.q >= lim[:, 0] + limit_margin) & (ik.q <= lim[:, 1] - limit_margin)).all(axis=-1)
-    ok = ik.success & inside  # (goals, seeds)
+    ok = ik.solved & inside  # (goals, seeds)
     margin = np.full(ok.shape, -np.inf)
     if ok.any():
         margin[ok] = singular_margin(controller, ik.q[ok])
