@@ -99,7 +99,7 @@ def test_the_messages_are_the_stage_summaries(chain):
     assert drv.message == "platform at WS1 located by the IR array"
     assert acq.message == f"{len(acq.data)} of {len(acq.measurements)} configurations measured at {acq.stations} stations"
     assert ident.message.startswith(f"rank {ident.result.identifiability.rank} of ")
-    assert f"{ev.compensation.success.sum()} of {len(ev.task_q)} task poses compensated" in ev.message
+    assert f"{ev.compensation.solved.sum()} of {len(ev.task_q)} task poses compensated" in ev.message
 
 
 def test_the_assembled_run_is_the_chains(chain):
