@@ -78,3 +78,28 @@ def tracker_air_scale_ppm(drift_K_per_h: float, minutes: ArrayLike) -> Array:
     """Distance scale error (ppm) of a tracker whose weather data date from the start:
     ``−0.96 ppm/K · r t``. Add it to the tracker's drawn scale for readings taken at ``minutes``."""
     return PPM_PER_K_AIR * hall_drift_K(drift_K_per_h, minutes)
+
+
+def lagged_step(step_K: float, onset_min: float | None, tau_minutes: ArrayLike, minutes: ArrayLike) -> Array:
+    """The temperature (K) of a body with time constant ``τ`` after its surroundings stepped by
+    ``step_K`` at ``onset_min``: ``step_K · (1 − exp(−(t − t_on)/τ))`` after the onset, 0 before (and
+    everywhere when ``onset_min`` is None). ``tau_minutes`` may be a vector (one body each).
+
+    Examples
+    --------
+    >>> float(lagged_step(2.0, 10.0, 30.0, 5.0))
+    0.0
+    >>> round(float(lagged_step(2.0, 10.0, 30.0, 40.0)), 4)
+    1.2642
+    """
+    tau = np.asarray(tau_minutes, dtype=float)
+    t = np.asarray(minutes, dtype=float)[..., None] if tau.ndim else np.asarray(minutes, dtype=float)
+    if onset_min is None:
+        return np.zeros(np.broadcast_shapes(np.shape(t), tau.shape))
+    dt = np.maximum(t - float(onset_min), 0.0)
+    return float(step_K) * (1.0 - np.exp(-dt / tau))
+
+
+def link_growth(lengths_mm: Array, dT_link_K: ArrayLike, alpha_per_K: float) -> Array:
+    """Elongation ``(N, n)`` (mm) of each link at its own temperature change: ``α ΔT_j L_j``."""
+    return alpha_per_K * np.asarray(dT_link_K, dtype=float) * np.asarray(lengths_mm, dtype=float)

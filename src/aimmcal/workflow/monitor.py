@@ -81,6 +81,7 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.recursive import RecursiveState, recursive_update
 from aimmcal.kinematics.fk import identification_jacobian, joint_jacobian, tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.transforms import Array
 from aimmcal.workflow import online
 from aimmcal.workflow.devices import Devices
@@ -89,16 +90,36 @@ from aimmcal.workflow.variance import rescaled
 
 #: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
 STEEL_EXPANSION_PER_K = 11.5e-6
+#: False alarms per check without drift the test may state (issue 11's budget).
+FALSE_ALARM_BUDGET = 0.02
 
 
 @dataclass(frozen=True)
-class DriftTest:
+class DriftTest(Result):
     """The drift test of the checks (see module docs): per-check χ² at ``alpha`` and a two-sided
-    CUSUM ``(k, h)`` on the thermal score."""
+    CUSUM ``(k, h)`` on the thermal score.
+
+    As a :class:`~aimmcal.result.Result`: ``success`` when its stated false-alarm rate is within
+    :data:`FALSE_ALARM_BUDGET` (``status`` ``"within_budget"`` / ``"over_budget"``)."""
 
     alpha: float = 0.002
     k: float = 0.5
     h: float = 3.5
+
+    @property
+    def success(self) -> bool:
+        return self.false_alarm_rate() <= FALSE_ALARM_BUDGET
+
+    @property
+    def status(self) -> str:
+        return "within_budget" if self.success else "over_budget"
+
+    @property
+    def message(self) -> str:
+        return (
+            f"stated false-alarm rate {100 * self.false_alarm_rate():.2f} % of checks "
+            f"(budget {100 * FALSE_ALARM_BUDGET:g} %; alpha = {self.alpha:g}, k = {self.k:g}, h = {self.h:g})"
+        )
 
     def __post_init__(self) -> None:
         if not 0.0 < self.alpha < 1.0:
@@ -208,6 +229,9 @@ class MonitorOptions:
         step in its covariance and always updates the model (re-anchors it); 0 turns it off.
     expansion_per_K : float
         Expansion coefficient of the structure used for the process noise (1/K).
+    inadequacy : bool
+        Add the calibration's model inadequacy (:func:`calibration_inadequacy_mm2`) to every check
+        measurement's covariance (simulated shift; a check file states its own covariance).
     """
 
     per_check: int = 5
@@ -218,6 +242,7 @@ class MonitorOptions:
     follow_checks: int = 4
     anchor_step_K: float = 1.0
     expansion_per_K: float = STEEL_EXPANSION_PER_K
+    inadequacy: bool = True
 
     def __post_init__(self) -> None:
         if self.per_check < 1:
@@ -264,11 +289,14 @@ def check_plan(run: OnlineRun) -> CheckPlan:
 
 
 def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
-    """One check: the arm goes straight to each planned configuration (it was measurable at
-    calibration) and the station reads; devices only."""
+    """One check: the arm goes to each planned configuration (it was measurable at calibration) the
+    way the calibration reached it — through its pre-pose (:func:`aimmcal.workflow.online.approach`,
+    ``approach_deg`` of the calibration's options: every joint approaches from below, so the gears'
+    lost motion sits on the side the calibration fitted) — and the station reads; devices only."""
     out = []
+    approach_rad = float(np.deg2rad(run.options.approach_deg))
     for i in rows:
-        devices.move_to(plan.q[i])
+        online.approach(devices, plan.q[i], approach_rad)
         out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
     return out
 
@@ -280,15 +308,20 @@ def check_measurements(
     theta: dict | None = None,
     *,
     source: str = "check",
+    inadequacy_mm2: float = 0.0,
 ) -> Measurements | None:
     """The measured ones of a check as :class:`Measurements` with the covariance
-    ``Σ θ_k C_k`` (station, sensor, target, arm at ``joint_sigma_rad``); None when none measured."""
+    ``Σ θ_k C_k + σ_m² I`` (station, sensor, target, arm at ``joint_sigma_rad``; ``inadequacy_mm2`` the
+    calibration's model inadequacy per axis, :func:`calibration_inadequacy_mm2`); None when none measured."""
     ok = [m for m in ms if m.p_world is not None]
     if not ok:
         return None
+    if inadequacy_mm2 < 0:
+        raise AimmcalError(f"monitor: the model inadequacy must be >= 0 mm², got {inadequacy_mm2}")
     comps = covariance_components(ok, model, joint_sigma_rad)
     th = theta or {}
     C = sum(th.get(k, 1.0) * c for k, c in comps.items() if k != "arm") + comps["arm"]
+    C = C + inadequacy_mm2 * np.eye(C.shape[0])
     return Measurements(
         q=np.array([m.q for m in ok]),
         p_world=np.array([m.p_world for m in ok]),
@@ -374,8 +407,11 @@ def innovation(state: RecursiveState, data: Measurements, process_noise: Array) 
 
 
 @dataclass(frozen=True, eq=False)
-class MonitorResult:
+class MonitorResult(Result):
     """What monitoring a sequence of checks gave (no truth in it).
+
+    As a :class:`~aimmcal.result.Result`: ``success`` when at least one check was measured;
+    ``status`` ``"no_alarm"``, ``"alarm"`` or ``"nothing_measured"``.
 
     ``time_h`` (K,) hours since the calibration; per check: ``statistic`` χ² ``T``, ``dof``,
     ``thermal_score`` ``u`` (the CUSUM's input), ``z_rest`` (normal score of the remainder ``T − u²``),
@@ -404,6 +440,23 @@ class MonitorResult:
     @property
     def alarms_h(self) -> list[float]:
         return [float(t) for t in self.time_h[self.alarm]]
+
+    @property
+    def success(self) -> bool:
+        return bool(np.any(self.measured > 0))
+
+    @property
+    def status(self) -> str:
+        if not self.success:
+            return "nothing_measured"
+        return "alarm" if np.any(self.alarm) else "no_alarm"
+
+    @property
+    def message(self) -> str:
+        if not self.success:
+            return f"{self.time_h.size} checks, none measured"
+        first = f", first at {self.alarms_h[0]:.2f} h" if self.alarms_h else ""
+        return f"{self.time_h.size} checks, {int(self.alarm.sum())} alarm(s){first}"
 
 
 class Monitor:
@@ -490,6 +543,14 @@ def monitor_checks(
 def calibration_arm_sigma(run: OnlineRun) -> float:
     """The arm's repeatability the calibration found (rad): prior × √θ_arm."""
     return run.options.arm_repeatability_urad * 1e-6 * float(np.sqrt(run.variance.components.get("arm", 1.0)))
+
+
+def calibration_inadequacy_mm2(run: OnlineRun) -> float:
+    """The calibration's model inadequacy per axis (mm², σ_m² of its held-out stations,
+    :mod:`aimmcal.workflow.inadequacy`; 0 when it was not estimated): what its model leaves at the
+    stations beyond the measurement noise — the checks revisit those stations, so it is in their
+    residuals too."""
+    return 0.0 if run.inadequacy is None else float(run.inadequacy.variance_mm2)
 
 
 def prior_state(model: KinematicModel, *, sigma_mm: float, sigma_rad: float) -> RecursiveState:
