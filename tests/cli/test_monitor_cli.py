@@ -65,7 +65,9 @@ def test_monitor_json_has_the_documented_keys(shift):
     assert {"checks", "alarms_h", "first_alarm_h", "drift", "tracking", "recursive_vs_batch_max_mm"} <= set(doc)
     assert doc["checks"] == 4 and isinstance(doc["alarms_h"], list)
     assert doc["first_alarm_h"] == (doc["alarms_h"][0] if doc["alarms_h"] else None)
-    assert set(doc["drift"]) >= {"kind", "onset_h", "magnitude_mm"} and doc["drift"]["kind"] == "thermal"
+    assert set(doc["drift"]) >= {"kind", "onset_h", "magnitude_mm", "effect_2x_h"} and doc["drift"]["kind"] == "thermal"
+    e2x = doc["drift"]["effect_2x_h"]
+    assert e2x is None or 0.3 <= e2x <= 1.0
     assert doc["drift"]["onset_h"] == 0.3 and 0.01 < doc["drift"]["magnitude_mm"] < 1.0
     t = doc["tracking"]
     assert 0 < t["with_update_mean_mm"] < 1 and 0 < t["without_update_mean_mm"] < 1

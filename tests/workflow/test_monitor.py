@@ -241,3 +241,53 @@ def test_thermal_direction_is_the_derivative_of_uniform_growth(rng):
         2 * dT * errors.expansion_per_K
     )
     np.testing.assert_allclose(thermal_direction(model, q), fd, rtol=1e-6, atol=1e-6)
+
+
+def test_drift_test_and_monitor_result_are_results():
+    """DriftTest: success when the stated false-alarm rate is within the 2 % budget; MonitorResult:
+    success when a check was measured, status alarm / no_alarm / nothing_measured."""
+    t = DriftTest()
+    assert t.success and t.status == "within_budget" and "1.20 %" in t.message
+    loose = DriftTest(alpha=0.05)
+    assert not loose.success and loose.status == "over_budget"
+    with pytest.raises(AimmcalError, match="stated false-alarm rate"):
+        loose.require(AimmcalError)
+    m = kuka_kr500()
+    mon = Monitor(prior_state(m, sigma_mm=0.05, sigma_rad=20e-6))
+    mon.step(0.25, None)
+    r = mon.result()
+    assert not r.success and r.status == "nothing_measured" and "none measured" in r.message
+
+
+def test_check_measurements_add_the_stated_inadequacy_and_reject_a_negative_one():
+    from aimmcal.workflow.monitor import calibration_inadequacy_mm2, check_measurements
+    from aimmcal.workflow.online import StationMeasurement
+
+    m = kuka_kr500()
+    q = np.deg2rad([10.0, 20.0, 5.0, 30.0, 40.0, 50.0])
+    ms = [StationMeasurement("BS1", 0, q, np.zeros(3), None, 0, "ok", "")]
+    with pytest.raises(AimmcalError, match="model inadequacy must be >= 0"):
+        check_measurements(ms, m, 10e-6, inadequacy_mm2=-1.0)
+    assert check_measurements([StationMeasurement("BS1", 0, q, None, None, 0, "x", "")], m, 10e-6) is None
+
+    class Run:
+        inadequacy = None
+
+    assert calibration_inadequacy_mm2(Run()) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"checks_path": "c.csv"}, "--checks needs --robot"),
+        ({"robot": "kuka-kr500"}, "--robot goes with --checks"),
+        ({"checks_path": "c.csv", "robot": "r", "drift": "thermal-gradient"}, "are for a simulated shift"),
+        ({"budget": 10}, "--budget needs --plan designed"),
+        ({"onset_h": 9.0}, "--onset-h: must be in"),
+    ],
+)
+def test_monitor_request_rejects_options_that_do_not_go_together(kw, match):
+    from aimmcal.session.monitor import MonitorRequest
+
+    with pytest.raises(AimmcalError, match=match):
+        MonitorRequest(**kw).validate()

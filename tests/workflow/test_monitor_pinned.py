@@ -1,0 +1,70 @@
+"""The monitor pinned on two seeds (issue 20 part 4): false alarms and the thermal score without drift,
+detection delay and tracking with the 8.7 K hall change of both drift kinds.
+
+One calibration per seed, the shifts from forks of the calibrated twin (as ``bench/monitor_table.py``;
+the same figures as ``aimmcal monitor --seed S --drift KIND``). Measured values (docs/monitor.md,
+"Measured"), seeds 0 and 1:
+
+| seed | none: alarms | thermal 8.7 K: effect 2x (h), first alarm after onset − it, ratio | thermal-gradient 8.7 K: the same |
+|---|---|---|---|
+| 0 | 0 of 32 | 5.42, −0.92 h, 0.992 | 5.92, −1.42 h, 1.189 |
+| 1 | 0 of 32 | 4.67, −0.17 h, 1.042 | 4.92, −0.42 h, 1.581 |
+
+Bounds: the delay ± 0.5 h (two check intervals: a change of the test that moves the alarm by more than
+two checks fails); ``effect_2x_h`` ± 0.25 h; the tracking ratio (mean task-pose error with the update over
+the same seed's no-drift shift's) ± 0.05; without drift at most one alarm in 32 checks (the stated rate is
+1.2 %: 0.4 expected) and the thermal score standard normal (mean within 3/√n, SD within 1 ± 0.4).
+"""
+
+import numpy as np
+import pytest
+
+from aimmcal.simulation.shift import calibrate_shift, fork_twin, run_shift
+from aimmcal.simulation.workshop import load_workshop_and_simulation
+
+MEASURED = {  # seed: {kind: (effect_2x_h, delay_h, tracking ratio)}
+    0: {"thermal": (5.4167, -0.9167, 0.9923), "thermal-gradient": (5.9167, -1.4167, 1.1894)},
+    1: {"thermal": (4.6667, -0.1667, 1.0418), "thermal-gradient": (4.9167, -0.4167, 1.5814)},
+}
+
+
+@pytest.fixture(scope="module")
+def shifts():
+    ws, sim = load_workshop_and_simulation(None)
+    out = {}
+    for seed in MEASURED:
+        twin, run = calibrate_shift(ws, sim, seed)
+        for kind in ("none", "thermal", "thermal-gradient"):
+            out[seed, kind] = run_shift(fork_twin(twin), run, seed, hours=8, checks_per_hour=4, drift=kind, drift_K=8.7)
+    return out
+
+
+@pytest.mark.parametrize("seed", sorted(MEASURED))
+def test_no_drift_false_alarms_and_the_thermal_score(shifts, seed):
+    s = shifts[seed, "none"]
+    assert s.monitor.time_h.size == 32 and s.effect.effect_2x_h is None and s.effect.status == "no_event"
+    assert int(s.monitor.alarm.sum()) <= 1
+    u = s.monitor.thermal_score[np.isfinite(s.monitor.thermal_score)]
+    assert abs(u.mean()) < 3.0 / np.sqrt(u.size)
+    assert 0.6 < u.std(ddof=1) < 1.4
+    assert s.success and s.status in ("no_alarm", "alarm")
+
+
+@pytest.mark.parametrize("kind", ["thermal", "thermal-gradient"])
+@pytest.mark.parametrize("seed", sorted(MEASURED))
+def test_detection_delay_and_tracking(shifts, seed, kind):
+    e2x, delay, ratio = MEASURED[seed][kind]
+    s = shifts[seed, kind]
+    assert s.effect.effect_2x_h == pytest.approx(e2x, abs=0.25)
+    after = [a for a in s.monitor.alarms_h if a >= s.hall.onset_h]
+    assert after, "no alarm after the onset"
+    assert after[0] - s.effect.effect_2x_h == pytest.approx(delay, abs=0.5)
+    assert after[0] <= s.effect.effect_2x_h + 1.0  # the goal: within 1 h of the event
+    got = s.with_update_mm.mean() / shifts[seed, "none"].with_update_mm.mean()
+    assert got == pytest.approx(ratio, abs=0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="the stands and the platform grow with the hall (docs/monitor.md): not tracked")
+def test_the_gradient_drift_is_tracked_within_the_goal(shifts):
+    ratio = shifts[1, "thermal-gradient"].with_update_mm.mean() / shifts[1, "none"].with_update_mm.mean()
+    assert ratio <= 1.25
