@@ -10,13 +10,17 @@ The test of one check
 ---------------------
 The check's ``n`` measured TCP positions ``p`` (world, mm) against the current model ``f(x, q)``:
 
-``r = p − f(x, q)``,   ``S = C_meas + C_arm + J (P + Q) Jᵀ``,   ``T = rᵀ S⁻¹ r  ~  χ²(3n)``
+``r = p − f(x, q)``,   ``S = C_meas + C_arm + σ_m² I + J (P + Q) Jᵀ``,   ``T = rᵀ S⁻¹ r  ~  χ²(3n)``
 
 with ``C_meas`` the station measurement's covariance (station pose and geometry, sensor, target:
 :func:`aimmcal.workflow.online.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
 repeatability at that visit (``σ_q`` the calibration's estimate: prior × √θ_arm of its
-variance-component estimation), ``P = Λ⁻¹`` the current parameter covariance and ``Q`` the process
-noise since the last update. ``T`` is split along the signature of a thermal drift, ``d = ∂f/∂ε``
+variance-component estimation), ``σ_m²`` the calibration's model inadequacy per axis (its held-out
+stations, :func:`calibration_inadequacy_mm2`: what the model leaves at the stations the checks
+revisit), ``P = Λ⁻¹`` the current parameter covariance and ``Q`` the process noise since the last
+update. The checks reach their configurations through the calibration's pre-pose
+(:func:`measure_check`), so the gears' lost motion sits on the side the calibration fitted.
+``T`` is split along the signature of a thermal drift, ``d = ∂f/∂ε``
 (the TCP's motion when every link length and the tool point grow by ``1 + ε``,
 :func:`thermal_direction`): the score ``u = dᵀS⁻¹r / √(dᵀS⁻¹d) ~ N(0, 1)`` and the remainder
 ``T − u² ~ χ²(3n − 1)``, independent of ``u`` without drift. Two rules (:class:`DriftTest`):
@@ -27,11 +31,10 @@ noise since the last update. ``T`` is split along the signature of a thermal dri
 * **per-check χ²** on the remainder: alarm when ``T − u² > χ²_{1−alpha}(3n − 1)`` — any other change
   of the arm or a station, seen at once.
 
-The thermal score is the locally most powerful test against the drift a shop floor brings (a
-uniform temperature change of the structure), and a drift has a sign: the signed CUSUM keeps it. On
-the 3 K hall change of the simulated shift, seeds 0–9, it alarmed within 1 h of the onset in 9 of 10
-shifts where a CUSUM on the folded score ``Φ⁻¹(F_χ²(u²; 1))`` (the previous rule, the same k) did in 8
-(docs/monitor.md).
+The thermal score is the locally most powerful test against a uniform temperature change of the
+structure, and a drift has a sign: the signed CUSUM keeps it. A drift of another form (gradients,
+lagging links, growing fixtures) shows in the score by its projection on the thermal signature and in
+the remainder (docs/monitor.md, "Measured").
 The stated false-alarm rate of both together (alarms per check without drift, long run) is
 ``1 / ARL₀``, the in-control average run length of the scheme: each side by the Markov chain of
 Brook & Evans (1972) (:meth:`DriftTest.one_sided_run_length`), the sides and the per-check rule
@@ -54,9 +57,8 @@ gradients), which also enters the test's ``S``; at the alarm ``σ_T² Δt`` gets
 the lengths may move by a temperature step of ``ΔT_alarm`` at once — so the detected change is
 absorbed by that check and the next ones. Why not at every check: the checks revisit the calibration's stations, whose pose errors
 (a few µm each, shared by every measurement at a station) the update cannot tell from new
-information; counted again at every check they pull the model toward the stations' errors — on the
-built-in workshop, updating at every check without drift was 2 % better on average over seeds 0–8
-but worse on 3 of them by up to 25 % (docs/monitor.md); so the model changes only on evidence. The same update at every
+information; counted again at every check they pull the model toward the stations' errors (docs/monitor.md, "Why
+not at every check"); so the model changes only on evidence. The same update at every
 check without process noise equals the batch refit of the calibration and every check
 (``recursive_vs_batch_max_mm`` of ``aimmcal monitor``, :func:`recursive_vs_batch`).
 
