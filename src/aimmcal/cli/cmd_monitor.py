@@ -101,13 +101,36 @@ from aimmcal.cli._bounds import bounded
 @click.option("--db", "db_path", type=click.Path(dir_okay=False), help="Run database (SQLite); default as for aimmcal run.")
 @click.option("--no-db", is_flag=True, help="Do not record the run.")
 @click.option("--force", is_flag=True, help="Replace OUT even if it holds files that aimmcal did not write.")
-def monitor_command(**options) -> None:
+def monitor_command(
+    workshop,
+    checks_path,
+    robot,
+    record_path,
+    json_path,
+    out_dir,
+    db_path,
+    no_db,
+    force,
+    **options,
+) -> None:
     """Monitor a shift after the on-line calibration: checks at base stations, a drift test
     (χ² + CUSUM), the recursive update (docs/monitor.md). Simulated in the twin, or from --checks."""
+    from aimmcal.io.paths import check_paths
     from aimmcal.session.monitor import MonitorRequest, monitor_session
 
-    session = monitor_session(MonitorRequest(**options), progress=_progress)
-    for line in session.lines():
+    files = {"workshop": workshop, "checks_path": checks_path, "robot": robot, "record_path": record_path}
+    files.update(json_path=json_path, out_dir=out_dir, db_path=db_path, no_db=no_db, force=force)
+    request = MonitorRequest(**files, **options)
+    request.validate()
+    check_paths(
+        inputs=[workshop, checks_path, robot],
+        replaced_folders=[out_dir],
+        outputs=[json_path, record_path],
+        db=db_path,
+        no_db=no_db,
+        force=force,
+    )
+    for line in monitor_session(request, progress=_progress).lines():
         click.echo(line)
 
 

@@ -2,7 +2,8 @@
 write its outputs (folder, JSON, check file, run database) and say what came out.
 
 :func:`monitor_session` is everything :func:`aimmcal.cli.cmd_monitor.monitor_command` does after
-parsing its arguments; it returns a :class:`MonitorSession` whose :meth:`MonitorSession.lines` the CLI
+parsing its arguments and checking their paths (the CLI does that too, the path rule of docs/safety.md wants it in
+the callback); it returns a :class:`MonitorSession` whose :meth:`MonitorSession.lines` the CLI
 prints.
 """
 
