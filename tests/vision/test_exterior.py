@@ -43,8 +43,8 @@ def test_eq7_recovers_camera_pose(rng):
     eye = centre + 2500.0 * normal_out + np.array([300.0, -200.0, 400.0])
     truth = _camera(look_at(eye, centre))
     cal = calibrate_exterior(truth.with_pose(np.eye(4)), [_view(truth, rng)])
-    assert cal.ok and cal.status == "ok" and cal.rms_px < 0.3
-    est = cal.require().T_world_camera
+    assert cal.success and cal.status == "ok" and cal.rms_px < 0.3
+    est = cal.require(NotMeasurableError).camera.T_world_camera
     assert np.linalg.norm(est[:3, 3] - truth.T_world_camera[:3, 3]) < 5.0
     assert rotation_angle(est[:3, :3] @ truth.T_world_camera[:3, :3].T) < 2e-3
     # eq. (7) composition: T_world_camera = T_world_station · T_station_board · T_board_camera
@@ -59,18 +59,18 @@ def test_board_rotated_half_turn_keeps_corner_order(rng):
     normal_out = -(T_WORLD_STATION @ flipped)[:3, 2]
     truth = _camera(look_at(centre + 2000.0 * normal_out + [0.0, 0.0, 300.0], centre))
     cal = calibrate_exterior(truth.with_pose(np.eye(4)), [_view(truth, rng, flipped)])
-    assert cal.ok
-    assert np.linalg.norm(cal.require().T_world_camera[:3, 3] - truth.T_world_camera[:3, 3]) < 5.0
+    assert cal.success
+    assert np.linalg.norm(cal.require(NotMeasurableError).camera.T_world_camera[:3, 3] - truth.T_world_camera[:3, 3]) < 5.0
 
 
 def test_no_board_is_not_found():
     cam = _camera(np.eye(4))
     img = np.full((1024, 1280), 40, np.uint8)
-    assert not detect_chessboard(img, BOARD, exhaustive=False).found
+    assert not detect_chessboard(img, BOARD, exhaustive=False).success
     cal = calibrate_exterior(cam, [BoardView(img, BOARD, T_WORLD_STATION, T_STATION_BOARD)], exhaustive=False)
-    assert not cal.ok and cal.status == "not_found" and cal.camera is None
+    assert not cal.success and cal.status == "not_found" and cal.camera is None
     with pytest.raises(NotMeasurableError, match="no calibration board detected"):
-        cal.require()
+        cal.require(NotMeasurableError)
 
 
 def test_camera_behind_the_board_is_not_found(rng):
@@ -78,7 +78,7 @@ def test_camera_behind_the_board_is_not_found(rng):
     normal_out = -(T_WORLD_STATION @ T_STATION_BOARD)[:3, 2]
     behind = _camera(look_at(centre - 2500.0 * normal_out, centre))  # sees the plate's plain back
     cal = calibrate_exterior(behind.with_pose(np.eye(4)), [_view(behind, rng)], exhaustive=False)
-    assert not cal.ok and cal.status == "not_found"
+    assert not cal.success and cal.status == "not_found"
 
 
 @pytest.mark.parametrize(("cols", "rows"), [(8, 6), (2, 5)])

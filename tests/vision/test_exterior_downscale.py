@@ -41,10 +41,10 @@ def test_downscaled_corners_match_true_projections():
     for _ in range(8):
         img, truth = _random_view(rng, rng.uniform(18.0, 40.0))
         det = detect_chessboard(img, BOARD, exhaustive=False)
-        assert det.found and det.pixels.shape == (54, 2)
+        assert det.success and det.pixels.shape == (54, 2)
         new.append(_error(det.pixels, truth))
         ref = detect_chessboard(img, BOARD, exhaustive=False, downscale=1)
-        if ref.found:
+        if ref.success:
             old.append(_error(ref.pixels, truth))
     new_a = np.array(new)
     # measured: mean 0.026 px, worst view 0.043 px; the full-resolution search: mean 0.07 px
@@ -62,10 +62,10 @@ def test_hall_boards_all_found_and_near_the_truth():
         for view in board_views(cam, rng):
             img, truth = view.image, project(cam, apply(view.T_world_board, HALL_BOARD.corners)).pixels
             det = detect_chessboard(img, HALL_BOARD, exhaustive=False, fallback=False)
-            assert det.found
+            assert det.success
             new.append(_error(det.pixels, truth))
             ref = detect_chessboard(img, HALL_BOARD, exhaustive=False, fallback=False, downscale=1)
-            if ref.found:
+            if ref.success:
                 old.append(_error(ref.pixels, truth))
             else:
                 missed_old += 1
@@ -81,7 +81,7 @@ def test_small_squares_fall_back_to_full_resolution(rng):
     truth = project(CAM, apply(T, BOARD.corners)).pixels
     det = detect_chessboard(img, BOARD, exhaustive=False)
     ref = detect_chessboard(img, BOARD, exhaustive=False, downscale=1)
-    assert det.found and ref.found
+    assert det.success and ref.success
     np.testing.assert_array_equal(det.pixels, ref.pixels)
     assert 0.0 < _error(det.pixels, truth) < 0.3
 

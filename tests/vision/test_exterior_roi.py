@@ -36,7 +36,7 @@ def test_roi_and_whole_image_corners_agree(seed):
         # the full-resolution search (downscale=1), in the whole image and in the board's region
         full = detect_chessboard(img, BOARD, exhaustive=False, roi=False, downscale=1)
         part = detect_chessboard(img, BOARD, exhaustive=False, roi=True, fallback=False, downscale=1)
-        if not (full.found and part.found):
+        if not (full.success and part.success):
             continue
         found += 1
         # same order, same corners to the detector's own jitter; both near the true projection
@@ -74,7 +74,7 @@ def test_board_missing_from_its_region_is_not_found():
     for fallback in (True, False):
         for downscale in (1, 2):
             det = detect_chessboard(img, BOARD, exhaustive=False, fallback=fallback, downscale=downscale)
-            assert (det.found, det.pixels, det.status) == (False, None, "not_found")
+            assert (det.success, det.pixels, det.status) == (False, None, "not_found")
 
 
 def test_shade_parity_matches_float_modulo(rng):

@@ -66,7 +66,7 @@ def test_nview_refinement_recovers_points(cameras, rng):
     exact = triangulate(cameras, observe_points(cameras, pts, pixel_sigma=0.0, rng=rng))
     np.testing.assert_allclose(exact.points, pts, atol=1e-6)
     noisy = triangulate(cameras, observe_points(cameras, pts, pixel_sigma=0.3, rng=rng))
-    assert noisy.valid.all() and (noisy.n_views == 4).all()
+    assert noisy.triangulated.all() and (noisy.n_views == 4).all()
     err = np.linalg.norm(noisy.points - pts, axis=1)
     assert err.max() < 5.0
     # refinement does not do worse than the linear solution in reprojection
@@ -80,8 +80,8 @@ def test_point_seen_by_one_camera_is_not_enough(cameras, rng):
     uv = observe_points(cameras, pts, pixel_sigma=0.2, rng=rng)
     uv[1:, 1] = np.nan  # point 1 only in camera 0
     tri = triangulate(cameras, uv)
-    assert tri.valid.tolist() == [True, False]
-    assert tri.status[1] == "not_enough_views" and np.isnan(tri.points[1]).all()
+    assert tri.triangulated.tolist() == [True, False]
+    assert tri.statuses[1] == "not_enough_views" and np.isnan(tri.points[1]).all()
     assert tri.n_views.tolist() == [4, 1]
 
 
@@ -90,18 +90,18 @@ def test_tiny_baseline_is_weak_geometry(rng):
     b = a.with_pose(look_at([10.0, 0, 0], [10.0, 5000, 0]))
     uv = observe_points([a, b], [[0.0, 8000.0, 0.0]], pixel_sigma=0.0, rng=rng)
     tri = triangulate([a, b], uv)
-    assert not tri.valid[0] and tri.status[0] == "weak_geometry"
+    assert not tri.triangulated[0] and tri.statuses[0] == "weak_geometry"
 
 
 def test_platform_pose_and_rough_base(cameras, rng):
     T_wp = from_xyz_euler([3000.0, 2800.0, 0.0], [0.0, 0.0, 0.7])
     uv = observe_points(cameras, apply(T_wp, BALLS), pixel_sigma=0.3, rng=rng)
     fix = locate_platform(cameras, uv, MARKERS)
-    assert fix.ok and fix.points_used.all()
+    assert fix.success and fix.points_used.all()
     assert np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp[:3, 3]) < 10.0
     assert rotation_angle(fix.T_world_platform[:3, :3] @ T_wp[:3, :3].T) < 5e-3
     # eq. (1): the rough base through the fixed mounting
-    np.testing.assert_allclose(fix.require(), fix.T_world_platform @ MARKERS.T_platform_base)
+    np.testing.assert_allclose(fix.require(NotMeasurableError).T_world_base, fix.T_world_platform @ MARKERS.T_platform_base)
 
 
 def test_platform_not_enough_views(cameras, rng):
@@ -109,9 +109,9 @@ def test_platform_not_enough_views(cameras, rng):
     uv = observe_points(cameras, apply(T_wp, BALLS), pixel_sigma=0.3, rng=rng)
     uv[1:, 2:] = np.nan  # balls 2.. seen by camera 0 only
     fix = locate_platform(cameras, uv, MARKERS)
-    assert not fix.ok and fix.status == "not_enough_views" and fix.T_world_base is None
+    assert not fix.success and fix.status == "not_enough_views" and fix.T_world_base is None
     with pytest.raises(NotMeasurableError, match="only 2 platform balls seen by >= 2 cameras"):
-        fix.require()
+        fix.require(NotMeasurableError)
 
 
 def test_platform_inconsistent_detection(cameras, rng):
@@ -119,7 +119,7 @@ def test_platform_inconsistent_detection(cameras, rng):
     pts = apply(T_wp, BALLS)
     pts[3] += [0.0, 0.0, 300.0]  # a stray reflection labelled as ball 3
     fix = locate_platform(cameras, observe_points(cameras, pts, pixel_sigma=0.3, rng=rng), MARKERS)
-    assert not fix.ok and fix.status == "inconsistent"
+    assert not fix.success and fix.status == "inconsistent"
 
 
 def test_coverage_counts(cameras):

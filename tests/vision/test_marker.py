@@ -39,7 +39,7 @@ def _image(T, rng, **effects):
 def test_centre_within_1mm_at_1m(pos, ang, effects, rng):
     T = from_xyz_euler(pos, ang)
     obs = detect_marker(_image(T, rng, **effects), CCD, MARKER)
-    assert obs.ok, obs.message
+    assert obs.success, obs.message
     assert np.linalg.norm(obs.position_camera - T[:3, 3]) < 1.0
     assert np.degrees(np.arccos(min(1.0, obs.normal_camera @ T[:3, 2]))) < 0.5
     # the corrected image centre is the projection of the true centre
@@ -73,9 +73,9 @@ def test_fast_path_noise_free_is_exact_and_noisy_is_unbiased(rng):
 def test_no_marker_is_not_found(rng):
     img = finish_image(np.full((1200, 1920), 0.4), ImageEffects(noise_sigma=0.02), rng)
     obs = detect_marker(img, CCD, MARKER)
-    assert not obs.ok and obs.status == "not_found" and np.isnan(obs.position_camera).all()
+    assert not obs.success and obs.status == "not_found" and np.isnan(obs.position_camera).all()
     with pytest.raises(NotMeasurableError, match="marker not found"):
-        obs.require()
+        obs.require(NotMeasurableError)
 
 
 def test_marker_partly_out_of_view(rng):
@@ -83,7 +83,7 @@ def test_marker_partly_out_of_view(rng):
     x_edge = -(CCD.K[0, 2] / CCD.K[0, 0]) * 1000.0
     T = from_xyz_euler([x_edge + 20.0, 0.0, 1000.0], [0.0, 0.0, 0.0])
     obs = detect_marker(_image(T, rng), CCD, MARKER)
-    assert not obs.ok and obs.status == "partly_out_of_view"
+    assert not obs.success and obs.status == "partly_out_of_view"
     assert observe_marker_edges(CCD, T, MARKER, pixel_sigma=0.1, rng=rng).status == "partly_out_of_view"
 
 

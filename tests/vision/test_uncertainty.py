@@ -81,7 +81,7 @@ def test_ir_platform_error_from_intrinsics_uncertainty():
     )
     exact = ir_platform_error(cams, mk, Tp, P, np.random.default_rng(1), intrinsics=EXACT, trials=8)
     real = ir_platform_error(cams, mk, Tp, P, np.random.default_rng(1), trials=8)
-    assert exact.success.all() and real.success.all()
+    assert exact.located.all() and real.located.all() and exact.success and real.success
     # a 0.2 % focal error moves each PnP camera along its axis by ~0.2 % of the ~5 m to the boards
     d = np.mean([np.linalg.norm(P.mean(axis=0) - c.centre_world) for c in cams])
     assert 0.5 * 0.002 * d < real.camera_position_error_mm.mean() < 3 * 0.002 * d

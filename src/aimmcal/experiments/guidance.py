@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from aimmcal.errors import DataError
+from aimmcal.errors import DataError, NotMeasurableError
 from aimmcal.simulation.render import ImageEffects, finish_image, render_planar
 from aimmcal.simulation.vision import MeasurableBox, SimulatedCell, observe_points
 from aimmcal.transforms import Array, apply, from_xyz_euler, invert, rot_z, translation
@@ -237,7 +237,7 @@ def calibrate_ir_array(
         est, perr, rerr, rms, seen, found = [], [], [], [], [], []
         for cam, n_views, job in jobs:
             cal = job.result()
-            c = cal.require()
+            c = cal.require(NotMeasurableError).camera
             est.append(c.with_pose(c.T_world_camera))
             perr.append(np.linalg.norm(c.T_world_camera[:3, 3] - cam.T_world_camera[:3, 3]))
             rerr.append(rotation_angle(c.T_world_camera[:3, :3] @ cam.T_world_camera[:3, :3].T))
@@ -284,7 +284,7 @@ def marker_accuracy(
         )
         img = finish_image(render_planar(camera, T, mk.target(), background=0.2), eff, rng)
         obs = detect_marker(img, camera, mk)
-        if not obs.ok:
+        if not obs.success:
             missing += 1
             continue
         errs.append(np.linalg.norm(obs.position_camera - T[:3, 3]))
@@ -311,7 +311,7 @@ def _station() -> _Station:
     station, target = design_base_station()
 
     def in_range(T: Array) -> bool:
-        return bool(measurable(station, target, T).ok)
+        return bool(measurable(station, target, T))
 
     def measure_um(T: Array, rng: np.random.Generator) -> float:
         tp = locate_target(station, target, simulate_sensor_readings(station, target, T, rng))
@@ -437,7 +437,7 @@ def run_guidance_experiment(
         T_wp = from_xyz_euler([p[0], p[1], 0.0], [0.0, 0.0, rng.uniform(-np.pi, np.pi)])
         balls = apply(T_wp, BALLS_PLATFORM)
         fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
-        if fix.ok and fix.T_world_platform is not None:
+        if fix.success and fix.T_world_platform is not None:
             hall_fixed += 1
             hall_errors.append(np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp[:3, 3]))
     hall_errors_a = np.array(hall_errors)
@@ -481,7 +481,7 @@ def run_guidance_experiment(
         T_wb_true = T_wp_true @ T_PLATFORM_BASE
         balls = apply(T_wp_true, BALLS_PLATFORM)
         fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
-        if not fix.ok or fix.T_world_base is None or fix.T_world_platform is None:
+        if not fix.success or fix.T_world_base is None or fix.T_world_platform is None:
             status.append(f"platform_{fix.status}")
             if progress:
                 progress(i + 1, n)

@@ -293,7 +293,7 @@ class DigitalTwin:
         T_now = self._T_tcp
 
         def in_range(T_station_target: Array) -> bool:
-            return bool(measurable(st_true, tg, T_station_target).ok)
+            return bool(measurable(st_true, tg, T_station_target))
 
         return SimulatedCell(
             true_tcp=lambda _q: T_now,

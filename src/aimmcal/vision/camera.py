@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_points, check_transform, invert
 
 __all__ = [
@@ -183,8 +184,8 @@ def T_camera_world_from_rvec_tvec(rvec: ArrayLike, tvec: ArrayLike) -> Array:
 
 
 @dataclass(frozen=True)
-class Projection:
-    """Result of :func:`project`.
+class Projection(Result):
+    """Result of :func:`project`: per point, and the batch as a whole.
 
     Attributes
     ----------
@@ -196,11 +197,31 @@ class Projection:
     in_image : (...,) bool array
         In front of the camera (depth > ``min_depth``), inside the calibrated field and inside
         the image rectangle ``[-0.5, w - 0.5) × [-0.5, h - 0.5)``.
+    success : bool
+        Every point in the image.
+    status : str
+        ``"ok"`` (every point), ``"partly_out_of_view"`` (some) or ``"out_of_view"`` (none).
+    message : str
+        ``"k of n points in the image"``.
     """
 
     pixels: Array
     depth: Array
     in_image: Array
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.in_image))
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "ok"
+        return "partly_out_of_view" if np.any(self.in_image) else "out_of_view"
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.in_image))} of {np.size(self.in_image)} points in the image"
 
 
 @functools.lru_cache(maxsize=256)

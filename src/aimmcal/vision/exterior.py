@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_transform, invert
 from aimmcal.vision.camera import Camera, T_camera_world_from_rvec_tvec, project
 from aimmcal.vision.planar import PlanarTarget
@@ -99,21 +100,28 @@ class Chessboard:
 
 
 @dataclass(frozen=True)
-class ChessboardDetection:
+class ChessboardDetection(Result):
     """Inner corners found in one image.
 
     Attributes
     ----------
-    found : bool
+    success : bool
+        The board was found.
     pixels : (rows·cols, 2) array or None
         Sub-pixel corners in OpenCV's order (pixels), None when not found.
     status : str
         ``"ok"`` or ``"not_found"``.
+    message : str
+        ``"ok"`` or ``"chessboard not found"``.
     """
 
-    found: bool
+    success: bool
     pixels: Array | None
     status: str
+
+    @property
+    def message(self) -> str:
+        return "ok" if self.success else "chessboard not found"
 
 
 #: Downscaling of the copy in which :func:`board_region` looks for the board.
@@ -306,12 +314,12 @@ class BoardView:
 
 
 @dataclass(frozen=True)
-class ExteriorCalibration:
-    """Result of :func:`calibrate_exterior`.
+class ExteriorCalibration(Result):
+    """Result of :func:`calibrate_exterior` (callers ``require(NotMeasurableError)``).
 
     Attributes
     ----------
-    ok : bool
+    success : bool
         True when a pose was determined.
     status : str
         ``"ok"``, ``"not_found"`` (no board detected) or ``"behind"`` (a solution would put
@@ -327,19 +335,13 @@ class ExteriorCalibration:
     message : str
     """
 
-    ok: bool
+    success: bool
     status: str
     camera: Camera | None
     boards_used: tuple[int, ...]
     residuals_px: Array
     rms_px: float
     message: str
-
-    def require(self) -> Camera:
-        """The calibrated camera, or :class:`~aimmcal.errors.NotMeasurableError`."""
-        if not self.ok or self.camera is None:
-            raise NotMeasurableError(self.message)
-        return self.camera
 
 
 def _sample(img: NDArray[np.uint8], uv: Array) -> float:
@@ -390,7 +392,7 @@ def calibrate_exterior(
     Returns
     -------
     ExteriorCalibration
-        ``ok`` False with status ``"not_found"`` if no board is detected, ``"behind"`` if the
+        ``success`` False with status ``"not_found"`` if no board is detected, ``"behind"`` if the
         only solution has the camera behind a board (impossible for a seen printed face).
 
     Notes
@@ -407,7 +409,7 @@ def calibrate_exterior(
     used: list[int] = []
     for k, view in enumerate(views):
         det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale)
-        if not det.found or det.pixels is None:
+        if not det.success or det.pixels is None:
             continue
         pix = _orient(view.image, view.board, det.pixels, camera)
         obj_world.append(apply(view.T_world_board, view.board.corners))
@@ -470,7 +472,7 @@ def calibrate_ir_cameras(
 
     def solve(cam: Camera, views: Sequence[BoardView]) -> Camera:
         cal = calibrate_exterior(cam.with_pose(np.eye(4)), list(views), exhaustive=False, fallback=False, downscale=downscale)
-        if not cal.ok or cal.camera is None:
+        if not cal.success or cal.camera is None:
             raise NotMeasurableError(f"IR camera {cam.name}: exterior calibration failed ({cal.message})")
         c = cal.camera
         return Camera(K=c.K, dist=c.dist, width=c.width, height=c.height, T_world_camera=c.T_world_camera, name=cam.name)

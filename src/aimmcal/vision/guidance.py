@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_transform, homogeneous, invert, translation
 from aimmcal.vision.marker import MarkerObservation
 
@@ -141,7 +142,7 @@ class GuidancePlan:
 
 
 @dataclass(frozen=True)
-class GuidanceResult:
+class GuidanceResult(Result):
     """Result of :func:`guide_to_station`.
 
     Attributes
@@ -252,10 +253,10 @@ def guide_to_station(
         cmds.append(aim)
         obs = reading.marker
         rng_ok.append(bool(reading.station_in_range))
-        mw.append(apply(T_world_camera, obs.position_camera) if obs.ok else np.full(3, np.nan))
+        mw.append(apply(T_world_camera, obs.position_camera) if obs.success else np.full(3, np.nan))
         if reading.station_in_range:
             return result(True, "in_range", f"in range after {len(cmds) - 1} corrections")
-        if not obs.ok:
+        if not obs.success:
             return result(False, f"marker_{obs.status}", f"command {k}: {obs.message}")
         if k == max_corrections:
             break

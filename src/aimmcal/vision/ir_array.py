@@ -25,7 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal._threads import single_blas_thread
-from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.registration import fit_rigid
 from aimmcal.transforms import Array, apply, check_points, check_transform
 from aimmcal.vision.camera import Camera, normalized_rays, project_many
@@ -58,29 +59,49 @@ def view_counts(cameras: Sequence[Camera], points_world: ArrayLike) -> Array:
 
 
 @dataclass(frozen=True)
-class Triangulation:
-    """Result of :func:`triangulate`.
+class Triangulation(Result):
+    """Result of :func:`triangulate`: per point, and the batch as a whole.
 
     Attributes
     ----------
     points : (n, 3) array
-        Triangulated points in the world (mm); NaN where not ``valid``.
+        Triangulated points in the world (mm); NaN where not ``triangulated``.
     n_views : (n,) int array
         Cameras that saw each point.
-    valid : (n,) bool array
+    triangulated : (n,) bool array
         Seen by at least ``min_views`` cameras with a triangulation angle of at least
         ``min_angle`` and a converged refinement.
     rms_px : (n,) array
-        RMS reprojection residual per point (pixels); NaN where not valid.
-    status : (n,) array of str
+        RMS reprojection residual per point (pixels); NaN where not triangulated.
+    statuses : (n,) array of str
         ``"ok"``, ``"not_enough_views"`` or ``"weak_geometry"``.
+    success : bool
+        Every point triangulated.
+    status : str
+        ``"ok"`` (every point), ``"partial"`` (some) or ``"not_triangulated"`` (none).
+    message : str
+        ``"k of n points triangulated"``.
     """
 
     points: Array
     n_views: Array
-    valid: Array
+    triangulated: Array
     rms_px: Array
-    status: Array
+    statuses: Array
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.triangulated))
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "ok"
+        return "partial" if np.any(self.triangulated) else "not_triangulated"
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.triangulated))} of {np.size(self.triangulated)} points triangulated"
 
 
 def _nan_to_zero(X: Array) -> Array:
@@ -211,7 +232,9 @@ def triangulate(
     geom_ok = enough & in_front & np.isfinite(X).all(axis=1) & (max_angle >= min_angle)
     status = np.where(~enough, "not_enough_views", np.where(geom_ok, "ok", "weak_geometry"))
     points = np.where(geom_ok[:, None], X * scale + shift, np.nan)
-    return Triangulation(points=points, n_views=n_views, valid=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), status=status)
+    return Triangulation(
+        points=points, n_views=n_views, triangulated=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), statuses=status
+    )
 
 
 @dataclass(frozen=True)
@@ -238,12 +261,13 @@ class PlatformMarkers:
 
 
 @dataclass(frozen=True)
-class PlatformFix:
-    """Result of :func:`locate_platform` (the cm-level level of the guidance).
+class PlatformFix(Result):
+    """Result of :func:`locate_platform` (the cm-level level of the guidance; callers ``require(NotMeasurableError)``).
 
     Attributes
     ----------
-    ok : bool
+    success : bool
+        The platform was located.
     status : str
         ``"ok"``, ``"not_enough_views"`` (fewer than ``min_points`` balls triangulated) or
         ``"inconsistent"`` (the rigid fit residual exceeds ``max_rms_mm``).
@@ -257,7 +281,7 @@ class PlatformFix:
     message : str
     """
 
-    ok: bool
+    success: bool
     status: str
     T_world_platform: Array | None
     T_world_base: Array | None
@@ -265,12 +289,6 @@ class PlatformFix:
     rms_mm: float
     triangulation: Triangulation
     message: str
-
-    def require(self) -> Array:
-        """``T_world_base``, or :class:`~aimmcal.errors.NotMeasurableError`."""
-        if not self.ok or self.T_world_base is None:
-            raise NotMeasurableError(self.message)
-        return self.T_world_base
 
 
 def locate_platform(
@@ -311,7 +329,7 @@ def locate_platform(
             source="locate_platform",
         )
     tri = triangulate(cameras, uv, min_views=min_views)
-    used = tri.valid
+    used = tri.triangulated
     n = int(used.sum())
     if n < min_points:
         return PlatformFix(

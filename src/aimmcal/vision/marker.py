@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from scipy.special import erfinv
 
 from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, homogeneous
 from aimmcal.vision._small import cross3, hypot3, norm3
 from aimmcal.vision.camera import Camera, normalized_rays, project
@@ -103,7 +104,7 @@ class RingMarker:
 
 
 @dataclass(frozen=True)
-class MarkerEdges:
+class MarkerEdges(Result):
     """Edge points of the rings in one image (distorted pixels), before estimation.
 
     Attributes
@@ -112,19 +113,32 @@ class MarkerEdges:
         ``"ok"``, ``"not_found"`` or ``"partly_out_of_view"``.
     points : tuple of (m_i, 2) arrays
         Per edge, inner to outer (empty unless ok).
+    success : bool
+        ``status == "ok"``.
+    message : str
+        ``"marker not found"``, ``"marker partly out of view"`` or ``"ok"``.
     """
 
     status: str
     points: tuple[Array, ...] = ()
 
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def message(self) -> str:
+        return "ok" if self.success else f"marker {self.status.replace('_', ' ')}"
+
 
 @dataclass(frozen=True)
-class MarkerObservation:
-    """One CCD measurement of the marker.
+class MarkerObservation(Result):
+    """One CCD measurement of the marker (callers ``require(NotMeasurableError)``).
 
     Attributes
     ----------
-    ok : bool
+    success : bool
+        The marker was found and its rings fit its radii.
     status : str
         ``"ok"``, ``"not_found"``, ``"partly_out_of_view"`` or ``"inconsistent"`` (the rings
         do not fit the marker's radii).
@@ -147,7 +161,7 @@ class MarkerObservation:
     message : str
     """
 
-    ok: bool
+    success: bool
     status: str
     centre_px: Array
     position_camera: Array
@@ -157,12 +171,6 @@ class MarkerObservation:
     radius_residual_mm: Array
     edge_bias_mm: float
     message: str
-
-    def require(self) -> Array:
-        """``position_camera``, or :class:`~aimmcal.errors.NotMeasurableError`."""
-        if not self.ok:
-            raise NotMeasurableError(self.message)
-        return self.position_camera
 
 
 def _failed(status: str, message: str) -> MarkerObservation:
@@ -235,7 +243,7 @@ def estimate_marker(camera: Camera, edges: MarkerEdges, marker: RingMarker, *, m
         Not ok (with the edges' status) unless every edge has at least 12 points.
     """
     if edges.status != "ok":
-        return _failed(edges.status, f"marker {edges.status.replace('_', ' ')}")
+        return _failed(edges.status, edges.message)
     radii = np.asarray(marker.radii_mm)
     if len(edges.points) != radii.size or min(len(p) for p in edges.points) < 12:
         return _failed("not_found", "marker edges incomplete")
@@ -545,7 +553,7 @@ def detect_marker(image: NDArray[np.uint8], camera: Camera, marker: RingMarker) 
     Returns
     -------
     MarkerObservation
-        ``ok`` False with status ``"not_found"``, ``"partly_out_of_view"`` or
+        ``success`` False with status ``"not_found"``, ``"partly_out_of_view"`` or
         ``"inconsistent"`` rather than a wrong pose.
     """
     img = np.asarray(image)
@@ -563,7 +571,7 @@ def draw_marker_detection(image: NDArray[np.uint8], camera: Camera, observation:
     The ellipses are drawn in the distorted image (their undistorted fit re-distorted).
     """
     img = cv2.cvtColor(np.asarray(image), cv2.COLOR_GRAY2BGR)
-    if not observation.ok:
+    if not observation.success:
         cv2.putText(img, observation.status, (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (0, 0, 255), 2)
         return img
     Kinv = np.linalg.inv(camera.K)

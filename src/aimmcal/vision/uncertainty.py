@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_points, check_transform, from_xyz_euler, invert, rotation_angle
 from aimmcal.vision.camera import Camera, T_camera_world_from_rvec_tvec, project
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform
@@ -175,7 +176,7 @@ def exterior_from_points(camera: Camera, points_world: ArrayLike, pixels: ArrayL
 
 
 @dataclass(frozen=True)
-class IRPlatformError:
+class IRPlatformError(Result):
     """Result of :func:`ir_platform_error`: the IR array's platform fix against the truth, per trial.
 
     Attributes
@@ -187,18 +188,38 @@ class IRPlatformError:
         Position error of the rough ``T_world_base`` (eq. 1) through the nominal mounting.
     camera_position_error_mm : (n, n_cameras) array
         Exterior-calibration position error of each camera.
-    success : (n,) bool array
-        Trials with a fix (``locate_platform`` ok).
-    status : tuple of str
+    located : (n,) bool array
+        Trials with a fix (``locate_platform`` succeeded).
+    statuses : tuple of str
         ``locate_platform``'s status per trial.
+    success : bool
+        Every trial located the platform.
+    status : str
+        ``"ok"`` (every trial), ``"partial"`` (some) or ``"not_located"`` (none).
+    message : str
+        ``"k of n trials located the platform"``.
     """
 
     position_error_mm: Array
     rotation_error_rad: Array
     base_error_mm: Array
     camera_position_error_mm: Array
-    success: np.ndarray
-    status: tuple[str, ...] = field(default=())
+    located: np.ndarray
+    statuses: tuple[str, ...] = field(default=())
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.located))
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "ok"
+        return "partial" if np.any(self.located) else "not_located"
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.located))} of {np.size(self.located)} trials located the platform"
 
     @property
     def mean_mm(self) -> float:
@@ -276,9 +297,9 @@ def ir_platform_error(
         balls = markers.points_platform + rng.normal(0.0, ball_tolerance_mm / 2.0, markers.points_platform.shape)
         px = observe_points(true, apply(T_true, balls), pixel_sigma=pixel_sigma, rng=rng)
         fix = locate_platform(est, px, markers)
-        ok.append(fix.ok)
+        ok.append(fix.success)
         status.append(fix.status)
-        if fix.ok and fix.T_world_platform is not None and fix.T_world_base is not None:
+        if fix.success and fix.T_world_platform is not None and fix.T_world_base is not None:
             pos.append(float(np.linalg.norm(fix.T_world_platform[:3, 3] - T_true[:3, 3])))
             rot.append(float(rotation_angle(fix.T_world_platform[:3, :3] @ T_true[:3, :3].T)))
             base.append(float(np.linalg.norm(fix.T_world_base[:3, 3] - (T_true @ markers.T_platform_base)[:3, 3])))

@@ -892,7 +892,7 @@ def run_procedure(
     def drive(workstation: str) -> Array:
         devices.drive_to(workstation)
         fix = locate_platform(cams, devices.ir_detections(), PlatformMarkers(ws.balls_platform, ws.T_platform_base))
-        return fix.require()
+        return fix.require(NotMeasurableError).T_world_base
 
     # 2. driving mode ----------------------------------------------------------------------
     ws1 = ws.workstations[0].name
