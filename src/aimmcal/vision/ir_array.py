@@ -26,8 +26,8 @@ from numpy.typing import ArrayLike
 
 from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError
-from aimmcal.result import Result
 from aimmcal.registration import fit_rigid
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_points, check_transform
 from aimmcal.vision.camera import Camera, normalized_rays, project_many
 
