@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.result import Result
 from aimmcal.simulation.render import ImageEffects, finish_image, render_planar
 from aimmcal.simulation.vision import MeasurableBox, SimulatedCell, observe_points
 from aimmcal.transforms import Array, apply, from_xyz_euler, invert, rot_z, translation
@@ -124,10 +125,12 @@ def board_stations() -> tuple[tuple[Array, Array], ...]:
 
 
 @dataclass(frozen=True)
-class IRCalibration:
+class IRCalibration(Result):
     """Estimated IR cameras and their pose errors (position mm, rotation rad).
 
     ``boards_seen`` / ``boards_found`` per camera: board images rendered / boards detected and used.
+    :func:`calibrate_ir_array` raises when a camera cannot be calibrated, so ``success`` (every
+    camera has its pose, ``status`` ``"ok"``) is False only for an empty array (``"no_cameras"``).
     """
 
     cameras: tuple[Camera, ...]
@@ -136,6 +139,18 @@ class IRCalibration:
     rms_px: Array
     boards_seen: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
     boards_found: NDArray[np.int_] = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    @property
+    def success(self) -> bool:
+        return len(self.cameras) > 0
+
+    @property
+    def status(self) -> str:
+        return "ok" if self.success else "no_cameras"
+
+    @property
+    def message(self) -> str:
+        return f"{len(self.cameras)} IR cameras calibrated (eq. 7)"
 
 
 def _board_renders(camera: Camera, max_view_angle: float) -> list[tuple[Array, Array, Array]]:
@@ -329,13 +344,13 @@ def _perturb(T: Array, rng: np.random.Generator, pos_mm: float, rot_rad: float) 
 
 
 @dataclass(frozen=True)
-class GuidanceExperiment:
+class GuidanceExperiment(Result):
     """Result of :func:`run_guidance_experiment` (per-trial arrays; NaN where not applicable).
 
     Attributes
     ----------
     summary : dict
-        JSON-ready figures (see :meth:`as_dict`).
+        JSON-ready figures (the ``--json`` document of ``aimmcal experiment guidance``).
     parking_error_mm : (n,) array
         True parking offset of each trial (mm).
     platform_error_mm, base_error_mm : (n,) arrays
@@ -346,11 +361,19 @@ class GuidanceExperiment:
         True target position minus the goal at the end of each guidance (mm).
     station_error_um : (n,) array
         Base-station measurement error of the target position (µm), NaN without the metrology model.
-    success : (n,) bool array
+    guided : (n,) bool array
+        Trials whose guidance brought the target into the station's range.
     corrections : (n,) int array
-    status : tuple of str
+    statuses : tuple of str
+        Per trial: the guidance's status, or ``"platform_<status>"`` when the IR array failed.
     example_image : (h, w, 3) uint8 array or None
         A rendered CCD image with the detected rings drawn.
+    success : bool
+        Every trial guided.
+    status : str
+        ``"ok"`` (every trial), ``"partial"`` (some) or ``"not_guided"`` (none).
+    message : str
+        ``"k of n trials guided into range"``.
     """
 
     summary: dict[str, Any]
@@ -360,10 +383,24 @@ class GuidanceExperiment:
     marker_error_mm: Array
     final_offset_mm: Array
     station_error_um: Array
-    success: NDArray[np.bool_]
+    guided: NDArray[np.bool_]
     corrections: NDArray[np.int_]
-    status: tuple[str, ...]
+    statuses: tuple[str, ...]
     example_image: NDArray[np.uint8] | None = field(default=None, repr=False)
+
+    @property
+    def success(self) -> bool:
+        return bool(np.all(self.guided))
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "ok"
+        return "partial" if np.any(self.guided) else "not_guided"
+
+    @property
+    def message(self) -> str:
+        return f"{int(np.sum(self.guided))} of {np.size(self.guided)} trials guided into range"
 
 
 def _stats(x: Array) -> dict[str, float | None]:
@@ -372,6 +409,200 @@ def _stats(x: Array) -> dict[str, float | None]:
     if x.size == 0:
         return {"mean": None, "max": None, "p95": None, "n": 0}
     return {"mean": float(x.mean()), "max": float(x.max()), "p95": float(np.percentile(x, 95)), "n": int(x.size)}
+
+
+@dataclass(frozen=True)
+class _HallSurvey:
+    """The IR array over the whole hall: coverage by the true cameras, platform fixes by the estimated ones."""
+
+    grid_step_mm: float
+    covered: NDArray[np.bool_]
+    placements: int
+    fixed: int
+    errors_mm: Array
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "grid_step_mm": self.grid_step_mm,
+            "fraction_seen_by_2_cameras": float(self.covered.mean()),
+            "platform_wall_margin_mm": PLATFORM_WALL_MARGIN_MM,
+            "fraction_platform_located": self.fixed / self.placements,
+            "platform_error_mm": _stats(self.errors_mm),
+        }
+
+
+def _survey_hall(
+    cams_true: tuple[Camera, ...], cams: tuple[Camera, ...], markers: PlatformMarkers, step_mm: float, rng: np.random.Generator
+) -> _HallSurvey:
+    """Cameras seeing each grid point at 1.1 m (>= 2: covered); a platform fix at each placement, random yaw."""
+    g = np.arange(step_mm / 2, HALL, step_mm)
+    gx, gy = np.meshgrid(g, g)
+    grid = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 1100.0)], axis=1)
+    covered = view_counts(cams_true, grid) >= 2
+    # platform placements: centres at least PLATFORM_WALL_MARGIN_MM from the walls (its footprint)
+    g2 = np.arange(PLATFORM_WALL_MARGIN_MM, HALL - PLATFORM_WALL_MARGIN_MM + 1.0, step_mm)
+    px_, py_ = np.meshgrid(g2, g2)
+    placements = np.stack([px_.ravel(), py_.ravel()], axis=1)
+    errors, fixed = [], 0
+    for p in placements:
+        T_wp = from_xyz_euler([p[0], p[1], 0.0], [0.0, 0.0, rng.uniform(-np.pi, np.pi)])
+        balls = apply(T_wp, BALLS_PLATFORM)
+        fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
+        if fix.success and fix.T_world_platform is not None:
+            fixed += 1
+            errors.append(np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp[:3, 3]))
+    return _HallSurvey(step_mm, covered, placements.shape[0], fixed, np.array(errors))
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """The guidance workcell: the plan (nominal), the station model and the true mountings."""
+
+    plan: GuidancePlan
+    station: _Station
+    truth_model: Any
+    marker: RingMarker
+    T_station_camera_true: Array
+    T_tcp_target_true: Array
+    T_target_marker_true: Array
+
+
+def _scene(nominal: Any, rng: np.random.Generator) -> _Scene:
+    """The station where the nominal arm puts the target at ``Q_MEASURE``; mountings a few tenths of a mm off."""
+    from aimmcal.kinematics import forward_kinematics, kuka_kr500_paper_truth
+
+    st = _station()
+    T_world_target_meas = forward_kinematics(nominal, Q_MEASURE) @ st.T_tcp_target
+    plan = GuidancePlan(
+        T_world_station=T_world_target_meas @ invert(st.plan_goal),
+        T_station_camera=T_STATION_CAMERA,
+        T_station_target_goal=st.plan_goal,
+        T_tcp_target=st.T_tcp_target,
+        T_target_marker=T_TARGET_MARKER,
+    )
+    # true mountings: fixed for the experiment (one workcell)
+    return _Scene(
+        plan,
+        st,
+        kuka_kr500_paper_truth(),
+        RingMarker(),
+        _perturb(T_STATION_CAMERA, rng, 0.1, np.radians(0.02)),
+        _perturb(st.T_tcp_target, rng, 0.3, np.radians(0.05)),
+        _perturb(T_TARGET_MARKER, rng, 0.1, np.radians(0.05)),
+    )
+
+
+def _parked_platform(
+    T_world_platform_plan: Array, max_mm: float, max_yaw_deg: float, rng: np.random.Generator
+) -> tuple[float, Array]:
+    """``(offset mm, T_world_platform)`` of a true parking: uniform in a disc of ``max_mm``, yaw about the parked centre."""
+    r = max_mm * np.sqrt(rng.uniform())
+    phi = rng.uniform(-np.pi, np.pi)
+    yaw = np.radians(rng.uniform(-max_yaw_deg, max_yaw_deg))
+    T_wp_true = translation([r * np.cos(phi), r * np.sin(phi), 0.0]) @ T_world_platform_plan
+    c = T_wp_true[:3, 3]
+    return r, translation(c) @ rot_z(yaw) @ translation(-c) @ T_wp_true
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """One parking trial: the IR fix's errors, then the guidance (``guidance`` None when the IR array failed)."""
+
+    parking_mm: float
+    status: str
+    platform_error_mm: float = float("nan")
+    base_error_mm: float = float("nan")
+    guidance: GuidanceResult | None = None
+    marker_errors_mm: tuple[float, ...] = ()
+    final_offset_mm: float = float("nan")
+    station_error_um: float = float("nan")
+    example: NDArray[np.uint8] | None = None
+
+
+def _guide_trial(
+    scene: _Scene, controller: NominalArm, T_wb_true: Array, render: bool, want_example: bool, rng: np.random.Generator
+) -> tuple[GuidanceResult, tuple[float, ...], float, float, NDArray[np.uint8] | None]:
+    """The CCD guidance of one trial on the true arm: its result, marker errors, final offset, station error, example."""
+    from aimmcal.kinematics import forward_kinematics
+
+    st, mk = scene.station, scene.marker
+    cell = SimulatedCell(
+        true_tcp=partial(forward_kinematics, scene.truth_model.with_base(T_wb_true)),
+        T_world_station=scene.plan.T_world_station,
+        T_station_camera=scene.T_station_camera_true,
+        T_tcp_target=scene.T_tcp_target_true,
+        T_target_marker=scene.T_target_marker_true,
+        camera=CCD,
+        marker=mk,
+        in_range=st.in_range,
+        pixel_sigma=0.2,
+        render=render,
+        render_cache={} if render and want_example else None,  # the example: the first view again
+    )
+    res: GuidanceResult = guide_to_station(controller, partial(cell.read, rng=rng), scene.plan, Q_MEASURE)
+    marker_errs = tuple(
+        float(np.linalg.norm(m - cell.T_world_marker(q)[:3, 3]))
+        for q, m in zip(res.q, res.marker_world, strict=True)
+        if np.isfinite(m).all()
+    )
+    final_off = station_um = float("nan")
+    if res.q.shape[0]:
+        T_st = cell.T_station_target(res.q[-1])
+        final_off = float(np.linalg.norm(T_st[:3, 3] - st.plan_goal[:3, 3]))
+        if res.success and st.measure_um is not None:
+            station_um = st.measure_um(T_st, rng)
+    example = None
+    if want_example and render and res.q.shape[0]:
+        img = cell.image(res.q[0], rng)
+        example = draw_marker_detection(img, CCD, detect_marker(img, CCD, mk))
+    return res, marker_errs, final_off, station_um, example
+
+
+def _run_trial(
+    scene: _Scene,
+    cams_true: tuple[Camera, ...],
+    cams: tuple[Camera, ...],
+    nominal: Any,
+    *,
+    max_parking_error_mm: float,
+    max_parking_yaw_deg: float,
+    planned_base: bool,
+    render: bool,
+    want_example: bool,
+    rng: np.random.Generator,
+) -> _Trial:
+    """One trial: park, locate the platform with the IR array (eq. 1), then guide the target with the CCD.
+
+    The controller's base is the IR fix's, or the planned one when ``planned_base``.
+    """
+    T_world_platform_plan = nominal.T_world_base @ invert(T_PLATFORM_BASE)
+    r, T_wp_true = _parked_platform(T_world_platform_plan, max_parking_error_mm, max_parking_yaw_deg, rng)
+    T_wb_true = T_wp_true @ T_PLATFORM_BASE
+    balls = apply(T_wp_true, BALLS_PLATFORM)
+    markers = PlatformMarkers(BALLS_PLATFORM, T_PLATFORM_BASE)
+    fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
+    if not fix.success or fix.T_world_base is None or fix.T_world_platform is None:
+        return _Trial(r, f"platform_{fix.status}")
+    controller = NominalArm(nominal.with_base(nominal.T_world_base if planned_base else fix.T_world_base))
+    res, marker_errs, final_off, station_um, example = _guide_trial(scene, controller, T_wb_true, render, want_example, rng)
+    return _Trial(
+        parking_mm=r,
+        status=res.status,
+        platform_error_mm=float(np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp_true[:3, 3])),
+        base_error_mm=float(np.linalg.norm(fix.T_world_base[:3, 3] - T_wb_true[:3, 3])),
+        guidance=res,
+        marker_errors_mm=marker_errs,
+        final_offset_mm=final_off,
+        station_error_um=station_um,
+        example=example,
+    )
+
+
+def _check_guidance_options(trials: int, rough_base: str) -> None:
+    if trials < 1:
+        raise DataError(f"trials must be >= 1, got {trials}", source="run_guidance_experiment")
+    if rough_base not in ("ir", "planned"):
+        raise DataError(f"rough_base must be 'ir' or 'planned', got {rough_base!r}", source="run_guidance_experiment")
 
 
 def run_guidance_experiment(
@@ -408,164 +639,88 @@ def run_guidance_experiment(
     progress : callable, optional
         ``progress(done, total)`` after each trial.
     """
-    if trials < 1:
-        raise DataError(f"trials must be >= 1, got {trials}", source="run_guidance_experiment")
-    if rough_base not in ("ir", "planned"):
-        raise DataError(f"rough_base must be 'ir' or 'planned', got {rough_base!r}", source="run_guidance_experiment")
-    from aimmcal.kinematics import forward_kinematics, kuka_kr500, kuka_kr500_paper_truth
+    _check_guidance_options(trials, rough_base)
+    from aimmcal.kinematics import kuka_kr500
 
     rng = np.random.default_rng(seed)
     cams_true = ir_cameras()
     ircal = calibrate_ir_array(cams_true, rng)
-    cams = ircal.cameras
-    markers = PlatformMarkers(BALLS_PLATFORM, T_PLATFORM_BASE)
     nominal = kuka_kr500()
-    T_world_base_plan = nominal.T_world_base
-    T_world_platform_plan = T_world_base_plan @ invert(T_PLATFORM_BASE)
-
-    # hall coverage (true cameras) and platform accuracy over the covered hall (estimated cameras)
-    g = np.arange(coverage_step_mm / 2, HALL, coverage_step_mm)
-    gx, gy = np.meshgrid(g, g)
-    grid = np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, 1100.0)], axis=1)
-    covered = view_counts(cams_true, grid) >= 2
-    # platform placements: centres at least PLATFORM_WALL_MARGIN_MM from the walls (its footprint)
-    g2 = np.arange(PLATFORM_WALL_MARGIN_MM, HALL - PLATFORM_WALL_MARGIN_MM + 1.0, coverage_step_mm)
-    px_, py_ = np.meshgrid(g2, g2)
-    placements = np.stack([px_.ravel(), py_.ravel()], axis=1)
-    hall_errors, hall_fixed = [], 0
-    for p in placements:
-        T_wp = from_xyz_euler([p[0], p[1], 0.0], [0.0, 0.0, rng.uniform(-np.pi, np.pi)])
-        balls = apply(T_wp, BALLS_PLATFORM)
-        fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
-        if fix.success and fix.T_world_platform is not None:
-            hall_fixed += 1
-            hall_errors.append(np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp[:3, 3]))
-    hall_errors_a = np.array(hall_errors)
-
-    st = _station()
-    T_world_target_meas = forward_kinematics(nominal, Q_MEASURE) @ st.T_tcp_target
-    T_world_station = T_world_target_meas @ invert(st.plan_goal)
-    plan = GuidancePlan(
-        T_world_station=T_world_station,
-        T_station_camera=T_STATION_CAMERA,
-        T_station_target_goal=st.plan_goal,
-        T_tcp_target=st.T_tcp_target,
-        T_target_marker=T_TARGET_MARKER,
-    )
-    truth_model = kuka_kr500_paper_truth()
-    mk = RingMarker()
-    # true mountings: fixed for the experiment (one workcell), a few tenths of a mm off
-    T_station_camera_true = _perturb(T_STATION_CAMERA, rng, 0.1, np.radians(0.02))
-    T_tcp_target_true = _perturb(st.T_tcp_target, rng, 0.3, np.radians(0.05))
-    T_target_marker_true = _perturb(T_TARGET_MARKER, rng, 0.1, np.radians(0.05))
-
-    n = trials
-    parking = np.full(n, np.nan)
-    plat_err = np.full(n, np.nan)
-    base_err = np.full(n, np.nan)
-    final_off = np.full(n, np.nan)
-    station_um = np.full(n, np.nan)
-    success = np.zeros(n, dtype=bool)
-    corrections = np.zeros(n, dtype=int)
-    status: list[str] = []
-    marker_errs: list[float] = []
+    hall = _survey_hall(cams_true, ircal.cameras, PlatformMarkers(BALLS_PLATFORM, T_PLATFORM_BASE), coverage_step_mm, rng)
+    scene = _scene(nominal, rng)
+    runs: list[_Trial] = []
     example: NDArray[np.uint8] | None = None
-    for i in range(n):
-        r = max_parking_error_mm * np.sqrt(rng.uniform())
-        phi = rng.uniform(-np.pi, np.pi)
-        yaw = np.radians(rng.uniform(-max_parking_yaw_deg, max_parking_yaw_deg))
-        parking[i] = r
-        T_wp_true = translation([r * np.cos(phi), r * np.sin(phi), 0.0]) @ T_world_platform_plan
-        c = T_wp_true[:3, 3]
-        T_wp_true = translation(c) @ rot_z(yaw) @ translation(-c) @ T_wp_true
-        T_wb_true = T_wp_true @ T_PLATFORM_BASE
-        balls = apply(T_wp_true, BALLS_PLATFORM)
-        fix = locate_platform(cams, observe_points(cams_true, balls, pixel_sigma=IR_PIXEL_SIGMA, rng=rng), markers)
-        if not fix.success or fix.T_world_base is None or fix.T_world_platform is None:
-            status.append(f"platform_{fix.status}")
-            if progress:
-                progress(i + 1, n)
-            continue
-        plat_err[i] = np.linalg.norm(fix.T_world_platform[:3, 3] - T_wp_true[:3, 3])
-        base_err[i] = np.linalg.norm(fix.T_world_base[:3, 3] - T_wb_true[:3, 3])
-        controller = NominalArm(nominal.with_base(fix.T_world_base if rough_base == "ir" else T_world_base_plan))
-        true_arm = truth_model.with_base(T_wb_true)
-        cell = SimulatedCell(
-            true_tcp=partial(forward_kinematics, true_arm),
-            T_world_station=T_world_station,
-            T_station_camera=T_station_camera_true,
-            T_tcp_target=T_tcp_target_true,
-            T_target_marker=T_target_marker_true,
-            camera=CCD,
-            marker=mk,
-            in_range=st.in_range,
-            pixel_sigma=0.2,
-            render=i < render_trials,
-            render_cache={} if i < render_trials and example is None else None,  # the example: the first view again
+    for i in range(trials):
+        runs.append(
+            _run_trial(
+                scene,
+                cams_true,
+                ircal.cameras,
+                nominal,
+                max_parking_error_mm=max_parking_error_mm,
+                max_parking_yaw_deg=max_parking_yaw_deg,
+                planned_base=rough_base == "planned",
+                render=i < render_trials,
+                want_example=example is None,
+                rng=rng,
+            )
         )
-        res: GuidanceResult = guide_to_station(controller, partial(cell.read, rng=rng), plan, Q_MEASURE)
-        status.append(res.status)
-        success[i] = res.success
-        corrections[i] = res.corrections
-        for q, m in zip(res.q, res.marker_world, strict=True):
-            if np.isfinite(m).all():
-                marker_errs.append(float(np.linalg.norm(m - cell.T_world_marker(q)[:3, 3])))
-        if res.q.shape[0]:
-            T_st = cell.T_station_target(res.q[-1])
-            final_off[i] = np.linalg.norm(T_st[:3, 3] - st.plan_goal[:3, 3])
-            if res.success and st.measure_um is not None:
-                station_um[i] = st.measure_um(T_st, rng)
-        if example is None and i < render_trials and res.q.shape[0]:
-            img = cell.image(res.q[0], rng)
-            example = draw_marker_detection(img, CCD, detect_marker(img, CCD, mk))
+        example = runs[-1].example if example is None else example
         if progress:
-            progress(i + 1, n)
-
+            progress(i + 1, trials)
     m1, m1_missing = marker_accuracy(rng, n=marker_checks)
-    summary: dict[str, Any] = {
-        "trials": n,
+    arrays = _trial_arrays(runs)
+    setup = {
+        "trials": trials,
         "seed": seed,
-        "station_model": st.model,
+        "station_model": scene.station.model,
         "max_parking_error_mm": max_parking_error_mm,
         "max_parking_yaw_deg": max_parking_yaw_deg,
         "rough_base": rough_base,
-        "success_rate": float(success.mean()),
+    }
+    summary = _guidance_summary(setup, arrays, ircal, hall)
+    summary["marker_1m"] = {"error_mm": _stats(m1), "not_found": m1_missing, "images": marker_checks}
+    summary["rendered_trials"] = min(render_trials, trials)
+    summary["ccd_fast_path_pixel_sigma"] = 0.2
+    return GuidanceExperiment(summary=summary, **arrays, example_image=example)
+
+
+def _trial_arrays(runs: list[_Trial]) -> dict[str, Any]:
+    """The per-trial arrays of :class:`GuidanceExperiment` (NaN where a trial did not get that far)."""
+    g = [t.guidance for t in runs]
+    return {
+        "parking_error_mm": np.array([t.parking_mm for t in runs], dtype=float),
+        "platform_error_mm": np.array([t.platform_error_mm for t in runs], dtype=float),
+        "base_error_mm": np.array([t.base_error_mm for t in runs], dtype=float),
+        "marker_error_mm": np.array([e for t in runs for e in t.marker_errors_mm]),
+        "final_offset_mm": np.array([t.final_offset_mm for t in runs], dtype=float),
+        "station_error_um": np.array([t.station_error_um for t in runs], dtype=float),
+        "guided": np.array([r is not None and r.success for r in g], dtype=bool),
+        "corrections": np.array([0 if r is None else r.corrections for r in g], dtype=int),
+        "statuses": tuple(t.status for t in runs),
+    }
+
+
+def _guidance_summary(setup: dict[str, Any], arrays: dict[str, Any], ircal: IRCalibration, hall: _HallSurvey) -> dict[str, Any]:
+    """The JSON figures of the trials, the IR calibration and the hall survey (after the ``setup`` keys)."""
+    guided, corrections, statuses = arrays["guided"], arrays["corrections"], list(arrays["statuses"])
+    return {
+        **setup,
+        "success_rate": float(guided.mean()),
         "iterations": {
-            "mean": float(corrections[success].mean()) if success.any() else None,
-            "max": int(corrections[success].max()) if success.any() else None,
+            "mean": float(corrections[guided].mean()) if guided.any() else None,
+            "max": int(corrections[guided].max()) if guided.any() else None,
         },
-        "platform_error_mm": _stats(plat_err),
-        "base_error_mm": _stats(base_err),
-        "marker_error_mm": _stats(np.array(marker_errs)),
-        "final_offset_mm": _stats(final_off),
-        "station_error_um": _stats(station_um),
-        "status_counts": {s: status.count(s) for s in sorted(set(status))},
+        "platform_error_mm": _stats(arrays["platform_error_mm"]),
+        "base_error_mm": _stats(arrays["base_error_mm"]),
+        "marker_error_mm": _stats(arrays["marker_error_mm"]),
+        "final_offset_mm": _stats(arrays["final_offset_mm"]),
+        "station_error_um": _stats(arrays["station_error_um"]),
+        "status_counts": {s: statuses.count(s) for s in sorted(set(statuses))},
         "ir_calibration": {
             "position_error_mm": _stats(ircal.position_error_mm),
             "rotation_error_mrad": _stats(ircal.rotation_error_rad * 1000.0),
             "rms_px": _stats(ircal.rms_px),
         },
-        "hall_coverage": {
-            "grid_step_mm": coverage_step_mm,
-            "fraction_seen_by_2_cameras": float(covered.mean()),
-            "platform_wall_margin_mm": PLATFORM_WALL_MARGIN_MM,
-            "fraction_platform_located": hall_fixed / placements.shape[0],
-            "platform_error_mm": _stats(hall_errors_a),
-        },
-        "marker_1m": {"error_mm": _stats(m1), "not_found": m1_missing, "images": marker_checks},
-        "rendered_trials": min(render_trials, n),
-        "ccd_fast_path_pixel_sigma": 0.2,
+        "hall_coverage": hall.summary(),
     }
-    return GuidanceExperiment(
-        summary=summary,
-        parking_error_mm=parking,
-        platform_error_mm=plat_err,
-        base_error_mm=base_err,
-        marker_error_mm=np.array(marker_errs),
-        final_offset_mm=final_off,
-        station_error_um=station_um,
-        success=success,
-        corrections=corrections,
-        status=tuple(status),
-        example_image=example,
-    )
