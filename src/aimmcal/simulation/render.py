@@ -84,6 +84,15 @@ def render_planar(
     Returns
     -------
     (height, width) float array
+
+    Notes
+    -----
+    The steps: the region of interest around the projected plate (:func:`_plate_roi`); the
+    undistorted rays there (:func:`ray_field`, bilinearly interpolated at the sub-samples: the
+    ray field is smooth, and undistortion is the cost); each ray's intersection with the plane
+    and the shade seen there (:class:`_PlaneSampler`). On a uniform background with
+    ``supersample`` > 1 only the pixels near an edge are supersampled (:func:`_render_edges`);
+    otherwise every sub-sample is computed (:func:`_render_all`).
     """
     T = check_transform(T_camera_plane, "T_camera_plane")
     if supersample < 1:
@@ -92,10 +101,34 @@ def render_planar(
     out = np.full((h, w), float(background)) if image is None else np.array(image, dtype=float, copy=True)
     if out.shape != (h, w):
         raise DataError(f"image must be {h}x{w}, got {out.shape}", source="render_planar")
-    T_plane_camera = invert(T)
-    back = T_plane_camera[2, 3] > 0  # camera on the +z side sees the back of the plate
-    x0, x1, y0, y1 = target.extent
-    # region of interest: projected plate outline, padded; whole image if it crosses the camera plane
+    outline_px, roi = _plate_roi(camera, T, target.extent)
+    u0, u1, v0, v1 = roi
+    if u1 <= u0 or v1 <= v0:
+        return out
+    sampler = _PlaneSampler(T, target, back=bool(invert(T)[2, 3] > 0))  # camera on the +z side sees the back of the plate
+    if image is None and supersample > 1:
+        near = None
+        if not np.isnan(outline_px).any():
+            # the pixels that can see the plate or feed an edge pixel's samples: within NEAR_OUTLINE_PX of
+            # its projected outline (the corners in order around the rectangle); the others see the background
+            ring = np.r_[0:9, 27:36, 17:8:-1, 26:17:-1]
+            near = _near_outline(outline_px[ring], u0 - 1, v0 - 1, (v1 - v0 + 2, u1 - u0 + 2), NEAR_OUTLINE_PX)
+        xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1, where=near)
+        _render_edges(out, roi, xy, near, sampler, float(background), supersample)
+    else:
+        xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1)
+        _render_all(out, roi, xy, sampler, background, supersample, uniform=image is None)
+    return out
+
+
+def _plate_roi(camera: Camera, T: Array, extent: tuple[float, float, float, float]) -> tuple[Array, tuple[int, int, int, int]]:
+    """The plate outline's pixels ``(36, 2)`` and the region of interest ``(u0, u1, v0, v1)`` (``u1``, ``v1`` exclusive).
+
+    The region is the projected outline (9 points per side) padded by 4 px and 3 % of its size,
+    clipped to the image; the whole image when the outline crosses the camera plane.
+    """
+    h, w = camera.height, camera.width
+    x0, x1, y0, y1 = extent
     xs, ys = np.linspace(x0, x1, 9), np.linspace(y0, y1, 9)
     outline = np.concatenate(
         [
@@ -106,40 +139,35 @@ def render_planar(
         ]
     )
     outline = np.concatenate([outline, np.zeros((outline.shape[0], 1))], axis=1)
-    pr = project(camera.at_origin, apply(T, outline))
-    if np.isnan(pr.pixels).any():
-        u0, u1, v0, v1 = 0, w, 0, h
-    else:
-        pad = 4 + 0.03 * (pr.pixels.max(0) - pr.pixels.min(0)).max()
-        u0 = int(np.clip(np.floor(pr.pixels[:, 0].min() - pad), 0, w))
-        u1 = int(np.clip(np.ceil(pr.pixels[:, 0].max() + pad) + 1, 0, w))
-        v0 = int(np.clip(np.floor(pr.pixels[:, 1].min() - pad), 0, h))
-        v1 = int(np.clip(np.ceil(pr.pixels[:, 1].max() + pad) + 1, 0, h))
-    if u1 <= u0 or v1 <= v0:
-        return out
-    s = supersample
-    offs = (np.arange(s) + 0.5) / s - 0.5
-    # undistorted rays at the pixel centres of the ROI (and one pixel around), interpolated
-    # bilinearly at the sub-samples: the ray field is smooth, and undistortion is the cost
-    # (the camera's field is kept for its next image: see ray_field)
-    edge_only = image is None and s > 1
-    near = None
-    if edge_only and not np.isnan(pr.pixels).any():
-        # the pixels that can see the plate or feed an edge pixel's samples: within NEAR_OUTLINE_PX of
-        # its projected outline (the corners in order around the rectangle); the others see the background
-        ring = np.r_[0:9, 27:36, 17:8:-1, 26:17:-1]
-        near = _near_outline(pr.pixels[ring], u0 - 1, v0 - 1, (v1 - v0 + 2, u1 - u0 + 2), NEAR_OUTLINE_PX)
-    xy = ray_field(camera, u0 - 1, u1 + 1, v0 - 1, v1 + 1, where=near)
-    # ray (rx, ry, 1) meets the plane z = 0 of T (normal n, point t, camera frame) at λ
-    n = T[:3, 2]
-    t = T[:3, 3]
-    R = T[:3, :3]
+    px = project(camera.at_origin, apply(T, outline)).pixels
+    if np.isnan(px).any():
+        return px, (0, w, 0, h)
+    pad = 4 + 0.03 * (px.max(0) - px.min(0)).max()
+    u0 = int(np.clip(np.floor(px[:, 0].min() - pad), 0, w))
+    u1 = int(np.clip(np.ceil(px[:, 0].max() + pad) + 1, 0, w))
+    v0 = int(np.clip(np.floor(px[:, 1].min() - pad), 0, h))
+    v1 = int(np.clip(np.ceil(px[:, 1].max() + pad) + 1, 0, h))
+    return px, (u0, u1, v0, v1)
 
-    tn = t @ n
-    R00, R10, R20, R01, R11, R21 = R[0, 0], R[1, 0], R[2, 0], R[0, 1], R[1, 1], R[2, 1]
 
-    def sample_values(rx: Array, ry: Array, bg: float | Array) -> Array:
-        """The intensity seen along rays ``(rx, ry, 1)`` (any shape; ``bg`` where no plate is hit)."""
+@dataclass(frozen=True)
+class _PlaneSampler:
+    """The intensity seen along camera rays ``(rx, ry, 1)``: the ray meets the plane ``z = 0`` of ``T`` at λ.
+
+    With the plane's normal ``n`` and point ``t`` (camera frame), ``λ = t·n / (r·n)``; the hit is
+    ``R^T (λ r - t)`` in plane coordinates, shaded by the target (its back value when ``back``).
+    """
+
+    T: Array
+    target: PlanarTarget
+    back: bool
+
+    def __call__(self, rx: Array, ry: Array, bg: float | Array) -> Array:
+        """The values along the rays (any shape; ``bg`` where no plate is hit)."""
+        T, target = self.T, self.target
+        n, t, R = T[:3, 2], T[:3, 3], T[:3, :3]
+        x0, x1, y0, y1 = target.extent
+        tn = t @ n
         # in place where the plain expressions would make temporaries: the same operations in the same order
         denom = rx * n[0]
         denom += ry * n[1]
@@ -154,18 +182,18 @@ def render_planar(
         dy = lam * ry
         dy -= t[1]
         dz = lam - t[2]
-        px = dx * R00  # plane coordinates: dx R00 + dy R10 + dz R20, …
-        px += dy * R10
-        px += dz * R20
-        py = dx * R01
-        py += dy * R11
-        py += dz * R21
+        px = dx * R[0, 0]  # plane coordinates: dx R00 + dy R10 + dz R20, …
+        px += dy * R[1, 0]
+        px += dz * R[2, 0]
+        py = dx * R[0, 1]
+        py += dy * R[1, 1]
+        py += dz * R[2, 1]
         on = px >= x0
         on &= px <= x1
         on &= py >= y0
         on &= py <= y1
         on &= hit
-        if back:
+        if self.back:
             val = np.full(px.shape, float(target.back_value))
         else:
             off = ~on
@@ -175,88 +203,139 @@ def render_planar(
         on &= ~np.isnan(val)
         return np.where(on, val, bg)
 
+
+def _centre_values(xy: NDArray[np.float32], near: NDArray[np.bool_] | None, sampler: _PlaneSampler, background: float) -> Array:
+    """The value seen at every pixel centre of the ray field (only where ``near``; ``background`` elsewhere)."""
+    band = max(1, RENDER_BAND_SAMPLES // xy.shape[1])  # bands of rows that stay in the cache (values per ray)
+    if near is None:
+        lab = np.empty(xy.shape[:2])
+        for r0 in range(0, xy.shape[0], band):
+            rows_xy = xy[r0 : r0 + band]
+            lab[r0 : r0 + band] = sampler(rows_xy[..., 0].astype(float), rows_xy[..., 1].astype(float), background)
+        return lab
+    lab = np.full(xy.shape[:2], background)
+    for r0 in range(0, xy.shape[0], band):
+        sel = near[r0 : r0 + band]
+        rays_near = xy[r0 : r0 + band][sel]  # (k, 2)
+        if rays_near.shape[0]:
+            lab[r0 : r0 + band][sel] = sampler(rays_near[:, 0].astype(float), rays_near[:, 1].astype(float), background)
+    return lab
+
+
+def _uniform_pixels(lab: Array) -> NDArray[np.bool_]:
+    """Pixels (the ROI: ``lab`` without its one-pixel ring) whose 5 × 5 neighbourhood of centres is uniform.
+
+    A pixel whose 3 × 3 neighbourhood of centres all see the same value lies inside one uniform
+    patch of the scene (its samples are within half a pixel of its centre; a patch edge crossing
+    them would separate some of these nine centres, unless the scene has features narrower than
+    about a pixel); the same for its 8 neighbours (where they exist) is the margin for slivers.
+    """
+    hs, ws = lab.shape[0] - 2, lab.shape[1] - 2
+    centre = lab[1:-1, 1:-1]
+    same = np.ones((hs + 2, ws + 2), dtype=bool)  # 3 × 3 neighbourhood uniform (ROI and its ring)
+    same[1:-1, 1:-1] = False
+    inner = np.ones((hs, ws), dtype=bool)
+    for di in (0, 1, 2):
+        for dj in (0, 1, 2):
+            inner &= lab[di : di + hs, dj : dj + ws] == centre
+    same[1:-1, 1:-1] = inner
+    uniform = inner.copy()
+    for di in (0, 1, 2):
+        for dj in (0, 1, 2):
+            uniform &= same[di : di + hs, dj : dj + ws]
+    return uniform
+
+
+def _render_edges(
+    out: Array,
+    roi: tuple[int, int, int, int],
+    xy: NDArray[np.float32],
+    near: NDArray[np.bool_] | None,
+    sampler: _PlaneSampler,
+    background: float,
+    s: int,
+) -> None:
+    """Supersampling only where it can matter, into ``out`` (uniform background).
+
+    Every pixel of a uniform neighbourhood (:func:`_uniform_pixels`) has its centre's value at each
+    of its samples; the other pixels get every sample computed, exactly as :func:`_render_all`.
+    Every pixel's mean of its ``s × s`` samples is added as numpy's mean over the sample axes of
+    the whole pass adds them: each row of samples left to right, then the row sums top to bottom,
+    divided by s² (checked bitwise against that pass in tests/vision/test_render_speed.py).
+    """
+    u0, u1, v0, v1 = roi
     ws, hs = u1 - u0, v1 - v0
-    if edge_only:
-        # Supersampling only where it can matter. The value seen at every pixel centre of the ROI and
-        # of a one-pixel ring around it (the ray field's own samples): a pixel whose 3×3 neighbourhood
-        # of centres all see the same value lies inside one uniform patch of the scene (its samples are
-        # within half a pixel of its centre; a patch edge crossing them would separate some of these
-        # nine centres, unless the scene has features narrower than about a pixel), so each of its
-        # samples has that value; the other pixels get every sample computed, exactly as below.
-        if near is None:
-            lab = np.empty(xy.shape[:2])
-            band = max(1, RENDER_BAND_SAMPLES // xy.shape[1])  # bands of rows that stay in the cache (values per ray)
-            for r0 in range(0, xy.shape[0], band):
-                rows_xy = xy[r0 : r0 + band]
-                lab[r0 : r0 + band] = sample_values(rows_xy[..., 0].astype(float), rows_xy[..., 1].astype(float), float(background))
-        else:
-            lab = np.full(xy.shape[:2], float(background))
-            band = max(1, RENDER_BAND_SAMPLES // xy.shape[1])  # bands of rows that stay in the cache
-            for r0 in range(0, xy.shape[0], band):
-                sel = near[r0 : r0 + band]
-                rays_near = xy[r0 : r0 + band][sel]  # (k, 2)
-                if rays_near.shape[0]:
-                    lab[r0 : r0 + band][sel] = sample_values(
-                        rays_near[:, 0].astype(float), rays_near[:, 1].astype(float), float(background)
-                    )
-        centre = lab[1:-1, 1:-1]
-        same = np.ones((hs + 2, ws + 2), dtype=bool)  # 3 × 3 neighbourhood uniform (ROI and its ring)
-        same[1:-1, 1:-1] = False
-        inner = np.ones((hs, ws), dtype=bool)
-        for di in (0, 1, 2):
-            for dj in (0, 1, 2):
-                inner &= lab[di : di + hs, dj : dj + ws] == centre
-        same[1:-1, 1:-1] = inner
-        # and the same for the 8 neighbours (a 5 × 5 neighbourhood where they exist): margin for slivers
-        uniform = inner.copy()
-        for di in (0, 1, 2):
-            for dj in (0, 1, 2):
-                uniform &= same[di : di + hs, dj : dj + ws]
-        ei, ej = np.nonzero(~uniform)  # pixels to supersample (ROI-relative)
-        # every pixel's mean of its s × s samples, added as numpy's mean over the sample axes of the
-        # whole pass adds them: each row of samples left to right, then the row sums top to bottom,
-        # divided by s² (checked bitwise against that pass in tests/vision/test_render_speed.py)
-        acc = out[v0:v1, u0:u1]  # written in place
-        band = max(1, RENDER_BAND_SAMPLES // ws)  # bands of rows that stay in the cache
-        for r0 in range(0, hs, band):
-            acc[r0 : r0 + band] = _mean_of_equal_samples(centre[r0 : r0 + band], s, s)
-        if ei.size:
-            su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
-            sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
-            # the sample positions as one flat list, laid out in rows of REMAP_COLS (remap's maps must have
-            # fewer than 2^15 rows and columns); each sample is interpolated on its own, as in the whole pass
-            m = ei.size * s * s
-            cols = min(m, REMAP_COLS)
-            mu = np.zeros(-(-m // cols) * cols, dtype=np.float32)
-            mv = np.zeros_like(mu)
-            mu[:m] = np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(-1)
-            mv[:m] = np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(-1)
-            mu, mv = mu.reshape(-1, cols), mv.reshape(-1, cols)
-            rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            rx, ry = rx.reshape(-1)[:m], ry.reshape(-1)[:m]
-            vals = np.empty(m)
-            for k0 in range(0, m, RENDER_BAND_SAMPLES):  # in pieces that stay in the cache (values per sample)
-                k1 = min(m, k0 + RENDER_BAND_SAMPLES)
-                vals[k0:k1] = sample_values(rx[k0:k1].astype(float), ry[k0:k1].astype(float), float(background))
-            acc[ei, ej] = _mean_of_samples(vals.reshape(ei.size, s, s))
-        return out
+    lab = _centre_values(xy, near, sampler, background)
+    centre = lab[1:-1, 1:-1]
+    ei, ej = np.nonzero(~_uniform_pixels(lab))  # pixels to supersample (ROI-relative)
+    acc = out[v0:v1, u0:u1]  # written in place
+    band = max(1, RENDER_BAND_SAMPLES // ws)  # bands of rows that stay in the cache
+    for r0 in range(0, hs, band):
+        acc[r0 : r0 + band] = _mean_of_equal_samples(centre[r0 : r0 + band], s, s)
+    if ei.size:
+        rx, ry = _edge_sample_rays(xy, ei, ej, u0, v0, s)
+        m = rx.size
+        vals = np.empty(m)
+        for k0 in range(0, m, RENDER_BAND_SAMPLES):  # in pieces that stay in the cache (values per sample)
+            k1 = min(m, k0 + RENDER_BAND_SAMPLES)
+            vals[k0:k1] = sampler(rx[k0:k1].astype(float), ry[k0:k1].astype(float), background)
+        acc[ei, ej] = _mean_of_samples(vals.reshape(ei.size, s, s))
+
+
+def _edge_sample_rays(xy: NDArray[np.float32], ei: Array, ej: Array, u0: int, v0: int, s: int) -> tuple[Array, Array]:
+    """The rays ``(rx, ry)`` (flat, ``len(ei)·s²``) at the ``s × s`` sub-samples of ROI pixels ``(ei, ej)``.
+
+    ``xy`` is the ray field of the ROI and its one-pixel ring (its pixel ``(0, 0)`` is image pixel ``(u0 - 1, v0 - 1)``).
+
+    The sample positions are one flat list laid out in rows of ``REMAP_COLS`` (:func:`cv2.remap`'s
+    maps must have fewer than 2^15 rows and columns); each sample is interpolated on its own.
+    """
+    offs = (np.arange(s) + 0.5) / s - 0.5
+    su = ((ej + u0)[:, None] + offs[None, :] - (u0 - 1)).astype(np.float32)  # (m, s) along u
+    sv = ((ei + v0)[:, None] + offs[None, :] - (v0 - 1)).astype(np.float32)  # (m, s) along v
+    m = ei.size * s * s
+    cols = min(m, REMAP_COLS)
+    mu = np.zeros(-(-m // cols) * cols, dtype=np.float32)
+    mv = np.zeros_like(mu)
+    mu[:m] = np.broadcast_to(su[:, None, :], (ei.size, s, s)).reshape(-1)
+    mv[:m] = np.broadcast_to(sv[:, :, None], (ei.size, s, s)).reshape(-1)
+    mu, mv = mu.reshape(-1, cols), mv.reshape(-1, cols)
+    rx = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    ry = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return rx.reshape(-1)[:m], ry.reshape(-1)[:m]
+
+
+def _render_all(
+    out: Array,
+    roi: tuple[int, int, int, int],
+    xy: NDArray[np.float32],
+    sampler: _PlaneSampler,
+    background: float,
+    s: int,
+    *,
+    uniform: bool,
+) -> None:
+    """Every ``s × s`` sub-sample of every ROI pixel, averaged into ``out`` (over its values when not ``uniform``).
+
+    In bands of pixel rows small enough for the cache: every sample is computed on its own and
+    every pixel averages its own samples, so the bands give the image one whole pass would.
+    """
+    u0, u1, v0, v1 = roi
+    ws = u1 - u0
+    offs = (np.arange(s) + 0.5) / s - 0.5
     uu = (np.arange(u0, u1)[:, None] + offs[None, :]).reshape(-1) - (u0 - 1)
     vv = (np.arange(v0, v1)[:, None] + offs[None, :]).reshape(-1) - (v0 - 1)
     mu, mv = np.meshgrid(uu.astype(np.float32), vv.astype(np.float32))
     rx_all = cv2.remap(np.ascontiguousarray(xy[..., 0]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     ry_all = cv2.remap(np.ascontiguousarray(xy[..., 1]), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    # bands of pixel rows small enough for the cache: every sample is computed on its own and every
-    # pixel averages its own samples, so the bands give the image one whole pass would
     band = max(1, RENDER_BAND_SAMPLES // (ws * s * s))
     for r0 in range(v0, v1, band):
         r1 = min(v1, r0 + band)
         rows = slice((r0 - v0) * s, (r1 - v0) * s)
         # a uniform background (no ``image`` given) is one number: no per-sample copy of it
-        bg = float(background) if image is None else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
-        samples = sample_values(rx_all[rows].astype(float), ry_all[rows].astype(float), bg)
+        bg = float(background) if uniform else np.repeat(np.repeat(out[r0:r1, u0:u1], s, axis=0), s, axis=1)
+        samples = sampler(rx_all[rows].astype(float), ry_all[rows].astype(float), bg)
         out[r0:r1, u0:u1] = samples.reshape(r1 - r0, s, ws, s).mean(axis=(1, 3))
-    return out
 
 
 def _mean_of_equal_samples(c: Array, s_rows: int, s_cols: int) -> Array:
