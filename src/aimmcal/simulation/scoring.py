@@ -16,6 +16,7 @@ from aimmcal.evaluation import ErrorStats
 from aimmcal.iso9283 import iso9283_of_arm, iso9283_test_configurations
 from aimmcal.kinematics.fk import tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.result import Result
 from aimmcal.simulation.arm import gravity_deflection, grown, structure_motion
 from aimmcal.simulation.twin import DigitalTwin
 from aimmcal.transforms import Array, invert
@@ -23,8 +24,12 @@ from aimmcal.workflow.online import OnlineRun, pre_pose
 
 
 @dataclass(frozen=True, eq=False)
-class Scores:
-    """How wrong the procedure was, by the twin's truth (mm)."""
+class Scores(Result):
+    """How wrong the procedure was, by the twin's truth (mm).
+
+    Scoring cannot fail: ``success`` is True, ``status`` ``"scored"``, ``message`` the mean
+    task-pose error before and after.
+    """
 
     before: ErrorStats
     after: ErrorStats
@@ -42,6 +47,18 @@ class Scores:
     #: With a task volume: the calibration over the whole joint space, {"before", "after"[,
     #: "geometric_only"]} (ErrorStats)
     joint_space: dict | None = None
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "scored"
+
+    @property
+    def message(self) -> str:
+        return f"task-pose error {self.before.mean:.4f} mm before, {self.after.mean:.4f} mm after"
 
 
 def _rp(twin: DigitalTwin, controller: KinematicModel, task_q: Array, workstation: str, rng: np.random.Generator) -> float:
@@ -80,9 +97,45 @@ def task_visits(twin: DigitalTwin, run: OnlineRun, q: Array, workstation: str, r
 
 
 def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores:
-    """Score ``run`` against ``twin``'s truth; ``rng`` draws the scoring visits' repeatability."""
-    ws = run.workshop
-    ws1 = ws.workstations[0].name
+    """Score ``run`` against ``twin``'s truth; ``rng`` draws the scoring visits' repeatability.
+
+    The draws, in order: the task visits (:func:`_task_errors`), the second workstation's
+    (:func:`_second_errors`), the ISO 9283 cube's stream, the repeatability figure's when the
+    cube is not reached, the joint-space comparison set's stream (:func:`_joint_space_errors`).
+    """
+    ws1 = run.workshop.workstations[0].name
+    before, after, geo, compensated = _task_errors(twin, run, ws1, rng)
+    second_before, second_after = _second_errors(twin, run, rng)
+    plat, base, station, cam = _location_errors(twin, run)
+    truth = twin.true_geometry(ws1)
+    errors = _error_sources(twin, run, ws1, plat)
+    iso = _iso9283(twin, run, ws1, np.random.default_rng(rng.integers(2**63)))
+    if twin.budget.arm.repeatability_urad > 0:
+        # one RP figure: the standard's, of the arm commanded by the nominal model (the cube's poses
+        # reached by position-only IK where the full pose is not reachable)
+        errors["robot_repeatability_mm"] = iso["before"]["RP_mm"] if iso else _rp(twin, run.controller, run.task_q, ws1, rng)
+    return Scores(
+        before=before,
+        after=after,
+        compensated=compensated,
+        geometric_only=geo,
+        second_before=second_before,
+        second_after=second_after,
+        joint_space=_joint_space_errors(twin, run, ws1, rng),
+        platform_error_mm=plat,
+        base_error_mm=base,
+        station_error_mm=station,
+        ir_camera_position_error_mm_max=max(cam) if cam else float("nan"),
+        truth_at_first=truth,
+        errors=errors,
+        iso9283=iso,
+    )
+
+
+def _task_errors(
+    twin: DigitalTwin, run: OnlineRun, ws1: str, rng: np.random.Generator
+) -> tuple[ErrorStats, ErrorStats, ErrorStats | None, ErrorStats]:
+    """Task-pose errors of the nominal, calibrated and geometric-only models; the compensated poses against their goals."""
     actual = task_visits(twin, run, run.task_q, ws1, rng)
     before = ErrorStats.of(np.linalg.norm(actual - tcp_position(run.controller, run.task_q), axis=1))
     after = ErrorStats.of(np.linalg.norm(actual - tcp_position(run.result.model, run.task_q), axis=1))
@@ -92,12 +145,23 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     ok = run.compensation.success
     reached = task_visits(twin, run, run.compensation.q[ok], ws1, rng)
     compensated = ErrorStats.of(np.linalg.norm(reached - run.desired[ok, :3, 3], axis=1))
-    second_before = second_after = None
-    if run.second_result is not None:
-        ws2 = ws.workstations[1].name
-        a2 = task_visits(twin, run, run.second_task_q, ws2, rng)
-        second_before = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_controller, run.second_task_q), axis=1))
-        second_after = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_result.model, run.second_task_q), axis=1))
+    return before, after, geo, compensated
+
+
+def _second_errors(twin: DigitalTwin, run: OnlineRun, rng: np.random.Generator) -> tuple[ErrorStats | None, ErrorStats | None]:
+    """The second workstation's task-pose errors before and after (None without one)."""
+    if run.second_result is None:
+        return None, None
+    ws2 = run.workshop.workstations[1].name
+    a2 = task_visits(twin, run, run.second_task_q, ws2, rng)
+    second_before = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_controller, run.second_task_q), axis=1))
+    second_after = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_result.model, run.second_task_q), axis=1))
+    return second_before, second_after
+
+
+def _location_errors(twin: DigitalTwin, run: OnlineRun) -> tuple[dict[str, float], dict[str, float], dict[str, float], list[float]]:
+    """Position errors (mm) of the located platforms, rough bases, stations and IR cameras (eq. 7) against the truth."""
+    ws = run.workshop
     T_base_platform = invert(ws.T_platform_base)
     plat = {
         k: float(np.linalg.norm((T @ T_base_platform)[:3, 3] - twin.T_world_platform[k][:3, 3])) for k, T in run.rough_base.items()
@@ -110,9 +174,12 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     cam = [
         float(np.linalg.norm(c.T_world_camera[:3, 3] - t.T_world_camera[:3, 3]))
         for c, t in zip(run.ir_cameras, twin.world.ir_cameras, strict=True)
-    ]  # the procedure's eq. 7 against the truth
-    truth = twin.true_geometry(ws1)
-    # the size of each simulated error source
+    ]
+    return plat, base, station, cam
+
+
+def _error_sources(twin: DigitalTwin, run: OnlineRun, ws1: str, plat: dict[str, float]) -> dict:
+    """The size of each simulated error source (``errors`` of the results JSON; the repeatability is set by :func:`score`)."""
     arm = twin.budget.arm
     g = twin.arm(ws1).geometry
     p_rigid = tcp_position(g, run.task_q)
@@ -121,10 +188,10 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     p_warm = tcp_position(grown(g, arm, twin.minutes), run.task_q)
     b = twin.budget
     bend, _ = structure_motion(g, run.task_q, twin.budget.only("arm.link_bending").arm, twin.minutes)
-    errors = {
+    return {
         "profile": b.profile,
         "sources": b.source_figures(),
-        "robot_repeatability_mm": 0.0,  # the ISO 9283 RP of the nominal-commanded cube, below
+        "robot_repeatability_mm": 0.0,  # the ISO 9283 RP of the nominal-commanded cube (score)
         "compliance_max_mm": float(np.linalg.norm(p_bent - p_rigid, axis=1).max()),
         "thermal_max_mm": float(np.linalg.norm(p_warm - p_cold, axis=1).max()),
         "link_bending_max_mm": float(np.linalg.norm(bend, axis=1).max()) if arm.link_bending else 0.0,
@@ -135,36 +202,19 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
         "station_geometry_sigma_um": b.stations.geometry_tolerance_um / 2.0,
         "ir_platform_error_mm": max(plat.values()),
     }
-    iso = _iso9283(twin, run, ws1, np.random.default_rng(rng.integers(2**63)))
-    if arm.repeatability_urad > 0:
-        # one RP figure: the standard's, of the arm commanded by the nominal model (the cube's poses
-        # reached by position-only IK where the full pose is not reachable)
-        errors["robot_repeatability_mm"] = iso["before"]["RP_mm"] if iso else _rp(twin, run.controller, run.task_q, ws1, rng)
-    joint = None
-    if run.joint_space_q is not None:  # the run's comparison set, drawn last (the stream above is unchanged)
-        aj = task_visits(twin, run, run.joint_space_q, ws1, np.random.default_rng(rng.integers(2**63)))
-        joint = {
-            k: ErrorStats.of(np.linalg.norm(aj - tcp_position(m, run.joint_space_q), axis=1))
-            for k, m in (
-                ("before", run.controller),
-                ("after", run.result.model),
-                ("geometric_only", getattr(run.geometric_only, "model", None)),
-            )
-            if m is not None
-        }
-    return Scores(
-        before=before,
-        after=after,
-        compensated=compensated,
-        geometric_only=geo,
-        second_before=second_before,
-        second_after=second_after,
-        joint_space=joint,
-        platform_error_mm=plat,
-        base_error_mm=base,
-        station_error_mm=station,
-        ir_camera_position_error_mm_max=max(cam) if cam else float("nan"),
-        truth_at_first=truth,
-        errors=errors,
-        iso9283=iso,
-    )
+
+
+def _joint_space_errors(twin: DigitalTwin, run: OnlineRun, ws1: str, rng: np.random.Generator) -> dict | None:
+    """With a task volume, the models over the run's joint-space comparison set (drawn last: the stream above is unchanged)."""
+    if run.joint_space_q is None:
+        return None
+    aj = task_visits(twin, run, run.joint_space_q, ws1, np.random.default_rng(rng.integers(2**63)))
+    return {
+        k: ErrorStats.of(np.linalg.norm(aj - tcp_position(m, run.joint_space_q), axis=1))
+        for k, m in (
+            ("before", run.controller),
+            ("after", run.result.model),
+            ("geometric_only", getattr(run.geometric_only, "model", None)),
+        )
+        if m is not None
+    }

@@ -14,6 +14,7 @@ from numpy.typing import ArrayLike
 from aimmcal.errors import DataError
 from aimmcal.metrology.multilateration import DistanceReadings, predicted_distances
 from aimmcal.metrology.tracker import TrackerErrors
+from aimmcal.transforms import Array
 
 __all__ = ["simulate_distance_readings"]
 
@@ -40,8 +41,7 @@ def simulate_distance_readings(
 
     with ``s_t`` the tracker's distance scale error (ppm, from the refractive index of air),
     ``c_j`` the offset of the SMR's optical centre from the nest point (centring + seating) and
-    ``o_t`` an additive offset. With every extra term off (the defaults) this is exactly the
-    noise-only simulation of before, random draws included.
+    ``o_t`` an additive offset. With every extra term off (the defaults) only the noise is drawn.
 
     Parameters
     ----------
@@ -50,7 +50,8 @@ def simulate_distance_readings(
     points : (n, 3) array_like
         True SMR centres in the same frame (mm).
     sigma : float or (m, n) array_like
-        Standard deviation of each reading (mm); stored in the readings as the stated sigma.
+        Standard deviation of each reading (mm); stored in the readings as the stated sigma: the
+        noise only (the scale and centring errors are systematic, the readings do not know them).
     rng : numpy.random.Generator
     tracker_ids, point_ids : sequences of str, optional
         Default ``T1..Tm`` and ``P1..Pn``.
@@ -70,9 +71,6 @@ def simulate_distance_readings(
         Draws what is not given explicitly (scale first, then offsets, then the noise). The
         reading noise stays ``sigma``; pass ``errors.distance_sigma_mm`` for the published one.
 
-    The stated ``sigma`` of the readings is the noise only: the scale and centring errors are
-    systematic and the readings do not know them.
-
     Examples
     --------
     A 1 ppm scale error on a 5 m distance is 5 um:
@@ -86,13 +84,26 @@ def simulate_distance_readings(
     S = np.asarray(tracker_positions, dtype=float)
     P = np.asarray(points, dtype=float)
     m, n = S.shape[0], P.shape[0]
-    tid = [f"T{i + 1}" for i in range(m)] if tracker_ids is None else list(np.ravel(tracker_ids))
-    pid = [f"P{j + 1}" for j in range(n)] if point_ids is None else list(np.ravel(point_ids))
     if errors is not None:
-        if scale_ppm is None:
-            scale_ppm = errors.draw_scale_ppm(m, rng)
-        if point_offsets is None:
-            point_offsets = errors.draw_point_offsets(n, rng)
+        scale_ppm = errors.draw_scale_ppm(m, rng) if scale_ppm is None else scale_ppm
+        point_offsets = errors.draw_point_offsets(n, rng) if point_offsets is None else point_offsets
+    D = _true_distances(S, P, scale_ppm=scale_ppm, offsets=offsets, point_offsets=point_offsets)
+    sig = np.broadcast_to(np.asarray(sigma, dtype=float), D.shape)
+    D = D + rng.normal(0.0, 1.0, D.shape) * sig
+    ti, pi = np.nonzero(np.ones(D.shape, bool) if visible is None else np.asarray(visible, bool))
+    return DistanceReadings(_ids(tracker_ids, "T", m), _ids(point_ids, "P", n), ti, pi, D[ti, pi], sig[ti, pi])
+
+
+def _ids(ids: ArrayLike | None, prefix: str, k: int) -> tuple:
+    """``ids`` as a tuple, or ``prefix1 … prefixk``."""
+    return tuple(f"{prefix}{i + 1}" for i in range(k)) if ids is None else tuple(np.ravel(ids))
+
+
+def _true_distances(
+    S: Array, P: Array, *, scale_ppm: ArrayLike | None, offsets: ArrayLike | None, point_offsets: ArrayLike | None
+) -> Array:
+    """``(1 + 1e-6 s_t) |P_j + c_j - S_t| + o_t`` (m, n) (mm): the readings without their noise."""
+    m, n = S.shape[0], P.shape[0]
     if point_offsets is not None:
         c = np.asarray(point_offsets, dtype=float)
         if c.shape != (n, 3):
@@ -106,8 +117,4 @@ def simulate_distance_readings(
         D = D * (1.0 + 1e-6 * s)[:, None]
     if offsets is not None:
         D = D + np.asarray(offsets, dtype=float)[:, None]
-    sig = np.broadcast_to(np.asarray(sigma, dtype=float), D.shape)
-    D = D + rng.normal(0.0, 1.0, D.shape) * sig
-    vis = np.ones(D.shape, bool) if visible is None else np.asarray(visible, bool)
-    ti, pi = np.nonzero(vis)
-    return DistanceReadings(tuple(tid), tuple(pid), ti, pi, D[ti, pi], sig[ti, pi])
+    return D
