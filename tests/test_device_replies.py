@@ -90,6 +90,6 @@ def test_the_ccd_reading_uses_the_nominal_intrinsics(rng):
     np.testing.assert_allclose(same.position_camera, T_cm[:3, 3], atol=1e-3)  # true intrinsics: the true pose
     nominal = Camera.from_intrinsics(fx=2400.0 * 1.01, width=1920, height=1200, dist=[-0.08, 0.05, 0.0, 0.0, 0.0])
     off = _cell(nominal).read(q, rng).marker
-    assert off.ok
+    assert off.success
     # a 1 % longer focal length puts the marker 1 % farther along the optical axis
     assert off.position_camera[2] / T_cm[2, 3] == pytest.approx(1.01, abs=2e-3)

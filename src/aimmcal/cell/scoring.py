@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from aimmcal.result import Result
+
 
 def score_request(run: Any) -> dict:
     """The parts of ``run`` the scorer reads (a dict of arrays, models and names; codec-encodable)."""
@@ -113,8 +115,11 @@ SCORE_FIELDS = (
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class CellScores:
-    """The scores a simulated cell's ``Simulation.Score`` sent (the fields of ``Scores``, read-only)."""
+class CellScores(Result):
+    """The scores a simulated cell's ``Simulation.Score`` sent (the fields of ``Scores``, read-only).
+
+    As :class:`~aimmcal.simulation.scoring.Scores`: ``success`` True, ``status`` ``"scored"``.
+    """
 
     before: Any
     after: Any
@@ -130,6 +135,18 @@ class CellScores:
     errors: dict
     iso9283: dict | None
     joint_space: dict | None
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "scored"
+
+    @property
+    def message(self) -> str:
+        return "scores sent by the simulated cell"
 
 
 def scores_from_fields(fields: Any) -> CellScores:

@@ -180,6 +180,19 @@ class CellServer:
 
     # ------------------------------------------------------------------ set-up
     async def start(self) -> None:
+        """Build the address space (``Cell``, one object per device and its methods, its state) and serve."""
+        self._lock = asyncio.Lock()  # one device call at a time, in CallId order
+        server = await self._configured_server()
+        self._idx = await server.register_namespace(NAMESPACE)
+        self._root = await self._add_cell(server)
+        self._objects: dict[str, Any] = {}
+        await self._add_calls()
+        await self._add_device_state()
+        self._server = server
+        await server.start()
+
+    async def _configured_server(self):
+        """An initialised asyncua server on the endpoint, signed and encrypted with ``security``, else open."""
         from asyncua import Server, ua
 
         logging.getLogger("asyncua").setLevel(logging.ERROR)
@@ -205,9 +218,13 @@ class CellServer:
             await server.load_private_key(str(self.security.private_key))
         else:
             server.set_security_policy([ua.SecurityPolicyType.NoSecurity])
-        self._lock = asyncio.Lock()  # one device call at a time, in CallId order
-        idx = await server.register_namespace(NAMESPACE)
-        self._idx = idx
+        return server
+
+    async def _add_cell(self, server):
+        """The ``Cell`` object: its variables and ``BeginRun``."""
+        from asyncua import ua
+
+        idx = self._idx
         root = await server.nodes.objects.add_object(ua.NodeId(node_id(""), idx), ua.QualifiedName("Cell", idx))
         await self._var(root, "", "WorkshopName", self.workshop_name)
         await self._var(root, "", "WorkshopDigest", self.digest)
@@ -221,22 +238,26 @@ class CellServer:
             [_argument("RunId", "String", "")],
             [_argument("LastCallId", "UInt64", "")],
         )
+        return root
 
-        objects: dict[str, Any] = {}
+    async def _object(self, path: str):
+        """The object at ``path`` (dotted, below ``Cell``), made with its parents when first asked for."""
+        from asyncua import ua
 
-        async def obj(path: str):
-            if path in objects:
-                return objects[path]
-            parent = root
-            head, _, leaf = path.rpartition(".")
-            if head:
-                parent = await obj(head)
-            o = await parent.add_object(ua.NodeId(node_id(path), idx), ua.QualifiedName(leaf, idx))
-            objects[path] = o
-            if head or path in ("IRArray", "Platform", "Arm", "CCD", "Simulation"):  # a device: its state
-                await self._var(o, path, "Busy", False)
-                await self._var(o, path, "LastError", "")
-            return o
+        if path in self._objects:
+            return self._objects[path]
+        head, _, leaf = path.rpartition(".")
+        parent = await self._object(head) if head else self._root
+        o = await parent.add_object(ua.NodeId(node_id(path), self._idx), ua.QualifiedName(leaf, self._idx))
+        self._objects[path] = o
+        if head or path in ("IRArray", "Platform", "Arm", "CCD", "Simulation"):  # a device: its state
+            await self._var(o, path, "Busy", False)
+            await self._var(o, path, "LastError", "")
+        return o
+
+    async def _add_calls(self) -> None:
+        """One method per call of :data:`CALLS` (per station for the per-station calls; ``score`` only when simulated)."""
+        from asyncua import ua
 
         for spec in CALLS.values():
             if spec.call == "score" and self.scorer is None:  # a real cell: no Simulation object
@@ -250,14 +271,20 @@ class CellServer:
             )
             for name in names:
                 path = spec.path.format(name=name)
-                o = await obj(path)
+                o = await self._object(path)
                 await o.add_method(
-                    ua.NodeId(node_id(path, spec.method), idx),
-                    ua.QualifiedName(spec.method, idx),
+                    ua.NodeId(node_id(path, spec.method), self._idx),
+                    ua.QualifiedName(spec.method, self._idx),
                     self._handler(spec, name, path),
                     self._arguments(spec),
                     [_argument("Reply", "ByteString", "")],
                 )
+
+    async def _add_device_state(self) -> None:
+        """The devices' state variables (arm, platform, CCD, stations, trackers; a simulated cell's seed)."""
+        from asyncua import ua
+
+        objects = self._objects
         if self.scorer is not None and self.seed is not None:
             await self._var(objects["Simulation"], "Simulation", "Seed", int(self.seed), ua.VariantType.Int64)
         await self._var(objects["Arm"], "Arm", "AtRest", True)
@@ -267,12 +294,9 @@ class CellServer:
         await self._var(objects["CCD"], "CCD", "MarkerStatus", "")
         for name in self.base_stations:
             await self._var(objects[f"BaseStations.{name}"], f"BaseStations.{name}", "InRange", False)
-            await obj(f"BaseStations.{name}.Sensors")
+            await self._object(f"BaseStations.{name}.Sensors")
         for name in self.observation_stations:
             await self._var(objects[f"Trackers.{name}"], f"Trackers.{name}", "Readings", 0, ua.VariantType.UInt32)
-        self._objects = objects
-        self._server = server
-        await server.start()
 
     async def _var(self, parent, path: str, name: str, value, vtype=None, *, unit: str = ""):
         from asyncua import ua
