@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -200,7 +201,7 @@ def workshop_layout_figure(
         A hall with ``x1 <= x0`` or ``y1 <= y0``, or a position/yaw that is not finite.
     """
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Polygon, Rectangle, Wedge
+    from matplotlib.patches import Rectangle
 
     x0, x1, y0, y1 = (float(v) for v in hall_mm)
     if not (np.isfinite([x0, x1, y0, y1]).all() and x1 > x0 and y1 > y0):
@@ -210,13 +211,43 @@ def workshop_layout_figure(
     plt = _figure()
     fig, ax = plt.subplots(figsize=(9, 9 * min(1.4, max(0.45, (y1 - y0) / (x1 - x0)))))
     ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, color="0.25"))
-    handles = [Line2D([], [], color="0.25", lw=1.5, label="hall")]
+    layers = [
+        _Layer([Line2D([], [], color="0.25", lw=1.5, label="hall")]),
+        _draw_task_volumes(ax, task_volumes),
+        _draw_platforms(ax, platform_poses, platform_size_mm),
+        _draw_workstations(ax, workstations, mark),
+        _draw_cameras(ax, cameras, mark, camera_fov_rad),
+        _draw_stations(ax, stations, mark),
+        _draw_trackers(ax, trackers),
+    ]
+    pad = 0.05 * span
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x / mm (world)")
+    ax.set_ylabel("y / mm (world)")
+    ax.set_title(title)
+    ax.grid(alpha=0.25)
+    handles = [h for layer in layers for h in layer.handles]
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8, frameon=False)
+    symbols = [a for layer in layers for a in layer.symbols]  # device markers the labels keep clear of
+    for a in symbols:
+        a.set_gid("device symbol")
+    _place_labels(ax, [lab for layer in layers for lab in layer.labels], _renderer(fig), symbols)
+    return fig
 
-    labels: list[tuple[float, float, str, str]] = []
-    symbols: list = []  # device markers the labels keep clear of
 
-    def label(x: float, y: float, text: str, colour: str) -> None:
-        labels.append((x, y, text, colour))
+class _Layer(NamedTuple):
+    """What one kind of device added to the top view: legend handles, labels ``(x, y, text, colour)``, symbols."""
+
+    handles: Sequence = ()
+    labels: Sequence[tuple[float, float, str, str]] = ()
+    symbols: Sequence = ()
+
+
+def _draw_task_volumes(ax, task_volumes: Sequence[tuple[str, object]]) -> _Layer:
+    """Each task volume's footprint, hatched."""
+    from matplotlib.patches import Polygon, Rectangle
 
     for i, (name, corners) in enumerate(task_volumes):
         c = np.asarray(corners, dtype=float)
@@ -234,14 +265,18 @@ def workshop_layout_figure(
                 gid=f"task volume {name}",
             )
         )
-    if len(task_volumes):
-        handles.append(
-            Rectangle(
-                (0, 0), 1, 1, facecolor="tab:blue", alpha=0.12, edgecolor="tab:blue", hatch="//", label="task volume (top view)"
-            )
-        )
+    if not len(task_volumes):
+        return _Layer()
+    style = {"facecolor": "tab:blue", "alpha": 0.12, "edgecolor": "tab:blue", "hatch": "//"}
+    return _Layer([Rectangle((0, 0), 1, 1, **style, label="task volume (top view)")])
 
-    length, width = (float(v) for v in platform_size_mm)
+
+def _draw_platforms(ax, platform_poses: Sequence[tuple[str, XY, float]], size_mm: tuple[float, float]) -> _Layer:
+    """Each platform pose's footprint (length along the heading, width) with a heading arrow."""
+    from matplotlib.patches import Polygon, Rectangle
+
+    length, width = (float(v) for v in size_mm)
+    labels = []
     for i, (lab, xy, yaw) in enumerate(platform_poses):
         x, y = _xy(xy, f"platform_poses[{i}]")
         yaw = _yaw(yaw, f"platform_poses[{i}]")
@@ -255,75 +290,73 @@ def workshop_layout_figure(
             (x, y),
             arrowprops={"arrowstyle": "->", "color": "tab:orange", "lw": 1.2},
         )
-        label(x, y, str(lab), "tab:orange")
-    if platform_poses:
-        handles.append(
-            Rectangle(
-                (0, 0), 1, 1, facecolor="tab:orange", alpha=0.25, edgecolor="tab:orange", label="platform pose (heading arrow)"
-            )
-        )
+        labels.append((x, y, str(lab), "tab:orange"))
+    if not platform_poses:
+        return _Layer()
+    style = {"facecolor": "tab:orange", "alpha": 0.25, "edgecolor": "tab:orange"}
+    return _Layer([Rectangle((0, 0), 1, 1, **style, label="platform pose (heading arrow)")], labels)
 
+
+def _draw_workstations(ax, workstations: Sequence[tuple[str, XY]], mark: float) -> _Layer:
+    """Each workstation as a grey square of side ``2 mark``."""
+    from matplotlib.patches import Rectangle
+
+    labels, symbols = [], []
     for i, (name, xy) in enumerate(workstations):
         x, y = _xy(xy, f"workstations[{i}]")
         symbols.append(ax.add_patch(Rectangle((x - mark, y - mark), 2 * mark, 2 * mark, facecolor="0.6", edgecolor="0.2")))
-        label(x + mark, y + mark, str(name), "0.2")
-    if workstations:
-        handles.append(Rectangle((0, 0), 1, 1, facecolor="0.6", edgecolor="0.2", label="workstation"))
+        labels.append((x + mark, y + mark, str(name), "0.2"))
+    handles = [Rectangle((0, 0), 1, 1, facecolor="0.6", edgecolor="0.2", label="workstation")] if workstations else []
+    return _Layer(handles, labels, symbols)
 
+
+def _draw_cameras(ax, cameras: Sequence[tuple[str, XY, float]], mark: float, fov_rad: float) -> _Layer:
+    """Each camera as a square with its field-of-view wedge (radius ``4 mark``)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Wedge
+
+    labels, symbols = [], []
     for i, (name, xy, yaw) in enumerate(cameras):
         x, y = _xy(xy, f"cameras[{i}]")
         yaw = _yaw(yaw, f"cameras[{i}]")
-        half = math.degrees(camera_fov_rad) / 2
-        ax.add_patch(
-            Wedge(
-                (x, y),
-                4 * mark,
-                math.degrees(yaw) - half,
-                math.degrees(yaw) + half,
-                facecolor="tab:purple",
-                alpha=0.15,
-                edgecolor="tab:purple",
-            )
-        )
+        half = math.degrees(fov_rad) / 2
+        style = {"facecolor": "tab:purple", "alpha": 0.15, "edgecolor": "tab:purple"}
+        ax.add_patch(Wedge((x, y), 4 * mark, math.degrees(yaw) - half, math.degrees(yaw) + half, **style))
         symbols += ax.plot(x, y, "s", color="tab:purple", ms=6)
-        label(x, y, str(name), "tab:purple")
-    if cameras:
-        handles.append(Line2D([], [], marker="s", ls="", color="tab:purple", label="camera (field of view)"))
+        labels.append((x, y, str(name), "tab:purple"))
+    handles = [Line2D([], [], marker="s", ls="", color="tab:purple", label="camera (field of view)")] if cameras else []
+    return _Layer(handles, labels, symbols)
 
+
+def _draw_stations(ax, stations: Sequence[tuple[str, XY, float]], mark: float) -> _Layer:
+    """Each base station as a triangle pointing along its yaw."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Polygon
+
+    labels, symbols = [], []
     for i, (name, xy, yaw) in enumerate(stations):
         x, y = _xy(xy, f"stations[{i}]")
         yaw = _yaw(yaw, f"stations[{i}]")
         c, s = math.cos(yaw), math.sin(yaw)
         tri = np.array([[1.2 * mark, 0], [-0.8 * mark, 0.7 * mark], [-0.8 * mark, -0.7 * mark]])
-        symbols.append(
-            ax.add_patch(
-                Polygon(tri @ np.array([[c, s], [-s, c]]) + [x, y], closed=True, facecolor="tab:green", edgecolor="darkgreen")
-            )
-        )
-        label(x, y, str(name), "darkgreen")
-    if stations:
-        handles.append(Line2D([], [], marker=">", ls="", color="tab:green", ms=8, label="base station (yaw)"))
+        outline = tri @ np.array([[c, s], [-s, c]]) + [x, y]
+        symbols.append(ax.add_patch(Polygon(outline, closed=True, facecolor="tab:green", edgecolor="darkgreen")))
+        labels.append((x, y, str(name), "darkgreen"))
+    handles = [Line2D([], [], marker=">", ls="", color="tab:green", ms=8, label="base station (yaw)")] if stations else []
+    return _Layer(handles, labels, symbols)
 
+
+def _draw_trackers(ax, trackers: Sequence[tuple[str, XY]]) -> _Layer:
+    """Each laser tracker as a red star."""
+    from matplotlib.lines import Line2D
+
+    labels, symbols = [], []
     for i, (name, xy) in enumerate(trackers):
         x, y = _xy(xy, f"trackers[{i}]")
         symbols += ax.plot(x, y, "*", color="tab:red", ms=14, mec="darkred")
-        label(x, y, str(name), "darkred")
-    if trackers:
-        handles.append(Line2D([], [], marker="*", ls="", color="tab:red", ms=12, label="laser tracker"))
-
-    pad = 0.05 * span
-    ax.set_xlim(x0 - pad, x1 + pad)
-    ax.set_ylim(y0 - pad, y1 + pad)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x / mm (world)")
-    ax.set_ylabel("y / mm (world)")
-    ax.set_title(title)
-    ax.grid(alpha=0.25)
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3, fontsize=8, frameon=False)
-    for a in symbols:
-        a.set_gid("device symbol")
-    _place_labels(ax, labels, _renderer(fig), symbols)
-    return fig
+        labels.append((x, y, str(name), "darkred"))
+    handles = [Line2D([], [], marker="*", ls="", color="tab:red", ms=12, label="laser tracker")] if trackers else []
+    return _Layer(handles, labels, symbols)
 
 
 def _renderer(fig):
