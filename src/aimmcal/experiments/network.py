@@ -30,6 +30,7 @@ random (``points="uniform"``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -48,6 +49,7 @@ from aimmcal.metrology.multilateration import (
 from aimmcal.metrology.network import network_point_set
 from aimmcal.metrology.tracker import AT960, IGPS, TrackerSpec, measure_with_angles
 from aimmcal.metrology.transfer import StationTransfer, station_transfer, transfer_errors
+from aimmcal.result import Result
 from aimmcal.simulation.trackers import simulate_distance_readings
 from aimmcal.transforms import Array, apply, homogeneous, invert, orthonormalize, rotation_angle
 
@@ -215,8 +217,12 @@ def _gauge_layout(v: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class LayoutDesign:
-    """Result of :func:`design_layout` (mm)."""
+class LayoutDesign(Result):
+    """Result of :func:`design_layout` (mm).
+
+    :func:`design_layout` raises when no layout obeys the rules, so ``success`` is True and
+    ``status`` ``"designed"``; ``message`` gives the predicted worst tracker sigmas.
+    """
 
     trackers_a: Array
     trackers_b_local: Array
@@ -231,6 +237,19 @@ class LayoutDesign:
             "point_rms_datum_free_a_mm": self.precision_a.point_rms_datum_free,
             "point_rms_datum_free_b_mm": self.precision_b.point_rms_datum_free,
         }
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "designed"
+
+    @property
+    def message(self) -> str:
+        a, b = self.precision_a.worst_tracker_sigma, self.precision_b.worst_tracker_sigma
+        return f"predicted worst tracker sigma {a * 1e3:.1f} um (A), {b * 1e3:.1f} um (B)"
 
 
 def design_layout(
@@ -275,84 +294,113 @@ def design_layout(
     if cand.shape[0] < n_points:
         raise DataError(f"grid of {cand.shape[0]} nodes cannot hold {n_points} points", source="design_layout")
     sel = rng.choice(cand.shape[0], n_points, replace=False)
-    sig = sigma_mm
-    bounds = [(100.0, 12000.0), (-12000.0, 12000.0), (100.0, 12000.0), (-12000.0, 12000.0), (-12000.0, 12000.0), (100.0, 12000.0)]
-    margin = 0.5 * np.sqrt(3.0) * round_to_mm
+    search = _TrackerSearch(sigma_mm, point_rms_bound_mm, 0.5 * np.sqrt(3.0) * round_to_mm, maxiter, popsize)
+    # the documented layout seeds each station's population (scipy keeps x0 in it), so the best member
+    # obeys the rules even after a few generations; with x0 None a short search could end infeasible
+    va, vb = (S[[1, 2, 2, 3, 3, 3], [0, 0, 1, 0, 1, 2]] for S in (TRACKERS_A, TRACKERS_B_LOCAL))
+    for r in range(rounds + 1):
+        va = search.trackers(np.eye(4), cand[sel], None, va, rng)
+        vb = search.trackers(T_ab, cand[sel], 0, vb, rng)
+        if r < rounds:
+            sel = _exchange_points(_gauge_layout(va), _gauge_layout(vb), sel, cand, T_ba, sigma_mm, rng)
+    SA = _gauge_layout(np.round(va / round_to_mm) * round_to_mm)
+    SB = _gauge_layout(np.round(vb / round_to_mm) * round_to_mm)
+    P = cand[np.sort(sel)]
+    return LayoutDesign(SA, SB, P, network_precision(SA, P, sigma_mm), network_precision(SB, apply(T_ba, P), sigma_mm))
 
-    def objective(v: Array, T: Array, P_local: Array, exempt: int | None) -> float:
-        S = _gauge_layout(v)
-        bad = _rule_violations(apply(T, S), margin=margin, height_exempt=exempt).sum()
-        bad += 1e4 * max(MIN_PLANARITY - _planarity(S), 0.0)
-        if bad > 0:
-            return 1.0 + 1e-4 * bad
-        try:
-            pr = network_precision(S, P_local, sig)
-        except Exception:  # singular geometry: as bad as a broken rule
-            return 1.0
-        return pr.worst_tracker_sigma + 10.0 * max(pr.point_rms_datum_free - point_rms_bound_mm, 0.0)
 
-    from scipy.optimize import differential_evolution
+#: Bounds of the gauge coordinates ``(X2, X3, Y3, X4, Y4, Z4)`` in :func:`design_layout`'s search (mm).
+_GAUGE_BOUNDS = [
+    (100.0, 12000.0),
+    (-12000.0, 12000.0),
+    (100.0, 12000.0),
+    (-12000.0, 12000.0),
+    (-12000.0, 12000.0),
+    (100.0, 12000.0),
+]
 
-    def trackers(T: Array, P_world: Array, exempt: int | None, x0: Array | None) -> Array:
+
+def _layout_objective(
+    v: Array, T: Array, P_local: Array, exempt: int | None, margin: float, sigma_mm: float, point_rms_bound_mm: float
+) -> float:
+    """Worst tracker sigma of gauge layout ``v`` plus the excess of the point rms over its bound; above 1 for a broken rule."""
+    S = _gauge_layout(v)
+    bad = _rule_violations(apply(T, S), margin=margin, height_exempt=exempt).sum()
+    bad += 1e4 * max(MIN_PLANARITY - _planarity(S), 0.0)
+    if bad > 0:
+        return 1.0 + 1e-4 * bad
+    try:
+        pr = network_precision(S, P_local, sigma_mm)
+    except Exception:  # singular geometry: as bad as a broken rule
+        return 1.0
+    return pr.worst_tracker_sigma + 10.0 * max(pr.point_rms_datum_free - point_rms_bound_mm, 0.0)
+
+
+@dataclass(frozen=True)
+class _TrackerSearch:
+    """The settings of :func:`design_layout`'s tracker search (one station at a time)."""
+
+    sigma_mm: float
+    point_rms_bound_mm: float
+    margin: float
+    maxiter: int
+    popsize: int
+
+    def trackers(self, T: Array, P_world: Array, exempt: int | None, x0: Array | None, rng: np.random.Generator) -> Array:
+        """The station's gauge coordinates minimising :func:`_layout_objective` (``differential_evolution``, from ``x0``)."""
+        from scipy.optimize import differential_evolution
+
         P_local = apply(invert(T), P_world)
         res = differential_evolution(
-            objective,
-            bounds,
-            args=(T, P_local, exempt),
+            _layout_objective,
+            _GAUGE_BOUNDS,
+            args=(T, P_local, exempt, self.margin, self.sigma_mm, self.point_rms_bound_mm),
             seed=int(rng.integers(2**31)),
-            maxiter=maxiter,
-            popsize=popsize,
+            maxiter=self.maxiter,
+            popsize=self.popsize,
             tol=1e-9,
             polish=True,
             x0=x0,
         )
         if res.fun >= 1.0:  # every member broke a rule (cannot happen from a feasible x0; kept as a guard)
             raise IdentificationError(
-                f"design_layout: no tracker layout obeying the rules after {maxiter} generations; raise maxiter or popsize"
+                f"design_layout: no tracker layout obeying the rules after {self.maxiter} generations; raise maxiter or popsize"
             )
         return res.x
 
-    def exchange(SA: Array, SB: Array, sel: Array) -> Array:
-        full = np.full((4, cand.shape[0]), sig)
-        MA = _reduced_information(SA, cand, full)[0]
-        MB = _reduced_information(SB, apply(T_ba, cand), full)[0]
-        sel = sel.copy()
 
-        def crit(IA: Array, IB: Array) -> Array:
-            return np.maximum(_tracker_sigma_from_information(IA, 4).max(-1), _tracker_sigma_from_information(IB, 4).max(-1))
+def _worst_sigma(IA: Array, IB: Array) -> Array:
+    """The larger of the two stations' worst tracker sigma from their reduced information matrices."""
+    return np.maximum(_tracker_sigma_from_information(IA, 4).max(-1), _tracker_sigma_from_information(IB, 4).max(-1))
 
-        IA, IB = MA[sel].sum(axis=0), MB[sel].sum(axis=0)
-        best = float(crit(IA, IB))
-        for _ in range(50):
-            improved = False
-            for pos in rng.permutation(n_points):
-                ia, ib = IA - MA[sel[pos]], IB - MB[sel[pos]]
-                with np.errstate(all="ignore"):
-                    try:
-                        c = crit(ia[None] + MA, ib[None] + MB)
-                    except np.linalg.LinAlgError:
-                        continue
-                c = np.where(np.isfinite(c), c, np.inf)
-                c[sel] = np.inf
-                j = int(np.argmin(c))
-                if c[j] < best * (1 - 1e-9):
-                    sel[pos], IA, IB, best, improved = j, ia + MA[j], ib + MB[j], float(c[j]), True
-            if not improved:
-                break
-        return sel
 
-    # the documented layout seeds each station's population (scipy keeps x0 in it), so the best member
-    # obeys the rules even after a few generations; with x0 None a short search could end infeasible
-    va, vb = (S[[1, 2, 2, 3, 3, 3], [0, 0, 1, 0, 1, 2]] for S in (TRACKERS_A, TRACKERS_B_LOCAL))
-    for r in range(rounds + 1):
-        va = trackers(np.eye(4), cand[sel], None, va)
-        vb = trackers(T_ab, cand[sel], 0, vb)
-        if r < rounds:
-            sel = exchange(_gauge_layout(va), _gauge_layout(vb), sel)
-    SA = _gauge_layout(np.round(va / round_to_mm) * round_to_mm)
-    SB = _gauge_layout(np.round(vb / round_to_mm) * round_to_mm)
-    P = cand[np.sort(sel)]
-    return LayoutDesign(SA, SB, P, network_precision(SA, P, sig), network_precision(SB, apply(T_ba, P), sig))
+def _exchange_points(
+    SA: Array, SB: Array, sel: Array, cand: Array, T_ba: Array, sigma_mm: float, rng: np.random.Generator
+) -> Array:
+    """Fedorov-style exchange: swap planned points (``cand[sel]``) for grid nodes while :func:`_worst_sigma` decreases."""
+    full = np.full((4, cand.shape[0]), sigma_mm)
+    MA = _reduced_information(SA, cand, full)[0]
+    MB = _reduced_information(SB, apply(T_ba, cand), full)[0]
+    sel = sel.copy()
+    IA, IB = MA[sel].sum(axis=0), MB[sel].sum(axis=0)
+    best = float(_worst_sigma(IA, IB))
+    for _ in range(50):
+        improved = False
+        for pos in rng.permutation(sel.size):
+            ia, ib = IA - MA[sel[pos]], IB - MB[sel[pos]]
+            with np.errstate(all="ignore"):
+                try:
+                    c = _worst_sigma(ia[None] + MA, ib[None] + MB)
+                except np.linalg.LinAlgError:
+                    continue
+            c = np.where(np.isfinite(c), c, np.inf)
+            c[sel] = np.inf
+            j = int(np.argmin(c))
+            if c[j] < best * (1 - 1e-9):
+                sel[pos], IA, IB, best, improved = j, ia + MA[j], ib + MB[j], float(c[j]), True
+        if not improved:
+            break
+    return sel
 
 
 def paper_layout(rng: np.random.Generator, n_points: int = 50, *, points: str = "planned") -> tuple[Array, Array, Array]:
@@ -383,8 +431,12 @@ def paper_layout(rng: np.random.Generator, n_points: int = 50, *, points: str = 
 
 
 @dataclass(frozen=True)
-class NetworkExperiment:
-    """Everything the VI.A experiment measured (mm, degrees where named ``_deg``)."""
+class NetworkExperiment(Result):
+    """Everything the VI.A experiment measured (mm, degrees where named ``_deg``).
+
+    The experiment raises when a step fails, so ``success`` is True and ``status`` ``"ok"``;
+    ``message`` gives the validation error of B in A.
+    """
 
     seed: int
     distance_noise_um: float
@@ -448,6 +500,18 @@ class NetworkExperiment:
             "igps_spec": self.igps_spec.name,
         }
 
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "ok"
+
+    @property
+    def message(self) -> str:
+        return f"validation error of B in A: mean {self.errors_ref_a.mean() * 1e3:.1f} um over {len(self.validate_ids)} points"
+
 
 def run_network_experiment(
     *,
@@ -487,26 +551,10 @@ def run_network_experiment(
     readings_a = simulate_distance_readings(SA, P, sigma, rng, point_ids=ids)
     readings_b = simulate_distance_readings(SB, P, sigma, rng, point_ids=ids)
     sol_a, sol_b = self_calibrate(readings_a), self_calibrate(readings_b)
-    A, B = network_point_set(sol_a, "A"), network_point_set(sol_b, "B")
     reg, val = ids[:n_register], ids[n_register:]
-    Ca, Cb = sol_a.joint_point_covariance_factors(reg), sol_b.joint_point_covariance_factors(reg)
-    tr_a = station_transfer(A, B, ids=reg, reference_exact=True, joint_covariance_a=Ca, joint_covariance_b=Cb)
-    tr_b = station_transfer(B, A, ids=reg, reference_exact=True)
-    tr_s = station_transfer(A, B, ids=reg)
-    e_a = np.linalg.norm(transfer_errors(tr_a.T_a_b, A, B, val), axis=1)
-    e_b = np.linalg.norm(transfer_errors(tr_b.T_a_b, B, A, val), axis=1)
-    e_s = np.linalg.norm(transfer_errors(tr_s.T_a_b, A, B, val), axis=1)
+    transfers = _transfers(sol_a, sol_b, reg, val)
     # Scoring against truth. The true T_A_B is between the *true* gauge frames.
-    T_true = paper_T_a_b()
     P_val = P[n_register:]
-    D = tr_a.T_a_b @ invert(T_true)
-    disp = np.linalg.norm(apply(D, P_val) - P_val, axis=1)
-    J = tr_a.pose.point_jacobian(apply(invert(tr_a.T_a_b), P_val))
-    pred = np.sqrt(np.einsum("nij,jk,nik->n", J, tr_a.pose.covariance, J))
-    trk_a = float(np.linalg.norm(sol_a.tracker_positions - SA, axis=1).max())
-    trk_b = float(np.linalg.norm(sol_b.tracker_positions - apply(invert(T_true), SB), axis=1).max())
-    trk_pred = float(np.sqrt(np.einsum("mii->m", sol_a.tracker_position_covariances())).max())
-    trk_pred_b = float(np.sqrt(np.einsum("mii->m", sol_b.tracker_position_covariances())).max())
     # Comparison: one tracker with angles at A's S1 (axes of A), and an iGPS-like system.
     single = np.linalg.norm(measure_with_angles(single_tracker, P_val - SA[0], rng) + SA[0] - P_val, axis=1)
     ig = np.linalg.norm(measure_with_angles(igps, P_val - SA[0], rng) + SA[0] - P_val, axis=1)
@@ -517,29 +565,62 @@ def run_network_experiment(
         point_ids=ids,
         register_ids=reg,
         validate_ids=val,
-        errors_ref_a=e_a,
-        errors_ref_b=e_b,
-        errors_symmetric=e_s,
-        transfer_ref_a=tr_a,
-        T_a_b_true=T_true,
-        transform_error_mm=float(disp.mean()),
-        transform_error_origin_mm=float(np.linalg.norm(tr_a.T_a_b[:3, 3] - T_true[:3, 3])),
-        transform_error_deg=float(np.rad2deg(rotation_angle(D[:3, :3]))),
-        transform_predicted_mm=float(pred.mean()),
+        **transfers,
+        T_a_b_true=paper_T_a_b(),
+        **_transform_scores(transfers["transfer_ref_a"], P_val),
         readings_a=readings_a,
         readings_b=readings_b,
         solution_a=sol_a,
         solution_b=sol_b,
-        tracker_error_a_mm=trk_a,
-        tracker_error_b_mm=trk_b,
-        tracker_predicted_a_mm=trk_pred,
-        tracker_predicted_b_mm=trk_pred_b,
+        **_tracker_scores(sol_a, sol_b, SA, SB),
         network_point_error_mm=float(np.linalg.norm(sol_a.point_positions - P, axis=1).mean()),
         single_tracker_errors=single,
         igps_errors=ig,
         single_tracker_spec=single_tracker,
         igps_spec=igps,
     )
+
+
+def _transfers(sol_a: NetworkSolution, sol_b: NetworkSolution, reg: tuple[str, ...], val: tuple[str, ...]) -> dict[str, Any]:
+    """B registered to A on the points ``reg`` (eq. 6; A as exact reference, B as exact reference, symmetric),
+    and each transfer's position errors of the validation points ``val`` (mm)."""
+    A, B = network_point_set(sol_a, "A"), network_point_set(sol_b, "B")
+    Ca, Cb = sol_a.joint_point_covariance_factors(reg), sol_b.joint_point_covariance_factors(reg)
+    tr_a = station_transfer(A, B, ids=reg, reference_exact=True, joint_covariance_a=Ca, joint_covariance_b=Cb)
+    tr_b = station_transfer(B, A, ids=reg, reference_exact=True)
+    tr_s = station_transfer(A, B, ids=reg)
+    return {
+        "errors_ref_a": np.linalg.norm(transfer_errors(tr_a.T_a_b, A, B, val), axis=1),
+        "errors_ref_b": np.linalg.norm(transfer_errors(tr_b.T_a_b, B, A, val), axis=1),
+        "errors_symmetric": np.linalg.norm(transfer_errors(tr_s.T_a_b, A, B, val), axis=1),
+        "transfer_ref_a": tr_a,
+    }
+
+
+def _transform_scores(tr_a: StationTransfer, P_val: Array) -> dict[str, float]:
+    """The estimated ``T_A_B`` against the true one: mean displacement of the validation points, origin, angle; predicted."""
+    T_true = paper_T_a_b()
+    D = tr_a.T_a_b @ invert(T_true)
+    disp = np.linalg.norm(apply(D, P_val) - P_val, axis=1)
+    J = tr_a.pose.point_jacobian(apply(invert(tr_a.T_a_b), P_val))
+    pred = np.sqrt(np.einsum("nij,jk,nik->n", J, tr_a.pose.covariance, J))
+    return {
+        "transform_error_mm": float(disp.mean()),
+        "transform_error_origin_mm": float(np.linalg.norm(tr_a.T_a_b[:3, 3] - T_true[:3, 3])),
+        "transform_error_deg": float(np.rad2deg(rotation_angle(D[:3, :3]))),
+        "transform_predicted_mm": float(pred.mean()),
+    }
+
+
+def _tracker_scores(sol_a: NetworkSolution, sol_b: NetworkSolution, SA: Array, SB: Array) -> dict[str, float]:
+    """Largest tracker position error of each self-calibration (in its true gauge) and its predicted sigma (mm)."""
+    T_true = paper_T_a_b()
+    return {
+        "tracker_error_a_mm": float(np.linalg.norm(sol_a.tracker_positions - SA, axis=1).max()),
+        "tracker_error_b_mm": float(np.linalg.norm(sol_b.tracker_positions - apply(invert(T_true), SB), axis=1).max()),
+        "tracker_predicted_a_mm": float(np.sqrt(np.einsum("mii->m", sol_a.tracker_position_covariances())).max()),
+        "tracker_predicted_b_mm": float(np.sqrt(np.einsum("mii->m", sol_b.tracker_position_covariances())).max()),
+    }
 
 
 def plot_network_experiment(exp: NetworkExperiment, path: str) -> None:
