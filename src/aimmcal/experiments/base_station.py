@@ -34,6 +34,7 @@ from aimmcal.metrology.base_station import (
 )
 from aimmcal.metrology.network import calibrate_network
 from aimmcal.metrology.tracker import TrackerErrors
+from aimmcal.result import Result
 from aimmcal.simulation.stations import as_built_station, as_built_target, simulate_sensor_readings
 from aimmcal.simulation.trackers import simulate_distance_readings
 from aimmcal.transforms import Array, apply, from_xyz_euler
@@ -57,8 +58,12 @@ T_WORLD_STATION_TRUE = from_xyz_euler([3500.0, 4500.0, -1200.0], np.deg2rad([0.0
 
 
 @dataclass(frozen=True)
-class BaseStationExperiment:
-    """Monte Carlo results (mm); ``contribution_*`` are variances' shares of the 3D TCP error."""
+class BaseStationExperiment(Result):
+    """Monte Carlo results (mm); ``contribution_*`` are variances' shares of the 3D TCP error.
+
+    The experiment raises when a trial is not measurable, so ``success`` is True and ``status``
+    ``"ok"``; ``message`` gives the TCP error.
+    """
 
     seed: int
     trials: int
@@ -80,6 +85,18 @@ class BaseStationExperiment:
     normalized_error_mean: float = float("nan")
     #: Mean predicted variance (mm^2) of the certificate terms (station + target geometry).
     predicted_geometry_var: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "ok"
+
+    @property
+    def message(self) -> str:
+        return f"TCP error mean {self.tcp_errors.mean():.4f} mm, max {self.tcp_errors.max():.4f} mm over {self.trials} trials"
 
     def summary(self) -> dict[str, float | int | str]:
         e = self.tcp_errors
@@ -142,7 +159,7 @@ def run_base_station_experiment(
     station_tolerance_mm, target_tolerance_mm, radius_tolerance_mm : float
         Certificate tolerances: every trial measures with a fresh as-built station / target
         (:func:`~aimmcal.metrology.base_station.as_built_station`) while the estimator keeps the
-        certified design and its uncertainty. Default 0 (exact geometry, as before).
+        certified design and its uncertainty. Default 0 (exact geometry).
     """
     for v, name in ((distance_noise_um, "distance_noise_um"), (sensor_noise_um, "sensor_noise_um")):
         if not (np.isfinite(v) and v > 0):
@@ -151,71 +168,145 @@ def run_base_station_experiment(
         raise DataError(f"need >= 2 trials, got {trials}", source="trials")
     rng = np.random.default_rng(seed)
     station, target = design_base_station(sigma=sensor_noise_um * 1e-3)
-    est_station = certified_station(station, station_tolerance_mm)
-    est_target = certified_target(target, target_tolerance_mm, radius_tolerance_mm=radius_tolerance_mm)
-    smr_cov = None if tracker_errors is None else tracker_errors.point_covariance()
-    z, var_geo = [], 0.0
-    ids = [f"P{i + 1:02d}" for i in range(n_points)] + list(station.smr_ids)
-    p_tcp = target.T_target_tcp[:3, 3]
-    tcp_err, pred, st_err, rd_err, sc_err, sc_pred, ac_err, ac_pred = [], [], [], [], [], [], [], []
-    var_st = var_rd = 0.0
-    for _ in range(trials):
-        dT = from_xyz_euler(rng.uniform(-guidance_mm, guidance_mm, 3), np.deg2rad(rng.uniform(-guidance_deg, guidance_deg, 3)))
-        T_st = dT @ station.T_station_target_nominal
-        if not measurable(station, target, T_st):  # pragma: no cover - tolerance chosen inside the volume
-            raise DataError("guidance tolerance exceeds the measurable volume", source="guidance_mm")
-        true_station = station if station_tolerance_mm == 0 else as_built_station(station, station_tolerance_mm, rng)
-        true_target = (
-            target
-            if target_tolerance_mm == radius_tolerance_mm == 0
-            else as_built_target(target, target_tolerance_mm, rng, radius_tolerance_mm=radius_tolerance_mm)
-        )
-        smr_world = apply(T_WORLD_STATION_TRUE, true_station.smr_positions)
-        allp = np.vstack([paper_layout(rng, n_points)[2], smr_world])
-        obs = {
-            "A": simulate_distance_readings(TRACKERS_A, allp, distance_noise_um * 1e-3, rng, point_ids=ids, errors=tracker_errors)
-        }
-        cal = calibrate_network(obs, [est_station], smr_point_covariance=smr_cov)
-        T_ws = cal.T_world_station[station.name]
-        readings = simulate_sensor_readings(true_station, true_target, T_st, rng)
-        m = measure_tcp(est_station, est_target, T_ws, readings)
-        if not m.measurable or m.p_world is None or m.covariance is None or m.target.pose is None:
-            raise DataError(f"trial not measurable: {m.reason}", source="run_base_station_experiment")
-        p_s_true = apply(T_st, p_tcp)
-        p_w_true = apply(T_WORLD_STATION_TRUE, p_s_true)
-        p_s_hat = apply(m.target.pose.T, p_tcp)
-        tcp_err.append(np.linalg.norm(m.p_world - p_w_true))
-        z.append(float((m.p_world - p_w_true) @ np.linalg.solve(m.covariance, m.p_world - p_w_true)))
-        var_geo += np.trace(m.contributions["station_geometry"] + m.contributions["target_geometry"]) / trials
-        st_err.append(np.linalg.norm(apply(T_ws.T, p_s_true) - p_w_true))
-        rd_err.append(np.linalg.norm(T_ws.T[:3, :3] @ (p_s_hat - p_s_true)))
-        pred.append(np.sqrt(np.trace(m.covariance)))
-        var_st += np.trace(m.contributions["station_pose"]) / trials
-        var_rd += np.trace(m.contributions["sensor_readings"]) / trials
-        centres_true = apply(T_st, true_target.centres)
-        sc_err.extend(np.linalg.norm(m.target.spheres.centres - centres_true, axis=1))
-        sc_pred.extend(np.sqrt(np.einsum("nii->n", m.target.spheres.covariances)))
-        if m.target.centres is None or m.target.centre_covariances is None:  # pragma: no cover - measurable
-            raise DataError("measurable target without adjusted centres", source="run_base_station_experiment")
-        ac_err.extend(np.linalg.norm(m.target.centres - centres_true, axis=1))
-        ac_pred.extend(np.sqrt(np.einsum("nii->n", m.target.centre_covariances)))
-    return BaseStationExperiment(
-        seed=seed,
-        trials=trials,
-        distance_noise_um=float(distance_noise_um),
-        sensor_noise_um=float(sensor_noise_um),
-        tcp_errors=np.array(tcp_err),
-        tcp_predicted_sigma3d=np.array(pred),
-        station_term_errors=np.array(st_err),
-        reading_term_errors=np.array(rd_err),
-        predicted_station_var=float(var_st),
-        predicted_reading_var=float(var_rd),
-        sphere_centre_errors=np.array(sc_err),
-        sphere_centre_predicted=np.array(sc_pred),
-        adjusted_centre_errors=np.array(ac_err),
-        adjusted_centre_predicted=np.array(ac_pred),
+    setup = _Setup(
         station=station,
         target=target,
-        normalized_error_mean=float(np.mean(z)),
+        est_station=certified_station(station, station_tolerance_mm),
+        est_target=certified_target(target, target_tolerance_mm, radius_tolerance_mm=radius_tolerance_mm),
+        tracker_errors=tracker_errors,
+        smr_covariance=None if tracker_errors is None else tracker_errors.point_covariance(),
+        distance_sigma_mm=distance_noise_um * 1e-3,
+        n_points=n_points,
+        guidance_mm=guidance_mm,
+        guidance_deg=guidance_deg,
+        station_tolerance_mm=station_tolerance_mm,
+        target_tolerance_mm=target_tolerance_mm,
+        radius_tolerance_mm=radius_tolerance_mm,
+    )
+    runs = [_trial(setup, rng) for _ in range(trials)]
+    return _experiment(setup, runs, seed=seed, distance_noise_um=distance_noise_um, sensor_noise_um=sensor_noise_um)
+
+
+def _experiment(
+    setup: _Setup, runs: list[_Trial], *, seed: int, distance_noise_um: float, sensor_noise_um: float
+) -> BaseStationExperiment:
+    """The trials' figures: per-trial arrays, and the predicted variances averaged over the trials (in their order)."""
+    var_geo = var_st = var_rd = 0.0
+    for t in runs:
+        var_geo += t.trace_geometry / len(runs)
+        var_st += t.trace_station / len(runs)
+        var_rd += t.trace_readings / len(runs)
+    return BaseStationExperiment(
+        seed=seed,
+        trials=len(runs),
+        distance_noise_um=float(distance_noise_um),
+        sensor_noise_um=float(sensor_noise_um),
+        tcp_errors=np.array([t.tcp_error for t in runs]),
+        tcp_predicted_sigma3d=np.array([t.predicted_sigma3d for t in runs]),
+        station_term_errors=np.array([t.station_term_error for t in runs]),
+        reading_term_errors=np.array([t.reading_term_error for t in runs]),
+        predicted_station_var=float(var_st),
+        predicted_reading_var=float(var_rd),
+        sphere_centre_errors=np.array([e for t in runs for e in t.sphere_centre_errors]),
+        sphere_centre_predicted=np.array([e for t in runs for e in t.sphere_centre_predicted]),
+        adjusted_centre_errors=np.array([e for t in runs for e in t.adjusted_centre_errors]),
+        adjusted_centre_predicted=np.array([e for t in runs for e in t.adjusted_centre_predicted]),
+        station=setup.station,
+        target=setup.target,
+        normalized_error_mean=float(np.mean([t.normalized_error for t in runs])),
         predicted_geometry_var=float(var_geo),
+    )
+
+
+@dataclass(frozen=True)
+class _Setup:
+    """What every trial of :func:`run_base_station_experiment` shares (the design, the certificates, the options)."""
+
+    station: BaseStation
+    target: SphereTarget
+    est_station: BaseStation
+    est_target: SphereTarget
+    tracker_errors: TrackerErrors | None
+    smr_covariance: Array | None
+    distance_sigma_mm: float
+    n_points: int
+    guidance_mm: float
+    guidance_deg: float
+    station_tolerance_mm: float
+    target_tolerance_mm: float
+    radius_tolerance_mm: float
+
+
+@dataclass(frozen=True)
+class _Trial:
+    """One trial's errors against the truth (mm) and the traces of its predicted covariance terms (mm²)."""
+
+    tcp_error: float
+    normalized_error: float
+    predicted_sigma3d: float
+    station_term_error: float
+    reading_term_error: float
+    trace_geometry: float
+    trace_station: float
+    trace_readings: float
+    sphere_centre_errors: Array
+    sphere_centre_predicted: Array
+    adjusted_centre_errors: Array
+    adjusted_centre_predicted: Array
+
+
+def _true_pose(setup: _Setup, rng: np.random.Generator) -> Array:
+    """``T_station_target``: the nominal pose offset uniformly within the guidance tolerance, checked measurable."""
+    g_mm, g_deg = setup.guidance_mm, setup.guidance_deg
+    dT = from_xyz_euler(rng.uniform(-g_mm, g_mm, 3), np.deg2rad(rng.uniform(-g_deg, g_deg, 3)))
+    T_st = dT @ setup.station.T_station_target_nominal
+    if not measurable(setup.station, setup.target, T_st):  # pragma: no cover - tolerance chosen inside the volume
+        raise DataError("guidance tolerance exceeds the measurable volume", source="guidance_mm")
+    return T_st
+
+
+def _as_built(setup: _Setup, rng: np.random.Generator) -> tuple[BaseStation, SphereTarget]:
+    """The trial's true station and target: the design, or fresh as-built ones within the certificates' tolerances."""
+    station, target = setup.station, setup.target
+    true_station = station if setup.station_tolerance_mm == 0 else as_built_station(station, setup.station_tolerance_mm, rng)
+    if setup.target_tolerance_mm == setup.radius_tolerance_mm == 0:
+        return true_station, target
+    return true_station, as_built_target(target, setup.target_tolerance_mm, rng, radius_tolerance_mm=setup.radius_tolerance_mm)
+
+
+def _trial(setup: _Setup, rng: np.random.Generator) -> _Trial:
+    """One trial: network -> station frame -> readings -> target pose -> TCP in the world, scored against the truth."""
+    T_st = _true_pose(setup, rng)
+    true_station, true_target = _as_built(setup, rng)
+    ids = [f"P{i + 1:02d}" for i in range(setup.n_points)] + list(setup.station.smr_ids)
+    allp = np.vstack([paper_layout(rng, setup.n_points)[2], apply(T_WORLD_STATION_TRUE, true_station.smr_positions)])
+    readings = simulate_distance_readings(
+        TRACKERS_A, allp, setup.distance_sigma_mm, rng, point_ids=ids, errors=setup.tracker_errors
+    )
+    T_ws = calibrate_network({"A": readings}, [setup.est_station], smr_point_covariance=setup.smr_covariance).T_world_station[
+        setup.station.name
+    ]
+    m = measure_tcp(setup.est_station, setup.est_target, T_ws, simulate_sensor_readings(true_station, true_target, T_st, rng))
+    if not m.measurable or m.p_world is None or m.covariance is None or m.target.pose is None:
+        raise DataError(f"trial not measurable: {m.reason}", source="run_base_station_experiment")
+    if m.target.centres is None or m.target.centre_covariances is None:  # pragma: no cover - measurable
+        raise DataError("measurable target without adjusted centres", source="run_base_station_experiment")
+    p_tcp = setup.target.T_target_tcp[:3, 3]
+    p_s_true = apply(T_st, p_tcp)
+    p_w_true = apply(T_WORLD_STATION_TRUE, p_s_true)
+    p_s_hat = apply(m.target.pose.T, p_tcp)
+    centres_true = apply(T_st, true_target.centres)
+    return _Trial(
+        tcp_error=np.linalg.norm(m.p_world - p_w_true),
+        normalized_error=float((m.p_world - p_w_true) @ np.linalg.solve(m.covariance, m.p_world - p_w_true)),
+        predicted_sigma3d=np.sqrt(np.trace(m.covariance)),
+        station_term_error=np.linalg.norm(apply(T_ws.T, p_s_true) - p_w_true),
+        reading_term_error=np.linalg.norm(T_ws.T[:3, :3] @ (p_s_hat - p_s_true)),
+        trace_geometry=np.trace(m.contributions["station_geometry"] + m.contributions["target_geometry"]),
+        trace_station=np.trace(m.contributions["station_pose"]),
+        trace_readings=np.trace(m.contributions["sensor_readings"]),
+        sphere_centre_errors=np.linalg.norm(m.target.spheres.centres - centres_true, axis=1),
+        sphere_centre_predicted=np.sqrt(np.einsum("nii->n", m.target.spheres.covariances)),
+        adjusted_centre_errors=np.linalg.norm(m.target.centres - centres_true, axis=1),
+        adjusted_centre_predicted=np.sqrt(np.einsum("nii->n", m.target.centre_covariances)),
     )

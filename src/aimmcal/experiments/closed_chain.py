@@ -29,6 +29,7 @@ from aimmcal.identification.chain import ChainMeasurements, identify_chain, loop
 from aimmcal.kinematics.loop import ClosedChain, ur_dual_fixture
 from aimmcal.kinematics.model import JointSpec, KinematicModel
 from aimmcal.kinematics.presets import universal_robot
+from aimmcal.result import Result
 from aimmcal.simulation.arm import joint_axes_and_points
 from aimmcal.simulation.closed_chain import (
     UR10E_JOINT_NOISE_URAD,
@@ -93,7 +94,9 @@ def predicted_angle_std(result, h: float = 1e-6) -> Array:
 
 
 @dataclass(frozen=True)
-class SeedOutcome:
+class SeedOutcome(Result):
+    """One seed's figures (mm, µrad); the experiment raises on a failed step, so ``success`` is True."""
+
     seed: int
     n_free: int
     before_mm: float
@@ -105,6 +108,18 @@ class SeedOutcome:
     angle_error_urad: Array
     angle_nominal_error_urad: Array
     angle_z: Array
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "ok"
+
+    @property
+    def message(self) -> str:
+        return f"seed {self.seed}: {self.before_mm:.4f} mm before, {self.after_mm:.4f} mm after"
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)

@@ -34,6 +34,7 @@ from aimmcal.identification.parameter_table import parameter_rows
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.presets import kuka_kr500, kuka_kr500_paper_truth
 from aimmcal.kinematics.sampling import sample_configurations
+from aimmcal.result import Result
 from aimmcal.simulation.tcp import measure_tcp
 from aimmcal.transforms import Array
 
@@ -42,8 +43,11 @@ DESIGNS = ("random", *CRITERIA)
 
 
 @dataclass(frozen=True, eq=False)
-class MethodOutcome:
-    """One identification method's result and its evaluation on the validation poses."""
+class MethodOutcome(Result):
+    """One identification method's result and its evaluation on the validation poses.
+
+    ``success`` and ``message`` are the identification's; ``status`` ``"ok"`` or ``"identification_failed"``.
+    """
 
     result: CalibrationResult
     evaluation: Evaluation
@@ -54,10 +58,26 @@ class MethodOutcome:
     def predicted_after_mean_mm(self) -> float:
         return float(self.predicted_after_mm.mean())
 
+    @property
+    def success(self) -> bool:
+        return bool(self.result.success)
+
+    @property
+    def status(self) -> str:
+        return "ok" if self.success else "identification_failed"
+
+    @property
+    def message(self) -> str:
+        return str(self.result.message)
+
 
 @dataclass(frozen=True, eq=False)
-class PaperExperiment:
-    """Everything the experiment produced (inputs, truth for scoring, outcomes per method)."""
+class PaperExperiment(Result):
+    """Everything the experiment produced (inputs, truth for scoring, outcomes per method).
+
+    ``success``: every method's identification succeeded (``status`` ``"ok"``, else ``"partial"``
+    or ``"failed"``).
+    """
 
     nominal: KinematicModel
     truth: KinematicModel
@@ -67,6 +87,21 @@ class PaperExperiment:
     seed: int
     outcomes: dict[str, MethodOutcome]
     design: DesignSummary | None = None
+
+    @property
+    def success(self) -> bool:
+        return all(o.success for o in self.outcomes.values())
+
+    @property
+    def status(self) -> str:
+        if self.success:
+            return "ok"
+        return "partial" if any(o.success for o in self.outcomes.values()) else "failed"
+
+    @property
+    def message(self) -> str:
+        ok = [m for m, o in self.outcomes.items() if o.success]
+        return f"{len(ok)} of {len(self.outcomes)} methods identified ({', '.join(ok) or 'none'})"
 
 
 def run_paper_experiment(
