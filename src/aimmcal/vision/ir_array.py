@@ -155,12 +155,30 @@ def triangulate(
     if min_views < 2:
         raise DataError(f"min_views must be >= 2, got {min_views}", source="triangulate")
     uv = _check_detections(cameras, pixels)
-    n_cam, n_pts = uv.shape[:2]
     seen = ~np.isnan(uv).any(axis=2)  # (n_cam, n)
     n_views = seen.sum(axis=0)
-    xy = np.zeros((n_cam, n_pts, 2))
-    # undistorted once per set of intrinsics (each pixel is undistorted on its own, so the cameras
-    # that share K and dist share one call)
+    enough = n_views >= min_views
+    xy = _normalised_detections(cameras, uv, seen)
+    frames = _CentredFrames.of(cameras)
+    f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cameras])  # (n_cam,) mean focal lengths
+    with single_blas_thread():
+        X = _dlt(xy, seen, enough, frames)
+        X = _gauss_newton(X, xy, seen & enough[None, :], enough, frames, f, iterations)
+    rms, geom_ok = _triangulation_quality(X, xy, seen, enough, frames, f, n_views, min_angle)
+    status = np.where(~enough, "not_enough_views", np.where(geom_ok, "ok", "weak_geometry"))
+    points = np.where(geom_ok[:, None], X * frames.scale + frames.shift, np.nan)
+    return Triangulation(
+        points=points, n_views=n_views, triangulated=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), statuses=status
+    )
+
+
+def _normalised_detections(cameras: Sequence[Camera], uv: Array, seen: Array) -> Array:
+    """Normalised undistorted coordinates ``(n_cam, n, 2)`` of the seen detections (0 elsewhere).
+
+    Undistorted once per set of intrinsics (each pixel is undistorted on its own, so the cameras
+    that share K and dist share one call).
+    """
+    xy = np.zeros((*uv.shape[:2], 2))
     groups: dict[bytes, list[int]] = {}
     for c, cam in enumerate(cameras):
         groups.setdefault(cam.K.tobytes() + cam.dist.tobytes(), []).append(c)
@@ -169,13 +187,40 @@ def triangulate(
         sel[members] = seen[members]
         if sel.any():
             xy[sel] = normalized_rays(cameras[members[0]], uv[sel])[:, :2]
-    centres = np.array([cam.centre_world for cam in cameras])
-    shift = centres.mean(axis=0)
-    scale = 1000.0
-    Tcw = np.array([cam.T_camera_world for cam in cameras])
-    R = Tcw[:, :3, :3]
-    t = (Tcw[:, :3, 3] + np.einsum("cij,j->ci", R, shift)) / scale  # camera from centred, scaled world
-    P = np.concatenate([R, t[:, :, None]], axis=2)  # (n_cam, 3, 4)
+    return xy
+
+
+@dataclass(frozen=True)
+class _CentredFrames:
+    """The cameras' ``T_camera_world`` on the world centred at the cameras' mean centre and scaled to metres.
+
+    ``X_world = X · scale + shift``; camera ``c`` sees ``R[c] X + t[c]``.
+    """
+
+    R: Array  # (n_cam, 3, 3)
+    t: Array  # (n_cam, 3)
+    shift: Array  # (3,) mm
+    scale: float
+    centres: Array  # (n_cam, 3) camera centres in the world (mm)
+
+    @classmethod
+    def of(cls, cameras: Sequence[Camera]) -> _CentredFrames:
+        centres = np.array([cam.centre_world for cam in cameras])
+        shift = centres.mean(axis=0)
+        scale = 1000.0
+        Tcw = np.array([cam.T_camera_world for cam in cameras])
+        R = Tcw[:, :3, :3]
+        t = (Tcw[:, :3, 3] + np.einsum("cij,j->ci", R, shift)) / scale  # camera from centred, scaled world
+        return cls(R, t, shift, scale, centres)
+
+    def camera_points(self, X: Array) -> Array:
+        """``R_c X + t_c`` (n_cam, n, 3) of centred points ``X`` (n, 3); NaN points as 0."""
+        return np.einsum("cij,nj->cni", self.R, _nan_to_zero(X)) + self.t[:, None, :]
+
+
+def _dlt(xy: Array, seen: Array, enough: Array, frames: _CentredFrames) -> Array:
+    """Linear triangulation (centred, scaled world): the last right singular vector of ``A X = 0``; NaN unless ``enough``."""
+    P = np.concatenate([frames.R, frames.t[:, :, None]], axis=2)  # (n_cam, 3, 4)
     rows_x = xy[..., 0, None] * P[:, None, 2, :] - P[:, None, 0, :]  # (n_cam, n, 4)
     rows_y = xy[..., 1, None] * P[:, None, 2, :] - P[:, None, 1, :]
     A = np.concatenate([rows_x, rows_y], axis=0) * np.concatenate([seen, seen], axis=0)[..., None]
@@ -183,58 +228,67 @@ def triangulate(
     sq = A * A
     norms = np.sqrt(((sq[..., 0] + sq[..., 1]) + sq[..., 2]) + sq[..., 3])[..., None]  # np.linalg.norm(A, axis=2)
     A = A / np.where(norms > 0, norms, 1.0)
-    enough = n_views >= min_views
-    X = np.full((n_pts, 3), np.nan)
-    with single_blas_thread():
-        if enough.any():
-            _, _, Vt = np.linalg.svd(A[enough])
-            Xh = Vt[:, -1, :]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                X[enough] = Xh[:, :3] / Xh[:, 3:4]
-        f = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in cameras])  # (n_cam,)
-        w = seen & enough[None, :]
-        fw = f[:, None, None, None] * w[..., None, None]  # the Jacobian's row weights (fixed)
-        dproj = np.zeros((n_cam, n_pts, 2, 3))  # its entries (0, 1) and (1, 0) stay zero
-        for _ in range(iterations):
-            Xc = np.einsum("cij,nj->cni", R, _nan_to_zero(X)) + t[:, None, :]  # (n_cam, n, 3)
-            z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
-            proj = Xc[..., :2] / z[..., None]
-            r = (xy - proj) * f[:, None, None] * w[..., None]  # (n_cam, n, 2)
-            iz, z2 = 1 / z, z**2
-            dproj[..., 0, 0] = iz
-            dproj[..., 1, 1] = iz
-            dproj[..., 0, 2] = -Xc[..., 0] / z2
-            dproj[..., 1, 2] = -Xc[..., 1] / z2
-            J = np.einsum("cnij,cjk->cnik", dproj, R) * fw
-            H = np.einsum("cnik,cnil->nkl", J, J)
-            g = np.einsum("cnik,cni->nk", J, r)
-            ok = enough & (np.linalg.det(H[..., :, :]) > 0)
-            if not ok.any():
-                break
-            step = np.zeros((n_pts, 3))
-            step[ok] = np.linalg.solve(H[ok], g[ok][..., None])[..., 0]
-            X = np.where(ok[:, None], X + step, X)
-            if not np.abs(step[ok]).max() > GN_STOP_STEP_M:
-                break  # converged (quadratically): the remaining steps would move no point by 1e-9 mm
-    Xc = np.einsum("cij,nj->cni", R, _nan_to_zero(X)) + t[:, None, :]
+    X = np.full((xy.shape[1], 3), np.nan)
+    if enough.any():
+        _, _, Vt = np.linalg.svd(A[enough])
+        Xh = Vt[:, -1, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            X[enough] = Xh[:, :3] / Xh[:, 3:4]
+    return X
+
+
+def _gauss_newton(X: Array, xy: Array, w: Array, enough: Array, frames: _CentredFrames, f: Array, iterations: int) -> Array:
+    """At most ``iterations`` Gauss–Newton steps on ``Σ f_c² |(x, y) - π(R_c X + t_c)|²`` (weights ``w``), batched over points.
+
+    Stops when no point's step exceeds :data:`GN_STOP_STEP_M` (converged quadratically).
+    """
+    R = frames.R
+    n_pts = X.shape[0]
+    fw = f[:, None, None, None] * w[..., None, None]  # the Jacobian's row weights (fixed)
+    dproj = np.zeros((R.shape[0], n_pts, 2, 3))  # its entries (0, 1) and (1, 0) stay zero
+    for _ in range(iterations):
+        Xc = frames.camera_points(X)  # (n_cam, n, 3)
+        z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
+        proj = Xc[..., :2] / z[..., None]
+        r = (xy - proj) * f[:, None, None] * w[..., None]  # (n_cam, n, 2)
+        iz, z2 = 1 / z, z**2
+        dproj[..., 0, 0] = iz
+        dproj[..., 1, 1] = iz
+        dproj[..., 0, 2] = -Xc[..., 0] / z2
+        dproj[..., 1, 2] = -Xc[..., 1] / z2
+        J = np.einsum("cnij,cjk->cnik", dproj, R) * fw
+        H = np.einsum("cnik,cnil->nkl", J, J)
+        g = np.einsum("cnik,cni->nk", J, r)
+        ok = enough & (np.linalg.det(H[..., :, :]) > 0)
+        if not ok.any():
+            break
+        step = np.zeros((n_pts, 3))
+        step[ok] = np.linalg.solve(H[ok], g[ok][..., None])[..., 0]
+        X = np.where(ok[:, None], X + step, X)
+        if not np.abs(step[ok]).max() > GN_STOP_STEP_M:
+            break  # the remaining steps would move no point by 1e-9 mm
+    return X
+
+
+def _triangulation_quality(
+    X: Array, xy: Array, seen: Array, enough: Array, frames: _CentredFrames, f: Array, n_views: Array, min_angle: float
+) -> tuple[Array, Array]:
+    """RMS reprojection residual per point (px), and which points count: enough views, in front of
+    every camera that saw them, finite, and a triangulation angle (the largest between two viewing
+    rays) of at least ``min_angle``."""
+    Xc = frames.camera_points(X)
     in_front = ((Xc[..., 2] > 0) | ~seen).all(axis=0)
     z = np.where(np.abs(Xc[..., 2]) > 1e-12, Xc[..., 2], 1e-12)
     res = (xy - Xc[..., :2] / z[..., None]) * f[:, None, None] * seen[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.sqrt((res**2).sum(axis=(0, 2)) / np.maximum(n_views, 1))
-    # triangulation angle: the largest angle between two viewing rays of a point
-    ray_dirs = (X[None, :, :] * scale + shift) - centres[:, None, :]
+    ray_dirs = (X[None, :, :] * frames.scale + frames.shift) - frames.centres[:, None, :]
     ray_dirs = ray_dirs / np.linalg.norm(ray_dirs, axis=2, keepdims=True)
     cosang = np.einsum("ani,bni->nab", ray_dirs, ray_dirs)
     pair = seen.T[:, :, None] & seen.T[:, None, :]
     with np.errstate(invalid="ignore"):
         max_angle = np.where(pair, np.arccos(np.clip(cosang, -1, 1)), 0.0).max(axis=(1, 2))
-    geom_ok = enough & in_front & np.isfinite(X).all(axis=1) & (max_angle >= min_angle)
-    status = np.where(~enough, "not_enough_views", np.where(geom_ok, "ok", "weak_geometry"))
-    points = np.where(geom_ok[:, None], X * scale + shift, np.nan)
-    return Triangulation(
-        points=points, n_views=n_views, triangulated=geom_ok, rms_px=np.where(geom_ok, rms, np.nan), statuses=status
-    )
+    return rms, enough & in_front & np.isfinite(X).all(axis=1) & (max_angle >= min_angle)
 
 
 @dataclass(frozen=True)
