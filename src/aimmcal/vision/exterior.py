@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -404,52 +405,73 @@ def calibrate_exterior(
     :data:`cv2.SOLVEPNP_SQPNP` over the world coordinates of every detected corner, refined
     by Levenberg–Marquardt (:func:`cv2.solvePnPRefineLM`).
     """
+    obj_world, img_pts, used = _detected_corners(
+        camera, views, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale
+    )
+    if not used:
+        return _not_calibrated("not_found", (), f"{camera.name}: no calibration board detected")
+    W = np.concatenate(obj_world)
+    P = np.concatenate(img_pts)
+    T_world_camera = _pnp(camera, W, P)
+    if T_world_camera is None:
+        return _not_calibrated("not_found", tuple(used), f"{camera.name}: PnP failed")
+    est = camera.with_pose(T_world_camera)
+    behind = _board_behind(views, used, obj_world, T_world_camera, est)
+    if behind is not None:
+        return _not_calibrated("behind", tuple(used), f"{camera.name}: pose puts the camera behind board {behind}: rejected")
+    proj = project(est, W).pixels
+    res = P - proj
+    rms = float(np.sqrt(np.nanmean((res**2).sum(axis=1))))
+    return ExteriorCalibration(True, "ok", est, tuple(used), res, rms, "ok")
+
+
+def _not_calibrated(status: str, used: tuple[int, ...], message: str) -> ExteriorCalibration:
+    return ExteriorCalibration(False, status, None, used, np.zeros((0, 2)), float("nan"), message)
+
+
+def _detected_corners(camera: Camera, views: Sequence[BoardView], **search: Any) -> tuple[list[Array], list[Array], list[int]]:
+    """Per view whose board is detected (:func:`detect_chessboard` with ``search``): its corners in the
+    world (mm), their pixels in the board's order (:func:`_orient`), and the view's index."""
     obj_world: list[Array] = []
     img_pts: list[Array] = []
     used: list[int] = []
     for k, view in enumerate(views):
-        det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale)
+        det = detect_chessboard(view.image, view.board, **search)
         if not det.success or det.pixels is None:
             continue
         pix = _orient(view.image, view.board, det.pixels, camera)
         obj_world.append(apply(view.T_world_board, view.board.corners))
         img_pts.append(pix)
         used.append(k)
-    empty = np.zeros((0, 2))
-    if not used:
-        return ExteriorCalibration(
-            False, "not_found", None, (), empty, float("nan"), f"{camera.name}: no calibration board detected"
-        )
-    W = np.concatenate(obj_world)
-    P = np.concatenate(img_pts)
-    centre = W.mean(axis=0)  # conditioning: PnP on coordinates about the corners' centroid
+    return obj_world, img_pts, used
+
+
+def _pnp(camera: Camera, W: Array, P: Array) -> Array | None:
+    """``T_world_camera`` from world points ``W`` and their pixels ``P``: SQPnP, then Levenberg–Marquardt; None if PnP fails.
+
+    Solved on the coordinates about the points' centroid (conditioning).
+    """
+    centre = W.mean(axis=0)
     Wc = W - centre
     ok, rvec, tvec = cv2.solvePnP(Wc, P, camera.K, camera.dist, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
-        return ExteriorCalibration(False, "not_found", None, tuple(used), empty, float("nan"), f"{camera.name}: PnP failed")
+        return None
     rvec, tvec = cv2.solvePnPRefineLM(Wc, P, camera.K, camera.dist, rvec, tvec)
-    T_camera_centred = T_camera_world_from_rvec_tvec(rvec, tvec)
-    T_world_camera = invert(T_camera_centred)
+    T_world_camera = invert(T_camera_world_from_rvec_tvec(rvec, tvec))
     T_world_camera[:3, 3] += centre
-    est = camera.with_pose(T_world_camera)
-    # physical checks: every board in front of the camera, camera in front of every printed face
+    return T_world_camera
+
+
+def _board_behind(
+    views: Sequence[BoardView], used: list[int], obj_world: list[Array], T_world_camera: Array, est: Camera
+) -> int | None:
+    """The first used view whose board is behind the camera ``est`` or whose printed face the camera is behind, else None."""
     for k, wpts in zip(used, obj_world, strict=True):
         T_board_camera = invert(views[k].T_world_board) @ T_world_camera
         depth = apply(est.T_camera_world, wpts)[:, 2]
         if T_board_camera[2, 3] >= 0 or (depth <= 0).any():
-            return ExteriorCalibration(
-                False,
-                "behind",
-                None,
-                tuple(used),
-                empty,
-                float("nan"),
-                f"{camera.name}: pose puts the camera behind board {k}: rejected",
-            )
-    proj = project(est, W).pixels
-    res = P - proj
-    rms = float(np.sqrt(np.nanmean((res**2).sum(axis=1))))
-    return ExteriorCalibration(True, "ok", est, tuple(used), res, rms, "ok")
+            return k
+    return None
 
 
 def board_view_pose(camera_T_world_camera: ArrayLike, T_world_board: ArrayLike) -> Array:
