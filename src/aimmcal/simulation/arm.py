@@ -16,7 +16,7 @@ on a structure grown by the temperature of the moment:
 * ``ε_encoder`` — uniform quantisation of the joint position (± half an encoder step).
 * thermal growth — every link length (``d``, ``a``) and the tool point scale by ``1 + α ΔT(t)``.
 
-and physics of other forms than the estimator's (issue 20):
+and physics of other forms than the estimator's:
 
 * lost motion by approach direction, a visit error correlated from one move to the next, and a
   periodic gear error in ``q`` (:mod:`aimmcal.simulation.joint_errors`; the approach needs the

@@ -3,7 +3,7 @@
 The twin (:mod:`aimmcal.simulation.twin`) draws the as-built world and every device report from
 the workshop's design values, their tolerances and this budget; the estimator never sees it. A
 budget is a frozen value: a profile (``paper-spec``, the default of ``aimmcal run``, or
-``ideal``, the world of earlier versions: a rigid, perfectly repeatable arm and sensor noise only)
+``ideal``: a rigid, perfectly repeatable arm and sensor noise only)
 with optional per-source overrides from the ``errors:`` section of a workshop file or a YAML file
 given to ``aimmcal run --errors FILE``.
 
@@ -98,7 +98,7 @@ class ArmErrors:
     warmup_K: float = 2.0
     warmup_minutes: float = 45.0
     minutes_per_visit: float = 0.25
-    # physics the estimator does not share (issue 20; figures in docs/error-budget.md, "The arm's other physics")
+    # physics the estimator does not share (figures in docs/error-budget.md, "The arm's other physics")
     lost_motion_urad: tuple[float, ...] = (145.0,) * 6
     lost_motion_preload_Nm: tuple[float, ...] = (147.0, 210.0, 94.0, 47.0, 47.0, 24.0)
     visit_correlation: float = 0.5

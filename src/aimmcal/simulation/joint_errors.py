@@ -12,8 +12,8 @@ These are the truth's; the estimator's prior stays ``σ² J_q J_qᵀ`` with inde
   the approach, so the heavily loaded joints 2 and 3 show none, joint 1 (vertical axis) nearly all.
 * **Correlated visit error**: the per-visit joint error is AR(1) over the visit order,
   ``e_k = φ e_(k−1) + √(1 − φ²) w_k``, ``w_k ~ N(0, σ²)``: its marginal σ is the repeatability
-  (the data sheet's RP is unchanged), consecutive visits are alike. ``φ = 0`` is the iid error of
-  earlier versions, drawn from the same random numbers.
+  (the data sheet's RP is unchanged), consecutive visits are alike. ``φ = 0`` is the iid error,
+  drawn from the same random numbers.
 * **Periodic gear error** (angular transmission error of the reducer, once and twice per output
   revolution): ``Δq_j = A_j (sin(q_j + φ_j1) + ½ sin(2 q_j + φ_j2))``, phases fixed per as-built arm.
 

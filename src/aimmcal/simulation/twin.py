@@ -331,7 +331,7 @@ class DigitalTwin:
         wsn = self.workstation if workstation is None else workstation
         T = self.T_world_platform[wsn] @ self.workshop.T_platform_base
         # the arm is immutable: the one built for this base is reused while the base stays (a visit
-        # asks for it every time; building it converts the base to parameters, about 0.5 ms)
+        # asks for it every time; building it converts the base to parameters)
         key = T.tobytes()
         hit = self._arms.get(wsn)
         if hit is not None and hit[0] == key and hit[1] is self.world.arm:

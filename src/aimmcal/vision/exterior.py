@@ -94,7 +94,7 @@ class Chessboard:
             i = np.floor(x / s)
             j = np.floor(y / s)
             inside = (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
-            black = inside & ((i + j).astype(np.int64) & 1 == 0)  # integer parity: as % 2, 3x faster
+            black = inside & ((i + j).astype(np.int64) & 1 == 0)  # integer parity: the same as % 2
             return (~black).astype(float)
 
         return PlanarTarget(shade=shade, extent=self.extent)
