@@ -353,7 +353,7 @@ def look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) 
     of ``-up`` orthogonal to z, and x = y × z (right in the image).
 
     >>> T = look_at([0, -1000, 0], [0, 0, 0])
-    >>> np.round(T[:3, :3], 12)
+    >>> np.round(T[:3, :3], 12) + 0.0  # + 0.0: no negative zeros
     array([[ 1.,  0.,  0.],
            [ 0.,  0.,  1.],
            [ 0., -1.,  0.]])
