@@ -402,15 +402,38 @@ def _contour_ellipses(binary: NDArray[np.uint8], min_points: int) -> list[_Ellip
 
 
 def _find_groups(ellipses: list[_Ellipse], marker: RingMarker, shape: tuple[int, int]) -> tuple[str, list]:
-    """Complete ring sets, best first; or the status ``partly_out_of_view`` / ``not_found``."""
+    """Complete ring sets, best first; or the status ``partly_out_of_view`` / ``not_found``.
+
+    Ellipses are grouped from the smallest outward (:func:`_concentric_groups`); a group is a
+    marker when its first ``n`` ellipses match the marker's edges (:func:`_matching_edges`), best
+    first by the sum of the radius-ratio errors.
+    """
     radii = np.asarray(marker.radii_mm)
-    pol = marker.polarity
     n = radii.size
-    els = sorted(ellipses, key=lambda e: e.size)
-    used = [False] * len(els)
     complete: list[tuple[float, list[_Ellipse]]] = []
     partial = False
-    h, w = shape
+    for group in _concentric_groups(ellipses):
+        k = _matching_edges(group, radii, marker.polarity)
+        if k == n:
+            err = sum(abs(group[m].size / group[0].size / (radii[m] / radii[0]) - 1.0) for m in range(n))
+            complete.append((err, group[:n]))
+        elif k >= 2:  # an inner part of the marker: is the rest cut off by the image border?
+            partial = partial or _cut_off(group[k - 1], marker.plate_radius_mm / radii[k - 1], shape)
+    complete.sort(key=lambda t: t[0])
+    if complete:
+        return "ok", [g for _, g in complete]
+    return ("partly_out_of_view" if partial else "not_found"), []
+
+
+def _concentric_groups(ellipses: list[_Ellipse]) -> list[list[_Ellipse]]:
+    """Ellipses sorted by size, each unused one starting a group of the larger ones about its centre.
+
+    A larger ellipse joins when its centre is within ``max(2, 0.1 size)`` px of the group's first
+    one and it is at least 5 % larger than the group's last one.
+    """
+    els = sorted(ellipses, key=lambda e: e.size)
+    used = [False] * len(els)
+    groups = []
     for i, e in enumerate(els):
         if used[i]:
             continue
@@ -423,29 +446,29 @@ def _find_groups(ellipses: list[_Ellipse], marker: RingMarker, shape: tuple[int,
             if np.hypot(*(f.params[:2] - e.params[:2])) < max(2.0, 0.1 * e.size) and f.size > group[-1].size * 1.05:
                 group.append(f)
                 used[j] = True
-        # match the marker's edges from the innermost one
-        if group[0].polarity != pol[0]:
-            continue
-        k = 1
-        while k < min(len(group), n):
-            ratio_ok = abs(group[k].size / group[0].size / (radii[k] / radii[0]) - 1.0) < 0.15
-            if group[k].polarity != pol[k] or not ratio_ok:
-                break
-            k += 1
-        if k == n:
-            err = sum(abs(group[m].size / group[0].size / (radii[m] / radii[0]) - 1.0) for m in range(n))
-            complete.append((err, group[:n]))
-        elif k >= 2:
-            # an inner part of the marker: is the rest cut off by the image border?
-            scale = marker.plate_radius_mm / radii[k - 1]
-            cx, cy, a, b, _ = group[k - 1].params
-            rr = max(a, b) * scale
-            if cx - rr < 0 or cy - rr < 0 or cx + rr > w - 1 or cy + rr > h - 1:
-                partial = True
-    complete.sort(key=lambda t: t[0])
-    if complete:
-        return "ok", [g for _, g in complete]
-    return ("partly_out_of_view" if partial else "not_found"), []
+        groups.append(group)
+    return groups
+
+
+def _matching_edges(group: list[_Ellipse], radii: Array, polarity: Array) -> int:
+    """How many of the group's ellipses, from the innermost, match the marker's edges (polarity, radius ratio within 15 %)."""
+    if group[0].polarity != polarity[0]:
+        return 0
+    k = 1
+    while k < min(len(group), radii.size):
+        ratio_ok = abs(group[k].size / group[0].size / (radii[k] / radii[0]) - 1.0) < 0.15
+        if group[k].polarity != polarity[k] or not ratio_ok:
+            break
+        k += 1
+    return k
+
+
+def _cut_off(last: _Ellipse, scale: float, shape: tuple[int, int]) -> bool:
+    """Whether the plate (``scale`` times the last matched ellipse) crosses the image border."""
+    h, w = shape
+    cx, cy, a, b, _ = last.params
+    rr = max(a, b) * scale
+    return bool(cx - rr < 0 or cy - rr < 0 or cx + rr > w - 1 or cy + rr > h - 1)
 
 
 def _refine_edges(img: Array, group: list[_Ellipse], sample_step: float = 0.25) -> MarkerEdges:
