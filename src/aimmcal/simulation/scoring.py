@@ -103,7 +103,8 @@ def score(run: OnlineRun, twin: DigitalTwin, rng: np.random.Generator) -> Scores
     (:func:`_second_errors`), the ISO 9283 cube's stream, the repeatability figure's when the
     cube is not reached, the joint-space comparison set's stream (:func:`_joint_space_errors`).
     """
-    ws1 = run.workshop.workstations[0].name
+    ws = run.workshop
+    ws1 = ws.workstations[0].name
     before, after, geo, compensated = _task_errors(twin, run, ws1, rng)
     second_before, second_after = _second_errors(twin, run, rng)
     plat, base, station, cam = _location_errors(twin, run)
@@ -152,7 +153,8 @@ def _second_errors(twin: DigitalTwin, run: OnlineRun, rng: np.random.Generator) 
     """The second workstation's task-pose errors before and after (None without one)."""
     if run.second_result is None:
         return None, None
-    ws2 = run.workshop.workstations[1].name
+    ws = run.workshop
+    ws2 = ws.workstations[1].name
     a2 = task_visits(twin, run, run.second_task_q, ws2, rng)
     second_before = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_controller, run.second_task_q), axis=1))
     second_after = ErrorStats.of(np.linalg.norm(a2 - tcp_position(run.second_result.model, run.second_task_q), axis=1))
