@@ -21,12 +21,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, apply, check_transform, invert
 from aimmcal.vision.camera import Camera, T_camera_world_from_rvec_tvec, project
 from aimmcal.vision.planar import PlanarTarget
@@ -92,28 +94,35 @@ class Chessboard:
             i = np.floor(x / s)
             j = np.floor(y / s)
             inside = (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
-            black = inside & ((i + j).astype(np.int64) & 1 == 0)  # integer parity: as % 2, without a float modulo
+            black = inside & ((i + j).astype(np.int64) & 1 == 0)  # integer parity: the same as % 2
             return (~black).astype(float)
 
         return PlanarTarget(shade=shade, extent=self.extent)
 
 
 @dataclass(frozen=True)
-class ChessboardDetection:
+class ChessboardDetection(Result):
     """Inner corners found in one image.
 
     Attributes
     ----------
-    found : bool
+    success : bool
+        The board was found.
     pixels : (rows·cols, 2) array or None
         Sub-pixel corners in OpenCV's order (pixels), None when not found.
     status : str
         ``"ok"`` or ``"not_found"``.
+    message : str
+        ``"ok"`` or ``"chessboard not found"``.
     """
 
-    found: bool
+    success: bool
     pixels: Array | None
     status: str
+
+    @property
+    def message(self) -> str:
+        return "ok" if self.success else "chessboard not found"
 
 
 #: Downscaling of the copy in which :func:`board_region` looks for the board.
@@ -306,12 +315,12 @@ class BoardView:
 
 
 @dataclass(frozen=True)
-class ExteriorCalibration:
-    """Result of :func:`calibrate_exterior`.
+class ExteriorCalibration(Result):
+    """Result of :func:`calibrate_exterior` (callers ``require(NotMeasurableError)``).
 
     Attributes
     ----------
-    ok : bool
+    success : bool
         True when a pose was determined.
     status : str
         ``"ok"``, ``"not_found"`` (no board detected) or ``"behind"`` (a solution would put
@@ -327,19 +336,13 @@ class ExteriorCalibration:
     message : str
     """
 
-    ok: bool
+    success: bool
     status: str
     camera: Camera | None
     boards_used: tuple[int, ...]
     residuals_px: Array
     rms_px: float
     message: str
-
-    def require(self) -> Camera:
-        """The calibrated camera, or :class:`~aimmcal.errors.NotMeasurableError`."""
-        if not self.ok or self.camera is None:
-            raise NotMeasurableError(self.message)
-        return self.camera
 
 
 def _sample(img: NDArray[np.uint8], uv: Array) -> float:
@@ -390,7 +393,7 @@ def calibrate_exterior(
     Returns
     -------
     ExteriorCalibration
-        ``ok`` False with status ``"not_found"`` if no board is detected, ``"behind"`` if the
+        ``success`` False with status ``"not_found"`` if no board is detected, ``"behind"`` if the
         only solution has the camera behind a board (impossible for a seen printed face).
 
     Notes
@@ -402,52 +405,73 @@ def calibrate_exterior(
     :data:`cv2.SOLVEPNP_SQPNP` over the world coordinates of every detected corner, refined
     by Levenberg–Marquardt (:func:`cv2.solvePnPRefineLM`).
     """
+    obj_world, img_pts, used = _detected_corners(
+        camera, views, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale
+    )
+    if not used:
+        return _not_calibrated("not_found", (), f"{camera.name}: no calibration board detected")
+    W = np.concatenate(obj_world)
+    P = np.concatenate(img_pts)
+    T_world_camera = _pnp(camera, W, P)
+    if T_world_camera is None:
+        return _not_calibrated("not_found", tuple(used), f"{camera.name}: PnP failed")
+    est = camera.with_pose(T_world_camera)
+    behind = _board_behind(views, used, obj_world, T_world_camera, est)
+    if behind is not None:
+        return _not_calibrated("behind", tuple(used), f"{camera.name}: pose puts the camera behind board {behind}: rejected")
+    proj = project(est, W).pixels
+    res = P - proj
+    rms = float(np.sqrt(np.nanmean((res**2).sum(axis=1))))
+    return ExteriorCalibration(True, "ok", est, tuple(used), res, rms, "ok")
+
+
+def _not_calibrated(status: str, used: tuple[int, ...], message: str) -> ExteriorCalibration:
+    return ExteriorCalibration(False, status, None, used, np.zeros((0, 2)), float("nan"), message)
+
+
+def _detected_corners(camera: Camera, views: Sequence[BoardView], **search: Any) -> tuple[list[Array], list[Array], list[int]]:
+    """Per view whose board is detected (:func:`detect_chessboard` with ``search``): its corners in the
+    world (mm), their pixels in the board's order (:func:`_orient`), and the view's index."""
     obj_world: list[Array] = []
     img_pts: list[Array] = []
     used: list[int] = []
     for k, view in enumerate(views):
-        det = detect_chessboard(view.image, view.board, exhaustive=exhaustive, roi=roi, fallback=fallback, downscale=downscale)
-        if not det.found or det.pixels is None:
+        det = detect_chessboard(view.image, view.board, **search)
+        if not det.success or det.pixels is None:
             continue
         pix = _orient(view.image, view.board, det.pixels, camera)
         obj_world.append(apply(view.T_world_board, view.board.corners))
         img_pts.append(pix)
         used.append(k)
-    empty = np.zeros((0, 2))
-    if not used:
-        return ExteriorCalibration(
-            False, "not_found", None, (), empty, float("nan"), f"{camera.name}: no calibration board detected"
-        )
-    W = np.concatenate(obj_world)
-    P = np.concatenate(img_pts)
-    centre = W.mean(axis=0)  # conditioning: PnP on coordinates about the corners' centroid
+    return obj_world, img_pts, used
+
+
+def _pnp(camera: Camera, W: Array, P: Array) -> Array | None:
+    """``T_world_camera`` from world points ``W`` and their pixels ``P``: SQPnP, then Levenberg–Marquardt; None if PnP fails.
+
+    Solved on the coordinates about the points' centroid (conditioning).
+    """
+    centre = W.mean(axis=0)
     Wc = W - centre
     ok, rvec, tvec = cv2.solvePnP(Wc, P, camera.K, camera.dist, flags=cv2.SOLVEPNP_SQPNP)
     if not ok:
-        return ExteriorCalibration(False, "not_found", None, tuple(used), empty, float("nan"), f"{camera.name}: PnP failed")
+        return None
     rvec, tvec = cv2.solvePnPRefineLM(Wc, P, camera.K, camera.dist, rvec, tvec)
-    T_camera_centred = T_camera_world_from_rvec_tvec(rvec, tvec)
-    T_world_camera = invert(T_camera_centred)
+    T_world_camera = invert(T_camera_world_from_rvec_tvec(rvec, tvec))
     T_world_camera[:3, 3] += centre
-    est = camera.with_pose(T_world_camera)
-    # physical checks: every board in front of the camera, camera in front of every printed face
+    return T_world_camera
+
+
+def _board_behind(
+    views: Sequence[BoardView], used: list[int], obj_world: list[Array], T_world_camera: Array, est: Camera
+) -> int | None:
+    """The first used view whose board is behind the camera ``est`` or whose printed face the camera is behind, else None."""
     for k, wpts in zip(used, obj_world, strict=True):
         T_board_camera = invert(views[k].T_world_board) @ T_world_camera
         depth = apply(est.T_camera_world, wpts)[:, 2]
         if T_board_camera[2, 3] >= 0 or (depth <= 0).any():
-            return ExteriorCalibration(
-                False,
-                "behind",
-                None,
-                tuple(used),
-                empty,
-                float("nan"),
-                f"{camera.name}: pose puts the camera behind board {k}: rejected",
-            )
-    proj = project(est, W).pixels
-    res = P - proj
-    rms = float(np.sqrt(np.nanmean((res**2).sum(axis=1))))
-    return ExteriorCalibration(True, "ok", est, tuple(used), res, rms, "ok")
+            return k
+    return None
 
 
 def board_view_pose(camera_T_world_camera: ArrayLike, T_world_board: ArrayLike) -> Array:
@@ -470,7 +494,7 @@ def calibrate_ir_cameras(
 
     def solve(cam: Camera, views: Sequence[BoardView]) -> Camera:
         cal = calibrate_exterior(cam.with_pose(np.eye(4)), list(views), exhaustive=False, fallback=False, downscale=downscale)
-        if not cal.ok or cal.camera is None:
+        if not cal.success or cal.camera is None:
             raise NotMeasurableError(f"IR camera {cam.name}: exterior calibration failed ({cal.message})")
         c = cal.camera
         return Camera(K=c.K, dist=c.dist, width=c.width, height=c.height, T_world_camera=c.T_world_camera, name=cam.name)

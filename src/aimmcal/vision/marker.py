@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from scipy.special import erfinv
 
 from aimmcal.errors import DataError, NotMeasurableError
+from aimmcal.result import Result
 from aimmcal.transforms import Array, homogeneous
 from aimmcal.vision._small import cross3, hypot3, norm3
 from aimmcal.vision.camera import Camera, normalized_rays, project
@@ -103,7 +104,7 @@ class RingMarker:
 
 
 @dataclass(frozen=True)
-class MarkerEdges:
+class MarkerEdges(Result):
     """Edge points of the rings in one image (distorted pixels), before estimation.
 
     Attributes
@@ -112,19 +113,32 @@ class MarkerEdges:
         ``"ok"``, ``"not_found"`` or ``"partly_out_of_view"``.
     points : tuple of (m_i, 2) arrays
         Per edge, inner to outer (empty unless ok).
+    success : bool
+        ``status == "ok"``.
+    message : str
+        ``"marker not found"``, ``"marker partly out of view"`` or ``"ok"``.
     """
 
     status: str
     points: tuple[Array, ...] = ()
 
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def message(self) -> str:
+        return "ok" if self.success else f"marker {self.status.replace('_', ' ')}"
+
 
 @dataclass(frozen=True)
-class MarkerObservation:
-    """One CCD measurement of the marker.
+class MarkerObservation(Result):
+    """One CCD measurement of the marker (callers ``require(NotMeasurableError)``).
 
     Attributes
     ----------
-    ok : bool
+    success : bool
+        The marker was found and its rings fit its radii.
     status : str
         ``"ok"``, ``"not_found"``, ``"partly_out_of_view"`` or ``"inconsistent"`` (the rings
         do not fit the marker's radii).
@@ -147,7 +161,7 @@ class MarkerObservation:
     message : str
     """
 
-    ok: bool
+    success: bool
     status: str
     centre_px: Array
     position_camera: Array
@@ -157,12 +171,6 @@ class MarkerObservation:
     radius_residual_mm: Array
     edge_bias_mm: float
     message: str
-
-    def require(self) -> Array:
-        """``position_camera``, or :class:`~aimmcal.errors.NotMeasurableError`."""
-        if not self.ok:
-            raise NotMeasurableError(self.message)
-        return self.position_camera
 
 
 def _failed(status: str, message: str) -> MarkerObservation:
@@ -235,7 +243,7 @@ def estimate_marker(camera: Camera, edges: MarkerEdges, marker: RingMarker, *, m
         Not ok (with the edges' status) unless every edge has at least 12 points.
     """
     if edges.status != "ok":
-        return _failed(edges.status, f"marker {edges.status.replace('_', ' ')}")
+        return _failed(edges.status, edges.message)
     radii = np.asarray(marker.radii_mm)
     if len(edges.points) != radii.size or min(len(p) for p in edges.points) < 12:
         return _failed("not_found", "marker edges incomplete")
@@ -394,15 +402,38 @@ def _contour_ellipses(binary: NDArray[np.uint8], min_points: int) -> list[_Ellip
 
 
 def _find_groups(ellipses: list[_Ellipse], marker: RingMarker, shape: tuple[int, int]) -> tuple[str, list]:
-    """Complete ring sets, best first; or the status ``partly_out_of_view`` / ``not_found``."""
+    """Complete ring sets, best first; or the status ``partly_out_of_view`` / ``not_found``.
+
+    Ellipses are grouped from the smallest outward (:func:`_concentric_groups`); a group is a
+    marker when its first ``n`` ellipses match the marker's edges (:func:`_matching_edges`), best
+    first by the sum of the radius-ratio errors.
+    """
     radii = np.asarray(marker.radii_mm)
-    pol = marker.polarity
     n = radii.size
-    els = sorted(ellipses, key=lambda e: e.size)
-    used = [False] * len(els)
     complete: list[tuple[float, list[_Ellipse]]] = []
     partial = False
-    h, w = shape
+    for group in _concentric_groups(ellipses):
+        k = _matching_edges(group, radii, marker.polarity)
+        if k == n:
+            err = sum(abs(group[m].size / group[0].size / (radii[m] / radii[0]) - 1.0) for m in range(n))
+            complete.append((err, group[:n]))
+        elif k >= 2:  # an inner part of the marker: is the rest cut off by the image border?
+            partial = partial or _cut_off(group[k - 1], marker.plate_radius_mm / radii[k - 1], shape)
+    complete.sort(key=lambda t: t[0])
+    if complete:
+        return "ok", [g for _, g in complete]
+    return ("partly_out_of_view" if partial else "not_found"), []
+
+
+def _concentric_groups(ellipses: list[_Ellipse]) -> list[list[_Ellipse]]:
+    """Ellipses sorted by size, each unused one starting a group of the larger ones about its centre.
+
+    A larger ellipse joins when its centre is within ``max(2, 0.1 size)`` px of the group's first
+    one and it is at least 5 % larger than the group's last one.
+    """
+    els = sorted(ellipses, key=lambda e: e.size)
+    used = [False] * len(els)
+    groups = []
     for i, e in enumerate(els):
         if used[i]:
             continue
@@ -415,29 +446,29 @@ def _find_groups(ellipses: list[_Ellipse], marker: RingMarker, shape: tuple[int,
             if np.hypot(*(f.params[:2] - e.params[:2])) < max(2.0, 0.1 * e.size) and f.size > group[-1].size * 1.05:
                 group.append(f)
                 used[j] = True
-        # match the marker's edges from the innermost one
-        if group[0].polarity != pol[0]:
-            continue
-        k = 1
-        while k < min(len(group), n):
-            ratio_ok = abs(group[k].size / group[0].size / (radii[k] / radii[0]) - 1.0) < 0.15
-            if group[k].polarity != pol[k] or not ratio_ok:
-                break
-            k += 1
-        if k == n:
-            err = sum(abs(group[m].size / group[0].size / (radii[m] / radii[0]) - 1.0) for m in range(n))
-            complete.append((err, group[:n]))
-        elif k >= 2:
-            # an inner part of the marker: is the rest cut off by the image border?
-            scale = marker.plate_radius_mm / radii[k - 1]
-            cx, cy, a, b, _ = group[k - 1].params
-            rr = max(a, b) * scale
-            if cx - rr < 0 or cy - rr < 0 or cx + rr > w - 1 or cy + rr > h - 1:
-                partial = True
-    complete.sort(key=lambda t: t[0])
-    if complete:
-        return "ok", [g for _, g in complete]
-    return ("partly_out_of_view" if partial else "not_found"), []
+        groups.append(group)
+    return groups
+
+
+def _matching_edges(group: list[_Ellipse], radii: Array, polarity: Array) -> int:
+    """How many of the group's ellipses, from the innermost, match the marker's edges (polarity, radius ratio within 15 %)."""
+    if group[0].polarity != polarity[0]:
+        return 0
+    k = 1
+    while k < min(len(group), radii.size):
+        ratio_ok = abs(group[k].size / group[0].size / (radii[k] / radii[0]) - 1.0) < 0.15
+        if group[k].polarity != polarity[k] or not ratio_ok:
+            break
+        k += 1
+    return k
+
+
+def _cut_off(last: _Ellipse, scale: float, shape: tuple[int, int]) -> bool:
+    """Whether the plate (``scale`` times the last matched ellipse) crosses the image border."""
+    h, w = shape
+    cx, cy, a, b, _ = last.params
+    rr = max(a, b) * scale
+    return bool(cx - rr < 0 or cy - rr < 0 or cx + rr > w - 1 or cy + rr > h - 1)
 
 
 def _refine_edges(img: Array, group: list[_Ellipse], sample_step: float = 0.25) -> MarkerEdges:
@@ -545,7 +576,7 @@ def detect_marker(image: NDArray[np.uint8], camera: Camera, marker: RingMarker) 
     Returns
     -------
     MarkerObservation
-        ``ok`` False with status ``"not_found"``, ``"partly_out_of_view"`` or
+        ``success`` False with status ``"not_found"``, ``"partly_out_of_view"`` or
         ``"inconsistent"`` rather than a wrong pose.
     """
     img = np.asarray(image)
@@ -563,7 +594,7 @@ def draw_marker_detection(image: NDArray[np.uint8], camera: Camera, observation:
     The ellipses are drawn in the distorted image (their undistorted fit re-distorted).
     """
     img = cv2.cvtColor(np.asarray(image), cv2.COLOR_GRAY2BGR)
-    if not observation.ok:
+    if not observation.success:
         cv2.putText(img, observation.status, (20, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.2, (0, 0, 255), 2)
         return img
     Kinv = np.linalg.inv(camera.K)
