@@ -3,7 +3,7 @@
 A result class is found by what it carries, not by a list: a dataclass of ``aimmcal`` with a scalar field
 named like an outcome flag (``success``, ``status``, ``ok``, ``found``, ``valid``, ``passed``,
 ``measurable``, ``converged``; per-entry arrays of a batch such as a sensor mask are data, not flags), or
-one that derives from ``Result``. Each must derive from ``Result``, be frozen, and offer ``success``,
+one that derives from ``Result`` (private records of one function, ``_Name``, aside). Each must derive from ``Result``, be frozen, and offer ``success``,
 ``status`` and ``message`` (fields, properties or class constants); the old flag names must be gone.
 """
 
@@ -46,7 +46,7 @@ def _result_like_classes():
     seen = {}
     for mod in _modules():
         for _, cls in inspect.getmembers(mod, inspect.isclass):
-            if cls.__module__ != mod.__name__ or not dataclasses.is_dataclass(cls):
+            if cls.__module__ != mod.__name__ or not dataclasses.is_dataclass(cls) or cls.__name__.startswith("_"):
                 continue
             name = f"{cls.__module__}.{cls.__qualname__}"
             if name not in RECORDS and (_flag_fields(cls) or issubclass(cls, Result)):
