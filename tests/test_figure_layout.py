@@ -74,7 +74,7 @@ def test_monitor_checks_legends_do_not_cover_the_limit_lines(rng, tmp_path):
 
 def builtin_layout():
     """The built-in workshop's layout arguments, the platform's bases at their nominal parking poses."""
-    from aimmcal.workflow.outputs import workshop_layout_arguments
+    from aimmcal.report.outputs import workshop_layout_arguments
     from aimmcal.workflow.workshop import default_workshop
 
     ws = default_workshop()

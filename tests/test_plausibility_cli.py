@@ -294,7 +294,7 @@ def test_run_refuses_an_implausible_procedure_fit(tmp_path, monkeypatch, capsys)
 
 
 def test_run_gate_accepts_with_allow_large_changes_and_warns(capsys):
-    from aimmcal.cli.cmd_run import _plausibility_gate
+    from aimmcal.session import plausibility_gate as _plausibility_gate
 
     result, data = implausible_fit()
     v = _plausibility_gate(result, data, None, allow_large_changes=True, source="ws.yaml")

@@ -55,7 +55,7 @@ PROCEDURE_MODULES = [
     "aimmcal.workflow.devices",
     "aimmcal.workflow.workshop",
     "aimmcal.workflow.recorded",
-    "aimmcal.workflow.outputs",
+    "aimmcal.report.outputs",
     "aimmcal.workflow.task",
     "aimmcal.workflow.variance",
     "aimmcal.workflow.monitor",

@@ -203,7 +203,7 @@ def test_f1_sigterm_during_run_records_the_failure_and_leaves_no_staging(w, caps
     """SIGTERM while the outputs are written (in the output stage, staging folder present): exit 1,
     a failed run in the store, no ``.o.partial-*`` folder, no ``o``."""
     from aimmcal.io.store import RunStore
-    from aimmcal.workflow import outputs
+    from aimmcal.report import outputs
 
     real = outputs.write_outputs
     seen = {}

@@ -195,8 +195,8 @@ def test_budget_profiles_and_the_sources_map():
 
 
 def test_run_accepts_every_profile_by_name():
-    from aimmcal.cli.cmd_run import _errors_arg
     from aimmcal.errors import AimmcalError
+    from aimmcal.session.simulated import errors_argument as _errors_arg
 
     assert [_errors_arg(p) for p in ("paper-spec", "paper-max", "ideal")] == ["paper-spec", "paper-max", "ideal"]
     with pytest.raises(AimmcalError, match="--errors: 'harsh' is neither paper-spec, paper-max, ideal nor a file"):

@@ -229,7 +229,7 @@ def test_unexpected_crash_recorded(tmp_path, monkeypatch):
 
 def test_a_failure_while_the_figures_are_drawn_leaves_no_folder(tmp_path, monkeypatch, capsys):
     """The figure workers are stopped before the staging folder goes: nothing of the run is left behind."""
-    import aimmcal.workflow.outputs as outputs
+    import aimmcal.report.outputs as outputs
 
     def broken(*args, **kwargs):
         raise AimmcalError("task_poses.csv: cannot write (test)")

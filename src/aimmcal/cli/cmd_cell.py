@@ -65,8 +65,8 @@ def serve_command(
     """Serve the simulated workshop's devices (and Simulation.Score) until interrupted."""
     from aimmcal.cell.server import Fault, ServerSecurity, check_endpoint, is_loopback, serve_forever
     from aimmcal.cell.simulated import simulated_cell
-    from aimmcal.cli.cmd_run import _errors_arg
     from aimmcal.io.paths import check_paths
+    from aimmcal.session.simulated import errors_argument
     from aimmcal.simulation.workshop import load_workshop_and_simulation
 
     errors_file = errors if errors not in (None, "ideal", "paper-spec", "paper-max") else None
@@ -84,7 +84,7 @@ def serve_command(
         from pathlib import Path
 
         security = ServerSecurity(Path(certificate), Path(private_key), tuple(Path(t) for t in trusted))
-    ws, sim = load_workshop_and_simulation(workshop, errors=_errors_arg(errors))
+    ws, sim = load_workshop_and_simulation(workshop, errors=errors_argument(errors))
     if sim is None:
         raise AimmcalError(f"{ws.source}: no 'simulation.truth': a simulated cell needs a truth")
     server = simulated_cell(

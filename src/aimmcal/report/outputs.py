@@ -1,5 +1,11 @@
 """Turning an :class:`~aimmcal.workflow.online.OnlineRun` into files: results JSON, robot file,
-URDF, per-pose CSVs, plots and the HTML report (all written atomically)."""
+URDF, per-pose CSVs, plots and the HTML report (all written atomically).
+
+A run with a truth (the twin's, or a simulated cell's scores): :func:`results_document`,
+:func:`write_outputs`, :func:`write_report`. A real cell's run (held-out measured errors, no truth):
+:func:`submit_measured_figures`, :func:`write_measured_report`. The session
+(:mod:`aimmcal.session`) calls them; nothing else below the command line imports :mod:`aimmcal.report`.
+"""
 
 from __future__ import annotations
 
@@ -472,3 +478,66 @@ def _budget_cell(v) -> str:
             f"{k} {fig(s['figure'])} {s['unit']}" + ("" if s.get("simulated", True) else " (not applied)") for k, s in v.items()
         )
     return f"{v:.4g}"
+
+
+def submit_measured_figures(run: OnlineRun, staging: Path, figures: FigureWorkers, uncertainty=None) -> dict[str, Path]:
+    """The figures of a real-cell run that need no truth, sent to ``figures`` (a FigureWorkers);
+    returns ``{caption: path}`` in the report's order: the held-out measured errors per
+    configuration and their histogram, the uncertainty map (``uncertainty``, optional), the designed
+    plan's predicted curve, the workshop's top view."""
+    from aimmcal.report.figures import plot_error_histogram
+    from aimmcal.report.plots import plot_errors_per_pose
+
+    before, after = np.asarray(run.validation_before_mm, float), np.asarray(run.validation_after_mm, float)
+    images: dict[str, Path] = {}
+    figures.submit(
+        plot_errors_per_pose,
+        before,
+        {"after": after},
+        staging / "errors_per_pose.png",
+        title="Measured TCP error on held-out configurations before/after on-site calibration",
+    )
+    images["Held-out measured configurations: TCP errors before / after calibration (include the measurement error)"] = (
+        staging / "errors_per_pose.png"
+    )
+    figures.submit(
+        plot_error_histogram,
+        before,
+        after,
+        None,
+        staging / "error_histogram.png",
+        title="Measured TCP error per held-out configuration",
+    )
+    images["Error histogram (held-out measured configurations)"] = staging / "error_histogram.png"
+    submit_estimate_figures(run, staging, figures, images, uncertainty)
+    return images
+
+
+def write_measured_report(run: OnlineRun, doc: dict, staging: Path, images: dict[str, Path]) -> Path:
+    """``report.html`` of a real-cell run: the held-out measured errors, parameters, stages, ``images``."""
+    from aimmcal.report.html import write_html_report
+
+    ws = run.workshop
+    m = doc["measurements"]
+    tables = {
+        "Measured TCP errors on held-out configurations (no truth: they include the measurement error)": (
+            ["", "mean / mm", "max / mm", "configurations"],
+            [[k, f"{doc[k]['mean_mm']:.4f}", f"{doc[k]['max_mm']:.4f}", str(m["held_out"])] for k in ("before", "after")],
+        )
+    }
+    return write_html_report(
+        staging / "report.html",
+        title=f"aimmcal on-line calibration (real cell) — {ws.name}",
+        results=doc,
+        images=images,
+        workshop_yaml=ws.text,
+        tables=tables,
+        meta={
+            "workshop": ws.name,
+            "robot": ws.robot.name,
+            "cell": doc["cell"],
+            **({"run": doc["run_id"]} if "run_id" in doc else {}),
+            "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S"),
+            "status": "ok",
+        },
+    )
