@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
+import contextlib
 
 import click
-import numpy as np
 
 from aimmcal.cli._app import cli
 from aimmcal.cli._bounds import bounded
-from aimmcal.errors import DataError
 
 
 class _LineProgress:
@@ -165,137 +162,58 @@ def study_command(
 ) -> None:
     """Many simulated calibrations (noise × poses × design × robot × seeds, or aimmcal run over workshop
     layouts × errors × plan × seeds) from STUDY_FILE or --preset."""
-    import contextlib
-    import dataclasses
-    import tempfile
+    from aimmcal.report.tables import console
+    from aimmcal.session import StudyRequest, study
 
-    from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.paths import check_paths, into
-    from aimmcal.study import PRESETS, load_study, preset
-
-    check_paths(
-        inputs=[study_file],
-        folders=[out_dir],
-        db=db_path,
-        no_db=no_db,
-        outputs=[json_path, *into(out_dir, "results.json", "runs.csv", "study.yaml")],
+    request = StudyRequest(
+        study_file=study_file,
+        preset=preset_name,
+        runs=runs,
+        workers=workers,
+        scheduler=scheduler,
+        start_method=start_method,
+        seed=seed,
+        json_path=json_path,
+        out_dir=out_dir,
+        db_path=db_path,
+        store=not no_db,
     )
-    if (study_file is None) == (preset_name is None):
-        raise DataError("give either a study file or --preset NAME (not both)", source="study")
-    check_outputs(out_dir, json_path)
-    with contextlib.ExitStack() as stack:
-        if preset_name is not None:
-            folder = None
-            if PRESETS.get(preset_name, {}).get("experiment") == "online":
-                # its workshop files go into --out (else into a folder that lives as long as the study)
-                folder = out_dir or stack.enter_context(tempfile.TemporaryDirectory(prefix="aimmcal-study-"))
-            spec = preset(preset_name, folder=folder)
-        else:
-            spec = load_study(study_file)
-        if seed is not None:
-            spec = dataclasses.replace(spec, seed=seed)
-        _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, out_dir, db_path, no_db)
+    err = console(stderr=True)
+    session = study(
+        request, progress=lambda total: _progress(err, total), on_start=lambda line: err.print(line, markup=False, highlight=False)
+    )
+    _print_study(session, out_dir, json_path)
 
 
-def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, out_dir, db_path, no_db) -> None:
+@contextlib.contextmanager
+def _progress(err, total: int):
+    """The engine's ``advance(done, total)``: a rich bar on a terminal, a line every tenth of the runs elsewhere."""
+    if not err.is_terminal:
+        yield _LineProgress(err.file, total)
+        return
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from aimmcal.io.atomic import atomic_write_text
-    from aimmcal.io.store import RunStore
+    # no refresh thread (auto_refresh=False): the local cluster may fork its workers from this process
+    columns = (TextColumn("{task.description}", markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=err, auto_refresh=False) as bar:
+        task = bar.add_task("runs", total=total)
+
+        def advance(done: int, total: int) -> None:
+            bar.update(task, completed=done)
+            bar.refresh()
+
+        yield advance
+
+
+def _print_study(session, out_dir, json_path) -> None:
+    """The summary table, the run count and the engine's times, the files written, the store's run id."""
     from aimmcal.report.tables import console
-    from aimmcal.study import expand, run_study, runs_csv, study_document
-    from aimmcal.study.engine import engine_for
 
-    online = getattr(spec, "experiment", "paper") == "online"
-    run_specs = expand(spec, runs)
-    err = console(stderr=True)
-    engine = engine_for(workers, scheduler)
-    err.print(f"study {spec.name}: {len(run_specs)} runs, seed {spec.seed}, engine {engine}", markup=False, highlight=False)
-    store = None if no_db else RunStore(db_path)
-    try:
-        if err.is_terminal:
-            # no refresh thread (auto_refresh=False): the local cluster may fork its workers from this process
-            with Progress(
-                TextColumn("{task.description}", markup=False),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                console=err,
-                auto_refresh=False,
-            ) as bar:
-                task = bar.add_task("runs", total=len(run_specs))
-
-                def advance(done: int, total: int) -> None:
-                    bar.update(task, completed=done)
-                    bar.refresh()
-
-                outcome = run_study(run_specs, workers=workers, scheduler=scheduler, progress=advance, start_method=start_method)
-        else:
-            outcome = run_study(
-                run_specs,
-                workers=workers,
-                scheduler=scheduler,
-                start_method=start_method,
-                progress=_LineProgress(err.file, len(run_specs)),
-            )
-        doc = study_document(spec, outcome, preset=preset_name)
-        text = json.dumps(doc, indent=2, allow_nan=True) + "\n"
-        files: dict[str, str] = {}
-        if out_dir:
-            from aimmcal.io.outdir import files_into
-            from aimmcal.report.study_plots import plot_study
-
-            d = Path(out_dir)
-            files = {"results": str(d / "results.json"), "runs": str(d / "runs.csv"), "study": str(d / "study.yaml")}
-            axes = [] if online else [a for a in ("noise_mm", "poses") if len(spec.axis_values(a)) > 1] or ["noise_mm"]
-            with files_into(d) as stage:  # every file, or none
-                atomic_write_text(stage / "results.json", text)
-                atomic_write_text(stage / "runs.csv", runs_csv(outcome.runs))
-                atomic_write_text(stage / "study.yaml", spec.text)
-                if online:
-                    from aimmcal.report.study_plots import plot_layouts
-
-                    plot_layouts(doc["runs"], stage / "error_per_layout.png", title=f"Study {spec.name}: {len(outcome.runs)} runs")
-                    files["error_per_layout"] = str(d / "error_per_layout.png")
-                for a in axes:
-                    name = "error_vs_noise.png" if a == "noise_mm" else "error_vs_poses.png"
-                    plot_study(doc["runs"], a, stage / name, title=f"Study {spec.name}: {len(outcome.runs)} runs")
-                    files[name.removesuffix(".png")] = str(d / name)
-        if json_path:
-            atomic_write_text(json_path, text)
-        run_id = None
-        if store is not None:
-
-            def column(key: str) -> np.ndarray:
-                return np.array([np.nan if r.values[key] is None else r.values[key] for r in outcome.runs], dtype=float)
-
-            measurements = {
-                "index": np.array([r.index for r in outcome.runs], dtype=np.int64),
-                "seed": np.array([r.seed for r in outcome.runs], dtype=np.int64),
-                "before_mean_mm": column("before_mean_mm"),
-                "after_mean_mm": column("after_mean_mm"),
-                "predicted_mean_mm": column("predicted_after_mean_mm" if online else "predicted_mean_mm"),
-            }
-            run_id = store.record_run(
-                workshop_yaml=spec.text,
-                seed=spec.seed,
-                measurements=measurements,
-                results=doc,
-                outputs={k: str(Path(v).resolve()) for k, v in files.items()},
-                message=f"study {spec.name}: {len(outcome.runs)} runs, {outcome.engine}, "
-                f"{outcome.workers} worker{'s' if outcome.workers != 1 else ''}",
-            )
-    except BaseException as exc:
-        if store is not None:
-            store.record_failure(spec.text, spec.seed, "interrupted by the user" if isinstance(exc, KeyboardInterrupt) else exc)
-        raise
-    finally:
-        if store is not None:
-            store.close()
+    doc, outcome, spec = session.document, session.outcome, session.spec
     out = console()
     what = (
         "held-out task poses after the on-line calibration"
-        if online
+        if session.online
         else f"validation error after calibration ({spec.methods[0]} method)"
     )
     out.print(_table(doc["summary"], f"Study {spec.name}: {what}"))
@@ -310,5 +228,5 @@ def _run(spec, preset_name, runs, workers, scheduler, start_method, json_path, o
     )
     for where in ([out_dir] if out_dir else []) + ([json_path] if json_path else []):
         out.print(f"wrote {where}", markup=False, highlight=False)
-    if run_id is not None:
-        out.print(f"recorded as run {run_id} in {store.path}", markup=False, highlight=False)
+    if session.run_id is not None:
+        out.print(f"recorded as run {session.run_id} in {session.store_path}", markup=False, highlight=False)
