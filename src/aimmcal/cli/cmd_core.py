@@ -139,25 +139,6 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
         out.print(f"wrote {json_path}")
 
 
-def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
-    """``"2,3"`` -> ``(2, 3)``: distinct 1-based revolute joints of ``model`` (DataError naming ``--compliance``)."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if not parts or any(not p.lstrip("+").isdigit() for p in parts):
-        raise DataError(f"expected joint numbers separated by commas, e.g. 2,3; got {text!r}", source="--compliance")
-    joints = tuple(int(p) for p in parts)
-    bad = [j for j in joints if not 1 <= j <= model.n_joints]
-    if bad:
-        raise DataError(
-            f"joint {bad[0]} does not exist (robot {model.name!r} has joints 1..{model.n_joints})", source="--compliance"
-        )
-    if len(set(joints)) != len(joints):
-        raise DataError(f"joint {next(j for j in joints if joints.count(j) > 1)} given twice", source="--compliance")
-    prismatic = [j for j in joints if model.joint_types[j - 1] != "revolute"]
-    if prismatic:
-        raise DataError(f"joint {prismatic[0]} is prismatic: only revolute joints have a compliance", source="--compliance")
-    return joints
-
-
 @cli.command("calibrate")
 @click.option("--robot", required=True, help="Robot file (YAML) or preset name, e.g. kuka-kr500.")
 @controller_calibration_option()
@@ -242,53 +223,41 @@ def calibrate_command(
     json_path,
 ) -> None:
     """Calibrate a robot from a measurement file; write the calibrated robot file."""
+    from aimmcal.report.tables import console
+    from aimmcal.session.calibrate import CalibrateRequest, calibrate
+
+    request = CalibrateRequest(
+        robot=robot,
+        data=data_path,
+        controller_calibration=controller_calibration,
+        method=method,
+        orientation_sigma_deg=orientation_sigma_deg,
+        seed=seed,
+        validation_fraction=validation_fraction,
+        robust=robust,
+        compliance=compliance_text,
+        payload=payload,
+        allow_large_changes=allow_large_changes,
+        joint_values=joint_values,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
+    err = console(stderr=True)
+    session = calibrate(request, busy=err.status)
+    for note in session.calibration.warnings:
+        err.print(f"warning: {note}", markup=False, highlight=False)
+    _print_calibration(session, request)
+
+
+def _print_calibration(session, request) -> None:
+    """The parameters, the validation errors before/after, rank and σ̂, the files written."""
     from aimmcal.experiments.paper import parameter_rows
-    from aimmcal.identification.pipeline import calibrate
-    from aimmcal.io.measurements import read_measurements
-    from aimmcal.io.urdf import save_base_pose, save_urdf, urdf_omissions
-    from aimmcal.kinematics.controller import to_model
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
-    from aimmcal.report.plots import plot_errors_per_pose
     from aimmcal.report.tables import console, error_table, parameter_table
 
-    check_paths(
-        inputs=[robot, controller_calibration, data_path],
-        folders=[out_dir],
-        outputs=[json_path, *into(out_dir, "calibrated_robot.yaml", "calibrated_robot.urdf", "calibrated_base.yaml", "errors.png")],
-    )
-    check_outputs(out_dir, json_path)
-    info = load_robot_info(robot, controller_calibration)
-    nominal = info.model
-    compliance = None if compliance_text is None else parse_compliance_joints(compliance_text, nominal)
-    mf = read_measurements(data_path, nominal)
-    if joint_values == "controller":
-        import dataclasses
-
-        mf = dataclasses.replace(
-            mf, measurements=dataclasses.replace(mf.measurements, q=to_model(info.controller, mf.measurements.q))
-        )
-    err = console(stderr=True)
-    with err.status(f"identifying {nominal.name} from {len(mf.measurements)} poses …"):
-        if not (np.isfinite(orientation_sigma_deg) and orientation_sigma_deg > 0):
-            raise DataError(f"must be finite and > 0, got {orientation_sigma_deg}", source="--orientation-sigma-deg")
-        run = calibrate(
-            nominal,
-            mf.measurements,
-            rng=np.random.default_rng(seed),
-            split=mf.split,
-            validation_fraction=validation_fraction,
-            method=method,
-            robust=robust,
-            orientation_sigma_rad=float(np.deg2rad(orientation_sigma_deg)),
-            compliance=compliance,
-            payload=payload,
-            allow_large_changes=allow_large_changes,
-        )
-    for note in run.warnings:
-        err.print(f"warning: {note}", markup=False, highlight=False)
+    run, out = session.calibration, console()
     r = run.result
-    out = console()
-    out.print(parameter_table({method: parameter_rows(r)}, title=f"Parameters of {nominal.name} from {data_path}"))
+    name = session.document["robot"]
+    out.print(parameter_table({request.method: parameter_rows(r)}, title=f"Parameters of {name} from {request.data}"))
     rows_ = {"before (nominal as given)": run.before.to_dict()}
     if run.base_tool_fitted:
         rows_["before (nominal, base/tool fitted)"] = run.before_aligned.to_dict()
@@ -300,73 +269,16 @@ def calibrate_command(
     )
     if r.downweighted_rows:
         out.print(f"down-weighted rows (robust loss): {', '.join(map(str, r.downweighted_rows))}")
-    doc = {
-        "command": "calibrate",
-        "robot": nominal.name,
-        "data": str(data_path),
-        "units": {"length": "mm", "angle": "deg"},
-        "method": method,
-        "calibration_poses": len(run.calibration),
-        "validation_poses": len(run.validation),
-        "before": run.before.to_dict(per_pose=True),
-        "before_aligned": run.before_aligned.to_dict(per_pose=True) if run.base_tool_fitted else None,
-        "plausibility": run.plausibility.to_dict(),
-        "warnings": list(run.warnings),
-        "after": run.after.to_dict(per_pose=True),
-        "predicted_after_mean_mm": float(run.predicted_after_mm.mean()),
-        "rank": r.rank,
-        "n_parameters": r.nominal.n_parameters,
-        "condition_number": r.condition_number,
-        "fixed": list(r.fixed),
-        "fixed_reasons": {f.name: f.reason for f in r.identifiability.fixed},
-        "sigma_hat_mm": r.sigma_hat,
-        "downweighted_rows": list(r.downweighted_rows),
-        "iterations": r.iterations,
-        "status": r.status,
-        "message": r.message,
-        "parameters": parameter_rows(r),
-    }
-    if r.model.load is not None:
-        names = r.model.compliance_parameter_names
-        doc["compliance"] = {
-            "units": "rad/(N*m)",
-            "joints": list(compliance or ()),
-            "load": "unit load (1 kg at the TCP point)" if r.model.load.is_unit_load else "payload and link masses",
-            "values": {n: r.model[n] for n in names},
-            "std": {n: r.std_of(n) for n in names if n in r.free},
-            "free": [n for n in names if n in r.free],
-            "fixed_reasons": {n: r.identifiability.reason(n) for n in names if n not in r.free},
-        }
-    if r.model.payload_parameter_names:
-        doc["payload_com_mm"] = {n: r.model[n] for n in r.model.payload_parameter_names}
-        doc["payload_com_std_mm"] = {n: r.std_of(n) for n in r.model.payload_parameter_names if n in r.free}
-    if r.model.targets:
-        doc["targets"] = {t: [r.model[f"tool[{t}].{a}"] for a in "xyz"] for t in r.model.targets}
-    if out_dir:
-        d = Path(out_dir)
-        calibrated = r.model.with_parameters(r.model.parameters, name=f"{nominal.name}-calibrated")
-        before_label = "nominal arm, base/tool fitted" if run.base_tool_fitted else "nominal as given"
-        with files_into(d) as stage:  # all four files, or none
-            save_robot_with_info(
-                calibrated, info, stage / "calibrated_robot.yaml", description=f"calibrated by aimmcal from {data_path}"
-            )
-            save_urdf(calibrated, stage / "calibrated_robot.urdf", motion=info.motion)
-            save_base_pose(calibrated, stage / "calibrated_base.yaml", parent=f"frame of {Path(data_path).name}")
-            plot_errors_per_pose(
-                run.before_aligned.per_pose,
-                {method: run.after.per_pose},
-                stage / "errors.png",
-                title=f"Validation error of {nominal.name} (before: {before_label})",
-            )
-        for line in urdf_omissions(calibrated):
+    if request.out_dir:
+        d = Path(request.out_dir)
+        for line in session.urdf_notes:
             out.print(f"note: calibrated_robot.urdf cannot carry the {line}; calibrated_robot.yaml has it")
         out.print(
             f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} (arm from base_link), "
             f"{d / 'calibrated_base.yaml'} (its base pose) and {d / 'errors.png'}"
         )
-    if json_path:
-        _write_json(json_path, doc)
-        out.print(f"wrote {json_path}")
+    if request.json_path:
+        out.print(f"wrote {request.json_path}")
 
 
 @cli.command("simulate")

@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 import click
-import numpy as np
 
 from aimmcal.cli._app import cli
 from aimmcal.cli._bounds import bounded
 from aimmcal.cli._options import controller_calibration_option
-from aimmcal.errors import DataError
-
-
-def _finite(value: float, name: str, *, minimum: float = 0.0) -> float:
-    if not np.isfinite(value) or value < minimum:
-        raise DataError(f"must be a finite number >= {minimum:g}, got {value}", source=name)
-    return float(value)
 
 
 @cli.command("design")
@@ -84,67 +74,34 @@ def design_command(
     json_path,
 ) -> None:
     """Design measurement configurations for calibration (greedy + exchange over a candidate pool)."""
-    from dataclasses import replace
+    from aimmcal.session.design import DesignRequest, design
 
-    from aimmcal.design import PoolLimits, design_poses
-    from aimmcal.design.criteria import check_criterion
-    from aimmcal.io.atomic import atomic_write_text
-    from aimmcal.io.joints import read_joint_csv, write_joint_csv
-    from aimmcal.io.paths import check_paths
-    from aimmcal.kinematics.robot_file import load_robot
-
-    check_paths(inputs=[robot, controller_calibration, task_path], outputs=[out_path, json_path])
-    crit = check_criterion(criterion)
-    if poses < 1:
-        raise DataError(f"must be >= 1, got {poses}", source="--poses")
-    if candidates < poses:
-        raise DataError(f"must be >= --poses ({poses}), got {candidates}", source="--candidates")
-    if task_count < 1:
-        raise DataError(f"must be >= 1, got {task_count}", source="--task-count")
-    noise = _finite(noise_mm, "--noise-mm")
-    if noise <= 0:
-        raise DataError(f"must be > 0, got {noise_mm}", source="--noise-mm")
-    model = load_robot(robot, controller_calibration)
-    limits = PoolLimits.safe(model) if safe else PoolLimits()
-    if margin_deg is not None:
-        limits = replace(limits, margin_rad=float(np.deg2rad(_finite(margin_deg, "--margin-deg"))))
-    if min_wrist_deg is not None:
-        if model.n_joints != 6:
-            raise DataError(f"needs a 6-axis arm, {model.name!r} has {model.n_joints} joints", source="--min-wrist-deg")
-        w = float(np.deg2rad(_finite(min_wrist_deg, "--min-wrist-deg")))
-        limits = replace(limits, min_abs_q=tuple(w if j == 4 else 0.0 for j in range(6)))
-    if floor_mm is not None:
-        limits = replace(limits, min_tcp_height_mm=_finite(floor_mm, "--floor-mm", minimum=-np.inf))
-    limits.check(model)
-    task = None
-    if task_path:
-        task = read_joint_csv(task_path, model)
-        outside = np.flatnonzero(~model.within_limits(task))
-        if outside.size:
-            raise DataError(f"task configuration {int(outside[0]) + 1} is outside the joint limits", source=task_path)
-    s = design_poses(
-        model,
-        poses,
-        np.random.default_rng(seed),
-        criterion=crit,
-        candidates=candidates,
-        limits=limits,
-        task_q=task,
+    request = DesignRequest(
+        robot=robot,
+        poses=poses,
+        criterion=criterion,
+        out_path=out_path,
+        controller_calibration=controller_calibration,
+        task_path=task_path,
         task_count=task_count,
-        sigma_mm=noise,
+        margin_deg=margin_deg,
+        min_wrist_deg=min_wrist_deg,
+        floor_mm=floor_mm,
+        safe=safe,
+        candidates=candidates,
+        noise_mm=noise_mm,
+        seed=seed,
+        json_path=json_path,
     )
-    d = s.design
-    write_joint_csv(
-        out_path,
-        model,
-        d.q,
-        comment=(
-            f"aimmcal design: {crit}-optimal, {d.n} of {candidates} candidates, robot {model.name}, seed {seed}\n"
-            f"in measurement order; predicted mean TCP error {s.design_errors.mean():.4f} mm at sigma {noise} mm"
-        ),
-    )
-    b = s.bound
-    click.echo(f"{crit}: {d.message}; {d.seconds:.2f} s")
+    _print_design(design(request), request)
+
+
+def _print_design(session, request) -> None:
+    """The design's message, its predicted TCP error against the bound and a random design, the shares near
+    a limit or a singularity, the files written."""
+    s = session.summary
+    d, b = s.design, s.bound
+    click.echo(f"{session.criterion}: {d.message}; {d.seconds:.2f} s")
     above = (
         ""
         if b is None
@@ -163,8 +120,6 @@ def design_command(
         f"{100 * sh['near_elbow_singularity']:.0f} %, near the wrist singularity: "
         f"{100 * sh['near_wrist_singularity']:.0f} %"
     )
-    click.echo(f"wrote {out_path}")
-    if json_path:
-        doc = {"command": "design", "robot": model.name, "seed": seed, "task": task_path, **s.to_dict()}
-        atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
-        click.echo(f"wrote {json_path}")
+    click.echo(f"wrote {request.out_path}")
+    if request.json_path:
+        click.echo(f"wrote {request.json_path}")

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
-from aimmcal.identification.plausibility import PlausibilityVerdict
+if TYPE_CHECKING:
+    from aimmcal.identification.plausibility import PlausibilityVerdict
 
 __all__ = ["plausibility_gate", "print_warning"]
 
