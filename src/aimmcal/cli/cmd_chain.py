@@ -12,7 +12,7 @@ from aimmcal.cli._app import cli, experiment
 from aimmcal.cli._bounds import bounded
 from aimmcal.io.atomic import atomic_write_text
 from aimmcal.io.outdir import check_outputs
-from aimmcal.io.paths import check_paths
+from aimmcal.io.paths import check_paths, into
 from aimmcal.session.chain import UR_FIXTURE
 
 
@@ -68,8 +68,13 @@ def calibrate_chain_command(
 ) -> None:
     """Calibrate two arms joined flange to flange from their joint readings (no external measurement)."""
     from aimmcal.report.tables import console
-    from aimmcal.session.chain import ChainRequest, calibrate_chain
+    from aimmcal.session.chain import CHAIN_FILES, ChainRequest, calibrate_chain
 
+    check_paths(
+        inputs=[data_path, connector, validation_rows, *robots],
+        folders=[out_dir],
+        outputs=[json_path, *into(out_dir, *CHAIN_FILES)],
+    )
     request = ChainRequest(
         robots=tuple(robots),
         data=data_path,

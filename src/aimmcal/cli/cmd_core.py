@@ -224,8 +224,13 @@ def calibrate_command(
 ) -> None:
     """Calibrate a robot from a measurement file; write the calibrated robot file."""
     from aimmcal.report.tables import console
-    from aimmcal.session.calibrate import CalibrateRequest, calibrate
+    from aimmcal.session.calibrate import CALIBRATE_FILES, CalibrateRequest, calibrate
 
+    check_paths(
+        inputs=[robot, controller_calibration, data_path],
+        folders=[out_dir],
+        outputs=[json_path, *into(out_dir, *CALIBRATE_FILES)],
+    )
     request = CalibrateRequest(
         robot=robot,
         data=data_path,

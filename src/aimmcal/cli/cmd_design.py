@@ -74,8 +74,10 @@ def design_command(
     json_path,
 ) -> None:
     """Design measurement configurations for calibration (greedy + exchange over a candidate pool)."""
+    from aimmcal.io.paths import check_paths
     from aimmcal.session.design import DesignRequest, design
 
+    check_paths(inputs=[robot, controller_calibration, task_path], outputs=[out_path, json_path])
     request = DesignRequest(
         robot=robot,
         poses=poses,

@@ -117,9 +117,19 @@ def run_command(
     cell_url,
 ) -> None:
     """On-line calibration of the AIMM in a workshop (built-in paper workshop if WORKSHOP is omitted)."""
+    from aimmcal.io.paths import check_paths
     from aimmcal.report.tables import console
     from aimmcal.session import RunRequest, run
+    from aimmcal.session.run import errors_file
 
+    check_paths(
+        inputs=[workshop, errors_file(errors)],
+        replaced_folders=[out_dir],
+        outputs=[json_path],
+        db=db_path,
+        no_db=no_db,
+        force=force,
+    )
     request = RunRequest(
         workshop=workshop,
         out_dir=out_dir,
@@ -250,9 +260,17 @@ def workshop_command(write_path) -> None:
 )
 def process_command(devices, workshop, out_dir, json_path, validation_fraction, seed, allow_large_changes) -> None:
     """The on-line calibration from recorded device files (a real cell's, or aimmcal run --record)."""
+    from aimmcal.io.paths import check_paths, into
     from aimmcal.report.tables import console
     from aimmcal.session import ProcessRequest, process
+    from aimmcal.session.recorded import PROCESS_FILES
 
+    check_paths(
+        inputs=[workshop],
+        input_folders=[devices],
+        folders=[out_dir],
+        outputs=[json_path, *into(out_dir, *PROCESS_FILES)],
+    )
     request = ProcessRequest(
         devices=devices,
         workshop=workshop,

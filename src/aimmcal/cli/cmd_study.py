@@ -162,9 +162,18 @@ def study_command(
 ) -> None:
     """Many simulated calibrations (noise × poses × design × robot × seeds, or aimmcal run over workshop
     layouts × errors × plan × seeds) from STUDY_FILE or --preset."""
+    from aimmcal.io.paths import check_paths, into
     from aimmcal.report.tables import console
     from aimmcal.session import StudyRequest, study
+    from aimmcal.session.study import STUDY_FILES
 
+    check_paths(
+        inputs=[study_file],
+        folders=[out_dir],
+        db=db_path,
+        no_db=no_db,
+        outputs=[json_path, *into(out_dir, *STUDY_FILES)],
+    )
     request = StudyRequest(
         study_file=study_file,
         preset=preset_name,

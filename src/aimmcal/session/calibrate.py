@@ -94,18 +94,6 @@ def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
     return joints
 
 
-def _check_paths(request: CalibrateRequest) -> None:
-    from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.paths import check_paths, into
-
-    check_paths(
-        inputs=[request.robot, request.controller_calibration, request.data],
-        folders=[request.out_dir],
-        outputs=[request.json_path, *into(request.out_dir, *CALIBRATE_FILES)],
-    )
-    check_outputs(request.out_dir, request.json_path)
-
-
 def _read(request: CalibrateRequest, info):
     """The measurement file, its joint values as the model's."""
     import dataclasses
@@ -205,9 +193,10 @@ def calibrate(
     """Run ``aimmcal calibrate`` (module docs); ``busy(text)``: a context manager shown while the robot is identified."""
     from aimmcal.identification.pipeline import calibrate as identify
     from aimmcal.io.atomic import atomic_write_text
+    from aimmcal.io.outdir import check_outputs
     from aimmcal.kinematics.robot_info import load_robot_info
 
-    _check_paths(request)
+    check_outputs(request.out_dir, request.json_path)  # the path rule is the caller's (the command line's)
     info = load_robot_info(request.robot, request.controller_calibration)
     nominal = info.model
     joints = None if request.compliance is None else parse_compliance_joints(request.compliance, nominal)

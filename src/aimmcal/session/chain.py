@@ -142,14 +142,9 @@ def _ur_stats(s) -> dict | None:
 
 
 def _check(request: ChainRequest) -> None:
+    """The ``--out``/``--json`` checks and the hold-out options (the path rule is the caller's)."""
     from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.paths import check_paths, into
 
-    check_paths(
-        inputs=[request.data, request.connector, request.validation_rows, *request.robots],
-        folders=[request.out_dir],
-        outputs=[request.json_path, *into(request.out_dir, *CHAIN_FILES)],
-    )
     check_outputs(request.out_dir, request.json_path)
     f = request.validation_fraction
     if f is not None and request.validation_rows is not None:

@@ -71,13 +71,9 @@ def _finite(value: float, name: str, *, minimum: float = 0.0) -> float:
 
 
 def _check(request: DesignRequest) -> tuple[str, float]:
-    """The path rule and the numbers; returns the checked criterion and σ."""
+    """The numbers; returns the checked criterion and σ (the path rule is the caller's)."""
     from aimmcal.design.criteria import check_criterion
-    from aimmcal.io.paths import check_paths
 
-    check_paths(
-        inputs=[request.robot, request.controller_calibration, request.task_path], outputs=[request.out_path, request.json_path]
-    )
     crit = check_criterion(request.criterion)
     if request.poses < 1:
         raise DataError(f"must be >= 1, got {request.poses}", source="--poses")

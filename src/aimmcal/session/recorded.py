@@ -65,19 +65,13 @@ class ProcessSession(Result):
         return f"rank {r.rank} of {r.nominal.n_parameters}, σ̂ = {r.sigma_hat:.4f} mm"
 
 
-def check_process_paths(request: ProcessRequest) -> None:
-    """The path rule of ``process`` and the ``--out``/``--json`` checks, before any work."""
+def check_process_request(request: ProcessRequest) -> None:
+    """The hold-out share and the ``--out``/``--json`` checks of ``process``, before any work (the path rule,
+    :func:`aimmcal.io.paths.check_paths`, is the caller's: the command line applies it to its arguments)."""
     from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.paths import check_paths, into
 
     if not 0 <= request.validation_fraction < 1:
         raise AimmcalError(f"--validation-fraction: must be in [0, 1), got {request.validation_fraction}")
-    check_paths(
-        inputs=[request.workshop],
-        input_folders=[request.devices],
-        folders=[request.out_dir],
-        outputs=[request.json_path, *into(request.out_dir, *PROCESS_FILES)],
-    )
     check_outputs(request.out_dir, request.json_path)
 
 
@@ -134,7 +128,7 @@ def process(request: ProcessRequest, *, warn: Callable[[str], None] | None = Non
     from aimmcal.workflow.recorded import process_recorded
     from aimmcal.workflow.workshop import load_workshop
 
-    check_process_paths(request)
+    check_process_request(request)
     ws = load_workshop(request.workshop)
     rec = process_recorded(ws, request.devices, validation_fraction=request.validation_fraction, seed=request.seed)
     gate = {"allow_large_changes": request.allow_large_changes, "source": str(request.devices), "warn": warn}

@@ -103,20 +103,16 @@ def _quiet(message: str, fraction: float) -> None:
     pass
 
 
-def check_run_paths(request: RunRequest) -> None:
-    """The path rule and the ``--out``/``--json`` checks of a run, before any work."""
-    from aimmcal.io.outdir import check_output_file, check_output_folder
-    from aimmcal.io.paths import check_paths
+def errors_file(errors: str | None) -> str | None:
+    """The file ``--errors`` names, or None (a profile name, or none)."""
+    return errors if errors not in (None, "ideal", "paper-spec", "paper-max") else None
 
-    errors_file = request.errors if request.errors not in (None, "ideal", "paper-spec", "paper-max") else None
-    check_paths(
-        inputs=[request.workshop, errors_file],
-        replaced_folders=[request.out_dir],
-        outputs=[request.json_path],
-        db=request.db_path,
-        no_db=not request.store,
-        force=request.force,
-    )
+
+def check_run_paths(request: RunRequest) -> None:
+    """The ``--out``/``--json`` checks of a run, before any work (the path rule,
+    :func:`aimmcal.io.paths.check_paths`, is the caller's: the command line applies it to its arguments)."""
+    from aimmcal.io.outdir import check_output_file, check_output_folder
+
     check_output_folder(request.out_dir, replace=True, force=request.force)  # never lose a user's files
     if request.json_path:
         check_output_file(request.json_path)

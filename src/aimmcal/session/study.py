@@ -77,17 +77,10 @@ class StudySession(Result):
         return f"{self.document['n_runs']} runs, {len(self.document['failed'])} failed"
 
 
-def _check_paths(request: StudyRequest) -> None:
+def _check(request: StudyRequest) -> None:
+    """A file or a preset, and the ``--out``/``--json`` checks (the path rule is the caller's)."""
     from aimmcal.io.outdir import check_outputs
-    from aimmcal.io.paths import check_paths, into
 
-    check_paths(
-        inputs=[request.study_file],
-        folders=[request.out_dir],
-        db=request.db_path,
-        no_db=not request.store,
-        outputs=[request.json_path, *into(request.out_dir, *STUDY_FILES)],
-    )
     if (request.study_file is None) == (request.preset is None):
         raise DataError("give either a study file or --preset NAME (not both)", source="study")
     check_outputs(request.out_dir, request.json_path)
@@ -198,7 +191,7 @@ def study(
     from aimmcal.study import expand
     from aimmcal.study.engine import engine_for
 
-    _check_paths(request)
+    _check(request)
     with contextlib.ExitStack() as stack:
         spec = _spec(request, stack)
         run_specs = expand(spec, request.runs)
