@@ -40,6 +40,15 @@ def _steady(doc: dict) -> dict:
     return out
 
 
+def _timeless(doc):
+    """``doc`` without its times (keys naming ``seconds``), at any depth."""
+    if isinstance(doc, dict):
+        return {k: _timeless(v) for k, v in doc.items() if "seconds" not in k}
+    if isinstance(doc, list):
+        return [_timeless(v) for v in doc]
+    return doc
+
+
 def test_a_run_without_the_command_line_writes_what_the_command_writes(tmp_path, capsys):
     args = {"seed": 1, "errors": "ideal", "visits": 1, "store": False}
     session = run(RunRequest(out_dir=str(tmp_path / "api"), json_path=str(tmp_path / "api.json"), **args))
@@ -139,12 +148,8 @@ def test_a_study_without_the_command_line_writes_what_the_command_writes(tmp_pat
     code = main(["study", "--preset", "paper-noise", "--runs", "2", "--workers", "1", "--out", str(tmp_path / "cli"), "--no-db"])
     assert code == 0
     assert lines == ["study paper-noise: 2 runs, seed 0, engine in-process"]
-    api, cli_doc = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("api", "cli"))
-    for doc in (api, cli_doc):
-        for k in ("wall_seconds", "startup_seconds", "compute_seconds", "engine"):
-            doc.pop(k, None)
-    assert [r["values"] for r in api["runs"]] == [r["values"] for r in cli_doc["runs"]]
-    assert api["summary"] == cli_doc["summary"]
+    api, cli_doc = (_timeless(json.loads((tmp_path / d / "results.json").read_text())) for d in ("api", "cli"))
+    assert api == cli_doc == _timeless(json.loads(json.dumps(session.document)))
     assert _tree(tmp_path / "api") == _tree(tmp_path / "cli")
     assert session.run_id is not None and session.store_path == tmp_path / "db" and not session.online
 
