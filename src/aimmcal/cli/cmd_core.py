@@ -256,7 +256,7 @@ def calibrate_command(
 
 def _print_calibration(session, request) -> None:
     """The parameters, the validation errors before/after, rank and σ̂, the files written."""
-    from aimmcal.experiments.paper import parameter_rows
+    from aimmcal.identification.parameter_table import parameter_rows
     from aimmcal.report.tables import console, error_table, parameter_table
 
     run, out = session.calibration, console()

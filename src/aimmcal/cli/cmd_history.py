@@ -93,10 +93,8 @@ def _normalised_parameter_rows(results: Mapping) -> list[dict]:
 
 
 def _print_run(out, rec) -> None:
-    from rich.table import Table
-
-    from aimmcal.report.tables import error_table, parameter_table
-
+    """A stored run: its header, then each section its results hold (errors, second station,
+    identifiability, parameters, stages) and its outputs."""
     seed = "—" if rec.seed is None else rec.seed
     out.print(f"run {rec.id}  {rec.created_utc}  status {rec.status}  seed {seed}  aimmcal {rec.aimmcal_version}")
     if rec.message:
@@ -105,6 +103,25 @@ def _print_run(out, rec) -> None:
     if res is None:
         out.print("no results recorded")
         return
+    _print_errors(out, res)
+    _print_second_station(out, res.get("second_station"))
+    _print_identifiability(out, res.get("identifiability"))
+    rows = _normalised_parameter_rows(res)
+    if rows:
+        from aimmcal.report.tables import parameter_table
+
+        out.print(parameter_table({"run": rows}, title=f"Parameters of run {rec.id}"))
+    _print_stages(out, res.get("stages") or [])
+    if rec.outputs:
+        out.print("outputs:")
+        for name, p in rec.outputs.items():
+            out.print(f"  {name}: {p}")
+
+
+def _print_errors(out, res: Mapping) -> None:
+    """The TCP errors before, after and compensated, where the results hold them."""
+    from aimmcal.report.tables import error_table
+
     stats = {}
     for key, label in (("before", "before (nominal)"), ("after", "after (identified)"), ("compensated", "compensated")):
         s = res.get(key)
@@ -113,46 +130,54 @@ def _print_run(out, rec) -> None:
     if stats:
         n = len((res.get("before") or {}).get("per_pose_mm") or [])
         out.print(error_table(stats, title=f"Position error of the TCP{f' on {n} poses' if n else ''}"))
-    second = res.get("second_station")
-    if isinstance(second, Mapping):
-        t = Table(title="Check at the second station", header_style="bold")
-        for c in ("", "mean / mm", "max / mm", "measurements"):
-            t.add_column(c, justify="right" if c else "left")
-        m = second.get("measurements")
-        count = len(m) if isinstance(m, list) else m
-        t.add_row("second station", _mm(second.get("mean_mm")), _mm(second.get("max_mm")), "—" if count is None else str(count))
+
+
+def _print_second_station(out, second) -> None:
+    if not isinstance(second, Mapping):
+        return
+    from rich.table import Table
+
+    t = Table(title="Check at the second station", header_style="bold")
+    for c in ("", "mean / mm", "max / mm", "measurements"):
+        t.add_column(c, justify="right" if c else "left")
+    m = second.get("measurements")
+    count = len(m) if isinstance(m, list) else m
+    t.add_row("second station", _mm(second.get("mean_mm")), _mm(second.get("max_mm")), "—" if count is None else str(count))
+    out.print(t)
+
+
+def _print_identifiability(out, ident) -> None:
+    if not isinstance(ident, Mapping):
+        return
+    from rich.table import Table
+
+    out.print(
+        f"identifiability: rank {ident.get('rank', '—')} of {ident.get('n_parameters', '—')} parameters, "
+        f"structural rank {ident.get('structural_rank', '—')}, {len(ident.get('fixed') or {})} fixed"
+    )
+    fixed = ident.get("fixed") or {}
+    if fixed:
+        t = Table(title="Fixed parameters", header_style="bold")
+        t.add_column("parameter")
+        t.add_column("why", overflow="fold")
+        for name, why in fixed.items():
+            t.add_row(str(name), str(why))
         out.print(t)
-    ident = res.get("identifiability")
-    if isinstance(ident, Mapping):
-        out.print(
-            f"identifiability: rank {ident.get('rank', '—')} of {ident.get('n_parameters', '—')} parameters, "
-            f"structural rank {ident.get('structural_rank', '—')}, {len(ident.get('fixed') or {})} fixed"
-        )
-        fixed = ident.get("fixed") or {}
-        if fixed:
-            t = Table(title="Fixed parameters", header_style="bold")
-            t.add_column("parameter")
-            t.add_column("why", overflow="fold")
-            for name, why in fixed.items():
-                t.add_row(str(name), str(why))
-            out.print(t)
-    rows = _normalised_parameter_rows(res)
-    if rows:
-        out.print(parameter_table({"run": rows}, title=f"Parameters of run {rec.id}"))
-    stages = res.get("stages") or []
-    if stages:
-        t = Table(title="Stages", header_style="bold")
-        t.add_column("stage")
-        t.add_column("seconds", justify="right")
-        t.add_column("summary", overflow="fold")
-        for s in stages:
-            sec = s.get("seconds")
-            t.add_row(str(s.get("name", "")), "—" if sec is None else f"{sec:.2f}", str(s.get("summary", "")))
-        out.print(t)
-    if rec.outputs:
-        out.print("outputs:")
-        for name, p in rec.outputs.items():
-            out.print(f"  {name}: {p}")
+
+
+def _print_stages(out, stages: list) -> None:
+    if not stages:
+        return
+    from rich.table import Table
+
+    t = Table(title="Stages", header_style="bold")
+    t.add_column("stage")
+    t.add_column("seconds", justify="right")
+    t.add_column("summary", overflow="fold")
+    for s in stages:
+        sec = s.get("seconds")
+        t.add_row(str(s.get("name", "")), "—" if sec is None else f"{sec:.2f}", str(s.get("summary", "")))
+    out.print(t)
 
 
 @cli.command("show")

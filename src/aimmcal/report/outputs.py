@@ -14,7 +14,7 @@ import datetime as _dt
 import io
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
@@ -28,8 +28,9 @@ from aimmcal.report.background import FigureWorkers
 from aimmcal.transforms import Array
 from aimmcal.workflow.online import OnlineRun
 
-if TYPE_CHECKING:  # the scores of a simulated run (aimmcal.simulation.scoring); only annotations here
-    from aimmcal.simulation.scoring import Scores
+#: The scores of a run against a truth: :class:`aimmcal.simulation.scoring.Scores` (the twin's) or a
+#: simulated cell's (:mod:`aimmcal.cell.scoring`); the report reads their fields and imports neither.
+Scores = Any
 
 
 def _stats(s, *, per_pose: bool = True) -> dict:

@@ -8,12 +8,17 @@ prints the result:
 | ``aimmcal run`` (the twin in process, or ``--cell URL``) | :func:`run` (:class:`RunRequest`) | :class:`RunSession` |
 | ``aimmcal process`` (recorded device files) | :func:`process` (:class:`ProcessRequest`) | :class:`ProcessSession` |
 | ``aimmcal study`` | :func:`study` (:class:`StudyRequest`) | :class:`StudySession` |
+| ``aimmcal calibrate`` | :func:`aimmcal.session.calibrate.calibrate` | :class:`~aimmcal.session.calibrate.CalibrateSession` |
+| ``aimmcal calibrate-chain`` | :func:`aimmcal.session.chain.calibrate_chain` | :class:`~aimmcal.session.chain.ChainSession` |
+| ``aimmcal design`` | :func:`aimmcal.session.design.design` | :class:`~aimmcal.session.design.DesignSession` |
 
-A session owns what lies between the library and the files: the path rule and the ``--out`` checks
-before any work, the plausibility gate (:func:`plausibility_gate`), the scoring where a truth exists,
-the results document, the staging and publishing of ``--out``, and the store record of every run,
-failed ones too (:mod:`aimmcal.session.recording`). It is the one layer below the command line that
-imports :mod:`aimmcal.report`.
+A session owns what lies between the library and the files: the ``--out`` checks before any work
+(a user's files are never lost), the plausibility gate (:func:`plausibility_gate`), the scoring where
+a truth exists, the results document, the staging and publishing of ``--out``, and the store record
+of every run, failed ones too (:mod:`aimmcal.session.recording`). A session that fails raises; a
+result it returns has ``success`` true. It is the one layer below the command line that imports
+:mod:`aimmcal.report`. The path rule (:func:`aimmcal.io.paths.check_paths`: an output that is an
+input, a device, a FIFO …) is the command line's first call on its own arguments (docs/safety.md).
 
 The truth boundary: only :mod:`aimmcal.session.simulated` (the twin and its scorer) imports
 :mod:`aimmcal.simulation`, inside its functions; importing the session, a ``process`` session and a

@@ -124,7 +124,7 @@ def _compliance_document(r, joints) -> dict:
 
 def calibrate_document(run, request: CalibrateRequest, robot_name: str, joints) -> dict:
     """The results document of ``calibrate`` (``docs/identification.md``): ``run`` the pipeline's result."""
-    from aimmcal.experiments.paper import parameter_rows
+    from aimmcal.identification.parameter_table import parameter_rows
 
     r = run.result
     doc = {
