@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from aimmcal.errors import AimmcalError
+from aimmcal.io import outdir
 from aimmcal.io.atomic import with_path
-from aimmcal.io.outdir import publish, stage_folder
 from aimmcal.io.store import RunStore
 
 __all__ = ["open_store", "publish_staged", "read_workshop_text", "record_failure", "run_measurements"]
@@ -75,7 +75,7 @@ def publish_staged(
     (e.g. stop the figure workers that write into the staging folder). Returns ``(run id or None,
     {name: published path})``.
     """
-    staging = stage_folder(out)
+    staging = outdir.stage_folder(out)
     try:
         files, images = write(staging)
         final = _final_paths(files, staging, out)
@@ -84,7 +84,7 @@ def publish_staged(
             if new_id is not None:
                 doc["run_id"] = new_id
                 rewrite(staging, doc, images)
-            publish(staging, out, force=force)
+            outdir.publish(staging, out, force=force)
 
         if store is None:
             finish(None)
