@@ -13,7 +13,7 @@ from aimmcal.cli._bounds import bounded
 from aimmcal.cli._options import controller_calibration_option
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.outdir import check_outputs, files_into
+from aimmcal.io.outdir import check_outputs
 from aimmcal.io.paths import check_paths, into
 
 
@@ -69,40 +69,41 @@ def _check_positive(value: float, name: str) -> None:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
 def paper_command(poses, validation, noise_mm, seed, method, design, candidates, safe, out_dir, json_path) -> None:
     """The paper's KR500 calibration experiment (Tables 3–4, Fig. 15) in simulation."""
-    from aimmcal.design import PoolLimits
-    from aimmcal.experiments.paper import experiment_summary, parameter_rows, run_paper_experiment
-    from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
-    from aimmcal.report.plots import plot_errors_per_pose
+    from aimmcal.report.tables import console
+    from aimmcal.session.paper import PAPER_FILES, PaperRequest, paper
+
+    check_paths(outputs=[json_path, *into(out_dir, *PAPER_FILES)], folders=[out_dir])
+    request = PaperRequest(
+        poses=poses,
+        validation=validation,
+        noise_mm=noise_mm,
+        seed=seed,
+        method=method,
+        design=design,
+        candidates=candidates,
+        safe=safe,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
+    with console(stderr=True).status("simulating and identifying …") as status:
+        session = paper(request, progress=status.update)
+    _print_paper(session.experiment, request)
+
+
+def _print_paper(exp, request) -> None:
+    """Table 3 (parameters), Table 4 (validation errors), each method's fit, the design, the files written."""
+    from aimmcal.identification.parameter_table import parameter_rows
     from aimmcal.report.tables import console, error_table, parameter_table
 
-    check_paths(
-        outputs=[json_path, *into(out_dir, "fig15_errors.png", "calibrated_joint.yaml", "calibrated_paper.yaml")], folders=[out_dir]
-    )
-    _check_positive(noise_mm, "--noise-mm")
-    check_outputs(out_dir, json_path)
-    if design != "random" and candidates < poses:
-        raise DataError(f"must be >= --poses ({poses}), got {candidates}", source="--candidates")
-    err = console(stderr=True)
-    with err.status("simulating and identifying …") as status:
-        exp = run_paper_experiment(
-            poses=poses,
-            validation=validation,
-            noise_mm=noise_mm,
-            seed=seed,
-            progress=lambda s: status.update(s),
-            design=design,
-            candidates=candidates,
-            pool_limits=PoolLimits.safe(kuka_kr500()) if safe else None,
-        )
     out = console()
     rows = {m: parameter_rows(o.result, exp.truth) for m, o in exp.outcomes.items()}
-    out.print(parameter_table(rows, title=f"Parameters (cf. Table 3) — {poses} poses, σ = {noise_mm} mm, seed {seed}"))
+    title = f"Parameters (cf. Table 3) — {request.poses} poses, σ = {request.noise_mm} mm, seed {request.seed}"
+    out.print(parameter_table(rows, title=title))
     first = next(iter(exp.outcomes.values()))
     stats = {"RES1 (before)": first.evaluation.before.to_dict()}
     for m, o in exp.outcomes.items():
         stats[f"RES2 {m}"] = o.evaluation.after.to_dict()
-    out.print(error_table(stats, title=f"Position error on {validation} validation poses (cf. Table 4)"))
+    out.print(error_table(stats, title=f"Position error on {request.validation} validation poses (cf. Table 4)"))
     for m, o in exp.outcomes.items():
         r = o.result
         out.print(
@@ -118,25 +119,11 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
             f"{dd.design_errors.mean():.4f} mm (random {dd.random_errors.mean():.4f}), RMS "
             f"{dd.design_rms_mm:.4f} mm{b}, {dd.design.seconds:.2f} s"
         )
-    doc = experiment_summary(exp, method)
-    if out_dir:
-        d = Path(out_dir)
-        with files_into(d) as stage:
-            plot_errors_per_pose(
-                first.evaluation.before.per_pose,
-                {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()},
-                stage / "fig15_errors.png",
-            )
-            for m, o in exp.outcomes.items():
-                save_robot(
-                    o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
-                    stage / f"calibrated_{m}.yaml",
-                    description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}",
-                )
+    if request.out_dir:
+        d = Path(request.out_dir)
         out.print(f"wrote {d / 'fig15_errors.png'} and calibrated robot files in {d}")
-    if json_path:
-        _write_json(json_path, doc)
-        out.print(f"wrote {json_path}")
+    if request.json_path:
+        out.print(f"wrote {request.json_path}")
 
 
 @cli.command("calibrate")
