@@ -111,3 +111,29 @@ def test_design_refuses_bad_numbers(tmp_path, change, match):
     with pytest.raises(DataError, match=match):
         design(DesignRequest(out_path=str(tmp_path / "d.csv"), **opts))
     assert not (tmp_path / "d.csv").exists()
+
+
+def test_the_paper_experiment_without_the_command_line_gives_the_command_s_document(tmp_path, capsys):
+    from aimmcal.session.paper import PaperRequest, paper
+
+    steps: list[str] = []
+    session = paper(PaperRequest(poses=20, validation=20, out_dir=str(tmp_path / "api")), progress=steps.append)
+    args = ["experiment", "paper", "--poses", "20", "--validation", "20"]
+    assert main([*args, "--out", str(tmp_path / "cli"), "--json", str(tmp_path / "p.json")]) == 0
+    assert _timeless(json.loads(json.dumps(session.document))) == _timeless(json.loads((tmp_path / "p.json").read_text()))
+    assert _tree(tmp_path / "api") == _tree(tmp_path / "cli") == sorted(p.name for p in session.files)
+    assert steps and session.success
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"noise_mm": -1.0}, r"--noise-mm: must be a finite number >= 0, got -1.0"),
+        ({"design": "D", "candidates": 10}, r"--candidates: must be >= --poses \(50\), got 10"),
+    ],
+)
+def test_the_paper_experiment_refuses_bad_numbers(change, match):
+    from aimmcal.session.paper import PaperRequest, paper
+
+    with pytest.raises(DataError, match=match):
+        paper(PaperRequest(**change))
