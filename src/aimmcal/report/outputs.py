@@ -65,11 +65,7 @@ def _measurements_section(run: OnlineRun) -> dict:
         "plan_status": run.summary.get("status"),
         # stations of the first workstation for which the planning found no reachable configuration
         "unplanned_stations": sorted(
-            {
-                st.name
-                for st in run.workshop.stations_at(run.workshop.workstations[0].name)
-            }
-            - {m.station for m in ms}
+            {st.name for st in run.workshop.stations_at(run.workshop.workstations[0].name)} - {m.station for m in ms}
         ),
     }
 
@@ -126,11 +122,7 @@ def _optional_sections(run: OnlineRun, scores: Scores) -> dict:
         doc["joint_space"] = {
             "poses": len(run.joint_space_q),
             "before": _stats(scores.joint_space["before"], per_pose=False),
-            **{
-                k: _stats(v, per_pose=False)
-                for k, v in scores.joint_space.items()
-                if k != "before"
-            },
+            **{k: _stats(v, per_pose=False) for k, v in scores.joint_space.items() if k != "before"},
             "predicted_after_mean_mm": float(run.predicted_joint_space_mm.mean()),
         }
     if scores.geometric_only is not None:
@@ -138,9 +130,7 @@ def _optional_sections(run: OnlineRun, scores: Scores) -> dict:
     if scores.second_after is not None and run.second_result is not None:
         doc["second_station"] = {
             "workstation": run.workshop.workstations[1].name,
-            "measurements": int(
-                sum(m.p_world is not None for m in run.second_measurements)
-            ),
+            "measurements": int(sum(m.p_world is not None for m in run.second_measurements)),
             **_stats(scores.second_after),
             "before": _stats(scores.second_before, per_pose=False),
             "base_std_mm_deg": [float(v) for v in run.second_result.std],
@@ -166,12 +156,8 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "reduction": 1.0 - scores.after.mean / scores.before.mean,
         "predicted_after_mean_mm": float(run.predicted_after_mm.mean()),
         "predicted_parameters_only_mean_mm": float(run.predicted_parameters_mm.mean()),
-        "predicted_parametric_mean_mm": None
-        if run.predicted_parametric_mm is None
-        else float(run.predicted_parametric_mm.mean()),
-        "model_inadequacy": None
-        if run.inadequacy is None
-        else run.inadequacy.to_dict(),
+        "predicted_parametric_mean_mm": None if run.predicted_parametric_mm is None else float(run.predicted_parametric_mm.mean()),
+        "model_inadequacy": None if run.inadequacy is None else run.inadequacy.to_dict(),
         "approach_deg": run.options.approach_deg,
         "predicted_error_budget_rms_mm": dict(run.predicted_budget_mm),
         "measurements": _measurements_section(run),
@@ -192,10 +178,7 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
             "ir_camera_position_error_mm_max": scores.ir_camera_position_error_mm_max,
         },
         "network": {"station_position_error_mm": scores.station_error_mm},
-        "stages": [
-            {"name": s.name, "seconds": s.seconds, "summary": s.summary}
-            for s in run.stages
-        ],
+        "stages": [{"name": s.name, "seconds": s.seconds, "summary": s.summary} for s in run.stages],
         "scoring_note": "errors are against the digital twin's truth, which the estimator never read",
         "task_volume": _task_volume_section(run.workshop.workstations[0]),
     }
@@ -214,9 +197,7 @@ def _csv_text(header: list[str], rows: list[list]) -> str:
 def _compensated_all(run: OnlineRun, scores: Scores) -> Array:
     """The compensated error (mm) of every task pose, NaN where the compensation failed."""
     out = np.full(len(run.task_q), np.nan)
-    done = np.setdiff1d(
-        np.arange(len(run.task_q)), np.asarray(run.uncompensated, dtype=int)
-    )
+    done = np.setdiff1d(np.arange(len(run.task_q)), np.asarray(run.uncompensated, dtype=int))
     out[done] = scores.compensated.per_pose
     return out
 
@@ -226,9 +207,7 @@ def task_volume_footprint(spec) -> Array | None:
     if spec.task_box_platform is None:
         return None
     (x0, y0, _), (x1, y1, _) = spec.task_box_platform
-    corners = np.array(
-        [[x0, y0, 0.0, 1.0], [x1, y0, 0.0, 1.0], [x1, y1, 0.0, 1.0], [x0, y1, 0.0, 1.0]]
-    )
+    corners = np.array([[x0, y0, 0.0, 1.0], [x1, y0, 0.0, 1.0], [x1, y1, 0.0, 1.0], [x0, y1, 0.0, 1.0]])
     return (corners @ np.asarray(spec.T_world_platform).T)[:, :2]
 
 
@@ -244,15 +223,8 @@ def workshop_layout_arguments(ws, rough_base: dict[str, Array]) -> dict:
         )
         for s in ws.stations
     ]
-    trackers = [
-        (f"{k}{i + 1}", (float(p[0]), float(p[1])))
-        for k, v in ws.trackers.items()
-        for i, p in enumerate(v)
-    ]
-    workstations = [
-        (w.name, (float(w.T_world_platform[0, 3]), float(w.T_world_platform[1, 3])))
-        for w in ws.workstations
-    ]
+    trackers = [(f"{k}{i + 1}", (float(p[0]), float(p[1]))) for k, v in ws.trackers.items() for i, p in enumerate(v)]
+    workstations = [(w.name, (float(w.T_world_platform[0, 3]), float(w.T_world_platform[1, 3]))) for w in ws.workstations]
     poses = [
         (
             f"base {k}",
@@ -269,11 +241,7 @@ def workshop_layout_arguments(ws, rough_base: dict[str, Array]) -> dict:
         )
         for c in ws.ir_cameras
     ]
-    volumes = [
-        (w.name, task_volume_footprint(w))
-        for w in ws.workstations
-        if w.task_box_platform is not None
-    ]
+    volumes = [(w.name, task_volume_footprint(w)) for w in ws.workstations if w.task_box_platform is not None]
     return {
         "hall_mm": hall,
         "stations": stations,
@@ -306,9 +274,7 @@ def _submit_figures(
         d / "errors_per_pose.png",
         title="Task-pose position error before/after on-site calibration",
     )
-    images["Task-pose errors before / after calibration (cf. Fig. 15)"] = (
-        d / "errors_per_pose.png"
-    )
+    images["Task-pose errors before / after calibration (cf. Fig. 15)"] = d / "errors_per_pose.png"
     figures.submit(
         plot_error_histogram,
         scores.before.per_pose,
@@ -337,15 +303,11 @@ def submit_estimate_figures(
         from aimmcal.report.maps import plot_uncertainty_map
 
         figures.submit(plot_uncertainty_map, uncertainty, d / "uncertainty_map.png")
-        images["Uncertainty map: predicted TCP error over the task workspace"] = (
-            d / "uncertainty_map.png"
-        )
+        images["Uncertainty map: predicted TCP error over the task workspace"] = d / "uncertainty_map.png"
     curve = run.summary.get("predicted_rms_mm")
     if curve:
         figures.submit(plot_predicted_curve, curve, d / "designed_plan.png")
-        images["Designed plan: predicted RMS task error after each configuration"] = (
-            d / "designed_plan.png"
-        )
+        images["Designed plan: predicted RMS task error after each configuration"] = d / "designed_plan.png"
     figures.submit(
         plot_workshop_layout,
         d / "workshop_layout.png",
@@ -357,9 +319,7 @@ def submit_estimate_figures(
 def _write_robot_files(run: OnlineRun, d: Path) -> dict[str, str]:
     """The calibrated robot (YAML, URDF in metres) and its base pose at the first workstation."""
     ws = run.workshop
-    model = run.result.model.with_parameters(
-        run.result.model.parameters, name=f"{ws.robot.name}-calibrated-on-site"
-    )
+    model = run.result.model.with_parameters(run.result.model.parameters, name=f"{ws.robot.name}-calibrated-on-site")
     save_robot(
         model,
         d / "calibrated_robot.yaml",
@@ -370,9 +330,7 @@ def _write_robot_files(run: OnlineRun, d: Path) -> dict[str, str]:
     return {
         "calibrated robot (YAML)": str(d / "calibrated_robot.yaml"),
         "calibrated robot (URDF, metres)": str(d / "calibrated_robot.urdf"),
-        "calibrated base pose at the first workstation (YAML)": str(
-            d / "calibrated_base.yaml"
-        ),
+        "calibrated base pose at the first workstation (YAML)": str(d / "calibrated_base.yaml"),
     }
 
 
@@ -401,14 +359,8 @@ def _station_measurements_csv(run: OnlineRun) -> str:
             m.station,
             m.rotation,
             *[f"{v:.9f}" for v in np.rad2deg(m.q)],
-            *(
-                [f"{v:.6f}" for v in m.p_world]
-                if m.p_world is not None
-                else ["", "", ""]
-            ),
-            f"{np.sqrt(np.trace(m.covariance) / 3):.6f}"
-            if m.covariance is not None
-            else "",
+            *([f"{v:.6f}" for v in m.p_world] if m.p_world is not None else ["", "", ""]),
+            f"{np.sqrt(np.trace(m.covariance) / 3):.6f}" if m.covariance is not None else "",
             m.corrections,
             m.guidance_status,
             m.reason,
@@ -448,9 +400,7 @@ def _task_poses_csv(run: OnlineRun, scores: Scores, comp_all: Array) -> str:
         np.nan,
     )
     unit = ["deg" if t == "revolute" else "mm" for t in ws.robot.joint_types]
-    conv = np.array(
-        [np.rad2deg(1.0) if t == "revolute" else 1.0 for t in ws.robot.joint_types]
-    )
+    conv = np.array([np.rad2deg(1.0) if t == "revolute" else 1.0 for t in ws.robot.joint_types])
     rows = [
         [
             *[f"{v:.9f}" for v in np.rad2deg(q)],
@@ -476,10 +426,7 @@ def _task_poses_csv(run: OnlineRun, scores: Scores, comp_all: Array) -> str:
         "after_mm",
         "compensated_mm",
         *[f"compensated_q{j}_{u}" for j, u in zip(range(1, n + 1), unit, strict=True)],
-        *[
-            f"compensated_{name}_{u}"
-            for name, u in zip(mapping.names, unit, strict=True)
-        ],
+        *[f"compensated_{name}_{u}" for name, u in zip(mapping.names, unit, strict=True)],
     ]
     return _csv_text(header, rows)
 
@@ -501,9 +448,7 @@ def write_outputs(
     """
     d = Path(out_dir)
     comp_all = _compensated_all(run, scores)
-    images = _submit_figures(
-        run, scores, comp_all, d, figures or FigureWorkers(0), uncertainty
-    )
+    images = _submit_figures(run, scores, comp_all, d, figures or FigureWorkers(0), uncertainty)
     files = {**_write_robot_files(run, d), **_write_calibrate_measurements(run, d)}
     atomic_write_text(d / "station_measurements.csv", _station_measurements_csv(run))
     files["guided measurements (per pose)"] = str(d / "station_measurements.csv")
@@ -580,29 +525,20 @@ def report_tables(doc: dict) -> dict[str, tuple[list[str], list[list[str]]]]:
     }
     pb = doc.get("predicted_error_budget_rms_mm") or {}
     if pb:
-        tables[
-            "Predicted task-pose error by source (RMS over the task poses, adds in quadrature)"
-        ] = (
+        tables["Predicted task-pose error by source (RMS over the task poses, adds in quadrature)"] = (
             ["source", "RMS / mm"],
             [[_BUDGET_NAMES.get(k, k), f"{v:.4f}"] for k, v in pb.items()],
         )
     if doc.get("iso9283"):
         iso = doc["iso9283"]
-        tables[
-            "ISO 9283 pose accuracy and repeatability (30 cycles at P1…P5, worst pose)"
-        ] = (
+        tables["ISO 9283 pose accuracy and repeatability (30 cycles at P1…P5, worst pose)"] = (
             ["commanded by", "AP / mm", "RP / mm"],
-            [
-                [k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"]
-                for k in ("before", "after")
-            ],
+            [[k, f"{iso[k]['AP_mm']:.4f}", f"{iso[k]['RP_mm']:.4f}"] for k in ("before", "after")],
         )
     if doc.get("task_volume"):
         tv = doc["task_volume"]
         box = f"min {tv['min']}, max {tv['max']} mm in the {tv['frame']}"
-        tables[
-            f"Where the calibration holds: the task volume ({box}) against the whole joint space"
-        ] = (
+        tables[f"Where the calibration holds: the task volume ({box}) against the whole joint space"] = (
             ["", "mean / mm", "predicted / mm"],
             _task_volume_rows(doc),
         )
@@ -615,9 +551,7 @@ def report_tables(doc: dict) -> dict[str, tuple[list[str], list[list[str]]]]:
     return tables
 
 
-def write_report(
-    run: OnlineRun, doc: dict, out_dir: str | Path, images: dict[str, Path]
-) -> dict[str, str]:
+def write_report(run: OnlineRun, doc: dict, out_dir: str | Path, images: dict[str, Path]) -> dict[str, str]:
     """Write ``results.json`` and ``report.html`` (embedding ``images``: caption → PNG) into ``out_dir``.
 
     Called by :func:`write_outputs`; again by ``aimmcal run`` once the run store has given the run
@@ -657,23 +591,15 @@ def _budget_cell(v) -> str:
     if isinstance(v, dict):
 
         def fig(f):
-            return (
-                "/".join(f"{x:g}" for x in f)
-                if isinstance(f, list)
-                else (str(f) if isinstance(f, bool) else f"{f:g}")
-            )
+            return "/".join(f"{x:g}" for x in f) if isinstance(f, list) else (str(f) if isinstance(f, bool) else f"{f:g}")
 
         return "; ".join(
-            f"{k} {fig(s['figure'])} {s['unit']}"
-            + ("" if s.get("simulated", True) else " (not applied)")
-            for k, s in v.items()
+            f"{k} {fig(s['figure'])} {s['unit']}" + ("" if s.get("simulated", True) else " (not applied)") for k, s in v.items()
         )
     return f"{v:.4g}"
 
 
-def submit_measured_figures(
-    run: OnlineRun, staging: Path, figures: FigureWorkers, uncertainty=None
-) -> dict[str, Path]:
+def submit_measured_figures(run: OnlineRun, staging: Path, figures: FigureWorkers, uncertainty=None) -> dict[str, Path]:
     """The figures of a real-cell run that need no truth, sent to ``figures`` (a FigureWorkers);
     returns ``{caption: path}`` in the report's order: the held-out measured errors per
     configuration and their histogram, the uncertainty map (``uncertainty``, optional), the designed
@@ -693,9 +619,9 @@ def submit_measured_figures(
         staging / "errors_per_pose.png",
         title="Measured TCP error on held-out configurations before/after on-site calibration",
     )
-    images[
-        "Held-out measured configurations: TCP errors before / after calibration (include the measurement error)"
-    ] = staging / "errors_per_pose.png"
+    images["Held-out measured configurations: TCP errors before / after calibration (include the measurement error)"] = (
+        staging / "errors_per_pose.png"
+    )
     figures.submit(
         plot_error_histogram,
         before,
@@ -704,16 +630,12 @@ def submit_measured_figures(
         staging / "error_histogram.png",
         title="Measured TCP error per held-out configuration",
     )
-    images["Error histogram (held-out measured configurations)"] = (
-        staging / "error_histogram.png"
-    )
+    images["Error histogram (held-out measured configurations)"] = staging / "error_histogram.png"
     submit_estimate_figures(run, staging, figures, images, uncertainty)
     return images
 
 
-def write_measured_report(
-    run: OnlineRun, doc: dict, staging: Path, images: dict[str, Path]
-) -> Path:
+def write_measured_report(run: OnlineRun, doc: dict, staging: Path, images: dict[str, Path]) -> Path:
     """``report.html`` of a real-cell run: the held-out measured errors, parameters, stages, ``images``."""
     from aimmcal.report.html import write_html_report
 
