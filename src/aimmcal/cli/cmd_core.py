@@ -13,7 +13,7 @@ from aimmcal.cli._bounds import bounded
 from aimmcal.cli._options import controller_calibration_option
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.outdir import check_outputs, files_into
+from aimmcal.io.outdir import check_outputs
 from aimmcal.io.paths import check_paths, into
 
 
@@ -69,40 +69,41 @@ def _check_positive(value: float, name: str) -> None:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the results as JSON.")
 def paper_command(poses, validation, noise_mm, seed, method, design, candidates, safe, out_dir, json_path) -> None:
     """The paper's KR500 calibration experiment (Tables 3–4, Fig. 15) in simulation."""
-    from aimmcal.design import PoolLimits
-    from aimmcal.experiments.paper import experiment_summary, parameter_rows, run_paper_experiment
-    from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
-    from aimmcal.report.plots import plot_errors_per_pose
+    from aimmcal.report.tables import console
+    from aimmcal.session.paper import PAPER_FILES, PaperRequest, paper
+
+    check_paths(outputs=[json_path, *into(out_dir, *PAPER_FILES)], folders=[out_dir])
+    request = PaperRequest(
+        poses=poses,
+        validation=validation,
+        noise_mm=noise_mm,
+        seed=seed,
+        method=method,
+        design=design,
+        candidates=candidates,
+        safe=safe,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
+    with console(stderr=True).status("simulating and identifying …") as status:
+        session = paper(request, progress=status.update)
+    _print_paper(session.experiment, request)
+
+
+def _print_paper(exp, request) -> None:
+    """Table 3 (parameters), Table 4 (validation errors), each method's fit, the design, the files written."""
+    from aimmcal.identification.parameter_table import parameter_rows
     from aimmcal.report.tables import console, error_table, parameter_table
 
-    check_paths(
-        outputs=[json_path, *into(out_dir, "fig15_errors.png", "calibrated_joint.yaml", "calibrated_paper.yaml")], folders=[out_dir]
-    )
-    _check_positive(noise_mm, "--noise-mm")
-    check_outputs(out_dir, json_path)
-    if design != "random" and candidates < poses:
-        raise DataError(f"must be >= --poses ({poses}), got {candidates}", source="--candidates")
-    err = console(stderr=True)
-    with err.status("simulating and identifying …") as status:
-        exp = run_paper_experiment(
-            poses=poses,
-            validation=validation,
-            noise_mm=noise_mm,
-            seed=seed,
-            progress=lambda s: status.update(s),
-            design=design,
-            candidates=candidates,
-            pool_limits=PoolLimits.safe(kuka_kr500()) if safe else None,
-        )
     out = console()
     rows = {m: parameter_rows(o.result, exp.truth) for m, o in exp.outcomes.items()}
-    out.print(parameter_table(rows, title=f"Parameters (cf. Table 3) — {poses} poses, σ = {noise_mm} mm, seed {seed}"))
+    title = f"Parameters (cf. Table 3) — {request.poses} poses, σ = {request.noise_mm} mm, seed {request.seed}"
+    out.print(parameter_table(rows, title=title))
     first = next(iter(exp.outcomes.values()))
     stats = {"RES1 (before)": first.evaluation.before.to_dict()}
     for m, o in exp.outcomes.items():
         stats[f"RES2 {m}"] = o.evaluation.after.to_dict()
-    out.print(error_table(stats, title=f"Position error on {validation} validation poses (cf. Table 4)"))
+    out.print(error_table(stats, title=f"Position error on {request.validation} validation poses (cf. Table 4)"))
     for m, o in exp.outcomes.items():
         r = o.result
         out.print(
@@ -118,44 +119,11 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
             f"{dd.design_errors.mean():.4f} mm (random {dd.random_errors.mean():.4f}), RMS "
             f"{dd.design_rms_mm:.4f} mm{b}, {dd.design.seconds:.2f} s"
         )
-    doc = experiment_summary(exp, method)
-    if out_dir:
-        d = Path(out_dir)
-        with files_into(d) as stage:
-            plot_errors_per_pose(
-                first.evaluation.before.per_pose,
-                {m: o.evaluation.after.per_pose for m, o in exp.outcomes.items()},
-                stage / "fig15_errors.png",
-            )
-            for m, o in exp.outcomes.items():
-                save_robot(
-                    o.result.model.with_parameters(o.result.model.parameters, name=f"kuka-kr500-calibrated-{m}"),
-                    stage / f"calibrated_{m}.yaml",
-                    description=f"calibrated by aimmcal experiment paper ({m}), seed {seed}",
-                )
+    if request.out_dir:
+        d = Path(request.out_dir)
         out.print(f"wrote {d / 'fig15_errors.png'} and calibrated robot files in {d}")
-    if json_path:
-        _write_json(json_path, doc)
-        out.print(f"wrote {json_path}")
-
-
-def parse_compliance_joints(text: str, model) -> tuple[int, ...]:
-    """``"2,3"`` -> ``(2, 3)``: distinct 1-based revolute joints of ``model`` (DataError naming ``--compliance``)."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if not parts or any(not p.lstrip("+").isdigit() for p in parts):
-        raise DataError(f"expected joint numbers separated by commas, e.g. 2,3; got {text!r}", source="--compliance")
-    joints = tuple(int(p) for p in parts)
-    bad = [j for j in joints if not 1 <= j <= model.n_joints]
-    if bad:
-        raise DataError(
-            f"joint {bad[0]} does not exist (robot {model.name!r} has joints 1..{model.n_joints})", source="--compliance"
-        )
-    if len(set(joints)) != len(joints):
-        raise DataError(f"joint {next(j for j in joints if joints.count(j) > 1)} given twice", source="--compliance")
-    prismatic = [j for j in joints if model.joint_types[j - 1] != "revolute"]
-    if prismatic:
-        raise DataError(f"joint {prismatic[0]} is prismatic: only revolute joints have a compliance", source="--compliance")
-    return joints
+    if request.json_path:
+        out.print(f"wrote {request.json_path}")
 
 
 @cli.command("calibrate")
@@ -242,53 +210,46 @@ def calibrate_command(
     json_path,
 ) -> None:
     """Calibrate a robot from a measurement file; write the calibrated robot file."""
-    from aimmcal.experiments.paper import parameter_rows
-    from aimmcal.identification.pipeline import calibrate
-    from aimmcal.io.measurements import read_measurements
-    from aimmcal.io.urdf import save_base_pose, save_urdf, urdf_omissions
-    from aimmcal.kinematics.controller import to_model
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
-    from aimmcal.report.plots import plot_errors_per_pose
-    from aimmcal.report.tables import console, error_table, parameter_table
+    from aimmcal.report.tables import console
+    from aimmcal.session.calibrate import CALIBRATE_FILES, CalibrateRequest, calibrate
 
     check_paths(
         inputs=[robot, controller_calibration, data_path],
         folders=[out_dir],
-        outputs=[json_path, *into(out_dir, "calibrated_robot.yaml", "calibrated_robot.urdf", "calibrated_base.yaml", "errors.png")],
+        outputs=[json_path, *into(out_dir, *CALIBRATE_FILES)],
     )
-    check_outputs(out_dir, json_path)
-    info = load_robot_info(robot, controller_calibration)
-    nominal = info.model
-    compliance = None if compliance_text is None else parse_compliance_joints(compliance_text, nominal)
-    mf = read_measurements(data_path, nominal)
-    if joint_values == "controller":
-        import dataclasses
-
-        mf = dataclasses.replace(
-            mf, measurements=dataclasses.replace(mf.measurements, q=to_model(info.controller, mf.measurements.q))
-        )
+    request = CalibrateRequest(
+        robot=robot,
+        data=data_path,
+        controller_calibration=controller_calibration,
+        method=method,
+        orientation_sigma_deg=orientation_sigma_deg,
+        seed=seed,
+        validation_fraction=validation_fraction,
+        robust=robust,
+        compliance=compliance_text,
+        payload=payload,
+        allow_large_changes=allow_large_changes,
+        joint_values=joint_values,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
     err = console(stderr=True)
-    with err.status(f"identifying {nominal.name} from {len(mf.measurements)} poses …"):
-        if not (np.isfinite(orientation_sigma_deg) and orientation_sigma_deg > 0):
-            raise DataError(f"must be finite and > 0, got {orientation_sigma_deg}", source="--orientation-sigma-deg")
-        run = calibrate(
-            nominal,
-            mf.measurements,
-            rng=np.random.default_rng(seed),
-            split=mf.split,
-            validation_fraction=validation_fraction,
-            method=method,
-            robust=robust,
-            orientation_sigma_rad=float(np.deg2rad(orientation_sigma_deg)),
-            compliance=compliance,
-            payload=payload,
-            allow_large_changes=allow_large_changes,
-        )
-    for note in run.warnings:
+    session = calibrate(request, busy=err.status)
+    for note in session.calibration.warnings:
         err.print(f"warning: {note}", markup=False, highlight=False)
+    _print_calibration(session, request)
+
+
+def _print_calibration(session, request) -> None:
+    """The parameters, the validation errors before/after, rank and σ̂, the files written."""
+    from aimmcal.identification.parameter_table import parameter_rows
+    from aimmcal.report.tables import console, error_table, parameter_table
+
+    run, out = session.calibration, console()
     r = run.result
-    out = console()
-    out.print(parameter_table({method: parameter_rows(r)}, title=f"Parameters of {nominal.name} from {data_path}"))
+    name = session.document["robot"]
+    out.print(parameter_table({request.method: parameter_rows(r)}, title=f"Parameters of {name} from {request.data}"))
     rows_ = {"before (nominal as given)": run.before.to_dict()}
     if run.base_tool_fitted:
         rows_["before (nominal, base/tool fitted)"] = run.before_aligned.to_dict()
@@ -300,73 +261,16 @@ def calibrate_command(
     )
     if r.downweighted_rows:
         out.print(f"down-weighted rows (robust loss): {', '.join(map(str, r.downweighted_rows))}")
-    doc = {
-        "command": "calibrate",
-        "robot": nominal.name,
-        "data": str(data_path),
-        "units": {"length": "mm", "angle": "deg"},
-        "method": method,
-        "calibration_poses": len(run.calibration),
-        "validation_poses": len(run.validation),
-        "before": run.before.to_dict(per_pose=True),
-        "before_aligned": run.before_aligned.to_dict(per_pose=True) if run.base_tool_fitted else None,
-        "plausibility": run.plausibility.to_dict(),
-        "warnings": list(run.warnings),
-        "after": run.after.to_dict(per_pose=True),
-        "predicted_after_mean_mm": float(run.predicted_after_mm.mean()),
-        "rank": r.rank,
-        "n_parameters": r.nominal.n_parameters,
-        "condition_number": r.condition_number,
-        "fixed": list(r.fixed),
-        "fixed_reasons": {f.name: f.reason for f in r.identifiability.fixed},
-        "sigma_hat_mm": r.sigma_hat,
-        "downweighted_rows": list(r.downweighted_rows),
-        "iterations": r.iterations,
-        "status": r.solver_status,
-        "message": r.message,
-        "parameters": parameter_rows(r),
-    }
-    if r.model.load is not None:
-        names = r.model.compliance_parameter_names
-        doc["compliance"] = {
-            "units": "rad/(N*m)",
-            "joints": list(compliance or ()),
-            "load": "unit load (1 kg at the TCP point)" if r.model.load.is_unit_load else "payload and link masses",
-            "values": {n: r.model[n] for n in names},
-            "std": {n: r.std_of(n) for n in names if n in r.free},
-            "free": [n for n in names if n in r.free],
-            "fixed_reasons": {n: r.identifiability.reason(n) for n in names if n not in r.free},
-        }
-    if r.model.payload_parameter_names:
-        doc["payload_com_mm"] = {n: r.model[n] for n in r.model.payload_parameter_names}
-        doc["payload_com_std_mm"] = {n: r.std_of(n) for n in r.model.payload_parameter_names if n in r.free}
-    if r.model.targets:
-        doc["targets"] = {t: [r.model[f"tool[{t}].{a}"] for a in "xyz"] for t in r.model.targets}
-    if out_dir:
-        d = Path(out_dir)
-        calibrated = r.model.with_parameters(r.model.parameters, name=f"{nominal.name}-calibrated")
-        before_label = "nominal arm, base/tool fitted" if run.base_tool_fitted else "nominal as given"
-        with files_into(d) as stage:  # all four files, or none
-            save_robot_with_info(
-                calibrated, info, stage / "calibrated_robot.yaml", description=f"calibrated by aimmcal from {data_path}"
-            )
-            save_urdf(calibrated, stage / "calibrated_robot.urdf", motion=info.motion)
-            save_base_pose(calibrated, stage / "calibrated_base.yaml", parent=f"frame of {Path(data_path).name}")
-            plot_errors_per_pose(
-                run.before_aligned.per_pose,
-                {method: run.after.per_pose},
-                stage / "errors.png",
-                title=f"Validation error of {nominal.name} (before: {before_label})",
-            )
-        for line in urdf_omissions(calibrated):
+    if request.out_dir:
+        d = Path(request.out_dir)
+        for line in session.urdf_notes:
             out.print(f"note: calibrated_robot.urdf cannot carry the {line}; calibrated_robot.yaml has it")
         out.print(
             f"wrote {d / 'calibrated_robot.yaml'}, {d / 'calibrated_robot.urdf'} (arm from base_link), "
             f"{d / 'calibrated_base.yaml'} (its base pose) and {d / 'errors.png'}"
         )
-    if json_path:
-        _write_json(json_path, doc)
-        out.print(f"wrote {json_path}")
+    if request.json_path:
+        out.print(f"wrote {request.json_path}")
 
 
 @cli.command("simulate")
