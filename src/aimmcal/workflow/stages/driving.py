@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aimmcal.errors import NotMeasurableError
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.transforms import Array
 from aimmcal.vision.ir_array import PlatformMarkers, locate_platform
@@ -44,8 +45,7 @@ def locate(devices: Devices, ws: Workshop, cameras: tuple, workstation: str) -> 
     """Drive the platform to ``workstation`` and locate it by the IR array: ``T_world_base`` (4, 4)."""
     devices.drive_to(workstation)
     fix = locate_platform(cameras, devices.ir_detections(), PlatformMarkers(ws.balls_platform, ws.T_platform_base))
-    fix.require()
-    return fix.T_world_base
+    return fix.require(NotMeasurableError).T_world_base
 
 
 def nominal_model(ws: Workshop, options: ProcedureOptions) -> KinematicModel:
