@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError, NotMeasurableError
-from aimmcal.experiments.guidance import board_views, calibrate_ir_array
+from aimmcal.experiments.guidance import calibrate_ir_array
 from aimmcal.metrology.multilateration import DistanceReadings, TrackerDistances
+from aimmcal.simulation.ir_hall import board_views
 from aimmcal.simulation.vision import MeasurableBox, SimulatedCell
 from aimmcal.transforms import from_xyz_euler, translation
 from aimmcal.vision.camera import Camera

@@ -3,7 +3,8 @@
 A result class is found by what it carries, not by a list: a dataclass of ``aimmcal`` with a scalar field
 named like an outcome flag (``success``, ``status``, ``ok``, ``found``, ``valid``, ``passed``,
 ``measurable``, ``converged``; per-entry arrays of a batch such as a sensor mask are data, not flags), or
-one that derives from ``Result`` (private records of one function, ``_Name``, aside). Each must derive from ``Result``, be frozen, and offer ``success``,
+one that derives from ``Result`` (private records of one function, ``_Name``, aside). Each must
+derive from ``Result``, be frozen, and offer ``success``,
 ``status`` and ``message`` (fields, properties or class constants); the old flag names must be gone.
 """
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
-from aimmcal.experiments.guidance import BOARD as HALL_BOARD
-from aimmcal.experiments.guidance import board_views, ir_cameras
+from aimmcal.simulation.ir_hall import BOARD as HALL_BOARD
+from aimmcal.simulation.ir_hall import board_views, ir_cameras
 from aimmcal.simulation.render import ImageEffects, finish_image, render_planar
 from aimmcal.transforms import apply, from_xyz_euler, translation
 from aimmcal.vision.camera import Camera, project

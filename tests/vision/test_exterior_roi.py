@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aimmcal.experiments.guidance import BOARD, board_stations, calibrate_ir_array, ir_cameras
+from aimmcal.experiments.guidance import calibrate_ir_array
+from aimmcal.simulation.ir_hall import BOARD, board_stations, ir_cameras
 from aimmcal.simulation.render import ImageEffects, finish_image, render_planar
 from aimmcal.transforms import apply, invert
 from aimmcal.vision.camera import project

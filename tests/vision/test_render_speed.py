@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
-from aimmcal.experiments.guidance import BOARD
 from aimmcal.simulation import render
+from aimmcal.simulation.ir_hall import BOARD
 from aimmcal.simulation.render import ImageEffects, finish_image, ray_field, render_planar
 from aimmcal.simulation.vision import SimulatedCell
 from aimmcal.transforms import from_xyz_euler, translation

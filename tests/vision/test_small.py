@@ -44,7 +44,7 @@ def test_at_origin_is_with_pose_identity():
 
 
 def test_project_many_is_project_per_camera():
-    from aimmcal.experiments.guidance import ir_cameras
+    from aimmcal.simulation.ir_hall import ir_cameras
     from aimmcal.vision.camera import project, project_many
 
     rng = np.random.default_rng(7)
@@ -61,7 +61,8 @@ def test_project_many_is_project_per_camera():
 
 
 def test_observe_points_draws_as_one_draw_per_camera():
-    from aimmcal.experiments.guidance import BALLS_PLATFORM, ir_cameras
+    from aimmcal.experiments.guidance import BALLS_PLATFORM
+    from aimmcal.simulation.ir_hall import ir_cameras
     from aimmcal.simulation.vision import observe_points
     from aimmcal.vision.camera import project
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
-from aimmcal.experiments.guidance import BALLS_PLATFORM, BOARD, T_PLATFORM_BASE, board_stations, ir_cameras
+from aimmcal.experiments.guidance import BALLS_PLATFORM, T_PLATFORM_BASE
+from aimmcal.simulation.ir_hall import BOARD, board_stations, ir_cameras
 from aimmcal.transforms import apply, as_xyz_euler, from_xyz_euler, invert
 from aimmcal.vision.camera import Camera, project
 from aimmcal.vision.ir_array import PlatformMarkers

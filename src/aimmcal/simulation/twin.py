@@ -250,7 +250,7 @@ class DigitalTwin:
         """IR camera ``camera``'s images of the calibration boards it sees (rendered with the true
         camera, new noise from the twin's IR stream: the run's figures assume each camera is asked
         once, in order, as :func:`~aimmcal.vision.exterior.calibrate_ir_cameras` does)."""
-        from aimmcal.experiments.guidance import board_views
+        from aimmcal.simulation.ir_hall import board_views
 
         i = int(camera)
         if not 0 <= i < len(self.world.ir_cameras):
