@@ -11,13 +11,13 @@ import pytest
 from aimmcal.errors import DataError, NotMeasurableError
 from aimmcal.experiments.guidance import calibrate_ir_array
 from aimmcal.metrology.multilateration import DistanceReadings, TrackerDistances
+from aimmcal.simulation.camera_errors import IntrinsicsUncertainty, draw_intrinsics
 from aimmcal.simulation.ir_hall import board_views
 from aimmcal.simulation.vision import MeasurableBox, SimulatedCell
 from aimmcal.transforms import from_xyz_euler, translation
 from aimmcal.vision.camera import Camera
 from aimmcal.vision.exterior import calibrate_ir_cameras
 from aimmcal.vision.marker import RingMarker
-from aimmcal.vision.uncertainty import IntrinsicsUncertainty, draw_intrinsics
 from aimmcal.workflow.workshop import default_workshop, default_workshop_dict, workshop_from_dict
 
 

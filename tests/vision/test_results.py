@@ -8,11 +8,11 @@ import pytest
 from aimmcal.errors import IdentificationError, NotMeasurableError
 from aimmcal.experiments.guidance import GuidanceExperiment, IRCalibration
 from aimmcal.result import Result
+from aimmcal.simulation.camera_errors import IRPlatformError
 from aimmcal.vision.camera import Camera, project
 from aimmcal.vision.exterior import ChessboardDetection, ExteriorCalibration
 from aimmcal.vision.ir_array import PlatformFix, Triangulation
 from aimmcal.vision.marker import MarkerEdges, MarkerObservation
-from aimmcal.vision.uncertainty import IRPlatformError
 
 CAM = Camera.from_intrinsics(fx=1000.0, width=640, height=480)
 

@@ -5,11 +5,7 @@ import pytest
 
 from aimmcal.errors import DataError
 from aimmcal.experiments.guidance import BALLS_PLATFORM, T_PLATFORM_BASE
-from aimmcal.simulation.ir_hall import BOARD, board_stations, ir_cameras
-from aimmcal.transforms import apply, as_xyz_euler, from_xyz_euler, invert
-from aimmcal.vision.camera import Camera, project
-from aimmcal.vision.ir_array import PlatformMarkers
-from aimmcal.vision.uncertainty import (
+from aimmcal.simulation.camera_errors import (
     CCD_MOUNTING_TOLERANCE,
     IntrinsicsUncertainty,
     MountingTolerance,
@@ -18,6 +14,10 @@ from aimmcal.vision.uncertainty import (
     exterior_from_points,
     ir_platform_error,
 )
+from aimmcal.simulation.ir_hall import BOARD, board_stations, ir_cameras
+from aimmcal.transforms import apply, as_xyz_euler, from_xyz_euler, invert
+from aimmcal.vision.camera import Camera, project
+from aimmcal.vision.ir_array import PlatformMarkers
 
 EXACT = IntrinsicsUncertainty(0.0, 0.0, (0.0,) * 5)
 

@@ -33,5 +33,9 @@ __all__, __getattr__, __dir__ = lazy_face(
         "simulate_sensor_readings": "stations",
         "measure_tcp": "tcp",
         "SimulatedCell": "vision",
+        "IntrinsicsUncertainty": "camera_errors",
+        "MountingTolerance": "camera_errors",
+        "IRPlatformError": "camera_errors",
+        "ir_platform_error": "camera_errors",
     },
 )

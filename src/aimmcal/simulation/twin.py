@@ -35,6 +35,13 @@ from aimmcal.metrology.station_model import EXPANSION_PER_K
 from aimmcal.metrology.tracker import TrackerErrors
 from aimmcal.simulation.arm import AsBuiltArm
 from aimmcal.simulation.budget import ErrorBudget
+from aimmcal.simulation.camera_errors import (
+    CCD_MOUNTING_TOLERANCE,
+    MARKER_MOUNTING_TOLERANCE,
+    IntrinsicsUncertainty,
+    draw_intrinsics,
+    draw_mounting,
+)
 from aimmcal.simulation.stations import as_built_station, as_built_target, grown_station, simulate_sensor_readings
 from aimmcal.simulation.thermal_state import tracker_air_scale_ppm, vertical_growth_mm
 from aimmcal.simulation.trackers import simulate_distance_readings
@@ -45,13 +52,6 @@ from aimmcal.vision.camera import Camera
 from aimmcal.vision.exterior import BoardView
 from aimmcal.vision.guidance import CellReading
 from aimmcal.vision.marker import RingMarker
-from aimmcal.vision.uncertainty import (
-    CCD_MOUNTING_TOLERANCE,
-    MARKER_MOUNTING_TOLERANCE,
-    IntrinsicsUncertainty,
-    draw_intrinsics,
-    draw_mounting,
-)
 from aimmcal.workflow.devices import Devices, wired_devices
 from aimmcal.workflow.workshop import Workshop, rotated, station_designs
 

@@ -32,7 +32,5 @@ __all__, __getattr__, __dir__ = lazy_face(
         "NominalArm": "guidance",
         "guide_to_station": "guidance",
         "PlanarTarget": "planar",
-        "IRPlatformError": "uncertainty",
-        "ir_platform_error": "uncertainty",
     },
 )

@@ -274,7 +274,7 @@ def ir_platform_error(
     -------
     IRPlatformError
     """
-    from aimmcal.simulation.vision import observe_points  # the balls seen by the true cameras: a simulation
+    from aimmcal.simulation.vision import observe_points  # the balls seen by the true cameras
 
     if trials < 1:
         raise DataError(f"trials must be >= 1, got {trials}", source="ir_platform_error")
