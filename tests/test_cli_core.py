@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from aimmcal.cli import main
-from aimmcal.kinematics import load_robot
+from aimmcal.io.robot_file import load_robot
 
 
 def run(args, capsys):

@@ -216,7 +216,7 @@ def _axis_program(path, rng, n=30):
 def test_cli_compensate_axis_program(tmp_path, rng, capsys):
     qn = _axis_program(tmp_path / "t.csv", rng)
     calibrated = tmp_path / "cal.yaml"
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
+    from aimmcal.io.robot_info import load_robot_info, save_robot_with_info
 
     save_robot_with_info(CALIBRATED, load_robot_info("kuka-kr500"), calibrated)
     code = main(
@@ -389,7 +389,7 @@ def test_cli_compensate_a_ur_with_its_factory_calibration(tmp_path, rng):
     from tests.conftest import dataset
 
     conf = dataset("ur_dual_robot_factory_calibration_match", "robot_119", "calibration.conf")
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
 
     nominal, calibrated = PRESETS["ur10e"](), load_robot("ur10e", str(conf))
     q = rng.uniform(-2.5, 2.5, (20, 6))

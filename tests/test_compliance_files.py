@@ -13,18 +13,11 @@ from aimmcal.cli import main
 from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.io.measurements import read_measurements, write_measurements
+from aimmcal.io.robot_file import load_robot, models_equal, robot_to_dict, save_robot
 from aimmcal.io.urdf import model_to_urdf, urdf_chain_pose, urdf_omissions
 from aimmcal.io.yaml_io import dump_yaml
-from aimmcal.kinematics import (
-    kuka_kr500,
-    kuka_kr500_paper_truth,
-    load_robot,
-    sample_configurations,
-    save_robot,
-    tcp_position,
-)
+from aimmcal.kinematics import kuka_kr500, kuka_kr500_paper_truth, sample_configurations, tcp_position
 from aimmcal.kinematics.compliance import LoadModel
-from aimmcal.kinematics.robot_file import models_equal, robot_to_dict
 
 TARGETS = {"smr1": (150.0, 120.0, 200.0), "smr2": (-80.0, 60.0, 150.0), "smr3": (20.0, -140.0, 90.0)}
 

@@ -11,8 +11,8 @@ import yaml
 
 from aimmcal.cli import main
 from aimmcal.errors import IdentificationError
+from aimmcal.io.robot_file import robot_to_dict
 from aimmcal.kinematics import kuka_kr500
-from aimmcal.kinematics.robot_file import robot_to_dict
 
 
 @pytest.fixture(scope="module")
@@ -218,8 +218,9 @@ def test_process_good_files_pass(recorded_devices, tmp_path, capsys):
 
 def test_recorded_run_report_items(recorded_devices):
     """The run behind the fixture: camera stage timed, base pose file beside the URDF, report header."""
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.io.urdf import load_base_pose, urdf_chain_pose
-    from aimmcal.kinematics import forward_kinematics, load_robot
+    from aimmcal.kinematics import forward_kinematics
 
     out = recorded_devices.parent
     doc = json.loads((out / "results.json").read_text())

@@ -84,8 +84,8 @@ def test_the_procedure_and_process_load_no_simulation(recorded_devices, tmp_path
 
 def test_the_monitor_estimator_loads_no_simulation(recorded_run, tmp_path):
     from aimmcal.io.checks import write_checks
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.kinematics.fk import tcp_position
-    from aimmcal.kinematics.robot_file import load_robot
 
     robot = next((recorded_run / "out").glob("calibrated_robot*.yaml"))
     model = load_robot(str(robot))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
+from aimmcal.io.robot_info import MotionLimits
 from aimmcal.io.urdf import (
     base_pose_document,
     load_base_pose,
@@ -16,7 +17,6 @@ from aimmcal.io.urdf import (
 )
 from aimmcal.kinematics import JointSpec, KinematicModel, forward_kinematics, kuka_kr500_paper_truth
 from aimmcal.kinematics.fk import chain_transform
-from aimmcal.kinematics.robot_info import MotionLimits
 
 yourdfpy = pytest.importorskip("yourdfpy")
 

@@ -10,7 +10,7 @@ import sqlite3
 from tests.cell._servers import Served
 
 from aimmcal.cli import main
-from aimmcal.kinematics.robot_file import load_robot
+from aimmcal.io.robot_file import load_robot
 
 RUN = ["--plan", "designed", "--budget", "30", "--visits", "1"]
 

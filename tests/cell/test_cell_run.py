@@ -14,7 +14,7 @@ from tests.cell._servers import Link, Served
 from tests.test_truth_boundary import _child
 
 from aimmcal.cli import main
-from aimmcal.kinematics.robot_file import load_robot
+from aimmcal.io.robot_file import load_robot
 
 SEED = 1
 RUN = ["--plan", "designed", "--budget", "30", "--visits", "1"]

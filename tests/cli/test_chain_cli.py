@@ -11,9 +11,9 @@ from tests.conftest import dataset
 from aimmcal.cli import main
 from aimmcal.identification.chain import ChainMeasurements, loop_errors
 from aimmcal.io.chain_files import load_connector, read_chain_csv, save_connector, ur_dual_fixture, write_chain_csv
+from aimmcal.io.robot_file import load_robot
 from aimmcal.kinematics.loop import ClosedChain
 from aimmcal.kinematics.presets import universal_robot
-from aimmcal.kinematics.robot_file import load_robot
 from aimmcal.simulation.closed_chain import (
     ChainTolerances,
     as_built_chain,
@@ -203,7 +203,7 @@ def test_chain_measurements_from_the_csv_match_what_was_written(chain_files):
 def test_robot_files_and_a_rail_through_the_csv(tmp_path, capsys):
     """Robot files (not presets) for both arms, arm 1 on a rail: the CSV's rail column in mm."""
     from aimmcal.experiments.closed_chain import ur_pair_chain
-    from aimmcal.kinematics.robot_file import save_robot
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.simulation.closed_chain import closed_configurations
 
     nominal = ur_pair_chain(rail=True)

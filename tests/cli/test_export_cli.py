@@ -11,11 +11,12 @@ import yaml
 
 from aimmcal.cli import main
 from aimmcal.io.controller_frames import parse_krl_frames, parse_rapid_frames
-from aimmcal.io.importers import model_from_joint_origins, read_ur_joint_origins
+from aimmcal.io.importers import read_ur_joint_origins
+from aimmcal.io.robot_file import load_robot
 from aimmcal.io.ur_calibration import DELTA_KEYS, format_value, read_calibration_conf
+from aimmcal.kinematics.conventions import model_from_joint_origins
 from aimmcal.kinematics.fk import chain_transform
 from aimmcal.kinematics.presets import kuka_kr500, ur_dh_table
-from aimmcal.kinematics.robot_file import load_robot
 
 #: A calibration.conf as UR writes it (section, the four deltas, UR's own keys); values: a
 #: near-parallel UR10e-like set (Δd of hundreds of metres on joints 2-4, cancelling).

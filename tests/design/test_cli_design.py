@@ -196,7 +196,7 @@ def test_design_on_a_calibrated_ur_and_a_controller_calibration(tmp_path, capsys
     """The tilted axes 2-4 of a calibrated UR (synthetic calibration.conf): design runs, its file loads back."""
     from tests.cli.test_export_cli import CONF
 
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
 
     conf, m = tmp_path / "calibration.conf", tmp_path / "m.csv"
     conf.write_text(CONF)
@@ -251,7 +251,7 @@ def test_calibrate_and_uncertainty_map_from_a_calibrated_ur(tmp_path, capsys):
     """
     from tests.cli.test_export_cli import CONF
 
-    from aimmcal.kinematics.robot_file import load_robot, save_robot
+    from aimmcal.io.robot_file import load_robot, save_robot
 
     conf = tmp_path / "calibration.conf"
     conf.write_text(CONF)

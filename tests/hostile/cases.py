@@ -141,8 +141,8 @@ def _rename_ws(new: str):
 
 
 def _relative_robot(c: Ctx) -> list[str]:
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
 
     sub = c.tmp / "cell"
     sub.mkdir(exist_ok=True)
@@ -318,8 +318,8 @@ WORKSHOP = [
 # --------------------------------------------------------------------------------------- robot
 def _robot(text: Callable[[str], str] | None = None, raw: bytes | None = None):
     def build(c: Ctx) -> list[str]:
+        from aimmcal.io.robot_file import robot_to_dict
         from aimmcal.kinematics.presets import kuka_kr500
-        from aimmcal.kinematics.robot_file import robot_to_dict
 
         p = c.tmp / "robot.yaml"
         base = _dump(robot_to_dict(kuka_kr500()))

@@ -17,9 +17,9 @@ from hypothesis import strategies as st
 from aimmcal.errors import AimmcalError
 from aimmcal.identification.data import Measurements
 from aimmcal.io.measurements import read_measurements, write_measurements
+from aimmcal.io.robot_file import load_robot, save_robot
 from aimmcal.io.yaml_io import parse_yaml
 from aimmcal.kinematics.presets import kuka_kr500
-from aimmcal.kinematics.robot_file import load_robot, save_robot
 from aimmcal.metrology.files import load_distance_readings, load_point_set, load_sensor_readings
 from aimmcal.vision.camera import Camera
 from aimmcal.vision.files import load_cameras, load_detections, save_cameras

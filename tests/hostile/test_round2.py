@@ -59,8 +59,8 @@ def refused(code: int, err: str, match: str) -> None:
 @pytest.fixture
 def w(tmp_path, hostile_ctx):
     """A scratch folder with a copy of the store (one run), a measurement CSV, a robot file and a task CSV."""
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
 
     shutil.copy(hostile_ctx.tmp.parent / "runs.sqlite", tmp_path / "runs.sqlite")
     shutil.copy(hostile_ctx.data, tmp_path / "m.csv")

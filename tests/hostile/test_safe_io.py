@@ -13,11 +13,11 @@ from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.io import outdir
 from aimmcal.io.measurements import read_measurements, write_measurements
+from aimmcal.io.robot_file import robot_from_dict
 from aimmcal.io.store import RunStore
 from aimmcal.io.text import csv_lines, read_text
 from aimmcal.io.yaml_io import MAX_DEPTH, StrictLoader, dump_yaml, parse_yaml
 from aimmcal.kinematics.presets import kuka_kr500
-from aimmcal.kinematics.robot_file import robot_from_dict
 
 
 # ------------------------------------------------------------------------------------ YAML

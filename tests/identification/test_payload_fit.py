@@ -9,9 +9,9 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import identify_joint
 from aimmcal.identification.identifiability import analyze_identifiability
 from aimmcal.identification.plausibility import check_plausibility
+from aimmcal.io.robot_file import load_robot, save_robot
 from aimmcal.kinematics import kuka_kr500, kuka_kr500_paper_truth, sample_configurations, tcp_position
 from aimmcal.kinematics.compliance import GRAVITY, LoadModel, gravity_torques, payload_torque_gradient
-from aimmcal.kinematics.robot_file import load_robot, save_robot
 
 DOCUMENTED = LoadModel(payload_kg=130.0, payload_com_mm=(0.0, 0.0, 250.0), link_masses_kg=[0, 420, 310, 60, 40, 15])
 COM_TRUE = {"payload.x": 40.0, "payload.y": -25.0}

@@ -11,10 +11,10 @@ from hypothesis.extra.numpy import arrays
 
 from aimmcal.cli import main
 from aimmcal.errors import DataError
+from aimmcal.io.robot_file import robot_to_dict
+from aimmcal.io.robot_info import DEFAULT_VELOCITY, load_robot_info, save_robot_with_info
 from aimmcal.kinematics import kuka_kr500
 from aimmcal.kinematics.controller import KR500_CONTROLLER, ControllerMapping, to_controller, to_model
-from aimmcal.kinematics.robot_file import robot_to_dict
-from aimmcal.kinematics.robot_info import DEFAULT_VELOCITY, load_robot_info, save_robot_with_info
 
 
 def test_kr500_home_and_data_sheet_ranges():

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
+from aimmcal.io.robot_file import load_robot, models_equal, save_robot
 from aimmcal.kinematics import (
     JointSpec,
     KinematicModel,
@@ -9,12 +10,9 @@ from aimmcal.kinematics import (
     inverse_kinematics,
     kuka_kr500,
     kuka_kr500_paper_truth,
-    load_robot,
     sample_configurations,
-    save_robot,
     singular_margin,
 )
-from aimmcal.kinematics.robot_file import models_equal
 from aimmcal.transforms import from_xyz_euler
 
 

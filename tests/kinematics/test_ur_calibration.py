@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from aimmcal.errors import DataError
-from aimmcal.io.importers import joint_axes
 from aimmcal.io.ur_calibration import (
     calibration_conf_text,
     check_deltas,
@@ -18,6 +17,7 @@ from aimmcal.io.ur_calibration import (
     polyscope_tcp,
     ur_calibration_from_model,
 )
+from aimmcal.kinematics.conventions import joint_axes
 from aimmcal.kinematics.fk import chain_transform
 from aimmcal.kinematics.presets import UR_DH_M, kuka_kr500, universal_robot, ur_dh_table
 

@@ -5,8 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aimmcal.io.importers import model_from_joint_origins, read_ur_joint_origins
+from aimmcal.io.importers import read_ur_joint_origins
 from aimmcal.kinematics import forward_kinematics
+from aimmcal.kinematics.conventions import model_from_joint_origins
 from aimmcal.kinematics.presets import PRESETS, UR_DH_M, ur_dh_table
 
 NOMINAL_DIR = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "ur_nominal_default_kinematics"

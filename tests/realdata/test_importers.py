@@ -7,12 +7,7 @@ from scipy.spatial.transform import Rotation
 from aimmcal.errors import DataError
 from aimmcal.io.importers import (
     check_joint_origins,
-    convert_convention,
     frame_from_three_points,
-    joint_axes,
-    model_from_dh_table,
-    model_from_joint_axes,
-    model_from_joint_origins,
     read_dh_csv,
     read_joint_position_tables,
     read_rokae_joint_targets,
@@ -20,9 +15,16 @@ from aimmcal.io.importers import (
     read_smr_point_measurements,
     read_ur_joint_origins,
     rokae_measurements,
-    ur_dh_rows,
 )
 from aimmcal.kinematics import JointSpec, KinematicModel, forward_kinematics, tcp_position
+from aimmcal.kinematics.conventions import (
+    convert_convention,
+    joint_axes,
+    model_from_dh_table,
+    model_from_joint_axes,
+    model_from_joint_origins,
+    ur_dh_rows,
+)
 
 
 def random_arm(rng, convention, *, parallel_pairs=(1, 2), tool6=True):

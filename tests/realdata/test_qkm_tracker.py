@@ -18,8 +18,9 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import identify_joint
 from aimmcal.identification.identifiability import default_keep_order, scaled_columns
 from aimmcal.identification.pipeline import calibrate
-from aimmcal.io.importers import frame_from_three_points, model_from_joint_axes, read_smr_point_measurements
+from aimmcal.io.importers import frame_from_three_points, read_smr_point_measurements
 from aimmcal.kinematics import chain_transform, identification_jacobian, tcp_position
+from aimmcal.kinematics.conventions import model_from_joint_axes
 from aimmcal.transforms import apply, invert
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"

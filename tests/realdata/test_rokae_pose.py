@@ -13,8 +13,9 @@ from scipy.spatial.transform import Rotation
 
 from aimmcal.identification.base_tool import fit_base_tool_positions
 from aimmcal.identification.pose import identify_pose
-from aimmcal.io.importers import convert_convention, model_from_dh_table, read_dh_csv, rokae_measurements
+from aimmcal.io.importers import read_dh_csv, rokae_measurements
 from aimmcal.kinematics import KinematicModel, forward_kinematics
+from aimmcal.kinematics.conventions import convert_convention, model_from_dh_table
 
 ROKAE = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "rokae_laser_tracker_dongjy"
 

@@ -15,15 +15,9 @@ from aimmcal.evaluation import position_errors
 from aimmcal.identification.base_tool import fit_base_tool_positions
 from aimmcal.identification.fit import identify_joint
 from aimmcal.identification.pipeline import calibrate
-from aimmcal.io.importers import (
-    convert_convention,
-    model_from_dh_table,
-    read_dh_csv,
-    read_joint_position_tables,
-    read_rokae_tracker_poses,
-    rokae_measurements,
-)
+from aimmcal.io.importers import read_dh_csv, read_joint_position_tables, read_rokae_tracker_poses, rokae_measurements
 from aimmcal.kinematics import forward_kinematics, tcp_position
+from aimmcal.kinematics.conventions import convert_convention, model_from_dh_table
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 ROKAE = DATASETS / "rokae_laser_tracker_dongjy"

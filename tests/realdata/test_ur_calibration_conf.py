@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from aimmcal.errors import DataError
-from aimmcal.io.importers import model_from_joint_origins, read_ur_joint_origins
+from aimmcal.io.importers import read_ur_joint_origins
 from aimmcal.io.ur_calibration import (
     DELTA_KEYS,
     calibration_conf_from_model,
@@ -28,6 +28,7 @@ from aimmcal.io.ur_calibration import (
     ur_ros_kinematics_text,
     write_calibration_conf,
 )
+from aimmcal.kinematics.conventions import model_from_joint_origins
 from aimmcal.kinematics.fk import chain_transform
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"

@@ -14,15 +14,9 @@ import yaml
 from aimmcal.errors import DataError
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import identify_joint
-from aimmcal.io.importers import (
-    check_joint_origins,
-    convert_convention,
-    model_from_dh_table,
-    model_from_joint_origins,
-    read_ur_joint_origins,
-    ur_dh_rows,
-)
+from aimmcal.io.importers import check_joint_origins, read_ur_joint_origins
 from aimmcal.kinematics import forward_kinematics, tcp_position
+from aimmcal.kinematics.conventions import convert_convention, model_from_dh_table, model_from_joint_origins, ur_dh_rows
 
 DATASETS = Path(__file__).resolve().parents[3] / "shared" / "datasets"
 NOMINAL_DIR = DATASETS / "ur_nominal_default_kinematics"

@@ -8,8 +8,9 @@ import pytest
 
 from aimmcal.cli import main
 from aimmcal.errors import AimmcalError
+from aimmcal.io.robot_file import load_robot
 from aimmcal.io.urdf import urdf_chain_pose
-from aimmcal.kinematics import forward_kinematics, load_robot
+from aimmcal.kinematics import forward_kinematics
 from aimmcal.workflow.workshop import default_workshop_dict, workshop_yaml
 
 

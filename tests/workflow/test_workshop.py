@@ -92,8 +92,8 @@ def test_malformed_and_missing(tmp_path):
 
 
 def _robot_file_with(tmp_path, **extra):
+    from aimmcal.io.robot_file import robot_to_dict
     from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import robot_to_dict
 
     doc = {**robot_to_dict(kuka_kr500()), **extra}
     path = tmp_path / "kr500.yaml"
@@ -102,7 +102,7 @@ def _robot_file_with(tmp_path, **extra):
 
 
 def test_robot_file_declares_the_repeatability_prior(tmp_path):
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
+    from aimmcal.io.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.workflow.online import DEFAULT_ARM_REPEATABILITY_URAD, ProcedureOptions, resolved_options
 
     robot = _robot_file_with(tmp_path, repeatability_urad=14.0)
@@ -123,7 +123,7 @@ def test_robot_file_declares_the_repeatability_prior(tmp_path):
     [(-3, r"repeatability_urad: expected a joint σ in \(0, 10000\]"), ("ten", r"repeatability_urad"), (1e9, r"expected a joint σ")],
 )
 def test_robot_file_repeatability_errors(tmp_path, value, match):
-    from aimmcal.kinematics.robot_info import load_robot_info
+    from aimmcal.io.robot_info import load_robot_info
 
     robot = _robot_file_with(tmp_path, repeatability_urad=value)
     with pytest.raises(DataError, match=match):

@@ -50,8 +50,8 @@ def measured_results_document(run: Any, *, seed: int, cell: str, plausibility: d
 
 def write_measured_outputs(run: Any, staging: Path) -> dict[str, str]:
     """The calibrated robot files of a real-cell run into ``staging``; returns the paths by name."""
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.io.urdf import save_base_pose, save_urdf
-    from aimmcal.kinematics.robot_file import save_robot
 
     ws = run.workshop
     model = run.result.model.with_parameters(run.result.model.parameters, name=f"{ws.robot.name}-calibrated")

@@ -123,9 +123,9 @@ def calibrate_chain_command(
         ur_dual_fixture,
         ur_verification_rows,
     )
+    from aimmcal.io.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.io.urdf import save_urdf
     from aimmcal.kinematics.loop import ClosedChain
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.report.tables import console
 
     check_paths(

@@ -69,8 +69,8 @@ def compensate_command(robot, controller_calibration, controller, targets_path, 
     from aimmcal.io.outdir import check_outputs
     from aimmcal.io.paths import check_paths
     from aimmcal.io.programs import compensated_csv_text, krl_text, read_program, write_text_files
-    from aimmcal.kinematics.robot_file import load_robot
-    from aimmcal.kinematics.robot_info import load_robot_info
+    from aimmcal.io.robot_file import load_robot
+    from aimmcal.io.robot_info import load_robot_info
     from aimmcal.report.tables import console
 
     check_paths(inputs=[robot, controller_calibration, controller, targets_path], outputs=[out_path, krl_path, json_path])

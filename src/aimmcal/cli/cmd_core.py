@@ -71,8 +71,8 @@ def paper_command(poses, validation, noise_mm, seed, method, design, candidates,
     """The paper's KR500 calibration experiment (Tables 3–4, Fig. 15) in simulation."""
     from aimmcal.design import PoolLimits
     from aimmcal.experiments.paper import experiment_summary, parameter_rows, run_paper_experiment
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
     from aimmcal.report.plots import plot_errors_per_pose
     from aimmcal.report.tables import console, error_table, parameter_table
 
@@ -245,9 +245,9 @@ def calibrate_command(
     from aimmcal.experiments.paper import parameter_rows
     from aimmcal.identification.pipeline import calibrate
     from aimmcal.io.measurements import read_measurements
+    from aimmcal.io.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.io.urdf import save_base_pose, save_urdf, urdf_omissions
     from aimmcal.kinematics.controller import to_model
-    from aimmcal.kinematics.robot_info import load_robot_info, save_robot_with_info
     from aimmcal.report.plots import plot_errors_per_pose
     from aimmcal.report.tables import console, error_table, parameter_table
 
@@ -418,8 +418,8 @@ def simulate_command(
     """Write a measurement CSV of a simulated robot (what a TCP measuring device would report)."""
     from aimmcal.identification.data import Measurements
     from aimmcal.io.measurements import write_measurements
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.kinematics.presets import kuka_kr500_paper_truth
-    from aimmcal.kinematics.robot_file import load_robot
     from aimmcal.kinematics.sampling import sample_configurations
     from aimmcal.simulation.tcp import measure_tcp
 
@@ -445,8 +445,8 @@ def simulate_command(
     )
     q_out = m.q
     if joint_values == "controller":
+        from aimmcal.io.robot_info import load_robot_info
         from aimmcal.kinematics.controller import to_controller
-        from aimmcal.kinematics.robot_info import load_robot_info
 
         q_out = to_controller(load_robot_info(robot, controller_calibration).controller, m.q)
     m = Measurements(q=q_out, p_world=m.p_world, R_world=m.R_world, source=out_path)

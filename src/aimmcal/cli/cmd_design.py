@@ -91,7 +91,7 @@ def design_command(
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.joints import read_joint_csv, write_joint_csv
     from aimmcal.io.paths import check_paths
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
 
     check_paths(inputs=[robot, controller_calibration, task_path], outputs=[out_path, json_path])
     crit = check_criterion(criterion)

@@ -78,7 +78,7 @@ def export_command(
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_outputs
     from aimmcal.io.paths import check_paths
-    from aimmcal.kinematics.robot_info import load_robot_info
+    from aimmcal.io.robot_info import load_robot_info
 
     pose_files = [f for _, eq, f in (i.partition("=") for i in base_poses) if eq and f]
     check_paths(inputs=[robot, controller_calibration, template, *pose_files], outputs=[out_path, json_path])

@@ -49,8 +49,8 @@ def iso9283_command(robot, data_path, json_path) -> None:
     """ISO 9283 pose accuracy AP and repeatability RP (positions; orientations with r11..r33)."""
     from aimmcal.io.measurements import read_measurements
     from aimmcal.io.paths import check_paths
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.iso9283 import STANDARD_CYCLES, iso9283_from_measurements
-    from aimmcal.kinematics.robot_file import load_robot
     from aimmcal.report.tables import console
 
     check_paths(inputs=[robot, data_path], outputs=[json_path])
@@ -119,7 +119,7 @@ def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repea
     from aimmcal.io.joints import read_joint_csv
     from aimmcal.io.measurements import read_measurements
     from aimmcal.io.paths import check_paths, into
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.report.maps import plot_uncertainty_map
     from aimmcal.report.tables import console
     from aimmcal.uncertainty_map import uncertainty_map

@@ -188,7 +188,7 @@ def monitor_command(
             out = Path(out_dir)
             staging = stage_folder(out)
             try:
-                from aimmcal.kinematics.robot_file import save_robot
+                from aimmcal.io.robot_file import save_robot
 
                 save_robot(
                     final,
@@ -296,7 +296,7 @@ def _simulated(workshop, hours, checks_per_hour, drift, onset_h, drift_K, seed, 
 
 def _recorded(checks_path, robot, repeatability_urad, prior_mm, prior_urad, options):
     from aimmcal.io.checks import read_checks
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.report.monitor import plot_checks
     from aimmcal.workflow.monitor import monitor_document, monitor_recorded
 

@@ -486,8 +486,8 @@ def process_command(devices, workshop, out_dir, json_path, validation_fraction, 
     from aimmcal.identification.parameter_table import parameter_rows
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_outputs, files_into
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.io.urdf import save_base_pose, save_urdf
-    from aimmcal.kinematics.robot_file import save_robot
     from aimmcal.report.tables import console, error_table
     from aimmcal.workflow.recorded import process_recorded
     from aimmcal.workflow.workshop import load_workshop

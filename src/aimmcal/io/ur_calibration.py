@@ -319,7 +319,7 @@ def model_from_ur_dh(dh_m: Mapping[str, Sequence[float]], *, name: str = "ur", j
         P, w = F[i, :3, 3], dirs[i]
         points[i] = P + ((ref - P) @ w) * w  # the point of axis i+1 nearest the previous one
         ref = points[i]
-    from aimmcal.io.importers import model_from_joint_axes
+    from aimmcal.kinematics.conventions import model_from_joint_axes
 
     return model_from_joint_axes(
         points.astype(float),
@@ -547,7 +547,7 @@ def load_robot_with_calibration(
 ) -> KinematicModel:
     """A robot (preset name, robot file or model) with a UR ``calibration.conf`` applied.
 
-    As :func:`~aimmcal.kinematics.robot_file.load_robot` ``(robot, calibration_conf)``; also
+    As :func:`~aimmcal.io.robot_file.load_robot` ``(robot, calibration_conf)``; also
     takes a parsed :class:`CalibrationConf`. A UR preset name (``ur10e``) takes UR's published
     DH; a robot file with DH joints its own table (see :func:`nominal_ur_dh`).
 
@@ -557,7 +557,7 @@ def load_robot_with_calibration(
         A robot that is not a UR arm, a robot file that already names a ``controller_calibration``,
         or a malformed calibration file.
     """
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
 
     if not isinstance(calibration_conf, CalibrationConf):
         return load_robot(robot, calibration_conf)
@@ -608,7 +608,7 @@ class URCalibrationExport:
 
 def _ur_frames(model: KinematicModel) -> tuple[Array, Array, Array, Array]:
     """Joint axes (points, dirs) in the model's base frame, UR's base and UR's flange there."""
-    from aimmcal.io.importers import joint_axes
+    from aimmcal.kinematics.conventions import joint_axes
     from aimmcal.kinematics.fk import chain_transform
 
     _check_ur_shape(model)

@@ -7,7 +7,7 @@ The arm's URDF starts at ``base_link`` (ROS-Industrial names): ``base_link`` →
 previous joint variable and this one (including the joint's own offset, e.g. θ of
 ``Rz(θ + q)``), so the URDF reproduces the calibrated kinematics exactly; its ``axis`` is the
 axis of the joint's variable element, and its ``<limit>`` has the model's joint limits and
-the robot file's ``effort``/``velocity`` (:mod:`aimmcal.kinematics.robot_info`; documented
+the robot file's ``effort``/``velocity`` (:mod:`aimmcal.io.robot_info`; documented
 defaults when the file gives none).
 
 The base pose found by a calibration (``T_world_base`` in the frame of the measurements: a
@@ -38,9 +38,9 @@ from scipy.spatial.transform import Rotation
 
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
+from aimmcal.io.robot_info import MotionLimits
 from aimmcal.kinematics.fk import _right_multiply
 from aimmcal.kinematics.model import Element, KinematicModel
-from aimmcal.kinematics.robot_info import MotionLimits
 from aimmcal.transforms import Array, as_xyz_euler, check_transform, from_xyz_euler, homogeneous
 
 BASE_POSE_FORMAT = "aimmcal-base-pose/1"

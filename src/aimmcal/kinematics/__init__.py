@@ -1,4 +1,4 @@
-"""Kinematic model (Hayati / DH / MDH as data), robot files, forward kinematics, Jacobians, IK, joint compliance."""
+"""Kinematic model (Hayati / DH / MDH as data), forward kinematics, Jacobians, IK, joint compliance (robot files: io)."""
 
 from aimmcal.kinematics.compliance import (
     LoadModel,
@@ -17,7 +17,6 @@ from aimmcal.kinematics.fk import (
 from aimmcal.kinematics.ik import IKResult, IKSolution, ik_branch, inverse_kinematics, solve_ik
 from aimmcal.kinematics.model import Element, JointSpec, KinematicModel
 from aimmcal.kinematics.presets import PRESETS, kuka_kr500, kuka_kr500_paper_truth
-from aimmcal.kinematics.robot_file import load_robot, robot_from_dict, save_robot
 from aimmcal.kinematics.sampling import sample_configurations, singular_margin
 
 __all__ = [
@@ -40,10 +39,7 @@ __all__ = [
     "joint_jacobian",
     "kuka_kr500",
     "kuka_kr500_paper_truth",
-    "load_robot",
-    "robot_from_dict",
     "sample_configurations",
-    "save_robot",
     "singular_margin",
     "solve_ik",
     "tcp_position",

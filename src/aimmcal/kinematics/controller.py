@@ -10,7 +10,8 @@ For the ``kuka-kr500`` preset (Jian et al.'s Hayati model) the upper arm is vert
 forearm horizontal at ``q = 0`` while KUKA's home has ``A2 = −90°, A3 = +90°``: ``q2 = A2 + 90°``,
 ``q3 = A3 − 90°``, the other axes equal (:data:`KR500_CONTROLLER`).
 
-A robot file declares its mapping under ``controller`` (``docs/robots.md``)::
+A robot file declares its mapping under ``controller`` (``docs/robots.md``; read by
+:mod:`aimmcal.io.robot_info`)::
 
     controller:
       name: KUKA KR C4
@@ -25,15 +26,12 @@ controller``); :func:`to_model` / :func:`to_controller` convert batches ``(..., 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from aimmcal.errors import DataError
-from aimmcal.io.values import finite_number
 from aimmcal.transforms import Array
 
 
@@ -108,48 +106,6 @@ def _check(mapping: ControllerMapping, x: ArrayLike) -> Array:
     if arr.ndim == 0 or arr.shape[-1] != mapping.n_joints:
         raise DataError(f"expected joint values of shape (..., {mapping.n_joints}), got {arr.shape}", source="controller")
     return arr
-
-
-def mapping_from_dict(
-    raw: Any, joint_types: Sequence[str], *, angle_scale: float, length_scale: float, source: str
-) -> ControllerMapping:
-    """Parse a robot file's ``controller`` entry (module docs); offsets scaled to rad / mm."""
-    where = f"{source}: controller"
-    if not isinstance(raw, Mapping):
-        raise DataError(f"expected a mapping with 'axes', got {type(raw).__name__}", source=where)
-    bad = set(raw) - {"name", "axes"}
-    if bad:
-        raise DataError(f"unknown key(s) {sorted(bad)} (expected name, axes)", source=where)
-    axes = raw.get("axes")
-    if not isinstance(axes, list) or len(axes) != len(joint_types):
-        got = len(axes) if isinstance(axes, list) else type(axes).__name__
-        raise DataError(f"'axes' must list one entry per joint ({len(joint_types)}), got {got}", source=where)
-    names, signs, offsets = [], [], []
-    for j, (ax, jtype) in enumerate(zip(axes, joint_types, strict=True)):
-        w = f"{where}.axes[{j}]"
-        if not isinstance(ax, Mapping):
-            raise DataError(f"expected {{name, sign, offset}}, got {type(ax).__name__}", source=w)
-        bad = set(ax) - {"name", "sign", "offset"}
-        if bad:
-            raise DataError(f"unknown key(s) {sorted(bad)} (expected name, sign, offset)", source=w)
-        sign = finite_number(ax.get("sign", 1), f"{w}.sign")
-        if sign not in (-1.0, 1.0):
-            raise DataError(f"sign must be 1 or -1, got {ax.get('sign')!r}", source=f"{w}.sign")
-        scale = angle_scale if jtype == "revolute" else length_scale
-        names.append(str(ax.get("name", f"A{j + 1}")))
-        signs.append(sign)
-        offsets.append(finite_number(ax.get("offset", 0), f"{w}.offset") * scale)
-    if len(set(names)) != len(names):
-        raise DataError(f"axis names must be unique, got {names}", source=where)
-    return ControllerMapping(str(raw.get("name", "controller")), tuple(names), np.array(signs), np.array(offsets))
-
-
-def mapping_to_dict(mapping: ControllerMapping, joint_types: Sequence[str]) -> dict[str, Any]:
-    """The robot-file entry of ``mapping`` (offsets in degrees / mm)."""
-    axes = []
-    for name, s, o, t in zip(mapping.names, mapping.sign, mapping.offset, joint_types, strict=True):
-        axes.append({"name": name, "sign": int(s), "offset": float(np.rad2deg(o) if t == "revolute" else o)})
-    return {"name": mapping.controller, "axes": axes}
 
 
 #: KUKA KR500 (KR C4 axis values A1…A6) for the ``kuka-kr500`` preset's joint variables.

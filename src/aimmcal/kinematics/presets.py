@@ -110,7 +110,7 @@ def universal_robot(name: str) -> KinematicModel:
     >>> round(m["joint1.d"], 6), round(m["joint2.a"], 6), m.n_joints
     (180.7, -612.7, 6)
     """
-    from aimmcal.io.importers import convert_convention, model_from_dh_table, ur_dh_rows
+    from aimmcal.kinematics.conventions import convert_convention, model_from_dh_table, ur_dh_rows
 
     t = ur_dh_table(name)
     rows = ur_dh_rows(t["a"], t["d"], t["alpha"], t["theta"], source=name)

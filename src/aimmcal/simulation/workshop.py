@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from aimmcal.errors import DataError
+from aimmcal.io.robot_file import load_robot
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.presets import kuka_kr500_paper_truth
-from aimmcal.kinematics.robot_file import load_robot
 from aimmcal.simulation.budget import ErrorBudget, budget_from_dict
 from aimmcal.workflow.workshop import Workshop, _parse, _robot_ref, read_workshop_file, simulation_values
 

@@ -16,8 +16,8 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.parameter_table import parameter_rows
 from aimmcal.io.atomic import atomic_write_text
 from aimmcal.io.measurements import write_measurements
+from aimmcal.io.robot_file import save_robot
 from aimmcal.io.urdf import save_base_pose, save_urdf
-from aimmcal.kinematics.robot_file import save_robot
 from aimmcal.report.background import FigureWorkers
 from aimmcal.transforms import Array
 from aimmcal.workflow.online import OnlineRun

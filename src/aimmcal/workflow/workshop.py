@@ -481,7 +481,7 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
     if not ((hall > 0) & (hall <= 1e6)).all():
         raise DataError(f"expected 3 sizes in (0, 1e6] mm, got {hall.tolist()}", source=f"{source}: hall.size")
     try:
-        from aimmcal.kinematics.robot_info import load_robot_info
+        from aimmcal.io.robot_info import load_robot_info
 
         info = load_robot_info(_robot_ref(_get(data, "robot", source, str), folder))
         robot = info.model
@@ -622,7 +622,7 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
     ir_cameras, ccd = _cameras(data.get("cameras"), f"{source}: cameras")
     load = None
     if "load" in data:
-        from aimmcal.kinematics.robot_file import _load_from_dict
+        from aimmcal.io.robot_file import _load_from_dict
 
         load, _ = _load_from_dict({"load": data["load"]}, robot.n_joints, source)
     rotations = _get(proc, "rotations", f"{source}: procedure", default=4)

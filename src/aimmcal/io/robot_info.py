@@ -1,7 +1,7 @@
 """What a robot file says beyond the geometry: joint effort/velocity limits and the controller's axes.
 
 :func:`load_robot_info` returns the :class:`~aimmcal.kinematics.model.KinematicModel` of
-:func:`~aimmcal.kinematics.robot_file.load_robot` together with
+:func:`~aimmcal.io.robot_file.load_robot` together with
 
 * :class:`MotionLimits` from the optional per-joint keys ``effort`` (N·m, or N for a
   prismatic joint) and ``velocity`` (the file's angle unit per second, or length unit per
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,11 +29,11 @@ import numpy as np
 import yaml
 
 from aimmcal.errors import DataError
+from aimmcal.io.robot_file import ANGLE_UNITS, LENGTH_UNITS, load_robot
 from aimmcal.io.values import finite_number
-from aimmcal.kinematics.controller import KR500_CONTROLLER, ControllerMapping, mapping_from_dict
+from aimmcal.kinematics.controller import KR500_CONTROLLER, ControllerMapping
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.presets import PRESETS
-from aimmcal.kinematics.robot_file import ANGLE_UNITS, LENGTH_UNITS, load_robot
 from aimmcal.transforms import Array
 
 #: Effort used when a joint gives none: revolute (N·m), prismatic (N).
@@ -73,6 +74,48 @@ class RobotInfo:
     repeatability_urad: float | None = None
 
 
+def mapping_from_dict(
+    raw: Any, joint_types: Sequence[str], *, angle_scale: float, length_scale: float, source: str
+) -> ControllerMapping:
+    """Parse a robot file's ``controller`` entry (module docs); offsets scaled to rad / mm."""
+    where = f"{source}: controller"
+    if not isinstance(raw, Mapping):
+        raise DataError(f"expected a mapping with 'axes', got {type(raw).__name__}", source=where)
+    bad = set(raw) - {"name", "axes"}
+    if bad:
+        raise DataError(f"unknown key(s) {sorted(bad)} (expected name, axes)", source=where)
+    axes = raw.get("axes")
+    if not isinstance(axes, list) or len(axes) != len(joint_types):
+        got = len(axes) if isinstance(axes, list) else type(axes).__name__
+        raise DataError(f"'axes' must list one entry per joint ({len(joint_types)}), got {got}", source=where)
+    names, signs, offsets = [], [], []
+    for j, (ax, jtype) in enumerate(zip(axes, joint_types, strict=True)):
+        w = f"{where}.axes[{j}]"
+        if not isinstance(ax, Mapping):
+            raise DataError(f"expected {{name, sign, offset}}, got {type(ax).__name__}", source=w)
+        bad = set(ax) - {"name", "sign", "offset"}
+        if bad:
+            raise DataError(f"unknown key(s) {sorted(bad)} (expected name, sign, offset)", source=w)
+        sign = finite_number(ax.get("sign", 1), f"{w}.sign")
+        if sign not in (-1.0, 1.0):
+            raise DataError(f"sign must be 1 or -1, got {ax.get('sign')!r}", source=f"{w}.sign")
+        scale = angle_scale if jtype == "revolute" else length_scale
+        names.append(str(ax.get("name", f"A{j + 1}")))
+        signs.append(sign)
+        offsets.append(finite_number(ax.get("offset", 0), f"{w}.offset") * scale)
+    if len(set(names)) != len(names):
+        raise DataError(f"axis names must be unique, got {names}", source=where)
+    return ControllerMapping(str(raw.get("name", "controller")), tuple(names), np.array(signs), np.array(offsets))
+
+
+def mapping_to_dict(mapping: ControllerMapping, joint_types: Sequence[str]) -> dict[str, Any]:
+    """The robot-file entry of ``mapping`` (offsets in degrees / mm)."""
+    axes = []
+    for name, s, o, t in zip(mapping.names, mapping.sign, mapping.offset, joint_types, strict=True):
+        axes.append({"name": name, "sign": int(s), "offset": float(np.rad2deg(o) if t == "revolute" else o)})
+    return {"name": mapping.controller, "axes": axes}
+
+
 def robot_info_from_dict(data: Any, model: KinematicModel, source: str = "robot") -> RobotInfo:
     """Motion limits and controller mapping from a parsed robot file whose model is ``model``."""
     motion = MotionLimits.defaults(model.joint_types)
@@ -111,7 +154,7 @@ def load_robot_info(
     """:class:`RobotInfo` of a preset name, a robot file, or a model (defaults for the last).
 
     ``controller_calibration``: a UR ``calibration.conf`` applied to the model (see
-    :func:`~aimmcal.kinematics.robot_file.load_robot`).
+    :func:`~aimmcal.io.robot_file.load_robot`).
     """
     model = load_robot(robot, controller_calibration)  # validates the file (and refuses a malformed one) first
     text = str(robot) if not isinstance(robot, KinematicModel) else ""
@@ -127,12 +170,11 @@ def load_robot_info(
 def save_robot_with_info(
     model: KinematicModel, info: RobotInfo, path: str | os.PathLike[str], *, description: str | None = None
 ) -> None:
-    """Write ``model`` as a robot file (as :func:`~aimmcal.kinematics.robot_file.save_robot`) keeping
+    """Write ``model`` as a robot file (as :func:`~aimmcal.io.robot_file.save_robot`) keeping
     ``info``'s effort/velocity and a non-identity controller mapping, so a calibrated file keeps them
     (targets, load and compliances are written as by ``save_robot``)."""
     from aimmcal.io.atomic import atomic_write_text
-    from aimmcal.kinematics.controller import mapping_to_dict
-    from aimmcal.kinematics.robot_file import robot_to_dict
+    from aimmcal.io.robot_file import robot_to_dict
 
     doc = robot_to_dict(model, description=description)
     for j, entry in enumerate(doc["joints"]):

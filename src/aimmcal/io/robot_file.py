@@ -81,7 +81,7 @@ _JOINT_KEYS = {
     "beta",
     "effort",
     "velocity",
-}  # effort, velocity: read by aimmcal.kinematics.robot_info
+}  # effort, velocity: read by aimmcal.io.robot_info
 _ANGLES = {"theta", "alpha", "beta", "rx", "ry", "rz"}
 #: Longest robot name (characters); it goes into titles and file contents.
 MAX_NAME_CHARS = 200
