@@ -307,7 +307,7 @@ WORKSHOP = [
         "workshop",
         "a 0.9 MB description over many lines",
         "refuse",
-        r"ws\.yaml: description",
+        r"ws\.yaml:\d+: description",
         _ws(text=lambda b: b.replace("\ndescription: ", "\ndescription: " + "x y\n  " * 150_000, 1)),
     ),
     Case("workshop", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["process", str(c.devices), "/dev/zero"]),

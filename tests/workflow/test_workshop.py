@@ -41,19 +41,28 @@ def _write(tmp_path, mutate):
     "mutate, match",
     [
         (lambda d: d.update(colour="red"), r"unknown key\(s\) \['colour'\]"),
-        (lambda d: d["stations"][2].update(workstation="WS9"), r"stations\[2\]: workstation 'WS9' is not defined"),
+        (
+            lambda d: d["stations"][2].update(workstation="WS9"),
+            r"bad.yaml:\d+: stations\[2\]\.workstation: workstation 'WS9' is not defined",
+        ),
         (lambda d: d["stations"][0].update(xyz=[1, 2]), r"stations\[0\].xyz: expected a list of 3"),
         (lambda d: d["network"].update(reference="Z"), r"reference 'Z' is not an observation station"),
-        (lambda d: d["network"]["observation_stations"].update(A=[[0, 0, 0]] * 3), r"needs >= 4 trackers"),
-        (lambda d: d["procedure"].update(rotations=3), r"rotations must be 1, 2 or 4"),
+        (
+            lambda d: d["network"]["observation_stations"].update(A=[[0, 0, 0]] * 3),
+            r"network.observation_stations.A: expected at least 4 points, got 3",
+        ),
+        (lambda d: d["procedure"].update(rotations=3), r"procedure.rotations: expected one of 1, 2, 4, got 3"),
         (lambda d: d.update(units={"length": "m", "angle": "deg"}), r"units \{length: mm, angle: deg\}"),
         (lambda d: d.update(robot="no-such-robot"), r"no such robot file or preset"),
-        (lambda d: d["platform"].update(balls=[[0, 0, 0]]), r"balls must be a list of >= 3"),
-        (lambda d: d["workstations"][0].update(task_poses="many"), r"task_poses: expected a finite number"),
+        (lambda d: d["platform"].update(balls=[[0, 0, 0]]), r"platform.balls: expected at least 3 points, got 1"),
+        (
+            lambda d: d["workstations"][0].update(task_poses="many"),
+            r"workstations\[0\].task_poses: expected an integer from 1 to 10000, got 'many'",
+        ),
         (lambda d: d["stations"].append(dict(d["stations"][0])), r"station names must be unique"),
-        (lambda d: d["cameras"].update(ir=d["cameras"]["ir"][:1]), r"cameras.ir: the IR array needs at least 2 cameras"),
+        (lambda d: d["cameras"].update(ir=d["cameras"]["ir"][:1]), r"cameras.ir: expected at least 2 entries, got 1"),
         (lambda d: d["cameras"]["ir"][3].update(zoom=2), r"cameras.ir\[3\]: unknown key\(s\) \['zoom'\]"),
-        (lambda d: d["cameras"]["ccd"].update(dist=[0.1]), r"cameras.ccd: dist: expected 4, 5 or 8 numbers"),
+        (lambda d: d["cameras"]["ccd"].update(dist=[0.1]), r"cameras.ccd.dist: expected 4, 5 or 8 numbers"),
         (
             lambda d: d["workstations"][1]["task_volume"].update(max=[1000.0, 1500.0, 1500.0]),
             r"workstations\[1\].task_volume: max must exceed min on every axis",
@@ -68,7 +77,7 @@ def _write(tmp_path, mutate):
         ),
         (lambda d: d["workstations"][0]["task_volume"].pop("max"), r"workstations\[0\].task_volume: missing key 'max'"),
         (lambda d: d["workstations"][0].update(task_volume={"min": [0, 0, 0], "max": [1e6, 1, 1]}), r"within ±100 m"),
-        (lambda d: d["procedure"].update(visits=0), r"procedure: visits: expected an integer from 1 to 100, got 0"),
+        (lambda d: d["procedure"].update(visits=0), r"bad.yaml:\d+: procedure.visits: expected an integer from 1 to 100, got 0"),
     ],
 )
 def test_workshop_errors(tmp_path, mutate, match):

@@ -36,6 +36,8 @@ import numpy as np
 
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
+from aimmcal.io.formats import WORKSHOP, safe_name
+from aimmcal.io.schema import located, validate
 from aimmcal.io.text import MAX_YAML_BYTES, read_text
 from aimmcal.io.yaml_io import dump_yaml, parse_yaml
 from aimmcal.kinematics.model import KinematicModel
@@ -285,84 +287,39 @@ class Workshop:
 
 
 #: Documented maxima (and minima) of every size in a workshop file (docs/workshop.md, "Limits"):
-#: a value outside is refused before any work, naming the key.
+#: a value outside is refused before any work, naming the key. Read from :data:`WORKSHOP`.
 LIMITS: dict[str, tuple[int, int]] = {
-    "workstations": (1, 32),
-    "workstations[].task_poses": (1, 10_000),
-    "stations": (1, 256),
-    "platform.balls": (3, 64),
-    "cameras.ir": (2, 64),
-    "cameras.width": (16, 20_000),
-    "cameras.height": (16, 20_000),
-    "network.observation_stations": (1, 16),
-    "network.observation_stations.<name>": (4, 32),
-    "network.monuments": (0, 1_000),
-    "network.common_points": (3, 5_000),
-    "procedure.branches": (1, 16),
-    "procedure.second_station_measurements": (2, 1_000),
-    "procedure.max_corrections": (0, 100),
-    "procedure.budget": (1, 10_000),
-    "procedure.visits": (1, 100),
+    key: tuple(int(v) for v in WORKSHOP.field(field).range)
+    for key, field in (
+        ("workstations", "workstations"),
+        ("workstations[].task_poses", "workstations[].task_poses"),
+        ("stations", "stations"),
+        ("platform.balls", "platform.balls"),
+        ("cameras.ir", "cameras.ir"),
+        ("cameras.width", "cameras.ir[].width"),
+        ("cameras.height", "cameras.ir[].height"),
+        ("network.observation_stations", "network.observation_stations"),
+        ("network.observation_stations.<name>", "network.observation_stations.<name>"),
+        ("network.monuments", "network.monuments"),
+        ("network.common_points", "network.common_points"),
+        ("procedure.branches", "procedure.branches"),
+        ("procedure.second_station_measurements", "procedure.second_station_measurements"),
+        ("procedure.max_corrections", "procedure.max_corrections"),
+        ("procedure.budget", "procedure.budget"),
+        ("procedure.visits", "procedure.visits"),
+    )
 }
-#: Longest name (workstation, station, observation station, camera) in characters.
-MAX_NAME_CHARS = 64
-
-
-def _count(v: Any, key: str, where: str) -> int:
-    """``v`` as an int within ``LIMITS[key]`` (an integral float such as ``1e3`` is accepted)."""
-    lo, hi = LIMITS[key]
-    ok = not isinstance(v, bool) and isinstance(v, int | float) and np.isfinite(v) and float(v).is_integer()
-    if not ok or not lo <= v <= hi:
-        raise DataError(f"{key.rsplit('.', 1)[-1]}: expected an integer from {lo} to {hi}, got {v!r}", source=where)
-    return int(v)
-
-
-def _length(items: Any, key: str, where: str) -> Any:
-    """``items`` if it has at most ``LIMITS[key][1]`` entries (the callers check the minimum)."""
-    hi = LIMITS[key][1]
-    if isinstance(items, list | dict) and len(items) > hi:
-        raise DataError(f"{len(items)} entries, more than the limit of {hi}", source=where)
-    return items
-
-
-def _name(v: Any, where: str) -> str:
-    """A name that may become part of a file name: no path separator, no '..', no control character."""
-    if not isinstance(v, str) or not v.strip():
-        raise DataError(f"expected a non-empty name, got {v!r}", source=where)
-    if len(v) > MAX_NAME_CHARS:
-        raise DataError(f"name of {len(v)} characters, the limit is {MAX_NAME_CHARS}", source=where)
-    if "/" in v or "\\" in v or ".." in v or not v.isprintable() or v != v.strip():
-        raise DataError(
-            f"name {v!r} must not hold a path separator, '..', a control character or "
-            "leading/trailing spaces (it becomes part of file names)",
-            source=where,
-        )
-    return v
-
-
-def _sigma(d: Any, key: str, where: str, default: float, upper: float) -> float:
-    """A non-negative noise/size value below ``upper`` (in the file's unit)."""
-    v = float(_get(d, key, where, default=default))
-    if not 0 <= v <= upper:
-        raise DataError(f"{key}: expected a value from 0 to {upper:g}, got {v!r}", source=where)
-    return v
-
-
-def _stated_sigma(d: Any, key: str, where: str, upper: float) -> float:
-    """A device's published σ (required, > 0): the procedure weights the device's readings by it."""
-    v = _sigma(d, key, where, ..., upper)
-    if not v > 0:
-        raise DataError(f"{key}: the device's stated σ must be > 0, got {v!r}", source=where)
-    return v
-
 
 #: The ``simulation:`` section's numbers: key -> (default, upper limit), in the file's units.
 SIMULATION_VALUES: dict[str, tuple[float, float]] = {
-    "parking_error_mm": (25.0, 1000.0),
-    "parking_error_deg": (0.5, 45.0),
-    "ir_pixel_sigma": (0.3, 100.0),
-    "ccd_pixel_sigma": (0.2, 100.0),
+    k: (WORKSHOP.field(f"simulation.{k}").default, WORKSHOP.field(f"simulation.{k}").range[1])
+    for k in ("parking_error_mm", "parking_error_deg", "ir_pixel_sigma", "ccd_pixel_sigma")
 }
+
+
+def _value(d: dict, key: str, where: str) -> Any:
+    """The checked value of workshop key ``key`` in mapping ``d`` (at ``where``), or its default."""
+    return WORKSHOP.value(d, key, where)
 
 
 def simulation_values(sim: Any, source: str) -> dict[str, float]:
@@ -370,12 +327,8 @@ def simulation_values(sim: Any, source: str) -> dict[str, float]:
 
     Every workshop reader refuses a bad section, also ``process``, which never builds a twin.
     """
-    if not isinstance(sim, dict):
-        raise DataError("expected a mapping", source=f"{source}: simulation")
-    _check_keys(sim, {"truth", *SIMULATION_VALUES}, f"{source}: simulation")
-    if not isinstance(sim.get("truth"), str | None):
-        raise DataError("truth: expected a robot preset name or a robot file", source=f"{source}: simulation")
-    return {k: _sigma(sim, k, f"{source}: simulation", d, hi) for k, (d, hi) in SIMULATION_VALUES.items()}
+    validate(WORKSHOP, sim, source, key="simulation")
+    return {k: float(_value(sim, f"simulation.{k}", f"{source}: simulation")) for k in SIMULATION_VALUES}
 
 
 def _robot_ref(ref: str, folder: Path | None) -> str:
@@ -385,73 +338,23 @@ def _robot_ref(ref: str, folder: Path | None) -> str:
     return str(folder / ref)
 
 
-_TOP = {
-    "format",
-    "name",
-    "description",
-    "units",
-    "hall",
-    "robot",
-    "platform",
-    "end_effector",
-    "base_station_design",
-    "cameras",
-    "stations",
-    "network",
-    "workstations",
-    "procedure",
-    "simulation",
-    "errors",
-    "load",
-}
+def _vec(v: Any) -> Array:
+    return np.asarray(v, dtype=float)
 
 
-def _get(d: Any, key: str, where: str, kind: type | tuple = (int, float), default: Any = ...) -> Any:
-    if not isinstance(d, dict):
-        raise DataError(f"expected a mapping, got {type(d).__name__}", source=where)
-    if key not in d:
-        if default is ...:
-            raise DataError(f"missing key {key!r}", source=where)
-        return default
-    v = d[key]
-    if kind == (int, float) and (isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v)):
-        raise DataError(f"{key}: expected a finite number, got {v!r}", source=where)
-    if kind not in ((int, float),) and not isinstance(v, kind):
-        raise DataError(f"{key}: expected {getattr(kind, '__name__', kind)}, got {type(v).__name__}", source=where)
-    return v
+def _pose_of(d: dict) -> Array:
+    """``{xyz, rpy}`` (mm, degrees; checked by the schema) as ``(4, 4)``."""
+    return _pose(_vec(d["xyz"]), _vec(d.get("rpy", [0.0, 0.0, 0.0])))
 
 
-def _vec(v: Any, n: int, where: str) -> Array:
-    numbers = isinstance(v, list) and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
-    a = np.asarray(v, dtype=float) if numbers else None
-    if a is None or a.shape != (n,) or not np.isfinite(a).all():
-        raise DataError(f"expected a list of {n} finite numbers, got {v!r}", source=where)
-    return a
-
-
-def _task_box(d: Any, where: str) -> Array:
+def _task_box(d: dict, where: str) -> Array:
     """A workstation's ``task_volume: {min: [x, y, z], max: [x, y, z]}`` (mm, platform frame) as (2, 3)."""
-    _check_keys(d, {"min", "max"}, where)
-    box = np.array([_vec(_get(d, k, where, list), 3, f"{where}.{k}") for k in ("min", "max")])
+    box = np.array([_vec(d["min"]), _vec(d["max"])])
     if not (box[1] > box[0]).all():
         raise DataError(f"max must exceed min on every axis, got min {box[0].tolist()} max {box[1].tolist()}", source=where)
     if (np.abs(box) > 1e5).any():
         raise DataError("expected coordinates within ±100 m of the platform (mm)", source=where)
     return box
-
-
-def _pose_of(d: Any, where: str) -> Array:
-    if not isinstance(d, dict) or set(d) - {"xyz", "rpy"}:
-        raise DataError("expected {xyz: [x, y, z], rpy: [rx, ry, rz]}", source=where)
-    return _pose(_vec(d.get("xyz"), 3, f"{where}.xyz"), _vec(d.get("rpy", [0.0, 0.0, 0.0]), 3, f"{where}.rpy"))
-
-
-def _check_keys(d: Any, allowed: set[str], where: str) -> None:
-    if not isinstance(d, dict):
-        raise DataError(f"expected a mapping, got {type(d).__name__}", source=where)
-    bad = set(d) - allowed
-    if bad:
-        raise DataError(f"unknown key(s) {sorted(bad)} (expected some of {sorted(allowed)})", source=where)
 
 
 def workshop_from_dict(data: Any, source: str = "workshop", text: str = "", *, folder: Path | None = None) -> Workshop:
@@ -465,209 +368,53 @@ def workshop_from_dict(data: Any, source: str = "workshop", text: str = "", *, f
 
 
 def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> Workshop:
-    _check_keys(data, _TOP, source)
-    simulation_values(data.get("simulation", {}), source)  # the twin's section: checked here, read by the twin
-    if not isinstance(data.get("errors"), dict | str | None):
-        raise DataError("expected a profile name or a mapping", source=f"{source}: errors")
-    desc = data.get("description", "")
-    if not isinstance(desc, str) or len(desc) > 10_000:
-        raise DataError("expected a text of at most 10000 characters", source=f"{source}: description")
-    if data.get("format", FORMAT) != FORMAT:
-        raise DataError(f"unsupported format {data.get('format')!r} (expected {FORMAT!r})", source=source)
-    units = data.get("units", {"length": "mm", "angle": "deg"})
-    if units != {"length": "mm", "angle": "deg"}:
-        raise DataError(f"workshop files use units {{length: mm, angle: deg}}, got {units}", source=f"{source}: units")
-    hall = _vec(_get(data.get("hall", {}), "size", f"{source}: hall", list), 3, f"{source}: hall.size")
-    if not ((hall > 0) & (hall <= 1e6)).all():
-        raise DataError(f"expected 3 sizes in (0, 1e6] mm, got {hall.tolist()}", source=f"{source}: hall.size")
-    try:
-        from aimmcal.io.robot_info import load_robot_info
+    """Check ``data`` against :data:`~aimmcal.io.formats.WORKSHOP` (errors name file, line and key),
+    then build the :class:`Workshop` section by section; the checks across sections (names
+    defined and unique, everything inside the hall) follow the schema's."""
+    validate(WORKSHOP, data, source, text=text)
+    with located(source, text):
+        return _build(data, source, text, folder)
 
-        info = load_robot_info(_robot_ref(_get(data, "robot", source, str), folder))
-        robot = info.model
-    except DataError as exc:
-        raise DataError(str(exc), source=f"{source}: robot") from None
-    plat = data.get("platform", {})
-    _check_keys(plat, {"base_mounting", "balls"}, f"{source}: platform")
-    T_pb = _pose_of(_get(plat, "base_mounting", f"{source}: platform", dict), f"{source}: platform.base_mounting")
-    balls = _length(_get(plat, "balls", f"{source}: platform", list), "platform.balls", f"{source}: platform")
-    try:
-        balls = np.asarray(balls, dtype=float)
-    except (TypeError, ValueError):
-        raise DataError("balls must be a list of >= 3 [x, y, z]", source=f"{source}: platform") from None
-    if balls.ndim != 2 or balls.shape[1] != 3 or balls.shape[0] < 3 or not np.isfinite(balls).all():
-        raise DataError(f"balls must be a list of >= 3 [x, y, z], got shape {balls.shape}", source=f"{source}: platform")
-    ee = data.get("end_effector", {})
-    _check_keys(ee, {"flange_target", "target_marker"}, f"{source}: end_effector")
-    T_ft = _pose_of(_get(ee, "flange_target", f"{source}: end_effector", dict), f"{source}: end_effector.flange_target")
-    T_tm = _pose_of(_get(ee, "target_marker", f"{source}: end_effector", dict), f"{source}: end_effector.target_marker")
-    bsd = data.get("base_station_design", {})
-    _check_keys(bsd, {"sphere_radius", "sphere_half_spacing", "sensor_sigma_um", "ccd_mounting"}, f"{source}: base_station_design")
-    T_sc = _pose_of(bsd.get("ccd_mounting", {"xyz": [0.0, 0.0, -300.0]}), f"{source}: base_station_design.ccd_mounting")
-    stations = []
-    raw_st = _length(_get(data, "stations", source, list), "stations", f"{source}: stations")
-    raw_ws = _length(_get(data, "workstations", source, list), "workstations", f"{source}: workstations")
-    ws_names = [w.get("name") if isinstance(w, dict) else None for w in raw_ws]
-    if not raw_st:
-        raise DataError("at least one base station is needed", source=f"{source}: stations")
-    for i, s in enumerate(raw_st):
-        where = f"{source}: stations[{i}]"
-        _check_keys(s, {"name", "workstation", "xyz", "rpy", "yaw_deg"}, where)
-        name = _name(_get(s, "name", where, str), f"{where}.name")
-        ws = _get(s, "workstation", where, str)
-        if ws not in ws_names:
-            raise DataError(f"workstation {ws!r} is not defined", source=where)
-        T = _pose(_vec(_get(s, "xyz", where, list), 3, f"{where}.xyz"), [0.0, 0.0, float(_get(s, "yaw_deg", where, default=0.0))])
-        T = T @ _pose([0.0, 0.0, 0.0], _vec(s.get("rpy", [0.0, 0.0, 0.0]), 3, f"{where}.rpy"))
-        stations.append(StationSpec(name, ws, T))
-    if len({s.name for s in stations}) != len(stations):
-        raise DataError("station names must be unique", source=f"{source}: stations")
-    net = _get(data, "network", source, dict)
-    _check_keys(
-        net,
-        {"reference", "observation_stations", "sees", "monuments", "common_points", "common_region", "distance_noise_um"},
-        f"{source}: network",
-    )
-    trackers = {}
-    obs = _get(net, "observation_stations", f"{source}: network", dict)
-    for k, v in _length(obs, "network.observation_stations", f"{source}: network.observation_stations").items():
-        _name(k, f"{source}: network.observation_stations")
-        _length(v, "network.observation_stations.<name>", f"{source}: network.observation_stations.{k}")
-        try:
-            a = np.asarray(v, dtype=float)
-        except (TypeError, ValueError):
-            raise DataError("expected a list of [x, y, z]", source=f"{source}: network.observation_stations.{k}") from None
-        if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 4 or not np.isfinite(a).all():
-            raise DataError(f"needs >= 4 trackers [x, y, z], got shape {a.shape}", source=f"{source}: network.{k}")
-        trackers[str(k)] = a
-    sees = {}
-    for k, v in _get(net, "sees", f"{source}: network", dict).items():
-        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
-            raise DataError(f"expected a list of workstation names, got {v!r}", source=f"{source}: network.sees.{k}")
-        undefined = [x for x in v if x not in ws_names]
-        if undefined:
-            raise DataError(f"workstation(s) {undefined} are not defined", source=f"{source}: network.sees.{k}")
-        sees[str(k)] = tuple(v)
-    if set(sees) != set(trackers):
-        raise DataError("'sees' must name the workstations each observation station sees", source=f"{source}: network")
-    reference = _get(net, "reference", f"{source}: network", str)
-    if reference not in trackers:
-        raise DataError(f"reference {reference!r} is not an observation station", source=f"{source}: network")
-    region = _get(net, "common_region", f"{source}: network", dict)
-    _check_keys(region, {"min", "max"}, f"{source}: network.common_region")
-    monuments = _length(_get(net, "monuments", f"{source}: network", list), "network.monuments", f"{source}: network.monuments")
-    try:
-        monuments = np.asarray(monuments, dtype=float).reshape(-1, 3)
-    except (TypeError, ValueError):
-        raise DataError("expected a list of [x, y, z]", source=f"{source}: network.monuments") from None
-    if not np.isfinite(monuments).all():
-        raise DataError("expected finite numbers", source=f"{source}: network.monuments")
-    workstations = []
-    for i, w in enumerate(raw_ws):
-        where = f"{source}: workstations[{i}]"
-        _check_keys(w, {"name", "platform", "task_poses", "task_volume"}, where)
-        p = _get(w, "platform", where, dict)
-        _check_keys(p, {"xyz", "yaw"}, f"{where}.platform")
-        T = _pose(
-            _vec(_get(p, "xyz", f"{where}.platform", list), 3, f"{where}.platform.xyz"),
-            [0.0, 0.0, float(_get(p, "yaw", f"{where}.platform"))],
-        )
-        box = _task_box(w["task_volume"], f"{where}.task_volume") if "task_volume" in w else None
-        workstations.append(
-            WorkstationSpec(
-                _name(_get(w, "name", where, str), f"{where}.name"),
-                T,
-                _count(_get(w, "task_poses", where), "workstations[].task_poses", where),
-                box,
-            )
-        )
-    if len(workstations) < 1:
-        raise DataError("at least one workstation is needed", source=source)
-    if len(set(ws_names)) != len(ws_names):
-        raise DataError("workstation names must be unique", source=f"{source}: workstations")
+
+def _build(data: dict, source: str, text: str, folder: Path | None) -> Workshop:
+    hall = _hall(data, source)
+    info = _robot_info(data, source, folder)
+    workstations = _workstations(data["workstations"], source)
+    ws_names = [w.name for w in workstations]
+    stations = _stations(data["stations"], ws_names, source)
+    net = _network(data["network"], ws_names, f"{source}: network")
     _check_in_hall(
         hall,
         source,
         [(f"stations[{i}] {s.name}", s.T_world_station[:3, 3]) for i, s in enumerate(stations)]
-        + [(f"network.observation_stations.{k} tracker {j}", a[j]) for k, a in trackers.items() for j in range(len(a))]
-        + [(f"network.monuments[{j}]", m) for j, m in enumerate(monuments)]
+        + [(f"network.observation_stations.{k} tracker {j}", a[j]) for k, a in net["trackers"].items() for j in range(len(a))]
+        + [(f"network.monuments[{j}]", m) for j, m in enumerate(net["monuments"])]
         + [(f"workstations[{i}] {w.name} platform", w.T_world_platform[:3, 3]) for i, w in enumerate(workstations)],
     )
-    proc = data.get("procedure", {})
-    _check_keys(
-        proc,
-        {
-            "rotations",
-            "branches",
-            "second_station_measurements",
-            "max_corrections",
-            "plan",
-            "budget",
-            "visits",
-            "measurement_target_mm",
-        },
-        f"{source}: procedure",
-    )
-    plan = _get(proc, "plan", f"{source}: procedure", str, default="all")
-    if plan not in ("all", "designed"):
-        raise DataError(f"plan: expected all or designed, got {plan!r}", source=f"{source}: procedure")
-    plan_budget = proc.get("budget")
-    if plan_budget is not None:
-        plan_budget = _count(_get(proc, "budget", f"{source}: procedure"), "procedure.budget", f"{source}: procedure")
-    target = proc.get("measurement_target_mm")
-    if target is not None:
-        target = float(_get(proc, "measurement_target_mm", f"{source}: procedure"))
-        if not target > 0:
-            raise DataError(f"measurement_target_mm: must be > 0, got {target}", source=f"{source}: procedure")
     ir_cameras, ccd = _cameras(data.get("cameras"), f"{source}: cameras")
     load = None
     if "load" in data:
         from aimmcal.io.robot_file import _load_from_dict
 
-        load, _ = _load_from_dict({"load": data["load"]}, robot.n_joints, source)
-    rotations = _get(proc, "rotations", f"{source}: procedure", default=4)
-    if rotations not in (1, 2, 4) or isinstance(rotations, bool):
-        raise DataError(f"rotations must be 1, 2 or 4 (the target's symmetry), got {rotations}", source=f"{source}: procedure")
+        load, _ = _load_from_dict({"load": data["load"]}, info.model.n_joints, source)
+    platform, ee, bsd = data["platform"], data["end_effector"], _value(data, "base_station_design", source)
+    where_bsd = f"{source}: base_station_design"
     return Workshop(
-        name=_name(data["name"], f"{source}: name") if "name" in data else Path(source).stem,
+        name=data["name"] if "name" in data else Path(source).stem,
         hall_mm=hall,
-        robot=robot,
-        T_platform_base=T_pb,
-        balls_platform=balls,
-        T_flange_target=T_ft,
-        T_target_marker=T_tm,
-        T_station_camera=T_sc,
-        sphere_radius=_sigma(bsd, "sphere_radius", f"{source}: base_station_design", 12.7, 1000.0),
-        sphere_half_spacing=_sigma(bsd, "sphere_half_spacing", f"{source}: base_station_design", 75.0, 1000.0),
-        sensor_sigma_mm=_sigma(bsd, "sensor_sigma_um", f"{source}: base_station_design", 5.0, 1e4) / 1000.0,
+        robot=info.model,
+        T_platform_base=_pose_of(platform["base_mounting"]),
+        balls_platform=_vec(platform["balls"]),
+        T_flange_target=_pose_of(ee["flange_target"]),
+        T_target_marker=_pose_of(ee["target_marker"]),
+        T_station_camera=_pose_of(_value(bsd, "base_station_design.ccd_mounting", where_bsd)),
+        sphere_radius=float(_value(bsd, "base_station_design.sphere_radius", where_bsd)),
+        sphere_half_spacing=float(_value(bsd, "base_station_design.sphere_half_spacing", where_bsd)),
+        sensor_sigma_mm=float(_value(bsd, "base_station_design.sensor_sigma_um", where_bsd)) / 1000.0,
         stations=tuple(stations),
-        trackers=trackers,
-        sees=sees,
-        reference=reference,
-        monuments=monuments,
-        common_points=_count(_get(net, "common_points", f"{source}: network"), "network.common_points", f"{source}: network"),
-        common_region=np.array(
-            [
-                _vec(region.get("min"), 3, f"{source}: network.common_region.min"),
-                _vec(region.get("max"), 3, f"{source}: network.common_region.max"),
-            ]
-        ),
-        distance_noise_mm=_stated_sigma(net, "distance_noise_um", f"{source}: network", 1e4) / 1000.0,
         workstations=tuple(workstations),
-        rotations=rotations,
-        branches=_count(_get(proc, "branches", f"{source}: procedure", default=3), "procedure.branches", f"{source}: procedure"),
-        second_station_measurements=_count(
-            _get(proc, "second_station_measurements", f"{source}: procedure", default=10),
-            "procedure.second_station_measurements",
-            f"{source}: procedure",
-        ),
-        max_corrections=_count(
-            _get(proc, "max_corrections", f"{source}: procedure", default=6), "procedure.max_corrections", f"{source}: procedure"
-        ),
-        plan=plan,
-        plan_budget=plan_budget,
-        visits=_count(_get(proc, "visits", f"{source}: procedure", default=3), "procedure.visits", f"{source}: procedure"),
-        measurement_target_mm=target,
+        **net,
+        **_procedure(_value(data, "procedure", source), f"{source}: procedure"),
         source=source,
         text=text,
         load=load,
@@ -678,20 +425,105 @@ def _parse(data: Any, source: str, text: str, *, folder: Path | None = None) -> 
     )
 
 
-def _camera(c: Any, where: str, *, name: str, pose: Array | None):
+def _hall(data: dict, source: str) -> Array:
+    """``hall.size`` (mm), each side in (0, 10⁶]."""
+    hall = _vec(data["hall"]["size"])
+    if not ((hall > 0) & (hall <= 1e6)).all():
+        raise DataError(f"expected 3 sizes in (0, 1e6] mm, got {hall.tolist()}", source=f"{source}: hall.size")
+    return hall
+
+
+def _robot_info(data: dict, source: str, folder: Path | None):
+    """The robot file's (or preset's) :class:`~aimmcal.io.robot_info.RobotInfo`; its errors under ``robot``."""
+    from aimmcal.io.robot_info import load_robot_info
+
+    try:
+        return load_robot_info(_robot_ref(data["robot"], folder))
+    except DataError as exc:
+        raise DataError(str(exc), source=f"{source}: robot") from None
+
+
+def _unique(names: list[str], what: str, where: str) -> None:
+    if len(set(names)) != len(names):
+        raise DataError(f"{what} names must be unique", source=where)
+
+
+def _workstations(raw: list[dict], source: str) -> list[WorkstationSpec]:
+    out = []
+    for i, w in enumerate(raw):
+        where = f"{source}: workstations[{i}]"
+        p = w["platform"]
+        box = _task_box(w["task_volume"], f"{where}.task_volume") if "task_volume" in w else None
+        T = _pose(_vec(p["xyz"]), [0.0, 0.0, float(p["yaw"])])
+        out.append(WorkstationSpec(w["name"], T, int(w["task_poses"]), box))
+    _unique([w.name for w in out], "workstation", f"{source}: workstations")
+    return out
+
+
+def _stations(raw: list[dict], ws_names: list[str], source: str) -> list[StationSpec]:
+    out = []
+    for i, s in enumerate(raw):
+        where = f"{source}: stations[{i}]"
+        if s["workstation"] not in ws_names:
+            raise DataError(f"workstation {s['workstation']!r} is not defined", source=f"{where}.workstation")
+        yaw = float(_value(s, "stations[].yaw_deg", where))
+        T = _pose(_vec(s["xyz"]), [0.0, 0.0, yaw]) @ _pose([0.0, 0.0, 0.0], _vec(_value(s, "stations[].rpy", where)))
+        out.append(StationSpec(s["name"], s["workstation"], T))
+    _unique([s.name for s in out], "station", f"{source}: stations")
+    return out
+
+
+def _network(net: dict, ws_names: list[str], where: str) -> dict[str, Any]:
+    """The tracker network's design values (``Workshop`` fields), cross-checked."""
+    trackers = {}
+    for k, v in net["observation_stations"].items():
+        safe_name(k, f"{where}.observation_stations")
+        trackers[str(k)] = _vec(v)
+    sees = {}
+    for k, v in net["sees"].items():
+        undefined = [x for x in v if x not in ws_names]
+        if undefined:
+            raise DataError(f"workstation(s) {undefined} are not defined", source=f"{where}.sees.{k}")
+        sees[str(k)] = tuple(v)
+    if set(sees) != set(trackers):
+        raise DataError("'sees' must name the workstations each observation station sees", source=where)
+    if net["reference"] not in trackers:
+        raise DataError(f"reference {net['reference']!r} is not an observation station", source=f"{where}.reference")
+    region = net["common_region"]
+    return {
+        "trackers": trackers,
+        "sees": sees,
+        "reference": net["reference"],
+        "monuments": _vec(net["monuments"]).reshape(-1, 3),
+        "common_points": int(net["common_points"]),
+        "common_region": np.array([_vec(region["min"]), _vec(region["max"])]),
+        "distance_noise_mm": float(net["distance_noise_um"]) / 1000.0,
+    }
+
+
+def _procedure(proc: dict, where: str) -> dict[str, Any]:
+    """The ``procedure:`` settings (``Workshop`` fields), defaults from the schema."""
+    keys = ("rotations", "branches", "second_station_measurements", "max_corrections", "plan", "visits")
+    out: dict[str, Any] = {k: _value(proc, f"procedure.{k}", where) for k in keys}
+    out["plan_budget"] = _value(proc, "procedure.budget", where)
+    target = _value(proc, "procedure.measurement_target_mm", where)
+    out["measurement_target_mm"] = None if target is None else float(target)
+    return out
+
+
+def _camera(c: dict, where: str, *, name: str, pose: Array | None):
     from aimmcal.vision.camera import Camera
 
-    _check_keys(c, {"name", "position", "look_at", "fx", "fy", "cx", "cy", "width", "height", "dist"}, where)
-    dist = c.get("dist", [0.0] * 5)
-    if not isinstance(dist, list) or len(dist) not in (4, 5, 8) or not all(isinstance(v, int | float) for v in dist):
-        raise DataError(f"dist: expected 4, 5 or 8 numbers, got {dist!r}", source=where)
-    kw = {k: float(_get(c, k, where)) for k in ("fy", "cx", "cy") if k in c}
-    width = _count(_get(c, "width", where), "cameras.width", where)
-    height = _count(_get(c, "height", where), "cameras.height", where)
-    cam_name = _name(c.get("name", name), f"{where}.name")
+    kw = {k: float(c[k]) for k in ("fy", "cx", "cy") if k in c}
     try:
         return Camera.from_intrinsics(
-            fx=float(_get(c, "fx", where)), width=width, height=height, dist=dist, T_world_camera=pose, name=cam_name, **kw
+            fx=float(c["fx"]),
+            width=int(c["width"]),
+            height=int(c["height"]),
+            dist=c.get("dist", [0.0] * 5),
+            T_world_camera=pose,
+            name=c.get("name", name),
+            **kw,
         )
     except DataError as exc:
         raise DataError(str(exc), source=where) from None
@@ -703,18 +535,12 @@ def _cameras(raw: Any, where: str) -> tuple[tuple, object]:
 
     if raw is None:
         raw = default_workshop_dict()["cameras"]
-    _check_keys(raw, {"ir", "ccd"}, where)
     ir = []
-    for i, c in enumerate(_length(_get(raw, "ir", where, list), "cameras.ir", f"{where}.ir")):
-        w = f"{where}.ir[{i}]"
-        _check_keys(c, {"name", "position", "look_at", "fx", "fy", "cx", "cy", "width", "height", "dist"}, w)
-        pose = look_at(_vec(c.get("position"), 3, f"{w}.position"), _vec(c.get("look_at"), 3, f"{w}.look_at"))
-        ir.append(_camera(c, w, name=f"ir{i}", pose=pose))
-    if len(ir) < 2:
-        raise DataError("the IR array needs at least 2 cameras", source=f"{where}.ir")
-    if len({c.name for c in ir}) != len(ir):
-        raise DataError("IR camera names must be unique", source=f"{where}.ir")
-    ccd = _camera(_get(raw, "ccd", where, dict), f"{where}.ccd", name="ccd", pose=None)
+    for i, c in enumerate(raw["ir"]):
+        pose = look_at(_vec(c["position"]), _vec(c["look_at"]))
+        ir.append(_camera(c, f"{where}.ir[{i}]", name=f"ir{i}", pose=pose))
+    _unique([c.name for c in ir], "IR camera", f"{where}.ir")
+    ccd = _camera(raw["ccd"], f"{where}.ccd", name="ccd", pose=None)
     return tuple(ir), ccd
 
 
