@@ -19,9 +19,10 @@ length unit), ``load:`` (payload and link masses for joint compliance, kg and mm
 ``controller_calibration:`` (a UR ``calibration.conf``, relative to the robot file, whose DH
 deltas are added to the file's UR arm; see :mod:`aimmcal.io.ur_calibration`).
 
-Files are read with :func:`aimmcal.io.yaml_io.load_yaml` (no aliases, no duplicate keys,
+Files are read with :func:`aimmcal.io.yaml_io.parse_yaml` (no aliases, no duplicate keys,
 bounded size); every problem is reported as a one-line
-:class:`~aimmcal.errors.DataError` naming the file and the key.
+:class:`~aimmcal.errors.DataError` naming the file, the line and the key. The keys are declared
+in :data:`aimmcal.io.formats.ROBOT`.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,8 +38,11 @@ import numpy as np
 
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
+from aimmcal.io.formats import ROBOT
+from aimmcal.io.schema import located
+from aimmcal.io.text import MAX_YAML_BYTES, read_text
 from aimmcal.io.values import MAX_ABS_DEG, MAX_ABS_MM, finite_number
-from aimmcal.io.yaml_io import dump_yaml, load_yaml
+from aimmcal.io.yaml_io import dump_yaml, parse_yaml
 from aimmcal.kinematics.model import (
     JOINT_CONVENTIONS,
     JOINT_TYPES,
@@ -51,42 +56,23 @@ from aimmcal.kinematics.presets import PRESETS, UR_DH_M
 FORMAT = "aimmcal-robot/1"
 LENGTH_UNITS = {"mm": 1.0, "m": 1000.0}
 ANGLE_UNITS = {"deg": math.pi / 180.0, "rad": 1.0}
-_TOP_KEYS = {
-    "format",
-    "name",
-    "units",
-    "convention",
-    "base",
-    "tool",
-    "joints",
-    "description",
-    "tools",
-    "load",
-    "compliance_urad_per_Nm",
-    "controller",
-    "repeatability_urad",  # these two: read by kinematics.robot_info
-    "controller_calibration",
-}
-_LOAD_KEYS = {"payload_kg", "payload_com_mm", "links", "gravity_world"}
+
+
+def _keys_of(prefix: str) -> frozenset[str]:
+    """The keys :data:`~aimmcal.io.formats.ROBOT` allows in the mapping at ``prefix``."""
+    return ROBOT.keys(prefix)
+
+
+_TOP_KEYS = _keys_of("")
+_LOAD_KEYS = _keys_of("load")
+_JOINT_KEYS = _keys_of("joints[]")
 #: File unit of the compliances: µrad/(N·m).
 COMPLIANCE_FILE_UNIT = 1e-6
-_JOINT_KEYS = {
-    "convention",
-    "type",
-    "limits",
-    "theta",
-    "d",
-    "a",
-    "alpha",
-    "beta",
-    "effort",
-    "velocity",
-}  # effort, velocity: read by aimmcal.io.robot_info
 _ANGLES = {"theta", "alpha", "beta", "rx", "ry", "rz"}
 #: Longest robot name (characters); it goes into titles and file contents.
-MAX_NAME_CHARS = 200
+MAX_NAME_CHARS = int(ROBOT.field("name").range[1])
 #: Most joints a robot file may declare.
-MAX_JOINTS = 64
+MAX_JOINTS = int(ROBOT.field("joints").range[1])
 #: Largest |angle| accepted in a robot file (rad, ten turns); lengths: io.values.MAX_ABS_MM.
 MAX_ABS_RAD = math.radians(MAX_ABS_DEG)
 
@@ -100,109 +86,75 @@ def _mapping(value: Any, where: str) -> Mapping[str, Any]:
     return value
 
 
-def robot_from_dict(data: Any, source: str = "robot", *, base_dir: str | os.PathLike[str] | None = None) -> KinematicModel:
-    """Build a model from the parsed content of a robot file (see module docs).
+def _only(d: Mapping[str, Any], allowed: frozenset[str] | set[str], where: str, expected: str | None = None) -> None:
+    """Refuse the keys of ``d`` outside ``allowed`` (``expected``: how the message lists them)."""
+    bad = set(d) - set(allowed)
+    if bad:
+        listed = expected if expected is not None else f"some of {sorted(allowed)}"
+        raise DataError(f"unknown key(s) {sorted(bad)} (expected {listed})", source=where)
 
-    ``base_dir``: where a relative ``controller_calibration`` path starts (the robot file's
-    folder; default the working directory).
-    """
-    data = _mapping(data, source)
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise DataError(f"unknown key(s) {sorted(unknown)} (expected some of {sorted(_TOP_KEYS)})", source=source)
-    fmt = data.get("format", FORMAT)
-    if fmt != FORMAT:
-        raise DataError(f"unsupported format {fmt!r} (expected {FORMAT!r})", source=source)
-    units = _mapping(data.get("units", {"length": "mm", "angle": "deg"}), f"{source}: units")
+
+@dataclass(frozen=True)
+class _Units:
+    """The file's units: ``length`` (mm per file unit) and ``angle`` (rad per file unit), with their names."""
+
+    length_name: str
+    angle_name: str
+
+    @property
+    def length(self) -> float:
+        return LENGTH_UNITS[self.length_name]
+
+    @property
+    def angle(self) -> float:
+        return ANGLE_UNITS[self.angle_name]
+
+    def scaled(self, key: str, value: Any, where: str, *, angle: bool | None = None) -> float:
+        """``value`` in mm or rad (``angle``: default by the key's name), within the documented bounds."""
+        angle = key in _ANGLES if angle is None else angle
+        raw = _number(value, where)
+        v = raw * (self.angle if angle else self.length)
+        bound = MAX_ABS_RAD if angle else MAX_ABS_MM
+        if abs(v) > bound:
+            unit = f"{bound * 180 / math.pi:g}°" if angle else f"{bound:g} mm"
+            hint = ""
+            if angle and self.angle_name == "rad" and abs(raw) <= 3600:
+                hint = " (units.angle is rad: if the file's angles are in degrees, say angle: deg)"
+            elif not angle and self.length_name != "mm" and abs(raw) <= MAX_ABS_MM:
+                hint = f" (units.length is {self.length_name}: if the file's lengths are in mm, say length: mm)"
+            raise DataError(f"{value!r} is beyond the limit of ±{unit}{hint}", source=where)
+        return v
+
+
+def _units(data: Mapping[str, Any], source: str) -> _Units:
+    units = _mapping(data.get("units", ROBOT.field("units").default), f"{source}: units")
     lu, au = units.get("length", "mm"), units.get("angle", "deg")
     if lu not in LENGTH_UNITS:
         raise DataError(f"length unit {lu!r} not one of {sorted(LENGTH_UNITS)}", source=f"{source}: units.length")
     if au not in ANGLE_UNITS:
         raise DataError(f"angle unit {au!r} not one of {sorted(ANGLE_UNITS)}", source=f"{source}: units.angle")
-    ls, as_ = LENGTH_UNITS[lu], ANGLE_UNITS[au]
+    return _Units(lu, au)
 
-    def scaled(key: str, value: Any, where: str, *, angle: bool | None = None) -> float:
-        angle = key in _ANGLES if angle is None else angle
-        v = _number(value, where) * (as_ if angle else ls)
-        bound = MAX_ABS_RAD if angle else MAX_ABS_MM
-        if abs(v) > bound:
-            unit = f"{bound * 180 / math.pi:g}°" if angle else f"{bound:g} mm"
-            hint = ""
-            if angle and au == "rad" and abs(_number(value, where)) <= 3600:
-                hint = " (units.angle is rad: if the file's angles are in degrees, say angle: deg)"
-            elif not angle and lu != "mm" and abs(_number(value, where)) <= MAX_ABS_MM:
-                hint = f" (units.length is {lu}: if the file's lengths are in mm, say length: mm)"
-            raise DataError(f"{value!r} is beyond the limit of ±{unit}{hint}", source=where)
-        return v
 
+def robot_from_dict(data: Any, source: str = "robot", *, base_dir: str | os.PathLike[str] | None = None) -> KinematicModel:
+    """Build a model from the parsed content of a robot file (keys: :data:`~aimmcal.io.formats.ROBOT`).
+
+    ``base_dir``: where a relative ``controller_calibration`` path starts (the robot file's
+    folder; default the working directory).
+    """
+    data = _mapping(data, source)
+    _only(data, _TOP_KEYS, source)
+    fmt = data.get("format", FORMAT)
+    if fmt != FORMAT:
+        raise DataError(f"unsupported format {fmt!r} (expected {FORMAT!r})", source=source)
+    units = _units(data, source)
     name = str(data.get("name", Path(source).stem))
     if len(name) > MAX_NAME_CHARS or not name.isprintable():
         raise DataError(f"name must be at most {MAX_NAME_CHARS} printable characters, got {len(name)}", source=f"{source}: name")
-    default_conv = data.get("convention", "hayati")
-    joints_raw = data.get("joints")
-    if not isinstance(joints_raw, list) or not joints_raw:
-        raise DataError("'joints' must be a non-empty list", source=source)
-    if len(joints_raw) > MAX_JOINTS:
-        raise DataError(f"{len(joints_raw)} joints, more than the limit of {MAX_JOINTS}", source=f"{source}: joints")
-    joints = []
-    for j, raw in enumerate(joints_raw):
-        where = f"{source}: joints[{j}]"
-        raw = _mapping(raw, where)
-        bad = set(raw) - _JOINT_KEYS
-        if bad:
-            raise DataError(f"unknown key(s) {sorted(bad)} (expected some of {sorted(_JOINT_KEYS)})", source=where)
-        conv = raw.get("convention", default_conv)
-        if conv not in JOINT_CONVENTIONS:
-            raise DataError(f"unknown convention {conv!r} (expected one of {sorted(JOINT_CONVENTIONS)})", source=where)
-        jtype = raw.get("type", "revolute")
-        if jtype not in JOINT_TYPES:
-            raise DataError(f"unknown joint type {jtype!r} (expected revolute or prismatic)", source=where)
-        allowed = {p for _, p in JOINT_CONVENTIONS[conv]}
-        values = {}
-        for key in ("theta", "d", "a", "alpha", "beta"):
-            if key in raw:
-                if key not in allowed:
-                    raise DataError(f"parameter {key!r} does not exist in convention {conv}", source=where)
-                values[key] = scaled(key, raw[key], f"{where}.{key}")
-        missing = allowed - set(values) - {"beta"}
-        if missing:
-            raise DataError(f"missing parameter(s) {sorted(missing)}", source=where)
-        lim = raw.get("limits")
-        if not isinstance(lim, list) or len(lim) != 2:
-            raise DataError("'limits' must be [lower, upper]", source=where)
-        lo, hi = (scaled("limits", v, f"{where}.limits", angle=jtype == "revolute") for v in lim)
-        if lo >= hi:
-            raise DataError(f"limits lower {lim[0]} must be below upper {lim[1]}", source=where)
-        joints.append(JointSpec(convention=conv, type=jtype, values=values, limits=(lo, hi)))
-
-    base_raw = _mapping(data.get("base", {}), f"{source}: base")
-    bad = set(base_raw) - {"x", "y", "z", "rx", "ry", "rz"}
-    if bad:
-        raise DataError(f"unknown key(s) {sorted(bad)} (expected x, y, z, rx, ry, rz)", source=f"{source}: base")
-    absent = [k for k in ("x", "y", "z", "rx", "ry", "rz") if k not in base_raw]
-    if base_raw and absent:  # an omitted base is the identity; a partial one is a mistake
-        raise DataError(f"missing key(s) {absent} (give all of x, y, z, rx, ry, rz, or no base)", source=f"{source}: base")
-    base = [scaled(k, base_raw.get(k, 0.0), f"{source}: base.{k}") for k in ("x", "y", "z", "rx", "ry", "rz")]
-    tool_raw = _mapping(data.get("tool", {}), f"{source}: tool")
-    bad = set(tool_raw) - {"x", "y", "z", "rx", "ry", "rz"}
-    if bad:
-        raise DataError(f"unknown key(s) {sorted(bad)} (expected x, y, z[, rx, ry, rz])", source=f"{source}: tool")
-    keys = ("x", "y", "z", "rx", "ry", "rz") if set(tool_raw) & {"rx", "ry", "rz"} else ("x", "y", "z")
-    absent = [k for k in keys if k not in tool_raw]
-    if tool_raw and absent:
-        raise DataError(f"missing key(s) {absent} (give x, y, z[, rx, ry, rz], or no tool)", source=f"{source}: tool")
-    tool = [scaled(k, tool_raw.get(k, 0.0), f"{source}: tool.{k}") for k in keys]
-    tools = None
-    if "tools" in data:
-        tools = {}
-        for t, point in _mapping(data["tools"], f"{source}: tools").items():
-            where = f"{source}: tools.{t}"
-            check_target_id(t, where)
-            point = _mapping(point, where)
-            bad = set(point) - {"x", "y", "z"}
-            if bad:
-                raise DataError(f"unknown key(s) {sorted(bad)} (expected x, y, z)", source=where)
-            tools[t] = [scaled(k, point.get(k, 0.0), f"{where}.{k}") for k in ("x", "y", "z")]
+    joints = _joints(data, units, source)
+    base = _pose6(data.get("base", {}), units, f"{source}: base", point_allowed=False)
+    tool = _pose6(data.get("tool", {}), units, f"{source}: tool", point_allowed=True)
+    tools = _tools(data["tools"], units, source) if "tools" in data else None
     load, compliance = _load_from_dict(data, len(joints), source)
     model = KinematicModel.from_joints(name, joints, base=base, tool=tool, tools=tools, load=load, compliance=compliance)
     if "controller_calibration" in data:
@@ -212,6 +164,70 @@ def robot_from_dict(data: Any, source: str = "robot", *, base_dir: str | os.Path
         except DataError as exc:
             raise DataError(str(exc), source=f"{source}: controller_calibration") from None
     return model
+
+
+def _joints(data: Mapping[str, Any], units: _Units, source: str) -> list[JointSpec]:
+    joints_raw = data.get("joints")
+    if not isinstance(joints_raw, list) or not joints_raw:
+        raise DataError("'joints' must be a non-empty list", source=source)
+    if len(joints_raw) > MAX_JOINTS:
+        raise DataError(f"{len(joints_raw)} joints, more than the limit of {MAX_JOINTS}", source=f"{source}: joints")
+    default_conv = data.get("convention", "hayati")
+    return [_joint(raw, default_conv, units, f"{source}: joints[{j}]") for j, raw in enumerate(joints_raw)]
+
+
+def _joint(raw: Any, default_conv: str, units: _Units, where: str) -> JointSpec:
+    """One entry of ``joints`` (its convention's parameters, type and limits) in mm / rad."""
+    raw = _mapping(raw, where)
+    _only(raw, _JOINT_KEYS, where)
+    conv = raw.get("convention", default_conv)
+    if conv not in JOINT_CONVENTIONS:
+        raise DataError(f"unknown convention {conv!r} (expected one of {sorted(JOINT_CONVENTIONS)})", source=where)
+    jtype = raw.get("type", "revolute")
+    if jtype not in JOINT_TYPES:
+        raise DataError(f"unknown joint type {jtype!r} (expected revolute or prismatic)", source=where)
+    allowed = {p for _, p in JOINT_CONVENTIONS[conv]}
+    values = {}
+    for key in ("theta", "d", "a", "alpha", "beta"):
+        if key in raw:
+            if key not in allowed:
+                raise DataError(f"parameter {key!r} does not exist in convention {conv}", source=where)
+            values[key] = units.scaled(key, raw[key], f"{where}.{key}")
+    missing = allowed - set(values) - {"beta"}
+    if missing:
+        raise DataError(f"missing parameter(s) {sorted(missing)}", source=where)
+    lim = raw.get("limits")
+    if not isinstance(lim, list) or len(lim) != 2:
+        raise DataError("'limits' must be [lower, upper]", source=where)
+    lo, hi = (units.scaled("limits", v, f"{where}.limits", angle=jtype == "revolute") for v in lim)
+    if lo >= hi:
+        raise DataError(f"limits lower {lim[0]} must be below upper {lim[1]}", source=where)
+    return JointSpec(convention=conv, type=jtype, values=values, limits=(lo, hi))
+
+
+def _pose6(raw: Any, units: _Units, where: str, *, point_allowed: bool) -> list[float]:
+    """``base`` (all six of x … rz, or none) or ``tool`` (x, y, z, or all six, or none) in mm / rad."""
+    raw = _mapping(raw, where)
+    six = ("x", "y", "z", "rx", "ry", "rz")
+    _only(raw, set(six), where, "x, y, z[, rx, ry, rz]" if point_allowed else "x, y, z, rx, ry, rz")
+    keys = six if (not point_allowed or set(raw) & {"rx", "ry", "rz"}) else ("x", "y", "z")
+    absent = [k for k in keys if k not in raw]
+    if raw and absent:  # an omitted base is the identity; a partial one is a mistake
+        give = "x, y, z[, rx, ry, rz], or no tool" if point_allowed else "all of x, y, z, rx, ry, rz, or no base"
+        raise DataError(f"missing key(s) {absent} (give {give})", source=where)
+    return [units.scaled(k, raw.get(k, 0.0), f"{where}.{k}") for k in keys]
+
+
+def _tools(raw: Any, units: _Units, source: str) -> dict[str, list[float]]:
+    """``tools:`` — target id → point in the flange frame (mm)."""
+    tools = {}
+    for t, point in _mapping(raw, f"{source}: tools").items():
+        where = f"{source}: tools.{t}"
+        check_target_id(t, where)
+        point = _mapping(point, where)
+        _only(point, _keys_of("tools.<id>"), where, "x, y, z")
+        tools[t] = [units.scaled(k, point.get(k, 0.0), f"{where}.{k}") for k in ("x", "y", "z")]
+    return tools
 
 
 def _calibration_path(value: Any, source: str, base_dir: str | os.PathLike[str] | None) -> Path:
@@ -242,9 +258,7 @@ def _load_from_dict(data: Mapping[str, Any], n_joints: int, source: str):
     if "load" not in data and "compliance_urad_per_Nm" not in data:
         return None, None
     raw = _mapping(data.get("load", {}), f"{source}: load")
-    bad = set(raw) - _LOAD_KEYS
-    if bad:
-        raise DataError(f"unknown key(s) {sorted(bad)} (expected some of {sorted(_LOAD_KEYS)})", source=f"{source}: load")
+    _only(raw, _LOAD_KEYS, f"{source}: load")
 
     def triple(v: Any, where: str) -> list[float]:
         if not isinstance(v, list) or len(v) != 3:
@@ -266,9 +280,7 @@ def _load_from_dict(data: Mapping[str, Any], n_joints: int, source: str):
         for k, link in enumerate(links):
             where = f"{source}: load.links[{k}]"
             link = _mapping(link, where)
-            bad = set(link) - {"mass_kg", "com_mm"}
-            if bad:
-                raise DataError(f"unknown key(s) {sorted(bad)} (expected mass_kg, com_mm)", source=where)
+            _only(link, _keys_of("load.links[]"), where, "mass_kg, com_mm")
             masses.append(_number(link.get("mass_kg", 0.0), f"{where}.mass_kg"))
             coms.append(triple(link.get("com_mm", [0.0, 0.0, 0.0]), f"{where}.com_mm"))
         kw["link_masses_kg"], kw["link_com_mm"] = masses, coms
@@ -312,58 +324,69 @@ def load_robot(
             path = Path(text)
             if not path.exists():
                 raise DataError(f"no such robot file or preset (presets: {', '.join(sorted(PRESETS))})", source=text)
-            data = load_yaml(path)
+            text = read_text(path, max_bytes=MAX_YAML_BYTES, what="YAML")
+            data = parse_yaml(text, str(path))
             if controller_calibration is not None and isinstance(data, Mapping) and "controller_calibration" in data:
                 raise DataError(
                     "the robot file names a controller_calibration and one was given as well; give it once",
                     source=f"{path}: controller_calibration",
                 )
-            model = robot_from_dict(data, str(path), base_dir=path.parent)
+            with located(str(path), text):  # errors name the file's line
+                model = robot_from_dict(data, str(path), base_dir=path.parent)
     if controller_calibration is None:
         return model
     return with_controller_calibration(model, controller_calibration, ur_model)
 
 
+_DEG = 180.0 / math.pi
+
+
+def _out(key: str, v: float) -> float:
+    """A value in the file's units (degrees for an angle key, else mm)."""
+    return float(v * _DEG) if key in _ANGLES else float(v)
+
+
+def _joint_entry(spec: JointSpec) -> dict[str, Any]:
+    entry: dict[str, Any] = {"convention": spec.convention, "type": spec.type}
+    for key, v in spec.values.items():
+        entry[key] = _out(key, v)
+    unit = _DEG if spec.type == "revolute" else 1.0
+    entry["limits"] = [float(spec.limits[0] * unit), float(spec.limits[1] * unit)]
+    return entry
+
+
+def _load_entry(model: KinematicModel) -> dict[str, Any]:
+    """The ``load:`` entry of a model with a load model (empty for the unit load)."""
+    load = model.load
+    entry: dict[str, Any] = {}
+    if load.payload_kg or load.payload_com_mm.any():
+        entry["payload_kg"] = load.payload_kg
+        com = model.payload_com()  # the identified centre of mass where the model has one
+        entry["payload_com_mm"] = [float(v) for v in (load.payload_com_mm if com is None else com)]
+    if load.link_masses_kg is not None:
+        entry["links"] = [
+            {"mass_kg": float(m), "com_mm": [float(v) for v in c]}
+            for m, c in zip(load.link_masses_kg, load.link_com_mm, strict=True)
+        ]
+    if not np.array_equal(load.gravity_world, [0.0, 0.0, -1.0]):
+        entry["gravity_world"] = [float(v) for v in load.gravity_world]
+    return entry
+
+
 def robot_to_dict(model: KinematicModel, *, description: str | None = None) -> dict[str, Any]:
     """The robot-file content of ``model`` (mm and degrees, full precision)."""
-    deg = 180.0 / math.pi
-
-    def out(key: str, v: float) -> float:
-        return float(v * deg) if key in _ANGLES else float(v)
-
     d = model.as_dict()
-    joints = []
-    for j in range(model.n_joints):
-        spec = model.joint_spec(j)
-        entry: dict[str, Any] = {"convention": spec.convention, "type": spec.type}
-        for key, v in spec.values.items():
-            entry[key] = out(key, v)
-        unit = deg if spec.type == "revolute" else 1.0
-        entry["limits"] = [float(spec.limits[0] * unit), float(spec.limits[1] * unit)]
-        joints.append(entry)
     result: dict[str, Any] = {"format": FORMAT, "name": model.name}
     if description:
         result["description"] = description
     result["units"] = {"length": "mm", "angle": "deg"}
-    result["base"] = {k.split(".")[1]: out(k.split(".")[1], d[k]) for k in model.base_parameter_names}
-    result["tool"] = {k.split(".")[1]: out(k.split(".")[1], d[k]) for k in model.tool_parameter_names}
+    result["base"] = {k.split(".")[1]: _out(k.split(".")[1], d[k]) for k in model.base_parameter_names}
+    result["tool"] = {k.split(".")[1]: _out(k.split(".")[1], d[k]) for k in model.tool_parameter_names}
     if model.targets:
         result["tools"] = {t: {a: float(d[target_parameter_name(t, a)]) for a in "xyz"} for t in model.targets}
-    result["joints"] = joints
-    load = model.load
-    if load is not None:
-        entry = {}
-        if load.payload_kg or load.payload_com_mm.any():
-            entry["payload_kg"] = load.payload_kg
-            com = model.payload_com()  # the identified centre of mass where the model has one
-            entry["payload_com_mm"] = [float(v) for v in (load.payload_com_mm if com is None else com)]
-        if load.link_masses_kg is not None:
-            entry["links"] = [
-                {"mass_kg": float(m), "com_mm": [float(v) for v in c]}
-                for m, c in zip(load.link_masses_kg, load.link_com_mm, strict=True)
-            ]
-        if not np.array_equal(load.gravity_world, [0.0, 0.0, -1.0]):
-            entry["gravity_world"] = [float(v) for v in load.gravity_world]
+    result["joints"] = [_joint_entry(model.joint_spec(j)) for j in range(model.n_joints)]
+    if model.load is not None:
+        entry = _load_entry(model)
         if entry:
             result["load"] = entry
         result["compliance_urad_per_Nm"] = {

@@ -29,6 +29,7 @@ import numpy as np
 import yaml
 
 from aimmcal.errors import DataError
+from aimmcal.io.formats import ROBOT
 from aimmcal.io.robot_file import ANGLE_UNITS, LENGTH_UNITS, load_robot
 from aimmcal.io.values import finite_number
 from aimmcal.kinematics.controller import KR500_CONTROLLER, ControllerMapping
@@ -81,7 +82,7 @@ def mapping_from_dict(
     where = f"{source}: controller"
     if not isinstance(raw, Mapping):
         raise DataError(f"expected a mapping with 'axes', got {type(raw).__name__}", source=where)
-    bad = set(raw) - {"name", "axes"}
+    bad = set(raw) - ROBOT.keys("controller")
     if bad:
         raise DataError(f"unknown key(s) {sorted(bad)} (expected name, axes)", source=where)
     axes = raw.get("axes")
@@ -93,7 +94,7 @@ def mapping_from_dict(
         w = f"{where}.axes[{j}]"
         if not isinstance(ax, Mapping):
             raise DataError(f"expected {{name, sign, offset}}, got {type(ax).__name__}", source=w)
-        bad = set(ax) - {"name", "sign", "offset"}
+        bad = set(ax) - ROBOT.keys("controller.axes[]")
         if bad:
             raise DataError(f"unknown key(s) {sorted(bad)} (expected name, sign, offset)", source=w)
         sign = finite_number(ax.get("sign", 1), f"{w}.sign")
