@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import aimmcal.io.measurements as mm
+import aimmcal.io.point_table as pt
 from aimmcal.errors import DataError
 from aimmcal.io.text import IrregularText, iter_line_blocks
 from aimmcal.kinematics import kuka_kr500
@@ -18,12 +19,12 @@ MODEL = kuka_kr500().with_targets({"A": (1.0, 2.0, 3.0)})
 
 
 def whole_file(path, model, **kw):
-    saved = mm._read_plain
-    mm._read_plain = lambda *a, **k: None
+    saved = pt._read_plain
+    pt._read_plain = lambda *a, **k: None
     try:
         return mm.read_measurements(path, model, **kw)
     finally:
-        mm._read_plain = saved
+        pt._read_plain = saved
 
 
 def outcome(reader, path, **kw):
@@ -105,7 +106,7 @@ def test_plain_file_streams_in_blocks(tmp_path, rng):
     header, rows = table(rng, 300, units=True, sigma=True, split=True, target=True, extra=False)
     path = tmp_path / "m.csv"
     path.write_text("\n".join([",".join(header)] + [",".join(r) for r in rows]) + "\n")
-    assert mm._read_plain(path, MODEL, str(path), ()) is not None  # the streaming reader took it
+    assert pt._read_plain(path, MODEL, str(path), mm._shape(())) is not None  # the streaming reader took it
     blocks = list(iter_line_blocks(path, max_bytes=10**8, block_bytes=1000))
     assert len(blocks) > 10
     assert [b[0] for b in blocks] == list(np.cumsum([1] + [len(b[1]) for b in blocks[:-1]]))

@@ -488,7 +488,7 @@ def test_f6_robot_angle_rad_holding_degrees(w, capsys):
     assert "angle: deg" in text
     (w / "rad.yaml").write_text(text.replace("angle: deg", "angle: rad"))
     code, err, _ = cli(["calibrate", "--robot", "rad.yaml", "--data", "m.csv"], capsys)
-    refused(code, err, r"rad\.yaml: .*(degrees|angle: deg)")
+    refused(code, err, r"rad\.yaml:\d+: .*(degrees|angle: deg)")
 
 
 # ------------------------------------------------------------------ finding 3: wrong results accepted
@@ -639,7 +639,7 @@ def test_f3_a_1_mm_hall_with_every_device_outside_it(w, capsys, monkeypatch):
     refused(
         code,
         err,
-        r"ws1\.yaml: hall\.size: stations\[0\] BS1 at \[.*\] mm is outside the hall "
+        r"ws1\.yaml:\d+: hall\.size: stations\[0\] BS1 at \[.*\] mm is outside the hall "
         r"\[0, 1\] × \[0, 1\] × \[0, 1\] mm",
     )
     assert not (w / "o").exists()
