@@ -273,13 +273,13 @@ COVARIANCE_ALIASES = {c.removesuffix("_mm2"): c for c in COVARIANCE_COLUMNS}
 
 _Q = "deg (mm prismatic)"
 _JOINTS = Field(
-    "q1 … qn", "column", _Q, range=(-MAX_ABS_DEG, MAX_ABS_DEG), default=REQUIRED, doc="joint values, one column per joint"
+    "q1 … qn", "number", _Q, range=(-MAX_ABS_DEG, MAX_ABS_DEG), default=REQUIRED, doc="joint values, one column per joint"
 )
-_XYZ = Field("x, y, z", "column", "mm", range=(-MAX_ABS_MM, MAX_ABS_MM), default=REQUIRED, doc="measured TCP, world frame")
-_SIGMA = Field("sigma_mm", "column", "mm", range=SIGMA_RANGE_MM, default=None, doc="standard uncertainty per axis of the row")
+_XYZ = Field("x, y, z", "number", "mm", range=(-MAX_ABS_MM, MAX_ABS_MM), default=REQUIRED, doc="measured TCP, world frame")
+_SIGMA = Field("sigma_mm", "number", "mm", range=SIGMA_RANGE_MM, default=None, doc="standard uncertainty per axis of the row")
 _COV = Field(
     "cxx_mm2 … czz_mm2",
-    "column",
+    "number",
     "mm²",
     default=None,
     doc="the row's 3×3 covariance `cxx, cxy, cxz, cyy, cyz, czz` (all six, positive definite)",
@@ -287,22 +287,24 @@ _COV = Field(
 
 MEASUREMENTS = Schema(
     "measurements",
+    kind="csv",
     fields=(
         _JOINTS,
         _XYZ,
         Field("split", "choice", choices=("calibration", "validation"), default=None, doc="else a seeded hold-out"),
         _SIGMA,
         _COV,
-        Field("target", "column", default=None, doc="id of the point measured: one of the robot's `tools:`; empty = the TCP"),
-        Field("r11 … r33", "column", range=(-1.000001, 1.000001), default=None, doc="TCP orientation, row-major, all nine or none"),
+        Field("target", "str", default=None, doc="id of the point measured: one of the robot's `tools:`; empty = the TCP"),
+        Field("r11 … r33", "number", range=(-1.000001, 1.000001), default=None, doc="TCP orientation, row-major, all nine or none"),
     ),
 )
 
 CHECKS = Schema(
     "checks",
+    kind="csv",
     fields=(
-        Field("time_h", "column", "h", range=(0, 1e5), default=REQUIRED, doc="time since the calibration, never decreasing"),
-        Field("station", "column", default=REQUIRED, doc="the base station that measured (non-empty)"),
+        Field("time_h", "number", "h", range=(0, 1e5), default=REQUIRED, doc="time since the calibration, never decreasing"),
+        Field("station", "str", default=REQUIRED, doc="the base station that measured (non-empty)"),
         _JOINTS,
         _XYZ,
         _SIGMA,

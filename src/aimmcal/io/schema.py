@@ -75,7 +75,6 @@ TYPES = {
     "mapping": "mapping",
     "pose": "{xyz, rpy}",
     "any": "see meaning",
-    "column": "column",
 }
 
 
@@ -156,11 +155,15 @@ def _g(v: float | None) -> str:
 
 @dataclass(frozen=True)
 class Schema:
-    """A file format: its name, its fields in docs order, and (YAML) the ``format`` word it carries."""
+    """A file format: its name, its fields in docs order, and (YAML) the ``format`` word it carries.
+
+    ``kind``: ``"yaml"`` (keys) or ``"csv"`` (columns; a field is a column or a family of them).
+    """
 
     name: str
     fields: tuple[Field, ...]
     format: str | None = None
+    kind: str = "yaml"
 
     def __post_init__(self) -> None:
         keys = [f.key for f in self.fields]
@@ -319,7 +322,6 @@ _CHECKS: dict[str, Callable[[Field, Any, str], Any]] = {
     "mapping": _check_mapping,
     "pose": _check_pose,
     "any": lambda f, v, where: v,
-    "column": lambda f, v, where: v,
 }
 
 
@@ -427,7 +429,8 @@ def located(source: str, text: str | None) -> Iterator[None]:
 # ------------------------------------------------------------------------------------ docs
 def markdown_table(schema: Schema) -> str:
     """The docs table of ``schema``: one row per field (key, type, unit, range, default, meaning)."""
-    rows = ["| key | type | unit | range | default | meaning |", "|---|---|---|---|---|---|"]
+    first = "column" if schema.kind == "csv" else "key"
+    rows = [f"| {first} | type | unit | range | default | meaning |", "|---|---|---|---|---|---|"]
     for f in schema.fields:
         kind = TYPES[f.type]
         if f.type == "choice":
@@ -441,6 +444,8 @@ def markdown_table(schema: Schema) -> str:
 
 
 def _default_text(v: Any) -> str:
+    if v == "":
+        return '""'
     if isinstance(v, float):
         return _g(v)
     if isinstance(v, dict):
