@@ -59,12 +59,12 @@ def test_detections_round_trip(tmp_path, cams, rng):
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("cameras: []\n", "non-empty list 'cameras'"),
-        ("cameras: [{name: a}]\n", r"cams.yaml: cameras\[0\]: missing key\(s\) width"),
+        ("cameras: []\n", r"cams.yaml:1: cameras: expected at least 1 entry, got 0"),
+        ("cameras: [{name: a}]\n", r"cams.yaml:1: cameras\[0\]: missing keys \['width'"),
         (
             "cameras: [{name: a, width: 10, height: 10, fx: 1, fy: 1, cx: 5, cy: 5, distortion: [0, 0],"
             " T_world_camera: [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n",
-            "camera a: distortion must be a list of 5",
+            r"cams.yaml:1: cameras\[0\].distortion: expected a list of 5 finite numbers",
         ),
         (
             "cameras: [{name: a, width: 10, height: 10, fx: -1, fy: 1, cx: 5, cy: 5, distortion: [0, 0, 0, 0, 0],"
@@ -76,7 +76,7 @@ def test_detections_round_trip(tmp_path, cams, rng):
             " T_world_camera: [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]\n",
             "not orthonormal",
         ),
-        ("units: {length: m}\ncameras: [{name: a}]\n", "units.length must be 'mm'"),
+        ("units: {length: m}\ncameras: [{name: a}]\n", r"cams.yaml:1: units.length: expected one of mm, got 'm'"),
         ("cameras: [\n", "malformed YAML"),
     ],
 )

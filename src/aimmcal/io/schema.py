@@ -214,7 +214,8 @@ def _count_error(n: int, f: Field, where: str, what: str) -> DataError:
     lo, hi = f.range or (None, None)
     if hi is not None and n > hi:
         return DataError(f"{n} {what}, more than the limit of {_g(hi)}", source=where)
-    return DataError(f"expected at least {_g(lo)} {what}, got {n}", source=where)
+    noun = {"entries": "entry", "points": "point", "numbers": "number"}.get(what, what) if lo == 1 else what
+    return DataError(f"expected at least {_g(lo)} {noun}, got {n}", source=where)
 
 
 def check_value(f: Field, v: Any, where: str) -> Any:

@@ -35,15 +35,16 @@ import numpy as np
 
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.text import MAX_CSV_BYTES, csv_lines, read_text
+from aimmcal.io.formats import CAMERAS
+from aimmcal.io.schema import located, validate
+from aimmcal.io.text import MAX_CSV_BYTES, MAX_YAML_BYTES, csv_lines, read_text
 from aimmcal.io.values import finite_number
-from aimmcal.io.yaml_io import dump_yaml, load_yaml
+from aimmcal.io.yaml_io import dump_yaml, parse_yaml
 from aimmcal.transforms import Array
 from aimmcal.vision.camera import Camera
 
 __all__ = ["Detections", "load_cameras", "load_detections", "save_cameras", "save_detections"]
 
-_CAMERA_KEYS = ("name", "width", "height", "fx", "fy", "cx", "cy", "distortion", "T_world_camera")
 _DET_HEADER = ("camera", "point", "u_px", "v_px")
 
 
@@ -51,49 +52,42 @@ _number = finite_number
 
 
 def load_cameras(path: str | os.PathLike[str]) -> tuple[Camera, ...]:
-    """Read a camera file; validate every entry (names unique, sizes, K, distortion, pose)."""
+    """Read a camera file: keys and types by :data:`aimmcal.io.formats.CAMERAS` (errors name the
+    file's line and key), then every camera (K, distortion, pose) and unique names."""
     src = str(path)
-    doc = load_yaml(path)
-    if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), list) or not doc["cameras"]:
-        raise DataError("expected a mapping with a non-empty list 'cameras'", source=src)
-    units = doc.get("units", {"length": "mm"})
-    if not isinstance(units, dict) or units.get("length", "mm") != "mm":
-        raise DataError(f"units.length must be 'mm', got {units!r}", source=src)
-    cams: list[Camera] = []
-    for i, entry in enumerate(doc["cameras"]):
-        where = f"{src}: cameras[{i}]"
-        if not isinstance(entry, dict):
-            raise DataError("expected a mapping", source=where)
-        missing = [k for k in _CAMERA_KEYS if k not in entry]
-        if missing:
-            raise DataError(f"missing key(s) {', '.join(missing)}", source=where)
-        unknown = sorted(set(entry) - set(_CAMERA_KEYS))
-        if unknown:
-            raise DataError(f"unknown key(s) {', '.join(map(str, unknown))}", source=where)
-        name = str(entry["name"])
-        where = f"{src}: camera {name}"
-        w, h = entry["width"], entry["height"]
-        if not (isinstance(w, int) and isinstance(h, int)) or isinstance(w, bool) or w <= 0 or h <= 0:
-            raise DataError(f"width and height must be positive integers, got {w!r}, {h!r}", source=where)
-        fx, fy, cx, cy = (_number(entry[k], f"{where}.{k}") for k in ("fx", "fy", "cx", "cy"))
-        dist = entry["distortion"]
-        if not isinstance(dist, list) or len(dist) != 5:
-            raise DataError("distortion must be a list of 5 numbers (k1, k2, p1, p2, k3)", source=where)
-        d = [_number(v, f"{where}.distortion") for v in dist]
-        T = entry["T_world_camera"]
-        if not (isinstance(T, list) and len(T) == 4 and all(isinstance(r, list) and len(r) == 4 for r in T)):
-            raise DataError("T_world_camera must be a 4x4 list of rows", source=where)
-        Tm = np.array([[_number(v, f"{where}.T_world_camera") for v in r] for r in T])
-        try:
-            cam = Camera.from_intrinsics(fx=fx, fy=fy, cx=cx, cy=cy, width=w, height=h, dist=d, T_world_camera=Tm, name=name)
-        except DataError as exc:
-            raise DataError(str(exc), source=src) from None
-        cams.append(cam)
+    text = read_text(path, max_bytes=MAX_YAML_BYTES, what="YAML")
+    doc = parse_yaml(text, src)
+    validate(CAMERAS, doc, src, text=text)
+    with located(src, text):
+        cams = tuple(_camera(entry, src, f"{src}: cameras[{i}]") for i, entry in enumerate(doc["cameras"]))
     names = [c.name for c in cams]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise DataError(f"duplicate camera name(s) {', '.join(dup)}", source=src)
-    return tuple(cams)
+    return cams
+
+
+def _camera(entry: dict, src: str, where: str) -> Camera:
+    """One checked entry of ``cameras`` as a :class:`Camera`."""
+    T = entry["T_world_camera"]
+    if not all(isinstance(r, list) and len(r) == 4 for r in T):
+        raise DataError("T_world_camera must be a 4x4 list of rows", source=f"{where}.T_world_camera")
+    Tm = np.array([[_number(v, f"{where}.T_world_camera") for v in r] for r in T])
+    fx, fy, cx, cy = (float(entry[k]) for k in ("fx", "fy", "cx", "cy"))
+    try:
+        return Camera.from_intrinsics(
+            fx=fx,
+            fy=fy,
+            cx=cx,
+            cy=cy,
+            width=int(entry["width"]),
+            height=int(entry["height"]),
+            dist=[float(v) for v in entry["distortion"]],
+            T_world_camera=Tm,
+            name=str(entry["name"]),
+        )
+    except DataError as exc:
+        raise DataError(str(exc), source=src) from None
 
 
 def save_cameras(path: str | os.PathLike[str], cameras: Sequence[Camera]) -> None:
@@ -160,36 +154,42 @@ def load_detections(path: str | os.PathLike[str], cameras: Sequence[Camera], poi
     entries: list[tuple[int, int, float, float]] = []
     seen: set[tuple[int, str]] = set()
     for r, row in enumerate(rows[1:], start=2):
-        where = f"{src}:{r}"
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) != 4:
-            raise DataError(f"expected 4 columns, got {len(row)}", source=where)
-        cam, pid = row[0].strip(), row[1].strip()
-        if cam not in names:
-            raise DataError(f"unknown camera {cam!r} (cameras: {', '.join(names)})", source=where)
+        c, pid, u, v = _detection(row, cameras, f"{src}:{r}")
         if pid not in ids:
             if point_ids is not None:
-                raise DataError(f"unknown point {pid!r}", source=where)
+                raise DataError(f"unknown point {pid!r}", source=f"{src}:{r}")
             ids.append(pid)
-        try:
-            u, v = float(row[2]), float(row[3])
-        except ValueError:
-            raise DataError(f"u_px, v_px must be numbers, got {row[2]!r}, {row[3]!r}", source=where) from None
-        if not (math.isfinite(u) and math.isfinite(v)):
-            raise DataError(f"u_px, v_px must be finite, got {row[2]!r}, {row[3]!r}", source=where)
-        c = names.index(cam)
-        ci = cameras[c]
-        if not (-0.5 <= u < ci.width - 0.5 and -0.5 <= v < ci.height - 0.5):
-            raise DataError(f"pixel ({u}, {v}) outside the {ci.width}x{ci.height} image of {cam}", source=where)
         if (c, pid) in seen:
-            raise DataError(f"second detection of {pid} by {cam}", source=where)
+            raise DataError(f"second detection of {pid} by {names[c]}", source=f"{src}:{r}")
         seen.add((c, pid))
         entries.append((c, ids.index(pid), u, v))
     px = np.full((len(names), len(ids), 2), np.nan)
     for c, p, u, v in entries:
         px[c, p] = (u, v)
     return Detections(tuple(names), tuple(ids), px)
+
+
+def _detection(row: list[str], cameras: Sequence[Camera], where: str) -> tuple[int, str, float, float]:
+    """One row ``camera,point,u_px,v_px``: the camera's index, the point id and the pixel (inside the image)."""
+    names = [c.name for c in cameras]
+    if len(row) != 4:
+        raise DataError(f"expected 4 columns, got {len(row)}", source=where)
+    cam, pid = row[0].strip(), row[1].strip()
+    if cam not in names:
+        raise DataError(f"unknown camera {cam!r} (cameras: {', '.join(names)})", source=where)
+    try:
+        u, v = float(row[2]), float(row[3])
+    except ValueError:
+        raise DataError(f"u_px, v_px must be numbers, got {row[2]!r}, {row[3]!r}", source=where) from None
+    if not (math.isfinite(u) and math.isfinite(v)):
+        raise DataError(f"u_px, v_px must be finite, got {row[2]!r}, {row[3]!r}", source=where)
+    c = names.index(cam)
+    ci = cameras[c]
+    if not (-0.5 <= u < ci.width - 0.5 and -0.5 <= v < ci.height - 0.5):
+        raise DataError(f"pixel ({u}, {v}) outside the {ci.width}x{ci.height} image of {cam}", source=where)
+    return c, pid, u, v
 
 
 def save_detections(path: str | os.PathLike[str], detections: Detections) -> None:
