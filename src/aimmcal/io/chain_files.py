@@ -235,11 +235,33 @@ def read_chain_csv(
     DataError
         Missing or duplicate columns, a wrong unit, a bad number (naming file:row, row 1 = first data row).
     """
-    import csv
-
     src = str(path)
     pr = prismatic or ((False,) * joints[0], (False,) * joints[1])
-    text = read_text(path, max_bytes=MAX_CSV_BYTES, what="chain CSV")
+    table = _chain_table(read_text(path, max_bytes=MAX_CSV_BYTES, what="chain CSV"), src)
+    header, body = table[0], table[1:]
+    cols = _chain_columns(header, joints, pr, src)
+    has_tau = any(k[0] == "tau" for k in cols)
+    if not body:
+        raise DataError("no data rows", source=src)
+    out = _chain_values(body, header, cols, src)
+
+    def stack(kind: str, arm: int) -> Array:
+        return np.column_stack([out[(kind, arm, j)] for j in range(1, joints[arm - 1] + 1)])
+
+    return ChainMeasurements(
+        stack("q", 1),
+        stack("q", 2),
+        stack("tau", 1) if has_tau else None,
+        stack("tau", 2) if has_tau else None,
+        np.arange(1, len(body) + 1),
+        src,
+    )
+
+
+def _chain_table(text: str, src: str) -> list[list[str]]:
+    """The rows of a chain CSV without blank and comment rows (the header first)."""
+    import csv
+
     try:
         table = [
             r
@@ -250,7 +272,13 @@ def read_chain_csv(
         raise DataError(f"cannot read: {exc}", source=src) from None
     if not table:
         raise DataError("empty file (expected a header q1_1 [rad], …)", source=src)
-    header = table[0]
+    return table
+
+
+def _chain_columns(
+    header: list[str], joints: tuple[int, int], pr: tuple[tuple[bool, ...], tuple[bool, ...]], src: str
+) -> dict[tuple[str, int, int], tuple[int, float]]:
+    """``(kind, arm, joint) -> (column, factor to rad / mm / N·m / N)`` of a checked header."""
     cols: dict[tuple[str, int, int], tuple[int, float]] = {}
     for c, h in enumerate(header):
         m = _HEADER.match(h)
@@ -267,14 +295,17 @@ def read_chain_csv(
         for j in range(1, joints[arm - 1] + 1):
             if ("q", arm, j) not in cols:
                 raise DataError(f"missing column q{arm}_{j}", source=f"{src}:header")
-    has_tau = any(k[0] == "tau" for k in cols)
-    if has_tau:
+    if any(k[0] == "tau" for k in cols):
         missing = [f"tau{a}_{j}" for a in (1, 2) for j in range(1, joints[a - 1] + 1) if ("tau", a, j) not in cols]
         if missing:
             raise DataError(f"torque columns incomplete: missing {missing[0]}", source=f"{src}:header")
-    body = table[1:]
-    if not body:
-        raise DataError("no data rows", source=src)
+    return cols
+
+
+def _chain_values(
+    body: list[list[str]], header: list[str], cols: dict[tuple[str, int, int], tuple[int, float]], src: str
+) -> dict[tuple[str, int, int], Array]:
+    """Each column's values ``(N,)`` in rad / mm / N·m / N; errors name ``file:row`` (row 1 = first data row)."""
     out = {k: np.empty(len(body)) for k in cols}
     for r, row in enumerate(body, start=1):
         if len(row) != len(header):
@@ -287,18 +318,7 @@ def read_chain_csv(
             if not np.isfinite(v):
                 raise DataError(f"{header[c]!r}: not finite: {row[c]!r}", source=f"{src}:{r}")
             out[key][r - 1] = v * factor
-
-    def stack(kind: str, arm: int) -> Array:
-        return np.column_stack([out[(kind, arm, j)] for j in range(1, joints[arm - 1] + 1)])
-
-    return ChainMeasurements(
-        stack("q", 1),
-        stack("q", 2),
-        stack("tau", 1) if has_tau else None,
-        stack("tau", 2) if has_tau else None,
-        np.arange(1, len(body) + 1),
-        src,
-    )
+    return out
 
 
 def write_chain_csv(
