@@ -339,6 +339,32 @@ def model_from_joint_axes(
     """
     if convention not in ("hayati", "dh", "mdh"):
         raise DataError(f"unknown convention {convention!r} (expected hayati, dh or mdh)", source=source)
+    P, W = _axes(points, directions, source)
+    limits = _limits(joint_limits, P.shape[0], source)
+    tool_arr = _tool(tool, source)
+    F = _first_frame(P[0], W[0])
+    T_base = F
+    if T_world_flange is None:
+        T_flange = homogeneous(_gram_schmidt_zx(W[-1], F[:3, 0]), P[-1])
+    else:
+        T_flange = check_transform(T_world_flange, f"{source}: T_world_flange")
+    steps = _steps(F, P, W, T_flange, hayati=convention == "hayati", parallel_tol=parallel_tol)
+    remainder = invert(steps[-1].frame) @ T_flange  # F_n → source flange: Rz(γ)·Tz(δ) up to rounding
+    if convention == "mdh":
+        joints, tail = _mdh_joints(steps, limits)
+        remainder = tail @ remainder
+    else:
+        joints = _dh_joints(steps, limits, hayati=convention == "hayati")
+    six = tool_arr.shape == (4, 4)
+    model = KinematicModel.from_joints(name, joints, tool=(0.0,) * (6 if six else 3))
+    model = model.with_base(T_base)
+    if six:
+        return model.with_tool(remainder @ tool_arr)
+    return model.with_tool(remainder[:3, :3] @ tool_arr + remainder[:3, 3])
+
+
+def _axes(points: ArrayLike, directions: ArrayLike, source: str) -> tuple[Array, Array]:
+    """Checked axis points ``(n, 3)`` and unit directions ``(n, 3)``."""
     P = check_points(points, f"{source}: points")
     W = check_points(directions, f"{source}: directions")
     if P.ndim != 2 or P.shape != W.shape or P.shape[0] < 1:
@@ -346,29 +372,32 @@ def model_from_joint_axes(
     norms = np.linalg.norm(W, axis=1)
     if (norms < 1e-12).any():
         raise DataError("zero axis direction", source=f"{source}: joint{int(np.argmax(norms < 1e-12)) + 1}")
-    W = W / norms[:, None]
-    n = P.shape[0]
-    limits = _limits(joint_limits, n, source)
+    return P, W / norms[:, None]
+
+
+def _tool(tool: ArrayLike | None, source: str) -> Array:
+    """The tool as a point ``(3,)`` or a pose ``(4, 4)`` (checked); the origin when None."""
     if tool is None:
-        tool_arr = np.zeros(3)
-    else:
-        tool_arr = np.asarray(tool, dtype=float)
-        if tool_arr.shape == (4, 4):
-            check_transform(tool_arr, f"{source}: tool")
-        elif tool_arr.shape != (3,) or not np.isfinite(tool_arr).all():
-            raise DataError(f"tool must be a point (3,) or a pose (4, 4), got {tool_arr.shape}", source=source)
-    # frame F_0 on axis 1
-    z0 = W[0]
-    O0 = P[0] - (P[0] @ z0) * z0
+        return np.zeros(3)
+    tool_arr = np.asarray(tool, dtype=float)
+    if tool_arr.shape == (4, 4):
+        check_transform(tool_arr, f"{source}: tool")
+    elif tool_arr.shape != (3,) or not np.isfinite(tool_arr).all():
+        raise DataError(f"tool must be a point (3,) or a pose (4, 4), got {tool_arr.shape}", source=source)
+    return tool_arr
+
+
+def _first_frame(P0: Array, z0: Array) -> Array:
+    """``F_0`` on axis 1: origin at the foot of the world origin, ``x`` the world ``x`` (or ``y``) made ⟂ (module docs)."""
+    O0 = P0 - (P0 @ z0) * z0
     ex = np.array([1.0, 0.0, 0.0]) if abs(z0[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     x0 = _unit(ex - (ex @ z0) * z0)
-    F = homogeneous(np.column_stack([x0, np.cross(z0, x0), z0]), O0)
-    T_base = F
-    if T_world_flange is None:
-        T_flange = homogeneous(_gram_schmidt_zx(W[-1], x0), P[-1])
-    else:
-        T_flange = check_transform(T_world_flange, f"{source}: T_world_flange")
-    hayati = convention == "hayati"
+    return homogeneous(np.column_stack([x0, np.cross(z0, x0), z0]), O0)
+
+
+def _steps(F: Array, P: Array, W: Array, T_flange: Array, *, hayati: bool, parallel_tol: float) -> list[_Step]:
+    """One :func:`_link_step` per joint, the last onto the flange's ``z`` line."""
+    n = P.shape[0]
     steps: list[_Step] = []
     for i in range(n):
         last = i == n - 1
@@ -384,32 +413,31 @@ def model_from_joint_axes(
         )
         steps.append(step)
         F = step.frame
-    remainder = invert(F) @ T_flange  # F_n → source flange: Rz(γ)·Tz(δ) up to rounding
-    if convention == "mdh":
-        # regroup: Rx(α_{i-1}) Tx(a_{i-1}) moves into joint i; the last pair goes into the tool
-        joints = []
-        prev_alpha, prev_a = 0.0, 0.0
-        for k, st in enumerate(steps):
-            joints.append(JointSpec("mdh", "revolute", {"alpha": prev_alpha, "a": prev_a, "theta": st.theta, "d": st.d}, limits[k]))
-            prev_alpha, prev_a = st.alpha, st.a
-        tail = np.eye(4)
-        tail[0, 3] = prev_a
-        tail = tail @ homogeneous(Rotation.from_euler("x", prev_alpha).as_matrix(), np.zeros(3))
-        remainder = tail @ remainder
-    else:
-        key = "hayati" if hayati else "dh"
-        joints = []
-        for k, st in enumerate(steps):
-            vals = {"theta": st.theta, "d": st.d, "a": st.a, "alpha": st.alpha}
-            if hayati:
-                vals["beta"] = st.beta
-            joints.append(JointSpec(key, "revolute", vals, limits[k]))
-    six = tool_arr.shape == (4, 4)
-    model = KinematicModel.from_joints(name, joints, tool=(0.0,) * (6 if six else 3))
-    model = model.with_base(T_base)
-    if six:
-        return model.with_tool(remainder @ tool_arr)
-    return model.with_tool(remainder[:3, :3] @ tool_arr + remainder[:3, 3])
+    return steps
+
+
+def _mdh_joints(steps: list[_Step], limits: list[tuple[float, float]]) -> tuple[list[JointSpec], Array]:
+    """MDH joints: ``Rx(α_{i-1}) Tx(a_{i-1})`` moves into joint ``i``; the last pair is returned for the tool."""
+    joints = []
+    prev_alpha, prev_a = 0.0, 0.0
+    for k, st in enumerate(steps):
+        joints.append(JointSpec("mdh", "revolute", {"alpha": prev_alpha, "a": prev_a, "theta": st.theta, "d": st.d}, limits[k]))
+        prev_alpha, prev_a = st.alpha, st.a
+    tail = np.eye(4)
+    tail[0, 3] = prev_a
+    return joints, tail @ homogeneous(Rotation.from_euler("x", prev_alpha).as_matrix(), np.zeros(3))
+
+
+def _dh_joints(steps: list[_Step], limits: list[tuple[float, float]], *, hayati: bool) -> list[JointSpec]:
+    """DH (or Hayati, with β) joints, one per step."""
+    key = "hayati" if hayati else "dh"
+    joints = []
+    for k, st in enumerate(steps):
+        vals = {"theta": st.theta, "d": st.d, "a": st.a, "alpha": st.alpha}
+        if hayati:
+            vals["beta"] = st.beta
+        joints.append(JointSpec(key, "revolute", vals, limits[k]))
+    return joints
 
 
 def _gram_schmidt_zx(z: Array, x_hint: Array) -> Array:
