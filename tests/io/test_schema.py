@@ -142,3 +142,44 @@ def test_safe_name():
     for bad, match in (("", "non-empty"), ("x" * 65, "65 characters"), ("a..b", r"'\.\.'"), (" a", "leading")):
         with pytest.raises(DataError, match=match):
             safe_name(bad, "w")
+
+
+def test_study_schema_is_what_the_study_reader_reads():
+    from aimmcal.study.spec import _FIXED, _TOLERANCES, _TOP, AXES, FORMAT, LIMITS, FleetSpec
+
+    assert _TOP == ("format", "name", "description", "seed", "experiment", "replicates", "grid", "fixed", "fleet")
+    assert _FIXED == ("validation", "candidates", "orientation_noise_deg", "methods")
+    assert AXES == ("robot", "design", "poses", "noise_mm") and FORMAT == "aimmcal-study 1"
+    assert STUDY.field("fleet.size").default == FleetSpec.size
+    assert {k: STUDY.field(f"fleet.tolerance.{k}").default for k in _TOLERANCES} == {k: getattr(FleetSpec, k) for k in _TOLERANCES}
+    for key, limit in (
+        ("seed", "seed"),
+        ("replicates", "replicates"),
+        ("fleet.size", "fleet.size"),
+        ("fixed.validation", "validation"),
+    ):
+        assert STUDY.field(key).range == LIMITS[limit], key
+
+
+def test_workshop_limits_are_the_schema_ranges():
+    from aimmcal.workflow.workshop import LIMITS, SIMULATION_VALUES
+
+    assert LIMITS["procedure.branches"] == (1, 16) and LIMITS["cameras.width"] == (16, 20_000)
+    assert SIMULATION_VALUES["parking_error_deg"] == (0.5, 45)
+
+
+def test_robot_keys_are_the_schema_keys():
+    from aimmcal.io.robot_file import _JOINT_KEYS, _LOAD_KEYS, _TOP_KEYS
+
+    assert "repeatability_urad" in _TOP_KEYS and "controller_calibration" in _TOP_KEYS and len(_TOP_KEYS) == 14
+    assert _JOINT_KEYS == {"convention", "type", "limits", "theta", "d", "a", "alpha", "beta", "effort", "velocity"}
+    assert _LOAD_KEYS == {"payload_kg", "payload_com_mm", "links", "gravity_world"}
+
+
+def test_nullable_fields_read_null_as_the_default():
+    f = Field("budget", "int", range=(1, 5), default=None, nullable=True)
+    s = Schema("s", (f, Field("n", "int", default=2)))
+    assert s.value({"budget": None}, "budget", "w") is None
+    validate(s, {"budget": None}, "w")
+    with pytest.raises(DataError, match=r"^w: n: expected an integer"):
+        validate(s, {"n": None}, "w")

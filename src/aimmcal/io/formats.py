@@ -141,7 +141,7 @@ WORKSHOP = Schema(
         ),
         Field("base_station_design.sensor_sigma_um", "number", "µm", range=(0, 1e4), default=5.0, doc="laser sensor σ"),
         Field("base_station_design.ccd_mounting", "pose", default={"xyz": [0.0, 0.0, -300.0]}, doc="`T_station_camera`"),
-        Field("cameras", "mapping", default=None, doc="IR array and CCD (default the built-in ones)"),
+        Field("cameras", "mapping", default=None, nullable=True, doc="IR array and CCD (default the built-in ones)"),
         Field("cameras.ir", "list", range=(2, 64), default=REQUIRED, doc="the IR camera array"),
         *_camera_fields("cameras.ir[]", ir=True),
         Field("cameras.ccd", "mapping", default=REQUIRED, doc="the stations' CCD (nominal intrinsics)"),
@@ -181,7 +181,14 @@ WORKSHOP = Schema(
         Field("procedure.second_station_measurements", "int", range=(2, 1_000), default=10, doc="measurements at workstation 2"),
         Field("procedure.max_corrections", "int", range=(0, 100), default=6, doc="guidance corrections per approach"),
         Field("procedure.plan", "choice", choices=("all", "designed"), default="all", doc="measurement plan (`--plan`)"),
-        Field("procedure.budget", "int", range=(1, 10_000), default=None, doc="configurations of the designed plan (`--budget`)"),
+        Field(
+            "procedure.budget",
+            "int",
+            range=(1, 10_000),
+            default=None,
+            nullable=True,
+            doc="configurations of the designed plan (`--budget`)",
+        ),
         Field("procedure.visits", "int", range=(1, 100), default=3, doc="visits of every measured configuration (`--visits`)"),
         Field(
             "procedure.measurement_target_mm",
@@ -190,10 +197,11 @@ WORKSHOP = Schema(
             range=(0, None),
             range_open=True,
             default=None,
+            nullable=True,
             doc="stop the plan here",
         ),
         Field("simulation", "mapping", default={}, doc="the twin's hidden truth (simulation only)"),
-        Field("simulation.truth", "str", default=None, doc="`paper` or a robot file: the as-built arm"),
+        Field("simulation.truth", "str", default=None, nullable=True, doc="`paper` or a robot file: the as-built arm"),
         Field("simulation.parking_error_mm", "number", "mm", range=(0, 1000), default=25.0, doc="platform parking error"),
         Field("simulation.parking_error_deg", "number", "deg", range=(0, 45), default=0.5, doc="platform heading error"),
         Field("simulation.ir_pixel_sigma", "number", "px", range=(0, 100), default=0.3, doc="IR image noise"),
@@ -352,11 +360,11 @@ STUDY = Schema(
         Field("fixed.orientation_noise_deg", "number", "deg", range=(0, 10), default=0.005, doc="orientation σ"),
         Field("fixed.methods", "list", default=["joint"], doc="identification methods"),
         Field("fleet", "mapping", default=None, doc="as-built KR500 arms for `grid.robot: fleet`"),
-        Field("fleet.size", "int", range=(1, 10_000), default=20, doc="arms in the fleet"),
+        Field("fleet.size", "int", range=(1, 10_000), default=8, doc="arms in the fleet"),
         Field("fleet.tolerance", "mapping", default={}, doc="± bounds at coverage factor 2"),
         *(
-            Field(f"fleet.tolerance.{k}", "number", k.rsplit("_", 1)[1], range=(0, 1000), doc="")
-            for k in ("base_mm", "base_deg", "length_mm", "angle_deg", "tool_mm")
+            Field(f"fleet.tolerance.{k}", "number", k.rsplit("_", 1)[1], range=(0, 1000), default=d, doc="")
+            for k, d in (("base_mm", 5.0), ("base_deg", 0.05), ("length_mm", 0.2), ("angle_deg", 0.1), ("tool_mm", 2.0))
         ),
     ),
 )

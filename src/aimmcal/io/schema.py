@@ -103,6 +103,8 @@ class Field:
         The exact length of a ``vector``.
     range_open : bool
         The lower bound of ``range`` is excluded (``(0, 1e6]``).
+    nullable : bool
+        ``null`` stands for the default (``budget: null``).
     check : callable, optional
         ``check(value, where) -> value``: a further check (names, file references), run after the type.
     """
@@ -116,6 +118,7 @@ class Field:
     choices: tuple[Any, ...] = ()
     size: int | None = None
     range_open: bool = False
+    nullable: bool = False
     check: Callable[[Any, str], Any] | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -220,6 +223,8 @@ def _count_error(n: int, f: Field, where: str, what: str) -> DataError:
 
 def check_value(f: Field, v: Any, where: str) -> Any:
     """``v`` checked against field ``f`` (type, size, range, choices, ``check``); an ``int`` field gives an int."""
+    if v is None and f.nullable:
+        return f.default
     v = _CHECKS[f.type](f, v, where)
     return f.check(v, where) if f.check is not None else v
 

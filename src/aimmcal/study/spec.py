@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 from aimmcal.design.criteria import CRITERIA
 from aimmcal.errors import DataError
 from aimmcal.experiments.paper import DESIGNS, METHODS
+from aimmcal.io.formats import STUDY
 from aimmcal.io.text import MAX_YAML_BYTES, read_text
 from aimmcal.io.yaml_io import dump_yaml, parse_yaml
 
@@ -32,10 +33,10 @@ if TYPE_CHECKING:
 __all__ = ["AXES", "EXPERIMENTS", "FORMAT", "LIMITS", "PRESETS", "FleetSpec", "StudySpec", "load_study", "parse_study", "preset"]
 
 #: Value of the optional ``format`` key.
-FORMAT = "aimmcal-study 1"
+FORMAT = STUDY.format
 
 #: The grid axes, in the order the grid is expanded (the last varies fastest).
-AXES = ("robot", "design", "poses", "noise_mm")
+AXES = tuple(f.name for f in STUDY.children("grid"))
 
 #: Documented bounds (inclusive) of the sizes in a study file.
 LIMITS: dict[str, tuple[float, float]] = {
@@ -56,9 +57,10 @@ LIMITS: dict[str, tuple[float, float]] = {
 #: The values of ``experiment``: the paper's simulated calibration, or ``aimmcal run``'s on-line procedure.
 EXPERIMENTS = ("paper", "online")
 
-_TOP = ("format", "name", "description", "seed", "experiment", "replicates", "grid", "fixed", "fleet")
-_FIXED = ("validation", "candidates", "orientation_noise_deg", "methods")
-_TOLERANCES = ("base_mm", "base_deg", "length_mm", "angle_deg", "tool_mm")
+#: The keys of a study file, of ``fixed`` and of ``fleet.tolerance`` (declared in :data:`aimmcal.io.formats.STUDY`).
+_TOP = tuple(f.name for f in STUDY.children(""))
+_FIXED = tuple(f.name for f in STUDY.children("fixed"))
+_TOLERANCES = tuple(f.name for f in STUDY.children("fleet.tolerance"))
 _ROBOTS = ("paper", "fleet")
 
 
