@@ -28,7 +28,7 @@ Writers are atomic (:mod:`aimmcal.io.atomic`). Formats (see ``docs/metrology.md`
     P001,1000.0,2000.0,300.0,0.01
 
 with either no uncertainty columns, ``sigma_mm`` (isotropic), or the six
-``cxx_mm2,cxy_mm2,cxz_mm2,cyy_mm2,cyz_mm2,czz_mm2``.
+``cxx_mm2,cxy_mm2,cxz_mm2,cyy_mm2,cyz_mm2,czz_mm2`` (``cxx … czz`` are read as the same columns).
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ import numpy as np
 
 from aimmcal.errors import DataError
 from aimmcal.io.atomic import atomic_write_text
+from aimmcal.io.formats import COVARIANCE_ALIASES, COVARIANCE_COLUMNS
 from aimmcal.io.text import MAX_CSV_BYTES, csv_lines, read_text
 from aimmcal.io.values import MAX_ABS_MM, SIGMA_RANGE_MM
 from aimmcal.metrology.base_station import SensorReadings
@@ -58,7 +59,7 @@ __all__ = [
     "save_sensor_readings",
 ]
 
-_COV = ("cxx_mm2", "cxy_mm2", "cxz_mm2", "cyy_mm2", "cyz_mm2", "czz_mm2")
+_COV = COVARIANCE_COLUMNS
 
 
 def _cells(line: str, src: str) -> list[str]:
@@ -81,7 +82,7 @@ def _rows(
     if not lines:
         raise DataError("empty file: expected a header row and data rows", source=str(p))
     head_no, head = lines[0]
-    header = [h.strip() for h in _cells(head, f"{p}:{head_no}")]
+    header = [COVARIANCE_ALIASES.get(h.strip(), h.strip()) for h in _cells(head, f"{p}:{head_no}")]  # cxx: cxx_mm2
     missing = [c for c in required if c not in header]
     if missing:
         raise DataError(f"header lacks column(s) {missing}; got {header}", source=f"{p}:{head_no}")
