@@ -220,8 +220,15 @@ def _columns(raw_header: list[str], header_line: int, model: KinematicModel, nam
     header, unit_scale = _unit_columns(raw_header, model, where)
     _duplicate(header, where)
     _check_joint_columns(header, model, where)
-    n = model.n_joints
-    required = [f"q{j}" for j in range(1, n + 1)] + ["x", "y", "z"]
+    required = [f"q{j}" for j in range(1, model.n_joints + 1)] + ["x", "y", "z"]
+    rot = _check_present(header, required, model.n_joints, shape, where)
+    numeric = [*required, *_uncertainty_columns(header, shape, where), *(ROTATION_COLUMNS if rot else ()), *shape.numbers]
+    texts = tuple(c for c in (*shape.texts, *shape.optional_texts) if c in header)
+    return _Layout(header, {h: i for i, h in enumerate(header)}, numeric, _limits(numeric, model, shape), unit_scale, texts)
+
+
+def _check_present(header: list[str], required: list[str], n: int, shape: Shape, where: str) -> bool:
+    """Refuse missing and unknown columns and a partial orientation; whether ``r11 … r33`` are there."""
     missing = [c for c in [*shape.numbers, *shape.texts, *required] if c not in header]
     if missing:
         raise DataError(f"missing column(s) {missing}", source=where)
@@ -233,15 +240,18 @@ def _columns(raw_header: list[str], header_line: int, model: KinematicModel, nam
     if rot and len(rot) != 9:
         missing_r = [c for c in ROTATION_COLUMNS if c not in header]
         raise DataError(f"orientation needs all of r11..r33, missing {missing_r}", source=where)
-    numeric = [*required, *_uncertainty_columns(header, shape, where), *(ROTATION_COLUMNS if rot else ()), *shape.numbers]
+    return bool(rot)
+
+
+def _limits(numeric: list[str], model: KinematicModel, shape: Shape) -> dict[str, float]:
+    """``|value|`` limit of each number column (after its unit conversion to deg / mm)."""
     limit = dict.fromkeys(numeric, MAX_ABS_MM)
     limit.update({f"q{j + 1}": MAX_ABS_DEG for j, t in enumerate(model.joint_types) if t == "revolute"})
     limit.update(dict.fromkeys(ROTATION_COLUMNS, 1.0 + 1e-6))
     limit.update(shape.limits)
     if "sigma_mm" in limit:
         limit["sigma_mm"] = SIGMA_RANGE_MM[1]
-    texts = tuple(c for c in (*shape.texts, *shape.optional_texts) if c in header)
-    return _Layout(header, {h: i for i, h in enumerate(header)}, numeric, limit, unit_scale, texts)
+    return limit
 
 
 def _parse(lines: list[str], header_line: int, model: KinematicModel, name: str, shape: Shape) -> PointTable:
