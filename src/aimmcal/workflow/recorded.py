@@ -98,6 +98,7 @@ def write_device_files(twin: DeviceLog, ir_cameras, folder: str | os.PathLike[st
 
 
 def _read_poses(path: Path, n_joints: int) -> list[tuple[int, str, str, int, Array, int]]:
+    """Rows ``(set_id, workstation, station, turn, q (rad), line)`` of ``station_poses.csv``."""
     text = read_text(path, max_bytes=MAX_CSV_BYTES, what="CSV")
     try:
         rows = list(csv.reader(io.StringIO("\n".join(csv_lines(text, str(path))))))
@@ -112,30 +113,40 @@ def _read_poses(path: Path, n_joints: int) -> list[tuple[int, str, str, int, Arr
     for r, row in enumerate(rows[1:], start=2):
         if not row or all(not c.strip() for c in row):
             continue
-        if len(row) != len(want):
-            raise DataError(f"expected {len(want)} columns, got {len(row)}", source=f"{path}:{r}")
-        try:
-            sid, turn = int(row[0]), int(row[3])
-            q = np.array([float(c) for c in row[4:]])
-        except ValueError:
-            raise DataError("set_id, turn and joint angles must be numbers", source=f"{path}:{r}") from None
-        if not np.isfinite(q).all():
-            raise DataError("joint angles must be finite", source=f"{path}:{r}")
-        if (np.abs(q) > MAX_ABS_DEG).any():
-            raise DataError(f"joint angle beyond the limit of ±{MAX_ABS_DEG:g}°", source=f"{path}:{r}")
-        if sid in first_row:
-            raise DataError(f"duplicate set_id {sid} (first at line {first_row[sid]})", source=f"{path}:{r}")
-        first_row[sid] = r
-        out.append((sid, row[1].strip(), row[2].strip(), turn, np.deg2rad(q), r))
+        pose = _pose_row(row, len(want), f"{path}:{r}")
+        if pose[0] in first_row:
+            raise DataError(f"duplicate set_id {pose[0]} (first at line {first_row[pose[0]]})", source=f"{path}:{r}")
+        first_row[pose[0]] = r
+        out.append((*pose, r))
+    _refuse_radians(out, n_joints, path)
+    return out
+
+
+def _pose_row(row: list[str], n_cells: int, where: str) -> tuple[int, str, str, int, Array]:
+    """One row's ``(set_id, workstation, station, turn, q (rad))``; joint angles finite and within ±3600°."""
+    if len(row) != n_cells:
+        raise DataError(f"expected {n_cells} columns, got {len(row)}", source=where)
+    try:
+        sid, turn = int(row[0]), int(row[3])
+        q = np.array([float(c) for c in row[4:]])
+    except ValueError:
+        raise DataError("set_id, turn and joint angles must be numbers", source=where) from None
+    if not np.isfinite(q).all():
+        raise DataError("joint angles must be finite", source=where)
+    if (np.abs(q) > MAX_ABS_DEG).any():
+        raise DataError(f"joint angle beyond the limit of ±{MAX_ABS_DEG:g}°", source=where)
+    return sid, row[1].strip(), row[2].strip(), turn, np.deg2rad(q)
+
+
+def _refuse_radians(out: list, n_joints: int, path: Path) -> None:
+    """Refuse joint columns that look like radians, up front (not after the whole procedure: "only 0 of 60 task poses")."""
     q_all = np.rad2deg(np.array([o[4] for o in out])) if out else np.zeros((0, n_joints))
     if len(out) >= 5 and np.ptp(q_all, axis=0).max() > 0 and (np.abs(q_all) <= 2 * np.pi + 1e-9).all():
-        # up front, not after the whole procedure ("only 0 of 60 task poses")
         raise DataError(
             f"every joint angle of the {len(out)} rows is within ±{2 * np.pi:.2f}: the q*_deg columns look like "
             "radians (degrees expected)",
             source=str(path),
         )
-    return out
 
 
 @dataclass(frozen=True, eq=False)
