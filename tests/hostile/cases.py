@@ -344,7 +344,9 @@ ROBOT = [
         _robot(lambda b: re.sub(r"\n(\s*)d: ", r"\n\1d: 1\n\1d: ", b, count=1)),
     ),
     Case("robot", "duplicate top-level key", "refuse", r"duplicate key 'name'", _robot(lambda b: b + "name: other\n")),
-    Case("robot", "base without x", "refuse", r"robot\.yaml:\d+: base", _robot(lambda b: re.sub(r"base: \{x: [^,]+, ", "base: {", b))),
+    Case(
+        "robot", "base without x", "refuse", r"robot\.yaml:\d+: base", _robot(lambda b: re.sub(r"base: \{x: [^,]+, ", "base: {", b))
+    ),
     Case(
         "robot",
         "tool without z",
