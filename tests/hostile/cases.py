@@ -141,8 +141,8 @@ def _rename_ws(new: str):
 
 
 def _relative_robot(c: Ctx) -> list[str]:
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.kinematics.presets import kuka_kr500
-    from aimmcal.kinematics.robot_file import save_robot
 
     sub = c.tmp / "cell"
     sub.mkdir(exist_ok=True)
@@ -307,7 +307,7 @@ WORKSHOP = [
         "workshop",
         "a 0.9 MB description over many lines",
         "refuse",
-        r"ws\.yaml: description",
+        r"ws\.yaml:\d+: description",
         _ws(text=lambda b: b.replace("\ndescription: ", "\ndescription: " + "x y\n  " * 150_000, 1)),
     ),
     Case("workshop", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["process", str(c.devices), "/dev/zero"]),
@@ -318,8 +318,8 @@ WORKSHOP = [
 # --------------------------------------------------------------------------------------- robot
 def _robot(text: Callable[[str], str] | None = None, raw: bytes | None = None):
     def build(c: Ctx) -> list[str]:
+        from aimmcal.io.robot_file import robot_to_dict
         from aimmcal.kinematics.presets import kuka_kr500
-        from aimmcal.kinematics.robot_file import robot_to_dict
 
         p = c.tmp / "robot.yaml"
         base = _dump(robot_to_dict(kuka_kr500()))
@@ -344,12 +344,14 @@ ROBOT = [
         _robot(lambda b: re.sub(r"\n(\s*)d: ", r"\n\1d: 1\n\1d: ", b, count=1)),
     ),
     Case("robot", "duplicate top-level key", "refuse", r"duplicate key 'name'", _robot(lambda b: b + "name: other\n")),
-    Case("robot", "base without x", "refuse", r"robot\.yaml: base", _robot(lambda b: re.sub(r"base: \{x: [^,]+, ", "base: {", b))),
+    Case(
+        "robot", "base without x", "refuse", r"robot\.yaml:\d+: base", _robot(lambda b: re.sub(r"base: \{x: [^,]+, ", "base: {", b))
+    ),
     Case(
         "robot",
         "tool without z",
         "refuse",
-        r"robot\.yaml: tool",
+        r"robot\.yaml:\d+: tool",
         _robot(lambda b: re.sub(r", z: [^,}]+\}\njoints", "}\njoints", b)),
     ),
     Case(
@@ -367,21 +369,21 @@ ROBOT = [
         "robot",
         "1000 joints",
         "refuse",
-        r"robot\.yaml: joints",
+        r"robot\.yaml:\d+: joints",
         _robot(lambda b: b.split("joints:")[0] + "joints:\n" + "  - {theta: 0, d: 1, a: 1, alpha: 0, limits: [-1, 1]}\n" * 1000),
     ),
     Case(
         "robot",
         "d 1e308",
         "refuse",
-        r"robot\.yaml: joints\[0\]\.d",
+        r"robot\.yaml:\d+: joints\[0\]\.d",
         _robot(lambda b: re.sub(r"\bd: [-0-9.]+", "d: 1.0e+308", b, count=1)),
     ),
     Case(
         "robot",
         "limits +-1e308",
         "refuse",
-        r"robot\.yaml: joints\[0\]\.limits",
+        r"robot\.yaml:\d+: joints\[0\]\.limits",
         _robot(lambda b: re.sub(r"limits: \[[^\]]+\]", "limits: [-1.0e+308, 1.0e+308]", b, count=1)),
     ),
     Case("robot", "/dev/zero", "refuse", r"/dev/zero", lambda c: ["calibrate", "--robot", "/dev/zero", "--data", str(c.data)]),

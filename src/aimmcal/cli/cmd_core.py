@@ -322,8 +322,8 @@ def simulate_command(
     """Write a measurement CSV of a simulated robot (what a TCP measuring device would report)."""
     from aimmcal.identification.data import Measurements
     from aimmcal.io.measurements import write_measurements
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.kinematics.presets import kuka_kr500_paper_truth
-    from aimmcal.kinematics.robot_file import load_robot
     from aimmcal.kinematics.sampling import sample_configurations
     from aimmcal.simulation.tcp import measure_tcp
 
@@ -349,8 +349,8 @@ def simulate_command(
     )
     q_out = m.q
     if joint_values == "controller":
+        from aimmcal.io.robot_info import load_robot_info
         from aimmcal.kinematics.controller import to_controller
-        from aimmcal.kinematics.robot_info import load_robot_info
 
         q_out = to_controller(load_robot_info(robot, controller_calibration).controller, m.q)
     m = Measurements(q=q_out, p_world=m.p_world, R_world=m.R_world, source=out_path)

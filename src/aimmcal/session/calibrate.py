@@ -167,8 +167,8 @@ def write_calibrated_files(run, info, request: CalibrateRequest) -> tuple[tuple[
     """The calibrated robot (YAML with the robot file's extras, URDF), its base pose and the validation plot
     into ``--out``: all four files, or none. Returns the paths and what the URDF cannot carry."""
     from aimmcal.io.outdir import files_into
+    from aimmcal.io.robot_info import save_robot_with_info
     from aimmcal.io.urdf import save_base_pose, save_urdf, urdf_omissions
-    from aimmcal.kinematics.robot_info import save_robot_with_info
     from aimmcal.report.plots import plot_errors_per_pose
 
     r, nominal, d = run.result, info.model, Path(request.out_dir)
@@ -194,7 +194,7 @@ def calibrate(
     from aimmcal.identification.pipeline import calibrate as identify
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.outdir import check_outputs
-    from aimmcal.kinematics.robot_info import load_robot_info
+    from aimmcal.io.robot_info import load_robot_info
 
     check_outputs(request.out_dir, request.json_path)  # the path rule is the caller's (the command line's)
     info = load_robot_info(request.robot, request.controller_calibration)

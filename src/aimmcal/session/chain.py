@@ -244,8 +244,8 @@ def write_chain_files(res, infos, request: ChainRequest) -> tuple[Path, ...]:
     """Both calibrated arms (YAML with their robot files' extras, URDF) and the connector into ``--out``."""
     from aimmcal.io.chain_files import save_connector
     from aimmcal.io.outdir import files_into
+    from aimmcal.io.robot_info import save_robot_with_info
     from aimmcal.io.urdf import save_urdf
-    from aimmcal.kinematics.robot_info import save_robot_with_info
 
     d = Path(request.out_dir)
     a1, a2 = res.chain.calibrated_arms()
@@ -267,7 +267,7 @@ def calibrate_chain(
     """Run ``aimmcal calibrate-chain`` (module docs); ``busy(text)``: a context manager shown while the loop is identified."""
     from aimmcal.identification.chain import identify_chain, loop_errors
     from aimmcal.io.atomic import atomic_write_text
-    from aimmcal.kinematics.robot_info import load_robot_info
+    from aimmcal.io.robot_info import load_robot_info
 
     _check(request)
     infos = [load_robot_info(r) for r in request.robots]

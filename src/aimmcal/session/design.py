@@ -123,7 +123,7 @@ def design(request: DesignRequest) -> DesignSession:
     from aimmcal.design import design_poses
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.joints import write_joint_csv
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
 
     crit, noise = _check(request)
     model = load_robot(request.robot, request.controller_calibration)

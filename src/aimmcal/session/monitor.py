@@ -185,7 +185,7 @@ def write_folder(req: MonitorRequest, doc: dict, plots: dict, final) -> dict:
 
     from aimmcal.io.atomic import atomic_write_text, with_path
     from aimmcal.io.outdir import publish, stage_folder
-    from aimmcal.kinematics.robot_file import save_robot
+    from aimmcal.io.robot_file import save_robot
 
     matplotlib.use("Agg")
     out = Path(req.out_dir)
@@ -256,7 +256,7 @@ def simulated(req: MonitorRequest, options: MonitorOptions, progress: Callable |
 def recorded(req: MonitorRequest, options: MonitorOptions):
     """A recorded check file against ``--robot``: (document, plots, measurements, the final model)."""
     from aimmcal.io.checks import read_checks
-    from aimmcal.kinematics.robot_file import load_robot
+    from aimmcal.io.robot_file import load_robot
     from aimmcal.report.monitor import plot_checks
     from aimmcal.workflow.monitor import monitor_document, monitor_recorded
 

@@ -76,7 +76,7 @@ def _check(request: PaperRequest) -> None:
 def write_paper_files(exp, request: PaperRequest) -> tuple[Path, ...]:
     """The Fig. 15 plot (validation errors before/after per method) and a calibrated robot file per method."""
     from aimmcal.io.outdir import files_into
-    from aimmcal.kinematics.robot_file import save_robot
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.report.plots import plot_errors_per_pose
 
     d = Path(request.out_dir)

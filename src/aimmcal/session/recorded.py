@@ -109,8 +109,8 @@ def process_document(rec, ws, devices: str, verdicts: tuple) -> dict:
 def write_robot_files(rec, ws, folder: str, devices: str) -> tuple[Path, ...]:
     """The calibrated robot (YAML, URDF) and base pose of ``rec`` into ``folder``: all three files, or none."""
     from aimmcal.io.outdir import files_into
+    from aimmcal.io.robot_file import save_robot
     from aimmcal.io.urdf import save_base_pose, save_urdf
-    from aimmcal.kinematics.robot_file import save_robot
 
     r = rec.result
     d = Path(folder)
