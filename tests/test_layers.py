@@ -1,4 +1,4 @@
-"""The package-level import graph of ``src/aimmcal``: no cycle through ``io`` or ``kinematics``.
+"""The package-level import graph of ``src/aimmcal``: no cycle between packages, the layers' rules.
 
 The graph is read from the source with :mod:`ast` (every ``import`` / ``from … import`` of every
 module, including the ones inside functions), one node per sub-package or top-level module of
@@ -13,8 +13,11 @@ from pathlib import Path
 import aimmcal
 
 ROOT = Path(aimmcal.__file__).parent
-#: Packages that must lie on no cycle (the lead tightens this to every package).
-ACYCLIC = ("io", "kinematics")
+#: Below the command line, only these import ``report`` (tables, figures, the HTML report).
+REPORT_USERS = {"session", "cli", "experiments", "study"}
+#: Only these import the truth's wing ``simulation`` (the session of a simulated run, experiments and
+#: studies, which are simulations by definition, and ``cell.simulated``, the twin as a cell).
+SIMULATION_USERS = {"session", "cli", "experiments", "study", "cell"}
 
 
 def _package(path: Path) -> str:
@@ -86,10 +89,20 @@ def test_cycle_finder_on_a_toy_graph():
     assert cycles_through(graph, "d") == []
 
 
-def test_no_cycle_through_io_or_kinematics():
+def test_no_cycle_between_packages():
     graph = import_graph()
-    bad = {p: [" -> ".join(c) for c in cycles_through(graph, p)] for p in ACYCLIC}
-    assert bad == {p: [] for p in ACYCLIC}
+    bad = {p: [" -> ".join(c) for c in cycles_through(graph, p)] for p in graph}
+    assert bad == {p: [] for p in graph}
+
+
+def test_report_is_imported_only_from_the_edges():
+    graph = import_graph()
+    assert {p for p, deps in graph.items() if "report" in deps} <= REPORT_USERS
+
+
+def test_simulation_is_imported_only_where_a_truth_belongs():
+    graph = import_graph()
+    assert {p for p, deps in graph.items() if "simulation" in deps} <= SIMULATION_USERS
 
 
 def test_kinematics_imports_no_file_layer():

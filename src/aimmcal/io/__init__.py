@@ -1,1 +1,54 @@
-"""File formats: robot files, measurement CSVs, results; atomic writing."""
+"""Files: the six formats declared once (:mod:`~aimmcal.io.formats`, validated by :mod:`~aimmcal.io.schema`),
+their readers and writers, controller files, URDF, the run store, and the leaf helpers every file
+reader stands on (atomic writes, bounded text, the strict YAML reader, output folders, the path rule).
+"""
+
+from aimmcal._face import lazy_face
+
+__all__, __getattr__, __dir__ = lazy_face(
+    __name__,
+    {
+        "load_robot": "robot_file",
+        "save_robot": "robot_file",
+        "robot_from_dict": "robot_file",
+        "robot_to_dict": "robot_file",
+        "load_robot_info": "robot_info",
+        "save_robot_with_info": "robot_info",
+        "RobotInfo": "robot_info",
+        "read_measurements": "measurements",
+        "write_measurements": "measurements",
+        "MeasurementFile": "measurements",
+        "read_checks": "checks",
+        "write_checks": "checks",
+        "read_point_table": "point_table",
+        "PointTable": "point_table",
+        "read_chain_csv": "chain_files",
+        "read_ur_chain_measurement": "chain_files",
+        "read_calibration_conf": "ur_calibration",
+        "write_calibration_conf": "ur_calibration",
+        "krl_frame_text": "controller_frames",
+        "parse_krl_frame": "controller_frames",
+        "save_urdf": "urdf",
+        "load_base_pose": "urdf",
+        "save_base_pose": "urdf",
+        "read_program": "programs",
+        "Field": "schema",
+        "Schema": "schema",
+        "validate": "schema",
+        "WORKSHOP": "formats",
+        "ROBOT": "formats",
+        "MEASUREMENTS": "formats",
+        "CHECKS": "formats",
+        "CAMERAS": "formats",
+        "STUDY": "formats",
+        "RunStore": "store",
+        "RunRecord": "store",
+        "atomic_write_text": "atomic",
+        "load_yaml": "yaml_io",
+        "read_text": "text",
+        "finite_number": "values",
+        "check_paths": "paths",
+        "check_output_folder": "outdir",
+        "publish": "outdir",
+    },
+)

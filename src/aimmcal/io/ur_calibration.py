@@ -60,6 +60,7 @@ from aimmcal.io.atomic import atomic_write_text
 from aimmcal.io.text import read_text
 from aimmcal.kinematics.model import KinematicModel
 from aimmcal.kinematics.presets import UR_DH_M, UR_LIMITS, universal_robot, ur_dh_table
+from aimmcal.result import Result
 from aimmcal.transforms import Array, homogeneous, invert
 
 #: The delta keys of ``[mounting]``, in the file's order (m for a, d; rad for θ, α).
@@ -567,7 +568,7 @@ def load_robot_with_calibration(
 
 # ------------------------------------------------------------------------------------ export
 @dataclass(frozen=True, eq=False)
-class URCalibrationExport:
+class URCalibrationExport(Result):
     """A model's arm in UR's terms (see :func:`ur_calibration_from_model`).
 
     Attributes
