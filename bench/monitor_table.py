@@ -41,9 +41,15 @@ def run(seeds: list[int], out_path: str, hours: float, checks_per_hour: int) -> 
             t_cal = time.perf_counter() - t0
             for kind, K in SHIFTS:
                 s = run_shift(
-                    fork_twin(twin), cal, seed, hours=hours, checks_per_hour=checks_per_hour, drift=kind,
-                    drift_K=K or DRIFT_K, calibration_s=t_cal,
-                )  # fmt: skip
+                    fork_twin(twin),
+                    cal,
+                    seed,
+                    hours=hours,
+                    checks_per_hour=checks_per_hour,
+                    drift=kind,
+                    drift_K=K or DRIFT_K,
+                    calibration_s=t_cal,
+                )
                 d = shift_document(s, seed=seed)
                 d.pop("series", None)
                 d["tracking"] = {k: v for k, v in d["tracking"].items() if not isinstance(v, list)}
@@ -64,14 +70,19 @@ def summarise(rows: list[dict]) -> dict:
         after = [a for a in d["alarms_h"] if a >= on]
         first = after[0] if after else None
         row = {
-            "seed": r["seed"], "onset_h": on, "effect_2x_h": e2x, "first_alarm_after_onset_h": first,
+            "seed": r["seed"],
+            "onset_h": on,
+            "effect_2x_h": e2x,
+            "first_alarm_after_onset_h": first,
             "alarms_before_onset": sum(a < on for a in d["alarms_h"]),
             "delay_h": None if (e2x is None or first is None) else first - e2x,
             "detected": None if e2x is None else (first is not None and first <= e2x + 1.0),
-            "with_mm": d["tracking"]["with_update_mean_mm"], "without_mm": d["tracking"]["without_update_mean_mm"],
+            "with_mm": d["tracking"]["with_update_mean_mm"],
+            "without_mm": d["tracking"]["without_update_mean_mm"],
             "none_with_mm": None if base is None else base["tracking"]["with_update_mean_mm"],
-            "calibration_mm": d["drift"]["calibration_error_mm"], "effect_end_mm": d["drift"]["effect_end_mm"],
-        }  # fmt: skip
+            "calibration_mm": d["drift"]["calibration_error_mm"],
+            "effect_end_mm": d["drift"]["effect_end_mm"],
+        }
         row["ratio"] = None if base is None else row["with_mm"] / row["none_with_mm"]
         out.setdefault(f"{r['kind']} {r['K']:g} K", []).append(row)
     return out
@@ -108,8 +119,10 @@ def table(path: str) -> None:
             )
         ev = [r for r in rs if r["detected"] is not None]
         ratios = [r["ratio"] for r in rs if r["ratio"] is not None]
-        print(f"\nevents {len(ev)} of {len(rs)}; detected within 1 h {sum(r['detected'] for r in ev)} of {len(ev)}; "
-              f"tracking ratio max {max(ratios):.3f} (mean {sum(ratios) / len(ratios):.3f})")  # fmt: skip
+        print(
+            f"\nevents {len(ev)} of {len(rs)}; detected within 1 h {sum(r['detected'] for r in ev)} of {len(ev)}; "
+            f"tracking ratio max {max(ratios):.3f} (mean {sum(ratios) / len(ratios):.3f})"
+        )
 
 
 def main(argv=None) -> None:

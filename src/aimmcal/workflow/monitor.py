@@ -92,7 +92,7 @@ from aimmcal.workflow.variance import rescaled
 
 #: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
 STEEL_EXPANSION_PER_K = 11.5e-6
-#: False alarms per check without drift the test may state (issue 11's budget).
+#: False alarms per check without drift the test may state (the monitor's goal, docs/monitor.md).
 FALSE_ALARM_BUDGET = 0.02
 
 
