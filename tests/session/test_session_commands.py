@@ -41,7 +41,9 @@ def test_calibrate_without_the_command_line_gives_the_command_s_document(measure
     assert json.loads(json.dumps(session.document)) == json.loads((tmp_path / "c.json").read_text())
     assert _tree(tmp_path / "api") == _tree(tmp_path / "cli") == sorted(p.name for p in session.files)
     assert busy == ["identifying kuka-kr500 from 60 poses …"]
-    assert session.success and session.status == session.document["status"]
+    fit = session.calibration.result
+    assert session.success and session.status == fit.status == "converged"
+    assert session.document["status"] == fit.solver_status  # the results document keeps the solver's code
 
 
 def test_calibrate_refuses_a_joint_that_does_not_exist(measurements, tmp_path):

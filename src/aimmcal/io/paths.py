@@ -238,18 +238,9 @@ def check_paths(
     DataError
         The first problem found, naming the user's path.
     """
-    ins = _given(inputs)
-    in_dirs = _given(input_folders)
-    outs = _given(outputs)
-    dirs = _given(folders)
-    replaced = _given(replaced_folders)
-    store: tuple[Path, str] | None = None
-    if not no_db:
-        if db is None:
-            from aimmcal.io.store import default_db_path
-
-            db = default_db_path()
-        store = (Path(db), os.fspath(db))
+    ins, in_dirs, outs = _given(inputs), _given(input_folders), _given(outputs)
+    dirs, replaced = _given(folders), _given(replaced_folders)
+    store = None if no_db else _store_path(db)
     for p, _ in ins:
         check_input_file(p)
     for p, _ in in_dirs:
@@ -262,7 +253,24 @@ def check_paths(
         _check_output_folder(p, user, replace=False)
     for p, user in replaced:
         _check_output_folder(p, user, replace=True, force=force)
-    # identities: an output must be none of the inputs, the store or another output
+    _check_output_identities(ins, store, outs)
+    _check_folders(in_dirs + ins + ([store] if store is not None else []), outs, dirs, replaced)
+
+
+Named = list[tuple[Path, str]]
+
+
+def _store_path(db: PathLike | None) -> tuple[Path, str]:
+    """The run store's path (the default one when ``db`` is None) with its spelling for messages."""
+    if db is None:
+        from aimmcal.io.store import default_db_path
+
+        db = default_db_path()
+    return Path(db), os.fspath(db)
+
+
+def _check_output_identities(ins: Named, store: tuple[Path, str] | None, outs: Named) -> None:
+    """An output is none of the inputs, the store or another output (same file, by identity)."""
     named: list[tuple[tuple, str, str]] = []
     for p, user in ins:
         if _stat(p, user) is not None:
@@ -276,12 +284,16 @@ def check_paths(
                 same = "" if other_user == user else f" ({other_user})"
                 raise DataError(f"is also {what}{same}: refusing to overwrite it", source=user)
         named.append((ident, user, "another output of this command"))
+
+
+def _check_folders(read: Named, outs: Named, dirs: Named, replaced: Named) -> None:
+    """No output file is an output folder; a folder replaced whole holds no input, store or output."""
     for p, user in dirs + replaced:
         for q, quser in outs:
             if os.path.realpath(q) == os.path.realpath(p):
                 raise DataError(f"is also the output folder {user}", source=quser)
     for p, user in replaced:
-        for q, quser in in_dirs + ins + ([store] if store is not None else []):
+        for q, quser in read:
             if _stat(q, quser) is not None and _inside(q, p):
                 raise DataError(
                     f"holds {quser}, an input or the run database: replacing the folder whole would delete it", source=user

@@ -480,14 +480,7 @@ class RunStore:
         workshop_yaml = _check_text(workshop_yaml, "workshop_yaml")
         message = _check_text(message, "message")
         seed = _check_seed(seed)
-        if not isinstance(results, Mapping):
-            raise DataError(f"expected a mapping (dict), got {type(results).__name__}", source="results")
-        for kind, m in (("measurements", measurements), ("outputs", outputs)):
-            if not isinstance(m, Mapping):
-                raise DataError(f"expected a mapping (dict), got {type(m).__name__}", source=kind)
-            for k in m:
-                if not isinstance(k, str) or not k:
-                    raise DataError(f"names must be non-empty strings, got {k!r}", source=kind)
+        _check_mappings(results, measurements, outputs)
         with self._write() as con:
             cur = con.execute(
                 "INSERT INTO runs (created_utc, status, seed, workshop_yaml, message, aimmcal_version,"
@@ -505,13 +498,7 @@ class RunStore:
                 ),
             )
             run_id = int(cur.lastrowid)
-            for name, value in measurements.items():
-                con.execute(
-                    "INSERT INTO measurements (run_id, name, dtype, shape, npy) VALUES (?, ?, ?, ?, ?)",
-                    (run_id, name, *_encode_array(name, value)),
-                )
-            for name, p in outputs.items():
-                con.execute("INSERT INTO outputs (run_id, name, path) VALUES (?, ?, ?)", (run_id, name, os.fspath(p)))
+            _insert_rows(con, run_id, measurements, outputs)
             # The results document is encoded last, inside the transaction: an unserialisable value
             # found here undoes the run, measurement and output rows written above.
             con.execute("UPDATE runs SET results_json = ? WHERE id = ?", (_encode_results(results), run_id))
@@ -628,3 +615,26 @@ class RunStore:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self.close()
+
+
+def _check_mappings(results: object, measurements: object, outputs: object) -> None:
+    """``results`` a mapping; ``measurements`` and ``outputs`` mappings keyed by non-empty strings."""
+    if not isinstance(results, Mapping):
+        raise DataError(f"expected a mapping (dict), got {type(results).__name__}", source="results")
+    for kind, m in (("measurements", measurements), ("outputs", outputs)):
+        if not isinstance(m, Mapping):
+            raise DataError(f"expected a mapping (dict), got {type(m).__name__}", source=kind)
+        for k in m:
+            if not isinstance(k, str) or not k:
+                raise DataError(f"names must be non-empty strings, got {k!r}", source=kind)
+
+
+def _insert_rows(con: sqlite3.Connection, run_id: int, measurements: Mapping, outputs: Mapping) -> None:
+    """A run's measurement arrays (``.npy`` bytes) and output paths, inside the caller's transaction."""
+    for name, value in measurements.items():
+        con.execute(
+            "INSERT INTO measurements (run_id, name, dtype, shape, npy) VALUES (?, ?, ?, ?, ?)",
+            (run_id, name, *_encode_array(name, value)),
+        )
+    for name, p in outputs.items():
+        con.execute("INSERT INTO outputs (run_id, name, path) VALUES (?, ?, ?)", (run_id, name, os.fspath(p)))

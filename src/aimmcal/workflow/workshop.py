@@ -79,7 +79,11 @@ TASK_VOLUME = {"min": [1300.0, -1500.0, 100.0], "max": [2700.0, 1500.0, 1500.0]}
 
 
 def default_workshop_dict() -> dict[str, Any]:
-    """The built-in workshop as the content of a workshop file (mm, degrees)."""
+    """The built-in workshop as the content of a workshop file (mm, degrees).
+
+    Longer than 80 lines because it is a table: the paper's set-up written out as the file's content
+    (hall, stations, trackers, cameras, workstations), one entry per line.
+    """
     # Workstation 1 puts the base where the paper's Table 2 says the IR array located it.
     base1 = _pose([3497.934, 4302.207, 520.342], [0, 0, 35])
     mount = translation([400.0, 0.0, 520.342])
