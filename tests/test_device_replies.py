@@ -38,7 +38,7 @@ def test_tracker_distances_carry_no_sigma_and_take_the_stated_one(rng):
 def test_a_workshop_states_a_positive_tracker_sigma():
     d = copy.deepcopy(default_workshop_dict())
     d["network"]["distance_noise_um"] = 0.0
-    with pytest.raises(DataError, match=r"network: distance_noise_um: the device's stated σ must be > 0"):
+    with pytest.raises(DataError, match=r"ws.yaml: network.distance_noise_um: expected a value in \(0, 10000\] µm, got 0.0"):
         workshop_from_dict(d, "ws.yaml")
 
 

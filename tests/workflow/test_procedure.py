@@ -212,13 +212,13 @@ def test_workshop_file_sets_the_designed_plan(tmp_path):
     ws = workshop_from_dict(d, "ws.yaml")
     assert (ws.plan, ws.plan_budget, ws.measurement_target_mm) == ("designed", 40, 0.05)
     d["procedure"]["plan"] = "best"
-    with pytest.raises(DataError, match="ws.yaml: procedure: plan: expected all or designed, got 'best'"):
+    with pytest.raises(DataError, match="ws.yaml: procedure.plan: expected one of all, designed, got 'best'"):
         workshop_from_dict(d, "ws.yaml")
     d["procedure"].update(plan="designed", budget=0)
     with pytest.raises(DataError, match="budget: expected an integer from 1 to 10000, got 0"):
         workshop_from_dict(d, "ws.yaml")
     d["procedure"].update(budget=10, measurement_target_mm=-1)
-    with pytest.raises(DataError, match="measurement_target_mm: must be > 0"):
+    with pytest.raises(DataError, match="ws.yaml: procedure.measurement_target_mm: expected a value > 0 mm, got -1"):
         workshop_from_dict(d, "ws.yaml")
 
 

@@ -235,7 +235,9 @@ def _check_number(f: Field, v: Any, where: str) -> Any:
     lo, hi = f.range or (None, None)
     low_ok = lo is None or (v > lo if f.range_open else v >= lo)
     if not (low_ok and (hi is None or v <= hi)):
-        raise DataError(f"expected a value in {f.range_text()}{' ' + f.unit if f.unit else ''}, got {v!r}", source=where)
+        bound = f.range_text()
+        bound = f"in {bound}" if bound.startswith("(") or "…" in bound else bound
+        raise DataError(f"expected a value {bound}{' ' + f.unit if f.unit else ''}, got {v!r}", source=where)
     return v
 
 
