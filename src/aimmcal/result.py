@@ -33,7 +33,7 @@ from typing import Self
 
 from .errors import AimmcalError, IdentificationError
 
-__all__ = ["Result"]
+__all__ = ["Completed", "Result"]
 
 
 class Result:
@@ -59,3 +59,20 @@ class Result:
             return self
         text = self.message or self.status
         raise error(f"{source}: {text}" if source else text)
+
+
+class Completed(Result):
+    """Base of the result of a step that raises when it fails: ``success`` is always True, ``status`` ``"ok"``.
+
+    Subclasses give :attr:`message` (a field or a property).
+    """
+
+    __slots__ = ()
+
+    @property
+    def success(self) -> bool:
+        return True
+
+    @property
+    def status(self) -> str:
+        return "ok"

@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aimmcal.errors import DataError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 
 __all__ = ["DesignRequest", "DesignSession", "design", "pool_limits"]
 
@@ -41,7 +41,7 @@ class DesignRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class DesignSession(Result):
+class DesignSession(Completed):
     """What :func:`design` did: the checked ``criterion``, the ``model``, the design ``summary``
     (:class:`aimmcal.design.DesignSummary`), the measurement σ ``noise_mm`` and the ``document`` (``--json``)."""
 
@@ -50,14 +50,6 @@ class DesignSession(Result):
     summary: object
     noise_mm: float
     document: dict
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from aimmcal.errors import DataError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 
 __all__ = ["PAPER_FILES", "PaperRequest", "PaperSession", "paper"]
 
@@ -41,21 +41,13 @@ class PaperRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class PaperSession(Result):
+class PaperSession(Completed):
     """What :func:`paper` did: the ``experiment`` (:class:`aimmcal.experiments.paper.PaperExperiment`), its
     summary ``document`` and the ``files`` written into ``--out``."""
 
     experiment: object
     document: dict
     files: tuple[Path, ...]
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aimmcal.errors import AimmcalError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 from aimmcal.session.gate import plausibility_gate
 
 __all__ = ["ProcessRequest", "ProcessSession", "process", "process_document"]
@@ -40,7 +40,7 @@ class ProcessRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class ProcessSession(Result):
+class ProcessSession(Completed):
     """What :func:`process` did: the ``recorded`` run (:class:`~aimmcal.workflow.recorded.RecordedRun`),
     its ``workshop``, the plausibility ``verdicts`` (first workstation, then the second's base), the
     results ``document`` and the ``files`` written into ``--out`` (none without it)."""
@@ -50,14 +50,6 @@ class ProcessSession(Result):
     verdicts: tuple
     document: dict
     files: tuple[Path, ...]
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:

@@ -29,7 +29,7 @@ import numpy as np
 
 from aimmcal.errors import AimmcalError
 from aimmcal.io.atomic import atomic_write_text
-from aimmcal.result import Result
+from aimmcal.result import Completed
 from aimmcal.session.gate import plausibility_gate
 from aimmcal.session.recording import open_store, publish_staged, read_workshop_text, record_failure, run_measurements
 
@@ -70,7 +70,7 @@ class RunRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class RunSession(Result):
+class RunSession(Completed):
     """What :func:`run` did: the procedure's ``run`` (an :class:`~aimmcal.workflow.online.OnlineRun`), its
     results ``document`` (``results.json``), the published ``out_dir`` and ``files`` (name → absolute path),
     the store's ``run_id`` and ``store_path`` (None without a store), the ``seed`` used, the plausibility
@@ -85,14 +85,6 @@ class RunSession(Result):
     store_path: Path | None
     seed: int
     measured: bool
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:
