@@ -33,7 +33,7 @@ from typing import Self
 
 from .errors import AimmcalError, IdentificationError
 
-__all__ = ["Completed", "Result"]
+__all__ = ["Completed", "Result", "Solved"]
 
 
 class Result:
@@ -76,3 +76,23 @@ class Completed(Result):
     @property
     def status(self) -> str:
         return "ok"
+
+
+class Solved(Result):
+    """Base of the result of an iterative solver with an integer ``solver_status`` (MINPACK / scipy's
+    ``least_squares`` convention: > 0 converged): ``success`` and ``status`` follow from it.
+
+    Subclasses give the ``solver_status`` field and :attr:`message`.
+    """
+
+    __slots__ = ()
+
+    solver_status: int
+
+    @property
+    def success(self) -> bool:
+        return self.solver_status > 0
+
+    @property
+    def status(self) -> str:
+        return "converged" if self.success else "not_converged"

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import leastsq
 
-from aimmcal.result import Result
+from aimmcal.result import Solved
 from aimmcal.transforms import Array
 
 #: MINPACK's ``info`` to ``least_squares``' ``status`` (scipy's FROM_MINPACK_TO_COMMON; like it, no entry
@@ -36,7 +36,7 @@ _MESSAGES = {
 
 
 @dataclass(frozen=True)
-class LMResult(Result):
+class LMResult(Solved):
     """What the callers read of ``least_squares``' result.
 
     ``solver_status`` is ``least_squares``' integer status (> 0 converged, 0 evaluation budget
@@ -48,14 +48,6 @@ class LMResult(Result):
     solver_status: int
     nfev: int
     message: str
-
-    @property
-    def success(self) -> bool:
-        return self.solver_status > 0
-
-    @property
-    def status(self) -> str:
-        return "converged" if self.success else "not_converged"
 
 
 def lm(

@@ -19,7 +19,7 @@ from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError, IdentificationError
 from aimmcal.metrology.uncertain import JointPointCovariance, PointSet, UncertainPose, _exp, _whitening, left_jacobian_so3
 from aimmcal.registration import fit_rigid
-from aimmcal.result import Result
+from aimmcal.result import Solved
 from aimmcal.transforms import Array, apply, homogeneous, invert, skew
 
 __all__ = ["StationAdjustment", "adjust_stations"]
@@ -29,7 +29,7 @@ _SINGULAR_CONDITION = 1e15
 
 
 @dataclass(frozen=True)
-class StationAdjustment(Result):
+class StationAdjustment(Solved):
     """Result of :func:`adjust_stations`: all stations and points in the reference frame.
 
     Attributes
@@ -74,14 +74,6 @@ class StationAdjustment(Result):
     solver_status: int
     message: str
     _station_factor: Array = field(repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.solver_status > 0
-
-    @property
-    def status(self) -> str:
-        return "converged" if self.success else "not_converged"
 
     @property
     def covariance(self) -> Array:

@@ -54,7 +54,7 @@ from aimmcal.metrology.precision import NetworkPrecision, network_precision
 from aimmcal.metrology.precision import _reduced_information as _reduced_information
 from aimmcal.metrology.precision import _tracker_sigma_from_information as _tracker_sigma_from_information
 from aimmcal.metrology.uncertain import JointPointCovariance
-from aimmcal.result import Result
+from aimmcal.result import Solved
 from aimmcal.transforms import Array, apply
 
 __all__ = [
@@ -175,7 +175,7 @@ def _planarity(S: Array) -> float:
 
 
 @dataclass(frozen=True)
-class NetworkSolution(Result):
+class NetworkSolution(Solved):
     """Result of :func:`self_calibrate`: one observation station in its gauge frame.
 
     Attributes
@@ -228,14 +228,6 @@ class NetworkSolution(Result):
     solver_status: int
     message: str
     _gain: Array = field(repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.solver_status > 0
-
-    @property
-    def status(self) -> str:
-        return "converged" if self.success else "not_converged"
 
     def point_index(self, point_ids: ArrayLike) -> IntArray:
         """Indices of the given point ids; unknown ids raise DataError."""

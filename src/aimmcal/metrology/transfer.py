@@ -33,7 +33,7 @@ from aimmcal.metrology.uncertain import (
     match_ids,
 )
 from aimmcal.registration import fit_rigid
-from aimmcal.result import Result
+from aimmcal.result import Solved
 from aimmcal.transforms import Array, apply, check_transform, homogeneous, skew
 
 __all__ = [
@@ -52,7 +52,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class StationTransfer(Result):
+class StationTransfer(Solved):
     """Result of :func:`station_transfer`.
 
     Attributes
@@ -87,14 +87,6 @@ class StationTransfer(Result):
     nfev: int
     solver_status: int
     message: str
-
-    @property
-    def success(self) -> bool:
-        return self.solver_status > 0
-
-    @property
-    def status(self) -> str:
-        return "converged" if self.success else "not_converged"
 
     @property
     def T_a_b(self) -> Array:
