@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import click
 import numpy as np
 
 from aimmcal.cli._app import cli
 from aimmcal.cli._bounds import bounded
-from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.outdir import check_outputs
 
 
 def iso9283_table(result, *, title: str):
@@ -47,35 +42,20 @@ def iso9283_table(result, *, title: str):
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the figures as JSON.")
 def iso9283_command(robot, data_path, json_path) -> None:
     """ISO 9283 pose accuracy AP and repeatability RP (positions; orientations with r11..r33)."""
-    from aimmcal.io.measurements import read_measurements
     from aimmcal.io.paths import check_paths
-    from aimmcal.io.robot_file import load_robot
-    from aimmcal.iso9283 import STANDARD_CYCLES, iso9283_from_measurements
+    from aimmcal.iso9283 import STANDARD_CYCLES
     from aimmcal.report.tables import console
+    from aimmcal.session.iso import ISO9283Request, iso9283
 
     check_paths(inputs=[robot, data_path], outputs=[json_path])
-    check_outputs(None, json_path)
-    model = load_robot(robot)
-    f = read_measurements(data_path, model, extra_columns=("pose", "cycle"))
-    res = iso9283_from_measurements(model, f.measurements, f.extra["pose"], f.extra["cycle"])
+    session = iso9283(ISO9283Request(robot=robot, data_path=data_path, json_path=json_path))
+    res = session.iso
     out = console()
-    out.print(iso9283_table(res, title=f"ISO 9283 — {res.cycles} cycles, robot {model.name}"))
-    if res.cycles < STANDARD_CYCLES:
+    out.print(iso9283_table(res, title=f"ISO 9283 — {res.cycles} cycles, robot {session.model.name}"))
+    if session.few_cycles:
         console(stderr=True).print(f"warning: {res.cycles} cycles; the standard asks for {STANDARD_CYCLES}")
     if json_path:
-        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": model.name, "data": str(data_path), "iso9283": res.to_dict()}
-        atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
         out.print(f"wrote {json_path}")
-
-
-def parse_grid(text: str) -> tuple[int, int, int]:
-    """``"5,5,3"`` -> ``(5, 5, 3)`` (DataError naming ``--grid``)."""
-    from aimmcal.errors import DataError
-
-    parts = [p.strip() for p in str(text).split(",")]
-    if len(parts) != 3 or any(not p.isdigit() or not 1 <= int(p) <= 50 for p in parts):
-        raise DataError(f"expected three integers 1..50 separated by commas, e.g. 5,5,3; got {text!r}", source="--grid")
-    return tuple(int(p) for p in parts)  # type: ignore[return-value]
 
 
 @cli.command("uncertainty-map")
@@ -114,50 +94,32 @@ def parse_grid(text: str) -> tuple[int, int, int]:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), help="Write the map's summary as JSON.")
 def uncertainty_map_command(robot, data_path, task_path, grid_text, draws, repeatability_urad, seed, out_dir, json_path) -> None:
     """Predicted TCP error over the task workspace, checked by a Monte Carlo of the whole fit."""
-    from aimmcal.errors import DataError
-    from aimmcal.identification.pipeline import calibrate
-    from aimmcal.io.joints import read_joint_csv
-    from aimmcal.io.measurements import read_measurements
     from aimmcal.io.paths import check_paths, into
-    from aimmcal.io.robot_file import load_robot
-    from aimmcal.report.maps import plot_uncertainty_map
     from aimmcal.report.tables import console
-    from aimmcal.uncertainty_map import uncertainty_map
+    from aimmcal.session.iso import UncertaintyMapRequest, uncertainty_map
 
     check_paths(inputs=[robot, data_path, task_path], folders=[out_dir], outputs=[json_path, *into(out_dir, "uncertainty_map.png")])
-    shape = parse_grid(grid_text)
-    if not np.isfinite(repeatability_urad) or repeatability_urad < 0:
-        raise DataError(f"must be a finite number >= 0, got {repeatability_urad}", source="--repeatability-urad")
-    check_outputs(out_dir, json_path)
-    nominal = load_robot(robot)
-    mf = read_measurements(data_path, nominal)
-    task_q = read_joint_csv(task_path, nominal) if task_path else None
-    rng = np.random.default_rng(seed)
-    err = console(stderr=True)
-    with err.status(f"calibrating and mapping ({draws} Monte Carlo refits) …"):
-        run = calibrate(nominal, mf.measurements, rng=rng, split=mf.split)
-        umap = uncertainty_map(
-            run.result,
-            run.calibration,
-            run.calibration.q if task_q is None else task_q,
-            rng,
-            shape=shape,
-            joint_sigma_rad=repeatability_urad * 1e-6,
-            draws=draws,
-        )
+    request = UncertaintyMapRequest(
+        robot=robot,
+        data_path=data_path,
+        task_path=task_path,
+        grid=grid_text,
+        draws=draws,
+        repeatability_urad=repeatability_urad,
+        seed=seed,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
+    session = uncertainty_map(request, busy=console(stderr=True).status)
     out = console()
-    d = umap.to_dict()
+    d = session.document["uncertainty_map"]
     out.print(
         f"uncertainty map: {d['points']} of {d['grid_points']} grid points reached; predicted mean "
         f"{d['predicted_mean_mm']:.4f} mm, max {d['predicted_max_mm']:.4f} mm (parameters alone "
         f"{d['parameter_only_mean_mm']:.4f} mm); Monte Carlo mean {d['monte_carlo_mean_mm']:.4f} mm over "
-        f"{d['monte_carlo_draws']} refits (ratio {d['monte_carlo_over_predicted']:.3f}), {umap.seconds:.1f} s"
+        f"{d['monte_carlo_draws']} refits (ratio {d['monte_carlo_over_predicted']:.3f}), {session.umap.seconds:.1f} s"
     )
-    if out_dir:
-        Path(out_dir).mkdir(parents=True, exist_ok=True)
-        plot_uncertainty_map(umap, Path(out_dir) / "uncertainty_map.png")
-        out.print(f"wrote {Path(out_dir) / 'uncertainty_map.png'}")
+    if session.figure is not None:
+        out.print(f"wrote {session.figure}")
     if json_path:
-        doc = {"units": {"length": "mm", "angle": "deg"}, "robot": nominal.name, "data": str(data_path), "uncertainty_map": d}
-        atomic_write_text(json_path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
         out.print(f"wrote {json_path}")
