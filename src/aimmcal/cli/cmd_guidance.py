@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import click
 
 from aimmcal.cli._app import experiment
@@ -62,36 +59,38 @@ def guidance_command(
     json_path: str | None,
 ) -> None:
     """Platform (IR array, cm) → marker (CCD, mm) → station (sensors, µm) over parking errors."""
-    import cv2
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
     from rich.table import Table
 
-    from aimmcal.experiments.guidance import run_guidance_experiment
-    from aimmcal.io.atomic import atomic_write_bytes, atomic_write_text
-    from aimmcal.io.outdir import check_outputs
     from aimmcal.io.paths import check_paths, into
+    from aimmcal.session.experiments import GuidanceRequest, guidance
 
     check_paths(folders=[out_dir], outputs=[json_path, *into(out_dir, "guidance_ccd_example.png")])
-    check_outputs(out_dir, json_path)
+    request = GuidanceRequest(
+        trials=trials,
+        seed=seed,
+        max_parking_mm=max_parking_mm,
+        max_yaw_deg=max_yaw_deg,
+        render_trials=render_trials,
+        rough_base=rough_base,
+        out_dir=out_dir,
+        json_path=json_path,
+    )
     err = Console(stderr=True, markup=False)
-    if not err.is_terminal:  # a bar shows nothing off a terminal: say what runs (it takes seconds)
-        err.file.write(f"guidance: {trials} trials ({render_trials} rendered) …\n")
-        err.file.flush()
     with Progress(
         TextColumn("guidance trials"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=err, transient=True
     ) as bar:
         task = bar.add_task("trials", total=trials)
-        exp = run_guidance_experiment(
-            trials=trials,
-            seed=seed,
-            max_parking_error_mm=max_parking_mm,
-            max_parking_yaw_deg=max_yaw_deg,
-            render_trials=render_trials,
-            rough_base=rough_base,
-            progress=lambda done, total: bar.update(task, completed=done),
-        )
-    s = exp.summary
+
+        def progress(done: int, total: int) -> None:
+            if done == 0 and not err.is_terminal:  # a bar shows nothing off a terminal: say what runs (it takes seconds)
+                err.file.write(f"guidance: {trials} trials ({render_trials} rendered) …\n")
+                err.file.flush()
+            bar.update(task, completed=done)
+
+        session = guidance(request, progress=progress)
+    exp, s = session.experiment, session.document
     out = Console(markup=False)
 
     def mm(d: dict, fmt: str = ".3f") -> str:
@@ -115,15 +114,9 @@ def guidance_command(
     t.add_row("success rate", f"{100 * s['success_rate']:.1f} %")
     out.print(t)
     out.print(f"station model: {s['station_model']}; outcomes: {s['status_counts']}")
-    if out_dir:
-        path = Path(out_dir) / "guidance_ccd_example.png"
-        if exp.example_image is not None:
-            ok, buf = cv2.imencode(".png", exp.example_image)
-            if ok:
-                atomic_write_bytes(path, buf.tobytes())
-                out.print(f"wrote {path}")
-        else:
-            out.print("no rendered trial: use --render-trials >= 1 for the example image")
+    for path in session.written:
+        out.print(f"wrote {path}")
+    if out_dir and exp.example_image is None:
+        out.print("no rendered trial: use --render-trials >= 1 for the example image")
     if json_path:
-        atomic_write_text(json_path, json.dumps(s, indent=2, allow_nan=True) + "\n")
         out.print(f"wrote {json_path}")

@@ -2,28 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
-import numpy as np
 
 from aimmcal.cli._app import experiment
 from aimmcal.cli._bounds import bounded
-from aimmcal.errors import DataError
-from aimmcal.io.atomic import atomic_write_text
-from aimmcal.io.outdir import check_outputs
 from aimmcal.io.paths import check_paths, into
-
-
-def _write_json(path: str | Path, doc: dict) -> None:
-    atomic_write_text(path, json.dumps(doc, indent=2, allow_nan=True) + "\n")
-
-
-def _positive(value: float, name: str) -> float:
-    if not (np.isfinite(value) and value > 0):
-        raise DataError(f"must be a finite number > 0, got {value}", source=name)
-    return value
 
 
 @experiment.command("network")
@@ -65,21 +50,19 @@ def network_command(
     from rich.console import Console
     from rich.table import Table
 
-    from aimmcal.experiments.network import plot_network_experiment, run_network_experiment
+    from aimmcal.session.experiments import NETWORK_FILES, NetworkRequest, network
 
-    check_paths(
-        folders=[out_dir],
-        outputs=[
-            json_path,
-            *into(out_dir, "fig12_common_point_errors.png", "common_points_A.csv", "common_points_B.csv", "distances.csv"),
-        ],
+    check_paths(folders=[out_dir], outputs=[json_path, *into(out_dir, *NETWORK_FILES)])
+    request = NetworkRequest(
+        seed=seed,
+        distance_noise_um=distance_noise_um,
+        n_points=n_points,
+        point_layout=point_layout,
+        out_dir=out_dir,
+        json_path=json_path,
     )
-    _positive(distance_noise_um, "--distance-noise-um")
-    check_outputs(out_dir, json_path)
-    exp = run_network_experiment(
-        seed=seed, distance_noise_um=distance_noise_um, n_points=n_points, n_register=n_points // 2, points=point_layout
-    )
-    s = exp.summary()
+    session = network(request)
+    exp, s = session.experiment, session.document
     out = Console(markup=False)
     t = Table(
         title=f"VI.A: stations A and B, {n_points} common points ({point_layout}), σ_d = {distance_noise_um:g} µm, seed {seed}"
@@ -106,19 +89,9 @@ def network_command(
     t.add_row("σ0 of self-calibration A / B", f"{s['sigma0_a']:.3f} / {s['sigma0_b']:.3f}", "")
     out.print(t)
     if out_dir:
-        from aimmcal.io.outdir import files_into
-        from aimmcal.metrology.files import save_distance_readings, save_point_set
-        from aimmcal.metrology.network import network_point_set
-
         d = Path(out_dir)
-        with files_into(d) as stage:  # all four files, or none
-            plot_network_experiment(exp, str(stage / "fig12_common_point_errors.png"))
-            save_point_set(stage / "common_points_A.csv", network_point_set(exp.solution_a, "A"))
-            save_point_set(stage / "common_points_B.csv", network_point_set(exp.solution_b, "B"))
-            save_distance_readings(stage / "distances.csv", {"A": exp.readings_a, "B": exp.readings_b})
         out.print(f"wrote {d / 'fig12_common_point_errors.png'}, distances.csv and common_points_A/B.csv in {d}")
     if json_path:
-        _write_json(json_path, s)
         out.print(f"wrote {json_path}")
 
 
@@ -150,16 +123,19 @@ def base_station_command(
     from rich.console import Console
     from rich.table import Table
 
-    from aimmcal.experiments.base_station import run_base_station_experiment
+    from aimmcal.session.experiments import BaseStationRequest, base_station
 
     check_paths(folders=[out_dir], outputs=[json_path, *into(out_dir, "base_station_tcp_errors.png")])
-    _positive(distance_noise_um, "--distance-noise-um")
-    _positive(sensor_noise_um, "--sensor-noise-um")
-    check_outputs(out_dir, json_path)
-    exp = run_base_station_experiment(
-        seed=seed, trials=trials, distance_noise_um=distance_noise_um, sensor_noise_um=sensor_noise_um
+    request = BaseStationRequest(
+        seed=seed,
+        trials=trials,
+        distance_noise_um=distance_noise_um,
+        sensor_noise_um=sensor_noise_um,
+        out_dir=out_dir,
+        json_path=json_path,
     )
-    s = exp.summary()
+    session = base_station(request)
+    s = session.document
     out = Console(markup=False)
     t = Table(
         title=f"Base-station chain, {trials} trials, σ_d = {distance_noise_um:g} µm, σ_sensor = {sensor_noise_um:g} µm, seed {seed}"
@@ -184,29 +160,7 @@ def base_station_command(
         t.add_row("  predicted 3D σ (mm)", f"{s[key + '_predicted_sigma3d_mm']:.4f}")
     t.add_row("all trials below 0.1 mm (paper's claim)", "yes" if s["below_0.1_mm"] else "NO")
     out.print(t)
-    if out_dir:
-        import io
-
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        from aimmcal.io.atomic import atomic_write_bytes
-
-        fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
-        ax.hist(exp.tcp_errors * 1e3, bins=30, alpha=0.7, label="TCP in world")
-        ax.hist(exp.station_term_errors * 1e3, bins=30, alpha=0.5, label="station-pose term")
-        ax.hist(exp.reading_term_errors * 1e3, bins=30, alpha=0.5, label="sensor-reading term")
-        ax.set_xlabel("3D error (µm)")
-        ax.set_ylabel("trials")
-        ax.legend()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
-        path = Path(out_dir) / "base_station_tcp_errors.png"
-        atomic_write_bytes(path, buf.getvalue())
+    for path in session.written:
         out.print(f"wrote {path}")
     if json_path:
-        _write_json(json_path, s)
         out.print(f"wrote {json_path}")
