@@ -15,6 +15,7 @@ from aimmcal.cli import main
 from aimmcal.errors import AimmcalError, DataError
 from aimmcal.session.compensate import CompensateRequest, compensate
 from aimmcal.session.experiments import (
+    NETWORK_FILES,
     BaseStationRequest,
     GuidanceRequest,
     NetworkRequest,
@@ -173,11 +174,7 @@ def test_compensate_refuses_krl_for_an_arm_without_kuka_axes(tmp_path, rng):
 def test_network_without_the_command_line_gives_the_command_s_document(tmp_path, capsys):
     session = network(NetworkRequest(n_points=16, out_dir=str(tmp_path / "api")))
     assert main(["experiment", "network", "--points", "16", "--json", str(tmp_path / "cli.json")]) == 0
-    assert (
-        session.success
-        and [p.name for p in session.written] == sorted(p.name for p in (tmp_path / "api").iterdir())[::-1][: len(session.written)]
-        or len(session.written) == 4
-    )
+    assert session.success and tuple(p.name for p in session.written) == NETWORK_FILES
     assert all(p.is_file() for p in session.written)
     _same(session.document, tmp_path / "cli.json")
 
