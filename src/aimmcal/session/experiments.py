@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from aimmcal.errors import DataError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 
 __all__ = [
     "BaseStationRequest",
@@ -35,21 +35,13 @@ NETWORK_FILES = ("fig12_common_point_errors.png", "common_points_A.csv", "common
 
 
 @dataclass(frozen=True, eq=False)
-class ExperimentSession(Result):
+class ExperimentSession(Completed):
     """What an experiment did: the ``experiment`` (the library's result), the ``document`` (``--json``)
     and the files written into ``--out`` (``written``; empty without ``--out``)."""
 
     experiment: object
     document: dict
     written: tuple[Path, ...] = ()
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aimmcal.errors import DataError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 
 __all__ = ["FORMATS", "ExportRequest", "ExportSession", "export"]
 
@@ -44,19 +44,11 @@ class ExportRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class ExportSession(Result):
+class ExportSession(Completed):
     """What :func:`export` did: the ``notes`` to print (one line each) and the ``document`` (``--json``)."""
 
     notes: tuple[str, ...]
     document: dict
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from aimmcal.errors import DataError
-from aimmcal.result import Result
+from aimmcal.result import Completed
 
 __all__ = [
     "ISO9283Request",
@@ -55,7 +55,7 @@ class ISO9283Request:
 
 
 @dataclass(frozen=True, eq=False)
-class ISO9283Session(Result):
+class ISO9283Session(Completed):
     """What :func:`iso9283` did: the ``model``, the figures ``iso`` (:class:`aimmcal.iso9283.ISO9283Result`),
     whether the file has fewer cycles than the standard asks for (``few_cycles``) and the ``document`` (``--json``)."""
 
@@ -63,14 +63,6 @@ class ISO9283Session(Result):
     iso: object
     few_cycles: bool
     document: dict
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:
@@ -125,21 +117,13 @@ class UncertaintyMapRequest:
 
 
 @dataclass(frozen=True, eq=False)
-class UncertaintyMapSession(Result):
+class UncertaintyMapSession(Completed):
     """What :func:`uncertainty_map` did: the map ``umap`` (:class:`aimmcal.uncertainty_map.UncertaintyMap`),
     the figure written (``figure``, or None without ``--out``) and the ``document`` (``--json``)."""
 
     umap: object
     figure: Path | None
     document: dict
-
-    @property
-    def success(self) -> bool:
-        return True  # a session that fails raises
-
-    @property
-    def status(self) -> str:
-        return "ok"
 
     @property
     def message(self) -> str:
