@@ -14,9 +14,9 @@ prints the result:
 | ``aimmcal experiment paper`` | :func:`aimmcal.session.paper.paper` | :class:`~aimmcal.session.paper.PaperSession` |
 | ``aimmcal monitor`` | :func:`aimmcal.session.monitor.monitor_session` | :class:`~aimmcal.session.monitor.MonitorSession` |
 | ``aimmcal export`` | :func:`aimmcal.session.export.export` | :class:`~aimmcal.session.export.ExportSession` |
-| ``aimmcal iso9283``, ``uncertainty-map`` | :func:`aimmcal.session.iso.iso9283`, :func:`~aimmcal.session.iso.uncertainty_map` | ``ISO9283Session``, ``UncertaintyMapSession`` |
+| ``aimmcal iso9283``, ``uncertainty-map`` | :mod:`aimmcal.session.iso` | ``ISO9283Session``, ``UncertaintyMapSession`` |
 | ``aimmcal compensate`` | :func:`aimmcal.session.compensate.compensate` | :class:`~aimmcal.session.compensate.CompensateSession` |
-| ``aimmcal experiment network``, ``base-station``, ``guidance`` | :mod:`aimmcal.session.experiments` | :class:`~aimmcal.session.experiments.ExperimentSession` |
+| ``aimmcal experiment network|base-station|guidance`` | :mod:`aimmcal.session.experiments` | ``ExperimentSession`` |
 
 A session owns what lies between the library and the files: the ``--out`` checks before any work
 (a user's files are never lost), the plausibility gate (:func:`plausibility_gate`), the scoring where
