@@ -28,8 +28,9 @@ def test_face_names_resolve(package):
     for name in mod.__all__:
         obj = getattr(mod, name)
         home = getattr(obj, "__module__", None)
-        if home is not None and not isinstance(obj, type(sys)):
-            assert home.startswith(package) or home.startswith("aimmcal."), f"{package}.{name} comes from {home}"
+        if callable(obj) and home is not None:
+            # a face shows its own package's API, not another package's names passed through
+            assert home.startswith(f"{package}."), f"{package}.{name} comes from {home}"
 
 
 def test_unknown_name_is_an_attribute_error():

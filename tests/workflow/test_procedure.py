@@ -226,7 +226,7 @@ def test_a_compliance_is_kept_only_when_identified_and_significant():
     """The rule the trial and the final fit both apply (|c| ≥ k σ_c, and identified at all)."""
     from types import SimpleNamespace
 
-    from aimmcal.workflow.online import _significant
+    from aimmcal.workflow.stages.identification import significant as _significant
 
     r = SimpleNamespace(
         free=("joint2.c", "joint4.c"), estimate=np.array([0.06, 1.4]), std_of=lambda n: {"joint2.c": 0.007, "joint4.c": 0.49}[n]

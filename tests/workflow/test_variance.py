@@ -6,7 +6,7 @@ import pytest
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import identify_joint
 from aimmcal.kinematics import kuka_kr500, kuka_kr500_paper_truth, sample_configurations, tcp_position
-from aimmcal.workflow.online import _block_diag
+from aimmcal.workflow.stages.weighting import block_diag as _block_diag
 from aimmcal.workflow.variance import weighted_fit
 
 

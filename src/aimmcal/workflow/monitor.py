@@ -13,7 +13,7 @@ The check's ``n`` measured TCP positions ``p`` (world, mm) against the current m
 ``r = p − f(x, q)``,   ``S = C_meas + C_arm + σ_m² I + J (P + Q) Jᵀ``,   ``T = rᵀ S⁻¹ r  ~  χ²(3n)``
 
 with ``C_meas`` the station measurement's covariance (station pose and geometry, sensor, target:
-:func:`aimmcal.workflow.online.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
+:func:`aimmcal.workflow.stages.weighting.covariance_components`), ``C_arm = σ_q² J_q J_qᵀ`` the arm's
 repeatability at that visit (``σ_q`` the calibration's estimate: prior × √θ_arm of its
 variance-component estimation), ``σ_m²`` the calibration's model inadequacy per axis (its held-out
 stations, :func:`calibration_inadequacy_mm2`: what the model leaves at the stations the checks
@@ -87,7 +87,9 @@ from aimmcal.result import Result
 from aimmcal.transforms import Array
 from aimmcal.workflow import online
 from aimmcal.workflow.devices import Devices
-from aimmcal.workflow.online import OnlineRun, StationMeasurement, _read_station, covariance_components
+from aimmcal.workflow.online import OnlineRun
+from aimmcal.workflow.stages.measurement import StationMeasurement, approach, read_station
+from aimmcal.workflow.stages.weighting import covariance_components, weighted_data
 from aimmcal.workflow.variance import rescaled
 
 #: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
@@ -292,14 +294,14 @@ def check_plan(run: OnlineRun) -> CheckPlan:
 
 def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
     """One check: the arm goes to each planned configuration (it was measurable at calibration) the
-    way the calibration reached it — through its pre-pose (:func:`aimmcal.workflow.online.approach`,
+    way the calibration reached it — through its pre-pose (:func:`aimmcal.workflow.stages.measurement.approach`,
     ``approach_deg`` of the calibration's options: every joint approaches from below, so the gears'
     lost motion sits on the side the calibration fitted) — and the station reads; devices only."""
     out = []
     approach_rad = float(np.deg2rad(run.options.approach_deg))
     for i in rows:
-        online.approach(devices, plan.q[i], approach_rad)
-        out.append(_read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
+        approach(devices, plan.q[i], approach_rad)
+        out.append(read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
     return out
 
 
@@ -594,7 +596,7 @@ def monitor_recorded(
 
 def calibration_data(run: online.OnlineRun) -> Measurements:
     """The calibration's measurements with the covariance its final fit used (``Σ θ_k C_k``)."""
-    data, comps = online._weighted_data(list(run.measurements), run.controller, run.options, "calibration")
+    data, comps = weighted_data(list(run.measurements), run.controller, run.options, "calibration")
     return rescaled(data, comps, run.variance.components) if comps else data
 
 

@@ -12,8 +12,6 @@ from aimmcal.workflow.devices import Devices
 from aimmcal.workflow.procedure import OnlineRun, Stage, StageLog, run_procedure
 from aimmcal.workflow.stages.acquisition import Progress, acquire
 from aimmcal.workflow.stages.evaluation import predicted_error_mm
-from aimmcal.workflow.stages.identification import compliance_joints as _compliance_joints  # noqa: F401 (the monitor and tests import it from here)
-from aimmcal.workflow.stages.identification import significant as _significant  # noqa: F401 (the monitor and tests import it from here)
 from aimmcal.workflow.stages.measurement import (
     FRAME_FLOOR_MM,
     FRAME_LEG_MM,
@@ -24,7 +22,6 @@ from aimmcal.workflow.stages.measurement import (
     frame_points,
     pre_pose,
 )
-from aimmcal.workflow.stages.measurement import read_station as _read_station  # noqa: F401 (the monitor and tests import it from here)
 from aimmcal.workflow.stages.options import (
     APPROACH_DEG,
     DEFAULT_ARM_REPEATABILITY_URAD,
@@ -33,9 +30,7 @@ from aimmcal.workflow.stages.options import (
     resolved_options,
 )
 from aimmcal.workflow.stages.planning import PLAN_COMPLIANCE, plan_configurations
-from aimmcal.workflow.stages.weighting import block_diag as _block_diag  # noqa: F401 (the monitor and tests import it from here)
 from aimmcal.workflow.stages.weighting import covariance_components, frame_components, to_measurements
-from aimmcal.workflow.stages.weighting import weighted_data as _weighted_data  # noqa: F401 (the monitor and tests import it from here)
 from aimmcal.workflow.task import check_task_volumes
 from aimmcal.workflow.workshop import Workshop
 
