@@ -1,8 +1,10 @@
 """The sensitivity study's cases, summary and command-line errors (the runs themselves are in docs/workshop.md)."""
 
 import numpy as np
+import pytest
 
 from aimmcal.cli import main
+from aimmcal.errors import DataError
 from aimmcal.experiments.sensitivity import markdown_table, sensitivity_cases, summarise
 from aimmcal.simulation.budget import NOT_APPLIED, ErrorBudget
 
@@ -18,8 +20,24 @@ def test_cases_cover_every_source_alone_and_the_estimator_choices():
             extra = {"arm.repeatability_urad"} if src == "arm.visit_correlation" else set()
             assert set(case.budget.sources()) == ideal | {src} | extra
     assert "paper-spec (all sources)" in labels
+    full = ErrorBudget()
+    for src in set(full.sources()) - ideal:
+        case = next(c for c in cases if c.label == f"paper-spec without {src}")
+        assert set(case.budget.sources()) == set(full.sources()) - {src}
+        assert case.budget.arm == full.arm or src.startswith("arm.")  # only the left-out section changes
     weights = {c.options.weighting for c in cases if c.label.startswith("paper-spec,")}
     assert weights == {"diagonal", "station", "full"}
+
+
+def test_without_switches_one_source_off_and_names_an_unknown_one():
+    spec = ErrorBudget()
+    off = spec.without("stations.stand_drift_K_per_h")
+    assert off.stations.stand_drift_K_per_h == 0.0 and off.stations.stand_height_mm == spec.stations.stand_height_mm
+    assert off.arm == spec.arm and off.trackers == spec.trackers and off.profile == "paper-spec-stations.stand_drift_K_per_h"
+    assert spec.without("arm.compliance").arm.compliance is False
+    for bad in ("arm.gears", "arm.lost_motion_preload_Nm", "nothing"):  # not a switch
+        with pytest.raises(DataError, match="unknown error source"):
+            spec.without(bad)
 
 
 def test_summary_and_table():

@@ -2,8 +2,9 @@
 
 :func:`run_case` runs the on-line procedure in the twin with one error budget and one set of
 procedure options, and scores it; :func:`sensitivity_cases` lists the standard study: the ideal
-world, each source of ``paper-spec`` alone on top of it, all of them together, and the estimator
-choices (diagonal weights, station-correlated, + arm repeatability, + VCE) under ``paper-spec``.
+world, each source of ``paper-spec`` alone on top of it, all of them together, each left out of
+``paper-spec`` (what a source costs in the full world, where the others' errors mask or add to it), and
+the estimator choices (diagonal weights, station-correlated, + arm repeatability, + VCE) under ``paper-spec``.
 ``aimmcal experiment sensitivity`` prints and writes the table (``docs/workshop.md`` holds one).
 """
 
@@ -38,6 +39,10 @@ def sensitivity_cases() -> list[Case]:
             continue
         cases.append(Case(f"ideal + {src}", full.only(src), ProcedureOptions()))
     cases.append(Case("paper-spec (all sources)", full, ProcedureOptions()))
+    ideal = set(ErrorBudget.named("ideal").sources())
+    for src in full.sources():
+        if src not in ideal:  # leave one out: what the source costs in the full world
+            cases.append(Case(f"paper-spec without {src}", full.without(src), ProcedureOptions()))
     cases += [
         Case("paper-spec, diagonal weights", full, ProcedureOptions(weighting="diagonal", vce=False)),
         Case("paper-spec, station-correlated", full, ProcedureOptions(weighting="station", vce=False)),

@@ -294,6 +294,22 @@ class ErrorBudget:
             keep[k] = getattr(getattr(self, section), k)
         return off.replace(**{section: keep})
 
+    def without(self, source: str) -> ErrorBudget:
+        """This budget with one source switched off (its switch at the ``ideal`` value), the others kept:
+        the leave-one-out companion of :meth:`only`.
+
+        >>> spec = ErrorBudget()
+        >>> spec.without("arm.gear_error_urad").arm.gear_error_urad
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        >>> "arm.gear_error_urad" in spec.without("arm.gear_error_urad").sources()
+        False
+        """
+        section, key = source.split(".", 1) if "." in source else (source, "")
+        if section not in _SECTIONS or key not in _SWITCHES.get(section, ()):
+            raise DataError(f"unknown error source {source!r}", source="errors")
+        off = getattr(getattr(ErrorBudget.named("ideal"), section), key)
+        return dataclasses.replace(self.replace(**{section: {key: off}}), profile=f"{self.profile}-{source}")
+
     def to_dict(self) -> dict[str, Any]:
         """The budget as the content of an ``errors:`` section (file units)."""
         d: dict[str, Any] = {"profile": self.profile}
