@@ -185,6 +185,8 @@ def _print_run(session) -> None:
         f"{doc['measurements']['measured']} guided measurements; reduction {100 * doc['reduction']:.1f} %"
     )
     o.print(_variance_line(doc))
+    for line in _failing_groups(doc):
+        o.print(line)
     bud = doc.get("predicted_error_budget_rms_mm") or {}
     if bud:
         parts = ", ".join(f"{k} {bud[k]:.3f}" for k in bud if k not in ("parameters", "total"))
@@ -203,6 +205,22 @@ def _variance_line(doc: dict) -> str:
         f"initially {vt['initial_variance_factor']:.2f}"
         + ("; components re-scaled: " + ", ".join(f"{k} ×{v:.2f}" for k, v in rescaled.items()) if rescaled else "")
     )
+
+
+def _failing_groups(doc: dict) -> list[str]:
+    """One line per residual group that fails (Holm-corrected), when the χ² test fails after re-weighting."""
+    vt = doc["variance_test"]
+    if vt["passed"] or not vt["reweighted"] or not vt.get("groups"):
+        return []
+    bad = sorted((g for g in vt["groups"] if not g["success"]), key=lambda g: g["p_value"])
+    if not bad:
+        return [f"  no residual group fails on its own ({len(vt['groups'])} groups, {vt['group_correction']}-corrected)"]
+    return [
+        f"  fails: {g['grouping']} {g['group']}: variance factor {g['variance_factor']:.2f} "
+        f"({g['n_rows']} rows, redundancy {g['redundancy']:.1f}, p = {g['p_value']:.2g}, "
+        f"{vt['group_correction']} {g['p_adjusted']:.2g})"
+        for g in bad
+    ]
 
 
 def _print_measured_run(session) -> None:

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Union
+from typing import TYPE_CHECKING, Union
 
 import numpy as np
 import scipy.linalg as sla
@@ -56,6 +56,9 @@ from aimmcal._threads import single_blas_thread
 from aimmcal.errors import DataError, IdentificationError
 from aimmcal.result import Result
 from aimmcal.transforms import Array
+
+if TYPE_CHECKING:
+    from aimmcal.identification.residual_groups import ResidualGroups
 
 __all__ = [
     "BlockDiagonal",
@@ -287,6 +290,9 @@ class VarianceFactorTest(Result):
         The factor ``θ_k`` by which each stated component was scaled (1.0: as stated).
     initial_variance_factor, initial_p_value : float
         The test of the stated covariance, before re-weighting (nan: not given).
+    groups : ResidualGroups or None
+        The same residuals tested group by group (station, time, joint side;
+        :func:`aimmcal.identification.residual_groups.residual_group_test`), None: not tested.
 
     The results documents spell three of these ``chi2`` (:attr:`statistic`), ``significance``
     (:attr:`alpha`) and ``passed`` (:attr:`success`): the properties of those names return them.
@@ -306,6 +312,7 @@ class VarianceFactorTest(Result):
     components: Mapping[str, float] = field(default_factory=dict)
     initial_variance_factor: float = float("nan")
     initial_p_value: float = float("nan")
+    groups: ResidualGroups | None = None
 
     @property
     def chi2(self) -> float:

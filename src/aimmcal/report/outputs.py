@@ -100,6 +100,9 @@ def _variance_section(v) -> dict:
         "initial_variance_factor": v.initial_variance_factor,
         "initial_p_value": v.initial_p_value,
         "verdict": v.verdict,
+        "groups": None if v.groups is None else v.groups.as_list(),
+        "group_correction": None if v.groups is None else v.groups.correction,
+        "groups_not_tested": None if v.groups is None else list(v.groups.notes),
     }
 
 

@@ -8,6 +8,11 @@ test fails, the components are re-scaled, ``C = Σ θ_k C_k``, by variance-compo
 repeated until the factors settle. Components given as ``fixed`` keep their stated scale (a
 known figure the data cannot separate from a much larger one, e.g. the displacement sensors'
 noise beside the arm's repeatability).
+
+The final fit's residuals are then tested group by group (:func:`with_residual_groups`,
+:mod:`aimmcal.identification.residual_groups`): by station, by time (visit order), by the side each
+joint approached from, by the sign of each joint's gravity moment and by each joint's range half
+(:func:`residual_groupings`), so that a test that fails names where it fails.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 
 from aimmcal.identification.data import Measurements
 from aimmcal.identification.fit import CalibrationResult
+from aimmcal.identification.residual_groups import residual_group_test
 from aimmcal.identification.variance import VarianceFactorTest, estimate_variance_components, variance_factor_test
 from aimmcal.transforms import Array
 
@@ -102,6 +108,138 @@ def _untested(result: CalibrationResult, dof: int, significance: float) -> Varia
         status="untested",
         message="no stated covariance components: the variance factor is not tested",
     )
+
+
+#: Time slices of the acquisition (equal numbers of the fit's measurements, in visit order).
+TIME_SLICES = 4
+
+
+def _visit_labels(visit: Array, slices: int) -> Array:
+    """``"k/slices"``: the slice of each measurement's visit index, equal counts in visit order."""
+    rank = np.argsort(np.argsort(visit, kind="stable"), kind="stable")
+    k = np.minimum(rank * slices // max(visit.size, 1), slices - 1) + 1
+    return np.char.add(np.char.add(k.astype(str), "/"), str(slices))
+
+
+def _side_labels(q_visits: Array, approach_rad: float) -> Array:
+    """``(n_visits, n_joints)`` ``"up"``/``"down"``/``"still"``: the side each joint came from into each visit.
+
+    With a pre-pose approach (``approach_rad > 0``) every joint arrives moving upward. Without, the
+    sign of ``q − q_previous`` of the commanded joints in visit order (the first visit: ``"still"``);
+    a guided visit's last correction moves are not in the record, the previous visit stands for them.
+    """
+    if approach_rad > 0:
+        return np.full(q_visits.shape, "up")
+    d = np.diff(q_visits, axis=0, prepend=q_visits[:1])
+    return np.where(d > 0, "up", np.where(d < 0, "down", "still"))
+
+
+def residual_groupings(
+    stations: Sequence[str],
+    q_visits: Array,
+    measured: Array,
+    point_of_row: Array,
+    tau: Array,
+    *,
+    approach_rad: float,
+    slices: int = TIME_SLICES,
+) -> dict[str, Array]:
+    """Labels of each fit row for :func:`~aimmcal.identification.residual_groups.residual_group_test`.
+
+    Parameters
+    ----------
+    stations : (n_visits,) str
+        The station each visit measured (every visit, measured or not, in visit order).
+    q_visits : (n_visits, n_joints) array
+        The commanded joints of each visit (rad).
+    measured : (N,) int array
+        Visit index of each of the fit's points (data row).
+    point_of_row : (3N,) int array
+        The fit's point of each residual row (``repeat(arange(N), 3)``).
+    tau : (N, n_joints) array
+        Gravity moment about each joint at each point (N·m; the fit's model), zeros without a load.
+    approach_rad : float
+        The procedure's pre-pose approach (0: none).
+
+    Returns
+    -------
+    dict
+        ``station``, ``time`` (``"k/slices"``), per joint ``j``: ``direction jj`` (``up``/``down``),
+        ``gravity jj`` (``τ>0``/``τ<0``), ``range jj`` (``low``/``high``: below or above the median of
+        the fit's joint values).
+    """
+    st = np.asarray(stations).astype(str)
+    qv = np.asarray(q_visits, dtype=float)
+    vis = np.asarray(measured, dtype=int)
+    pr = np.asarray(point_of_row, dtype=int)
+    side = _side_labels(qv, approach_rad)[vis]
+    q = qv[vis]
+    out = {"station": st[vis][pr], "time": _visit_labels(vis, slices)[pr]}
+    for j in range(qv.shape[1]):
+        out[f"direction j{j + 1}"] = side[pr, j]
+    for j in range(qv.shape[1]):
+        out[f"gravity j{j + 1}"] = np.where(tau[:, j] >= 0, "τ>0", "τ<0")[pr]
+    for j in range(qv.shape[1]):
+        out[f"range j{j + 1}"] = np.where(q[:, j] > np.median(q[:, j]), "high", "low")[pr]
+    return out
+
+
+def acquisition_groupings(
+    measurements: Sequence, data: Measurements, n_acquired: int, model, *, approach_rad: float
+) -> dict[str, Array]:
+    """:func:`residual_groupings` of a fit's ``data`` from the acquisition's visits.
+
+    ``measurements``: every visit in order (``station``, ``q``, ``p_world`` None when not measured);
+    ``n_acquired``: the points of the acquisition's data before any hold-out (one per measured visit,
+    or three with the measured orientation's frame points); ``data.rows`` index them.
+    """
+    from aimmcal.kinematics.compliance import gravity_torques
+
+    ok = np.flatnonzero([m.p_world is not None for m in measurements])
+    per = max(n_acquired // max(ok.size, 1), 1)
+    visit = ok[np.asarray(data.rows, dtype=int) // per]
+    return residual_groupings(
+        [m.station for m in measurements],
+        np.array([m.q for m in measurements]),
+        visit,
+        np.repeat(np.arange(len(data)), 3),
+        gravity_torques(model, data.q),
+        approach_rad=approach_rad,
+    )
+
+
+def with_residual_groups(
+    test: VarianceFactorTest,
+    result: CalibrationResult,
+    components: Mapping[str, Array],
+    groupings: Mapping[str, Array],
+) -> VarianceFactorTest:
+    """``test`` with the final fit's residuals tested by group, under the covariance it weighted with
+    (``Σ θ_k C_k``, the components as re-scaled); ``test`` unchanged without components."""
+    if not components:
+        return test
+    C = sum(test.components.get(k, 1.0) * Q for k, Q in components.items())
+    g = residual_group_test(result.jacobian, result.residuals.ravel(), C, groupings, alpha=test.alpha)
+    return replace(test, groups=g)
+
+
+def by_group(
+    test: VarianceFactorTest,
+    result: CalibrationResult,
+    components: Mapping[str, Array],
+    acquisition,
+    data: Measurements,
+    approach_deg: float,
+) -> VarianceFactorTest:
+    """:func:`with_residual_groups` of the final fit of ``data`` (an
+    :class:`~aimmcal.workflow.stages.acquisition.Acquisition`'s, less any hold-out), grouped by
+    :func:`acquisition_groupings` with the procedure's approach (deg)."""
+    if not components:
+        return test
+    groups = acquisition_groupings(
+        acquisition.measurements, data, len(acquisition.data), result.model, approach_rad=float(np.deg2rad(approach_deg))
+    )
+    return with_residual_groups(test, result, components, groups)
 
 
 def predicted_error_budget(

@@ -29,7 +29,7 @@ from aimmcal.transforms import Array
 from aimmcal.workflow.stages.acquisition import Acquisition
 from aimmcal.workflow.stages.chain import StageResult, stage
 from aimmcal.workflow.stages.options import VCE_FIXED, ProcedureOptions
-from aimmcal.workflow.variance import VarianceTest, rescaled, weighted_fit
+from aimmcal.workflow.variance import VarianceTest, by_group, rescaled, weighted_fit
 
 __all__ = ["Identification", "ModelFit", "compliance_joints", "identification_stage", "significant"]
 
@@ -170,5 +170,6 @@ def identification_stage(acq: Acquisition, options: ProcedureOptions) -> Identif
     payload = tuple(n for n in drv.nominal.payload_parameter_names if n != "payload.z") if options.payload and joints else ()
     start = _payload_start(base, trial, joints, payload)
     result, variance, structure = _final_structure(base, start, joints, payload, data, comps, options)
+    variance = by_group(variance, result, comps, acq, data, options.approach_deg)
     geometric = base(rescaled(data, comps, variance.components) if comps else data) if structure.joints else None
     return Identification(acq, data, comps, validation, result, variance, structure, geometric)
