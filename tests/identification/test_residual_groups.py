@@ -181,7 +181,7 @@ def test_groupings_of_visits_time_slices_sides_gravity_and_range():
     q = np.array([[0.0, 0.1], [0.2, 0.0], [0.1, 0.3], [0.4, 0.2], [0.3, 0.1], [0.5, 0.0], [0.6, 0.4], [0.7, 0.5]])
     st = ["A", "A", "A", "B", "B", "B", "C", "C"]
     measured = np.array([0, 2, 3, 5, 6, 7])  # visits 1 and 4 not measured
-    tau = np.array([[1.0, -2.0], [1.0, 3.0], [-1.0, 3.0], [1.0, 3.0], [1.0, -3.0], [1.0, 3.0]])
+    tau = np.array([[1.0, -2.0], [1.0, 3.0], [-1.0, 4.0], [1.0, 5.0], [1.0, -6.0], [1.0, 7.0]])
     pr = np.repeat(np.arange(6), 3)
     g = residual_groupings(st, q, measured, pr, tau, approach_rad=0.0, slices=3)
     assert g["station"][::3].tolist() == ["A", "A", "B", "B", "C", "C"]
@@ -190,6 +190,8 @@ def test_groupings_of_visits_time_slices_sides_gravity_and_range():
     assert g["direction j1"][::3].tolist() == ["still", "down", "up", "up", "up", "up"]
     assert g["gravity j2"][::3].tolist() == ["τ<0", "τ>0", "τ>0", "τ>0", "τ<0", "τ>0"]
     assert g["range j1"][::3].tolist() == ["low", "low", "low", "high", "high", "high"]
+    assert g["load j2"][::3].tolist() == ["light", "light", "light", "heavy", "heavy", "heavy"]  # |τ| > its median 4.5
+    assert set(g["load j1"]) == {"light"}  # every |τ| at the median: one group
     up = residual_groupings(st, q, measured, pr, tau, approach_rad=np.deg2rad(0.5))
     assert set(up["direction j1"]) == set(up["direction j2"]) == {"up"}  # every joint from its pre-pose below
     assert all(len(v) == 18 for v in up.values())

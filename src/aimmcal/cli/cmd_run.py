@@ -321,6 +321,10 @@ def _print_process(session, devices, out_dir, json_path) -> None:
         f"rank {r.rank} of {r.nominal.n_parameters}, σ̂ = {r.sigma_hat:.4f} mm, "
         f"{len(rec.not_measurable)} reading sets not measurable"
     )
+    vt = doc["variance_test"]
+    o.print(f"variance factor {r.variance_factor:.2f} ({vt['verdict']})")
+    for line in _failing_groups(doc):
+        o.print(line)
     for note in (n for n in rec.not_measurable if "gross reading error" in n):  # a device error is never silent
         console(stderr=True).print(f"warning: {note}")
     if out_dir:

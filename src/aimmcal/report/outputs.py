@@ -89,7 +89,7 @@ def _identifiability_section(r) -> dict:
     }
 
 
-def _variance_section(v) -> dict:
+def variance_section(v) -> dict:
     """``variance_test``: the χ² test of the variance factor, before and after any re-weighting."""
     return {
         "dof": v.dof,
@@ -168,7 +168,7 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "sigma_hat_mm": r.sigma_hat,
         "variance_factor": r.variance_factor,
         "chi2_p_value": v.p_value,
-        "variance_test": _variance_section(v),
+        "variance_test": variance_section(v),
         "variance_components": dict(v.components) if v.reweighted else None,
         "weighting": run.options.weighting,
         "errors": scores.errors,
@@ -481,6 +481,13 @@ def _variance_rows(doc: dict) -> list[list[str]]:
     ]
     for k, v in (doc.get("variance_components") or {}).items():
         rows.append([f"component {k} re-scaled by", f"{v:.3f}"])
+    groups = vt.get("groups") or []
+    if groups:
+        bad = sorted((g for g in groups if not g["success"]), key=lambda g: g["p_value"])
+        rows.append(["residual groups failing", f"{len(bad)} of {len(groups)} ({vt['group_correction']}-corrected)"])
+        rows += [
+            [f"  {g['grouping']} {g['group']}", f"variance factor {g['variance_factor']:.2f} (p = {g['p_value']:.2g})"] for g in bad
+        ]
     return rows
 
 

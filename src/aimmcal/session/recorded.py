@@ -70,6 +70,7 @@ def check_process_request(request: ProcessRequest) -> None:
 def process_document(rec, ws, devices: str, verdicts: tuple) -> dict:
     """The results document of ``process`` (``docs/workflow.md``): ``rec`` a RecordedRun of workshop ``ws``."""
     from aimmcal.identification.parameter_table import parameter_rows
+    from aimmcal.report.outputs import variance_section
 
     r = rec.result
     doc = {
@@ -88,6 +89,7 @@ def process_document(rec, ws, devices: str, verdicts: tuple) -> dict:
         "parameters": parameter_rows(r),
         "not_measurable": list(rec.not_measurable),
         "plausibility": verdicts[0].to_dict(),
+        "variance_test": variance_section(rec.run.variance),
     }
     if rec.second_result is not None:
         doc["second_station"] = {

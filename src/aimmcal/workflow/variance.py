@@ -11,8 +11,8 @@ noise beside the arm's repeatability).
 
 The final fit's residuals are then tested group by group (:func:`with_residual_groups`,
 :mod:`aimmcal.identification.residual_groups`): by station, by time (visit order), by the side each
-joint approached from, by the sign of each joint's gravity moment and by each joint's range half
-(:func:`residual_groupings`), so that a test that fails names where it fails.
+joint approached from, by the sign and the size of each joint's gravity moment and by each joint's
+range half (:func:`residual_groupings`), so that a test that fails names where it fails.
 """
 
 from __future__ import annotations
@@ -165,8 +165,10 @@ def residual_groupings(
     -------
     dict
         ``station``, ``time`` (``"k/slices"``), per joint ``j``: ``direction jj`` (``up``/``down``),
-        ``gravity jj`` (``τ>0``/``τ<0``), ``range jj`` (``low``/``high``: below or above the median of
-        the fit's joint values).
+        ``gravity jj`` (``τ>0``/``τ<0``: the flank the load holds the gear on), ``load jj``
+        (``light``/``heavy``: ``|τ|`` below or above its median; a reducer's lost motion shows where
+        the load is light), ``range jj`` (``low``/``high``: below or above the median of the fit's
+        joint values; a periodic gear error or any joint-angle-dependent error).
     """
     st = np.asarray(stations).astype(str)
     qv = np.asarray(q_visits, dtype=float)
@@ -179,6 +181,9 @@ def residual_groupings(
         out[f"direction j{j + 1}"] = side[pr, j]
     for j in range(qv.shape[1]):
         out[f"gravity j{j + 1}"] = np.where(tau[:, j] >= 0, "τ>0", "τ<0")[pr]
+    load = np.abs(tau)
+    for j in range(qv.shape[1]):
+        out[f"load j{j + 1}"] = np.where(load[:, j] > np.median(load[:, j]), "heavy", "light")[pr]
     for j in range(qv.shape[1]):
         out[f"range j{j + 1}"] = np.where(q[:, j] > np.median(q[:, j]), "high", "low")[pr]
     return out
