@@ -239,6 +239,31 @@ def holm_adjusted(p: ArrayLike) -> Array:
     return out
 
 
+def _corrected(raw: list[tuple], alpha: float) -> tuple[GroupTest, ...]:
+    """The :class:`GroupTest` of each raw test, Holm-adjusted over the tested ones (p finite)."""
+    p = np.array([t[7] for t in raw])
+    tested = np.isfinite(p)
+    adj = np.full(p.size, np.nan)
+    if tested.any():
+        adj[tested] = holm_adjusted(p[tested])
+    return tuple(
+        GroupTest(
+            g,
+            lab,
+            n,
+            red,
+            T,
+            T / red if red > 0 else float("nan"),
+            a,
+            nu,
+            float(pv),
+            float(pa),
+            bool(not np.isfinite(pa) or pa >= alpha),
+        )
+        for (g, lab, n, red, T, a, nu, pv), pa in zip(raw, adj, strict=True)
+    )
+
+
 # ----------------------------------------------------------------------------- public
 
 
@@ -330,27 +355,7 @@ def residual_group_test(
     if dof < 1:
         raise DataError(f"no redundancy: m = {m} rows, rank J = {U.shape[1]}", source="residual_group_test")
     raw, notes = _raw_tests(w, U, labels)
-    p = np.array([t[7] for t in raw])
-    tested = np.isfinite(p)
-    adj = np.full(p.size, np.nan)
-    if tested.any():
-        adj[tested] = holm_adjusted(p[tested])
-    groups = tuple(
-        GroupTest(
-            g,
-            lab,
-            n,
-            red,
-            T,
-            T / red if red > 0 else float("nan"),
-            a,
-            nu,
-            float(pv),
-            float(pa),
-            bool(not np.isfinite(pa) or pa >= alpha),
-        )
-        for (g, lab, n, red, T, a, nu, pv), pa in zip(raw, adj, strict=True)
-    )
+    groups = _corrected(raw, alpha)
     fail = [t for t in groups if not t.success]
     msg = (
         f"{len(fail)} of {len(groups)} residual groups fail (Holm, α = {alpha:g}): " + "; ".join(t.line for t in fail)
