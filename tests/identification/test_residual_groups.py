@@ -61,7 +61,7 @@ def test_an_inflated_station_is_named_and_rarely_another():
         assert not t.success and t.status == "groups_fail" and "station S2" in t.message
         s2 = next(g for g in t.groups if g.group == "S2")
         assert 2.5 < s2.variance_factor < 6.0  # σ² × 4 on S2's own noise, its shared offset as stated
-        assert t.failing[0].group == "S2"
+        assert t.failing[0].group == "S2" and s2.status == "too_large" and s2.message.startswith("station S2")
         others += len(fails) > 1
     assert others <= 4
 

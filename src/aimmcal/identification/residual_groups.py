@@ -58,7 +58,7 @@ __all__ = [
 
 
 @dataclass(frozen=True)
-class GroupTest:
+class GroupTest(Result):
     """The test of one group of residual rows.
 
     Attributes
@@ -81,6 +81,11 @@ class GroupTest:
         Holm-adjusted p-value over every group tested (the family).
     success : bool
         ``p_adjusted ≥ α`` (not rejected), or untested (``r_g`` 0).
+    status : str
+        ``"consistent"``, ``"too_large"``, ``"too_small"`` (rejected, by the side of its variance
+        factor) or ``"untested"`` (property).
+    message : str
+        :attr:`line` (property).
     """
 
     grouping: str
@@ -107,6 +112,18 @@ class GroupTest:
             "p_adjusted": self.p_adjusted,
             "success": self.success,
         }
+
+    @property
+    def status(self) -> str:
+        if not np.isfinite(self.p_adjusted):
+            return "untested"
+        if self.success:
+            return "consistent"
+        return "too_large" if self.variance_factor > 1 else "too_small"
+
+    @property
+    def message(self) -> str:
+        return self.line
 
     @property
     def line(self) -> str:
