@@ -224,21 +224,51 @@ def paper_max_seed0(tmp_path_factory):
 
 
 def test_paper_max_seed0_names_the_failing_groups(paper_max_seed0):
-    # measured: aimmcal run --seed 0 --no-db --errors paper-max --json s0.json (variance_test.groups)
+    # measured: aimmcal run --seed 0 --no-db --errors paper-max --json s0.json (variance_test.groups):
+    # the global test fails after re-weighting (p 0.0029); six of the 49 groups fail (Holm)
     vt = paper_max_seed0["variance_test"]
     assert not vt["passed"] and vt["reweighted"]
     groups = vt["groups"]
-    assert len(groups) == 37 and vt["group_correction"] == "holm"
+    assert len(groups) == 49 and vt["group_correction"] == "holm"
     assert sum(g["redundancy"] for g in groups if g["grouping"] == "station") == pytest.approx(vt["dof"], rel=1e-9)
+    assert sum(g["variance_factor"] * g["redundancy"] for g in groups if g["grouping"] == "time") == pytest.approx(
+        vt["chi2"], rel=1e-9
+    )
     fails = {(g["grouping"], g["group"]) for g in groups if not g["success"]}
     assert fails == {
         ("station", "BS6"),
         ("time", "2/4"),
         ("gravity j4", "τ<0"),
+        ("load j3", "light"),
         ("range j5", "low"),
         ("range j6", "low"),
     }
     bs6 = next(g for g in groups if g["group"] == "BS6")
     assert 1.7 < bs6["variance_factor"] < 2.0  # measured 1.841
     assert 1e-5 < bs6["p_value"] < 2e-4  # measured 4.4e-5
+    others = [g["variance_factor"] for g in groups if g["grouping"] == "station" and g["group"] != "BS6"]
+    assert 0.6 < min(others) and max(others) < 1.7  # measured 0.742 (BS2) … 1.600 (BS11)
     assert any("direction j1: every row in one group ('up')" in n for n in vt["groups_not_tested"])
+
+
+def test_paper_spec_seeds_no_group_fails(paper_spec_seeds):
+    # measured: aimmcal run --seed 0|1|2 --no-db: no group fails (Holm smallest adjusted p 0.82, 1.0,
+    # 0.26); the largest group variance factor is a station's, 1.358 (BS6), 1.313 (BS15), 1.344 (BS11)
+    for seed, (run, *_) in paper_spec_seeds.items():
+        g = run.variance.groups
+        assert g.success and g.status == "consistent" and len(g.groups) == 49, seed
+        worst = max(g.groups, key=lambda t: t.variance_factor)
+        assert worst.grouping == "station" and 1.2 < worst.variance_factor < 1.5, seed
+        assert 0.7 < min(t.variance_factor for t in g.groups) < 0.9, seed  # measured 0.809, 0.785, 0.831
+
+
+def test_the_run_prints_one_line_per_failing_group_only_after_a_failed_reweighting(paper_max_seed0):
+    from aimmcal.cli.cmd_run import _failing_groups
+
+    lines = _failing_groups(paper_max_seed0)
+    assert len(lines) == 7 and lines[0].startswith("  fails: range j6 low: variance factor 1.36")
+    assert lines[-1] == "  not tested (a single group each): " + ", ".join(
+        [f"direction j{j}" for j in range(1, 7)] + ["gravity j2"]
+    )
+    passed = {**paper_max_seed0, "variance_test": {**paper_max_seed0["variance_test"], "passed": True}}
+    assert _failing_groups(passed) == []

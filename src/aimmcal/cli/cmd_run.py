@@ -213,14 +213,16 @@ def _failing_groups(doc: dict) -> list[str]:
     if vt["passed"] or not vt["reweighted"] or not vt.get("groups"):
         return []
     bad = sorted((g for g in vt["groups"] if not g["success"]), key=lambda g: g["p_value"])
+    untested = [n.split(":")[0] for n in vt.get("groups_not_tested") or []]
+    tail = [f"  not tested (a single group each): {', '.join(untested)}"] if untested else []
     if not bad:
-        return [f"  no residual group fails on its own ({len(vt['groups'])} groups, {vt['group_correction']}-corrected)"]
+        return [f"  no residual group fails on its own ({len(vt['groups'])} groups, {vt['group_correction']}-corrected)", *tail]
     return [
         f"  fails: {g['grouping']} {g['group']}: variance factor {g['variance_factor']:.2f} "
         f"({g['n_rows']} rows, redundancy {g['redundancy']:.1f}, p = {g['p_value']:.2g}, "
         f"{vt['group_correction']} {g['p_adjusted']:.2g})"
         for g in bad
-    ]
+    ] + tail
 
 
 def _print_measured_run(session) -> None:
