@@ -272,3 +272,18 @@ def test_the_run_prints_one_line_per_failing_group_only_after_a_failed_reweighti
     )
     passed = {**paper_max_seed0, "variance_test": {**paper_max_seed0["variance_test"], "passed": True}}
     assert _failing_groups(passed) == []
+
+
+def test_a_group_sharing_no_covariance_with_the_others_has_its_own_quadratic_form(rng):
+    # rows of the stations interleaved: the Cholesky whitening in data order still gives T_g = ê_gᵀ C_gg⁻¹ ê_g
+    J, shared, sig, groups = station_problem(rng)
+    perm = rng.permutation(J.shape[0])
+    J, lab = J[perm], groups["station"][perm]
+    C = (shared + np.diag(sig**2))[np.ix_(perm, perm)]
+    r = np.linalg.cholesky(C) @ rng.normal(size=J.shape[0])
+    W = np.linalg.inv(C)
+    e = r - J @ np.linalg.solve(J.T @ W @ J, J.T @ W @ r)
+    t = residual_group_test(J, r, C, {"station": lab})
+    for g in t.groups:
+        k = lab == g.group
+        assert g.statistic == pytest.approx(e[k] @ np.linalg.solve(C[np.ix_(k, k)], e[k]), rel=1e-9)
