@@ -287,3 +287,56 @@ def test_a_group_sharing_no_covariance_with_the_others_has_its_own_quadratic_for
     for g in t.groups:
         k = lab == g.group
         assert g.statistic == pytest.approx(e[k] @ np.linalg.solve(C[np.ix_(k, k)], e[k]), rel=1e-9)
+
+
+def test_a_station_offset_is_found_and_equals_the_augmented_fit(rng):
+    # independent computation: the GLS fit with the offset's columns beside J; δ is its estimate and
+    # T the fall of the χ² it brings
+    J, shared, sig, groups = station_problem(rng)
+    C = shared + np.diag(sig**2)
+    axes = np.tile(np.arange(3), J.shape[0] // 3)
+    bad = groups["station"] == "S4"
+    shift = np.array([0.9, -1.2, 0.4])
+    r = draw(rng, shared, sig) + bad * shift[axes]
+    t = residual_group_test(J, r, C, {"station": groups["station"]}, offsets=("station",), axes=axes)
+    off = {g.group: g for g in t.groups if g.grouping == "station offset"}
+    assert len(off) == STATIONS and [g for g, v in off.items() if not v.success] == ["S4"]
+    assert off["S4"].status == "offset" and off["S4"].dof == 3 and "common offset" in off["S4"].line
+    W = np.linalg.inv(C)
+
+    def chi2(X):
+        e = r - X @ np.linalg.solve(X.T @ W @ X, X.T @ W @ r)
+        return e @ W @ e, np.linalg.solve(X.T @ W @ X, X.T @ W @ r)
+
+    B = np.stack([bad & (axes == a) for a in range(3)], axis=1).astype(float)
+    c0, _ = chi2(J)
+    c1, x1 = chi2(np.hstack([J, B]))
+    np.testing.assert_allclose(off["S4"].offset, x1[-3:], rtol=1e-8)
+    assert off["S4"].statistic == pytest.approx(c0 - c1, rel=1e-8)
+    assert np.all(np.abs(np.array(off["S4"].offset) - shift) < 4 * 0.3)  # the shared 0.3 σ per axis and the noise
+
+
+def test_offset_tests_hold_their_level_on_consistent_data():
+    # measured: 50 seeds × 6 stations, 17 of 300 offset p-values below 0.05 (15 expected): χ²(3) exact
+    below = 0
+    for seed in range(50):
+        rng = np.random.default_rng([seed, 73])
+        J, shared, sig, groups = station_problem(rng)
+        axes = np.tile(np.arange(3), J.shape[0] // 3)
+        t = residual_group_test(J, draw(rng, shared, sig), shared + np.diag(sig**2), groups, offsets=("station",), axes=axes)
+        below += sum(g.p_value < 0.05 for g in t.groups if g.grouping == "station offset")
+    assert 4 <= below <= 27  # binomial(300, 0.05): mean 15, sd 3.8
+
+
+def test_offset_errors(rng):
+    J = rng.normal(size=(20, 3))
+    r = rng.normal(size=20)
+    lab = {"g": np.repeat(["a", "b"], 10)}
+    with pytest.raises(DataError, match=r"offsets \['h'\] are not groupings"):
+        residual_group_test(J, r, np.eye(20), lab, offsets=("h",))
+    with pytest.raises(DataError, match=r"axes must be \(20,\) labels"):
+        residual_group_test(J, r, np.eye(20), lab, offsets=("g",), axes=np.zeros(19))
+    # an offset the parameters already carry (a constant column in J) is not testable
+    Jc = np.hstack([J, np.ones((20, 1))])
+    t = residual_group_test(Jc, r, np.eye(20), {"all": np.repeat("x", 20), **lab}, offsets=("all",))
+    assert [g.status for g in t.groups if g.grouping == "all offset"] == ["untested"]

@@ -217,12 +217,20 @@ def _failing_groups(doc: dict) -> list[str]:
     tail = [f"  not tested (a single group each): {', '.join(untested)}"] if untested else []
     if not bad:
         return [f"  no residual group fails on its own ({len(vt['groups'])} groups, {vt['group_correction']}-corrected)", *tail]
-    return [
+    return [_group_line(g, vt["group_correction"]) for g in bad] + tail
+
+
+def _group_line(g: dict, correction: str) -> str:
+    """One failing group: its variance factor, or (an offset test) the common offset it found."""
+    if g.get("offset_mm"):
+        d = ", ".join(f"{v:+.3f}" for v in g["offset_mm"])
+        what = f"common offset ({d}) mm, χ²({g['redundancy']:.0f}) = {g['variance_factor'] * g['redundancy']:.1f}"
+        tail = f"({g['n_rows']} rows, p = {g['p_value']:.2g}, {correction} {g['p_adjusted']:.2g})"
+        return f"  fails: {g['grouping']} {g['group']}: {what} {tail}"
+    return (
         f"  fails: {g['grouping']} {g['group']}: variance factor {g['variance_factor']:.2f} "
-        f"({g['n_rows']} rows, redundancy {g['redundancy']:.1f}, p = {g['p_value']:.2g}, "
-        f"{vt['group_correction']} {g['p_adjusted']:.2g})"
-        for g in bad
-    ] + tail
+        f"({g['n_rows']} rows, redundancy {g['redundancy']:.1f}, p = {g['p_value']:.2g}, {correction} {g['p_adjusted']:.2g})"
+    )
 
 
 def _print_measured_run(session) -> None:

@@ -26,6 +26,15 @@ with ``μ_j`` the eigenvalues of ``U_gᵀ U_g`` (``U`` an orthonormal basis of t
 are mostly 1 (groups of tens to hundreds of rows against a few dozen parameters), where the
 approximation is close; the tests check its two-sided rejection rate by simulation.
 
+A common offset. A group may fail because its rows share one shift (a station's pose, or the
+model's error in that station's part of the workspace) or because they scatter more than stated.
+For the groupings named in ``offsets``, each group's offset ``δ_g`` (one per axis) is estimated
+beside the parameters: with ``B_g`` the indicator columns of the group's rows per axis and
+``B̃ = (I − H) L⁻¹ B_g``, ``δ_g = B̃⁺ w`` and ``T = ‖B̃ δ_g‖²``, exactly χ²(rank B̃) under the model
+(``B̃`` lies in the range of ``I − H``, where ``w`` is standard normal); tested on its upper tail —
+Baarda's data snooping for a shared bias instead of one outlier (W. Baarda, *A testing procedure
+for use in geodetic networks*, Netherlands Geodetic Commission, 1968).
+
 Multiple testing. Every group of every grouping is one hypothesis "σ₀² = 1 for these rows",
 tested two-sided; the family is corrected by Holm's step-down procedure (S. Holm, "A simple
 sequentially rejective multiple test procedure", Scand. J. Statist. 6 (1979) 65–70), which holds
@@ -35,7 +44,7 @@ their statistics add up to the global χ²) and rejects at least what Bonferroni
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,9 +90,12 @@ class GroupTest(Result):
         Holm-adjusted p-value over every group tested (the family).
     success : bool
         ``p_adjusted ≥ α`` (not rejected), or untested (``r_g`` 0).
+    offset : tuple of float
+        For an offset test (grouping ``"<name> offset"``): the estimated common offset of the group
+        per axis (units of the residuals); empty otherwise.
     status : str
         ``"consistent"``, ``"too_large"``, ``"too_small"`` (rejected, by the side of its variance
-        factor) or ``"untested"`` (property).
+        factor), ``"offset"`` (an offset test rejected) or ``"untested"`` (property).
     message : str
         :attr:`line` (property).
     """
@@ -99,6 +111,7 @@ class GroupTest(Result):
     p_value: float
     p_adjusted: float
     success: bool
+    offset: tuple[float, ...] = ()
 
     def as_dict(self) -> dict:
         """The JSON row: ``grouping, group, n_rows, redundancy, variance_factor, p_value, p_adjusted, success``."""
@@ -111,6 +124,7 @@ class GroupTest(Result):
             "p_value": self.p_value,
             "p_adjusted": self.p_adjusted,
             "success": self.success,
+            "offset_mm": list(self.offset) if self.offset else None,
         }
 
     @property
@@ -119,6 +133,8 @@ class GroupTest(Result):
             return "untested"
         if self.success:
             return "consistent"
+        if self.offset:
+            return "offset"
         return "too_large" if self.variance_factor > 1 else "too_small"
 
     @property
@@ -128,6 +144,12 @@ class GroupTest(Result):
     @property
     def line(self) -> str:
         """One line for a person."""
+        if self.offset:
+            d = ", ".join(f"{v:+.3f}" for v in self.offset)
+            return (
+                f"{self.grouping} {self.group}: common offset ({d}), χ²({self.dof:.0f}) = {self.statistic:.1f} "
+                f"({self.n_rows} rows, p = {self.p_value:.2g}, Holm {self.p_adjusted:.2g})"
+            )
         side = "too large" if self.variance_factor > 1 else "too small"
         return (
             f"{self.grouping} {self.group}: variance factor {self.variance_factor:.2f} ({side}; "
@@ -196,6 +218,12 @@ def whitened_residuals(J: ArrayLike, r: ArrayLike, covariance: ArrayLike) -> tup
     DataError
         Bad shapes, non-finite values, a covariance that is not positive definite.
     """
+    w, U, _ = _whitened(J, r, covariance)
+    return w, U
+
+
+def _whitened(J: ArrayLike, r: ArrayLike, covariance: ArrayLike) -> tuple[Array, Array, Array]:
+    """:func:`whitened_residuals` and the Cholesky factor ``L``."""
     Jm = np.asarray(J, dtype=float)
     rv = np.asarray(r, dtype=float)
     C = np.asarray(covariance, dtype=float)
@@ -211,7 +239,7 @@ def whitened_residuals(J: ArrayLike, r: ArrayLike, covariance: ArrayLike) -> tup
     A = sla.solve_triangular(L, Jm, lower=True, check_finite=False)
     z = sla.solve_triangular(L, rv, lower=True, check_finite=False)
     U = _column_basis(A)
-    return z - U @ (U.T @ z), U
+    return z - U @ (U.T @ z), U, L
 
 
 def _column_basis(A: Array) -> Array:
@@ -256,6 +284,43 @@ def holm_adjusted(p: ArrayLike) -> Array:
     return out
 
 
+def _offset_columns(labels: dict[str, Array], offsets: tuple[str, ...], axes: Array) -> tuple[Array, list[tuple]]:
+    """Indicator columns ``B (m, ·)`` of a common offset per group and axis, and per group
+    ``(grouping, group, its columns)``, for the groupings named in ``offsets``."""
+    ax = list(dict.fromkeys(axes.tolist()))
+    cols, index = [], []
+    for name in offsets:
+        for g in dict.fromkeys(labels[name].tolist()):
+            mask = labels[name] == g
+            first = len(cols)
+            cols += [(mask & (axes == a)).astype(float) for a in ax]
+            index.append((name, g, np.arange(first, len(cols))))
+    return np.stack(cols, axis=1), index
+
+
+def _offset_tests(w: Array, U: Array, Bw: Array, index: list, labels: dict[str, Array]) -> list[tuple]:
+    """Per group: the test of a common offset (upper tail of χ²(k), exact), with its estimate.
+
+    ``Bt = (I − H) L⁻¹ B_g``; ``δ = Bt⁺ w`` (the offset's GLS estimate beside the parameters, units of
+    ``r``); ``T = ‖Bt δ‖²`` is χ²(rank Bt) under the model (a projection inside the range of ``I − H``).
+    """
+    rows = []
+    for name, g, cols in index:
+        n = int((labels[name] == g).sum())
+        Bt = Bw[:, cols] - U @ (U.T @ Bw[:, cols])
+        # columns the parameters carry (left with rounding noise only) are not the group's own
+        Bt[:, np.linalg.norm(Bt, axis=0) <= 1e-8 * np.linalg.norm(Bw[:, cols], axis=0)] = 0.0
+        Q = _column_basis(Bt)
+        k = Q.shape[1]
+        if k == 0:  # the offset lies in the model's column space: not testable
+            rows.append((f"{name} offset", g, n, 0.0, 0.0, 1.0, 0.0, float("nan"), ()))
+            continue
+        delta = np.linalg.lstsq(Bt, w, rcond=None)[0]
+        T = float(np.sum((Q.T @ w) ** 2))
+        rows.append((f"{name} offset", g, n, float(k), T, 1.0, float(k), float(special.chdtrc(k, T)), tuple(map(float, delta))))
+    return rows
+
+
 def _corrected(raw: list[tuple], alpha: float) -> tuple[GroupTest, ...]:
     """The :class:`GroupTest` of each raw test, Holm-adjusted over the tested ones (p finite)."""
     p = np.array([t[7] for t in raw])
@@ -276,8 +341,9 @@ def _corrected(raw: list[tuple], alpha: float) -> tuple[GroupTest, ...]:
             float(pv),
             float(pa),
             bool(not np.isfinite(pa) or pa >= alpha),
+            *rest,
         )
-        for (g, lab, n, red, T, a, nu, pv), pa in zip(raw, adj, strict=True)
+        for (g, lab, n, red, T, a, nu, pv, *rest), pa in zip(raw, adj, strict=True)
     )
 
 
@@ -294,6 +360,17 @@ def _check_groupings(groupings: Mapping[str, ArrayLike], m: int) -> dict[str, Ar
             raise DataError(f"grouping {name!r} has {a.shape} labels for {m} rows", source="residual_group_test")
         out[str(name)] = a
     return out
+
+
+def _check_offsets(offsets: Sequence[str], labels: dict[str, Array], axes: ArrayLike | None, m: int) -> Array:
+    """The axis label of each row (zeros: one offset per group), after checking ``offsets`` name groupings."""
+    unknown = [n for n in offsets if n not in labels]
+    if unknown:
+        raise DataError(f"offsets {unknown} are not groupings ({list(labels)})", source="residual_group_test")
+    ax = np.zeros(m, dtype=int) if axes is None else np.asarray(axes)
+    if ax.shape != (m,):
+        raise DataError(f"axes must be ({m},) labels, got {ax.shape}", source="residual_group_test")
+    return ax
 
 
 def _raw_tests(w: Array, U: Array, labels: dict[str, Array]) -> tuple[list[tuple], list[str]]:
@@ -326,6 +403,8 @@ def residual_group_test(
     groupings: Mapping[str, ArrayLike],
     *,
     alpha: float = 0.05,
+    offsets: Sequence[str] = (),
+    axes: ArrayLike | None = None,
 ) -> ResidualGroups:
     """Test the variance factor of each group of residual rows, Holm-corrected (module docs).
 
@@ -341,6 +420,12 @@ def residual_group_test(
         Per grouping, the label of each row; a grouping with a single label is noted, not tested.
     alpha : float
         Family-wise significance in (0, 1).
+    offsets : sequence of str
+        Groupings whose groups are also tested for a common offset (per axis of ``axes``): the
+        residuals of the group explained by one shift beside the parameters, ``T ~ χ²(k)`` exactly
+        (upper tail; grouping ``"<name> offset"``, ``offset`` its estimate). Same family.
+    axes : (m,) array_like, optional
+        The coordinate each row holds (e.g. ``0, 1, 2`` for x, y, z); default one offset per group.
 
     Returns
     -------
@@ -365,13 +450,17 @@ def residual_group_test(
     """
     if not 0 < alpha < 1:
         raise DataError(f"alpha must be in (0, 1), got {alpha}", source="residual_group_test")
-    w, U = whitened_residuals(J, r, covariance)
+    w, U, L = _whitened(J, r, covariance)
     m = w.size
     labels = _check_groupings(groupings, m)
     dof = m - U.shape[1]
     if dof < 1:
         raise DataError(f"no redundancy: m = {m} rows, rank J = {U.shape[1]}", source="residual_group_test")
     raw, notes = _raw_tests(w, U, labels)
+    if offsets:
+        ax = _check_offsets(offsets, labels, axes, m)
+        B, index = _offset_columns(labels, tuple(offsets), ax)
+        raw += _offset_tests(w, U, sla.solve_triangular(L, B, lower=True, check_finite=False), index, labels)
     groups = _corrected(raw, alpha)
     fail = [t for t in groups if not t.success]
     msg = (

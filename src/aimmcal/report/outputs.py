@@ -485,10 +485,15 @@ def _variance_rows(doc: dict) -> list[list[str]]:
     if groups:
         bad = sorted((g for g in groups if not g["success"]), key=lambda g: g["p_value"])
         rows.append(["residual groups failing", f"{len(bad)} of {len(groups)} ({vt['group_correction']}-corrected)"])
-        rows += [
-            [f"  {g['grouping']} {g['group']}", f"variance factor {g['variance_factor']:.2f} (p = {g['p_value']:.2g})"] for g in bad
-        ]
+        rows += [[f"  {g['grouping']} {g['group']}", _group_cell(g)] for g in bad]
     return rows
+
+
+def _group_cell(g: dict) -> str:
+    """A failing residual group: its variance factor, or the common offset an offset test found."""
+    if g.get("offset_mm"):
+        return f"common offset ({', '.join(f'{v:+.3f}' for v in g['offset_mm'])}) mm (p = {g['p_value']:.2g})"
+    return f"variance factor {g['variance_factor']:.2f} (p = {g['p_value']:.2g})"
 
 
 #: The report's names of the predicted error budget's summary rows.

@@ -220,11 +220,16 @@ def with_residual_groups(
     groupings: Mapping[str, Array],
 ) -> VarianceFactorTest:
     """``test`` with the final fit's residuals tested by group, under the covariance it weighted with
-    (``Σ θ_k C_k``, the components as re-scaled); ``test`` unchanged without components."""
+    (``Σ θ_k C_k``, the components as re-scaled), and each station for a common 3-D offset;
+    ``test`` unchanged without components."""
     if not components:
         return test
     C = sum(test.components.get(k, 1.0) * Q for k, Q in components.items())
-    g = residual_group_test(result.jacobian, result.residuals.ravel(), C, groupings, alpha=test.alpha)
+    r = result.residuals
+    offsets = ("station",) if "station" in groupings else ()
+    g = residual_group_test(
+        result.jacobian, r.ravel(), C, groupings, alpha=test.alpha, offsets=offsets, axes=np.tile(np.arange(r.shape[1]), r.shape[0])
+    )
     return replace(test, groups=g)
 
 
