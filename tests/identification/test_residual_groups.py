@@ -225,16 +225,17 @@ def paper_max_seed0(tmp_path_factory):
 
 def test_paper_max_seed0_names_the_failing_groups(paper_max_seed0):
     # measured: aimmcal run --seed 0 --no-db --errors paper-max --json s0.json (variance_test.groups):
-    # the global test fails after re-weighting (p 0.0029); six of the 49 groups fail (Holm)
+    # the global test fails after re-weighting (p 0.0029); 13 of the 60 tests fail (Holm)
     vt = paper_max_seed0["variance_test"]
     assert not vt["passed"] and vt["reweighted"]
     groups = vt["groups"]
-    assert len(groups) == 49 and vt["group_correction"] == "holm"
+    assert len(groups) == 60 and vt["group_correction"] == "holm"
     assert sum(g["redundancy"] for g in groups if g["grouping"] == "station") == pytest.approx(vt["dof"], rel=1e-9)
     assert sum(g["variance_factor"] * g["redundancy"] for g in groups if g["grouping"] == "time") == pytest.approx(
         vt["chi2"], rel=1e-9
     )
     fails = {(g["grouping"], g["group"]) for g in groups if not g["success"]}
+    offsets = {"BS4", "BS5", "BS6", "BS10", "BS11", "BS12", "BS14"}
     assert fails == {
         ("station", "BS6"),
         ("time", "2/4"),
@@ -242,31 +243,43 @@ def test_paper_max_seed0_names_the_failing_groups(paper_max_seed0):
         ("load j3", "light"),
         ("range j5", "low"),
         ("range j6", "low"),
+        *(("station offset", b) for b in offsets),
     }
-    bs6 = next(g for g in groups if g["group"] == "BS6")
+    bs6 = next(g for g in groups if g["group"] == "BS6" and g["grouping"] == "station")
     assert 1.7 < bs6["variance_factor"] < 2.0  # measured 1.841
     assert 1e-5 < bs6["p_value"] < 2e-4  # measured 4.4e-5
     others = [g["variance_factor"] for g in groups if g["grouping"] == "station" and g["group"] != "BS6"]
     assert 0.6 < min(others) and max(others) < 1.7  # measured 0.742 (BS2) … 1.600 (BS11)
+    off6 = next(g for g in groups if g["group"] == "BS6" and g["grouping"] == "station offset")
+    np.testing.assert_allclose(off6["offset_mm"], [-0.118, -0.219, 0.003], atol=0.03)  # measured -0.118, -0.219, +0.003
+    assert off6["redundancy"] == 3 and 1e-24 < off6["p_value"] < 1e-16  # measured 1.9e-20
+    assert all(g["offset_mm"] is None for g in groups if g["grouping"] != "station offset")
     assert any("direction j1: every row in one group ('up')" in n for n in vt["groups_not_tested"])
 
 
-def test_paper_spec_seeds_no_group_fails(paper_spec_seeds):
-    # measured: aimmcal run --seed 0|1|2 --no-db: no group fails (Holm smallest adjusted p 0.82, 1.0,
-    # 0.26); the largest group variance factor is a station's, 1.358 (BS6), 1.313 (BS15), 1.344 (BS11)
+def test_paper_spec_seeds_groups(paper_spec_seeds):
+    # measured: aimmcal run --seed 0|1|2 --no-db: no group of rows fails; the largest group variance
+    # factor is a station's, 1.358 (BS6), 1.313 (BS15), 1.344 (BS11), the smallest 0.809, 0.785, 0.831;
+    # common station offsets fail in seeds 0 (BS5, BS6, BS10, BS11, BS12) and 1 (BS1), none in seed 2
+    offsets = {0: {"BS5", "BS6", "BS10", "BS11", "BS12"}, 1: {"BS1"}, 2: set()}
     for seed, (run, *_) in paper_spec_seeds.items():
         g = run.variance.groups
-        assert g.success and g.status == "consistent" and len(g.groups) == 49, seed
-        worst = max(g.groups, key=lambda t: t.variance_factor)
+        assert len(g.groups) == 60, seed
+        rows = [t for t in g.groups if t.grouping != "station offset"]
+        assert all(t.success for t in rows), seed
+        worst = max(rows, key=lambda t: t.variance_factor)
         assert worst.grouping == "station" and 1.2 < worst.variance_factor < 1.5, seed
-        assert 0.7 < min(t.variance_factor for t in g.groups) < 0.9, seed  # measured 0.809, 0.785, 0.831
+        assert 0.7 < min(t.variance_factor for t in rows) < 0.9, seed
+        assert {t.group for t in g.groups if not t.success} == offsets[seed], seed
+        assert g.success == (not offsets[seed])
 
 
 def test_the_run_prints_one_line_per_failing_group_only_after_a_failed_reweighting(paper_max_seed0):
     from aimmcal.cli.cmd_run import _failing_groups
 
     lines = _failing_groups(paper_max_seed0)
-    assert len(lines) == 7 and lines[0].startswith("  fails: range j6 low: variance factor 1.36")
+    assert len(lines) == 14 and lines[0].startswith("  fails: station offset BS6: common offset (-0.118, -0.219, +0.003) mm")
+    assert any(x.startswith("  fails: range j6 low: variance factor 1.36") for x in lines)
     assert lines[-1] == "  not tested (a single group each): " + ", ".join(
         [f"direction j{j}" for j in range(1, 7)] + ["gravity j2"]
     )
