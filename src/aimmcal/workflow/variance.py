@@ -164,7 +164,8 @@ def residual_groupings(
     Returns
     -------
     dict
-        ``station``, ``time`` (``"k/slices"``), per joint ``j``: ``direction jj`` (``up``/``down``),
+        ``station``, ``time`` (``"k/slices"``: equal numbers of points in visit order; the measurements
+        carry no timestamps), per joint ``j``: ``direction jj`` (``up``/``down``),
         ``gravity jj`` (``τ>0``/``τ<0``: the flank the load holds the gear on), ``load jj``
         (``light``/``heavy``: ``|τ|`` below or above its median; a reducer's lost motion shows where
         the load is light), ``range jj`` (``low``/``high``: below or above the median of the fit's
