@@ -463,11 +463,6 @@ def residual_group_test(
         raw += _offset_tests(w, U, sla.solve_triangular(L, B, lower=True, check_finite=False), index, labels)
     groups = _corrected(raw, alpha)
     fail = [t for t in groups if not t.success]
-    msg = (
-        f"{len(fail)} of {len(groups)} residual groups fail (Holm, α = {alpha:g}): " + "; ".join(t.line for t in fail)
-        if fail
-        else f"every one of {len(groups)} residual groups consistent (Holm, α = {alpha:g})"
-    )
     return ResidualGroups(
         groups=groups,
         statistic=float(w @ w),
@@ -475,6 +470,12 @@ def residual_group_test(
         alpha=alpha,
         success=not fail,
         status="consistent" if not fail else "groups_fail",
-        message=msg,
+        message=_message(groups, fail, alpha),
         notes=tuple(notes),
     )
+
+
+def _message(groups: tuple[GroupTest, ...], fail: list[GroupTest], alpha: float) -> str:
+    if not fail:
+        return f"every one of {len(groups)} residual groups consistent (Holm, α = {alpha:g})"
+    return f"{len(fail)} of {len(groups)} residual groups fail (Holm, α = {alpha:g}): " + "; ".join(t.line for t in fail)
