@@ -185,6 +185,8 @@ def _print_run(session) -> None:
         f"{doc['measurements']['measured']} guided measurements; reduction {100 * doc['reduction']:.1f} %"
     )
     o.print(_variance_line(doc))
+    for line in _failing_groups(doc):
+        o.print(line)
     bud = doc.get("predicted_error_budget_rms_mm") or {}
     if bud:
         parts = ", ".join(f"{k} {bud[k]:.3f}" for k in bud if k not in ("parameters", "total"))
@@ -202,6 +204,32 @@ def _variance_line(doc: dict) -> str:
         f"variance factor {doc['variance_factor']:.2f} (χ² p = {doc['chi2_p_value']:.3g}, {vt['verdict']}); "
         f"initially {vt['initial_variance_factor']:.2f}"
         + ("; components re-scaled: " + ", ".join(f"{k} ×{v:.2f}" for k, v in rescaled.items()) if rescaled else "")
+    )
+
+
+def _failing_groups(doc: dict) -> list[str]:
+    """One line per residual group that fails (Holm-corrected), when the χ² test fails after re-weighting."""
+    vt = doc["variance_test"]
+    if vt["passed"] or not vt["reweighted"] or not vt.get("groups"):
+        return []
+    bad = sorted((g for g in vt["groups"] if not g["success"]), key=lambda g: g["p_value"])
+    untested = [n.split(":")[0] for n in vt.get("groups_not_tested") or []]
+    tail = [f"  not tested (a single group each): {', '.join(untested)}"] if untested else []
+    if not bad:
+        return [f"  no residual group fails on its own ({len(vt['groups'])} groups, {vt['group_correction']}-corrected)", *tail]
+    return [_group_line(g, vt["group_correction"]) for g in bad] + tail
+
+
+def _group_line(g: dict, correction: str) -> str:
+    """One failing group: its variance factor, or (an offset test) the common offset it found."""
+    if g.get("offset_mm"):
+        d = ", ".join(f"{v:+.3f}" for v in g["offset_mm"])
+        what = f"common offset ({d}) mm, χ²({g['redundancy']:.0f}) = {g['variance_factor'] * g['redundancy']:.1f}"
+        tail = f"({g['n_rows']} rows, p = {g['p_value']:.2g}, {correction} {g['p_adjusted']:.2g})"
+        return f"  fails: {g['grouping']} {g['group']}: {what} {tail}"
+    return (
+        f"  fails: {g['grouping']} {g['group']}: variance factor {g['variance_factor']:.2f} "
+        f"({g['n_rows']} rows, redundancy {g['redundancy']:.1f}, p = {g['p_value']:.2g}, {correction} {g['p_adjusted']:.2g})"
     )
 
 
@@ -303,6 +331,10 @@ def _print_process(session, devices, out_dir, json_path) -> None:
         f"rank {r.rank} of {r.nominal.n_parameters}, σ̂ = {r.sigma_hat:.4f} mm, "
         f"{len(rec.not_measurable)} reading sets not measurable"
     )
+    vt = doc["variance_test"]
+    o.print(f"variance factor {r.variance_factor:.2f} ({vt['verdict']})")
+    for line in _failing_groups(doc):
+        o.print(line)
     for note in (n for n in rec.not_measurable if "gross reading error" in n):  # a device error is never silent
         console(stderr=True).print(f"warning: {note}")
     if out_dir:

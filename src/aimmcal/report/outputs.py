@@ -89,7 +89,7 @@ def _identifiability_section(r) -> dict:
     }
 
 
-def _variance_section(v) -> dict:
+def variance_section(v) -> dict:
     """``variance_test``: the χ² test of the variance factor, before and after any re-weighting."""
     return {
         "dof": v.dof,
@@ -100,6 +100,9 @@ def _variance_section(v) -> dict:
         "initial_variance_factor": v.initial_variance_factor,
         "initial_p_value": v.initial_p_value,
         "verdict": v.verdict,
+        "groups": None if v.groups is None else v.groups.as_list(),
+        "group_correction": None if v.groups is None else v.groups.correction,
+        "groups_not_tested": None if v.groups is None else list(v.groups.notes),
     }
 
 
@@ -165,7 +168,7 @@ def results_document(run: OnlineRun, scores: Scores, *, seed: int | None) -> dic
         "sigma_hat_mm": r.sigma_hat,
         "variance_factor": r.variance_factor,
         "chi2_p_value": v.p_value,
-        "variance_test": _variance_section(v),
+        "variance_test": variance_section(v),
         "variance_components": dict(v.components) if v.reweighted else None,
         "weighting": run.options.weighting,
         "errors": scores.errors,
@@ -478,7 +481,19 @@ def _variance_rows(doc: dict) -> list[list[str]]:
     ]
     for k, v in (doc.get("variance_components") or {}).items():
         rows.append([f"component {k} re-scaled by", f"{v:.3f}"])
+    groups = vt.get("groups") or []
+    if groups:
+        bad = sorted((g for g in groups if not g["success"]), key=lambda g: g["p_value"])
+        rows.append(["residual groups failing", f"{len(bad)} of {len(groups)} ({vt['group_correction']}-corrected)"])
+        rows += [[f"  {g['grouping']} {g['group']}", _group_cell(g)] for g in bad]
     return rows
+
+
+def _group_cell(g: dict) -> str:
+    """A failing residual group: its variance factor, or the common offset an offset test found."""
+    if g.get("offset_mm"):
+        return f"common offset ({', '.join(f'{v:+.3f}' for v in g['offset_mm'])}) mm (p = {g['p_value']:.2g})"
+    return f"variance factor {g['variance_factor']:.2f} (p = {g['p_value']:.2g})"
 
 
 #: The report's names of the predicted error budget's summary rows.
