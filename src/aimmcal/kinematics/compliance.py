@@ -313,14 +313,18 @@ def _torque_jacobian(model: KinematicModel, arms: tuple, uG: Array) -> Array:
 
 
 def effective_joints(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None) -> Array:
-    """``q + c ⊙ τ(q)`` ``(..., n_joints)``: the joint values the rigid chain is evaluated at.
+    """``q + c ⊙ τ(q) + Δq(q)`` ``(..., n_joints)``: the joint values the rigid chain is evaluated at.
 
-    ``c`` comes from ``parameters`` (default the model's); a model without a load returns ``q``.
+    ``c`` (and the transmission harmonics of ``Δq``, :mod:`aimmcal.kinematics.transmission`) come from
+    ``parameters`` (default the model's); a model without a load or harmonics returns ``q``.
     """
+    from aimmcal.kinematics.fk import _effective
+
     arr = model.check_joints(q)
-    if model.load is None:
+    if model.load is None and not model.harmonic_terms:
         return arr
-    return arr + model.compliance_vector(parameters) * gravity_torques(model, arr)
+    p = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
+    return _effective(model, arr.reshape(-1, model.n_joints), p)[0].reshape(arr.shape)
 
 
 def compliance_deflection_mm(model: KinematicModel, q: ArrayLike) -> Array:

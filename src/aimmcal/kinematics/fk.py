@@ -4,8 +4,9 @@ All functions take joint values ``q`` of shape ``(..., n_joints)`` (rad, or mm f
 joints) and vectorise over the leading axes; the only Python loop is over the ~40 elements
 of the chain, never over configurations.
 
-Models with a load (:mod:`aimmcal.kinematics.compliance`) are evaluated at the effective joints
-``q + c ⊙ τ(q)``; models with targets take an optional per-configuration ``target`` (ids, ``""``
+Models with a load (:mod:`aimmcal.kinematics.compliance`) and with transmission harmonics
+(:mod:`aimmcal.kinematics.transmission`) are evaluated at the effective joints
+``q + c ⊙ τ(q) + Δq(q)``; models with targets take an optional per-configuration ``target`` (ids, ``""``
 = the TCP, or the integer codes of :meth:`~aimmcal.kinematics.model.KinematicModel.target_codes`)
 selecting which point the ``tcp`` frame is (the frame keeps the TCP's orientation).
 """
@@ -76,13 +77,19 @@ def _prepare(model: KinematicModel, q: ArrayLike | None) -> tuple[Array, tuple[i
 
 
 def _effective(model: KinematicModel, qf: Array, params: Array) -> tuple[Array, Array | None]:
-    """``(q_eff, τ)`` for a model with a load, ``(q, None)`` for a rigid one (``qf`` is ``(N, n)``)."""
-    if model.load is None:
-        return qf, None
-    from aimmcal.kinematics.compliance import gravity_torques
+    """``(q_eff, τ)``: ``q + c ⊙ τ(q)`` and ``τ`` for a model with a load, ``(q, None)`` for a rigid one,
+    plus the transmission error ``Δq(q)`` of a model with harmonics (``qf`` is ``(N, n)``)."""
+    q_eff, tau = qf, None
+    if model.load is not None:
+        from aimmcal.kinematics.compliance import gravity_torques
 
-    tau = gravity_torques(model, qf, parameters=params)
-    return qf + model.compliance_vector(params) * tau, tau
+        tau = gravity_torques(model, qf, parameters=params)
+        q_eff = qf + model.compliance_vector(params) * tau
+    if model.harmonic_terms:
+        from aimmcal.kinematics.transmission import transmission_error
+
+        q_eff = q_eff + transmission_error(model, qf, parameters=params)
+    return q_eff, tau
 
 
 def _target_points(model: KinematicModel, target: ArrayLike | None, shape: tuple[int, ...]) -> dict[int, Array] | None:
@@ -293,7 +300,8 @@ class _Columns:
     ``rk``/``tk``: the rotation / translation elements; ``cols``: each element's parameter column
     (``contiguous`` when element k is column k); ``pointed``: the elements of measured points with
     their per-configuration target columns ``points``; ``complied``: ``(element, Element, column)``
-    of every joint compliance ``jointJ.c``.
+    of every joint compliance ``jointJ.c``; ``harmonic``: ``(element, Element, sin column, cos column,
+    term)`` of every transmission term (its factors in ``basis`` ``(N, terms, 2)``).
     """
 
     kind: str
@@ -305,9 +313,11 @@ class _Columns:
     points: dict | None
     pointed: list
     complied: list
+    harmonic: list = ()
+    basis: Array | None = None
 
     @classmethod
-    def of(cls, model: KinematicModel, kind: str, points: dict | None, tau: Array | None) -> _Columns:
+    def of(cls, model: KinematicModel, kind: str, points: dict | None, tau: Array | None, qf: Array | None = None) -> _Columns:
         K = len(model.elements)
         rot = np.array([e.is_rotation for e in model.elements])
         cols = np.array([e.parameter for e in model.elements])
@@ -319,7 +329,14 @@ class _Columns:
                 if name is not None and name in model._index:
                     complied.append((k, e, model._index[name]))
         contiguous = bool(np.array_equal(cols, np.arange(K)))
-        return cls(kind, K, np.flatnonzero(rot), np.flatnonzero(~rot), cols, contiguous, points, pointed, complied)
+        harmonic, basis = [], None
+        if model.harmonic_terms and qf is not None:
+            from aimmcal.kinematics.transmission import harmonic_basis
+
+            basis = harmonic_basis(model, qf)
+            driven = {e.joint: (k, e) for k, e in enumerate(model.elements) if e.joint is not None}
+            harmonic = [(*driven[j], i_s, i_c, t) for t, (j, _, i_s, i_c) in enumerate(model.harmonic_terms)]
+        return cls(kind, K, np.flatnonzero(rot), np.flatnonzero(~rot), cols, contiguous, points, pointed, complied, harmonic, basis)
 
     def point_motion(self, X3: Array, origins: Array, axes: Array, n: int) -> Array:
         """``dp`` ``(K, 3, n)``: ``ω × (p − o)`` for rotations, ``ω`` for translations."""
@@ -352,6 +369,11 @@ class _Columns:
             Jc[:, :3, c] = dp[k].T * t
             if self.kind == "pose":
                 Jc[:, 3:, c] = (axes[k].T if e.is_rotation else 0.0) * t
+        for k, e, i_s, i_c, t in self.harmonic:
+            for col, b in ((i_s, self.basis[sl, t, 0, None]), (i_c, self.basis[sl, t, 1, None])):
+                Jc[:, :3, col] = dp[k].T * b
+                if self.kind == "pose":
+                    Jc[:, 3:, col] = (axes[k].T if e.is_rotation else 0.0) * b
 
 
 def jacobian_and_position(
@@ -373,7 +395,7 @@ def jacobian_and_position(
     qf, tau = _effective(model, qf, params)
     points = _target_points(model, target, shape)
     plan = make_plan(model.elements, params, _varying(model, points))
-    layout = _Columns.of(model, kind, points, tau)
+    layout = _Columns.of(model, kind, points, tau, qf_commanded)
     n_rows = 3 if kind == "position" else 6
     N = qf.shape[0]
     sel = None if columns is None else np.asarray(columns, dtype=int).reshape(-1)
@@ -423,7 +445,8 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
     """Geometric Jacobian of the TCP with respect to the joint variables.
 
     With a load, the pose is that at ``q_eff = q + c ⊙ τ(q)`` and ``J`` is the rigid Jacobian at
-    ``q_eff`` times ``I + diag(c) ∂τ/∂q`` (the derivative with respect to the commanded ``q``).
+    ``q_eff`` times ``I + diag(c) ∂τ/∂q`` (the derivative with respect to the commanded ``q``); with
+    transmission harmonics ``q_eff`` adds ``Δq(q)`` and the factor ``diag(∂Δq/∂q)``.
 
     Returns
     -------
@@ -432,6 +455,7 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
         Rows: TCP linear velocity (mm per rad or per mm) then angular velocity (world frame).
     """
     qf, shape = _prepare(model, q)
+    qf_commanded = qf
     params = model.parameters
     if model.load is not None:
         from aimmcal.kinematics.compliance import gravity_torques_and_jacobian
@@ -440,6 +464,13 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
         tau, dtau = gravity_torques_and_jacobian(model, qf, params)
         c = model.compliance_vector(params)
         qf = qf + c * tau
+    slope = None
+    if model.harmonic_terms:
+        from aimmcal.kinematics.transmission import transmission_error, transmission_slope
+
+        q_cmd = qf_commanded
+        slope = transmission_slope(model, q_cmd, parameters=params)
+        qf = qf + transmission_error(model, q_cmd, parameters=params)
     plan = make_plan(model.elements, params, _varying(model, None))
     N = qf.shape[0]
     T = np.empty((N, 4, 4))
@@ -467,6 +498,9 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
             Jc[:, 3:, rj] += w.transpose(2, 1, 0)
         if ts:
             Jc[:, :3, tj] += axes[ts].transpose(2, 1, 0)
-    if model.load is not None:
+    if model.load is not None and slope is None:
         J = J @ (np.eye(model.n_joints) + c[:, None] * dtau)
+    elif slope is not None:
+        chain = np.eye(model.n_joints) + (c[:, None] * dtau if model.load is not None else 0.0)
+        J = J @ (chain + slope[:, :, None] * np.eye(model.n_joints))
     return T.reshape(shape + (4, 4)), J.reshape(shape + (6, model.n_joints))

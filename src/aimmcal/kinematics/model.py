@@ -41,11 +41,16 @@ parameters above):
 * **a load model** (:class:`aimmcal.kinematics.compliance.LoadModel`) — joint compliance
   ``Δq_j = c_j · τ_j(q)`` with one parameter ``jointJ.c`` (rad/(N·m)) per revolute joint,
   default 0; see :mod:`aimmcal.kinematics.compliance`.
+* **transmission harmonics** — a per-joint angular transmission error as a Fourier series of the
+  joint angle, ``Δq_j = Σ_h (s_jh sin(h q_j) + c_jh cos(h q_j))``, parameters ``jointJ.sinH`` and
+  ``jointJ.cosH`` (rad) for the revolute joints and orders a model is built with (none by default);
+  see :mod:`aimmcal.kinematics.transmission`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -85,12 +90,28 @@ COMPLIANCE_KEY = "c"
 #: payload mass: ``payload.x``, ``payload.y``, ``payload.z``.
 PAYLOAD_PARAMETERS = ("payload.x", "payload.y", "payload.z")
 
+#: Highest harmonic order of a transmission term (``jointJ.sin1`` … ``jointJ.sin8``).
+MAX_HARMONIC = 8
+
+_TRANSMISSION_NAME = re.compile(r"^joint([1-9][0-9]*)\.(sin|cos)([1-9][0-9]*)$")
+
 _TARGET_FORBIDDEN = set(".[], \t\n\"'#:")
 
 
 def target_parameter_name(target: str, axis: str) -> str:
     """Name of a target's tool-point coordinate: ``tool[B].x``."""
     return f"tool[{target}].{axis}"
+
+
+def transmission_parameter_name(joint: int, kind: str, order: int) -> str:
+    """Name of a transmission harmonic's amplitude: ``joint2.sin1`` (``kind`` "sin" or "cos", joint 1-based)."""
+    return f"joint{joint}.{kind}{order}"
+
+
+def parse_transmission_name(name: str) -> tuple[int, str, int] | None:
+    """``(joint (1-based), "sin" | "cos", order)`` of a transmission parameter name, else None."""
+    m = _TRANSMISSION_NAME.match(name)
+    return None if m is None else (int(m.group(1)), m.group(2), int(m.group(3)))
 
 
 def check_target_id(target: object, where: str) -> str:
@@ -206,6 +227,49 @@ def _add_load(
         values.extend(float(v) for v in load.payload_com_mm)
 
 
+def _transmission_terms(robot: str, joints: Sequence[JointSpec], transmission: Mapping[str, float]) -> list[tuple[int, int]]:
+    """The ``(joint (1-based), order)`` terms named in ``transmission``, sorted (checked: revolute joints,
+    orders ``1 … MAX_HARMONIC``)."""
+    terms = set()
+    for key in transmission:
+        parsed = parse_transmission_name(str(key))
+        if parsed is None:
+            raise DataError(f"a transmission parameter is named jointJ.sinH or jointJ.cosH, got {key!r}", source=robot)
+        j, _, h = parsed
+        if not 1 <= j <= len(joints) or joints[j - 1].type != "revolute":
+            raise DataError(f"{key}: no revolute joint {j} (joints 1..{len(joints)})", source=robot)
+        if h > MAX_HARMONIC:
+            raise DataError(f"{key}: harmonic order {h} above {MAX_HARMONIC}", source=robot)
+        terms.add((j, h))
+    return sorted(terms)
+
+
+def _add_transmission(
+    names: list[str], values: list[float], robot: str, joints: Sequence[JointSpec], transmission: Mapping[str, float]
+) -> None:
+    """Append ``jointJ.sinH, jointJ.cosH`` of every term named in ``transmission`` (the given values, else 0)."""
+    for j, h in _transmission_terms(robot, joints, transmission):
+        for kind in ("sin", "cos"):
+            key = transmission_parameter_name(j, kind, h)
+            names.append(key)
+            values.append(float(transmission.get(key, 0.0)))
+
+
+def _harmonic_table(names: Sequence[str]) -> tuple[tuple[int, int, int, int], ...]:
+    """``(joint (0-based), order, sin index, cos index)`` of every transmission term among ``names``."""
+    index = {n: i for i, n in enumerate(names)}
+    terms = []
+    for i, n in enumerate(names):
+        parsed = parse_transmission_name(n)
+        if parsed is not None and parsed[1] == "sin":
+            j, _, h = parsed
+            cos = index.get(transmission_parameter_name(j, "cos", h))
+            if cos is None:
+                raise DataError(f"transmission term {n} has no {transmission_parameter_name(j, 'cos', h)}", source=n)
+            terms.append((j - 1, h, i, cos))
+    return tuple(terms)
+
+
 def _joint_limits(robot: str, joints: Sequence[JointSpec]) -> Array:
     """The limits ``(n, 2)``, finite with lower < upper."""
     limits = np.array([spec.limits for spec in joints], dtype=float)
@@ -245,6 +309,9 @@ class KinematicModel:
         for a model with one tool point.
     load : LoadModel or None
         Gravity load model for joint compliance (parameters ``jointJ.c``); None = rigid arm.
+    harmonic_terms : tuple of (joint, order, sin index, cos index)
+        The transmission terms (joint 0-based) and their parameters' indices, from the parameter
+        names (empty for a model without ``jointJ.sinH``/``jointJ.cosH``).
     """
 
     name: str
@@ -260,11 +327,13 @@ class KinematicModel:
     targets: tuple[str, ...] = ()
     load: LoadModel | None = None
     _index: Mapping[str, int] = field(default_factory=dict, repr=False, compare=False)
+    harmonic_terms: tuple[tuple[int, int, int, int], ...] = field(default=(), repr=False, compare=False, init=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "parameters", _readonly(self.parameters))
         object.__setattr__(self, "joint_limits", _readonly(self.joint_limits))
         object.__setattr__(self, "_index", {n: i for i, n in enumerate(self.parameter_names)})
+        object.__setattr__(self, "harmonic_terms", _harmonic_table(self.parameter_names))
         if self.targets or self.load is not None:
             object.__setattr__(self, "targets", tuple(self.targets))
             for t in self.targets:
@@ -291,6 +360,7 @@ class KinematicModel:
         tools: Mapping[str, Sequence[float]] | None = None,
         load: LoadModel | None = None,
         compliance: Mapping[int, float] | None = None,
+        transmission: Mapping[str, float] | None = None,
     ) -> KinematicModel:
         """Build a model from joint descriptions.
 
@@ -313,6 +383,10 @@ class KinematicModel:
             defaults to this model's geometry.
         compliance : mapping joint (1-based) -> c (rad/(N·m)), optional
             Compliance values (needs ``load``); missing joints are 0.
+        transmission : mapping name -> value (rad), optional
+            Transmission harmonics ``jointJ.sinH``/``jointJ.cosH`` (revolute joints, orders 1 … 8):
+            each term named adds both its sine and cosine parameters (the one not given is 0), after
+            every other parameter, sorted by joint and order.
         """
         if len(base) != 6:
             raise DataError(f"base needs 6 values (x, y, z, rx, ry, rz), got {len(base)}", source=name)
@@ -334,6 +408,8 @@ class KinematicModel:
             raise DataError("compliance values need a load model", source=name)
         if load is not None:
             _add_load(names, values, name, joints, load, compliance or {})
+        if transmission:
+            _add_transmission(names, values, name, joints, transmission)
         limits = _joint_limits(name, joints)
         return cls(
             name=name,
@@ -382,7 +458,8 @@ class KinematicModel:
         return dict(zip(self.parameter_names, self.parameters.tolist(), strict=True))
 
     def is_angular(self, name: str) -> bool:
-        """True if the parameter is an angle (rad), False for a length (mm) or a compliance."""
+        """True if the parameter is a geometric angle (rad), False for a length (mm), a compliance or a
+        transmission amplitude (an angle too, but of the joint error, not of the geometry)."""
         return name.split(".", 1)[1] in ANGULAR_PARAMETERS
 
     @staticmethod
@@ -395,10 +472,15 @@ class KinematicModel:
         """True for a payload centre-of-mass parameter ``payload.x/y/z`` (mm, flange frame)."""
         return name in PAYLOAD_PARAMETERS
 
+    @staticmethod
+    def is_transmission(name: str) -> bool:
+        """True for a transmission harmonic ``jointJ.sinH`` / ``jointJ.cosH`` (rad)."""
+        return parse_transmission_name(name) is not None
+
     @classmethod
     def is_non_geometric(cls, name: str) -> bool:
-        """True for a compliance or payload parameter (what a rigid-chain model does not have)."""
-        return cls.is_compliance(name) or cls.is_payload(name)
+        """True for a compliance, payload or transmission parameter (what a rigid-chain model does not have)."""
+        return cls.is_compliance(name) or cls.is_payload(name) or cls.is_transmission(name)
 
     @property
     def payload_parameter_names(self) -> tuple[str, ...]:
@@ -407,8 +489,18 @@ class KinematicModel:
 
     @property
     def non_geometric_parameter_names(self) -> tuple[str, ...]:
-        """Compliances then payload parameters."""
-        return self.compliance_parameter_names + self.payload_parameter_names
+        """Compliances, payload parameters, then transmission harmonics."""
+        return self.compliance_parameter_names + self.payload_parameter_names + self.transmission_parameter_names
+
+    @property
+    def transmission_parameter_names(self) -> tuple[str, ...]:
+        """``jointJ.sinH``, ``jointJ.cosH`` names, in vector order (empty without transmission terms)."""
+        return tuple(n for n in self.parameter_names if self.is_transmission(n))
+
+    @property
+    def transmission_terms(self) -> tuple[tuple[int, int], ...]:
+        """``(joint (1-based), order)`` of every transmission term."""
+        return tuple((j + 1, h) for j, h, _, _ in self.harmonic_terms)
 
     def payload_com(self, parameters: ArrayLike | None = None) -> Array | None:
         """Payload centre of mass in the flange frame ``(3,)`` (mm) from the parameters; None without one."""
@@ -424,7 +516,8 @@ class KinematicModel:
 
     @property
     def geometric_parameter_names(self) -> tuple[str, ...]:
-        """All parameters except the compliances and the payload (the default identification candidates)."""
+        """All parameters except the compliances, the payload and the transmission harmonics (the default
+        identification candidates)."""
         return tuple(n for n in self.parameter_names if not self.is_non_geometric(n))
 
     @property
@@ -514,7 +607,7 @@ class KinematicModel:
     def joint_spec(self, j: int) -> JointSpec:
         """Joint ``j`` (0-based) as a :class:`JointSpec` with its current values."""
         prefix = f"joint{j + 1}."
-        values = {n[len(prefix) :]: v for n, v in self.as_dict().items() if n.startswith(prefix) and not self.is_compliance(n)}
+        values = {n[len(prefix) :]: v for n, v in self.as_dict().items() if n.startswith(prefix) and not self.is_non_geometric(n)}
         return JointSpec(
             convention=self.conventions[j],
             type=self.joint_types[j],
@@ -554,7 +647,13 @@ class KinematicModel:
             load=self.load,
         )
 
-    def _rebuilt(self, *, tools: Mapping[str, Sequence[float]] | None, load: LoadModel | None) -> KinematicModel:
+    def _rebuilt(
+        self,
+        *,
+        tools: Mapping[str, Sequence[float]] | None,
+        load: LoadModel | None,
+        transmission: Mapping[str, float] | None = None,
+    ) -> KinematicModel:
         joints = [self.joint_spec(j) for j in range(self.n_joints)]
         comp = {}
         if load is not None:
@@ -571,7 +670,20 @@ class KinematicModel:
             tools=tools,
             load=load,
             compliance=comp,
+            transmission=self.transmission_values() if transmission is None else transmission,
         )
+
+    def transmission_values(self) -> dict[str, float]:
+        """The transmission harmonics by name (rad); empty without transmission terms."""
+        return {n: self[n] for n in self.transmission_parameter_names}
+
+    def with_transmission(self, terms: Sequence[tuple[int, int]]) -> KinematicModel:
+        """A new model with exactly these transmission terms ``(joint (1-based), order)``: the values of
+        terms it has are kept, new ones start at 0, terms not listed go (``()``: none)."""
+        old = self.transmission_values()
+        names = [transmission_parameter_name(j, k, h) for j, h in terms for k in ("sin", "cos")]
+        tools = {t: [self[target_parameter_name(t, a)] for a in "xyz"] for t in self.targets}
+        return self._rebuilt(tools=tools, load=self.load, transmission={n: old.get(n, 0.0) for n in names})
 
     def with_targets(self, tools: Mapping[str, Sequence[float]]) -> KinematicModel:
         """A new model whose targets are ``tools`` (id -> point in the flange, mm); load and compliance kept."""
