@@ -225,6 +225,54 @@ def _with_compliance(
     return nominal, start, free, candidates
 
 
+def _transmission_terms(nominal: KinematicModel, transmission: Sequence[tuple[int, int]]) -> list[tuple[int, int]]:
+    """The ``(joint (1-based), order)`` terms asked for (checked: revolute joints, orders 1 … 8)."""
+    from aimmcal.kinematics.model import MAX_HARMONIC
+
+    terms = []
+    for term in transmission:
+        try:
+            j, h = (int(v) for v in term)
+        except (TypeError, ValueError):
+            raise IdentificationError(f"a transmission term is (joint, order), got {term!r}") from None
+        if not 1 <= j <= nominal.n_joints or nominal.joint_types[j - 1] != "revolute":
+            raise IdentificationError(f"transmission term {term!r}: joints are revolute joints 1..{nominal.n_joints}")
+        if not 1 <= h <= MAX_HARMONIC:
+            raise IdentificationError(f"transmission term {term!r}: orders are 1..{MAX_HARMONIC}")
+        terms.append((j, h))
+    return terms
+
+
+def _with_transmission(
+    nominal: KinematicModel,
+    start: KinematicModel,
+    transmission: Sequence[tuple[int, int]] | None,
+    free: Sequence[str] | None,
+    candidates: Sequence[str] | None,
+):
+    """Give both models the transmission terms (the start's values kept, new ones at 0) and add their
+    ``jointJ.sinH``/``cosH`` to free/candidates."""
+    if not transmission:
+        return nominal, start, free, candidates
+    terms = sorted(set(_transmission_terms(nominal, transmission)) | set(start.transmission_terms))
+    nominal, start = nominal.with_transmission(terms), start.with_transmission(terms)
+    asked = set(_transmission_terms(nominal, transmission))
+    names = [n for n in nominal.transmission_parameter_names if _term_of(n) in asked]
+    if free is not None:
+        free = list(free) + [n for n in names if n not in set(free)]
+    else:
+        base = list(nominal.geometric_parameter_names) if candidates is None else list(candidates)
+        candidates = base + [n for n in names if n not in set(base)]
+    return nominal, start, free, candidates
+
+
+def _term_of(name: str) -> tuple[int, int]:
+    from aimmcal.kinematics.model import parse_transmission_name
+
+    j, _, h = parse_transmission_name(name)
+    return j, h
+
+
 #: ρ(z) of scipy's robust losses (z = (f / C)²): the robust objective is C² Σ ρ(z).
 _RHO = {
     "huber": lambda z: np.where(z <= 1, z, 2 * np.sqrt(z) - 1),
@@ -492,6 +540,7 @@ def _free_parameters(
         *start.tool_parameter_names,
         *start.target_parameter_names,
         *start.compliance_parameter_names,
+        *start.transmission_parameter_names,
     )
     report = analyze_identifiability(
         nominal.with_parameters({n: start[n] for n in placed}),
@@ -589,6 +638,7 @@ def identify_joint(
     gtol: float = 1e-12,
     rank_tol: float | None = None,
     compliance: Sequence[int] | None = None,
+    transmission: Sequence[tuple[int, int]] | None = None,
 ) -> CalibrationResult:
     """Fit all identifiable parameters at once (trust-region reflective, analytic Jacobian).
 
@@ -619,6 +669,10 @@ def identify_joint(
         load (:class:`~aimmcal.kinematics.compliance.LoadModel()`). Whenever the model has a
         load, ``τ(q)`` is computed from the nominal arm placed with the *starting* base and tool
         (the result's model carries that reference).
+    transmission : sequence of (joint, order), optional
+        Transmission harmonics (:mod:`aimmcal.kinematics.transmission`) whose amplitudes
+        ``jointJ.sinH``, ``jointJ.cosH`` (rad) are estimated too (added to ``free``, or to the
+        candidates); the models get the terms (the initial model's values kept, new ones at 0).
 
     Rows of ``data`` with a ``target`` are predicted with that target's point ``tool[ID].*``
     (the robot needs those targets); the target points are identified like the tool.
@@ -636,6 +690,7 @@ def identify_joint(
     if loss not in LOSSES:
         raise IdentificationError(f"unknown loss {loss!r} (expected one of {LOSSES})")
     start = nominal if initial is None else initial
+    nominal, start, free, candidates = _with_transmission(nominal, start, transmission, free, candidates)
     nominal, start, free, candidates = _with_compliance(nominal, start, compliance, free, candidates)
     codes = None if data.target is None else nominal.target_codes(data.target, source=data.source, rows=data.rows)
     report, names, idx = _free_parameters(nominal, start, data, codes, free, candidates, rank_tol)

@@ -24,7 +24,10 @@ already kept, otherwise it is fixed at its current value. The default keep order
 5. the remaining ``beta`` (redundant for non-parallel axes);
 6. ``d`` of the joints whose next axis is near-parallel (Hayati's redundant ``d``, see below);
 7. joint compliances ``jointJ.c`` (only when asked for: they are not default candidates),
-   so a compliance that the data cannot separate from the geometry is the one fixed.
+   so a compliance that the data cannot separate from the geometry is the one fixed;
+8. transmission harmonics ``jointJ.sinH``/``jointJ.cosH`` (only when asked for), last for the
+   same reason: a harmonic that moves the TCP as a geometric parameter does (``cos`` of a joint
+   that hardly turns against its ``theta``) is fixed, the geometry kept.
 
 **Near-parallel axes.** When axis j+1 is within :data:`PARALLEL_SIN` (sin of the angle
 between the axes) of axis j (a revolute Hayati joint j followed by a joint, e.g. a UR's
@@ -372,6 +375,8 @@ def _not_candidates(model: KinematicModel, pos: dict[str, int]) -> list[FixedPar
                 if model.is_compliance(name)
                 else "payload centre of mass: not asked for (--payload)"
                 if model.is_payload(name)
+                else "transmission harmonic: not asked for"
+                if model.is_transmission(name)
                 else "not a candidate (fixed by the user)"
             )
             out.append(FixedParameter(name, why))

@@ -24,6 +24,8 @@ def parameter_rows(result: CalibrationResult, truth: KinematicModel | None = Non
         unit = "deg" if ang else "mm"
         if nominal.is_compliance(name):
             k, unit = 1e6, "µrad/(N·m)"
+        elif nominal.is_transmission(name):
+            k, unit = 1e6, "µrad"
         free = name in result.free
         moved = abs(result.model[name] - nominal[name]) > 1e-12
         rows.append(
@@ -33,7 +35,7 @@ def parameter_rows(result: CalibrationResult, truth: KinematicModel | None = Non
                 "nominal": nominal[name] * k,
                 "estimate": result.model[name] * k,
                 "std": result.std_of(name) * k if free else None,
-                # a rigid truth has no compliance parameter: the twin's deflection is not of the fitted form
+                # a rigid truth has no compliance or transmission parameter: the twin's are not of the fitted form
                 "truth": truth[name] * k if truth is not None and name in truth.parameter_names else None,
                 "fixed": None if free else result.identifiability.reason(name),
                 "moved": bool(moved),

@@ -23,6 +23,11 @@ Checks (defaults in :class:`PlausibilityLimits`, documented in ``docs/identifica
    they do: the change of the joint's gravity deflection ``|Δc_j · τ_j(q)|`` over the measured
    configurations (``τ`` from the fitted model's load, :mod:`aimmcal.kinematics.compliance`) at
    most ``angle_deg`` (5°), the bound of a joint offset. Models without a load skip it;
+   **Transmission harmonics** ``jointJ.sinH/cosH`` (rad, :mod:`aimmcal.kinematics.transmission`): each
+   term's amplitude ``√(s² + c²)`` at most ``transmission_arcmin`` (10′): ten times the ≈ 1′ angular
+   transmission error precision robot reducers are catalogued with (cycloidal and strain-wave gears;
+   docs/error-budget.md) — a fitted term beyond it absorbs something else (wrong data, a joint
+   offset the configurations cannot separate);
 5. **base**: every measured TCP position must lie within the arm's reach of the calibrated
    base origin (``reach·(1 + reach_margin) + length_mm``; reach = Σ|a| + Σ|d| + the largest
    ‖tool point‖ of the TCP and the targets, of the nominal), i.e. the base may not leave the
@@ -78,6 +83,7 @@ class PlausibilityLimits:
     angle_deg: float = 5.0
     tool_mm: float = 500.0
     payload_mm: float = 200.0
+    transmission_arcmin: float = 10.0
     negative_compliance_deg: float = 0.01
     reach_margin: float = 0.10
     residual_ratio: float = 10.0
@@ -270,7 +276,7 @@ def _arm_problems(nominal: KinematicModel, model: KinematicModel, limits: Plausi
     problems = []
     deg = 180.0 / math.pi
     for name in model.parameter_names:
-        if name not in nominal.parameter_names or not name.startswith("joint") or model.is_compliance(name):
+        if name not in nominal.parameter_names or not name.startswith("joint") or model.is_non_geometric(name):
             continue
         kind = name.split(".", 1)[1]
         change = model[name] - nominal[name]
@@ -285,6 +291,22 @@ def _arm_problems(nominal: KinematicModel, model: KinematicModel, limits: Plausi
             if abs(c) * deg > limit:
                 why = f"{name} changed by {c * deg:+.4g}° (bound ±{limit:g}°)"
                 problems.append(PlausibilityProblem("parameter", name, float(c * deg), float(limit), why))
+    return problems
+
+
+def _transmission_problems(model: KinematicModel, limits: PlausibilityLimits) -> list[PlausibilityProblem]:
+    """Check 4 (transmission): each term's amplitude at most ``limits.transmission_arcmin``."""
+    problems = []
+    arcmin = 180.0 * 60.0 / math.pi
+    for j, h, i_s, i_c in model.harmonic_terms:
+        amplitude = math.hypot(model.parameters[i_s], model.parameters[i_c]) * arcmin
+        if amplitude > limits.transmission_arcmin:
+            name = f"joint{j + 1}.sin{h}"
+            why = (
+                f"joint {j + 1}'s transmission harmonic of order {h} has an amplitude of {amplitude:.4g}′ "
+                f"(bound {limits.transmission_arcmin:g}′)"
+            )
+            problems.append(PlausibilityProblem("parameter", name, float(amplitude), limits.transmission_arcmin, why))
     return problems
 
 
@@ -440,6 +462,7 @@ def check_plausibility(
     problems = _convergence_problems(result)
     problems += _arm_problems(nominal, model, limits)
     problems += _payload_problems(nominal, model, limits)
+    problems += _transmission_problems(model, limits)
     problems += _tool_problems(nominal, model, limits)
     warnings: list[str] = []
     if data is not None and len(data) and model.compliance_parameter_names:

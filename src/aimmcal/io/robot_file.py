@@ -15,7 +15,9 @@ documented in ``docs/robots.md``. Minimal example::
 
 Optional keys (see ``docs/robots.md``): ``tools:`` (target id -> point in the flange, file
 length unit), ``load:`` (payload and link masses for joint compliance, kg and mm) and
-``compliance_urad_per_Nm:`` (joint compliances, µrad/(N·m), e.g. ``{joint2: 160.8}``) and
+``compliance_urad_per_Nm:`` (joint compliances, µrad/(N·m), e.g. ``{joint2: 160.8}``),
+``transmission_urad:`` (transmission harmonics per joint, µrad, e.g. ``{joint2: {sin1: 12.0, cos1: -4.0}}``,
+:mod:`aimmcal.kinematics.transmission`) and
 ``controller_calibration:`` (a UR ``calibration.conf``, relative to the robot file, whose DH
 deltas are added to the file's UR arm; see :mod:`aimmcal.io.ur_calibration`).
 
@@ -68,6 +70,8 @@ _LOAD_KEYS = _keys_of("load")
 _JOINT_KEYS = _keys_of("joints[]")
 #: File unit of the compliances: µrad/(N·m).
 COMPLIANCE_FILE_UNIT = 1e-6
+#: File unit of the transmission harmonics: µrad.
+TRANSMISSION_FILE_UNIT = 1e-6
 _ANGLES = {"theta", "alpha", "beta", "rx", "ry", "rz"}
 #: Longest robot name (characters); it goes into titles and file contents.
 MAX_NAME_CHARS = int(ROBOT.field("name").range[1])
@@ -156,7 +160,15 @@ def robot_from_dict(data: Any, source: str = "robot", *, base_dir: str | os.Path
     tool = _pose6(data.get("tool", {}), units, f"{source}: tool", point_allowed=True)
     tools = _tools(data["tools"], units, source) if "tools" in data else None
     load, compliance = _load_from_dict(data, len(joints), source)
-    model = KinematicModel.from_joints(name, joints, base=base, tool=tool, tools=tools, load=load, compliance=compliance)
+    transmission = _transmission_from_dict(data.get("transmission_urad"), len(joints), source)
+    try:
+        model = KinematicModel.from_joints(
+            name, joints, base=base, tool=tool, tools=tools, load=load, compliance=compliance, transmission=transmission
+        )
+    except DataError as exc:
+        if not transmission:
+            raise
+        raise DataError(str(exc), source=f"{source}: transmission_urad") from None
     if "controller_calibration" in data:
         path = _calibration_path(data["controller_calibration"], source, base_dir)
         try:
@@ -249,6 +261,21 @@ def with_controller_calibration(
     from aimmcal.io.ur_calibration import apply_controller_calibration, read_calibration_conf
 
     return apply_controller_calibration(model, read_calibration_conf(calibration_conf), ur_model=ur_model)
+
+
+def _transmission_from_dict(raw: Any, n_joints: int, source: str) -> dict[str, float] | None:
+    """``{"jointJ.sinH": rad, …}`` from the ``transmission_urad`` key (``{jointJ: {sinH: µrad, cosH: µrad}}``)."""
+    if raw is None:
+        return None
+    out = {}
+    for key, terms in _mapping(raw, f"{source}: transmission_urad").items():
+        where = f"{source}: transmission_urad.{key}"
+        j = str(key)[5:]
+        if not (str(key).startswith("joint") and j.isdigit() and 1 <= int(j) <= n_joints):
+            raise DataError(f"expected joint1 … joint{n_joints}, got {key!r}", source=where)
+        for term, v in _mapping(terms, where).items():
+            out[f"{key}.{term}"] = _number(v, f"{where}.{term}") * TRANSMISSION_FILE_UNIT
+    return out
 
 
 def _load_from_dict(data: Mapping[str, Any], n_joints: int, source: str):
@@ -392,6 +419,12 @@ def robot_to_dict(model: KinematicModel, *, description: str | None = None) -> d
         result["compliance_urad_per_Nm"] = {
             n.split(".")[0]: float(d[n] / COMPLIANCE_FILE_UNIT) for n in model.compliance_parameter_names
         }
+    if model.transmission_parameter_names:
+        terms: dict[str, dict[str, float]] = {}
+        for n in model.transmission_parameter_names:
+            joint, term = n.split(".")
+            terms.setdefault(joint, {})[term] = float(d[n] / TRANSMISSION_FILE_UNIT)
+        result["transmission_urad"] = terms
     return result
 
 
@@ -404,6 +437,8 @@ def save_robot(model: KinematicModel, path: str | os.PathLike[str], *, descripti
     head = "# aimmcal robot file: lengths in mm, angles in degrees"
     if model.load is not None:
         head += ", masses in kg, compliances in µrad/(N·m)"
+    if model.transmission_parameter_names:
+        head += ", transmission harmonics in µrad"
     text = (
         head + "\n" + dump_yaml(robot_to_dict(model, description=description), sort_keys=False, default_flow_style=None, width=100)
     )

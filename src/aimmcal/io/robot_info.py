@@ -173,7 +173,7 @@ def save_robot_with_info(
 ) -> None:
     """Write ``model`` as a robot file (as :func:`~aimmcal.io.robot_file.save_robot`) keeping
     ``info``'s effort/velocity and a non-identity controller mapping, so a calibrated file keeps them
-    (targets, load and compliances are written as by ``save_robot``)."""
+    (targets, load, compliances and transmission harmonics are written as by ``save_robot``)."""
     from aimmcal.io.atomic import atomic_write_text
     from aimmcal.io.robot_file import robot_to_dict
 
@@ -190,5 +190,7 @@ def save_robot_with_info(
     text = "# aimmcal robot file: lengths in mm, angles in degrees"
     if model.load is not None:
         text += ", masses in kg, compliances in µrad/(N·m)"
+    if model.transmission_parameter_names:
+        text += ", transmission harmonics in µrad"
     text += " (velocity: deg/s or mm/s, effort: N·m or N)\n"
     atomic_write_text(path, text + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100))

@@ -19,10 +19,12 @@ published as a static transform.
 (extrinsic XYZ), which is NOT the robot and workshop files' ``rx, ry, rz`` (intrinsic XYZ,
 ``R = Rx · Ry · Rz``); see ``docs/conventions.md``.
 
-URDF has no place for **joint compliance** (``jointJ.c`` and the load model) or for **several
-targets** (``tool[ID].*``): the export is the rigid chain with the TCP ``tool.*`` only, so a
-compliant model's URDF differs from its FK by the gravity deflection. When the model has nonzero
-compliances or targets, the file says so in an XML comment (see :func:`urdf_omissions`).
+URDF has no place for **joint compliance** (``jointJ.c`` and the load model), for a **transmission
+error** (``jointJ.sinH``/``cosH``, :mod:`aimmcal.kinematics.transmission`) or for **several targets**
+(``tool[ID].*``): the export is the rigid chain with the TCP ``tool.*`` only, so a compliant model's
+URDF differs from its FK by the gravity deflection and a model with harmonics by the transmission
+error. When the model has nonzero compliances or harmonics, or targets, the file says so in an XML
+comment (see :func:`urdf_omissions`).
 """
 
 from __future__ import annotations
@@ -65,12 +67,20 @@ def _origin(parent: ET.Element, T: Array) -> None:
 
 
 def urdf_omissions(model: KinematicModel) -> list[str]:
-    """What of ``model`` a URDF cannot carry: nonzero joint compliances and the targets (one line each)."""
+    """What of ``model`` a URDF cannot carry: nonzero joint compliances, nonzero transmission harmonics
+    and the targets (one line each)."""
     out = []
     nonzero = [n for n in model.compliance_parameter_names if model[n] != 0.0]
     if nonzero:
         out.append(
             "joint compliance " + ", ".join(f"{n} = {model[n]:.6g} rad/(N·m)" for n in nonzero) + " (the URDF is the rigid arm)"
+        )
+    harmonics = [n for n in model.transmission_parameter_names if model[n] != 0.0]
+    if harmonics:
+        out.append(
+            "transmission error "
+            + ", ".join(f"{n} = {model[n] * 1e6:.6g} µrad" for n in harmonics)
+            + " (the URDF's joints turn by the commanded angle)"
         )
     if model.targets:
         out.append("targets " + ", ".join(model.targets) + " (only the TCP tool.* is exported)")
@@ -79,7 +89,7 @@ def urdf_omissions(model: KinematicModel) -> list[str]:
 
 def model_to_urdf(model: KinematicModel, *, motion: MotionLimits | None = None, robot_name: str | None = None) -> str:
     """URDF text of ``model``'s arm from ``base_link`` (see module docs): the rigid chain to the TCP;
-    compliance and targets are not carried.
+    compliance, transmission error and targets are not carried.
 
     ``motion`` gives each joint's effort (N·m, N) and velocity (rad/s, mm/s → m/s); default
     :meth:`MotionLimits.defaults`.

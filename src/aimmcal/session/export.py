@@ -191,7 +191,14 @@ def _text(request: ExportRequest, info, extra: dict, doc: dict, lines: list[str]
     """The exported file's text for ``--to`` (adds the format's entries to ``doc`` and its notes to ``lines``)."""
     model, fmt = info.model, request.fmt
     if fmt in ("ur-calibration-conf", "ur-ros-kinematics"):
-        return _export_ur(model, fmt, request.ur_model, request.template, doc, lines, request.robot)
+        harmonics = [n for n in model.transmission_parameter_names if model[n] != 0.0]
+        if harmonics:  # the controller's DH turns each joint by the commanded angle
+            lines.append(
+                "note: the UR file cannot carry the transmission error "
+                + ", ".join(f"{n} = {model[n] * 1e6:.6g} µrad" for n in harmonics)
+                + " (compensate the joint targets instead: aimmcal compensate)"
+            )
+        return _export_ur(model.with_transmission(()), fmt, request.ur_model, request.template, doc, lines, request.robot)
     if fmt == "urdf":
         from aimmcal.io.urdf import model_to_urdf, urdf_omissions
 

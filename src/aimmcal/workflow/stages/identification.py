@@ -10,7 +10,11 @@ arm's component is re-weighted by variance-component estimation and the fit repe
    and significant (:func:`compliance_joints`);
 2. with compliances, the payload's centre of mass across the flange axis (``payload.x/y``) is
    fitted from the trial's compliances on, and kept when the data determine it;
-3. each kept compliance must stay significant in the final fit.
+3. each kept compliance must stay significant in the final fit;
+4. with :attr:`~aimmcal.workflow.stages.options.ProcedureOptions.transmission`, each revolute joint's
+   transmission harmonics of orders :data:`TRANSMISSION_ORDERS` (:mod:`aimmcal.kinematics.transmission`)
+   are tried on that structure and kept when identifiable, significant, plausible and determined
+   (:func:`transmission_terms`, :func:`term_kept`); each kept term must stay so in the final fit.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.stats import chi2, norm
 
 from aimmcal.errors import IdentificationError
 from aimmcal.identification.data import Measurements
@@ -31,7 +36,21 @@ from aimmcal.workflow.stages.chain import StageResult, stage
 from aimmcal.workflow.stages.options import VCE_FIXED, ProcedureOptions
 from aimmcal.workflow.variance import VarianceTest, rescaled, weighted_fit
 
-__all__ = ["Identification", "ModelFit", "compliance_joints", "identification_stage", "significant"]
+__all__ = [
+    "TRANSMISSION_ORDERS",
+    "Identification",
+    "ModelFit",
+    "compliance_joints",
+    "identification_stage",
+    "significant",
+    "term_kept",
+    "term_significant",
+    "transmission_terms",
+]
+
+#: Harmonic orders of the transmission terms tried per joint: the eccentricity of the output stage
+#: (order 1, once per turn) and a two-lobed error (order 2).
+TRANSMISSION_ORDERS = (1, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,8 +58,9 @@ class ModelFit:
     """The fit of one model structure to some data (callable: ``fit(data) -> CalibrationResult``).
 
     ``nominal``'s geometric parameters (and ``extra`` names, e.g. the payload's) from ``start``, with
-    the gravity compliances of ``joints`` (1-based). A fit the data cannot carry names the
-    workstation whose stations gave too few configurations.
+    the gravity compliances of ``joints`` (1-based) and the transmission harmonics ``terms`` ((joint,
+    order) pairs). A fit the data cannot carry names the workstation whose stations gave too few
+    configurations.
     """
 
     nominal: KinematicModel
@@ -48,11 +68,20 @@ class ModelFit:
     workstation: str
     joints: tuple[int, ...] = ()
     extra: tuple[str, ...] = ()
+    terms: tuple[tuple[int, int], ...] = ()
 
     def __call__(self, data: Measurements) -> CalibrationResult:
         cands = [*self.nominal.geometric_parameter_names, *self.extra] if self.extra else None
+        start = self.start.with_transmission(self.terms) if self.start.transmission_terms != self.terms else self.start
         try:
-            return identify_joint(self.nominal, data, initial=self.start, compliance=self.joints or None, candidates=cands)
+            return identify_joint(
+                self.nominal,
+                data,
+                initial=start,
+                compliance=self.joints or None,
+                candidates=cands,
+                transmission=self.terms or None,
+            )
         except IdentificationError as exc:
             raise IdentificationError(f"{exc} (the stations at {self.workstation} gave too few configurations)") from None
 
@@ -77,11 +106,17 @@ class Identification(StageResult):
         return self.structure.joints
 
     @property
+    def terms(self) -> tuple[tuple[int, int], ...]:
+        return self.structure.terms
+
+    @property
     def message(self) -> str:
         rep = self.result.identifiability
+        terms = ", ".join(f"{j}/{h}" for j, h in self.terms) or "none"
         return (
             f"rank {rep.rank} of {self.result.nominal.n_parameters} (structural {rep.structural_rank}), "
-            f"compliance of joints {', '.join(map(str, self.joints)) or 'none'}; variance factor "
+            f"compliance of joints {', '.join(map(str, self.joints)) or 'none'}, transmission terms "
+            f"(joint/order) {terms}; variance factor "
             f"{self.variance.variance_factor:.2f} ({self.variance.verdict})"
         )
 
@@ -89,6 +124,70 @@ class Identification(StageResult):
 def significant(r: CalibrationResult, name: str, k: float) -> bool:
     """Whether parameter ``name`` was identified and is at least ``k`` standard uncertainties from 0."""
     return name in r.free and abs(r.estimate[r.free.index(name)]) >= k * r.std_of(name)
+
+
+def term_significant(r: CalibrationResult, term: tuple[int, int], k: float) -> bool:
+    """Whether transmission term ``(joint, order)`` was identified and is significant: the Mahalanobis
+    length of its free amplitudes (``sin``, ``cos``) reaches the χ² quantile with the tail probability
+    of ``|z| ≥ k`` for one parameter (so a term is held to the compliances' standard whatever its
+    free amplitudes, one or two)."""
+    return _term_score(r, term, k) >= 1.0
+
+
+def _term_columns(r: CalibrationResult, term: tuple[int, int]) -> list[int]:
+    j, h = term
+    return [r.free.index(n) for n in (f"joint{j}.sin{h}", f"joint{j}.cos{h}") if n in r.free]
+
+
+def _term_score(r: CalibrationResult, term: tuple[int, int], k: float) -> float:
+    """The squared Mahalanobis length of the term's free amplitudes over its χ² threshold (0: none free)."""
+    idx = _term_columns(r, term)
+    if not idx:
+        return 0.0
+    x = r.estimate[idx]
+    d2 = float(x @ np.linalg.solve(r.covariance[np.ix_(idx, idx)], x))
+    return d2 / chi2.isf(2.0 * norm.sf(k), len(idx))
+
+
+def _term_strength(r: CalibrationResult, term: tuple[int, int], opt: ProcedureOptions) -> float:
+    """:func:`_term_score`, 0 for a term of implausible amplitude or loosely determined (:func:`term_kept`)."""
+    idx = _term_columns(r, term)
+    if not idx:
+        return 0.0
+    arcmin = np.rad2deg(1.0) * 60.0
+    j, h = term
+    amplitude = float(np.hypot(r.model[f"joint{j}.sin{h}"], r.model[f"joint{j}.cos{h}"])) * arcmin
+    if amplitude > opt.transmission_max_arcmin or float(r.std[idx].max()) * arcmin > opt.transmission_std_arcmin:
+        return 0.0
+    return _term_score(r, term, opt.transmission_significance)
+
+
+def term_kept(r: CalibrationResult, term: tuple[int, int], opt: ProcedureOptions) -> bool:
+    """A transmission term is kept when it is significant (:func:`term_significant`), of a plausible
+    amplitude (``√(s² + c²) ≤ transmission_max_arcmin``) and determined (each free amplitude's standard
+    uncertainty ``≤ transmission_std_arcmin``): a large, loosely determined harmonic of a joint that
+    turns little trades with its offset and scale and does not carry over to other poses."""
+    return _term_strength(r, term, opt) >= 1.0
+
+
+def transmission_terms(opt: ProcedureOptions, fit: ModelFit, data: Measurements) -> tuple[tuple[int, int], ...]:
+    """The transmission terms kept (see :attr:`ProcedureOptions.transmission`): each candidate — every
+    revolute joint, orders :data:`TRANSMISSION_ORDERS` — tried alone on ``fit``'s structure (together,
+    the orders of one joint over the range it turned trade with each other and with its offset, and
+    none would stand out) and kept by :func:`term_kept`; then, fitted together, the weakest is dropped
+    until every one left is kept (backward elimination)."""
+    nominal = fit.nominal
+    if not opt.transmission:
+        return ()
+    candidates = [(j + 1, h) for j in range(nominal.n_joints) if nominal.joint_types[j] == "revolute" for h in TRANSMISSION_ORDERS]
+    terms = [t for t in candidates if term_kept(replace(fit, terms=(t,))(data), t, opt)]
+    while len(terms) > 1:
+        r = replace(fit, terms=tuple(terms))(data)
+        strength = [_term_strength(r, t, opt) for t in terms]
+        if min(strength) >= 1.0:
+            break
+        terms.pop(int(np.argmin(strength)))
+    return tuple(terms)
 
 
 def compliance_joints(opt: ProcedureOptions, fit: ModelFit, data: Measurements) -> tuple[tuple[int, ...], CalibrationResult | None]:
@@ -158,6 +257,24 @@ def _final_structure(
     return result, variance, fit
 
 
+def _with_transmission(
+    structure: ModelFit, result: CalibrationResult, variance: VarianceTest, data, comps, opt: ProcedureOptions
+) -> tuple[CalibrationResult, VarianceTest, ModelFit]:
+    """The fit with the transmission terms chosen (:func:`transmission_terms`, on the data as re-weighted
+    by the structure's fit), re-weighted itself; a term not kept in it is dropped and the fit repeated
+    (the structure's own fit when no term is left)."""
+    weighted = rescaled(data, comps, variance.components) if comps else data
+    terms = transmission_terms(opt, replace(structure, start=result.model), weighted)
+    while terms:
+        fit = replace(structure, start=result.model.with_transmission(terms), terms=terms)
+        result_t, variance_t = _weighted(fit, data, comps, opt)
+        kept = tuple(t for t in terms if term_kept(result_t, t, opt))
+        if kept == terms:
+            return result_t, variance_t, fit
+        terms = kept
+    return result, variance, structure
+
+
 @stage("identification", needs=Acquisition)
 def identification_stage(acq: Acquisition, options: ProcedureOptions) -> Identification:
     """Identify the model on the first workstation's data and choose its structure (module docs)."""
@@ -170,5 +287,6 @@ def identification_stage(acq: Acquisition, options: ProcedureOptions) -> Identif
     payload = tuple(n for n in drv.nominal.payload_parameter_names if n != "payload.z") if options.payload and joints else ()
     start = _payload_start(base, trial, joints, payload)
     result, variance, structure = _final_structure(base, start, joints, payload, data, comps, options)
-    geometric = base(rescaled(data, comps, variance.components) if comps else data) if structure.joints else None
+    result, variance, structure = _with_transmission(structure, result, variance, data, comps, options)
+    geometric = base(rescaled(data, comps, variance.components) if comps else data) if structure.joints or structure.terms else None
     return Identification(acq, data, comps, validation, result, variance, structure, geometric)

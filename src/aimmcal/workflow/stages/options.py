@@ -60,6 +60,19 @@ class ProcedureOptions:
         joint after the first is tried when the workshop documents a load, and kept when it is
         identifiable and significant (``|c| ≥ compliance_significance · σ_c``); ``()``: none.
     compliance_significance : float
+    transmission : bool
+        Try a transmission error per revolute joint (:mod:`aimmcal.kinematics.transmission`: the
+        harmonics ``jointJ.sinH``/``cosH`` of orders 1 and 2 of the joint angle, a reducer's periodic
+        angular error) on the structure chosen for the compliances and the payload, and keep each
+        term that is identifiable, significant (its amplitudes' Mahalanobis length at the χ² quantile
+        of ``|z| ≥ transmission_significance``), plausible (amplitude ``≤ transmission_max_arcmin``) and
+        determined (each amplitude's standard uncertainty ``≤ transmission_std_arcmin``), in the trial
+        and in the fit with the terms.
+    transmission_significance : float
+    transmission_max_arcmin, transmission_std_arcmin : float
+        Twice and a quarter of the ≈ 1′ angular transmission error precision robot reducers are
+        catalogued with (docs/identification.md): a larger fitted harmonic, or one known only that
+        loosely, trades with the joint's offset and scale over the range the joint turned.
     payload : bool
         With compliances identified, also identify the payload's centre of mass across the flange
         axis (``payload.x``, ``payload.y``, starting from the documented one): the gravity moments of
@@ -102,6 +115,10 @@ class ProcedureOptions:
     seed: int = 0
     compliance: tuple[int, ...] | None = None
     compliance_significance: float = 3.0
+    transmission: bool = True
+    transmission_significance: float = 3.0
+    transmission_max_arcmin: float = 2.0
+    transmission_std_arcmin: float = 0.25
     payload: bool = True
     payload_std_mm: float = 20.0
     orientation: bool = False
