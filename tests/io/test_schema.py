@@ -171,7 +171,7 @@ def test_workshop_limits_are_the_schema_ranges():
 def test_robot_keys_are_the_schema_keys():
     from aimmcal.io.robot_file import _JOINT_KEYS, _LOAD_KEYS, _TOP_KEYS
 
-    assert "repeatability_urad" in _TOP_KEYS and "controller_calibration" in _TOP_KEYS and len(_TOP_KEYS) == 14
+    assert {"repeatability_urad", "controller_calibration", "transmission_urad"} <= _TOP_KEYS and len(_TOP_KEYS) == 15
     assert _JOINT_KEYS == {"convention", "type", "limits", "theta", "d", "a", "alpha", "beta", "effort", "velocity"}
     assert _LOAD_KEYS == {"payload_kg", "payload_com_mm", "links", "gravity_world"}
 
