@@ -1,12 +1,10 @@
 """Issue 20 part 4: the headline pinned. Two-sided per-seed bounds on the figures the README and
 docs/workshop.md state for ``aimmcal run --seed 0..2`` (paper-spec, the built-in workshop).
 
-Measured on branch i20-harm (the fitted transmission harmonics on by default; `aimmcal run --seed S
---no-db --json sS.json`, S = 0–9, /work/notes/i20-harm.md): after 0.0722, 0.0659, 0.0567 mm; predicted
-0.0470, 0.0547, 0.0533 mm; variance factor stated 2.111, 2.172, 2.107 → after VCE 1.002, 1.040, 1.021
-(main f8056d4, without the terms: after 0.0930, 0.0573, 0.0565; predicted 0.0849, 0.0612, 0.0496; VF
-2.829, 2.249, 2.328 → 1.074, 1.050, 1.024). Margin: half the seed-to-seed standard deviation over seeds
-0–9 (SD: after 0.0052 mm, predicted 0.0072 mm, stated VF 0.205, VF after VCE 0.0160), so a change of a seed's
+Measured at main f8056d4 (= /work/notes/issue-20b.md, reproduced to the digit): after 0.0930,
+0.0573, 0.0565 mm; predicted 0.0849, 0.0612, 0.0496 mm; variance factor stated 2.829, 2.249, 2.328
+→ after VCE 1.074, 1.050, 1.024. Margin: half the seed-to-seed standard deviation over seeds 0–9
+(SD: after 0.0110 mm, predicted 0.0121 mm, stated VF 0.316, VF after VCE 0.0195), so a change of a seed's
 figure by less than half the typical difference between two seeds passes and a larger one fails;
 the figures are deterministic for a seed (the spread is not a run-to-run noise). A change that
 reorders the random draws moves every seed by about one standard deviation and must re-measure.
@@ -16,11 +14,11 @@ import numpy as np
 import pytest
 
 #: seed: (after, predicted, stated variance factor, variance factor after VCE), measured
-MEASURED = {0: (0.0722, 0.0470, 2.111, 1.002), 1: (0.0659, 0.0547, 2.172, 1.040), 2: (0.0567, 0.0533, 2.107, 1.021)}
+MEASURED = {0: (0.0930, 0.0849, 2.829, 1.074), 1: (0.0573, 0.0612, 2.249, 1.050), 2: (0.0565, 0.0496, 2.328, 1.024)}
 #: half the standard deviation over seeds 0–9 of each figure (issue-20b notes' per-seed table). Each of the
 #: five mutations of issue 20 part 4 fails a test here or in tests/simulation/test_twin_errors_pinned.py
 #: (checked by hand; /work/notes/issue-20-pin.md)
-MARGIN = (0.0026, 0.0036, 0.10, 0.008)
+MARGIN = (0.0055, 0.0061, 0.16, 0.010)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -38,15 +36,15 @@ def test_after_predicted_and_variance_factor_per_seed(paper_spec_seeds, seed):
 
 
 #: seed: mean task-pose error along tool.x, tool.y, tool.z (µm), measured (the fixture's visits)
-TOOL_BIAS_UM = {0: (-4.1, 2.9, -11.6), 1: (-4.9, -3.2, -11.3), 2: (2.9, -7.9, -12.5)}
+TOOL_BIAS_UM = {0: (-3.0, 2.6, -29.6), 1: (-2.0, -2.4, -1.9), 2: (-1.1, -6.9, 5.7)}
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_the_tool_frame_bias_at_the_task_poses_per_seed(paper_spec_seeds, seed):
     # the mean error along each tool axis at the task poses, pinned per seed within 3 of its
-    # standard errors (the visits' scatter: 3.3-7.4 µm). Each seed keeps -11 to -13 µm (2.6-3.8 se)
-    # along tool z (without the transmission terms: -29.6, -1.9, +5.7); +30 µm on the calibrated
-    # tool.z moves every seed's tool.z figure by -30 µm (> 3 se)
+    # standard errors (the visits' scatter: 3.7-9.3 µm). Seed 0 keeps a real -29.6 µm (6 se) along
+    # tool z (the worst seed, after 0.093 mm); +30 µm on the calibrated tool.z moves every seed's
+    # tool.z figure by -30 µm (> 3 se)
     bias = paper_spec_seeds[seed][3]
     for n, m in zip(("tool.x", "tool.y", "tool.z"), TOOL_BIAS_UM[seed], strict=True):
         mean, se = bias[n]

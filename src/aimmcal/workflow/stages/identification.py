@@ -263,6 +263,8 @@ def _with_transmission(
     """The fit with the transmission terms chosen (:func:`transmission_terms`, on the data as re-weighted
     by the structure's fit), re-weighted itself; a term not kept in it is dropped and the fit repeated
     (the structure's own fit when no term is left)."""
+    if not opt.transmission:
+        return result, variance, structure
     weighted = rescaled(data, comps, variance.components) if comps else data
     terms = transmission_terms(opt, replace(structure, start=result.model), weighted)
     while terms:

@@ -61,13 +61,15 @@ class ProcedureOptions:
         identifiable and significant (``|c| ≥ compliance_significance · σ_c``); ``()``: none.
     compliance_significance : float
     transmission : bool
-        Try a transmission error per revolute joint (:mod:`aimmcal.kinematics.transmission`: the
-        harmonics ``jointJ.sinH``/``cosH`` of orders 1 and 2 of the joint angle, a reducer's periodic
-        angular error) on the structure chosen for the compliances and the payload, and keep each
-        term that is identifiable, significant (its amplitudes' Mahalanobis length at the χ² quantile
-        of ``|z| ≥ transmission_significance``), plausible (amplitude ``≤ transmission_max_arcmin``) and
-        determined (each amplitude's standard uncertainty ``≤ transmission_std_arcmin``), in the trial
-        and in the fit with the terms.
+        Off by default: on the built-in workshop it takes the task-volume error down only a little and
+        makes the prediction optimistic, the held-out inadequacy shrinking more than the error
+        (measured in docs/error-budget.md). On: try a transmission error per revolute joint
+        (:mod:`aimmcal.kinematics.transmission`: the harmonics ``jointJ.sinH``/``cosH`` of orders 1 and 2
+        of the joint angle, a reducer's periodic angular error) on the structure chosen for the
+        compliances and the payload, and keep each term that is identifiable, significant (its
+        amplitudes' Mahalanobis length at the χ² quantile of ``|z| ≥ transmission_significance``),
+        plausible (amplitude ``≤ transmission_max_arcmin``) and determined (each amplitude's standard
+        uncertainty ``≤ transmission_std_arcmin``), alone and in the fit with the terms.
     transmission_significance : float
     transmission_max_arcmin, transmission_std_arcmin : float
         Twice and a quarter of the ≈ 1′ angular transmission error precision robot reducers are
@@ -115,7 +117,7 @@ class ProcedureOptions:
     seed: int = 0
     compliance: tuple[int, ...] | None = None
     compliance_significance: float = 3.0
-    transmission: bool = True
+    transmission: bool = False
     transmission_significance: float = 3.0
     transmission_max_arcmin: float = 2.0
     transmission_std_arcmin: float = 0.25
