@@ -228,3 +228,25 @@ def test_the_inadequacy_says_whether_it_was_estimated():
     assert failed.status == "every_fold_failed" and "BS1, BS2" in failed.message
     with pytest.raises(IdentificationError, match="every fold failed"):
         failed.require()
+
+
+def test_the_transmission_terms_kept_are_the_final_structure(chain):
+    # ProcedureOptions.transmission: the terms chosen are the final fit's structure, each free and kept in
+    # it (significant, plausible, determined), and the evaluation's held-out fits and prediction use it
+    from aimmcal.workflow.stages.identification import term_kept
+
+    ws, _, opt, _, out = chain
+    on = dataclasses.replace(opt, transmission=True)
+    ident = identification_stage(out[3], on)
+    assert out[4].terms == () and out[4].result.model.transmission_terms == ()  # the default: none
+    terms = ident.terms
+    assert terms and ident.result.model.transmission_terms == terms  # measured: (5, 1), (5, 2), (6, 1) here
+    assert "transmission terms (joint/order) " + ", ".join(f"{j}/{h}" for j, h in terms) in ident.message
+    assert all(term_kept(ident.result, t, on) for t in terms)
+    assert {n for n in ident.result.free if ident.result.model.is_transmission(n)} <= set(
+        ident.result.model.transmission_parameter_names
+    )
+    ev = evaluation_stage(ident, ws, on, np.random.default_rng(7))
+    assert ev.success and ev.inadequacy.folds >= 5
+    off = identification_stage(out[3], dataclasses.replace(opt, transmission=False))
+    np.testing.assert_array_equal(off.result.model.parameters, out[4].result.model.parameters)  # off: the default, to the bit
