@@ -8,8 +8,10 @@ the actual — calibrated, no longer spherical — model, and reports every targ
 (``docs/compensation.md``). :func:`inverse_kinematics` works for any
 :class:`~aimmcal.kinematics.model.KinematicModel`, nominal or calibrated, from given starts.
 Both find the joint targets that bring the *calibrated* model's TCP onto a desired pose. A
-compliant model (``jointJ.c``, :mod:`aimmcal.kinematics.compliance`) is inverted through its
-exact FK and joint Jacobian, so the commanded joints pre-compensate the gravity deflection.
+compliant model (``jointJ.c``, :mod:`aimmcal.kinematics.compliance`) and one with transmission
+harmonics (``jointJ.sinH``/``cosH``, :mod:`aimmcal.kinematics.transmission`) are inverted through
+their exact FK and joint Jacobian, so the commanded joints pre-compensate the gravity deflection and
+the transmission error.
 
 The stages of :func:`solve_ik`, each over all targets at once:
 

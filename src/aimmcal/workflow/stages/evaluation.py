@@ -110,7 +110,12 @@ def _inadequacy(ident: Identification, opt: ProcedureOptions) -> Inadequacy | No
         st_rows = np.repeat(st_rows, len(acq.data) // len(st_rows))
     if ident.validation is not None:
         st_rows = st_rows[np.isin(acq.data.rows, ident.data.rows)]
-    fit = replace(ident.structure, start=ident.result.model)
+    if opt.transmission:  # each fold chooses its terms again (the choice was made on every station)
+        from aimmcal.workflow.stages.identification import SelectingFit
+
+        fit = SelectingFit.of(ident, opt)
+    else:
+        fit = replace(ident.structure, start=ident.result.model)
     return held_out_stations(fit, rescaled(ident.data, comps, ident.variance.components), st_rows)
 
 

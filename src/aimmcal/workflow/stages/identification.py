@@ -40,6 +40,7 @@ __all__ = [
     "TRANSMISSION_ORDERS",
     "Identification",
     "ModelFit",
+    "SelectingFit",
     "compliance_joints",
     "identification_stage",
     "significant",
@@ -188,6 +189,25 @@ def transmission_terms(opt: ProcedureOptions, fit: ModelFit, data: Measurements)
             break
         terms.pop(int(np.argmin(strength)))
     return tuple(terms)
+
+
+@dataclass(frozen=True, eq=False)
+class SelectingFit:
+    """A fit that chooses its transmission terms on the data it is given (:func:`transmission_terms` on
+    ``base``, a structure without terms) and fits them: the held-out stations' fits
+    (:mod:`aimmcal.workflow.inadequacy`) then see the choice's own variance, not only the amplitudes'."""
+
+    base: ModelFit
+    options: ProcedureOptions
+
+    def __call__(self, data: Measurements) -> CalibrationResult:
+        terms = transmission_terms(self.options, self.base, data)
+        return replace(self.base, terms=terms, start=self.base.start.with_transmission(terms))(data)
+
+    @classmethod
+    def of(cls, ident: Identification, options: ProcedureOptions) -> SelectingFit:
+        """The choice on ``ident``'s final structure without its terms, from its calibrated values."""
+        return cls(replace(ident.structure, terms=(), start=ident.result.model.with_transmission(())), options)
 
 
 def compliance_joints(opt: ProcedureOptions, fit: ModelFit, data: Measurements) -> tuple[tuple[int, ...], CalibrationResult | None]:
