@@ -148,7 +148,7 @@ def test_the_stage_keeps_the_terms_the_data_carry(rng, s, c, kept):
     fit = _planar_fit()
     q = rng.uniform(-2.0, 2.0, (80, 2))
     data = Measurements(q=q, p_world=_planar(q, s, c) + rng.normal(0.0, 0.002, (80, 3)), sigma_mm=np.full(80, 0.002))
-    assert transmission_terms(ProcedureOptions(), fit, data) == kept
+    assert transmission_terms(ProcedureOptions(transmission=True), fit, data) == kept
     assert transmission_terms(ProcedureOptions(transmission=False), fit, data) == ()
 
 
@@ -160,8 +160,8 @@ def test_an_implausible_amplitude_is_not_kept(rng):
     data = Measurements(
         q=q, p_world=_planar(q, (0.0, 1e-3), (0.0, 0.0)) + rng.normal(0.0, 0.002, (80, 3)), sigma_mm=np.full(80, 0.002)
     )
-    assert (2, 1) not in transmission_terms(ProcedureOptions(), fit, data)
-    assert transmission_terms(ProcedureOptions(transmission_max_arcmin=5.0), fit, data) == ((2, 1),)
+    assert (2, 1) not in transmission_terms(ProcedureOptions(transmission=True), fit, data)
+    assert transmission_terms(ProcedureOptions(transmission=True, transmission_max_arcmin=5.0), fit, data) == ((2, 1),)
 
 
 def test_term_kept_needs_a_determined_amplitude(rng):
@@ -175,3 +175,18 @@ def test_term_kept_needs_a_determined_amplitude(rng):
     assert not term_kept(r, (2, 1), ProcedureOptions(transmission_std_arcmin=1e-4))  # known too loosely
     assert not term_kept(r, (2, 1), ProcedureOptions(transmission_max_arcmin=0.1))  # beyond the bound
     assert not term_significant(r, (1, 2), 3.0)  # not in the fit
+
+
+def test_a_selecting_fit_chooses_its_terms_on_the_data_it_is_given(rng):
+    from aimmcal.workflow.stages.identification import SelectingFit
+
+    fit = _planar_fit()
+    q = rng.uniform(-2.0, 2.0, (80, 2))
+    sigma = np.full(80, 0.002)
+    with_term = Measurements(q=q, p_world=_planar(q, (0.0, 1e-4), (0.0, -6e-5)) + rng.normal(0.0, 0.002, (80, 3)), sigma_mm=sigma)
+    without = Measurements(q=q, p_world=_planar(q, (0.0, 0.0), (0.0, 0.0)) + rng.normal(0.0, 0.002, (80, 3)), sigma_mm=sigma)
+    select = SelectingFit(fit, ProcedureOptions(transmission=True))
+    r = select(with_term)
+    assert r.model.transmission_terms == ((2, 1),)
+    np.testing.assert_allclose([r.model["joint2.sin1"], r.model["joint2.cos1"]], [1e-4, -6e-5], atol=4 * r.std.max())
+    assert select(without).model.transmission_terms == ()
