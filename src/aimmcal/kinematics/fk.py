@@ -441,6 +441,28 @@ def _payload_columns(model: KinematicModel, Jc: Array, D: Array, dp: Array, axes
     Jc[:, :, model.index(list(PAYLOAD_PARAMETERS))] = Jq @ D
 
 
+def _effective_with_derivative(model: KinematicModel, qf: Array, params: Array) -> tuple[Array, Array | None]:
+    """``q_eff`` ``(N, n)`` and ``∂q_eff/∂q`` (``I + diag(c) ∂τ/∂q + diag(∂Δq/∂q)``; None for a rigid model
+    without harmonics) at the flat commanded joints ``qf``."""
+    n = model.n_joints
+    q_eff, chain = qf, None
+    if model.load is not None:
+        from aimmcal.kinematics.compliance import gravity_torques_and_jacobian
+
+        # τ and ∂τ/∂q from one evaluation of the moment arms (both at the commanded q)
+        tau, dtau = gravity_torques_and_jacobian(model, qf, params)
+        c = model.compliance_vector(params)
+        q_eff = qf + c * tau
+        chain = np.eye(n) + c[:, None] * dtau
+    if model.harmonic_terms:
+        from aimmcal.kinematics.transmission import transmission_error, transmission_slope
+
+        slope = transmission_slope(model, qf, parameters=params)
+        q_eff = q_eff + transmission_error(model, qf, parameters=params)
+        chain = (np.eye(n) if chain is None else chain) + slope[:, :, None] * np.eye(n)
+    return q_eff, chain
+
+
 def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
     """Geometric Jacobian of the TCP with respect to the joint variables.
 
@@ -455,22 +477,8 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
         Rows: TCP linear velocity (mm per rad or per mm) then angular velocity (world frame).
     """
     qf, shape = _prepare(model, q)
-    qf_commanded = qf
     params = model.parameters
-    if model.load is not None:
-        from aimmcal.kinematics.compliance import gravity_torques_and_jacobian
-
-        # τ and ∂τ/∂q from one evaluation of the moment arms (both at the commanded q)
-        tau, dtau = gravity_torques_and_jacobian(model, qf, params)
-        c = model.compliance_vector(params)
-        qf = qf + c * tau
-    slope = None
-    if model.harmonic_terms:
-        from aimmcal.kinematics.transmission import transmission_error, transmission_slope
-
-        q_cmd = qf_commanded
-        slope = transmission_slope(model, q_cmd, parameters=params)
-        qf = qf + transmission_error(model, q_cmd, parameters=params)
+    qf, chain = _effective_with_derivative(model, qf, params)
     plan = make_plan(model.elements, params, _varying(model, None))
     N = qf.shape[0]
     T = np.empty((N, 4, 4))
@@ -498,9 +506,6 @@ def joint_jacobian(model: KinematicModel, q: ArrayLike) -> tuple[Array, Array]:
             Jc[:, 3:, rj] += w.transpose(2, 1, 0)
         if ts:
             Jc[:, :3, tj] += axes[ts].transpose(2, 1, 0)
-    if model.load is not None and slope is None:
-        J = J @ (np.eye(model.n_joints) + c[:, None] * dtau)
-    elif slope is not None:
-        chain = np.eye(model.n_joints) + (c[:, None] * dtau if model.load is not None else 0.0)
-        J = J @ (chain + slope[:, :, None] * np.eye(model.n_joints))
+    if chain is not None:
+        J = J @ chain
     return T.reshape(shape + (4, 4)), J.reshape(shape + (6, model.n_joints))
