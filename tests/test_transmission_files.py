@@ -190,3 +190,14 @@ def test_a_selecting_fit_chooses_its_terms_on_the_data_it_is_given(rng):
     assert r.model.transmission_terms == ((2, 1),)
     np.testing.assert_allclose([r.model["joint2.sin1"], r.model["joint2.cos1"]], [1e-4, -6e-5], atol=4 * r.std.max())
     assert select(without).model.transmission_terms == ()
+
+
+def test_a_six_dof_tool_keeps_the_harmonics(rng):
+    from aimmcal.identification.pose import with_six_dof_tool
+    from aimmcal.kinematics import forward_kinematics
+
+    m = geared()
+    q = sample_configurations(m, 10, rng)
+    T = forward_kinematics(m, q)
+    six = with_six_dof_tool(m, Measurements(q=q, p_world=T[:, :3, 3], R_world=T[:, :3, :3]))
+    assert six.n_tool_elements == 6 and six.transmission_values() == m.transmission_values()

@@ -48,6 +48,7 @@ def with_six_dof_tool(model: KinematicModel, data: Measurements) -> KinematicMod
         tools={t: [model[f"tool[{t}].{a}"] for a in "xyz"] for t in model.targets},
         load=model.load,
         compliance={j + 1: c for j, c in enumerate(model.compliance_vector()) if c != 0.0},
+        transmission=model.transmission_values(),
     )
 
 

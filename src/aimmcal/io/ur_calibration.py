@@ -537,6 +537,7 @@ def apply_controller_calibration(model: KinematicModel, conf: CalibrationConf, *
         tools=tools or None,
         load=load,
         compliance=comp,
+        transmission=model.transmission_values(),
     )
     if model.n_tool_elements == 6:
         return new.with_tool(T_ft)
