@@ -239,6 +239,7 @@ def test_the_transmission_terms_kept_are_the_final_structure(chain):
     on = dataclasses.replace(opt, transmission=True)
     ident = identification_stage(out[3], on)
     assert out[4].terms == () and out[4].result.model.transmission_terms == ()  # the default: none
+    assert "transmission" not in out[4].message  # and the stage says what it said before
     terms = ident.terms
     assert terms and ident.result.model.transmission_terms == terms  # measured: (5, 1), (5, 2), (6, 1) here
     assert "transmission terms (joint/order) " + ", ".join(f"{j}/{h}" for j, h in terms) in ident.message

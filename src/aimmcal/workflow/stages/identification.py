@@ -113,12 +113,12 @@ class Identification(StageResult):
     @property
     def message(self) -> str:
         rep = self.result.identifiability
-        terms = ", ".join(f"{j}/{h}" for j, h in self.terms) or "none"
+        terms = ", ".join(f"{j}/{h}" for j, h in self.terms)
         return (
             f"rank {rep.rank} of {self.result.nominal.n_parameters} (structural {rep.structural_rank}), "
-            f"compliance of joints {', '.join(map(str, self.joints)) or 'none'}, transmission terms "
-            f"(joint/order) {terms}; variance factor "
-            f"{self.variance.variance_factor:.2f} ({self.variance.verdict})"
+            f"compliance of joints {', '.join(map(str, self.joints)) or 'none'}"
+            + (f", transmission terms (joint/order) {terms}" if terms else "")
+            + f"; variance factor {self.variance.variance_factor:.2f} ({self.variance.verdict})"
         )
 
 
