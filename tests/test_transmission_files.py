@@ -86,6 +86,7 @@ def test_plausibility_bounds_the_amplitude(rng):
     assert not verdict.success and "joint 2's transmission harmonic of order 1 has an amplitude of 10.3" in verdict.message
 
 
+@pytest.mark.filterwarnings("ignore:Gimbal lock detected")  # the KR500's joint frames at q = 0 (as for any URDF of it)
 def test_urdf_and_ur_exports_say_they_cannot_carry_it():
     lines = urdf_omissions(geared())
     assert any(line.startswith("transmission error joint2.sin1 = 125 µrad, joint2.cos1 = -45 µrad") for line in lines)
