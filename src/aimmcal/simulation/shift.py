@@ -80,6 +80,7 @@ from aimmcal.workflow.monitor import (
     check_plan,
     measure_check,
     monitor_document,
+    remeasured_network,
     monitored_state,
     recursive_vs_batch,
 )
@@ -316,6 +317,7 @@ class ShiftRun(Result):
     change_with_mm: Array | None = None  # (K,) error of the change since the calibration (see score_shift)
     change_without_mm: Array | None = None  # (K,) the true TCP change itself
     effect: DriftEffect | None = None
+    reference_scale_ppm: tuple = ()  # (time_h, ppm) of each re-measured reference: the scale removed
 
     @property
     def success(self) -> bool:
@@ -505,14 +507,21 @@ def run_shift(
     sigma_q = calibration_arm_sigma(run)
     inad = calibration_inadequacy_mm2(run) if opt.inadequacy else 0.0
     mon = Monitor(monitored_state(run.result), opt)
-    minutes, rows = [], []
+    minutes, rows, scales = [], [], []
+    net = run.network
     for k in range(n_checks):
         t_h = (k + 1) / checks_per_hour
         twin.minutes = start + 60.0 * t_h  # production between the checks (the truth's clock)
         minutes.append(twin.minutes)
+        if opt.remeasure_every and k % opt.remeasure_every == 0:
+            net, scale = remeasured_network(run.workshop, devices)
+            scales.append((t_h, 1e6 * (scale - 1.0)))
         idx = plan.check(k, opt.per_check)
-        ms = measure_check(devices, run, plan, idx)
-        mon.step(t_h, check_measurements(ms, mon.state.model, sigma_q, run.variance.components, inadequacy_mm2=inad))
+        ms = measure_check(devices, run, plan, idx, net)
+        data = check_measurements(
+            ms, mon.state.model, sigma_q, run.variance.components, inadequacy_mm2=inad, remeasured=opt.remeasure_every > 0
+        )
+        mon.step(t_h, data)
         rows.append(_check_row(t_h, ms, len(plan.q[0])))
         if progress:
             progress(f"checks: {k + 1}/{n_checks}", (k + 1) / n_checks)
@@ -543,6 +552,7 @@ def run_shift(
         sc["change_with"],
         sc["change_without"],
         effect,
+        tuple(scales),
     )
 
 

@@ -71,7 +71,7 @@ conservative there.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -83,14 +83,17 @@ from aimmcal.identification.data import Measurements
 from aimmcal.identification.recursive import RecursiveState, recursive_update
 from aimmcal.kinematics.fk import identification_jacobian, joint_jacobian, tcp_position
 from aimmcal.kinematics.model import KinematicModel
+from aimmcal.metrology.network import NetworkCalibration
 from aimmcal.result import Result
 from aimmcal.transforms import Array
 from aimmcal.workflow import online
 from aimmcal.workflow.devices import Devices
 from aimmcal.workflow.online import OnlineRun
 from aimmcal.workflow.stages.measurement import StationMeasurement, approach, read_station
+from aimmcal.workflow.stages.network import network_stage
 from aimmcal.workflow.stages.weighting import covariance_components, weighted_data
 from aimmcal.workflow.variance import rescaled
+from aimmcal.workflow.workshop import Workshop
 
 #: Linear expansion of the arm's structure (1/K), steel / cast iron (docs/error-budget.md).
 STEEL_EXPANSION_PER_K = 11.5e-6
@@ -233,6 +236,11 @@ class MonitorOptions:
         step in its covariance and always updates the model (re-anchors it); 0 turns it off.
     expansion_per_K : float
         Expansion coefficient of the structure used for the process noise (1/K).
+    remeasure_every : int
+        Re-measure the stations' reference (:func:`remeasured_network`: the trackers read the
+        stations' SMR nests and the floor monuments, their scale from the monuments) before every
+        ``remeasure_every``-th check, and read the checks against it; 0: the calibration's network
+        throughout (simulated shift; a check file states its own station poses).
     inadequacy : bool
         Add the calibration's model inadequacy (:func:`calibration_inadequacy_mm2`) to every check
         measurement's covariance (simulated shift; a check file states its own covariance).
@@ -246,11 +254,14 @@ class MonitorOptions:
     follow_checks: int = 4
     anchor_step_K: float = 1.0
     expansion_per_K: float = STEEL_EXPANSION_PER_K
+    remeasure_every: int = 1
     inadequacy: bool = True
 
     def __post_init__(self) -> None:
         if self.per_check < 1:
             raise AimmcalError(f"monitor: per_check must be >= 1, got {self.per_check}")
+        if self.remeasure_every < 0:
+            raise AimmcalError(f"monitor: remeasure_every must be >= 0, got {self.remeasure_every}")
         values = (
             self.temperature_walk_K_per_sqrt_h,
             self.alarm_step_K,
@@ -292,17 +303,60 @@ def check_plan(run: OnlineRun) -> CheckPlan:
     return CheckPlan(tuple(m.station for m in order), tuple(int(m.rotation) for m in order), np.array([m.q for m in order]))
 
 
-def measure_check(devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int]) -> list[StationMeasurement]:
+def measure_check(
+    devices: Devices, run: OnlineRun, plan: CheckPlan, rows: Sequence[int], network: NetworkCalibration | None = None
+) -> list[StationMeasurement]:
     """One check: the arm goes to each planned configuration (it was measurable at calibration) the
     way the calibration reached it — through its pre-pose (:func:`aimmcal.workflow.stages.measurement.approach`,
     ``approach_deg`` of the calibration's options: every joint approaches from below, so the gears'
-    lost motion sits on the side the calibration fitted) — and the station reads; devices only."""
+    lost motion sits on the side the calibration fitted) — and the station reads, its pose taken from
+    ``network`` (default: the calibration's; :func:`remeasured_network`); devices only."""
     out = []
+    net = run.network if network is None else network
     approach_rad = float(np.deg2rad(run.options.approach_deg))
     for i in rows:
         approach(devices, plan.q[i], approach_rad)
-        out.append(read_station(run.workshop, run.network, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
+        out.append(read_station(run.workshop, net, devices, plan.station[i], plan.rotation[i], plan.q[i], 0, "check"))
     return out
+
+
+def monument_scale(net: NetworkCalibration, monuments: ArrayLike) -> float:
+    """The reference station's distance scale against the floor monuments: ``k`` minimising
+    ``Σ (d̂_ij − k d_ij)²`` over the monument pairs, ``d̂`` their distances in the station's
+    self-calibrated frame, ``d`` the stated ones (``k = Σ d̂ d / Σ d²``; 1: a right scale)."""
+    sol = net.solutions[net.reference]
+    m = np.asarray(monuments, dtype=float)
+    ids = {p: i for i, p in enumerate(sol.point_ids)}
+    have = [i for i in range(len(m)) if f"M{i + 1}" in ids]
+    if len(have) < 2:
+        raise AimmcalError(f"monitor: the reference station read {len(have)} monuments, a scale needs >= 2")
+    est = np.asarray(sol.point_positions)[[ids[f"M{i + 1}"] for i in have]]
+    i, j = np.triu_indices(len(have), 1)
+    d = np.linalg.norm(m[have][i] - m[have][j], axis=1)
+    d_hat = np.linalg.norm(est[i] - est[j], axis=1)
+    return float(d_hat @ d / (d @ d))
+
+
+@dataclass(frozen=True)
+class _Replay:
+    """The one device call the network stage makes, answering with given distances."""
+
+    distances: dict
+
+    def tracker_distances(self) -> dict:
+        return self.distances
+
+
+def remeasured_network(ws: Workshop, devices: Devices) -> tuple[NetworkCalibration, float]:
+    """The stations' reference re-measured now: the trackers read the monuments, common points and
+    the stations' SMR nests (:func:`~aimmcal.workflow.stages.network.network_stage`); the distances'
+    common scale (the air's temperature changes the beams' wavelength) is taken from the monuments
+    (:func:`monument_scale`), every distance divided by it, and the network solved again. Returns
+    the network and the scale removed."""
+    raw = devices.tracker_distances()
+    k = monument_scale(network_stage(ws, _Replay(raw)).calibration, ws.monuments)
+    scaled = {name: replace(r, distance=r.distance / k) for name, r in raw.items()}
+    return network_stage(ws, _Replay(scaled)).calibration, k
 
 
 def check_measurements(
@@ -313,10 +367,14 @@ def check_measurements(
     *,
     source: str = "check",
     inadequacy_mm2: float = 0.0,
+    remeasured: bool = False,
 ) -> Measurements | None:
     """The measured ones of a check as :class:`Measurements` with the covariance
     ``Σ θ_k C_k + σ_m² I`` (station, sensor, target, arm at ``joint_sigma_rad``; ``inadequacy_mm2`` the
-    calibration's model inadequacy per axis, :func:`calibration_inadequacy_mm2`); None when none measured."""
+    calibration's model inadequacy per axis, :func:`calibration_inadequacy_mm2`); None when none measured.
+    ``remeasured``: the stations' poses come from a re-measured network (:func:`remeasured_network`),
+    whose errors are not those the calibrated model absorbed: each station's pose covariance is
+    counted twice (the calibration's network and the new one)."""
     ok = [m for m in ms if m.p_world is not None]
     if not ok:
         return None
@@ -326,6 +384,8 @@ def check_measurements(
     th = theta or {}
     C = sum(th.get(k, 1.0) * c for k, c in comps.items() if k != "arm") + comps["arm"]
     C = C + inadequacy_mm2 * np.eye(C.shape[0])
+    if remeasured:
+        C = C + th.get("station", 1.0) * station_pose_component(ok)
     return Measurements(
         q=np.array([m.q for m in ok]),
         p_world=np.array([m.p_world for m in ok]),
@@ -335,10 +395,22 @@ def check_measurements(
     )
 
 
+def station_pose_component(ms: Sequence[StationMeasurement]) -> Array:
+    """``(3n, 3n)``: the stations' pose covariance alone (network), shared by the measurements at
+    one station (as the ``station`` component of :func:`~aimmcal.workflow.stages.weighting.covariance_components`,
+    without the station's certificate)."""
+    stations = np.array([m.station for m in ms])
+    C = np.zeros((3 * len(ms), 3 * len(ms)))
+    for name in dict.fromkeys(stations):
+        idx = np.flatnonzero(stations == name)
+        shared = np.mean([ms[i].contributions["station_pose"] for i in idx], axis=0)
+        rows = (3 * idx[:, None] + np.arange(3)).ravel()
+        C[np.ix_(rows, rows)] = np.kron(np.ones((idx.size, idx.size)), shared)
+    return C
+
+
 def with_arm(data: Measurements, model: KinematicModel, joint_sigma_rad: float) -> Measurements:
     """Recorded check rows: their stated measurement covariance plus the arm's repeatability."""
-    from dataclasses import replace
-
     n = len(data)
     C = np.zeros((3 * n, 3 * n))
     if data.covariance_mm2 is not None:
