@@ -80,6 +80,7 @@ from aimmcal.workflow.monitor import (
     check_plan,
     measure_check,
     monitor_document,
+    monument_scale,
     remeasured_network,
     monitored_state,
     recursive_vs_batch,
@@ -509,12 +510,13 @@ def run_shift(
     mon = Monitor(monitored_state(run.result), opt)
     minutes, rows, scales = [], [], []
     net = run.network
+    cal_scale = monument_scale(run.network, run.workshop.monuments) if opt.remeasure_every else 1.0
     for k in range(n_checks):
         t_h = (k + 1) / checks_per_hour
         twin.minutes = start + 60.0 * t_h  # production between the checks (the truth's clock)
         minutes.append(twin.minutes)
         if opt.remeasure_every and k % opt.remeasure_every == 0:
-            net, scale = remeasured_network(run.workshop, devices)
+            net, scale = remeasured_network(run.workshop, devices, cal_scale)
             scales.append((t_h, 1e6 * (scale - 1.0)))
         idx = plan.check(k, opt.per_check)
         ms = measure_check(devices, run, plan, idx, net)

@@ -347,14 +347,15 @@ class _Replay:
         return self.distances
 
 
-def remeasured_network(ws: Workshop, devices: Devices) -> tuple[NetworkCalibration, float]:
+def remeasured_network(ws: Workshop, devices: Devices, scale: float = 1.0) -> tuple[NetworkCalibration, float]:
     """The stations' reference re-measured now: the trackers read the monuments, common points and
     the stations' SMR nests (:func:`~aimmcal.workflow.stages.network.network_stage`); the distances'
     common scale (the air's temperature changes the beams' wavelength) is taken from the monuments
-    (:func:`monument_scale`), every distance divided by it, and the network solved again. Returns
-    the network and the scale removed."""
+    (:func:`monument_scale`), every distance multiplied by ``scale / k`` (``scale``: the monument
+    scale the network should have, e.g. the calibration's network's, so that the model and its
+    reference share one scale), and the network solved again. Returns the network and ``k / scale``."""
     raw = devices.tracker_distances()
-    k = monument_scale(network_stage(ws, _Replay(raw)).calibration, ws.monuments)
+    k = monument_scale(network_stage(ws, _Replay(raw)).calibration, ws.monuments) / scale
     scaled = {name: replace(r, distance=r.distance / k) for name, r in raw.items()}
     return network_stage(ws, _Replay(scaled)).calibration, k
 
@@ -570,7 +571,7 @@ class Monitor:
         g = test.signed(sides)
         self._sides = (0.0, 0.0) if alarm else sides
         update = alarm or self._follow > 0 or anchor
-        self._follow = opt.follow_checks if alarm else max(self._follow - 1, 0)
+        self._follow = opt.follow_checks if (alarm or anchor) else max(self._follow - 1, 0)
         if update:
             if alarm:
                 Q = length_process_noise(self.state, dt, max(opt.alarm_step_K, opt.anchor_step_K if anchor else 0.0), opt)
