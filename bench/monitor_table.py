@@ -3,6 +3,7 @@ shift from a fork of the calibrated twin (:func:`aimmcal.simulation.shift.fork_t
 ``aimmcal monitor --seed S --drift KIND --drift-k K``, without calibrating five times).
 
     PYTHONPATH=src OPENBLAS_NUM_THREADS=1 python bench/monitor_table.py run --seeds 0-9 --out rows.jsonl
+    ... run --seeds 0-9 --remeasure-every 0 --out rows0.jsonl  # the checks against the calibration's network
     python bench/monitor_table.py table rows.jsonl          # the markdown table and the goals
 
 Goals (issue 20 part 3): an *event* is a shift whose drift's effect at the task poses exceeds 2x the
@@ -29,9 +30,12 @@ def _seeds(text: str) -> list[int]:
     return out
 
 
-def run(seeds: list[int], out_path: str, hours: float, checks_per_hour: int) -> None:
+def run(seeds: list[int], out_path: str, hours: float, checks_per_hour: int, remeasure_every: int = 1) -> None:
     from aimmcal.simulation.shift import DRIFT_K, calibrate_shift, fork_twin, run_shift, shift_document
     from aimmcal.simulation.workshop import load_workshop_and_simulation
+    from aimmcal.workflow.monitor import MonitorOptions
+
+    options = MonitorOptions(remeasure_every=remeasure_every)
 
     ws, sim = load_workshop_and_simulation(None)
     with open(out_path, "a", encoding="utf-8") as out:
@@ -48,6 +52,7 @@ def run(seeds: list[int], out_path: str, hours: float, checks_per_hour: int) -> 
                     checks_per_hour=checks_per_hour,
                     drift=kind,
                     drift_K=K or DRIFT_K,
+                    options=options,
                     calibration_s=t_cal,
                 )
                 d = shift_document(s, seed=seed)
@@ -133,11 +138,12 @@ def main(argv=None) -> None:
     r.add_argument("--out", required=True)
     r.add_argument("--hours", type=float, default=8.0)
     r.add_argument("--checks-per-hour", type=int, default=4)
+    r.add_argument("--remeasure-every", type=int, default=1, help="re-measure the stations every N checks (0: never)")
     t = sub.add_parser("table")
     t.add_argument("rows")
     a = p.parse_args(argv)
     if a.cmd == "run":
-        run(_seeds(a.seeds), a.out, a.hours, a.checks_per_hour)
+        run(_seeds(a.seeds), a.out, a.hours, a.checks_per_hour, a.remeasure_every)
     else:
         table(a.rows)
 

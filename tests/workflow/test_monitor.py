@@ -139,8 +139,9 @@ def test_monitor_finds_a_thermal_step_and_the_update_follows_it(rng, kelvin):
 
 
 def test_first_check_re_anchors_a_calibration_that_stands_for_a_cooler_arm(rng):
-    """A calibration 0.7 K cooler than production: the first check takes up the offset without an alarm,
-    and the checks after it see no drift; without the re-anchoring the offset raises an alarm."""
+    """A calibration 0.7 K cooler than production: the first check takes up the offset without an alarm
+    (and the ``follow_checks`` after it refine it), and no check sees a drift; without the re-anchoring the
+    offset raises an alarm."""
     truth = kuka_kr500_paper_truth()
     fit, _ = _calibrated(truth, rng)
     warm = expanded(truth, ArmErrors(), 0.7)
@@ -154,7 +155,8 @@ def test_first_check_re_anchors_a_calibration_that_stands_for_a_cooler_arm(rng):
             mon.step(0.25 * (k + 1), _check(warm, q_checks[3 * k : 3 * k + 3], np.random.default_rng(k)))
         results[step] = mon.result()
     on, off = results[1.0], results[0.0]
-    assert on.updated[0] and not on.alarm.any() and not on.updated[1:].any()
+    follow = MonitorOptions().follow_checks  # the anchor and the checks after it update, as after an alarm
+    assert on.updated[: 1 + follow].all() and not on.alarm.any() and not on.updated[1 + follow :].any()
     assert not off.updated[0] and off.alarm.any()  # the offset looks like a drift
     assert err(on.models[1]) < 0.5 * err(fit.model)  # taken up by the first check
     with pytest.raises(AimmcalError, match="anchor_step_K must be >= 0"):

@@ -80,10 +80,10 @@ from aimmcal.workflow.monitor import (
     check_plan,
     measure_check,
     monitor_document,
-    monument_scale,
-    remeasured_network,
     monitored_state,
+    monument_scale,
     recursive_vs_batch,
+    remeasured_network,
 )
 from aimmcal.workflow.workshop import Workshop
 
@@ -624,6 +624,11 @@ def shift_document(s: ShiftRun, *, seed: int) -> dict:
         "change_without_update_mean_mm": float(s.change_without_mm.mean()),
     }
     extra = {
+        "reference": {
+            "remeasure_every_checks": s.options.remeasure_every,
+            "remeasured": len(s.reference_scale_ppm),
+            "scale_removed_ppm": [p for _, p in s.reference_scale_ppm],
+        },
         "seed": seed,
         "workshop": s.run.workshop.name,
         "seconds": s.seconds,

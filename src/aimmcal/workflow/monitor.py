@@ -48,8 +48,8 @@ The update
 The model is updated (:func:`aimmcal.identification.recursive.recursive_update`) at the first
 measured check (it re-anchors the calibration's model, which stands for the calibration's mean
 temperature, with a step of ``anchor_step_K`` in the process noise and in that check's ``S``), at an
-alarm and at each of the ``follow_checks`` checks after it (a new alarm restarts the count); between
-updates it is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
+alarm, and at each of the ``follow_checks`` checks after either (a new alarm restarts the count);
+between updates it is left alone. Link lengths (``*.a``, ``*.d`` and the tool point) carry process noise
 ``Q = α² σ_T² Δt (g gᵀ + γ diag(g²))`` (a random walk of the structure temperature, ``σ_T`` K/√h,
 ``α`` the steel expansion coefficient, ``g`` the lengths, ``Δt`` since the last update: a uniform
 temperature change moves all lengths together, ``γ = 0.1`` lets them move a little apart for
@@ -61,6 +61,21 @@ information; counted again at every check they pull the model toward the station
 not at every check"); so the model changes only on evidence. The same update at every
 check without process noise equals the batch refit of the calibration and every check
 (``recursive_vs_batch_max_mm`` of ``aimmcal monitor``, :func:`recursive_vs_batch`).
+
+The reference
+-------------
+The stations stand on the hall's floor: when the hall warms their stands grow, and a check read
+against the stations' poses of the calibration's network would see the stations' rise as the arm's
+sinking. So before each check (every ``remeasure_every`` checks) the trackers re-measure the network
+— the floor monuments, the common points and the stations' SMR nests, as the procedure's network
+stage does (:func:`remeasured_network`) — and the check reads against the stations' poses of that
+network. The trackers' distance scale drifts with the air's temperature (the beam's wavelength); the
+monuments hold the scale: the re-measured distances are scaled so that the monuments' distances in
+the reference station's frame keep the ratio they had in the calibration's network
+(:func:`monument_scale`), and the network is solved again. The re-measured poses carry new errors, not
+those the calibrated model absorbed: each station's pose covariance enters the check's ``S`` twice
+(:func:`check_measurements` with ``remeasured``). ``remeasure_every = 0``: the calibration's network
+throughout.
 
 The checks' measurements share their stations' pose errors with the calibration's: the update
 treats them as independent (the recursive form cannot hold that correlation), and the test's ``S``
