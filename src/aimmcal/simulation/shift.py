@@ -30,8 +30,12 @@ The hall during the shift (K above its state at the end of the calibration):
     heights, :func:`~aimmcal.simulation.thermal_state.gradient_state`); the platform under the base
     and every station's stand grow by ``α h ΔT`` with their time constants; the trackers' distance
     scale drifts with the air (:data:`~aimmcal.simulation.thermal_state.PPM_PER_K_AIR`, time
-    constant :data:`AIR_TAU_MIN`; the monitor's checks do not use the trackers). The tool point does
+    constant :data:`AIR_TAU_MIN`; the monitor's re-measured reference reads the trackers, its
+    monuments hold the scale: :func:`aimmcal.workflow.monitor.remeasured_network`). The tool point does
     not grow (its own temperature). Default :data:`DRIFT_K`.
+
+Before each check (``MonitorOptions.remeasure_every``) the monitor re-measures the network through the
+devices and reads the check against it; the twin's tracker call takes no time on its clock.
 """
 
 from __future__ import annotations
