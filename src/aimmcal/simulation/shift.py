@@ -30,8 +30,12 @@ The hall during the shift (K above its state at the end of the calibration):
     heights, :func:`~aimmcal.simulation.thermal_state.gradient_state`); the platform under the base
     and every station's stand grow by ``α h ΔT`` with their time constants; the trackers' distance
     scale drifts with the air (:data:`~aimmcal.simulation.thermal_state.PPM_PER_K_AIR`, time
-    constant :data:`AIR_TAU_MIN`; the monitor's checks do not use the trackers). The tool point does
+    constant :data:`AIR_TAU_MIN`; the monitor's re-measured reference reads the trackers, its
+    monuments hold the scale: :func:`aimmcal.workflow.monitor.remeasured_network`). The tool point does
     not grow (its own temperature). Default :data:`DRIFT_K`.
+
+Before each check (``MonitorOptions.remeasure_every``) the monitor re-measures the network through the
+devices and reads the check against it; the twin's tracker call takes no time on its clock.
 """
 
 from __future__ import annotations
@@ -81,7 +85,9 @@ from aimmcal.workflow.monitor import (
     measure_check,
     monitor_document,
     monitored_state,
+    monument_scale,
     recursive_vs_batch,
+    remeasured_network,
 )
 from aimmcal.workflow.workshop import Workshop
 
@@ -316,6 +322,7 @@ class ShiftRun(Result):
     change_with_mm: Array | None = None  # (K,) error of the change since the calibration (see score_shift)
     change_without_mm: Array | None = None  # (K,) the true TCP change itself
     effect: DriftEffect | None = None
+    reference_scale_ppm: tuple = ()  # (time_h, ppm) of each re-measured reference: the scale removed
 
     @property
     def success(self) -> bool:
@@ -505,14 +512,22 @@ def run_shift(
     sigma_q = calibration_arm_sigma(run)
     inad = calibration_inadequacy_mm2(run) if opt.inadequacy else 0.0
     mon = Monitor(monitored_state(run.result), opt)
-    minutes, rows = [], []
+    minutes, rows, scales = [], [], []
+    net = run.network
+    cal_scale = monument_scale(run.network, run.workshop.monuments) if opt.remeasure_every else 1.0
     for k in range(n_checks):
         t_h = (k + 1) / checks_per_hour
         twin.minutes = start + 60.0 * t_h  # production between the checks (the truth's clock)
         minutes.append(twin.minutes)
+        if opt.remeasure_every and k % opt.remeasure_every == 0:
+            net, scale = remeasured_network(run.workshop, devices, cal_scale)
+            scales.append((t_h, 1e6 * (scale - 1.0)))
         idx = plan.check(k, opt.per_check)
-        ms = measure_check(devices, run, plan, idx)
-        mon.step(t_h, check_measurements(ms, mon.state.model, sigma_q, run.variance.components, inadequacy_mm2=inad))
+        ms = measure_check(devices, run, plan, idx, net)
+        data = check_measurements(
+            ms, mon.state.model, sigma_q, run.variance.components, inadequacy_mm2=inad, remeasured=opt.remeasure_every > 0
+        )
+        mon.step(t_h, data)
         rows.append(_check_row(t_h, ms, len(plan.q[0])))
         if progress:
             progress(f"checks: {k + 1}/{n_checks}", (k + 1) / n_checks)
@@ -543,6 +558,7 @@ def run_shift(
         sc["change_with"],
         sc["change_without"],
         effect,
+        tuple(scales),
     )
 
 
@@ -612,6 +628,11 @@ def shift_document(s: ShiftRun, *, seed: int) -> dict:
         "change_without_update_mean_mm": float(s.change_without_mm.mean()),
     }
     extra = {
+        "reference": {
+            "remeasure_every_checks": s.options.remeasure_every,
+            "remeasured": len(s.reference_scale_ppm),
+            "scale_removed_ppm": [p for _, p in s.reference_scale_ppm],
+        },
         "seed": seed,
         "workshop": s.run.workshop.name,
         "seconds": s.seconds,
