@@ -99,6 +99,21 @@ def test_recorded_checks_of_the_shift_are_monitored(shift, capsys, tmp_path):
     assert "4 checks" in out
 
 
+def test_monitor_json_says_how_often_the_reference_was_remeasured(shift):
+    ref = json.loads((shift / "m.json").read_text())["reference"]
+    # the default --remeasure-every 1: the network is re-measured before each of the 4 checks
+    assert ref["remeasure_every_checks"] == 1 and ref["remeasured"] == 4 and len(ref["scale_removed_ppm"]) == 4
+
+
+def test_monitor_remeasure_every_is_bounded_and_only_for_a_simulated_shift(shift, capsys):
+    code, _, err = _run(["monitor", "--remeasure-every", "-1", "--no-db"], capsys)
+    assert code == 2 and "--remeasure-every" in err and len(err.strip().splitlines()) == 1
+    code, _, err = _run(
+        ["monitor", "--checks", str(shift / "checks.csv"), "--robot", "kuka-kr500", "--remeasure-every", "0", "--no-db"], capsys
+    )
+    assert code == 2 and "--remeasure-every and --record-checks are for a simulated shift" in err
+
+
 def test_monitor_errors_are_one_line(shift, capsys, tmp_path):
     code, _, err = _run(["monitor", "--checks", str(shift / "checks.csv"), "--no-db"], capsys)
     assert code == 2 and "--checks needs --robot" in err and len(err.strip().splitlines()) == 1

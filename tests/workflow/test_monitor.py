@@ -285,6 +285,7 @@ def test_check_measurements_add_the_stated_inadequacy_and_reject_a_negative_one(
         ({"robot": "kuka-kr500"}, "--robot goes with --checks"),
         ({"checks_path": "c.csv", "robot": "r", "drift": "thermal-gradient"}, "are for a simulated shift"),
         ({"budget": 10}, "--budget needs --plan designed"),
+        ({"checks_path": "c.csv", "robot": "r", "remeasure_every": 0}, "are for a simulated shift"),
         ({"onset_h": 9.0}, "--onset-h: must be in"),
     ],
 )

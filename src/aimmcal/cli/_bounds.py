@@ -95,6 +95,7 @@ BOUNDS: dict[str, Bound] = {
     "monitor --prior-mm": Bound(0, 100, integer=False, unit="mm", low_open=True, why="σ of a calibrated length"),
     "monitor --prior-urad": Bound(0, 100_000, integer=False, unit="µrad", low_open=True, why="σ of a calibrated angle"),
     "monitor --budget": Bound(1, 100_000, why="as run --budget"),
+    "monitor --remeasure-every": Bound(0, 10_000, why="checks between two re-measurements of the network; 0: never"),
     "run --uncertainty-map": Bound(0, 10_000, why="each Monte Carlo refit costs a fit (≈0.1 s): as uncertainty-map --draws"),
     "run --budget": Bound(1, 100_000, why="configurations measured; each ≈ 50 ms in the twin"),
     "run --target-mm": Bound(0, 1_000, integer=False, unit="mm", low_open=True, why="a predicted RMS task error"),

@@ -91,6 +91,14 @@ from aimmcal.cli._bounds import bounded
     help="Simulated shift, --plan designed: at most this many calibration configurations.",
 )
 @click.option(
+    "--remeasure-every",
+    default=1,
+    show_default=True,
+    type=bounded("monitor --remeasure-every"),
+    help="Simulated shift: the trackers re-measure the network (monuments, common points, the stations' nests) before "
+    "every N-th check and the checks read against it; 0: the calibration's network all shift (docs/monitor.md).",
+)
+@click.option(
     "--record-checks",
     "record_path",
     type=click.Path(dir_okay=False),

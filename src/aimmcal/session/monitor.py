@@ -40,6 +40,7 @@ class MonitorRequest:
     prior_urad: float = 20.0
     plan: str = "all"
     budget: int | None = None
+    remeasure_every: int = 1
     record_path: str | None = None
     json_path: str | None = None
     out_dir: str | None = None
@@ -60,10 +61,12 @@ class MonitorRequest:
             bool(self.record_path),
             self.plan != "all",
             self.budget is not None,
+            self.remeasure_every != 1,
         )
         if self.checks_path and any(simulated_only):
             raise AimmcalError(
-                "--drift, --onset-h, --drift-k, --plan, --budget and --record-checks are for a simulated shift, not with --checks"
+                "--drift, --onset-h, --drift-k, --plan, --budget, --remeasure-every and --record-checks are for a simulated shift, "
+                "not with --checks"
             )
         if self.budget is not None and self.plan != "designed":
             raise AimmcalError("--budget needs --plan designed")
@@ -147,7 +150,7 @@ def monitor_session(req: MonitorRequest, *, progress: Callable | None = None) ->
 
     req.validate()
     _check_outputs(req)
-    options = MonitorOptions(per_check=req.per_check)
+    options = MonitorOptions(per_check=req.per_check, remeasure_every=req.remeasure_every)
     raw = _raw_workshop(req.workshop)
     label = raw or f"(monitor {req.checks_path or req.workshop or 'built-in'})"
     seed = None if req.checks_path else req.seed
