@@ -216,13 +216,21 @@ def _with_compliance(
             f"the initial model {start.name!r} does not have the parameters of {nominal.name!r} "
             f"(targets {start.targets} vs {nominal.targets})"
         )
-    if names:
-        if free is not None:
-            free = list(free) + [n for n in names if n not in set(free)]
-        else:
-            base = list(nominal.geometric_parameter_names) if candidates is None else list(candidates)
-            candidates = base + [n for n in names if n not in set(base)]
+    free, candidates = _asked(nominal, names, free, candidates)
     return nominal, start, free, candidates
+
+
+def _asked(
+    nominal: KinematicModel, names: Sequence[str], free: Sequence[str] | None, candidates: Sequence[str] | None
+) -> tuple[list[str] | None, list[str] | None]:
+    """``free`` (or, when the choice is automatic, ``candidates``, default the geometric parameters)
+    with the non-geometric ``names`` asked for appended."""
+    if not names:
+        return free, candidates
+    if free is not None:
+        return list(free) + [n for n in names if n not in set(free)], candidates
+    base = list(nominal.geometric_parameter_names) if candidates is None else list(candidates)
+    return free, base + [n for n in names if n not in set(base)]
 
 
 def _transmission_terms(nominal: KinematicModel, transmission: Sequence[tuple[int, int]]) -> list[tuple[int, int]]:
@@ -258,11 +266,7 @@ def _with_transmission(
     nominal, start = nominal.with_transmission(terms), start.with_transmission(terms)
     asked = set(_transmission_terms(nominal, transmission))
     names = [n for n in nominal.transmission_parameter_names if _term_of(n) in asked]
-    if free is not None:
-        free = list(free) + [n for n in names if n not in set(free)]
-    else:
-        base = list(nominal.geometric_parameter_names) if candidates is None else list(candidates)
-        candidates = base + [n for n in names if n not in set(base)]
+    free, candidates = _asked(nominal, names, free, candidates)
     return nominal, start, free, candidates
 
 
