@@ -215,3 +215,21 @@ def test_the_session_of_process_loads_no_simulation(recorded_devices):
     assert out.returncode == 0, out.stderr[-3000:]
     doc = json.loads(out.stdout.strip().splitlines()[-1])
     assert doc["rank"] > 0 and doc["simulation"] == []
+
+
+def test_run_request_options_reach_the_procedure():
+    # `aimmcal run --transmission` → RunRequest.transmission → ProcedureOptions.transmission (off by default)
+    from aimmcal.session.run import procedure_options
+    from aimmcal.workflow.workshop import default_workshop
+
+    ws = default_workshop()
+    assert procedure_options(ws, RunRequest(), measured=False).transmission is False
+    opts = procedure_options(ws, RunRequest(transmission=True, vce=False, weighting="station"), measured=False)
+    assert opts.transmission is True and opts.vce is False and opts.weighting == "station"
+    with pytest.raises(AimmcalError, match="--budget and --target-mm need --plan designed"):
+        procedure_options(ws, RunRequest(plan="all", budget=10), measured=False)
+
+
+def test_run_help_names_the_transmission_switch(capsys):
+    assert main(["run", "--help"]) == 0
+    assert "--transmission" in capsys.readouterr().out

@@ -86,6 +86,12 @@ from aimmcal.cli._progress import stage_bar, stage_progress
     "--orientation", is_flag=True, help="Also fit the TCP orientation the stations measure (the TCP frame as three points; slower)."
 )
 @click.option(
+    "--transmission",
+    is_flag=True,
+    help="Also try per-joint transmission harmonics (orders 1, 2) in the model selection; off by default, "
+    "measured not to help enough (docs/identification.md).",
+)
+@click.option(
     "--allow-large-changes", is_flag=True, help="Accept a fit the plausibility gate finds implausible (docs/identification.md)."
 )
 @click.option("--force", is_flag=True, help="Replace OUT even if it holds files that aimmcal did not write.")
@@ -112,6 +118,7 @@ def run_command(
     target_mm,
     umap_draws,
     orientation,
+    transmission,
     allow_large_changes,
     force,
     cell_url,
@@ -147,6 +154,7 @@ def run_command(
         target_mm=target_mm,
         uncertainty_draws=umap_draws,
         orientation=orientation,
+        transmission=transmission,
         allow_large_changes=allow_large_changes,
         force=force,
         cell=cell_url,

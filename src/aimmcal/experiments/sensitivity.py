@@ -48,6 +48,7 @@ def sensitivity_cases() -> list[Case]:
         Case("paper-spec, station-correlated", full, ProcedureOptions(weighting="station", vce=False)),
         Case("paper-spec, + arm repeatability", full, ProcedureOptions(weighting="full", vce=False)),
         Case("paper-spec, + repeatability + VCE", full, ProcedureOptions(weighting="full", vce=True)),
+        Case("paper-spec, + transmission terms", full, ProcedureOptions(transmission=True)),
     ]
     return cases
 

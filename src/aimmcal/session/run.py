@@ -45,7 +45,8 @@ class RunRequest:
     ``workshop``: the workshop file (None: the built-in one); ``cell``: an ``opc.tcp://`` URL to run
     against instead of the in-process twin; ``store``: record the run in the store at ``db_path``;
     ``record``: also write the device replies into ``OUT/devices/``; ``uncertainty_draws``: map the
-    predicted TCP error, checked by this many Monte Carlo refits.
+    predicted TCP error, checked by this many Monte Carlo refits; ``transmission``: also try the
+    per-joint transmission harmonics in the model selection (``ProcedureOptions.transmission``).
     """
 
     workshop: str | None = None
@@ -64,6 +65,7 @@ class RunRequest:
     target_mm: float | None = None
     uncertainty_draws: int | None = None
     orientation: bool = False
+    transmission: bool = False
     allow_large_changes: bool = False
     force: bool = False
     cell: str | None = None
@@ -124,6 +126,7 @@ def procedure_options(ws, request: RunRequest, *, measured: bool):
         weighting=request.weighting,
         vce=request.vce,
         orientation=request.orientation,
+        transmission=request.transmission,
         plan=plan,
         budget=budget,
         measurement_target_mm=target_mm,
