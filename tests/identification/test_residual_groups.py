@@ -96,6 +96,21 @@ def test_redundancies_add_up_to_m_minus_rank_and_statistics_to_the_global_chi2(r
     assert t.statistic == pytest.approx(glob.statistic, rel=1e-10)
 
 
+def test_a_zero_column_and_a_nearly_dependent_one_do_not_count_in_the_rank(rng):
+    # a parameter without effect (zero column) and one dependent on two others to 1e-9 of their size
+    # (far below the rank cut, singular values under 1e-6 of the largest): rank 6 of 8
+    J, shared, sig, groups = station_problem(rng)
+    J[:, 0] = 0.0
+    J[:, 3] = J[:, 1] - 2 * J[:, 2] + 1e-9 * rng.normal(size=J.shape[0])
+    C = shared + np.diag(sig**2)
+    t = residual_group_test(J, draw(rng, shared, sig), C, groups)
+    assert t.dof == J.shape[0] - 6 and np.isfinite(t.statistic)
+    assert sum(g.redundancy for g in t.groups if g.grouping == "station") == pytest.approx(J.shape[0] - 6, rel=1e-10)
+    # dependent only to 1e-3 of their size: a column of its own (rank 7)
+    J[:, 3] = J[:, 1] - 2 * J[:, 2] + 1e-3 * rng.normal(size=J.shape[0])
+    assert residual_group_test(J, draw(rng, shared, sig), C, groups).dof == J.shape[0] - 7
+
+
 def test_hat_diagonal_and_residuals_equal_a_dense_brute_force(rng):
     m, p = 60, 5
     J = rng.normal(size=(m, p))
