@@ -68,6 +68,54 @@ def test_station_pose_component_is_shared_by_a_station_and_counted_again_when_re
     np.testing.assert_allclose(twice.covariance_mm2 - once.covariance_mm2, 1.7 * C, rtol=0, atol=1e-18)
 
 
+def test_monument_scale_takes_two_monuments_and_the_ones_read():
+    # two monuments are enough (one pair); a monument the station did not read is left out
+    two = 1.000004 * MONUMENTS[:2]
+    assert monument_scale(_net(two, ["M1", "M2"]), MONUMENTS) == pytest.approx(1.000004, abs=1e-12)
+    three = 0.999998 * MONUMENTS[[0, 2, 3]]
+    assert monument_scale(_net(three, ["M1", "M3", "M4"]), MONUMENTS) == pytest.approx(0.999998, abs=1e-12)
+
+
+def test_check_covariance_is_the_weighted_components_the_inadequacy_and_the_pose_again(rng):
+    from aimmcal.kinematics import joint_jacobian
+    from aimmcal.workflow.online import StationMeasurement
+
+    m = kuka_kr500()
+    q = np.deg2rad(rng.uniform([-30, 10, -20, -40, 20, -60], [30, 50, 20, 40, 60, 60], (5, 6)))
+    poses = {"BS1": np.diag([4e-5, 5e-5, 9e-5]), "BS2": np.diag([1e-5, 2e-5, 3e-5]), "BS3": np.diag([7e-5, 1e-5, 2e-5])}
+    names = ["BS1", "BS2", "BS3", "BS1", "BS3"]
+    target = np.diag([2e-6, 3e-6, 5e-6])
+    ms = []
+    for i, n in enumerate(names):
+        parts = {"station_pose": poses[n], "sensor_readings": (1 + i) * 1e-6 * np.eye(3), "target_geometry": target}
+        ms.append(StationMeasurement(n, 0, q[i], np.zeros(3), poses[n], 0, "ok", "", parts))
+    # written out: θ_station (stations' pose blocks within a station) + θ_sensor (own blocks) + target
+    # (shared by all, θ 1) + arm σ² J Jᵀ (own blocks, never scaled) + σ_m² I
+    _, J = joint_jacobian(m, q)
+    expected = np.zeros((5, 3, 5, 3))
+    for i, a in enumerate(names):
+        expected[i, :, i, :] += 0.6 * (1 + i) * 1e-6 * np.eye(3) + (10e-6) ** 2 * J[i, :3] @ J[i, :3].T
+        for j, b in enumerate(names):
+            expected[i, :, j, :] += target + (1.7 * poses[a] if a == b else 0.0)
+    expected = expected.reshape(15, 15) + 0.002 * np.eye(15)
+    theta = {"station": 1.7, "sensor": 0.6}
+    got = check_measurements(ms, m, 10e-6, theta, inadequacy_mm2=0.002)
+    np.testing.assert_allclose(got.covariance_mm2, expected, rtol=1e-12, atol=1e-18)
+    # σ per measurement: the root of its own three diagonal entries' mean
+    np.testing.assert_allclose(got.sigma_mm, np.sqrt(np.diagonal(expected).reshape(5, 3).mean(axis=1)), rtol=1e-12)
+    # three stations: each station's pose shared within it only
+    P = station_pose_component(ms).reshape(5, 3, 5, 3)
+    for i, a in enumerate(names):
+        for j, b in enumerate(names):
+            np.testing.assert_array_equal(P[i, :, j, :], poses[a] if a == b else 0.0)
+    again = check_measurements(ms, m, 10e-6, theta, inadequacy_mm2=0.002, remeasured=True)
+    np.testing.assert_allclose(again.covariance_mm2, expected + 1.7 * P.reshape(15, 15), rtol=1e-12, atol=1e-18)
+    # without a re-weighting every component at its stated scale, the pose counted once more
+    plain = check_measurements(ms, m, 10e-6, remeasured=True).covariance_mm2
+    stated = check_measurements(ms, m, 10e-6, {"station": 1.0, "sensor": 1.0, "target": 1.0}).covariance_mm2
+    np.testing.assert_allclose(plain, stated + P.reshape(15, 15), rtol=1e-12, atol=1e-18)
+
+
 def test_monitor_options_reject_a_negative_remeasure_interval():
     assert MonitorOptions().remeasure_every == 1
     with pytest.raises(AimmcalError, match="remeasure_every must be >= 0"):
