@@ -202,3 +202,36 @@ def test_a_six_dof_tool_keeps_the_harmonics(rng):
     T = forward_kinematics(m, q)
     six = with_six_dof_tool(m, Measurements(q=q, p_world=T[:, :3, 3], R_world=T[:, :3, :3]))
     assert six.n_tool_elements == 6 and six.transmission_values() == m.transmission_values()
+
+
+def _amplitudes(free, estimate, std):
+    """What term_significant / term_kept read of a fit: free names, estimates, covariance, model, std."""
+    from types import SimpleNamespace
+
+    est = np.asarray(estimate, dtype=float)
+    sd = np.asarray(std, dtype=float)
+    model = {f"joint{j}.{f}{h}": 0.0 for j in range(1, 7) for h in (1, 2) for f in ("sin", "cos")}  # fixed at 0
+    model.update(zip(free, est, strict=True))
+    return SimpleNamespace(free=list(free), estimate=est, covariance=np.diag(sd**2), std=sd, model=model)
+
+
+@pytest.mark.parametrize(("z", "kept"), [(2.95, False), (3.05, True)])
+def test_one_free_amplitude_is_held_to_three_sigma(z, kept):
+    # one free amplitude: the χ²(1) quantile of the two-sided tail of |z| ≥ 3 is 3² — the compliances' |x| ≥ 3σ
+    r = _amplitudes(["joint2.sin1"], [z * 1e-5], [1e-5])
+    assert bool(term_significant(r, (2, 1), 3.0)) is kept
+    assert bool(term_kept(r, (2, 1), ProcedureOptions())) is kept
+
+
+def test_two_free_amplitudes_are_held_to_the_same_tail():
+    from scipy.stats import chi2, norm
+
+    # both amplitudes free: the squared length against the χ²(2) quantile of the same tail (≈ 11.83 at k = 3)
+    q = chi2.isf(2.0 * norm.sf(3.0), 2)
+    assert q == pytest.approx(11.829, abs=1e-3)
+    for d2, kept in ((0.99 * q, False), (1.01 * q, True)):
+        x = np.sqrt(d2 / 2.0) * 1e-5
+        r = _amplitudes(["joint3.sin2", "joint3.cos2"], [x, x], [1e-5, 1e-5])
+        assert bool(term_significant(r, (3, 2), 3.0)) is kept
+    none_free = _amplitudes(["joint3.sin2"], [1.0], [1e-5])  # joint 4's order 1 has no free amplitude
+    assert not term_significant(none_free, (4, 1), 3.0) and not term_kept(none_free, (4, 1), ProcedureOptions())
