@@ -67,19 +67,19 @@ def harmonic_basis(model: KinematicModel, qf: Array) -> Array:
 def transmission_error(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None) -> Array:
     """``Δq`` ``(..., n_joints)`` (rad) at commanded ``q``: the sum of the model's terms per joint (zero
     for joints without one). ``parameters``: the amplitudes' values (default the model's)."""
-    arr = model.check_joints(q)
-    p = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
-    dq = np.zeros(arr.shape)
-    for j, h, i_s, i_c in model.harmonic_terms:
-        dq[..., j] += harmonic_error(arr[..., j], p[i_s], p[i_c], h)
-    return dq
+    return _per_joint(harmonic_error, model, q, parameters)
 
 
 def transmission_slope(model: KinematicModel, q: ArrayLike, *, parameters: ArrayLike | None = None) -> Array:
     """``∂Δq_j/∂q_j`` ``(..., n_joints)`` (rad per rad) at commanded ``q`` (Δq_j depends on q_j only)."""
+    return _per_joint(harmonic_slope, model, q, parameters)
+
+
+def _per_joint(term, model: KinematicModel, q: ArrayLike, parameters: ArrayLike | None) -> Array:
+    """``Σ`` over the model's terms of ``term(q_j, s, c, h)`` into each term's joint, ``(..., n_joints)``."""
     arr = model.check_joints(q)
     p = model.parameters if parameters is None else np.asarray(parameters, dtype=float)
-    d = np.zeros(arr.shape)
-    for j, h, i_s, i_c in model.harmonic_terms:
-        d[..., j] += harmonic_slope(arr[..., j], p[i_s], p[i_c], h)
-    return d
+    out = np.zeros(arr.shape)
+    for j, h, i_s, i_c in model.harmonic_terms:  # the terms, not the configurations
+        out[..., j] += term(arr[..., j], p[i_s], p[i_c], h)
+    return out
