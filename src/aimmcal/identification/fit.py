@@ -702,9 +702,13 @@ def identify_joint(
     opts = _SolverOptions(max_nfev, ftol, xtol, gtol)
     x0 = problem.base[idx]
     start_rms = float(np.sqrt(((data.p_world - tcp_position(start, data.q, target=codes)) ** 2).sum(axis=1).mean()))
-    downweighted: tuple[int, ...] = ()
-    if loss != "linear":
-        problem, sol, downweighted = _robust_fit(problem, x0, loss, f_scale_sigma, opts)
-    else:
-        sol = _solve(problem, x0, "linear", opts)
+    problem, sol, downweighted = _fit(problem, x0, loss, f_scale_sigma, opts)
     return _joint_result(nominal, problem, report, names, sol, downweighted, start_rms)
+
+
+def _fit(problem: _JointProblem, x0: Array, loss: str, f_scale_sigma: float, opts: _SolverOptions):
+    """The solution of ``problem`` from ``x0``: plain, or robust (:func:`_robust_fit`: the problem of its
+    last plain pass and the rows it left out)."""
+    if loss != "linear":
+        return _robust_fit(problem, x0, loss, f_scale_sigma, opts)
+    return problem, _solve(problem, x0, "linear", opts), ()
